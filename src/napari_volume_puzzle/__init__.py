@@ -1,0 +1,69 @@
+"""napari-volume-puzzle: find spatial patterns in segmented volumes with many attributes.
+
+The public scripting API. Everything here is importable without Qt, napari's GUI,
+vispy or umap: names are resolved lazily on first access, so ``import
+napari_volume_puzzle`` is fast and needs no display.
+
+Examples
+--------
+>>> import napari_volume_puzzle as vp
+>>> puzzle = vp.make_sphere_puzzle(grid=4, shape=(64, 64, 64), seed=0)  # doctest: +SKIP
+>>> table = vp.measure_segments(puzzle.labels)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+# public name -> submodule that defines it
+_LAZY: dict[str, str] = {
+    # segment tables
+    "SegmentTable": "table",
+    "read_table": "table",
+    # measured attributes
+    "measure_segments": "measure",
+    "SegmentMoments": "measure",
+    # synthetic data
+    "make_sphere_puzzle": "synthetic",
+    "make_fibre_puzzle": "synthetic",
+    "Puzzle": "synthetic",
+    # automatic transfer function stages
+    "project": "projection",
+    "kde_grid": "density",
+    "DensityGrid": "density",
+    "morse_smale": "morse",
+    "MorseSmaleComplex": "morse",
+    "geodesic_sigma": "geodesic",
+    "linear_sigma": "geodesic",
+    # transfer functions
+    "TransferFunction1D": "transfer",
+    "TransferFunction2D": "transfer",
+    "AutoTransferFunction": "transfer",
+    "auto_transfer_function": "pipeline",
+    "AutoResult": "pipeline",
+    # rendering data (no GL)
+    "DenseLabels": "mixture",
+    "dense_index": "mixture",
+    "build_mixture_pyramid": "mixture",
+    # napari (imports napari only when called)
+    "add_puzzle_volume": "_napari.puzzle_layer",
+}
+
+__all__ = sorted(_LAZY) + ["__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__
