@@ -1,0 +1,57 @@
+"""Shared fixtures: a really shown napari viewer under a (virtual) display and pixel read-back.
+
+GL tests need an X display: ``make test`` starts Xvfb when none is set. Without one these
+tests fail (they are never skipped): a skipped rendering test proves nothing.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+def _require_display() -> None:
+    if not os.environ.get("DISPLAY"):
+        pytest.fail(
+            "GL test needs an X display: run the suite through `make test` "
+            "(it starts Xvfb), or set DISPLAY",
+            pytrace=False,
+        )
+
+
+@pytest.fixture
+def shown_viewer(qapp):
+    """A napari viewer that is really shown (so screenshots are not black)."""
+    _require_display()
+    import napari
+
+    viewer = napari.Viewer(show=True)
+    try:
+        yield viewer
+    finally:
+        viewer.close()
+
+
+def canvas_pixels(viewer) -> np.ndarray:
+    """Read the viewer's GL canvas back as an (H, W, 4) uint8 array."""
+    return np.asarray(viewer.screenshot(canvas_only=True, flash=False))
+
+
+def dominant_mask(img: np.ndarray, channel: int, margin: int = 40) -> np.ndarray:
+    """Pixels whose `channel` exceeds both other RGB channels by `margin` (robust to shading)."""
+    rgb = img[..., :3].astype(np.int32)
+    others = [c for c in range(3) if c != channel]
+    return (rgb[..., channel] - np.maximum(rgb[..., others[0]], rgb[..., others[1]])) > margin
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    if not SHARED_DATA.is_dir():
+        pytest.fail(f"shared test data not found beside the repository: {SHARED_DATA}")
+    return SHARED_DATA

@@ -1,0 +1,84 @@
+"""The package installs as a napari plugin and imports without a GUI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+HEAVY = ("PyQt6", "PyQt5", "PySide6", "PySide2", "qtpy", "napari", "vispy", "umap", "pynndescent",
+         "magicgui", "openTSNE")
+
+
+def _modules_after(code: str) -> set[str]:
+    out = subprocess.run(
+        [sys.executable, "-c", code + "\nimport sys, json; print(json.dumps(sorted(sys.modules)))"],
+        capture_output=True, text=True, check=True, cwd=REPO,
+    )
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def _heavy(mods: set[str]) -> list[str]:
+    return sorted(m for m in mods if m.split(".")[0] in HEAVY)
+
+
+def test_import_pulls_no_gui_napari_or_umap():
+    mods = _modules_after("import napari_volume_puzzle as vp; vp.__version__")
+    assert "napari_volume_puzzle" in mods
+    assert _heavy(mods) == []
+
+
+@pytest.mark.parametrize("module", ["table", "measure", "synthetic", "density", "morse", "geodesic",
+                                    "projection", "transfer", "pipeline", "mixture"])
+def test_numeric_modules_import_without_gui(module):
+    path = REPO / "src" / "napari_volume_puzzle" / f"{module}.py"
+    if not path.exists():
+        pytest.fail(f"{module}.py is missing")
+    mods = _modules_after(f"import napari_volume_puzzle.{module}")
+    assert _heavy(mods) == [], f"{module} imports {_heavy(mods)}"
+
+
+def test_manifest_validates_on_installed_plugin():
+    npe2 = Path(sys.executable).with_name("npe2")
+    res = subprocess.run([str(npe2), "validate", "napari-volume-puzzle"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "valid" in (res.stdout + res.stderr).lower()
+
+
+def test_installed_manifest_is_the_top_level_one():
+    from npe2 import PluginManifest
+
+    pm = PluginManifest.from_distribution("napari-volume-puzzle")
+    top = PluginManifest.from_file(REPO / "napari.yaml")
+    assert pm.name == top.name == "napari-volume-puzzle"
+    assert pm.contributions == top.contributions
+    # every command points to an importable callable
+    for cmd in pm.contributions.commands:
+        module, _, attr = cmd.python_name.partition(":")
+        mod = __import__(module, fromlist=[attr])
+        assert callable(getattr(mod, attr)), cmd.python_name
+
+
+@pytest.mark.slow
+def test_wheel_contains_the_manifest(tmp_path):
+    res = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(REPO)],
+        capture_output=True, text=True,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    (wheel,) = tmp_path.glob("napari_volume_puzzle-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        assert "napari_volume_puzzle/napari.yaml" in names
+        packed = zf.read("napari_volume_puzzle/napari.yaml").decode()
+        (ep,) = [n for n in names if n.endswith("entry_points.txt")]
+        entry_points = zf.read(ep).decode()
+    assert packed == (REPO / "napari.yaml").read_text()
+    assert "[napari.manifest]" in entry_points
+    assert "napari_volume_puzzle:napari.yaml" in entry_points
