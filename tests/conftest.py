@@ -26,9 +26,10 @@ def _require_display() -> None:
 
 
 @pytest.fixture
-def shown_viewer(qapp):
+def shown_viewer(request):
     """A napari viewer that is really shown (so screenshots are not black)."""
-    _require_display()
+    _require_display()  # before Qt starts: without a display Qt would abort the process
+    request.getfixturevalue("qapp")
     import napari
 
     viewer = napari.Viewer(show=True)
