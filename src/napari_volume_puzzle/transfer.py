@@ -1,0 +1,515 @@
+"""Transfer functions: per-segment attributes -> RGBA.
+
+Three kinds, each evaluating to an ``(n, 4)`` float32 RGBA array aligned with the
+segments it is given (straight, not premultiplied, alpha in [0, 1]):
+
+* :class:`TransferFunction1D` - one attribute -> a colormap and a piecewise-linear
+  opacity over the attribute's range (paper section 3.1).
+* :class:`TransferFunction2D` - two attributes; opacity is the product of the two
+  axes' piecewise-linear opacities, colour is a fixed mix of the two axes' colormaps
+  (see :class:`TransferFunction2D` for the exact rule).
+* :class:`AutoTransferFunction` - the density-based automatic one (section 3.2):
+  ``C = sigma * C_peak + (1 - sigma) * C_valley`` and ``alpha = alpha_peak * alpha(sigma)``.
+
+Segments without attributes (a NaN value, or no Morse-Smale peak) are transparent.
+Every transfer function saves to JSON and loads back exactly (floats are written with
+``repr`` precision, so a round trip is bit-identical).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = [
+    "COLORMAPS",
+    "Colormap",
+    "PiecewiseLinear",
+    "TransferFunction1D",
+    "TransferFunction2D",
+    "AutoTransferFunction",
+    "categorical_palette",
+    "transfer_function_from_dict",
+    "load_transfer_function",
+]
+
+_FORMAT_VERSION = 1
+
+# Named colormaps as evenly spaced control colours (hex), interpolated linearly in RGB.
+# The perceptual maps are sampled at a few points of the published maps (viridis family
+# by van der Walt & Smith, CC0); the interpolation between samples is ours.
+COLORMAPS: dict[str, tuple[str, ...]] = {
+    "viridis": ("#440154", "#482878", "#3e4989", "#31688e", "#26828e", "#1f9e89",
+                "#35b779", "#6ece58", "#b5de2b", "#fde725"),
+    "magma": ("#000004", "#180f3d", "#440f76", "#721f81", "#9e2f7f", "#cd4071",
+              "#f1605d", "#fd9668", "#feca8d", "#fcfdbf"),
+    "inferno": ("#000004", "#1b0c41", "#4a0c6b", "#781c6d", "#a52c60", "#cf4446",
+                "#ed6925", "#fb9b06", "#f7d13d", "#fcffa4"),
+    "plasma": ("#0d0887", "#46039f", "#7201a8", "#9c179e", "#bd3786", "#d8576b",
+               "#ed7953", "#fb9f3a", "#fdca26", "#f0f921"),
+    "cividis": ("#00224e", "#123570", "#3b496c", "#575d6d", "#707173", "#8a8779",
+                "#a69d75", "#c4b56c", "#e4cf5b", "#fee838"),
+    "gray": ("#000000", "#ffffff"),
+    "coolwarm": ("#3b4cc0", "#7092f3", "#aac7fd", "#dddddd", "#f7b89c", "#e7745b", "#b40426"),
+    "red": ("#000000", "#ff0000"),
+    "green": ("#000000", "#00ff00"),
+    "blue": ("#000000", "#0000ff"),
+}
+
+_NAMED = {
+    "black": "#000000", "white": "#ffffff", "red": "#ff0000", "green": "#00ff00",
+    "blue": "#0000ff", "yellow": "#ffff00", "cyan": "#00ffff", "magenta": "#ff00ff",
+    "gray": "#808080", "grey": "#808080", "lightgray": "#d9d9d9", "lightgrey": "#d9d9d9",
+    "orange": "#ff8000",
+}
+
+# The first colours of the categorical palette (distinct hues at similar lightness,
+# red-green pairs kept apart); later peaks get golden-angle hues.
+_PALETTE = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4",
+            "#f032e6", "#bfef45", "#469990", "#9a6324", "#800000", "#000075",
+            "#808000", "#ffe119", "#dcbeff", "#aaffc3")
+
+DEFAULT_VALLEY_COLOR = (0.85, 0.85, 0.85)
+
+
+def _to_rgb(color: Any) -> np.ndarray:
+    """One colour (hex string, name, or 3/4 floats in [0, 1]) -> (3,) float64."""
+    if isinstance(color, str):
+        s = _NAMED.get(color.lower(), color)
+        if not (s.startswith("#") and len(s) in (7, 9)):
+            raise ValueError(f"unknown colour {color!r}: use a hex string like '#ff8000', "
+                             f"a name in {sorted(_NAMED)}, or an RGB triple")
+        try:
+            return np.array([int(s[k:k + 2], 16) / 255.0 for k in (1, 3, 5)])
+        except ValueError:
+            raise ValueError(f"bad hex colour {color!r}") from None
+    arr = np.asarray(color, dtype=np.float64).ravel()
+    if arr.size not in (3, 4) or not np.all(np.isfinite(arr)) or arr.min() < 0 or arr.max() > 1:
+        raise ValueError(f"colour {color!r} must be 3 or 4 numbers in [0, 1]")
+    return arr[:3].copy()
+
+
+def categorical_palette(n: int) -> np.ndarray:
+    """``n`` visually distinct RGB colours, ``(n, 3)`` float64 in [0, 1].
+
+    The first 16 come from a fixed list of distinct hues; further ones are spread by
+    the golden angle in hue (HSV with full value, alternating saturation).
+    """
+    if n < 0:
+        raise ValueError(f"n must be >= 0, got {n}")
+    base = np.array([_to_rgb(c) for c in _PALETTE])
+    if n <= len(base):
+        return base[:n].copy()
+    k = np.arange(n - len(base))
+    h = (0.1 + k * 0.618033988749895) % 1.0
+    s = np.where(k % 2 == 0, 0.75, 0.5)
+    extra = _hsv_to_rgb(h, s, np.full_like(h, 0.95))
+    return np.vstack([base, extra])
+
+
+def _hsv_to_rgb(h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+    i = np.floor(h * 6.0).astype(int) % 6
+    f = h * 6.0 - np.floor(h * 6.0)
+    p, q, t = v * (1 - s), v * (1 - f * s), v * (1 - (1 - f) * s)
+    table = np.stack([np.stack(c, -1) for c in
+                      ((v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q))])
+    return table[i, np.arange(h.size)]
+
+
+@dataclass(frozen=True)
+class Colormap:
+    """Colours at evenly spaced positions in [0, 1], interpolated linearly in RGB.
+
+    Parameters
+    ----------
+    colors : (k, 3) float64
+        Control colours, k >= 1; position of colour j is j / (k - 1).
+    name : str
+        A name from :data:`COLORMAPS`, or ``"custom"``.
+    """
+
+    colors: np.ndarray
+    name: str = "custom"
+
+    @classmethod
+    def make(cls, spec: "str | Sequence[Any] | Colormap") -> "Colormap":
+        """A colormap from a name in :data:`COLORMAPS`, a list of colours, or a Colormap."""
+        if isinstance(spec, Colormap):
+            return spec
+        if isinstance(spec, str):
+            if spec not in COLORMAPS:
+                raise ValueError(f"unknown colormap {spec!r}; available: {sorted(COLORMAPS)}, "
+                                 "or pass a list of colours")
+            return cls(np.array([_to_rgb(c) for c in COLORMAPS[spec]]), spec)
+        colors = [_to_rgb(c) for c in spec]
+        if not colors:
+            raise ValueError("a colormap needs at least one colour")
+        return cls(np.array(colors), "custom")
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        """Colours at positions ``t`` (clipped to [0, 1]); ``(n,) -> (n, 3)`` float64."""
+        t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0)
+        k = len(self.colors)
+        if k == 1:
+            return np.broadcast_to(self.colors[0], t.shape + (3,)).copy()
+        pos = np.linspace(0.0, 1.0, k)
+        return np.stack([np.interp(t, pos, self.colors[:, c]) for c in range(3)], axis=-1)
+
+    def to_dict(self) -> dict:
+        if self.name in COLORMAPS:
+            return {"name": self.name}
+        return {"colors": self.colors.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Colormap":
+        if "name" in d:
+            return cls.make(d["name"])
+        return cls(np.array(d["colors"], dtype=np.float64), "custom")
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, Colormap) and self.name == other.name
+                and np.array_equal(self.colors, other.colors))
+
+
+@dataclass(frozen=True)
+class PiecewiseLinear:
+    """A piecewise-linear function on [0, 1] given by control points.
+
+    Parameters
+    ----------
+    points : (k, 2) float64
+        ``(x, y)`` pairs, x strictly increasing in [0, 1], y in [0, 1]. Constant
+        beyond the first and last point.
+    """
+
+    points: np.ndarray
+
+    @classmethod
+    def make(cls, spec: "Sequence[Sequence[float]] | PiecewiseLinear | float") -> "PiecewiseLinear":
+        if isinstance(spec, PiecewiseLinear):
+            return spec
+        if np.isscalar(spec):
+            spec = [(0.0, float(spec)), (1.0, float(spec))]
+        pts = np.asarray(spec, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 1:
+            raise ValueError(f"opacity points must be a list of (x, alpha) pairs, got shape {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise ValueError("opacity points must be finite")
+        if pts[:, 0].min() < 0 or pts[:, 0].max() > 1 or pts[:, 1].min() < 0 or pts[:, 1].max() > 1:
+            raise ValueError("opacity points must have x and alpha in [0, 1]")
+        if np.any(np.diff(pts[:, 0]) <= 0):
+            raise ValueError("opacity points must have strictly increasing x")
+        return cls(pts.copy())
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return np.interp(np.asarray(x, dtype=np.float64), self.points[:, 0], self.points[:, 1])
+
+    def to_list(self) -> list:
+        return self.points.tolist()
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, PiecewiseLinear) and np.array_equal(self.points, other.points)
+
+
+class _JsonMixin:
+    """``to_json`` and ``save`` for classes with ``to_dict``."""
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())  # type: ignore[attr-defined]
+
+    def save(self, path: "str | os.PathLike[str]") -> None:
+        """Write the transfer function as JSON; :func:`load_transfer_function` reads it back."""
+        with open(path, "w", encoding="utf-8") as fh:
+            json.dump(self.to_dict(), fh, indent=1)  # type: ignore[attr-defined]
+
+
+def _table_column(table: Any, name: str) -> np.ndarray:
+    """A numeric column as float64 from a SegmentTable or a DataFrame."""
+    if hasattr(table, "column") and hasattr(table, "ids"):
+        return np.asarray(table.column(name), dtype=np.float64)
+    import pandas as pd
+
+    if isinstance(table, pd.DataFrame):
+        if name not in table.columns:
+            raise ValueError(f"attribute {name!r} not in the table; columns: {list(table.columns)}")
+        col = table[name]
+        if not pd.api.types.is_numeric_dtype(col) or pd.api.types.is_bool_dtype(col):
+            raise ValueError(f"attribute {name!r} is not numeric (dtype {col.dtype})")
+        return col.to_numpy(dtype=np.float64, na_value=np.nan)
+    raise TypeError("table must be a SegmentTable or a pandas DataFrame")
+
+
+def _normalise(values: np.ndarray, value_range: tuple[float, float] | None) -> tuple[np.ndarray, tuple[float, float]]:
+    finite = values[np.isfinite(values)]
+    if value_range is None:
+        if finite.size == 0:
+            lo, hi = 0.0, 1.0
+        else:
+            lo, hi = float(finite.min()), float(finite.max())
+    else:
+        lo, hi = (float(v) for v in value_range)
+        if not (math.isfinite(lo) and math.isfinite(hi)) or hi < lo:
+            raise ValueError(f"range must be two finite numbers lo <= hi, got {value_range!r}")
+    span = hi - lo
+    t = (values - lo) / span if span > 0 else np.zeros_like(values)
+    return t, (lo, hi)
+
+
+def _has_attributes(table: Any, n: int) -> np.ndarray:
+    mask = getattr(table, "has_attributes", None)
+    return np.ones(n, bool) if mask is None else np.asarray(mask, bool)
+
+
+@dataclass(frozen=True)
+class TransferFunction1D(_JsonMixin):
+    """One attribute -> colormap + piecewise-linear opacity (paper section 3.1).
+
+    Parameters
+    ----------
+    attribute : str
+        Numeric column of the segment table.
+    colormap : str or sequence of colours
+        A name in :data:`COLORMAPS` or a list of colours.
+    opacity : sequence of (x, alpha)
+        Piecewise-linear opacity over the attribute's range, x in [0, 1]
+        (0 = ``range[0]``, 1 = ``range[1]``); default fully opaque.
+    range : (lo, hi), optional
+        Attribute values mapped to 0 and 1; default the finite min and max.
+    """
+
+    attribute: str
+    colormap: Colormap = field(default_factory=lambda: Colormap.make("viridis"))
+    opacity: PiecewiseLinear = field(default_factory=lambda: PiecewiseLinear.make(1.0))
+    range: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "colormap", Colormap.make(self.colormap))
+        object.__setattr__(self, "opacity", PiecewiseLinear.make(self.opacity))
+        if self.range is not None:
+            object.__setattr__(self, "range", tuple(float(v) for v in self.range))
+
+    def evaluate(self, table: Any) -> np.ndarray:
+        """RGBA per segment, ``(n, 4)`` float32, rows aligned with the table's rows."""
+        values = _table_column(table, self.attribute)
+        t, _ = _normalise(values, self.range)
+        rgba = np.empty((values.size, 4), np.float32)
+        rgba[:, :3] = self.colormap(t)
+        rgba[:, 3] = self.opacity(t)
+        invalid = ~np.isfinite(values) | ~_has_attributes(table, values.size)
+        rgba[invalid] = 0.0
+        return rgba
+
+    def to_dict(self) -> dict:
+        return {"type": "1d", "version": _FORMAT_VERSION, "attribute": self.attribute,
+                "colormap": self.colormap.to_dict(), "opacity": self.opacity.to_list(),
+                "range": None if self.range is None else list(self.range)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TransferFunction1D":
+        return cls(d["attribute"], Colormap.from_dict(d["colormap"]), PiecewiseLinear.make(d["opacity"]),
+                   None if d.get("range") is None else tuple(d["range"]))
+
+
+
+@dataclass(frozen=True)
+class TransferFunction2D(_JsonMixin):
+    """Two attributes -> colour and opacity (paper section 3.1).
+
+    With ``u`` and ``v`` the two attributes normalised to [0, 1] over their ranges:
+
+    * opacity ``alpha = opacity_x(u) * opacity_y(v)`` (the per-axis opacities multiplied);
+    * colour ``C = (1 - mix) * colormap_x(u) + mix * colormap_y(v)`` (the two axes'
+      colormaps interpolated with a fixed weight; ``mix = 0.5`` weighs both equally,
+      0 or 1 reduces to a 1D colouring by one axis with the other's opacity).
+
+    Parameters
+    ----------
+    attributes : (str, str)
+    colormaps : (colormap, colormap)
+    opacities : (points, points)
+    ranges : ((lo, hi) | None, (lo, hi) | None)
+    mix : float in [0, 1]
+    """
+
+    attributes: tuple[str, str]
+    colormaps: tuple[Colormap, Colormap] = field(
+        default_factory=lambda: (Colormap.make("blue"), Colormap.make("red")))
+    opacities: tuple[PiecewiseLinear, PiecewiseLinear] = field(
+        default_factory=lambda: (PiecewiseLinear.make(1.0), PiecewiseLinear.make(1.0)))
+    ranges: tuple[tuple[float, float] | None, tuple[float, float] | None] = (None, None)
+    mix: float = 0.5
+
+    def __post_init__(self) -> None:
+        if len(self.attributes) != 2:
+            raise ValueError(f"attributes must be two column names, got {self.attributes!r}")
+        object.__setattr__(self, "attributes", tuple(self.attributes))
+        object.__setattr__(self, "colormaps", tuple(Colormap.make(c) for c in self.colormaps))
+        object.__setattr__(self, "opacities", tuple(PiecewiseLinear.make(o) for o in self.opacities))
+        object.__setattr__(self, "ranges", tuple(None if r is None else tuple(float(v) for v in r)
+                                                 for r in self.ranges))
+        if not (0.0 <= float(self.mix) <= 1.0):
+            raise ValueError(f"mix must be in [0, 1], got {self.mix}")
+
+    def evaluate(self, table: Any) -> np.ndarray:
+        """RGBA per segment, ``(n, 4)`` float32, rows aligned with the table's rows."""
+        a = _table_column(table, self.attributes[0])
+        b = _table_column(table, self.attributes[1])
+        u, _ = _normalise(a, self.ranges[0])
+        v, _ = _normalise(b, self.ranges[1])
+        rgba = np.empty((a.size, 4), np.float32)
+        rgba[:, :3] = (1.0 - self.mix) * self.colormaps[0](u) + self.mix * self.colormaps[1](v)
+        rgba[:, 3] = self.opacities[0](u) * self.opacities[1](v)
+        invalid = ~np.isfinite(a) | ~np.isfinite(b) | ~_has_attributes(table, a.size)
+        rgba[invalid] = 0.0
+        return rgba
+
+    def to_dict(self) -> dict:
+        return {"type": "2d", "version": _FORMAT_VERSION, "attributes": list(self.attributes),
+                "colormaps": [c.to_dict() for c in self.colormaps],
+                "opacities": [o.to_list() for o in self.opacities],
+                "ranges": [None if r is None else list(r) for r in self.ranges], "mix": self.mix}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TransferFunction2D":
+        return cls(tuple(d["attributes"]), tuple(Colormap.from_dict(c) for c in d["colormaps"]),
+                   tuple(PiecewiseLinear.make(o) for o in d["opacities"]),
+                   tuple(None if r is None else tuple(r) for r in d["ranges"]), d["mix"])
+
+
+
+@dataclass(frozen=True)
+class AutoTransferFunction(_JsonMixin):
+    """The density-based automatic transfer function (paper section 3.2).
+
+    For a segment with geodesic factor ``sigma`` whose streamline reaches peak ``p``:
+    ``C = sigma * peak_colors[p] + (1 - sigma) * valley_color`` and
+    ``alpha = peak_opacity[p] * sigma_opacity(sigma)``.
+
+    Parameters
+    ----------
+    peak_colors : (m, 3) float64
+        One colour per Morse-Smale peak (default :func:`categorical_palette`).
+    peak_opacity : (m,) float64
+        One opacity per peak, in [0, 1].
+    valley_color : (3,) float64
+        One colour for all valleys; default a neutral light grey.
+    sigma_opacity : (k, 2) control points
+        The 1D opacity ``alpha(sigma)``, piecewise linear on [0, 1].
+    """
+
+    peak_colors: np.ndarray
+    peak_opacity: np.ndarray
+    valley_color: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_VALLEY_COLOR))
+    sigma_opacity: PiecewiseLinear = field(default_factory=lambda: PiecewiseLinear.make([(0.0, 0.0), (1.0, 1.0)]))
+
+    def __post_init__(self) -> None:
+        colors = np.array([_to_rgb(c) for c in self.peak_colors]).reshape(-1, 3)
+        opacity = np.asarray(self.peak_opacity, dtype=np.float64).reshape(-1)
+        if opacity.size != len(colors):
+            raise ValueError(f"peak_opacity has {opacity.size} values for {len(colors)} peak colours")
+        if opacity.size and (not np.all(np.isfinite(opacity)) or opacity.min() < 0 or opacity.max() > 1):
+            raise ValueError("peak_opacity must be in [0, 1]")
+        object.__setattr__(self, "peak_colors", colors)
+        object.__setattr__(self, "peak_opacity", opacity.copy())
+        object.__setattr__(self, "valley_color", _to_rgb(self.valley_color))
+        object.__setattr__(self, "sigma_opacity", PiecewiseLinear.make(self.sigma_opacity))
+
+    @classmethod
+    def default(cls, n_peaks: int, **kw: Any) -> "AutoTransferFunction":
+        """Distinct colours and full opacity for ``n_peaks`` peaks."""
+        return cls(categorical_palette(n_peaks), np.ones(n_peaks), **kw)
+
+    @property
+    def n_peaks(self) -> int:
+        return len(self.peak_colors)
+
+    def replace(self, **changes: Any) -> "AutoTransferFunction":
+        d = {"peak_colors": self.peak_colors, "peak_opacity": self.peak_opacity,
+             "valley_color": self.valley_color, "sigma_opacity": self.sigma_opacity}
+        d.update(changes)
+        return AutoTransferFunction(**d)
+
+    def with_peak(self, peak: int, color: Any = None, opacity: float | None = None) -> "AutoTransferFunction":
+        """A copy with one peak's colour and/or opacity changed."""
+        if not 0 <= peak < self.n_peaks:
+            raise ValueError(f"peak must be in [0, {self.n_peaks}), got {peak}")
+        colors, alphas = self.peak_colors.copy(), self.peak_opacity.copy()
+        if color is not None:
+            colors[peak] = _to_rgb(color)
+        if opacity is not None:
+            alphas[peak] = opacity
+        return self.replace(peak_colors=colors, peak_opacity=alphas)
+
+    def evaluate(self, sigma: np.ndarray, peak: np.ndarray) -> np.ndarray:
+        """RGBA per segment.
+
+        Parameters
+        ----------
+        sigma : (n,) float
+            Geodesic interpolation factor in [0, 1]; NaN = no attributes.
+        peak : (n,) int
+            Index of the peak each segment's streamline reaches; -1 = none.
+
+        Returns
+        -------
+        (n, 4) float32 RGBA; transparent where ``peak < 0`` or ``sigma`` is NaN.
+        """
+        sigma = np.asarray(sigma, dtype=np.float64)
+        peak = np.asarray(peak, dtype=np.int64)
+        if sigma.shape != peak.shape or sigma.ndim != 1:
+            raise ValueError(f"sigma and peak must be 1D of equal length, got {sigma.shape} and {peak.shape}")
+        if peak.size and peak.max(initial=-1) >= self.n_peaks:
+            raise ValueError(f"peak index {int(peak.max())} out of range for {self.n_peaks} peaks")
+        valid = (peak >= 0) & np.isfinite(sigma)
+        s = np.clip(np.where(valid, sigma, 0.0), 0.0, 1.0)
+        p = np.where(valid, peak, 0)
+        rgba = np.zeros((sigma.size, 4), np.float32)
+        if self.n_peaks == 0:
+            return rgba
+        rgba[:, :3] = s[:, None] * self.peak_colors[p] + (1.0 - s[:, None]) * self.valley_color
+        rgba[:, 3] = self.peak_opacity[p] * self.sigma_opacity(s)
+        rgba[~valid] = 0.0
+        return rgba
+
+    def to_dict(self) -> dict:
+        return {"type": "auto", "version": _FORMAT_VERSION, "peak_colors": self.peak_colors.tolist(),
+                "peak_opacity": self.peak_opacity.tolist(), "valley_color": self.valley_color.tolist(),
+                "sigma_opacity": self.sigma_opacity.to_list()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "AutoTransferFunction":
+        return cls(np.array(d["peak_colors"], dtype=np.float64).reshape(-1, 3),
+                   np.array(d["peak_opacity"], dtype=np.float64), np.array(d["valley_color"]),
+                   PiecewiseLinear.make(d["sigma_opacity"]))
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, AutoTransferFunction)
+                and np.array_equal(self.peak_colors, other.peak_colors)
+                and np.array_equal(self.peak_opacity, other.peak_opacity)
+                and np.array_equal(self.valley_color, other.valley_color)
+                and self.sigma_opacity == other.sigma_opacity)
+
+
+
+_KINDS = {"1d": TransferFunction1D, "2d": TransferFunction2D, "auto": AutoTransferFunction}
+
+
+def transfer_function_from_dict(d: dict) -> "TransferFunction1D | TransferFunction2D | AutoTransferFunction":
+    """Rebuild a transfer function saved with ``to_dict``/``to_json``."""
+    kind = d.get("type") if isinstance(d, dict) else None
+    if kind not in _KINDS:
+        raise ValueError(f"not a saved transfer function (type {kind!r}; expected one of {sorted(_KINDS)})")
+    if d.get("version", _FORMAT_VERSION) > _FORMAT_VERSION:
+        raise ValueError(f"transfer function saved by a newer version (format {d['version']})")
+    return _KINDS[kind].from_dict(d)
+
+
+def load_transfer_function(path: "str | os.PathLike[str]"):
+    """Load a transfer function saved with ``.save(path)``."""
+    with open(path, encoding="utf-8") as fh:
+        return transfer_function_from_dict(json.load(fh))
