@@ -1,0 +1,980 @@
+"""Segment attribute tables: one row per segment id, validated, aligned, encoded.
+
+A :class:`SegmentTable` holds the attributes of the segments of a label volume: a sorted
+array of segment ids (``uint64``, never passed through floating point, so ids above
+2**53 stay exact) and a :class:`pandas.DataFrame` of attributes whose row ``i`` belongs to
+``ids[i]``. Columns are *numeric* (integer, float and boolean dtypes; booleans count as
+0/1) or *categorical* (object, string and category dtypes, stored as pandas categories
+for display). :meth:`SegmentTable.feature_matrix` turns a selection of columns into the
+float matrix a projection (PCA / UMAP / t-SNE) consumes.
+
+Id column conventions (the same as napari's ``Labels.features``)
+-----------------------------------------------------------------
+napari 0.9 maps rows of ``Labels.features`` to label values in
+``Labels._make_label_index``: when the table has an ``index`` column, the row whose
+``index`` is ``v`` describes label ``v``; otherwise row ``i`` describes label ``i`` (so row
+0 describes the background). The DataFrame's own index is ignored (napari resets it).
+This module follows that, with one more explicit name in front:
+
+1. ``label_column=`` when given;
+2. else a column named ``label``;
+3. else a column named ``index`` (napari's own convention);
+4. else, when the DataFrame's index is *named* ``label`` (e.g. after
+   ``df.set_index("label")``, or a Parquet file written that way), that index;
+5. else row ``i`` is label ``i``.
+
+A row for label 0 (the background) is dropped. The id column is removed from the
+attributes.
+
+All numerics are plain numpy / pandas; this module never imports Qt, napari or vispy.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "FeatureMatrix",
+    "SegmentTable",
+    "SegmentTableError",
+    "SegmentTableWarning",
+    "label_ids",
+    "read_table",
+]
+
+logger = logging.getLogger(__name__)
+
+_UINT64_MAX_STR = str(np.iinfo(np.uint64).max)
+_FLOAT_EXACT_MAX = 2**53
+_STANDARDIZE = ("zscore", "robust", None)
+_NAN_POLICIES = ("drop", "impute")
+_CATEGORICAL = ("onehot", "ordinal", "exclude")
+#: IQR of a normal distribution in units of its standard deviation.
+_IQR_TO_STD = 1.3489795003921634
+
+
+class SegmentTableError(ValueError):
+    """Invalid segment table, id array or feature selection."""
+
+
+class SegmentTableWarning(UserWarning):
+    """Something in a segment table was dropped, imputed or excluded."""
+
+
+def _preview(values: Any, limit: int = 10) -> str:
+    """Format up to ``limit`` values, then the total count."""
+    values = list(values)
+    shown = ", ".join(str(v) for v in values[:limit])
+    if len(values) > limit:
+        shown += f", ... ({len(values)} in total)"
+    return shown
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, SegmentTableWarning, stacklevel=3)
+
+
+# --------------------------------------------------------------------------- ids
+
+
+def _ids_from_strings(values: np.ndarray, what: str) -> np.ndarray:
+    """Parse an object / string array of integers exactly into uint64."""
+    s = pd.Series(values, dtype=object).map(str).str.strip()
+    ok = s.str.fullmatch(r"\+?\d+(\.0*)?")
+    negative = s.str.fullmatch(r"-\d+(\.0*)?") & ~s.str.fullmatch(r"-0+(\.0*)?")
+    if negative.any():
+        rows = np.flatnonzero(negative.to_numpy())
+        raise SegmentTableError(
+            f"{what} has negative ids at rows {_preview(rows)} "
+            f"(values {_preview(np.asarray(values, dtype=object)[rows])}); "
+            "segment ids must be non-negative integers"
+        )
+    bad = ~ok.to_numpy(dtype=bool)
+    if bad.any():
+        rows = np.flatnonzero(bad)
+        raise SegmentTableError(
+            f"{what} has values that are not integers at rows {_preview(rows)} "
+            f"(values {_preview(repr(v) for v in np.asarray(values, dtype=object)[rows])})"
+        )
+    digits = s.str.lstrip("+").str.replace(r"\.0*$", "", regex=True).str.lstrip("0")
+    digits = digits.where(digits.str.len() > 0, "0")
+    lengths = digits.str.len()
+    too_big = (lengths > len(_UINT64_MAX_STR)) | (
+        (lengths == len(_UINT64_MAX_STR)) & (digits > _UINT64_MAX_STR)
+    )
+    if too_big.any():
+        rows = np.flatnonzero(too_big.to_numpy())
+        raise SegmentTableError(
+            f"{what} has ids above 2**64 - 1 at rows {_preview(rows)}"
+        )
+    return digits.to_numpy(dtype=str).astype(np.uint64)
+
+
+def _to_uint64_ids(values: Any, what: str) -> np.ndarray:
+    """Convert an id column / array to exact uint64, or raise SegmentTableError.
+
+    Parameters
+    ----------
+    values : array-like or pandas.Series, shape (n,)
+        Integer ids (any integer dtype, nullable integers, integral floats up to 2**53,
+        or strings / Python ints).
+    what : str
+        Name used in error messages (e.g. ``"label column 'label'"``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,), uint64
+    """
+    series = values if isinstance(values, pd.Series) else pd.Series(np.asarray(values))
+    dtype = series.dtype
+    if pd.api.types.is_bool_dtype(dtype):
+        raise SegmentTableError(f"{what} is boolean; segment ids must be integers")
+    if pd.api.types.is_integer_dtype(dtype):
+        if isinstance(dtype, pd.api.extensions.ExtensionDtype):
+            missing = series.isna().to_numpy()
+            if missing.any():
+                rows = np.flatnonzero(missing)
+                raise SegmentTableError(f"{what} has missing ids at rows {_preview(rows)}")
+            arr = series.to_numpy(dtype=dtype.numpy_dtype)
+        else:
+            arr = series.to_numpy()
+        if arr.dtype.kind == "i":
+            neg = arr < 0
+            if neg.any():
+                rows = np.flatnonzero(neg)
+                raise SegmentTableError(
+                    f"{what} has negative ids at rows {_preview(rows)} "
+                    f"(values {_preview(arr[rows])}); segment ids must be non-negative"
+                )
+        return arr.astype(np.uint64)
+    if pd.api.types.is_float_dtype(dtype):
+        arr = series.to_numpy(dtype=np.float64, na_value=np.nan)
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(arr) | (arr != np.round(arr))
+        if bad.any():
+            rows = np.flatnonzero(bad)
+            raise SegmentTableError(
+                f"{what} has values that are not integers (missing, NaN, inf or "
+                f"fractional) at rows {_preview(rows)} (values {_preview(arr[rows])})"
+            )
+        neg = arr < 0
+        if neg.any():
+            rows = np.flatnonzero(neg)
+            raise SegmentTableError(
+                f"{what} has negative ids at rows {_preview(rows)} "
+                f"(values {_preview(arr[rows])}); segment ids must be non-negative"
+            )
+        big = arr > _FLOAT_EXACT_MAX
+        if big.any():
+            rows = np.flatnonzero(big)
+            raise SegmentTableError(
+                f"{what} is floating point and has ids above 2**53 at rows "
+                f"{_preview(rows)}, which floats cannot represent exactly; "
+                "store or read the ids as integers or strings"
+            )
+        return arr.astype(np.uint64)
+    if (
+        pd.api.types.is_object_dtype(dtype)
+        or pd.api.types.is_string_dtype(dtype)
+        or isinstance(dtype, pd.CategoricalDtype)
+    ):
+        return _ids_from_strings(series.to_numpy(dtype=object), what)
+    raise SegmentTableError(f"{what} has dtype {dtype}; segment ids must be integers")
+
+
+def _volume_array(labels: Any, name: str) -> Any:
+    """Validate a label volume / id array; returns a numpy array (or a dask array)."""
+    if hasattr(labels, "__dask_graph__") and hasattr(labels, "dtype"):
+        arr = labels
+    else:
+        try:
+            arr = np.asarray(labels)
+        except Exception as exc:  # noqa: BLE001 - any conversion failure
+            raise SegmentTableError(f"{name} is not an array: {exc}") from exc
+    kind = np.dtype(arr.dtype).kind
+    if kind not in "iu":
+        raise SegmentTableError(
+            f"{name} must have an integer dtype (label ids), got {arr.dtype}"
+        )
+    return arr
+
+
+def label_ids(labels: np.ndarray) -> np.ndarray:
+    """Unique non-zero segment ids of a label volume (or of an id array).
+
+    Parameters
+    ----------
+    labels : numpy.ndarray (or dask array), any shape, integer dtype
+        Label volume (0 = background) or a 1D array of ids (duplicates and 0 allowed).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,), uint64
+        Sorted ascending, exact for every id up to 2**64 - 1.
+
+    Raises
+    ------
+    SegmentTableError
+        If ``labels`` is not integer or holds negative values.
+    """
+    return _label_ids(labels, "labels")
+
+
+def _label_ids(labels: Any, name: str) -> np.ndarray:
+    arr = _volume_array(labels, name)
+    if hasattr(arr, "__dask_graph__"):
+        import dask.array as da
+
+        uniq = np.asarray(da.unique(arr.ravel()).compute())
+    else:
+        if arr.size == 0:
+            return np.zeros(0, dtype=np.uint64)
+        # hash-based, linear time; exact for uint64 (no float anywhere)
+        uniq = np.asarray(pd.unique(np.ravel(arr, order="K")))
+    if uniq.dtype.kind == "i" and uniq.size and uniq.min() < 0:
+        neg = np.sort(uniq[uniq < 0])
+        raise SegmentTableError(
+            f"{name} holds negative values ({_preview(neg)}); segment ids must be "
+            "non-negative (0 = background)"
+        )
+    uniq = np.sort(uniq.astype(np.uint64))
+    if uniq.size and uniq[0] == 0:
+        uniq = uniq[1:]
+    return uniq
+
+
+# ------------------------------------------------------------------------ columns
+
+
+def _is_numeric_dtype(dtype: Any) -> bool:
+    """Numeric attribute: integer, float or boolean (numpy or pandas nullable)."""
+    return bool(
+        pd.api.types.is_bool_dtype(dtype)
+        or (pd.api.types.is_numeric_dtype(dtype) and not pd.api.types.is_complex_dtype(dtype))
+    ) and not isinstance(dtype, pd.CategoricalDtype)
+
+
+def _series_as_float(series: pd.Series) -> np.ndarray:
+    """A numeric column as float64 (n,), NaN where missing."""
+    return series.to_numpy(dtype=np.float64, na_value=np.nan, copy=True)
+
+
+def _take_with_missing(series: pd.Series, pos: np.ndarray, found: np.ndarray) -> pd.Series:
+    """Rows ``pos`` of ``series``; rows where ``found`` is False become missing.
+
+    Integer and boolean numpy columns become pandas nullable dtypes so their values stay
+    exact (no round trip through float).
+    """
+    out = series.iloc[pos].reset_index(drop=True)
+    if found.all():
+        return out
+    dtype = out.dtype
+    if not isinstance(dtype, pd.api.extensions.ExtensionDtype):
+        if dtype.kind == "u":
+            out = out.astype(pd.UInt64Dtype())
+        elif dtype.kind == "i":
+            out = out.astype(pd.Int64Dtype())
+        elif dtype.kind == "b":
+            out = out.astype(pd.BooleanDtype())
+    return out.mask(~found)
+
+
+# -------------------------------------------------------------------------- table
+
+
+@dataclass(frozen=True)
+class FeatureMatrix:
+    """Encoded, standardised attributes ready for a projection.
+
+    Attributes
+    ----------
+    X : numpy.ndarray, shape (m, p), float64
+        One row per surviving segment, one column per encoded feature; all finite.
+    ids : numpy.ndarray, shape (m,), uint64
+        Segment id of each row.
+    rows : numpy.ndarray, shape (m,), int64
+        Index of each row into the table's rows (``table.ids[rows] == ids``).
+    names : list of str, length p
+        Feature names after encoding (``"tissue=root"`` for one-hot columns).
+    """
+
+    X: np.ndarray
+    ids: np.ndarray
+    rows: np.ndarray
+    names: list[str]
+
+
+class SegmentTable:
+    """Attributes of labelled segments: one row per segment id.
+
+    Parameters
+    ----------
+    ids : array-like, shape (n,)
+        Segment ids: non-negative integers, unique, none equal to 0. Converted exactly
+        to uint64; rows are sorted by id.
+    frame : pandas.DataFrame, shape (n, k)
+        Attributes; row ``i`` belongs to ``ids[i]`` (before sorting). Copied.
+    has_attributes : array-like of bool, shape (n,), optional
+        False for segments present in a volume but absent from the source table.
+        Default: all True.
+
+    Attributes
+    ----------
+    ids : numpy.ndarray, shape (n,), uint64
+        Unique, ascending, no 0. Read-only.
+    frame : pandas.DataFrame, shape (n, k)
+        Attributes only (no id column), RangeIndex, row ``i`` <-> ``ids[i]``. The table's
+        own copy: treat it as read-only.
+    has_attributes : numpy.ndarray, shape (n,), bool
+        Read-only.
+    numeric_columns : list of str
+        Integer, float and boolean columns (booleans count as 0/1).
+    categorical_columns : list of str
+        Everything else (object, string, category, complex, datetime ...), stored as
+        pandas ``category`` dtype.
+
+    Notes
+    -----
+    Build tables with :meth:`from_dataframe`, :meth:`from_csv`, :meth:`from_parquet` or
+    :func:`read_table`; the constructor is for already separated ids and attributes.
+    """
+
+    ids: np.ndarray
+    frame: pd.DataFrame
+    has_attributes: np.ndarray
+    numeric_columns: list[str]
+    categorical_columns: list[str]
+
+    def __init__(
+        self,
+        ids: Any,
+        frame: pd.DataFrame | None = None,
+        has_attributes: Any = None,
+    ) -> None:
+        ids_u = _to_uint64_ids(ids, "ids")
+        n = ids_u.shape[0]
+        if frame is None:
+            frame = pd.DataFrame(index=pd.RangeIndex(n))
+        if not isinstance(frame, pd.DataFrame):
+            raise SegmentTableError(
+                f"frame must be a pandas DataFrame, got {type(frame).__name__}"
+            )
+        if len(frame) != n:
+            raise SegmentTableError(
+                f"frame has {len(frame)} rows but ids has {n} entries"
+            )
+        if has_attributes is None:
+            has = np.ones(n, dtype=bool)
+        else:
+            has = np.asarray(has_attributes)
+            if has.shape != (n,) or has.dtype != bool:
+                raise SegmentTableError(
+                    f"has_attributes must be a boolean array of shape ({n},), "
+                    f"got {has.dtype} {has.shape}"
+                )
+        if (ids_u == 0).any():
+            raise SegmentTableError(
+                "ids contains 0, the background; drop that row or use from_dataframe"
+            )
+        order = np.argsort(ids_u, kind="stable")
+        sorted_ids = ids_u[order]
+        dup_mask = sorted_ids[1:] == sorted_ids[:-1]
+        if dup_mask.any():
+            dups = np.unique(sorted_ids[1:][dup_mask])
+            raise SegmentTableError(
+                f"duplicate segment ids ({dups.size}): {_preview(dups)}; "
+                "each segment must have exactly one row"
+            )
+        names = [str(c) for c in frame.columns]
+        if len(set(names)) != len(names):
+            seen: set[str] = set()
+            dup_cols = [c for c in names if c in seen or seen.add(c)]  # type: ignore[func-returns-value]
+            raise SegmentTableError(f"duplicate column names: {_preview(dup_cols)}")
+        out = frame.iloc[order].reset_index(drop=True).copy(deep=True)
+        out.columns = names
+        numeric: list[str] = []
+        categorical: list[str] = []
+        for name in names:
+            if _is_numeric_dtype(out[name].dtype):
+                numeric.append(name)
+            else:
+                categorical.append(name)
+                if not isinstance(out[name].dtype, pd.CategoricalDtype):
+                    out[name] = out[name].astype("category")
+        self._set(sorted_ids, out, has[order].copy(), numeric, categorical)
+
+    def _set(
+        self,
+        ids: np.ndarray,
+        frame: pd.DataFrame,
+        has: np.ndarray,
+        numeric: list[str],
+        categorical: list[str],
+    ) -> None:
+        ids = np.ascontiguousarray(ids, dtype=np.uint64)
+        ids.setflags(write=False)
+        has = np.ascontiguousarray(has, dtype=bool)
+        has.setflags(write=False)
+        self.ids = ids
+        self.frame = frame
+        self.has_attributes = has
+        self.numeric_columns = numeric
+        self.categorical_columns = categorical
+
+    @classmethod
+    def _from_parts(
+        cls,
+        ids: np.ndarray,
+        frame: pd.DataFrame,
+        has: np.ndarray,
+        numeric: list[str],
+        categorical: list[str],
+    ) -> SegmentTable:
+        obj = cls.__new__(cls)
+        obj._set(ids, frame, has, list(numeric), list(categorical))
+        return obj
+
+    # ---------------------------------------------------------------- constructors
+
+    @classmethod
+    def from_dataframe(
+        cls, df: pd.DataFrame, *, label_column: str | None = None
+    ) -> SegmentTable:
+        """Build a table from a DataFrame (e.g. napari's ``layer.features``).
+
+        Parameters
+        ----------
+        df : pandas.DataFrame (or a dict of columns)
+            One row per segment. Not modified.
+        label_column : str, optional
+            Column holding the segment ids. Default: ``label``, else ``index``, else an
+            index named ``label``, else row ``i`` = label ``i`` (module docstring).
+
+        Returns
+        -------
+        SegmentTable
+            Rows sorted by id; a row for label 0 (background) is dropped.
+
+        Raises
+        ------
+        SegmentTableError
+            Unknown ``label_column``, negative / non-integer / duplicate ids.
+        """
+        if isinstance(df, dict):
+            df = pd.DataFrame(df)
+        if not isinstance(df, pd.DataFrame):
+            raise SegmentTableError(
+                f"df must be a pandas DataFrame, got {type(df).__name__}"
+            )
+        columns = [str(c) for c in df.columns]
+        if label_column is not None:
+            if label_column not in columns:
+                raise SegmentTableError(
+                    f"label_column {label_column!r} is not a column of the table; "
+                    f"available columns: {columns}"
+                )
+            id_col: str | None = label_column
+        elif "label" in columns:
+            id_col = "label"
+        elif "index" in columns:
+            id_col = "index"
+        else:
+            id_col = None
+        if id_col is not None:
+            pos = columns.index(id_col)
+            ids = _to_uint64_ids(df.iloc[:, pos], f"label column {id_col!r}")
+            attrs = df.drop(columns=df.columns[pos])
+            source = f"column {id_col!r}"
+        elif df.index.name == "label":
+            ids = _to_uint64_ids(
+                pd.Series(df.index.to_numpy(), dtype=df.index.dtype), "index 'label'"
+            )
+            attrs = df
+            source = "the DataFrame index 'label'"
+        else:
+            ids = np.arange(len(df), dtype=np.uint64)
+            attrs = df
+            source = "row number (napari's convention: row i is label i)"
+        logger.debug("segment ids taken from %s", source)
+        attrs = attrs.reset_index(drop=True)
+        keep = ids != 0
+        if not keep.all():
+            logger.info("dropped %d row(s) for label 0 (background)", int((~keep).sum()))
+            ids = ids[keep]
+            attrs = attrs.iloc[np.flatnonzero(keep)].reset_index(drop=True)
+        return cls(ids, attrs)
+
+    @classmethod
+    def from_csv(
+        cls, path: str | os.PathLike, *, label_column: str | None = None, **kw: Any
+    ) -> SegmentTable:
+        """Read a CSV file; the id column is parsed as text, then exactly as integers.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        label_column : str, optional
+            See :meth:`from_dataframe`.
+        **kw
+            Passed to :func:`pandas.read_csv` (e.g. ``sep="\\t"``).
+        """
+        header_kw = {k: v for k, v in kw.items() if k not in ("dtype", "nrows")}
+        header = pd.read_csv(path, nrows=0, **header_kw)
+        columns = [str(c) for c in header.columns]
+        if label_column is not None:
+            id_col: str | None = label_column
+        else:
+            id_col = next((c for c in ("label", "index") if c in columns), None)
+        dtype = kw.pop("dtype", None)
+        if id_col is not None and id_col in columns:
+            if dtype is None:
+                dtype = {}
+            elif not isinstance(dtype, dict):
+                dtype = {c: dtype for c in columns}
+            else:
+                dtype = dict(dtype)
+            dtype[id_col] = str  # exact: never parsed as float
+        df = pd.read_csv(path, dtype=dtype, **kw)
+        return cls.from_dataframe(df, label_column=label_column)
+
+    @classmethod
+    def from_parquet(
+        cls, path: str | os.PathLike, *, label_column: str | None = None, **kw: Any
+    ) -> SegmentTable:
+        """Read a Parquet file (uint64 ids stay exact).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        label_column : str, optional
+            See :meth:`from_dataframe`.
+        **kw
+            Passed to :func:`pandas.read_parquet`.
+        """
+        df = pd.read_parquet(path, **kw)
+        return cls.from_dataframe(df, label_column=label_column)
+
+    # ------------------------------------------------------------------- accessors
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    def __repr__(self) -> str:
+        missing = int((~self.has_attributes).sum())
+        extra = f", {missing} without attributes" if missing else ""
+        return (
+            f"SegmentTable({len(self)} segments{extra}; numeric={self.numeric_columns}, "
+            f"categorical={self.categorical_columns})"
+        )
+
+    @property
+    def columns(self) -> list[str]:
+        """All attribute column names, in table order."""
+        return [str(c) for c in self.frame.columns]
+
+    def _check_column(self, name: Any, argument: str) -> str:
+        if not isinstance(name, str) or name not in self.frame.columns:
+            raise SegmentTableError(
+                f"{argument}: unknown column {name!r}; available columns: {self.columns}"
+            )
+        return name
+
+    def column(self, name: str) -> np.ndarray:
+        """A numeric column as float64.
+
+        Parameters
+        ----------
+        name : str
+
+        Returns
+        -------
+        numpy.ndarray, shape (n,), float64
+            NaN where missing (and for segments without attributes); booleans as 0/1.
+            Integers above 2**53 are rounded (float64).
+
+        Raises
+        ------
+        SegmentTableError
+            Unknown or categorical column.
+        """
+        self._check_column(name, "name")
+        if name not in self.numeric_columns:
+            raise SegmentTableError(
+                f"column {name!r} is categorical, not numeric; numeric columns: "
+                f"{self.numeric_columns}"
+            )
+        return _series_as_float(self.frame[name])
+
+    def to_dataframe(self, label_column: str = "label") -> pd.DataFrame:
+        """The table as a new DataFrame: the id column (uint64) first, then attributes.
+
+        Parameters
+        ----------
+        label_column : str
+            Name of the id column.
+        """
+        if label_column in self.frame.columns:
+            raise SegmentTableError(
+                f"label_column {label_column!r} clashes with an attribute column of the "
+                "same name; pass another label_column"
+            )
+        out = self.frame.copy(deep=True)
+        out.insert(0, label_column, self.ids.copy())
+        return out
+
+    def to_features(self) -> pd.DataFrame:
+        """The table in napari's ``Labels.features`` convention (``index`` column first).
+
+        napari 0.9 looks label ``v`` up as the row whose ``index`` equals ``v``.
+        """
+        return self.to_dataframe(label_column="index")
+
+    # --------------------------------------------------------------------- align
+
+    def align(self, labels_or_ids: np.ndarray) -> SegmentTable:
+        """Rows for exactly the segment ids present in a volume (or an id array).
+
+        Parameters
+        ----------
+        labels_or_ids : numpy.ndarray, any shape, integer dtype
+            A label volume (0 = background) or an array of ids; its unique non-zero
+            values are the segments of the result.
+
+        Returns
+        -------
+        SegmentTable
+            ``ids == label_ids(labels_or_ids)``. Table rows for ids not in the volume are
+            dropped (SegmentTableWarning naming them). Ids in the volume but not in the
+            table get rows with missing attributes and ``has_attributes`` False
+            (SegmentTableWarning naming them).
+        """
+        vol = _label_ids(labels_or_ids, "labels_or_ids")
+        n = len(self)
+        if n:
+            pos = np.searchsorted(self.ids, vol)
+            pos_c = np.minimum(pos, n - 1)
+            found = self.ids[pos_c] == vol
+        else:
+            pos_c = np.zeros(vol.shape, dtype=np.intp)
+            found = np.zeros(vol.shape, dtype=bool)
+        in_volume = np.zeros(n, dtype=bool)
+        in_volume[pos_c[found]] = True
+        if not in_volume.all():
+            gone = self.ids[~in_volume]
+            _warn(
+                f"{gone.size} segment id(s) of the table are not in the volume and were "
+                f"dropped: {_preview(gone)}"
+            )
+        if not found.all():
+            absent = vol[~found]
+            _warn(
+                f"{absent.size} segment id(s) of the volume have no row in the table; "
+                f"their attributes are missing (has_attributes False): {_preview(absent)}"
+            )
+        if n == 0:  # nothing to take from: every column entirely missing
+            source = self.frame.reindex(pd.RangeIndex(1))
+            pos_c = np.zeros(vol.shape, dtype=np.intp)
+        else:
+            source = self.frame
+        frame = pd.DataFrame(
+            {c: _take_with_missing(source[c], pos_c, found) for c in source.columns},
+            index=pd.RangeIndex(vol.size),
+        )
+        has = found & self.has_attributes[pos_c] if n else found
+        return self._from_parts(
+            vol, frame, has, self.numeric_columns, self.categorical_columns
+        )
+
+    # ------------------------------------------------------------- feature matrix
+
+    def feature_matrix(
+        self,
+        columns: Sequence[str] | None = None,
+        *,
+        standardize: str | None = "zscore",
+        nan_policy: str = "drop",
+        categorical: str = "onehot",
+    ) -> FeatureMatrix:
+        """Encode and standardise attributes for a projection.
+
+        Parameters
+        ----------
+        columns : sequence of str, optional
+            Columns to use, in order. Default: every numeric column, plus every
+            categorical column unless ``categorical="exclude"``.
+        standardize : {"zscore", "robust", None}
+            Per numeric (and ordinal) column: ``"zscore"`` gives ``(x - mean) / std``
+            (population std, ddof=0); ``"robust"`` gives ``(x - median) / (IQR / 1.349)``
+            (the scale equals the std for normal data; a column whose IQR is 0 falls back
+            to its std, with a warning); None leaves values as they are.
+        nan_policy : {"drop", "impute"}
+            Missing or non-finite values (NaN, inf, missing categories): ``"drop"`` drops
+            those segments, ``"impute"`` replaces them by the column median (numeric and
+            ordinal) or most frequent category (one-hot). Both warn naming the segments.
+        categorical : {"onehot", "ordinal", "exclude"}
+            ``"onehot"``: one 0/1 column per category present (named ``"col=category"``).
+            When ``standardize`` is not None the one-hot block of an attribute is centred
+            and scaled by ``1 / sqrt(1 - sum p_k**2)`` (``p_k`` the category
+            frequencies), so that its total variance is 1: one categorical attribute
+            weighs like one z-scored attribute. Without standardisation it stays 0/1.
+            ``"ordinal"``: category codes 0, 1, ... in category order (sorted for inferred
+            categories), then treated as a numeric column. ``"exclude"``: categorical
+            columns are not used; naming one in ``columns`` is an error.
+
+        Returns
+        -------
+        FeatureMatrix
+            ``X`` (m, p) float64, all finite.
+
+        Notes
+        -----
+        Segments without attributes (``has_attributes`` False) are always left out (they
+        render transparent). Columns with no finite value, and columns that are constant
+        over the remaining segments, are excluded with a SegmentTableWarning.
+
+        Raises
+        ------
+        SegmentTableError
+            Bad argument value, unknown / non-numeric column, empty selection, fewer than
+            3 segments, or no usable column.
+        """
+        if standardize not in _STANDARDIZE:
+            raise SegmentTableError(
+                f"standardize must be one of {_STANDARDIZE}, got {standardize!r}"
+            )
+        if nan_policy not in _NAN_POLICIES:
+            raise SegmentTableError(
+                f"nan_policy must be one of {_NAN_POLICIES}, got {nan_policy!r}"
+            )
+        if categorical not in _CATEGORICAL:
+            raise SegmentTableError(
+                f"categorical must be one of {_CATEGORICAL}, got {categorical!r}"
+            )
+        if columns is None:
+            selected = [
+                c for c in self.columns
+                if c in self.numeric_columns or categorical != "exclude"
+            ]
+            if not selected:
+                raise SegmentTableError(
+                    "the table has no usable columns "
+                    f"(numeric: {self.numeric_columns}, categorical: "
+                    f"{self.categorical_columns}, categorical={categorical!r})"
+                )
+        else:
+            if isinstance(columns, str):
+                columns = [columns]
+            selected = list(columns)
+            if not selected:
+                raise SegmentTableError("columns is empty: select at least one column")
+            for c in selected:
+                self._check_column(c, "columns")
+                if categorical == "exclude" and c not in self.numeric_columns:
+                    raise SegmentTableError(
+                        f"columns: {c!r} is categorical, not numeric, and "
+                        f"categorical='exclude'; numeric columns: {self.numeric_columns}"
+                    )
+            if len(set(selected)) != len(selected):
+                raise SegmentTableError(f"columns lists a column twice: {selected}")
+
+        rows = np.flatnonzero(self.has_attributes).astype(np.int64)
+        if rows.size < 3:
+            raise SegmentTableError(
+                f"a feature matrix needs at least 3 segments with attributes, the table "
+                f"has {rows.size}"
+            )
+
+        # raw columns over the attribute rows: ('num', float values) or ('cat', codes)
+        raw: list[tuple[str, str, np.ndarray, list[Any]]] = []
+        for c in selected:
+            s = self.frame[c].iloc[rows]
+            if c in self.numeric_columns:
+                raw.append((c, "num", _series_as_float(s), []))
+            else:
+                codes = s.cat.codes.to_numpy().astype(np.int64)
+                cats = list(s.cat.categories)
+                if categorical == "ordinal":
+                    vals = codes.astype(np.float64)
+                    vals[codes < 0] = np.nan
+                    raw.append((c, "num", vals, []))
+                else:
+                    raw.append((c, "cat", codes, cats))
+
+        def missing_of(kind: str, v: np.ndarray) -> np.ndarray:
+            return ~np.isfinite(v) if kind == "num" else v < 0
+
+        empty = [c for c, kind, v, _ in raw if missing_of(kind, v).all()]
+        if empty:
+            _warn(f"columns with no finite values were excluded: {_preview(empty)}")
+            raw = [r for r in raw if r[0] not in empty]
+        if not raw:
+            raise SegmentTableError(
+                "no usable columns: every selected column is entirely missing"
+            )
+
+        miss = np.zeros((rows.size, len(raw)), dtype=bool)
+        for j, (_, kind, v, _) in enumerate(raw):
+            miss[:, j] = missing_of(kind, v)
+        bad_rows = miss.any(axis=1)
+        if bad_rows.any():
+            bad_ids = self.ids[rows[bad_rows]]
+            bad_cols = [raw[j][0] for j in np.flatnonzero(miss.any(axis=0))]
+            if nan_policy == "drop":
+                _warn(
+                    f"dropped {bad_ids.size} segment(s) with missing or non-finite "
+                    f"values in columns {bad_cols}: ids {_preview(bad_ids)}"
+                )
+                keep = ~bad_rows
+                rows = rows[keep]
+                raw = [(c, kind, v[keep], cats) for c, kind, v, cats in raw]
+                if rows.size < 3:
+                    raise SegmentTableError(
+                        f"a feature matrix needs at least 3 segments; {rows.size} remain "
+                        "after dropping segments with missing values (try "
+                        "nan_policy='impute')"
+                    )
+            else:
+                imputed = []
+                for c, kind, v, _ in raw:
+                    m = missing_of(kind, v)
+                    if not m.any():
+                        continue
+                    if kind == "num":
+                        v[m] = np.median(v[~m])
+                    else:
+                        v[m] = np.argmax(np.bincount(v[~m]))
+                    imputed.append(f"{c} ({int(m.sum())})")
+                _warn(
+                    f"imputed missing or non-finite values of {bad_ids.size} segment(s) "
+                    f"(column median, or most frequent category) in columns "
+                    f"{_preview(imputed)}: ids {_preview(bad_ids)}"
+                )
+
+        m_rows = rows.size
+        blocks: list[np.ndarray] = []
+        names: list[str] = []
+        constant: list[str] = []
+        for c, kind, v, cats in raw:
+            if kind == "num":
+                if np.ptp(v) == 0:
+                    constant.append(c)
+                    continue
+                blocks.append(v[:, None])
+                names.append(c)
+                continue
+            counts = np.bincount(v, minlength=len(cats))
+            present = np.flatnonzero(counts)
+            if present.size < 2:
+                constant.append(c)
+                continue
+            lut = np.full(len(cats), -1, dtype=np.int64)
+            lut[present] = np.arange(present.size)
+            onehot = np.zeros((m_rows, present.size), dtype=np.float64)
+            onehot[np.arange(m_rows), lut[v]] = 1.0
+            blocks.append(onehot)
+            names.extend(f"{c}={cats[k]}" for k in present)
+        if constant:
+            _warn(
+                f"constant columns were excluded from the feature matrix: "
+                f"{_preview(constant)}"
+            )
+        if not blocks:
+            raise SegmentTableError(
+                "no usable columns: every selected column is constant over the "
+                f"{m_rows} segments"
+            )
+
+        if standardize is not None:
+            scaled = []
+            block_kinds = [kind for c, kind, v, cats in raw if c not in constant]
+            for kind, b in zip(block_kinds, blocks, strict=True):
+                if kind == "cat":
+                    p = b.mean(axis=0)
+                    scaled.append((b - p) / np.sqrt(1.0 - np.sum(p * p)))
+                    continue
+                x = b[:, 0]
+                if standardize == "zscore":
+                    centre, scale = x.mean(), x.std()
+                else:
+                    q25, centre, q75 = np.percentile(x, [25.0, 50.0, 75.0])
+                    scale = (q75 - q25) / _IQR_TO_STD
+                    if scale == 0:
+                        _warn(
+                            "a column has zero interquartile range; scaled by its "
+                            "standard deviation instead"
+                        )
+                        scale = x.std()
+                scaled.append(((x - centre) / scale)[:, None])
+            blocks = scaled
+        X = np.ascontiguousarray(np.hstack(blocks), dtype=np.float64)
+        return FeatureMatrix(X=X, ids=self.ids[rows].copy(), rows=rows, names=names)
+
+
+# ------------------------------------------------------------------------ reading
+
+
+def read_table(
+    source: pd.DataFrame | str | os.PathLike,
+    labels: np.ndarray | None = None,
+    **kw: Any,
+) -> SegmentTable:
+    """Read a segment table from a DataFrame, a CSV or a Parquet file.
+
+    Parameters
+    ----------
+    source : pandas.DataFrame, SegmentTable, str or os.PathLike
+        ``*.csv`` / ``*.tsv`` / ``*.txt`` (comma, or tab for ``.tsv``), ``*.parquet`` /
+        ``*.pq``.
+    labels : numpy.ndarray, optional
+        Label volume (or id array): when given, the table is aligned to it
+        (:meth:`SegmentTable.align`).
+    **kw
+        ``label_column=`` (see :meth:`SegmentTable.from_dataframe`), the rest passed to
+        the pandas reader.
+
+    Returns
+    -------
+    SegmentTable
+    """
+    if isinstance(source, SegmentTable):
+        if kw:
+            raise SegmentTableError(
+                f"source is already a SegmentTable; unexpected options {sorted(kw)}"
+            )
+        table = source
+    elif isinstance(source, pd.DataFrame | dict):
+        table = SegmentTable.from_dataframe(source, **kw)
+    elif isinstance(source, str | os.PathLike):
+        path = Path(source)
+        suffix = path.suffix.lower()
+        if not path.is_file():
+            raise SegmentTableError(f"source: no such file: {str(path)!r}")
+        if suffix in (".csv", ".txt"):
+            table = SegmentTable.from_csv(path, **kw)
+        elif suffix == ".tsv":
+            kw.setdefault("sep", "\t")
+            table = SegmentTable.from_csv(path, **kw)
+        elif suffix in (".parquet", ".pq"):
+            table = SegmentTable.from_parquet(path, **kw)
+        else:
+            raise SegmentTableError(
+                f"source: unsupported file type {suffix!r} for {path.name!r}; "
+                "use .csv, .tsv, .parquet or .pq"
+            )
+    else:
+        raise SegmentTableError(
+            "source must be a DataFrame or a path to a CSV / Parquet file, got "
+            f"{type(source).__name__}"
+        )
+    if labels is not None:
+        table = table.align(labels)
+    return table
