@@ -1,0 +1,44 @@
+"""Per-segment colours onto a plain napari Labels layer (the fallback renderer).
+
+napari's ``DirectLabelColormap`` is slow for many labels; a ``CyclicLabelColormap`` whose
+colour array has one exact entry per label is much faster, and exact whenever the ids are
+positive integers no larger than the colour budget (napari allows 2**16 colours): label
+``v`` then maps to entry ``v``. Other ids go through ``DirectLabelColormap``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["apply_segment_colors", "CYCLIC_MAX_ID"]
+
+CYCLIC_MAX_ID = 2**16 - 1  # napari: at most 2**16 colours in a CyclicLabelColormap
+
+
+def apply_segment_colors(layer, segment_ids: np.ndarray, rgba: np.ndarray) -> None:
+    """Colour each segment of a napari Labels layer.
+
+    Parameters
+    ----------
+    layer : napari.layers.Labels
+    segment_ids : (n,) integer
+        Label ids (any integer dtype, exact).
+    rgba : (n, 4) float
+        Straight RGBA in [0, 1] per segment. Labels not listed are transparent.
+    """
+    from napari.utils.colormaps import CyclicLabelColormap, DirectLabelColormap
+
+    ids = np.asarray(segment_ids)
+    rgba = np.clip(np.asarray(rgba, dtype=np.float32), 0.0, 1.0)
+    if ids.ndim != 1 or rgba.shape != (ids.size, 4):
+        raise ValueError(f"segment_ids (n,) and rgba (n, 4) expected, got {ids.shape} and {rgba.shape}")
+    if ids.size and ids.dtype.kind in "iu" and int(ids.min()) >= 1 and int(ids.max()) <= CYCLIC_MAX_ID:
+        n = int(ids.max())
+        colors = np.zeros((n + 1, 4), np.float32)
+        colors[ids.astype(np.int64)] = rgba
+        # a fully transparent entry must stay transparent: napari treats entry 0 as background
+        layer.colormap = CyclicLabelColormap(colors=colors, background_value=0)
+        return
+    color_dict = {None: np.zeros(4, np.float32), 0: np.zeros(4, np.float32)}
+    color_dict.update({int(i): c for i, c in zip(ids.tolist(), rgba)})
+    layer.colormap = DirectLabelColormap(color_dict=color_dict, background_value=0)
