@@ -1,0 +1,268 @@
+"""Benchmark the dense index and the label mixture pyramid (``mixture.py``).
+
+Prints, for a generated volume of about 4K segments (Voronoi cells or spheres on a
+jittered grid):
+
+* ``dense_index`` time against ``np.unique(..., return_inverse=True)`` (baseline),
+* ``build_mixture_pyramid`` warm build time (numba compiled beforehand), bytes
+  per level, and ``mode_downsample`` (baseline) time at factor 2,
+* peak extra memory of the build (``ru_maxrss`` delta in a fresh process that
+  only loaded the dense index), as a ratio to the dense index volume,
+* the fraction of coarse voxels where more than K labels meet, and the mean
+  truncated weight, for K = 1..8 on the real data and the generated volumes,
+* how many segments survive at each level: mixture slots vs mode downsampling.
+
+Usage::
+
+    python benchmarks/bench_mixture.py            # 512^3, ~4K segments
+    python benchmarks/bench_mixture.py --quick    # 128^3, seconds
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from numba import njit, prange
+
+from napari_volume_puzzle.mixture import (
+    build_mixture_pyramid,
+    dense_index,
+    mode_downsample,
+)
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+# ---------------------------------------------------------------------------
+# volume generators (own, fast; independent of synthetic.py)
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, parallel=True)
+def _jittered_cells(size, grid, centres, radii, label_of, spheres, out):
+    cell = size / grid
+    for z in prange(size):
+        cz = min(int(z / cell), grid - 1)
+        for y in range(size):
+            cy = min(int(y / cell), grid - 1)
+            for x in range(size):
+                cx = min(int(x / cell), grid - 1)
+                best = 1e30
+                best_i = -1
+                for dz in range(-1, 2):
+                    iz = cz + dz
+                    if iz < 0 or iz >= grid:
+                        continue
+                    for dy in range(-1, 2):
+                        iy = cy + dy
+                        if iy < 0 or iy >= grid:
+                            continue
+                        for dx in range(-1, 2):
+                            ix = cx + dx
+                            if ix < 0 or ix >= grid:
+                                continue
+                            i = (iz * grid + iy) * grid + ix
+                            d = (
+                                (z + 0.5 - centres[i, 0]) ** 2
+                                + (y + 0.5 - centres[i, 1]) ** 2
+                                + (x + 0.5 - centres[i, 2]) ** 2
+                            )
+                            if spheres:
+                                if d < radii[i] * radii[i]:
+                                    d = d / (radii[i] * radii[i])
+                                else:
+                                    continue
+                            if d < best:
+                                best = d
+                                best_i = i
+                out[z, y, x] = 0 if best_i < 0 else label_of[best_i]
+
+
+def make_volume(size: int, grid: int, kind: str, seed: int = 0) -> np.ndarray:
+    """``(size,)*3`` uint32 labels: ``grid^3`` Voronoi cells or spheres, sparse ids."""
+    rng = np.random.default_rng(seed)
+    cell = size / grid
+    idx = np.stack(np.meshgrid(*[np.arange(grid)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    centres = (idx + 0.5 + rng.uniform(-0.3, 0.3, idx.shape)) * cell
+    radii = rng.uniform(0.2, 0.6, len(idx)) * cell
+    label_of = ((rng.permutation(len(idx)) + 1) * 104729).astype(np.uint32)
+    out = np.empty((size,) * 3, np.uint32)
+    _jittered_cells(size, grid, centres, radii, label_of, kind == "spheres", out)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# measurements
+# ---------------------------------------------------------------------------
+
+
+def timeit(fn, repeats: int) -> tuple[float, object]:
+    times = []
+    result = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), result
+
+
+def k_stats(name: str, labels: np.ndarray, n_levels: int | None = None) -> None:
+    """Fraction of coarse voxels with > K labels, mean truncated weight, per level."""
+    pyr = build_mixture_pyramid(labels, n_levels=n_levels, k=16)
+    for lv in pyr.levels:
+        occupied = (lv.ids != 0).sum(-1)
+        nonempty = occupied > 0
+        nvox = max(1, int(nonempty.sum()))
+        w = lv.weights.astype(np.int64)
+        cells = []
+        for k in (1, 2, 3, 4, 6, 8):
+            frac_more = float((occupied > k).sum()) / nvox
+            lost = float(w[..., k:].sum(-1)[nonempty].mean()) / 255 if nonempty.any() else 0.0
+            cells.append(f"K={k}: >K {100 * frac_more:6.2f}% lost {100 * lost:5.2f}%")
+        print(f"  {name:24s} f={lv.factor:<3d} {nvox:>9d} vox | " + " | ".join(cells))
+
+
+def survivors(name: str, labels: np.ndarray, k: int) -> None:
+    d = dense_index(labels)
+    pyr = build_mixture_pyramid(d, k=k)
+    parts = []
+    for lv in pyr.levels:
+        mix = np.unique(lv.ids)
+        mode = np.unique(mode_downsample(d.index, lv.factor))
+        parts.append(f"f={lv.factor}: mix {int((mix != 0).sum())} mode {int((mode != 0).sum())}")
+    print(f"  {name:24s} of {d.n} segments visible | " + " | ".join(parts))
+
+
+_MEM_CHILD = r"""
+import json, resource, sys, numpy as np
+from napari_volume_puzzle.mixture import DenseLabels, build_mixture_pyramid
+ids = np.load(sys.argv[2])
+tiny = np.zeros((64, 64, 64), np.uint16); tiny[::2] = 1  # warm: compile and one-time runtime allocations
+build_mixture_pyramid(DenseLabels(tiny, np.ones(1, np.uint64)), k=int(sys.argv[3]))  # compile / load cache
+if len(ids) > 65535:
+    t = np.zeros((64, 64, 64), np.uint32); t[0, 0, 0] = len(ids)
+    build_mixture_pyramid(DenseLabels(t, np.arange(1, len(ids) + 1, dtype=np.uint64)), k=int(sys.argv[3]))
+index = np.load(sys.argv[1])
+dense = DenseLabels(index, ids)
+def status(key):
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(key):
+                return int(line.split()[1])
+try:  # reset the peak-RSS watermark (Linux >= 4.0)
+    with open("/proc/self/clear_refs", "w") as fh:
+        fh.write("5")
+    reset = True
+except OSError:
+    reset = False
+now = status("VmRSS:")
+before = status("VmHWM:") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+pyr = build_mixture_pyramid(dense, k=int(sys.argv[3]))
+after = status("VmHWM:") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"before_peak_kb": before, "rss_kb": now, "after_peak_kb": after, "watermark_reset": reset,
+                  "index_bytes": int(index.nbytes), "out_bytes": int(pyr.nbytes - index.nbytes)}))
+"""
+
+
+def peak_memory(index: np.ndarray, ids: np.ndarray, k: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        pi, pd = os.path.join(tmp, "index.npy"), os.path.join(tmp, "ids.npy")
+        np.save(pi, index)
+        np.save(pd, ids)
+        res = subprocess.run(
+            [sys.executable, "-c", _MEM_CHILD, pi, pd, str(k)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="128^3 volume, one repeat")
+    p.add_argument("--size", type=int, default=None, help="volume side (default 512, quick 128)")
+    p.add_argument("--grid", type=int, default=16, help="cells per axis (grid^3 segments)")
+    p.add_argument("--kind", choices=["voronoi", "spheres"], default="voronoi")
+    p.add_argument("--k", type=int, default=4)
+    p.add_argument("--repeats", type=int, default=None)
+    p.add_argument("--no-unique-baseline", action="store_true", help="skip np.unique at full size")
+    args = p.parse_args(argv)
+    size = args.size or (128 if args.quick else 512)
+    repeats = args.repeats or (1 if args.quick else 3)
+
+    print(f"# bench_mixture: {size}^3 {args.kind}, {args.grid ** 3} cells, K={args.k}, repeats={repeats}")
+    t0 = time.perf_counter()
+    make_volume(16, 2, args.kind)  # compile
+    labels = make_volume(size, args.grid, args.kind)
+    print(f"generate volume: {time.perf_counter() - t0:.2f} s ({labels.nbytes / 2**20:.0f} MiB uint32)")
+
+    # --- dense index -------------------------------------------------------
+    dense_index(labels[:4, :4, :4].copy())  # compile / load cache (C-contiguous specialisation)
+    t_dense, dense = timeit(lambda: dense_index(labels), repeats)
+    print(f"dense_index: {t_dense:.3f} s  ({dense.n} segments, index {dense.index.dtype})")
+    if not args.no_unique_baseline:
+        t_uniq, (u, inv) = timeit(lambda: np.unique(labels, return_inverse=True), 1)
+        assert np.array_equal(u[u != 0].astype(np.uint64), dense.ids)
+        print(f"np.unique(return_inverse) baseline: {t_uniq:.3f} s  -> speed-up x{t_uniq / t_dense:.1f}")
+        del u, inv
+    big = (labels.astype(np.uint64) << np.uint64(30)) | np.uint64(1 << 62)
+    big[labels == 0] = 0
+    dense_index(big[:4, :4, :4].copy())
+    t_big, dbig = timeit(lambda: dense_index(big), 1)
+    assert np.array_equal(dbig.index, dense.index)
+    print(f"dense_index uint64 ids > 2^62: {t_big:.3f} s (same index: ok)")
+    del big, dbig
+
+    # --- pyramid -------------------------------------------------------------
+    build_mixture_pyramid(dense_index(labels[:40, :40, :40]), k=args.k)  # compile / load cache
+    t_pyr, pyr = timeit(lambda: build_mixture_pyramid(dense, k=args.k), repeats)
+    print(f"build_mixture_pyramid (warm, {pyr.n_levels} levels): {t_pyr:.3f} s")
+    print(f"  level 0: {dense.index.shape} {dense.index.nbytes / 2**20:.1f} MiB")
+    for i, lv in enumerate(pyr.levels, start=1):
+        print(f"  level {i}: {lv.shape} x{lv.ids.shape[-1]} {lv.nbytes / 2**20:.2f} MiB")
+    out_bytes = pyr.nbytes - dense.index.nbytes
+    print(f"  coarse levels total: {out_bytes / 2**20:.1f} MiB = {out_bytes / dense.index.nbytes:.2f} x level 0")
+    t_mode, _ = timeit(lambda: mode_downsample(dense.index, 2), repeats)
+    print(f"mode_downsample factor 2 (baseline): {t_mode:.3f} s")
+    t_mode_all, _ = timeit(
+        lambda: [mode_downsample(dense.index, lv.factor) for lv in pyr.levels], repeats
+    )
+    print(f"mode_downsample all levels (baseline): {t_mode_all:.3f} s  -> pyramid / mode = {t_pyr / t_mode_all:.2f}")
+
+    mem = peak_memory(dense.index, dense.ids, args.k)
+    extra = (mem["after_peak_kb"] - max(mem["before_peak_kb"], mem["rss_kb"])) * 1024
+    print(
+        f"peak extra memory of the build: {extra / 2**20:.1f} MiB = {extra / mem['index_bytes']:.2f} x level 0 "
+        f"(output {mem['out_bytes'] / 2**20:.1f} MiB; target <= 2.00)"
+    )
+
+    # --- K statistics --------------------------------------------------------
+    print("fraction of non-empty coarse voxels with > K labels, and mean truncated weight:")
+    for name in ("plantseg_1135_mini", "gala_fibsem_train"):
+        path = DATA / f"{name}.npz"
+        if path.exists():
+            k_stats(name, np.load(path)["labels"])
+    k_size = 128 if args.quick else 256
+    for kind in ("spheres", "voronoi"):
+        k_stats(f"{kind} {k_size}^3 g{args.grid}", make_volume(k_size, args.grid, kind, seed=1))
+    print(f"segments still visible per level, mixture (K={args.k}) vs mode downsampling:")
+    for name in ("plantseg_1135_mini", "gala_fibsem_train"):
+        path = DATA / f"{name}.npz"
+        if path.exists():
+            survivors(name, np.load(path)["labels"], args.k)
+    survivors(f"spheres {k_size}^3 g{args.grid}", make_volume(k_size, args.grid, "spheres", seed=1), args.k)
+    print(f"max RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,757 @@
+"""Dense index volume and top-K label mixture pyramid (no GL).
+
+The renderer cannot sample arbitrary label ids (any integer up to uint64) from a
+texture, and a plain mip pyramid of labels (nearest / mode downsampling) drops
+thin and small segments at coarse levels.  This module prepares two things:
+
+* :func:`dense_index` maps the label ids of a volume to consecutive *dense ids*
+  ``1..n`` (0 stays background) and keeps the sorted original ids, so a
+  per-segment table of ``n`` rows (colour, opacity) indexes the volume directly.
+  :func:`pack_rgb8` packs dense ids into three bytes for an RGB8 texture.
+* :func:`build_mixture_pyramid` builds, for every coarse level ``l >= 1``, the
+  ``K`` most frequent non-background dense ids of each ``2^l x 2^l x 2^l``
+  block of level-0 voxels together with their fractions of the block (a
+  *label mixture*, after the Mixture Graph of Al-Thelaya et al., 2021).  The
+  renderer blends the per-segment colours with these weights, so a one-voxel
+  segment still contributes at every level.
+
+Every level is computed from exact histograms of the level-0 blocks (not from
+the truncated mixtures of the level below), so truncation errors never
+accumulate across levels.
+
+Conventions
+-----------
+* Arrays are ``(Z, Y, X)`` in C order.
+* Coarse level ``l`` has ``factor = 2**l`` and shape ``ceil(S / factor)`` per
+  axis.  Sizes that are not multiples of the factor are padded conceptually:
+  border blocks cover fewer level-0 voxels, and their ``covered_voxels`` counts
+  only voxels inside the volume.
+* ``weights = round_half_up(255 * count / covered_voxels)`` as uint8.  Background
+  (dense id 0) counts in ``covered_voxels`` but takes no slot, so
+  ``1 - sum(weights) / 255`` is background plus truncated labels.  An occupied
+  slot never has weight 0: fractions below ``1 / 510`` are stored as 1 so a
+  present segment never vanishes.  Because each weight is rounded on its own,
+  ``sum(weights)`` can exceed 255 by a few units (at most ``K``); treat
+  ``max(0, 1 - sum / 255)`` as the remaining fraction.
+* Slots are sorted by count, descending; equal counts are ordered by the
+  smaller dense id first (= the smaller original label id, since dense ids
+  follow the sorted label ids).  Unused slots hold id 0 and weight 0.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "DenseLabels",
+    "MixtureLevel",
+    "MixturePyramid",
+    "build_mixture_pyramid",
+    "default_n_levels",
+    "dense_index",
+    "mode_downsample",
+    "pack_rgb8",
+    "stride_downsample",
+    "unpack_rgb8",
+]
+
+logger = logging.getLogger(__name__)
+
+#: largest dense id that :func:`pack_rgb8` can represent (three bytes)
+MAX_RGB8_ID: int = (1 << 24) - 1
+
+#: the coarsest default level is at most this many voxels on its longest side
+DEFAULT_COARSEST_SIDE: int = 16
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+# ---------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------
+
+
+def _n_workers() -> int:
+    return max(1, int(numba.get_num_threads()))
+
+
+def _check_volume(arr: object, name: str) -> np.ndarray:
+    """Return ``arr`` as a 3D integer ndarray (no copy when possible)."""
+    a = np.asarray(arr)
+    if a.ndim != 3:
+        raise ValueError(f"{name} must be a 3D (Z, Y, X) array, got shape {a.shape}")
+    if a.dtype == np.bool_:
+        a = a.view(np.uint8)
+    if not np.issubdtype(a.dtype, np.integer):
+        raise ValueError(f"{name} must have an integer dtype, got {a.dtype}")
+    return a
+
+
+def _index_dtype(n: int) -> np.dtype:
+    return np.dtype(np.uint16) if n <= 0xFFFF else np.dtype(np.uint32)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _z_chunks(nz: int, n_chunks: int) -> list[tuple[int, int]]:
+    n_chunks = max(1, min(nz, n_chunks))
+    edges = [(i * nz) // n_chunks for i in range(n_chunks + 1)]
+    return [(edges[i], edges[i + 1]) for i in range(n_chunks) if edges[i + 1] > edges[i]]
+
+
+# ---------------------------------------------------------------------------
+# numba kernels: hashing of label ids
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _hash(key, mask):
+    h = np.uint64(key) * _GOLDEN
+    h ^= h >> np.uint64(31)
+    return h & mask
+
+
+@njit(cache=True)
+def _grow(table):
+    cap = table.shape[0] * 2
+    new = np.zeros(cap, np.uint64)
+    mask = np.uint64(cap - 1)
+    for i in range(table.shape[0]):
+        key = table[i]
+        if key != 0:
+            j = _hash(key, mask)
+            while new[j] != 0:
+                j = (j + np.uint64(1)) & mask
+            new[j] = key
+    return new
+
+
+@njit(cache=True, nogil=True)
+def _unique_nonzero_slab(labels, z0, z1):
+    """Unique non-zero values of ``labels[z0:z1]`` as uint64; flag for negatives.
+
+    Open-addressing hash set (key 0 = empty slot); the hash is probed only when
+    the value changes along the scan, so large segments cost one compare per voxel.
+    """
+    cap = 1024
+    table = np.zeros(cap, np.uint64)
+    mask = np.uint64(cap - 1)
+    count = 0
+    negative = False
+    _, ny, nx = labels.shape
+    have_prev = False
+    prev = labels[0, 0, 0]
+    for z in range(z0, z1):
+        for y in range(ny):
+            for x in range(nx):
+                v = labels[z, y, x]
+                if have_prev and v == prev:
+                    continue
+                have_prev = True
+                prev = v
+                if v == 0:
+                    continue
+                if v < 0:
+                    negative = True
+                    continue
+                key = np.uint64(v)
+                j = _hash(key, mask)
+                while True:
+                    t = table[j]
+                    if t == key:
+                        break
+                    if t == 0:
+                        table[j] = key
+                        count += 1
+                        if 2 * count > cap:
+                            table = _grow(table)
+                            cap = table.shape[0]
+                            mask = np.uint64(cap - 1)
+                        break
+                    j = (j + np.uint64(1)) & mask
+    out = np.empty(count, np.uint64)
+    m = 0
+    for i in range(cap):
+        if table[i] != 0:
+            out[m] = table[i]
+            m += 1
+    return out, negative
+
+
+@njit(cache=True)
+def _build_map(ids):
+    """Hash map uint64 id -> dense index (1-based) for the sorted unique ``ids``."""
+    cap = 16
+    while cap < 2 * ids.shape[0] + 2:
+        cap *= 2
+    keys = np.zeros(cap, np.uint64)
+    vals = np.zeros(cap, np.uint32)
+    mask = np.uint64(cap - 1)
+    for i in range(ids.shape[0]):
+        key = ids[i]
+        j = _hash(key, mask)
+        while keys[j] != 0:
+            j = (j + np.uint64(1)) & mask
+        keys[j] = key
+        vals[j] = i + 1
+    return keys, vals
+
+
+@njit(cache=True, inline="always")
+def _map_lookup(keys, vals, mask, key):
+    j = _hash(key, mask)
+    while True:
+        t = keys[j]
+        if t == key:
+            return vals[j]
+        if t == 0:
+            return np.uint32(0)
+        j = (j + np.uint64(1)) & mask
+
+
+@njit(cache=True, nogil=True)
+def _map_slab(labels, keys, vals, out, z0, z1):
+    """``out[z] = dense index of labels[z]`` for ``z0 <= z < z1`` (0 stays 0)."""
+    mask = np.uint64(keys.shape[0] - 1)
+    _, ny, nx = labels.shape
+    prev = labels[z0, 0, 0]
+    if prev == 0:
+        prev_out = np.uint32(0)
+    else:
+        prev_out = _map_lookup(keys, vals, mask, np.uint64(prev))
+    for z in range(z0, z1):
+        for y in range(ny):
+            for x in range(nx):
+                v = labels[z, y, x]
+                if v != prev:
+                    prev = v
+                    if v == 0:
+                        prev_out = np.uint32(0)
+                    else:
+                        prev_out = _map_lookup(keys, vals, mask, np.uint64(v))
+                out[z, y, x] = prev_out
+
+
+# ---------------------------------------------------------------------------
+# numba kernels: block histograms
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, parallel=True)
+def _mixture_level(index, shift, k, n_ids, skip_zero, out_ids, out_w, n_chunks):
+    """Top-``k`` dense ids and weights of each ``2^shift``-cube of ``index``.
+
+    The histogram of every block is exact (a scratch count array of ``n_ids + 1``
+    entries per chunk, reset through the list of touched ids).  With
+    ``skip_zero`` the background takes no slot (mixtures); without it the block
+    mode including background is found (``k = 1``, :func:`mode_downsample`).
+    ``out_w`` may have zero size, then only ids are written.
+    """
+    nz, ny, nx = index.shape
+    f = 1 << shift
+    cz_n = out_ids.shape[0]
+    cy_n = out_ids.shape[1]
+    cx_n = out_ids.shape[2]
+    write_w = out_w.size > 0
+    block = f * f * f
+    n_touch = n_ids + 1
+    if block < n_touch:
+        n_touch = block
+    for c in prange(n_chunks):
+        cz_lo = (c * cz_n) // n_chunks
+        cz_hi = ((c + 1) * cz_n) // n_chunks
+        counts = np.zeros(n_ids + 1, np.int64)
+        touched = np.empty(n_touch, np.int64)
+        for cz in range(cz_lo, cz_hi):
+            z0 = cz * f
+            z1 = min(z0 + f, nz)
+            for cy in range(cy_n):
+                y0 = cy * f
+                y1 = min(y0 + f, ny)
+                for cx in range(cx_n):
+                    x0 = cx * f
+                    x1 = min(x0 + f, nx)
+                    m = 0
+                    prev = np.int64(index[z0, y0, x0])
+                    run = 0
+                    for z in range(z0, z1):
+                        for y in range(y0, y1):
+                            for x in range(x0, x1):
+                                v = np.int64(index[z, y, x])
+                                if v == prev:
+                                    run += 1
+                                else:
+                                    if counts[prev] == 0:
+                                        touched[m] = prev
+                                        m += 1
+                                    counts[prev] += run
+                                    prev = v
+                                    run = 1
+                    if counts[prev] == 0:
+                        touched[m] = prev
+                        m += 1
+                    counts[prev] += run
+                    covered = np.int64((z1 - z0) * (y1 - y0) * (x1 - x0))
+                    # top-k selection: count desc, then dense id asc
+                    for s in range(k):
+                        best = np.int64(-1)
+                        best_c = np.int64(0)
+                        for i in range(m):
+                            t = touched[i]
+                            if skip_zero and t == 0:
+                                continue
+                            cnt = counts[t]
+                            if cnt > best_c or (cnt == best_c and cnt > 0 and t < best):
+                                best = t
+                                best_c = cnt
+                        if best < 0:
+                            break
+                        out_ids[cz, cy, cx, s] = best
+                        if write_w:
+                            w = (510 * best_c + covered) // (2 * covered)
+                            if w < 1:
+                                w = 1
+                            out_w[cz, cy, cx, s] = w
+                        counts[best] = -best_c  # exclude from the next slots
+                    for i in range(m):
+                        counts[touched[i]] = 0
+
+
+# ---------------------------------------------------------------------------
+# dense index
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DenseLabels:
+    """A label volume re-indexed to consecutive dense ids.
+
+    Attributes
+    ----------
+    index : np.ndarray
+        ``(Z, Y, X)`` uint16 if ``n <= 65535`` else uint32; 0 is background and
+        ``k >= 1`` stands for the label id ``ids[k - 1]``.  Read-only.
+    ids : np.ndarray
+        ``(n,)`` uint64, the sorted unique non-zero label ids (exact, never
+        passed through float).  Read-only.
+
+    Notes
+    -----
+    For the GPU the dense index is packed into three bytes (:func:`pack_rgb8`),
+    exact up to ``2**24 - 1`` dense ids.
+    """
+
+    index: np.ndarray
+    ids: np.ndarray
+
+    def __post_init__(self) -> None:
+        index = np.asarray(self.index)
+        ids = np.asarray(self.ids)
+        if index.ndim != 3:
+            raise ValueError(f"index must be a 3D (Z, Y, X) array, got shape {index.shape}")
+        if index.dtype not in (np.dtype(np.uint16), np.dtype(np.uint32)):
+            raise ValueError(f"index must be uint16 or uint32, got {index.dtype}")
+        if ids.ndim != 1 or ids.dtype != np.uint64:
+            raise ValueError(f"ids must be a 1D uint64 array, got {ids.dtype} {ids.shape}")
+        n = ids.shape[0]
+        if index.dtype != _index_dtype(n):
+            raise ValueError(
+                f"index dtype must be {_index_dtype(n)} for {n} ids, got {index.dtype}"
+            )
+        if n and (ids[0] == 0 or np.any(ids[1:] <= ids[:-1])):
+            raise ValueError("ids must be sorted, unique and non-zero")
+        if index.size and int(index.max()) > n:
+            raise ValueError(f"index holds dense ids above len(ids) = {n}")
+        if index.flags.writeable:
+            index = index.view()
+            index.setflags(write=False)
+        if ids.flags.writeable:
+            ids = ids.copy()
+            ids.setflags(write=False)
+        object.__setattr__(self, "index", index)
+        object.__setattr__(self, "ids", ids)
+
+    @property
+    def n(self) -> int:
+        """Number of non-background segments."""
+        return int(self.ids.shape[0])
+
+    def lookup(self, label_ids: np.ndarray) -> np.ndarray:
+        """Map original label ids to dense ids, exactly.
+
+        Parameters
+        ----------
+        label_ids : np.ndarray
+            Any shape, any integer dtype (uint64 above ``2**53`` is exact).
+
+        Returns
+        -------
+        np.ndarray
+            Same shape, dtype of :attr:`index`: the dense id of each label, 0 for
+            background, for negative values and for ids absent from the volume.
+        """
+        a = np.asarray(label_ids)
+        if a.dtype == np.bool_:
+            a = a.astype(np.uint8)
+        if not np.issubdtype(a.dtype, np.integer):
+            raise ValueError(f"label_ids must have an integer dtype, got {a.dtype}")
+        out = np.zeros(a.shape, dtype=self.index.dtype)
+        if self.n == 0 or a.size == 0:
+            return out
+        if np.issubdtype(a.dtype, np.signedinteger):
+            valid = a > 0
+            u = np.where(valid, a, 0).astype(np.uint64)
+        else:
+            u = a.astype(np.uint64)
+            valid = u != 0
+        pos = np.searchsorted(self.ids, u)
+        pos_c = np.minimum(pos, self.n - 1)
+        hit = valid & (self.ids[pos_c] == u)
+        out[hit] = (pos_c[hit] + 1).astype(self.index.dtype)
+        return out
+
+    def labels(self, dense: np.ndarray) -> np.ndarray:
+        """Map dense ids back to original label ids (uint64; 0 stays 0)."""
+        d = np.asarray(dense)
+        if not np.issubdtype(d.dtype, np.integer):
+            raise ValueError(f"dense must have an integer dtype, got {d.dtype}")
+        if d.size and (d.min() < 0 or d.max() > self.n):
+            raise ValueError(f"dense ids must lie in [0, {self.n}]")
+        table = np.concatenate([np.zeros(1, np.uint64), self.ids])
+        return table[d]
+
+
+def dense_index(labels: np.ndarray) -> DenseLabels:
+    """Re-index a label volume to consecutive dense ids.
+
+    Parameters
+    ----------
+    labels : np.ndarray
+        ``(Z, Y, X)`` integer array (any integer dtype up to uint64, or bool); 0 is
+        background; ids need not be consecutive.  Not modified.
+
+    Returns
+    -------
+    DenseLabels
+        ``index`` (uint16 when at most 65535 segments, else uint32) and the
+        sorted unique non-zero ``ids`` as uint64.
+
+    Raises
+    ------
+    ValueError
+        If ``labels`` is not 3D, not integer, holds negative values, or has more
+        than ``2**32 - 1`` segments.
+
+    Notes
+    -----
+    Exact for every integer (no float conversion).  Two parallel passes over the
+    volume (z-slabs on a thread pool, numba ``nogil`` kernels): a hash set of the
+    distinct values, probed only where the value changes along x, then a hash
+    map lookup per run of equal values.  Much faster than ``np.unique`` on the
+    whole volume, which sorts every voxel.
+    """
+    a = _check_volume(labels, "labels")
+    nz = a.shape[0]
+    if a.size == 0:
+        return DenseLabels(np.zeros(a.shape, np.uint16), np.zeros(0, np.uint64))
+    chunks = _z_chunks(nz, _n_workers())
+    with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
+        parts = list(pool.map(lambda zz: _unique_nonzero_slab(a, zz[0], zz[1]), chunks))
+    if any(neg for _, neg in parts):
+        raise ValueError("labels must be non-negative (0 = background)")
+    ids = np.unique(np.concatenate([p for p, _ in parts]))
+    n = int(ids.shape[0])
+    if n > 0xFFFFFFFF:
+        raise ValueError(f"labels has {n} segments; at most 2**32 - 1 are supported")
+    out = np.empty(a.shape, dtype=_index_dtype(n))
+    keys, vals = _build_map(ids)
+    with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
+        list(pool.map(lambda zz: _map_slab(a, keys, vals, out, zz[0], zz[1]), chunks))
+    logger.debug("dense_index: %d segments in %s volume", n, a.shape)
+    return DenseLabels(out, ids)
+
+
+# ---------------------------------------------------------------------------
+# GPU packing
+# ---------------------------------------------------------------------------
+
+
+def pack_rgb8(index: np.ndarray) -> np.ndarray:
+    """Pack dense ids into three bytes for an RGB8 texture.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        Any shape ``(...)``, integer dtype, values in ``[0, 2**24 - 1]``.
+
+    Returns
+    -------
+    np.ndarray
+        ``(..., 3)`` uint8 with ``r = id & 0xFF``, ``g = (id >> 8) & 0xFF``,
+        ``b = id >> 16``.  In GLSL with normalised sampling:
+        ``id = round(255 * (r + 256 * g + 65536 * b))``.
+    """
+    a = np.asarray(index)
+    if not np.issubdtype(a.dtype, np.integer):
+        raise ValueError(f"index must have an integer dtype, got {a.dtype}")
+    if a.size:
+        lo, hi = int(a.min()), int(a.max())
+        if lo < 0 or hi > MAX_RGB8_ID:
+            raise ValueError(f"index values must lie in [0, 2**24 - 1], got [{lo}, {hi}]")
+    u = a.astype(np.uint32, copy=False)
+    out = np.empty(a.shape + (3,), np.uint8)
+    out[..., 0] = u & 0xFF
+    out[..., 1] = (u >> 8) & 0xFF
+    out[..., 2] = (u >> 16) & 0xFF
+    return out
+
+
+def unpack_rgb8(rgb: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`pack_rgb8`: ``(..., 3)`` uint8 -> ``(...)`` uint32."""
+    a = np.asarray(rgb)
+    if a.dtype != np.uint8 or a.ndim < 1 or a.shape[-1] != 3:
+        raise ValueError(f"rgb must be a (..., 3) uint8 array, got {a.dtype} {a.shape}")
+    u = a.astype(np.uint32)
+    return u[..., 0] | (u[..., 1] << 8) | (u[..., 2] << 16)
+
+
+# ---------------------------------------------------------------------------
+# mixture pyramid
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MixtureLevel:
+    """One coarse level of the mixture pyramid.
+
+    Attributes
+    ----------
+    ids : np.ndarray
+        ``(z, y, x, K)`` dense ids (dtype of the dense index), 0 = empty slot.
+        Slots are sorted by count descending, ties by smaller dense id.
+    weights : np.ndarray
+        ``(z, y, x, K)`` uint8, ``round_half_up(255 * count / covered_voxels)``,
+        at least 1 for an occupied slot, 0 for an empty slot.
+    factor : int
+        ``2**level``: each voxel covers ``factor**3`` level-0 voxels; border voxels
+        cover fewer, and ``covered_voxels`` counts only level-0 voxels inside the
+        volume (see :meth:`covered_voxels`).
+    """
+
+    ids: np.ndarray
+    weights: np.ndarray
+    factor: int
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(z, y, x)`` shape of the level."""
+        return tuple(int(s) for s in self.ids.shape[:3])  # type: ignore[return-value]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of ``ids`` plus ``weights``."""
+        return int(self.ids.nbytes + self.weights.nbytes)
+
+    def covered_voxels(self, level0_shape: tuple[int, int, int]) -> np.ndarray:
+        """``(z, y, x)`` int64: level-0 voxels inside the volume per coarse voxel."""
+        f = self.factor
+        per_axis = []
+        for n, s in zip(level0_shape, self.shape):
+            starts = np.arange(s, dtype=np.int64) * f
+            per_axis.append(np.minimum(starts + f, n) - starts)
+        return per_axis[0][:, None, None] * per_axis[1][None, :, None] * per_axis[2][None, None, :]
+
+
+@dataclass(frozen=True)
+class MixturePyramid:
+    """Dense index volume plus its label-mixture mip levels.
+
+    Attributes
+    ----------
+    dense : DenseLabels
+        Level 0 (``dense.index``) and the original label ids.
+    levels : list of MixtureLevel
+        ``levels[0]`` is level 1 (factor 2), ``levels[i]`` has factor ``2**(i+1)``.
+    k : int
+        Slots per coarse voxel.
+    """
+
+    dense: DenseLabels
+    levels: list[MixtureLevel]
+    k: int
+
+    @property
+    def n_levels(self) -> int:
+        """Number of levels including level 0."""
+        return len(self.levels) + 1
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the dense index plus all coarse levels."""
+        return int(self.dense.index.nbytes + sum(lv.nbytes for lv in self.levels))
+
+
+def default_n_levels(shape: tuple[int, ...], coarsest_side: int = DEFAULT_COARSEST_SIDE) -> int:
+    """Default number of levels (including level 0) for a volume ``shape``.
+
+    The smallest ``L >= 0`` with ``ceil(max(shape) / 2**L) <= coarsest_side``,
+    plus one: e.g. 512^3 -> 6 levels (coarsest 16^3), 100^3 -> 4 (13^3), 16^3 -> 1.
+    """
+    side = max(int(s) for s in shape) if len(shape) else 1
+    levels = 0
+    while -(-side // (1 << levels)) > coarsest_side:
+        levels += 1
+    return levels + 1
+
+
+def _max_levels(shape: tuple[int, ...]) -> int:
+    side = max(1, max(int(s) for s in shape))
+    return max(1, math.ceil(math.log2(side))) + 1
+
+
+def _block_reduce(index: np.ndarray, shift: int, k: int, n_ids: int, skip_zero: bool, with_weights: bool):
+    f = 1 << shift
+    cshape = tuple(-(-s // f) for s in index.shape)
+    out_ids = np.zeros(cshape + (k,), index.dtype)
+    out_w = np.zeros(cshape + (k,) if with_weights else (0, 0, 0, 0), np.uint8)
+    if index.size:
+        n_chunks = max(1, min(cshape[0], 4 * _n_workers()))
+        _mixture_level(index, shift, k, n_ids, skip_zero, out_ids, out_w, n_chunks)
+    return out_ids, out_w
+
+
+def build_mixture_pyramid(
+    labels_or_dense: np.ndarray | DenseLabels,
+    n_levels: int | None = None,
+    k: int = 4,
+) -> MixturePyramid:
+    """Build the top-``k`` label mixture mip pyramid of a label volume.
+
+    Parameters
+    ----------
+    labels_or_dense : np.ndarray or DenseLabels
+        ``(Z, Y, X)`` label volume (any integer dtype, 0 = background) or its
+        :func:`dense_index`.  Not modified.
+    n_levels : int, optional
+        Number of levels including level 0 (``>= 1``; at most the level where the
+        volume is one voxel, ``ceil(log2(max side)) + 1``).  Default
+        :func:`default_n_levels`: until the coarsest level is at most 16 voxels on
+        its longest side.
+    k : int
+        Slots per coarse voxel, 1..16.  Default 4 (see the benchmark for the
+        fraction of coarse voxels where more than ``k`` labels meet).
+
+    Returns
+    -------
+    MixturePyramid
+        ``levels[i]`` is level ``i + 1`` with factor ``2**(i + 1)``; ids and
+        weights are ``(ceil(Z/f), ceil(Y/f), ceil(X/f), k)``.
+
+    Notes
+    -----
+    Every level is computed directly from exact histograms of its level-0 blocks
+    (numba, parallel over coarse z-slabs; one pass over level 0 per level, with a
+    scratch count array of ``n + 1`` int64 per chunk), so a coarse mixture is
+    exact whenever at most ``k`` labels meet in its block and otherwise is the
+    top ``k`` of the exact block histogram.  Extra memory is the output (about
+    ``3k/16`` bytes per level-0 voxel for uint16 ids) plus the scratch arrays.
+    """
+    if isinstance(labels_or_dense, DenseLabels):
+        dense = labels_or_dense
+    else:
+        dense = dense_index(labels_or_dense)
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= int(k) <= 16:
+        raise ValueError(f"k must be an integer in [1, 16], got {k!r}")
+    k = int(k)
+    shape = dense.index.shape
+    max_levels = _max_levels(shape)
+    if n_levels is None:
+        n_levels = default_n_levels(shape)
+    elif (
+        isinstance(n_levels, bool)
+        or not isinstance(n_levels, (int, np.integer))
+        or not 1 <= int(n_levels) <= max_levels
+    ):
+        raise ValueError(f"n_levels must be an integer in [1, {max_levels}] for shape {shape}, got {n_levels!r}")
+    n_levels = int(n_levels)
+    levels: list[MixtureLevel] = []
+    for level in range(1, n_levels):
+        ids, w = _block_reduce(dense.index, level, k, dense.n, True, True)
+        levels.append(MixtureLevel(_readonly(ids), _readonly(w), 1 << level))
+    return MixturePyramid(dense, levels, k)
+
+
+# ---------------------------------------------------------------------------
+# baselines
+# ---------------------------------------------------------------------------
+
+
+def _check_factor(factor: object) -> int:
+    if isinstance(factor, bool) or not isinstance(factor, (int, np.integer)) or int(factor) < 1:
+        raise ValueError(f"factor must be a positive integer, got {factor!r}")
+    f = int(factor)
+    if f & (f - 1):
+        raise ValueError(f"factor must be a power of two, got {f}")
+    return f
+
+
+def mode_downsample(index: np.ndarray, factor: int) -> np.ndarray:
+    """Most frequent label (background included) of each ``factor^3`` block.
+
+    The baseline the mixture pyramid beats: thin and minority segments vanish.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        ``(Z, Y, X)`` non-negative integer labels (dense ids or any label ids).
+    factor : int
+        Power of two; border blocks cover fewer voxels.
+
+    Returns
+    -------
+    np.ndarray
+        ``(ceil(Z/f), ceil(Y/f), ceil(X/f))``, dtype of ``index``.  Ties go to the
+        smallest label (so background wins a tie).
+    """
+    a = _check_volume(index, "index")
+    f = _check_factor(factor)
+    shift = f.bit_length() - 1
+    if a.dtype in (np.dtype(np.uint16), np.dtype(np.uint32)) and (a.size == 0 or int(a.max()) <= 1 << 24):
+        n_ids = int(a.max()) if a.size else 0
+        ids, _ = _block_reduce(a, shift, 1, n_ids, False, False)
+        return ids[..., 0]
+    d = dense_index(a)
+    ids, _ = _block_reduce(d.index, shift, 1, d.n, False, False)
+    return d.labels(ids[..., 0]).astype(a.dtype)
+
+
+def stride_downsample(index: np.ndarray, factor: int) -> np.ndarray:
+    """Nearest (strided) downsampling: ``index[::f, ::f, ::f]`` as a new array.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        ``(Z, Y, X)`` integer labels.
+    factor : int
+        Positive integer step.
+
+    Returns
+    -------
+    np.ndarray
+        ``(ceil(Z/f), ceil(Y/f), ceil(X/f))`` copy, dtype of ``index``.
+    """
+    a = _check_volume(index, "index")
+    if isinstance(factor, bool) or not isinstance(factor, (int, np.integer)) or int(factor) < 1:
+        raise ValueError(f"factor must be a positive integer, got {factor!r}")
+    f = int(factor)
+    return np.ascontiguousarray(a[::f, ::f, ::f])
