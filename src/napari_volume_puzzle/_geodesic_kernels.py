@@ -1,0 +1,301 @@
+"""Numba kernels behind :mod:`napari_volume_puzzle.geodesic`.
+
+Private module, imported lazily by ``geodesic`` so that importing the public
+API does not import numba. All positions are fractional grid coordinates
+``(i, j)`` (node ``k`` at coordinate ``k``); arc lengths are in embedding
+units (grid steps scaled by the per-axis spacing ``dx``, ``dy``).
+
+The velocity passed to the kernels is the embedding gradient of the density
+expressed in grid coordinates, ``(f_i / dx**2, f_j / dy**2)``: moving along it
+in grid space is moving along the density gradient in embedding space. It is
+passed as per-cell bilinear coefficients (:func:`cell_coefficients`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# a step is retried with half the size when one RK4 stage turns by more than
+# about 45 degrees from the first
+_MIN_COS = 0.7
+# every _CHECK_ARC grid cells of accepted path the net displacement must be at
+# least _MIN_PROGRESS times the path length, else the streamline has stalled
+_CHECK_ARC = 8.0
+_MIN_PROGRESS = 0.25
+
+
+@njit(cache=True, fastmath=True)
+def _clamp(q: float, hi: float) -> float:
+    if q < 0.0:
+        return 0.0
+    if q > hi:
+        return hi
+    return q
+
+
+@njit(cache=True, fastmath=True)
+def _nearest(q: float, n: int) -> int:
+    k = int(math.floor(q + 0.5))
+    if k < 0:
+        return 0
+    if k > n - 1:
+        return n - 1
+    return k
+
+
+@njit(cache=True, fastmath=True)
+def _cell(c, qi: float, qj: float):
+    """Cell index and local coordinates of an in-box position."""
+    i0 = int(qi)
+    j0 = int(qj)
+    if i0 > c.shape[0] - 1:
+        i0 = c.shape[0] - 1
+    if j0 > c.shape[1] - 1:
+        j0 = c.shape[1] - 1
+    return i0, j0, qi - i0, qj - j0
+
+
+@njit(cache=True, fastmath=True)
+def _value(c, qi: float, qj: float) -> float:
+    """Bilinear density at an in-box position (coefficients 8..11)."""
+    i0, j0, ti, tj = _cell(c, qi, qj)
+    return c[i0, j0, 8] + ti * c[i0, j0, 9] + tj * (c[i0, j0, 10] + ti * c[i0, j0, 11])
+
+
+@njit(cache=True, fastmath=True)
+def _direction(c, qi, qj, sgn, dx, dy, gmin2):
+    """Unit grid-space direction of (sgn times) the gradient at ``(qi, qj)``.
+
+    The position is clamped to the grid box; on the box boundary the
+    outward component is removed so that a streamline slides along the
+    border instead of leaving the grid. Returns ``(ui, uj, ok)`` with
+    ``ok = False`` where the (projected) embedding gradient magnitude is not
+    above ``sqrt(gmin2)``.
+    """
+    hi_i = float(c.shape[0])
+    hi_j = float(c.shape[1])
+    qi = _clamp(qi, hi_i)
+    qj = _clamp(qj, hi_j)
+    i0, j0, ti, tj = _cell(c, qi, qj)
+    vi = sgn * (c[i0, j0, 0] + ti * c[i0, j0, 1] + tj * (c[i0, j0, 2] + ti * c[i0, j0, 3]))
+    vj = sgn * (c[i0, j0, 4] + ti * c[i0, j0, 5] + tj * (c[i0, j0, 6] + ti * c[i0, j0, 7]))
+    if qi <= 0.0 and vi < 0.0:
+        vi = 0.0
+    elif qi >= hi_i and vi > 0.0:
+        vi = 0.0
+    if qj <= 0.0 and vj < 0.0:
+        vj = 0.0
+    elif qj >= hi_j and vj > 0.0:
+        vj = 0.0
+    gi = vi * dx
+    gj = vj * dy
+    if gi * gi + gj * gj <= gmin2:
+        return 0.0, 0.0, False
+    inv = 1.0 / math.sqrt(vi * vi + vj * vj)
+    return vi * inv, vj * inv, True
+
+
+@njit(cache=True, fastmath=True)
+def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
+          gmin2, min_h, path, record):
+    """Integrate one streamline with unit-speed RK4 and return its length.
+
+    Parameters
+    ----------
+    c : (G0 - 1, G1 - 1, 12) float64
+        Per-cell bilinear coefficients (see :func:`cell_coefficients`) of
+        the grid-space velocity (0..7) and of the density (8..11; used to
+        check that every step climbs, or descends).
+    labels : (G0, G1) int64
+        Manifold label of each node (index into ``targets``).
+    targets : (m, 2) int64
+        Node of each manifold's critical point.
+    qi, qj : float
+        Seed, fractional grid coordinates inside the grid box.
+    sgn : float
+        +1 to ascend, -1 to descend.
+    h0 : float
+        Step in grid cells (grid-space arc length per step).
+    max_steps : int
+        Step limit (rejected, halved steps count too).
+    dx, dy : float
+        Grid spacing in embedding units.
+    gmin2 : float
+        Squared embedding-gradient magnitude below which the flow stalls.
+    min_h : float
+        Smallest step tried after halving.
+    path : (max_steps + 2, 2) float64
+        Output buffer for the visited positions when ``record`` is true.
+    record : bool
+        Whether to write the path.
+
+    Returns
+    -------
+    length : float
+        Arc length in embedding units, including the straight segment
+        from the end point to the critical point of the label reached.
+    label : int
+        Label of the node nearest to the end point.
+    npath : int
+        Number of rows written to ``path`` (0 when not recording).
+    """
+    n0, n1 = labels.shape
+    hi_i = float(n0 - 1)
+    hi_j = float(n1 - 1)
+    s = 0.0
+    fcur = _value(c, qi, qj)
+    h = h0
+    ai = qi
+    aj = qj
+    arc = 0.0
+    npath = 0
+    if record:
+        path[0, 0] = qi
+        path[0, 1] = qj
+        npath = 1
+    for _ in range(max_steps):
+        lab = labels[_nearest(qi, n0), _nearest(qj, n1)]
+        ei = qi - targets[lab, 0]
+        ej = qj - targets[lab, 1]
+        if ei * ei + ej * ej <= 1.0:
+            break
+        k1i, k1j, ok = _direction(c, qi, qj, sgn, dx, dy, gmin2)
+        if not ok:
+            break
+        k2i, k2j, ok = _direction(c, qi + 0.5 * h * k1i, qj + 0.5 * h * k1j,
+                                  sgn, dx, dy, gmin2)
+        k3i, k3j, ok = _direction(c, qi + 0.5 * h * k2i, qj + 0.5 * h * k2j,
+                                  sgn, dx, dy, gmin2)
+        k4i, k4j, ok = _direction(c, qi + h * k3i, qj + h * k3j,
+                                  sgn, dx, dy, gmin2)
+        # the stages must agree in direction: otherwise the step jumps over
+        # an extremum or across a ridge / valley line
+        turn = min(k1i * k2i + k1j * k2j, k1i * k3i + k1j * k3j, k1i * k4i + k1j * k4j)
+        if turn < _MIN_COS:
+            if h * 0.5 >= min_h:
+                h *= 0.5
+                continue
+            break
+        ni = qi + h / 6.0 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
+        nj = qj + h / 6.0 * (k1j + 2.0 * k2j + 2.0 * k3j + k4j)
+        clamped = False
+        if ni < 0.0 or ni > hi_i:
+            ni = _clamp(ni, hi_i)
+            clamped = True
+        if nj < 0.0 or nj > hi_j:
+            nj = _clamp(nj, hi_j)
+            clamped = True
+        fnew = _value(c, ni, nj)
+        if sgn * (fnew - fcur) <= 0.0:
+            # passed an extremum of f along the path, or a zig-zag across a
+            # ridge / valley line: retry with a smaller step, then give up
+            if h * 0.5 >= min_h:
+                h *= 0.5
+                continue
+            break
+        if clamped:
+            ds = math.sqrt(((ni - qi) * dx) ** 2 + ((nj - qj) * dy) ** 2)
+        else:
+            ds = h / 6.0 * (
+                math.sqrt((k1i * dx) ** 2 + (k1j * dy) ** 2)
+                + 2.0 * math.sqrt((k2i * dx) ** 2 + (k2j * dy) ** 2)
+                + 2.0 * math.sqrt((k3i * dx) ** 2 + (k3j * dy) ** 2)
+                + math.sqrt((k4i * dx) ** 2 + (k4j * dy) ** 2)
+            )
+        s += ds
+        qi = ni
+        qj = nj
+        fcur = fnew
+        if record:
+            path[npath, 0] = qi
+            path[npath, 1] = qj
+            npath += 1
+        # guard against creeping on the spot (a numerical limit cycle of the
+        # interpolated field): compare the net progress with the arc length
+        arc += h
+        if arc >= _CHECK_ARC:
+            if (qi - ai) ** 2 + (qj - aj) ** 2 < (_MIN_PROGRESS * arc) ** 2:
+                break
+            ai = qi
+            aj = qj
+            arc = 0.0
+        if h < h0:
+            h = min(h0, 2.0 * h)
+    lab = labels[_nearest(qi, n0), _nearest(qj, n1)]
+    ti = float(targets[lab, 0])
+    tj = float(targets[lab, 1])
+    s += math.sqrt(((qi - ti) * dx) ** 2 + ((qj - tj) * dy) ** 2)
+    if record:
+        path[npath, 0] = ti
+        path[npath, 1] = tj
+        npath += 1
+    return s, lab, npath
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def trace_points(c, asc, maxima, desc, minima, pts, h0, max_steps, dx, dy,
+                 gmin2, min_h, d_peak, d_valley, peak, valley):
+    """Trace ascent and descent from every row of ``pts`` (n, 2) in parallel.
+
+    Writes ``d_peak``, ``d_valley`` (n,) float64 and ``peak``, ``valley``
+    (n,) int64 in place.
+    """
+    dummy = np.empty((1, 2), dtype=np.float64)
+    for k in prange(pts.shape[0]):
+        qi = pts[k, 0]
+        qj = pts[k, 1]
+        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, max_steps, dx, dy,
+                         gmin2, min_h, dummy, False)
+        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, max_steps, dx, dy,
+                         gmin2, min_h, dummy, False)
+        d_peak[k] = dp
+        d_valley[k] = dv
+        peak[k] = p
+        valley[k] = v
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def trace_nodes(c, asc, maxima, desc, minima, nodes, h0, max_steps, dx, dy,
+                gmin2, min_h, d_peak, d_valley, peak, valley):
+    """Trace from the grid nodes with flat indices ``nodes`` (r,) int64.
+
+    Writes into the flat (G0 * G1,) output arrays at those indices.
+    """
+    n1 = asc.shape[1]
+    dummy = np.empty((1, 2), dtype=np.float64)
+    for r in prange(nodes.shape[0]):
+        k = nodes[r]
+        qi = float(k // n1)
+        qj = float(k % n1)
+        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, max_steps, dx, dy,
+                         gmin2, min_h, dummy, False)
+        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, max_steps, dx, dy,
+                         gmin2, min_h, dummy, False)
+        d_peak[k] = dp
+        d_valley[k] = dv
+        peak[k] = p
+        valley[k] = v
+
+
+def cell_coefficients(vi: np.ndarray, vj: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Per-cell bilinear coefficients of three (G0, G1) node fields.
+
+    Returns a (G0 - 1, G1 - 1, 12) float64 array; for field ``k`` (0: vi,
+    1: vj, 2: f) and cell ``(i, j)`` with local coordinates ``ti, tj`` in
+    [0, 1], the value is ``a + b * ti + tj * (c + d * ti)`` with
+    ``a, b, c, d = out[i, j, 4 * k: 4 * k + 4]``.
+    """
+    out = np.empty((f.shape[0] - 1, f.shape[1] - 1, 12))
+    for k, a in enumerate((vi, vj, f)):
+        a00 = a[:-1, :-1]
+        a10 = a[1:, :-1]
+        a01 = a[:-1, 1:]
+        a11 = a[1:, 1:]
+        out[..., 4 * k] = a00
+        out[..., 4 * k + 1] = a10 - a00
+        out[..., 4 * k + 2] = a01 - a00
+        out[..., 4 * k + 3] = a11 - a10 - a01 + a00
+    return out

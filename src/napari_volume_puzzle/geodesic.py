@@ -1,0 +1,643 @@
+"""Geodesic interpolation factor sigma on a 2-D density (paper section 3.2, fig. 3).
+
+For a sample ``x`` of the 2-D attribute embedding the streamline of the
+density gradient through ``x`` is followed forward (ascent) to a peak and
+backward (descent) to a valley of the Morse-Smale complex. With ``d_p`` and
+``d_v`` the arc lengths of the two halves,
+
+    sigma = d_v / (d_p + d_v),
+
+so sigma = 1 at a peak and 0 at a valley. :func:`linear_sigma` is the straight
+line alternative of fig. 3c.
+
+Conventions
+-----------
+* The density is sampled on a grid: ``values[i, j]`` is the density at node
+  ``(i, j)``; node ``k`` sits at grid coordinate ``k``; axis 0 is embedding
+  column 0. ``spacing = (dx, dy)`` is the node spacing in embedding units
+  (it may differ per axis).
+* Sample positions (``coords``) are fractional grid coordinates ``(i, j)``;
+  positions outside the grid box ``[0, G0 - 1] x [0, G1 - 1]`` are clipped
+  onto it.
+* All distances (``d_peak``, ``d_valley``) are in embedding units.
+* ``maxima`` / ``minima`` (m, 2) / (k, 2) are integer node indices;
+  ``ascending`` / ``descending`` (G0, G1) give, per node, the index into
+  ``maxima`` / ``minima`` of the manifold the node belongs to (the
+  ``MorseSmaleComplex`` fields of :mod:`napari_volume_puzzle.morse`).
+
+Integration
+-----------
+The gradient is taken by central differences of ``values`` (one-sided at the
+border), divided by the spacing, and sampled with bilinear interpolation. A
+streamline is integrated with classic fourth-order Runge-Kutta in a
+unit-speed parametrisation (``step`` grid cells per step; the embedding arc
+length is integrated alongside with the same RK4 weights). A streamline stops
+
+* within one grid cell of the critical point of the manifold it is in (the
+  label of its nearest node),
+* where the gradient magnitude falls to ``grad_tol * max |gradient|``,
+* where a step would not climb (descend) in the bilinear density even after
+  halving it a few times: the streamline passed a density extremum, which
+  happens at a low-persistence local maximum (minimum) that simplification
+  removed, or on a sharp ridge (valley line),
+* after ``max_steps`` steps.
+
+On the grid border the outward component of the gradient is removed, so a
+descending streamline slides along the border (to a corner minimum, say)
+instead of leaving the grid.
+
+**Which peak and valley.** The peak (valley) of a sample is the label of the
+node nearest to the point where its ascending (descending) streamline
+*ends*, not of the node nearest to the sample: a sample just across a
+discrete separatrix gets the extremum its streamline really reaches. At the
+end point the straight distance to that label's critical point is added to
+the arc length. This is also how merged manifolds are handled: a streamline
+that stalls at a removed local maximum inside a merged basin is continued by
+a straight segment to the surviving peak ``maxima[label]``.
+
+Speed
+-----
+:func:`geodesic_sigma` with ``per_sample="auto"`` traces streamlines from the
+grid nodes around the samples (in parallel, numba), and bilinearly
+interpolates ``d_peak`` and ``d_valley`` at every sample whose grid cell has
+four corners with the same (peak, valley) pair; sigma is then computed from
+the interpolated distances, so ``sigma == d_valley / (d_peak + d_valley)``
+holds for every sample. Samples in cells that straddle a separatrix (a few
+percent) get their own streamlines.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "SigmaResult",
+    "geodesic_sigma",
+    "linear_sigma",
+    "sigma_field",
+    "trace_streamline",
+]
+
+_log = logging.getLogger(__name__)
+
+_PER_SAMPLE = ("auto", "all", "none")
+_MIN_STEP_FRACTION = 1.0 / 64.0
+
+
+@dataclass(frozen=True)
+class SigmaResult:
+    """Interpolation factor and distances, per sample (or per grid node).
+
+    Attributes
+    ----------
+    sigma : np.ndarray
+        (n,) float64 in [0, 1]: ``d_valley / (d_peak + d_valley)``; 1 at a
+        peak, 0 at a valley (0.5 in the degenerate case of both distances 0).
+    peak : np.ndarray
+        (n,) int64 index into ``maxima``.
+    valley : np.ndarray
+        (n,) int64 index into ``minima``.
+    d_peak : np.ndarray
+        (n,) float64 arc length to the peak, embedding units.
+    d_valley : np.ndarray
+        (n,) float64 arc length to the valley, embedding units.
+
+    :func:`sigma_field` returns the same fields shaped (G0, G1).
+    """
+
+    sigma: np.ndarray
+    peak: np.ndarray
+    valley: np.ndarray
+    d_peak: np.ndarray
+    d_valley: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.sigma.shape[0])
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _check_values(values: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(values)
+    except Exception as exc:  # pragma: no cover - exotic inputs
+        raise ValueError(f"values must be a 2-D numeric array: {exc}") from None
+    if arr.ndim != 2:
+        raise ValueError(f"values must be a 2-D array (G0, G1), got shape {arr.shape}")
+    if arr.shape[0] < 2 or arr.shape[1] < 2:
+        raise ValueError(f"values must have at least 2 nodes per axis, got shape {arr.shape}")
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"values must be real numbers, got dtype {arr.dtype}")
+    out = np.array(arr, dtype=np.float64, order="C", copy=True)
+    if not np.all(np.isfinite(out)):
+        raise ValueError("values must be finite (found NaN or inf)")
+    return out
+
+
+def _check_spacing(spacing: Any) -> tuple[float, float]:
+    try:
+        sp = np.asarray(spacing, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"spacing must be one or two positive numbers, got {spacing!r}") from None
+    if sp.ndim == 0:
+        sp = np.array([sp, sp])
+    if sp.shape != (2,) or not np.all(np.isfinite(sp)) or np.any(sp <= 0):
+        raise ValueError(f"spacing must be one or two positive finite numbers, got {spacing!r}")
+    return float(sp[0]), float(sp[1])
+
+
+def _check_points(points: Any, name: str) -> np.ndarray:
+    arr = np.asarray(points)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must be an (n, 2) array of integer node indices, got shape {arr.shape}")
+    if arr.shape[0] == 0:
+        raise ValueError(f"{name} must contain at least one critical point")
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"{name} must have an integer dtype, got {arr.dtype}")
+    return arr
+
+
+def _check_extrema(maxima: Any, minima: Any, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    out = []
+    for arr, name in ((maxima, "maxima"), (minima, "minima")):
+        a = _check_points(arr, name)
+        lo_ok = np.all(a >= 0)
+        hi_ok = bool(np.all(a[:, 0] < shape[0]) and np.all(a[:, 1] < shape[1]))
+        if not (lo_ok and hi_ok):
+            raise ValueError(f"{name} must be node indices inside the grid of shape {shape}")
+        out.append(np.ascontiguousarray(a, dtype=np.int64))
+    return out[0], out[1]
+
+
+def _check_labels(labels: Any, name: str, shape: tuple[int, int], count: int, what: str) -> np.ndarray:
+    arr = np.asarray(labels)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have the grid's shape {shape}, got {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"{name} must have an integer dtype, got {arr.dtype}")
+    if arr.size and (arr.min() < 0 or arr.max() >= count):
+        raise ValueError(f"{name} must hold indices into {what} in [0, {count}), "
+                         f"got range [{arr.min()}, {arr.max()}]")
+    return np.ascontiguousarray(arr, dtype=np.int64)
+
+
+def _check_coords(coords: Any, shape: tuple[int, int]) -> np.ndarray:
+    arr = np.asarray(coords)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"coords must be an (n, 2) array of fractional grid coordinates, got shape {arr.shape}")
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"coords must be real numbers, got dtype {arr.dtype}")
+    out = np.array(arr, dtype=np.float64, order="C", copy=True)
+    if not np.all(np.isfinite(out)):
+        raise ValueError("coords must be finite (found NaN or inf)")
+    np.clip(out[:, 0], 0.0, shape[0] - 1, out=out[:, 0])
+    np.clip(out[:, 1], 0.0, shape[1] - 1, out=out[:, 1])
+    return out
+
+
+def _check_step(step: Any, max_steps: Any, grad_tol: Any, shape: tuple[int, int]) -> tuple[float, int, float]:
+    try:
+        h = float(step)
+    except (TypeError, ValueError):
+        raise ValueError(f"step must be a positive number of grid cells, got {step!r}") from None
+    if not math.isfinite(h) or h <= 0:
+        raise ValueError(f"step must be a positive number of grid cells, got {step!r}")
+    if max_steps is None:
+        n_steps = int(math.ceil(2.0 * (shape[0] + shape[1]) / h))
+    else:
+        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
+        n_steps = int(max_steps)
+    try:
+        tol = float(grad_tol)
+    except (TypeError, ValueError):
+        raise ValueError(f"grad_tol must be a number in [0, 1), got {grad_tol!r}") from None
+    if not (0.0 <= tol < 1.0):
+        raise ValueError(f"grad_tol must be a number in [0, 1), got {grad_tol!r}")
+    return h, n_steps, tol
+
+
+@dataclass(frozen=True)
+class _Flow:
+    """Validated inputs and derived gradient fields for the kernels."""
+
+    f: np.ndarray
+    coef: np.ndarray
+    maxima: np.ndarray
+    minima: np.ndarray
+    asc: np.ndarray
+    desc: np.ndarray
+    dx: float
+    dy: float
+    gmin2: float
+    step: float
+    max_steps: int
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.f.shape  # type: ignore[return-value]
+
+    def kernel_args(self) -> tuple:
+        return (self.coef, self.asc, self.maxima, self.desc, self.minima)
+
+    def step_args(self) -> tuple:
+        return (self.step, self.max_steps, self.dx, self.dy, self.gmin2,
+                self.step * _MIN_STEP_FRACTION)
+
+
+def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
+               grad_tol) -> _Flow:
+    f = _check_values(values)
+    shape = f.shape
+    dx, dy = _check_spacing(spacing)
+    mx, mn = _check_extrema(maxima, minima, shape)
+    asc = _check_labels(ascending, "ascending", shape, mx.shape[0], "maxima")
+    desc = _check_labels(descending, "descending", shape, mn.shape[0], "minima")
+    h, n_steps, tol = _check_step(step, max_steps, grad_tol, shape)
+    fi, fj = np.gradient(f)  # per grid step; central inside, one-sided at the border
+    gi = fi / dx  # embedding gradient
+    gj = fj / dy
+    gmax = float(np.sqrt(np.max(gi * gi + gj * gj)))
+    from napari_volume_puzzle._geodesic_kernels import cell_coefficients
+
+    return _Flow(
+        f=f,
+        coef=cell_coefficients(gi / dx, gj / dy, f),
+        maxima=mx,
+        minima=mn,
+        asc=asc,
+        desc=desc,
+        dx=dx,
+        dy=dy,
+        gmin2=(tol * gmax) ** 2,
+        step=h,
+        max_steps=n_steps,
+    )
+
+
+def _nearest_node(q: np.ndarray) -> np.ndarray:
+    """Nearest node index of in-box coordinates (halves round up, as in the kernels)."""
+    return np.floor(q + 0.5).astype(np.int64)
+
+
+def _sigma_from(d_peak: np.ndarray, d_valley: np.ndarray) -> np.ndarray:
+    total = d_peak + d_valley
+    sigma = np.full(total.shape, 0.5)
+    np.divide(d_valley, total, out=sigma, where=total > 0)
+    return np.clip(sigma, 0.0, 1.0, out=sigma)
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+def _trace_points(flow: _Flow, pts: np.ndarray) -> tuple[np.ndarray, ...]:
+    from napari_volume_puzzle import _geodesic_kernels as K
+
+    n = pts.shape[0]
+    d_p = np.empty(n)
+    d_v = np.empty(n)
+    p = np.empty(n, dtype=np.int64)
+    v = np.empty(n, dtype=np.int64)
+    if n:
+        K.trace_points(*flow.kernel_args(), np.ascontiguousarray(pts, dtype=np.float64),
+                       *flow.step_args(), d_p, d_v, p, v)
+    return d_p, d_v, p, v
+
+
+def _trace_nodes(flow: _Flow, nodes: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """Trace from flat node indices ``nodes`` (all nodes if None); flat outputs.
+
+    Untraced nodes get NaN distances and label -1.
+    """
+    from napari_volume_puzzle import _geodesic_kernels as K
+
+    size = flow.f.size
+    if nodes is None:
+        nodes = np.arange(size, dtype=np.int64)
+        d_p = np.empty(size)
+        d_v = np.empty(size)
+        p = np.empty(size, dtype=np.int64)
+        v = np.empty(size, dtype=np.int64)
+    else:
+        nodes = np.ascontiguousarray(nodes, dtype=np.int64)
+        d_p = np.full(size, np.nan)
+        d_v = np.full(size, np.nan)
+        p = np.full(size, -1, dtype=np.int64)
+        v = np.full(size, -1, dtype=np.int64)
+    if nodes.size:
+        K.trace_nodes(*flow.kernel_args(), nodes, *flow.step_args(), d_p, d_v, p, v)
+    return d_p, d_v, p, v
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def sigma_field(
+    values: np.ndarray,
+    maxima: np.ndarray,
+    minima: np.ndarray,
+    ascending: np.ndarray,
+    descending: np.ndarray,
+    *,
+    spacing: float | tuple[float, float] = (1.0, 1.0),
+    step: float = 0.5,
+    max_steps: int | None = None,
+    grad_tol: float = 1e-10,
+) -> SigmaResult:
+    """Geodesic sigma at every grid node.
+
+    Parameters
+    ----------
+    values : (G0, G1) array
+        Density at the grid nodes.
+    maxima, minima : (m, 2), (k, 2) integer arrays
+        Node indices of the peaks and valleys.
+    ascending, descending : (G0, G1) integer arrays
+        Per node, index into ``maxima`` (``minima``) of its ascending
+        (descending) manifold.
+    spacing : float or (dx, dy)
+        Grid spacing in embedding units.
+    step : float
+        RK4 step in grid cells.
+    max_steps : int, optional
+        Step limit per streamline half; default ``ceil(2 * (G0 + G1) / step)``.
+    grad_tol : float
+        Relative gradient magnitude (fraction of the grid maximum) at which a
+        streamline stalls.
+
+    Returns
+    -------
+    SigmaResult
+        Every field shaped (G0, G1): ``sigma[i, j]`` etc. belong to node
+        ``(i, j)``; ``peak`` / ``valley`` are the labels the node's
+        streamlines reach (which can differ from ``ascending`` /
+        ``descending`` next to a separatrix).
+
+    Raises
+    ------
+    ValueError
+        On malformed input; the message names the argument.
+    """
+    flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
+                      grad_tol)
+    d_p, d_v, p, v = _trace_nodes(flow, None)
+    shape = flow.shape
+    d_p = d_p.reshape(shape)
+    d_v = d_v.reshape(shape)
+    return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p.reshape(shape), valley=v.reshape(shape),
+                       d_peak=d_p, d_valley=d_v)
+
+
+def _check_field(field: Any, shape: tuple[int, int]) -> SigmaResult:
+    if not isinstance(field, SigmaResult):
+        raise ValueError(f"field must be a SigmaResult from sigma_field, got {type(field).__name__}")
+    for name in ("sigma", "peak", "valley", "d_peak", "d_valley"):
+        arr = getattr(field, name)
+        if np.shape(arr) != shape:
+            raise ValueError(f"field.{name} must have the grid's shape {shape}, got {np.shape(arr)}")
+    return field
+
+
+def geodesic_sigma(
+    coords: np.ndarray,
+    values: np.ndarray,
+    maxima: np.ndarray,
+    minima: np.ndarray,
+    ascending: np.ndarray,
+    descending: np.ndarray,
+    *,
+    spacing: float | tuple[float, float] = (1.0, 1.0),
+    step: float = 0.5,
+    max_steps: int | None = None,
+    per_sample: str = "auto",
+    grad_tol: float = 1e-10,
+    field: SigmaResult | None = None,
+) -> SigmaResult:
+    """Geodesic interpolation factor of each sample (paper eq. for sigma, fig. 3a).
+
+    Parameters
+    ----------
+    coords : (n, 2) array
+        Samples in fractional grid coordinates ``(i, j)``; clipped onto the
+        grid box.
+    values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol
+        As in :func:`sigma_field`.
+    per_sample : {"auto", "all", "none"}
+        ``"all"`` integrates two streamlines from every sample. ``"none"``
+        traces from the grid nodes around the samples and bilinearly
+        interpolates ``d_peak`` and ``d_valley`` everywhere (peak and valley
+        are those of the sample's nearest node). ``"auto"`` (default)
+        interpolates in cells whose four corners reach the same (peak,
+        valley) pair and integrates the samples of the other cells.
+    field : SigmaResult, optional
+        A :func:`sigma_field` result for the same inputs, to reuse the node
+        streamlines across calls (``"auto"`` and ``"none"`` only).
+
+    Returns
+    -------
+    SigmaResult
+        (n,) arrays; ``sigma == d_valley / (d_peak + d_valley)`` exactly.
+
+    Raises
+    ------
+    ValueError
+        On malformed input; the message names the argument.
+    """
+    if per_sample not in _PER_SAMPLE:
+        raise ValueError(f"per_sample must be one of {_PER_SAMPLE}, got {per_sample!r}")
+    flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
+                      grad_tol)
+    shape = flow.shape
+    pts = _check_coords(coords, shape)
+    n = pts.shape[0]
+    if per_sample == "all":
+        d_p, d_v, p, v = _trace_points(flow, pts)
+        return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p, d_valley=d_v)
+
+    g0, g1 = shape
+    i0 = np.minimum(pts[:, 0].astype(np.int64), g0 - 2)  # coords are >= 0: trunc == floor
+    j0 = np.minimum(pts[:, 1].astype(np.int64), g1 - 2)
+    ti = pts[:, 0] - i0
+    tj = pts[:, 1] - j0
+    c00 = i0 * g1 + j0
+    corners = (c00, c00 + g1, c00 + 1, c00 + g1 + 1)  # (i0,j0) (i0+1,j0) (i0,j0+1) (i0+1,j0+1)
+    weights = ((1 - ti) * (1 - tj), ti * (1 - tj), (1 - ti) * tj, ti * tj)
+
+    if field is not None:
+        fld = _check_field(field, shape)
+        nd_p = np.asarray(fld.d_peak, dtype=np.float64).ravel()
+        nd_v = np.asarray(fld.d_valley, dtype=np.float64).ravel()
+        np_ = np.asarray(fld.peak, dtype=np.int64).ravel()
+        nv_ = np.asarray(fld.valley, dtype=np.int64).ravel()
+    else:
+        need = np.zeros(g0 * g1, dtype=bool)
+        for c in corners:
+            need[c] = True
+        nd_p, nd_v, np_, nv_ = _trace_nodes(flow, np.flatnonzero(need))
+
+    d_p = np.zeros(n)
+    d_v = np.zeros(n)
+    for c, w in zip(corners, weights):
+        d_p += w * nd_p[c]
+        d_v += w * nd_v[c]
+    near = _nearest_node(pts[:, 0]) * g1 + _nearest_node(pts[:, 1])
+    p = np_[near]
+    v = nv_[near]
+
+    if per_sample == "auto" and n:
+        uniform = np.ones(n, dtype=bool)
+        for c in corners[1:]:
+            uniform &= (np_[c] == np_[c00]) & (nv_[c] == nv_[c00])
+        idx = np.flatnonzero(~uniform)
+        _log.debug("geodesic_sigma: %d of %d samples straddle a separatrix", idx.size, n)
+        if idx.size:
+            s_p, s_v, s_pk, s_vl = _trace_points(flow, pts[idx])
+            d_p[idx] = s_p
+            d_v[idx] = s_v
+            p[idx] = s_pk
+            v[idx] = s_vl
+    return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=np.ascontiguousarray(p),
+                       valley=np.ascontiguousarray(v), d_peak=d_p, d_valley=d_v)
+
+
+def linear_sigma(
+    coords: np.ndarray,
+    maxima: np.ndarray,
+    minima: np.ndarray,
+    ascending: np.ndarray,
+    descending: np.ndarray,
+    *,
+    spacing: float | tuple[float, float] = (1.0, 1.0),
+    peak: np.ndarray | None = None,
+    valley: np.ndarray | None = None,
+) -> SigmaResult:
+    """Straight-line interpolation factor (paper fig. 3c).
+
+    ``d_peak`` and ``d_valley`` are Euclidean distances (embedding units)
+    from each sample to the peak and valley of the manifolds of its nearest
+    grid node (``ascending`` / ``descending`` at ``floor(coords + 0.5)``), unless
+    ``peak`` / ``valley`` (n,) indices are given, e.g. the labels of a
+    :func:`geodesic_sigma` result for a like-for-like comparison.
+
+    Parameters
+    ----------
+    coords : (n, 2) array
+        Samples in fractional grid coordinates; clipped onto the grid box.
+    maxima, minima : (m, 2), (k, 2) integer arrays
+        Node indices of the peaks and valleys.
+    ascending, descending : (G0, G1) integer arrays
+        Manifold labels per node (indices into ``maxima`` / ``minima``).
+    spacing : float or (dx, dy)
+        Grid spacing in embedding units.
+    peak, valley : (n,) integer arrays, optional
+        Override the labels.
+
+    Returns
+    -------
+    SigmaResult
+        (n,) arrays.
+
+    Raises
+    ------
+    ValueError
+        On malformed input; the message names the argument.
+    """
+    asc_arr = np.asarray(ascending)
+    if asc_arr.ndim != 2 or asc_arr.shape[0] < 1 or asc_arr.shape[1] < 1:
+        raise ValueError(f"ascending must be a 2-D (G0, G1) label array, got shape {asc_arr.shape}")
+    shape = (int(asc_arr.shape[0]), int(asc_arr.shape[1]))
+    dx, dy = _check_spacing(spacing)
+    mx, mn = _check_extrema(maxima, minima, shape)
+    asc = _check_labels(asc_arr, "ascending", shape, mx.shape[0], "maxima")
+    desc = _check_labels(descending, "descending", shape, mn.shape[0], "minima")
+    pts = _check_coords(coords, shape)
+    n = pts.shape[0]
+    ni = _nearest_node(pts[:, 0])
+    nj = _nearest_node(pts[:, 1])
+    labels = []
+    for given, name, lab_grid, count in ((peak, "peak", asc, mx.shape[0]),
+                                         (valley, "valley", desc, mn.shape[0])):
+        if given is None:
+            labels.append(lab_grid[ni, nj])
+            continue
+        arr = np.asarray(given)
+        if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.integer):
+            raise ValueError(f"{name} must be an (n,) integer array with n = {n}, "
+                             f"got shape {arr.shape} dtype {arr.dtype}")
+        if n and (arr.min() < 0 or arr.max() >= count):
+            raise ValueError(f"{name} must hold indices in [0, {count})")
+        labels.append(arr.astype(np.int64))
+    p, v = labels
+    scale = np.array([dx, dy])
+    d_p = np.sqrt(np.sum(((pts - mx[p]) * scale) ** 2, axis=1))
+    d_v = np.sqrt(np.sum(((pts - mn[v]) * scale) ** 2, axis=1))
+    return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p, d_valley=d_v)
+
+
+def trace_streamline(
+    values: np.ndarray,
+    seed: np.ndarray,
+    targets: np.ndarray,
+    labels: np.ndarray,
+    *,
+    direction: str = "ascent",
+    spacing: float | tuple[float, float] = (1.0, 1.0),
+    step: float = 0.5,
+    max_steps: int | None = None,
+    grad_tol: float = 1e-10,
+) -> np.ndarray:
+    """Polyline of one streamline, for drawing (fig. 3a) and checking.
+
+    Parameters
+    ----------
+    values : (G0, G1) array
+        Density at the grid nodes.
+    seed : (2,) array
+        Start, fractional grid coordinates (clipped onto the grid box).
+    targets : (m, 2) integer array
+        ``maxima`` for ``direction="ascent"``, ``minima`` for ``"descent"``.
+    labels : (G0, G1) integer array
+        ``ascending`` or ``descending`` respectively.
+    direction : {"ascent", "descent"}
+    spacing, step, max_steps, grad_tol
+        As in :func:`sigma_field`.
+
+    Returns
+    -------
+    np.ndarray
+        (k, 2) float64 grid coordinates: the seed, every accepted RK4 step,
+        and last the critical point the streamline is joined to.
+    """
+    from napari_volume_puzzle import _geodesic_kernels as K
+
+    if direction not in ("ascent", "descent"):
+        raise ValueError(f"direction must be 'ascent' or 'descent', got {direction!r}")
+    f = _check_values(values)
+    shape = f.shape
+    tg = _check_points(targets, "targets")
+    if not (np.all(tg >= 0) and np.all(tg[:, 0] < shape[0]) and np.all(tg[:, 1] < shape[1])):
+        raise ValueError(f"targets must be node indices inside the grid of shape {shape}")
+    seed_arr = np.asarray(seed)
+    if seed_arr.shape != (2,):
+        raise ValueError(f"seed must be a (2,) grid position, got shape {seed_arr.shape}")
+    pt = _check_coords(seed_arr.reshape(1, 2), shape)[0]
+    tg = np.ascontiguousarray(tg, dtype=np.int64)
+    lab = _check_labels(labels, "labels", shape, tg.shape[0], "targets")
+    dx, dy = _check_spacing(spacing)
+    h, n_steps, tol = _check_step(step, max_steps, grad_tol, shape)
+    fi, fj = np.gradient(f)
+    gi, gj = fi / dx, fj / dy
+    gmin2 = (tol * float(np.sqrt(np.max(gi * gi + gj * gj)))) ** 2
+    path = np.empty((n_steps + 2, 2))
+    sgn = 1.0 if direction == "ascent" else -1.0
+    coef = K.cell_coefficients(gi / dx, gj / dy, f)
+    _, _, npath = K.trace(coef, lab, tg,
+                          float(pt[0]), float(pt[1]), sgn, h, n_steps, dx, dy, gmin2,
+                          h * _MIN_STEP_FRACTION, path, True)
+    return path[:npath].copy()

@@ -1,0 +1,400 @@
+"""Tests of geodesic interpolation (sigma) against analytic fields and brute force.
+
+The Morse-Smale labels here come from an independent stand-in: discrete
+steepest ascent / descent on the 8-neighbourhood with pointer jumping (plus a
+test with the project's ``morse`` module when it is importable).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from napari_volume_puzzle.geodesic import (
+    SigmaResult,
+    geodesic_sigma,
+    linear_sigma,
+    sigma_field,
+    trace_streamline,
+)
+
+# --------------------------------------------------------------------------- helpers
+
+
+def steepest_labels(values, spacing=(1.0, 1.0), ascend=True):
+    """Discrete steepest-slope manifolds: (extrema (m, 2) int64, labels (G0, G1) int32)."""
+    f = values if ascend else -values
+    g0, g1 = f.shape
+    dx, dy = spacing
+    pad = np.pad(f, 1, constant_values=-np.inf)
+    node = np.arange(f.size).reshape(f.shape)
+    best = np.zeros(f.shape)
+    ptr = node.copy()
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di == 0 and dj == 0:
+                continue
+            nb = pad[1 + di:1 + di + g0, 1 + dj:1 + dj + g1]
+            slope = (nb - f) / np.hypot(di * dx, dj * dy)
+            better = slope > best
+            best = np.where(better, slope, best)
+            ptr = np.where(better, node + di * g1 + dj, ptr)
+    ptr = ptr.ravel()
+    while True:
+        nxt = ptr[ptr]
+        if np.array_equal(nxt, ptr):
+            break
+        ptr = nxt
+    roots, lab = np.unique(ptr, return_inverse=True)
+    extrema = np.stack([roots // g1, roots % g1], axis=1).astype(np.int64)
+    return extrema, lab.reshape(f.shape).astype(np.int32)
+
+
+def complex_of(values, spacing=(1.0, 1.0)):
+    mx, asc = steepest_labels(values, spacing, True)
+    mn, desc = steepest_labels(values, spacing, False)
+    return mx, mn, asc, desc
+
+
+def gaussian_mixture(shape, spacing, centres, widths, weights):
+    """Sum of isotropic Gaussians in embedding space sampled at the grid nodes."""
+    i, j = np.meshgrid(np.arange(shape[0]) * spacing[0], np.arange(shape[1]) * spacing[1],
+                       indexing="ij")
+    out = np.zeros(shape)
+    for (cx, cy), s, w in zip(centres, widths, weights):
+        out += w * np.exp(-((i - cx) ** 2 + (j - cy) ** 2) / (2 * s * s))
+    return out
+
+
+def multi_peak(g=64, seed=3):
+    rng = np.random.default_rng(seed)
+    k = 5
+    centres = rng.uniform(0.15 * g, 0.85 * g, (k, 2))
+    widths = rng.uniform(0.06 * g, 0.14 * g, k)
+    weights = rng.uniform(0.5, 1.5, k)
+    return gaussian_mixture((g, g), (1.0, 1.0), centres, widths, weights)
+
+
+def radial_truth(x, centre, extent):
+    """Analytic d_p, d_v for a radial bump centred in a box [0, X] x [0, Y] with corner minima.
+
+    Ascent is the straight ray to the centre. Descent is the straight ray out to
+    the box border, then (the border being straight) along it to the corner on
+    the side the ray leaves: that is the steepest descent of a radial field
+    restricted to the border.
+    """
+    x = np.asarray(x, float)
+    c = np.asarray(centre, float)
+    ext = np.asarray(extent, float)
+    u = x - c
+    r = np.linalg.norm(u, axis=1)
+    u = u / r[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_axis = np.where(u > 0, (ext - c) / u, np.where(u < 0, -c / u, np.inf))
+    t = t_axis.min(axis=1)
+    exit_pt = c + t[:, None] * u
+    corner = np.where(u > 0, ext, 0.0)
+    d_v = (t - r) + np.linalg.norm(exit_pt - corner, axis=1)
+    return r, d_v
+
+
+# --------------------------------------------------------------------------- analytic
+
+
+@pytest.mark.parametrize(
+    "shape, spacing",
+    [((81, 81), (1.0, 1.0)), ((81, 121), (1.0, 0.5)), ((61, 71), (1.3, 0.9))],
+)
+def test_radial_gaussian_matches_analytic_arc_lengths(shape, spacing):
+    extent = ((shape[0] - 1) * spacing[0], (shape[1] - 1) * spacing[1])
+    centre = ((shape[0] // 2) * spacing[0], (shape[1] // 2) * spacing[1])
+    s = 0.2 * min(extent)
+    values = gaussian_mixture(shape, spacing, [centre], [s], [1.0])
+    mx, mn, asc, desc = complex_of(values, spacing)
+    assert len(mx) == 1 and len(mn) == 4  # one peak, the four corners
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(0, 1, (400, 2)) * (np.array(shape) - 1)
+    emb = pts * spacing
+    # keep away from the centre and from the four separatrices (the axis lines)
+    off = np.abs(emb - centre)
+    keep = (off.min(axis=1) > 3 * max(spacing)) & (np.linalg.norm(emb - centre, axis=1) > 3)
+    pts, emb = pts[keep], emb[keep]
+    res = geodesic_sigma(pts, values, mx, mn, asc, desc, spacing=spacing, per_sample="all")
+    d_p, d_v = radial_truth(emb, centre, extent)
+    cell = max(spacing)
+    assert np.max(np.abs(res.d_peak - d_p)) < cell
+    assert np.max(np.abs(res.d_valley - d_v)) < cell
+    truth = d_v / (d_p + d_v)
+    assert np.max(np.abs(res.sigma - truth)) < 0.02
+    assert np.all(res.peak == 0)
+    # the valley is the corner of the sample's quadrant
+    corners = mn * spacing
+    want = np.argmin(np.linalg.norm(corners[None] - np.where(emb > centre, extent, 0.0)[:, None],
+                                    axis=2), axis=1)
+    assert np.array_equal(res.valley, want)
+
+
+def test_sigma_is_one_at_peaks_zero_at_valleys_and_in_unit_interval():
+    values = multi_peak(48, seed=1)
+    mx, mn, asc, desc = complex_of(values)
+    fld = sigma_field(values, mx, mn, asc, desc)
+    assert fld.sigma.shape == values.shape
+    assert np.all(fld.sigma[mx[:, 0], mx[:, 1]] == 1.0)
+    assert np.all(fld.sigma[mn[:, 0], mn[:, 1]] == 0.0)
+    assert np.all((fld.sigma >= 0) & (fld.sigma <= 1))
+    # the same at the critical points as samples
+    res = geodesic_sigma(mx.astype(float), values, mx, mn, asc, desc, per_sample="all")
+    assert np.all(res.sigma == 1.0) and np.array_equal(res.peak, np.arange(len(mx)))
+    res = geodesic_sigma(mn.astype(float), values, mx, mn, asc, desc, per_sample="all")
+    assert np.all(res.sigma == 0.0) and np.array_equal(res.valley, np.arange(len(mn)))
+
+
+def test_sigma_monotone_along_ascending_streamline():
+    values = multi_peak(64, seed=2)
+    mx, mn, asc, desc = complex_of(values)
+    rng = np.random.default_rng(5)
+    checked = 0
+    for seed in rng.uniform(5, 58, (6, 2)):
+        path = trace_streamline(values, seed, mx, asc, direction="ascent")
+        # the last row is the peak the streamline is joined to
+        assert np.any(np.all(mx == path[-1], axis=1))
+        pts = path[:-1]
+        if len(pts) < 5:
+            continue
+        res = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="all")
+        assert np.all(np.diff(res.sigma) > -1e-3)
+        assert res.sigma[-1] > res.sigma[0]
+        assert np.all(np.diff(res.d_peak) < 0)
+        checked += 1
+    assert checked >= 3
+
+
+def test_descending_streamline_goes_down_to_a_minimum():
+    values = multi_peak(48, seed=4)
+    mx, mn, asc, desc = complex_of(values)
+    path = trace_streamline(values, (20.3, 30.7), mn, desc, direction="descent")
+    from scipy.interpolate import RegularGridInterpolator
+
+    interp = RegularGridInterpolator((np.arange(48), np.arange(48)), values)
+    f = interp(path[:-1])
+    assert np.all(np.diff(f) < 0)
+    assert np.any(np.all(mn == path[-1].astype(int), axis=1))
+
+
+def test_halving_the_step_changes_sigma_little():
+    values = multi_peak(64, seed=3)
+    mx, mn, asc, desc = complex_of(values)
+    pts = np.random.default_rng(1).uniform(0, 63, (1500, 2))
+    a = geodesic_sigma(pts, values, mx, mn, asc, desc, step=0.5, per_sample="all")
+    b = geodesic_sigma(pts, values, mx, mn, asc, desc, step=0.25, per_sample="all")
+    same = (a.peak == b.peak) & (a.valley == b.valley)
+    assert same.mean() > 0.97
+    diff = np.abs(a.sigma - b.sigma)[same]
+    assert np.median(diff) < 2e-3
+    assert np.quantile(diff, 0.99) < 0.02
+
+
+# --------------------------------------------------------------------------- interpolation modes
+
+
+def test_auto_matches_per_sample_integration():
+    values = multi_peak(64, seed=3)
+    mx, mn, asc, desc = complex_of(values)
+    assert len(mx) >= 3
+    pts = np.random.default_rng(2).uniform(0, 63, (4000, 2))
+    ref = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="all")
+    auto = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="auto")
+    none = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="none")
+    err_auto = np.abs(auto.sigma - ref.sigma)
+    err_none = np.abs(none.sigma - ref.sigma)
+    assert np.max(err_auto) < 0.05
+    assert np.quantile(err_auto, 0.99) < 0.01
+    assert np.mean((auto.peak == ref.peak) & (auto.valley == ref.valley)) > 0.99
+    # integrating the straddling samples is what makes the difference
+    assert np.max(err_none) > np.max(err_auto)
+    for r in (ref, auto, none):
+        assert np.allclose(r.sigma, r.d_valley / (r.d_peak + r.d_valley))
+
+
+def test_auto_with_precomputed_field_is_identical():
+    values = multi_peak(40, seed=6)
+    mx, mn, asc, desc = complex_of(values)
+    pts = np.random.default_rng(3).uniform(0, 39, (500, 2))
+    fld = sigma_field(values, mx, mn, asc, desc)
+    a = geodesic_sigma(pts, values, mx, mn, asc, desc)
+    b = geodesic_sigma(pts, values, mx, mn, asc, desc, field=fld)
+    for name in ("sigma", "peak", "valley", "d_peak", "d_valley"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    # node values of the field equal per-sample integration at the nodes
+    nodes = np.argwhere(np.ones(values.shape, bool))[::7].astype(float)
+    c = geodesic_sigma(nodes, values, mx, mn, asc, desc, per_sample="all")
+    ii, jj = nodes.astype(int).T
+    np.testing.assert_allclose(c.sigma, fld.sigma[ii, jj], atol=1e-12)
+    np.testing.assert_array_equal(c.peak, fld.peak[ii, jj])
+
+
+# --------------------------------------------------------------------------- merged basins
+
+
+def test_streamline_stalling_at_removed_maximum_continues_straight_to_survivor():
+    shape = (60, 60)
+    big, small = (40.0, 40.0), (16.0, 18.0)
+    values = gaussian_mixture(shape, (1.0, 1.0), [big, small], [9.0, 3.0], [1.0, 0.3])
+    mx, mn, asc, desc = complex_of(values)
+    assert len(mx) == 2
+    ib = int(np.argmin(np.linalg.norm(mx - big, axis=1)))
+    # simplification: the small peak's basin is merged into the big one
+    merged_asc = np.zeros_like(asc)
+    merged_max = mx[ib:ib + 1]
+    pts = np.array([[14.0, 14.0], [19.0, 15.0], [13.0, 21.0]])
+    res = geodesic_sigma(pts, values, merged_max, mn, merged_asc, desc, per_sample="all")
+    assert np.all(res.peak == 0)
+    # path: up to the removed bump (about), then straight to the survivor
+    via = np.linalg.norm(pts - small, axis=1) + np.linalg.norm(np.subtract(small, big))
+    np.testing.assert_allclose(res.d_peak, via, atol=1.5)
+    assert np.all(res.d_peak >= np.linalg.norm(pts - big, axis=1) - 1e-9)
+    assert np.all((res.sigma > 0) & (res.sigma < 1))
+
+
+# --------------------------------------------------------------------------- linear
+
+
+def test_linear_sigma_against_brute_force():
+    values = multi_peak(32, seed=7)
+    spacing = (0.7, 1.9)
+    mx, mn, asc, desc = complex_of(values, spacing)
+    pts = np.random.default_rng(4).uniform(-2, 34, (300, 2))  # some outside: clipped
+    res = linear_sigma(pts, mx, mn, asc, desc, spacing=spacing)
+    nodes = np.argwhere(np.ones((32, 32), bool))
+    for k, x in enumerate(pts):
+        xc = np.clip(x, 0, 31)
+        nearest = nodes[np.argmin(np.sum((nodes - xc) ** 2, axis=1))]
+        p = asc[tuple(nearest)]
+        v = desc[tuple(nearest)]
+        dp = np.hypot(*((xc - mx[p]) * spacing))
+        dv = np.hypot(*((xc - mn[v]) * spacing))
+        assert res.peak[k] == p and res.valley[k] == v
+        assert res.d_peak[k] == pytest.approx(dp, rel=1e-12, abs=1e-12)
+        assert res.d_valley[k] == pytest.approx(dv, rel=1e-12, abs=1e-12)
+        want = dv / (dp + dv) if dp + dv > 0 else 0.5
+        assert res.sigma[k] == pytest.approx(want, rel=1e-12, abs=1e-12)
+    # explicit labels override the nearest-node ones
+    forced = linear_sigma(pts, mx, mn, asc, desc, spacing=spacing,
+                          peak=np.zeros(300, np.int64), valley=np.zeros(300, np.int64))
+    assert np.all(forced.peak == 0) and np.all(forced.valley == 0)
+
+
+def test_geodesic_is_not_shorter_than_straight_line():
+    values = multi_peak(48, seed=8)
+    mx, mn, asc, desc = complex_of(values, (1.2, 0.8))
+    pts = np.random.default_rng(9).uniform(0, 47, (800, 2))
+    geo = geodesic_sigma(pts, values, mx, mn, asc, desc, spacing=(1.2, 0.8), per_sample="all")
+    lin = linear_sigma(pts, mx, mn, asc, desc, spacing=(1.2, 0.8), peak=geo.peak, valley=geo.valley)
+    assert np.all(geo.d_peak >= lin.d_peak - 1e-9)
+    assert np.all(geo.d_valley >= lin.d_valley - 1e-9)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    g0=st.integers(8, 28),
+    g1=st.integers(8, 28),
+    k=st.integers(1, 4),
+    dx=st.floats(0.3, 3.0),
+    dy=st.floats(0.3, 3.0),
+    seed=st.integers(0, 2**31),
+    mode=st.sampled_from(["auto", "all", "none"]),
+)
+def test_random_fields_give_valid_results(g0, g1, k, dx, dy, seed, mode):
+    rng = np.random.default_rng(seed)
+    ext = np.array([(g0 - 1) * dx, (g1 - 1) * dy])
+    values = gaussian_mixture((g0, g1), (dx, dy), rng.uniform(0, 1, (k, 2)) * ext,
+                              rng.uniform(0.05, 0.4, k) * ext.min(), rng.uniform(0.2, 1, k))
+    mx, mn, asc, desc = complex_of(values, (dx, dy))
+    pts = rng.uniform(0, 1, (50, 2)) * [g0 - 1, g1 - 1]
+    res = geodesic_sigma(pts, values, mx, mn, asc, desc, spacing=(dx, dy), per_sample=mode)
+    assert np.all(np.isfinite(res.sigma)) and np.all((res.sigma >= 0) & (res.sigma <= 1))
+    assert np.all((res.peak >= 0) & (res.peak < len(mx)))
+    assert np.all((res.valley >= 0) & (res.valley < len(mn)))
+    assert np.all(res.d_peak >= 0) and np.all(res.d_valley >= 0)
+    if mode == "all":
+        straight = np.linalg.norm((pts - mx[res.peak]) * (dx, dy), axis=1)
+        assert np.all(res.d_peak >= straight - 1e-9)
+
+
+# --------------------------------------------------------------------------- API hygiene
+
+
+def test_inputs_not_modified_and_dtypes_accepted():
+    values = multi_peak(24, seed=1)
+    mx, mn, asc, desc = complex_of(values)
+    pts = np.array([[3, 4], [10, 20], [23, 23]], dtype=np.int16)
+    copies = [a.copy() for a in (values, mx, mn, asc, desc, pts)]
+    res = geodesic_sigma(pts, values.astype(np.float32), mx.astype(np.uint16), mn.astype(np.int8),
+                         asc.astype(np.uint8), desc.astype(np.int64))
+    ref = geodesic_sigma(pts.astype(float), values.astype(np.float32), mx, mn, asc, desc)
+    np.testing.assert_array_equal(res.sigma, ref.sigma)
+    for a, b in zip(copies, (values, mx, mn, asc, desc, pts)):
+        np.testing.assert_array_equal(a, b)
+    assert isinstance(res, SigmaResult) and len(res) == 3
+    assert res.sigma.dtype == np.float64 and res.peak.dtype == np.int64
+    empty = geodesic_sigma(np.empty((0, 2)), values, mx, mn, asc, desc)
+    assert empty.sigma.shape == (0,) and empty.peak.dtype == np.int64
+    # samples outside the grid are clipped onto it
+    out = geodesic_sigma(np.array([[-5.0, 30.0]]), values, mx, mn, asc, desc, per_sample="all")
+    on = geodesic_sigma(np.array([[0.0, 23.0]]), values, mx, mn, asc, desc, per_sample="all")
+    np.testing.assert_array_equal(out.sigma, on.sigma)
+
+
+def _bad_cases():
+    values = multi_peak(16, seed=1)
+    mx, mn, asc, desc = complex_of(values)
+    pts = np.array([[1.0, 2.0]])
+    good = dict(coords=pts, values=values, maxima=mx, minima=mn, ascending=asc, descending=desc)
+    cases = [
+        ("coords", dict(coords=np.zeros((3, 3)))),
+        ("coords", dict(coords=np.array([[np.nan, 1.0]]))),
+        ("values", dict(values=np.zeros(16))),
+        ("values", dict(values=np.zeros((1, 16)))),
+        ("values", dict(values=np.where(values > 0.5, np.inf, values))),
+        ("maxima", dict(maxima=np.zeros((2, 3), np.int64))),
+        ("maxima", dict(maxima=mx.astype(float))),
+        ("maxima", dict(maxima=mx + 100)),
+        ("minima", dict(minima=np.zeros((0, 2), np.int64))),
+        ("ascending", dict(ascending=asc[:-1])),
+        ("ascending", dict(ascending=asc + len(mx))),
+        ("ascending", dict(ascending=asc.astype(float))),
+        ("descending", dict(descending=desc - 1)),
+        ("spacing", dict(spacing=(1.0, 0.0))),
+        ("spacing", dict(spacing=(1.0, 2.0, 3.0))),
+        ("step", dict(step=0.0)),
+        ("max_steps", dict(max_steps=0)),
+        ("per_sample", dict(per_sample="some")),
+        ("field", dict(field="nope")),
+    ]
+    return good, cases
+
+
+@pytest.mark.parametrize("index", range(len(_bad_cases()[1])))
+def test_bad_input_raises_value_error_naming_argument(index):
+    good, cases = _bad_cases()
+    name, change = cases[index]
+    kwargs = {**good, **change}
+    with pytest.raises(ValueError, match=name):
+        geodesic_sigma(**kwargs)
+
+
+def test_bad_input_other_functions():
+    values = multi_peak(16, seed=1)
+    mx, mn, asc, desc = complex_of(values)
+    with pytest.raises(ValueError, match="descending"):
+        sigma_field(values, mx, mn, asc, desc[:, :3])
+    with pytest.raises(ValueError, match="coords"):
+        linear_sigma(np.zeros(4), mx, mn, asc, desc)
+    with pytest.raises(ValueError, match="peak"):
+        linear_sigma(np.zeros((2, 2)), mx, mn, asc, desc, peak=np.array([0, 99]))
+    with pytest.raises(ValueError, match="direction"):
+        trace_streamline(values, (1.0, 1.0), mx, asc, direction="up")
+    with pytest.raises(ValueError, match="seed"):
+        trace_streamline(values, (1.0, 1.0, 1.0), mx, asc)
