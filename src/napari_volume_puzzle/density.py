@@ -1,0 +1,545 @@
+"""Gaussian kernel density estimate of a 2D point set on a regular grid.
+
+Implements the estimator of the paper (eq. 3-4),
+
+.. math:: \\delta(\\mathbf{x}) = \\frac{1}{N} \\sum_k K_h(\\mathbf{x} - \\mathbf{x}_k),
+
+with a Gaussian kernel of diagonal covariance ``diag(hx**2, hy**2)``, evaluated on a
+``G x G`` grid in ``O(N + G**2 log G)``:
+
+1. *Linear binning* (cloud-in-cell): every point spreads its weight bilinearly over the
+   four grid nodes around it (``np.bincount``).
+2. *Convolution* of the binned weights with the Gaussian sampled at the grid offsets,
+   separably along each axis, by zero-padded real FFTs (no wrap-around, also when the
+   kernel is wider than the grid). The sampled kernel is truncated at 6 bandwidths.
+3. Normalisation so that ``values.sum() * dx * dy == 1``; values below
+   ``1e-12 * values.max()`` (FFT round-off) are set to exactly 0.
+
+Grid
+----
+The grid covers the bounding box of the points widened by ``margin`` bandwidths on
+each side (per axis, ``margin * h_k``), so the density has decayed to
+``exp(-margin**2 / 2)`` of a point's peak at the border (1.1 % for ``margin=3``).
+
+Accuracy
+--------
+Linear binning replaces each kernel by its bilinear interpolant; the relative error is
+of order ``(d / h)**2 / 12`` times the relative curvature of the density, where ``d`` is
+the grid spacing. For ``h >= 2 d`` (the usual case on a 128 x 128 grid) the result
+agrees with the exact sum to well under 1 % wherever the density exceeds 1e-3 of its
+maximum.
+
+Bandwidth rules (``select_bandwidth``)
+--------------------------------------
+``"scott"``
+    ``h_k = n**(-1/6) * s_k`` with ``s_k`` the (weighted) standard deviation of column
+    ``k`` and ``n`` the (effective) number of points: Scott's rule ``n**(-1/(d+4))``
+    in ``d = 2``.
+``"silverman"``
+    Silverman's factor ``(n * (d + 2) / 4) ** (-1 / (d + 4))`` equals ``n**(-1/6)`` in
+    ``d = 2``, the same as Scott's; to make it useful it is combined with Silverman's
+    robust spread ``s_k = min(std_k, IQR_k / 1.349)``.
+``"botev"``
+    The diffusion estimator of Botev, Grotowski and Kroese (2010, Ann. Stat. 38(5)),
+    "improved Sheather-Jones" fixed point in 2D, computed from the discrete cosine
+    transform of the binned data in the unit square that contains the points (bounding
+    box widened by 10 % of its size on each side). The bandwidth is isotropic in that
+    square, so ``h_x / h_y`` equals the ratio of the data ranges. Better than the
+    normal-reference rules for multimodal data (they oversmooth). Falls back to Scott
+    with a logged warning when the fixed point has no solution.
+a float ``h`` or a pair ``(hx, hy)``
+    Explicit bandwidths in embedding units.
+
+With ``weights``, standard deviations are weighted and ``n`` is Kish's effective sample
+size ``sum(w)**2 / sum(w**2)``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from numbers import Real
+
+import numpy as np
+
+__all__ = ["DensityGrid", "kde_grid", "select_bandwidth"]
+
+log = logging.getLogger(__name__)
+
+_TRUNCATE = 9.0  # kernel truncation, in bandwidths
+_FLOOR = 1e-12  # relative round-off floor
+_BOTEV_BINS = 256
+_TAYLOR_TOL = 1e-4  # truncation error target of the binning expansion
+_TAIL = 4.0  # ... at this many bandwidths from a point
+_MAX_ORDER = 8
+
+
+@dataclass(frozen=True)
+class DensityGrid:
+    """A density sampled on a uniform ``G x G`` grid.
+
+    Attributes
+    ----------
+    values : np.ndarray
+        ``(G, G)`` float64, ``values[i, j]`` is the density at ``(x[i], y[j])``;
+        axis 0 corresponds to embedding column 0. Units: 1 / (embedding units)^2;
+        ``values.sum() * dx * dy == 1``.
+    x : np.ndarray
+        ``(G,)`` node coordinates along embedding column 0 (uniform, increasing).
+    y : np.ndarray
+        ``(G,)`` node coordinates along embedding column 1 (uniform, increasing).
+    bandwidth : np.ndarray
+        ``(2,)`` kernel standard deviation per axis, embedding units.
+    """
+
+    values: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    bandwidth: np.ndarray
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(x0, x1, y0, y1)``: coordinates of the first and last nodes per axis."""
+        return (float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
+
+    @property
+    def spacing(self) -> tuple[float, float]:
+        """``(dx, dy)``: node spacing per axis, embedding units."""
+        return (
+            (float(self.x[-1]) - float(self.x[0])) / (self.x.size - 1),
+            (float(self.y[-1]) - float(self.y[0])) / (self.y.size - 1),
+        )
+
+    def to_grid(self, points: np.ndarray) -> np.ndarray:
+        """Embedding coordinates -> fractional grid coordinates.
+
+        Parameters
+        ----------
+        points : np.ndarray
+            ``(n, 2)`` embedding coordinates.
+
+        Returns
+        -------
+        np.ndarray
+            ``(n, 2)`` float64 ``(i, j)``; node ``(k, l)`` is at ``(k, l)``.
+        """
+        p = _as_points(points, "points", min_n=0)
+        dx, dy = self.spacing
+        return np.column_stack(((p[:, 0] - self.x[0]) / dx, (p[:, 1] - self.y[0]) / dy))
+
+    def to_embedding(self, coords: np.ndarray) -> np.ndarray:
+        """Fractional grid coordinates ``(n, 2)`` -> embedding coordinates ``(n, 2)``."""
+        c = _as_points(coords, "coords", min_n=0)
+        dx, dy = self.spacing
+        return np.column_stack((self.x[0] + c[:, 0] * dx, self.y[0] + c[:, 1] * dy))
+
+    def evaluate(self, points: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation of :attr:`values` at embedding points.
+
+        Parameters
+        ----------
+        points : np.ndarray
+            ``(n, 2)`` embedding coordinates.
+
+        Returns
+        -------
+        np.ndarray
+            ``(n,)`` float64 density; 0 outside the grid's extent.
+        """
+        c = self.to_grid(points)
+        g0, g1 = self.values.shape
+        inside = (c[:, 0] >= 0) & (c[:, 0] <= g0 - 1) & (c[:, 1] >= 0) & (c[:, 1] <= g1 - 1)
+        ci = np.where(inside, c[:, 0], 0.0)
+        cj = np.where(inside, c[:, 1], 0.0)
+        i0 = np.minimum(np.floor(ci).astype(np.intp), g0 - 2)
+        j0 = np.minimum(np.floor(cj).astype(np.intp), g1 - 2)
+        fi = ci - i0
+        fj = cj - j0
+        v = self.values
+        out = (
+            v[i0, j0] * (1 - fi) * (1 - fj)
+            + v[i0 + 1, j0] * fi * (1 - fj)
+            + v[i0, j0 + 1] * (1 - fi) * fj
+            + v[i0 + 1, j0 + 1] * fi * fj
+        )
+        return np.where(inside, out, 0.0)
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _as_points(points: object, name: str, min_n: int = 2) -> np.ndarray:
+    try:
+        arr = np.asarray(points)
+    except Exception as exc:  # pragma: no cover - exotic inputs
+        raise ValueError(f"{name} must be an array of shape (n, 2): {exc}") from None
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.floating)
+        or np.issubdtype(arr.dtype, np.integer)
+        or arr.dtype == bool
+    ):
+        raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
+    if arr.shape[0] < min_n:
+        raise ValueError(f"{name} needs at least {min_n} rows, got {arr.shape[0]}")
+    arr = arr.astype(np.float64)  # always a copy: the caller's array is never touched
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains non-finite values (NaN or inf)")
+    return arr
+
+
+def _as_weights(weights: object, n: int) -> np.ndarray | None:
+    if weights is None:
+        return None
+    w = np.asarray(weights)
+    if w.dtype == object or not (
+        np.issubdtype(w.dtype, np.floating) or np.issubdtype(w.dtype, np.integer)
+    ):
+        raise ValueError(f"weights must be a real numeric array, got dtype {w.dtype}")
+    if w.shape != (n,):
+        raise ValueError(f"weights must have shape ({n},) to match points, got {w.shape}")
+    w = w.astype(np.float64)
+    if not np.isfinite(w).all():
+        raise ValueError("weights contains non-finite values")
+    if (w < 0).any():
+        raise ValueError("weights must be non-negative")
+    if not w.sum() > 0:
+        raise ValueError("weights must have a positive sum")
+    return w
+
+
+def _weighted_stats(p: np.ndarray, w: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """Per-column standard deviation and effective sample size."""
+    if w is None:
+        return p.std(axis=0, ddof=1), float(p.shape[0])
+    v1 = w.sum()
+    v2 = np.square(w).sum()
+    mean = (w[:, None] * p).sum(axis=0) / v1
+    denom = v1 - v2 / v1
+    if denom <= 0:
+        return np.zeros(2), 1.0
+    var = (w[:, None] * np.square(p - mean)).sum(axis=0) / denom
+    return np.sqrt(var), float(v1 * v1 / v2)
+
+
+def _weighted_iqr(p: np.ndarray, w: np.ndarray | None) -> np.ndarray:
+    if w is None:
+        q75, q25 = np.percentile(p, [75, 25], axis=0)
+        return q75 - q25
+    out = np.empty(2)
+    for k in range(2):  # two columns, not a hot loop
+        order = np.argsort(p[:, k], kind="stable")
+        xs = p[order, k]
+        cw = np.cumsum(w[order])
+        mid = (cw - 0.5 * w[order]) / cw[-1]
+        q25, q75 = np.interp([0.25, 0.75], mid, xs)
+        out[k] = q75 - q25
+    return out
+
+
+# --------------------------------------------------------------------------- bandwidth
+
+
+def select_bandwidth(
+    points: np.ndarray,
+    rule: str | float | Sequence[float] = "scott",
+    weights: np.ndarray | None = None,
+) -> np.ndarray:
+    """Kernel bandwidth per axis for a 2D point set.
+
+    Parameters
+    ----------
+    points : np.ndarray
+        ``(n, 2)`` embedding coordinates, ``n >= 2``, finite.
+    rule : str or float or sequence of two floats
+        ``"scott"``, ``"silverman"``, ``"botev"`` (see the module docstring), or an
+        explicit bandwidth ``h`` (both axes) or ``(hx, hy)``, embedding units, > 0.
+    weights : np.ndarray, optional
+        ``(n,)`` non-negative point weights.
+
+    Returns
+    -------
+    np.ndarray
+        ``(2,)`` float64 kernel standard deviation per axis, embedding units.
+
+    Raises
+    ------
+    ValueError
+        For bad input, an unknown rule, a non-positive bandwidth, or data whose spread is
+        zero along an axis (give an explicit bandwidth then).
+    """
+    p = _as_points(points, "points")
+    w = _as_weights(weights, p.shape[0])
+    return _select_bandwidth(p, rule, w)
+
+
+def _select_bandwidth(p: np.ndarray, rule: object, w: np.ndarray | None) -> np.ndarray:
+    if isinstance(rule, str):
+        name = rule.strip().lower()
+        if name not in ("scott", "silverman", "botev"):
+            raise ValueError(
+                f"bandwidth: unknown rule {rule!r}; use 'scott', 'silverman', 'botev', "
+                "a positive float or a pair (hx, hy)"
+            )
+        std, n_eff = _weighted_stats(p, w)
+        if name == "botev":
+            h = _botev(p, w, n_eff)
+            if h is not None:
+                return h
+            log.warning("botev bandwidth: fixed point not found, falling back to Scott's rule")
+            name = "scott"
+        spread = std
+        if name == "silverman":
+            iqr = _weighted_iqr(p, w) / 1.349
+            spread = np.where(iqr > 0, np.minimum(std, iqr), std)
+        if not (spread > 0).all():
+            axis = int(np.argmin(spread))
+            raise ValueError(
+                f"points: zero spread along column {axis}; the {name!r} bandwidth rule "
+                "is undefined, pass an explicit bandwidth"
+            )
+        return spread * n_eff ** (-1.0 / 6.0)
+    if isinstance(rule, bool):
+        raise ValueError(f"bandwidth must be a rule name or positive number(s), got {rule!r}")
+    if isinstance(rule, Real):
+        h = np.array([float(rule), float(rule)])
+    else:
+        try:
+            h = np.asarray(rule, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"bandwidth must be a rule name or positive number(s), got {rule!r}"
+            ) from None
+        if h.shape == ():
+            h = np.array([float(h), float(h)])
+        if h.shape != (2,):
+            raise ValueError(f"bandwidth must be a scalar or a pair (hx, hy), got shape {h.shape}")
+    if not (np.isfinite(h).all() and (h > 0).all()):
+        raise ValueError(f"bandwidth must be finite and > 0, got {h.tolist()}")
+    return h
+
+
+def _botev(p: np.ndarray, w: np.ndarray | None, n_eff: float) -> np.ndarray | None:
+    """2D diffusion (improved Sheather-Jones) bandwidth, or None if no fixed point.
+
+    Let ``f`` be the density rescaled to the unit square, expanded in the Neumann cosine
+    basis ``f = sum a_k cos(pi k1 x) cos(pi k2 y)``. Then the squared L2 norm of a mixed
+    derivative of ``f`` smoothed by a Gaussian of variance ``t`` (per axis) is
+
+        psi_s(t) = sum_k w_k1 w_k2 a_k**2 (pi k1)**(2 s1) (pi k2)**(2 s2) exp(-pi**2 |k|**2 t)
+
+    with ``w_0 = 1`` and ``w_k = 1/2`` otherwise. The AMISE-optimal time of a Gaussian
+    KDE is ``t* = (2 pi N (psi_20 + 2 psi_11 + psi_02)) ** (-1/3)``; each ``psi_s`` with
+    ``|s| < 5`` is estimated at its own AMSE-optimal pilot time, which depends on
+    ``psi_{s+e1} + psi_{s+e2}``; the recursion stops at ``|s| = 5``, evaluated at ``t``
+    itself. ``t`` is the fixed point of that map.
+    """
+    from scipy.fft import dct
+    from scipy.optimize import brentq
+
+    lo = p.min(axis=0)
+    hi = p.max(axis=0)
+    span = hi - lo
+    if not (span > 0).all():
+        axis = int(np.argmin(span))
+        raise ValueError(
+            f"points: zero spread along column {axis}; the 'botev' bandwidth rule is "
+            "undefined, pass an explicit bandwidth"
+        )
+    lo = lo - 0.1 * span
+    scale = 1.2 * span
+    n = _BOTEV_BINS
+    u = (p - lo) / scale
+    idx = np.clip((u * n).astype(np.intp), 0, n - 1)
+    hist = np.bincount(idx[:, 0] * n + idx[:, 1], weights=w, minlength=n * n).reshape(n, n).astype(np.float64)
+    hist /= hist.sum()
+    # unnormalised DCT-II: y_k = 2 sum_i p_i cos(pi k (i + 1/2) / n); a_0 = y_0 / 2, a_k = y_k
+    a = dct(dct(hist, type=2, axis=0), type=2, axis=1)
+    a[0, :] *= 0.5
+    a[:, 0] *= 0.5
+    wk = np.full(n, 0.5)
+    wk[0] = 1.0
+    a2 = np.square(a) * np.outer(wk, wk)
+    k2 = np.arange(n, dtype=np.float64) ** 2
+    pi2 = math.pi**2
+
+    def psi(s1: int, s2: int, t: float) -> float:
+        e = np.exp(-pi2 * k2 * t)
+        vx = e * (pi2 * k2) ** s1
+        vy = e * (pi2 * k2) ** s2
+        return float(vx @ a2 @ vy)
+
+    def dfact(s: int) -> float:  # (2s - 1)!!, with (-1)!! = 1
+        return float(np.prod(np.arange(1, 2 * s, 2))) if s > 0 else 1.0
+
+    def psi_hat(s1: int, s2: int, t: float, memo: dict) -> float:
+        key = (s1, s2)
+        if key in memo:
+            return memo[key]
+        order = s1 + s2
+        if order >= 5:
+            val = psi(s1, s2, t)
+        else:
+            nxt = psi_hat(s1 + 1, s2, t, memo) + psi_hat(s1, s2 + 1, t, memo)
+            const = (1.0 + 2.0 ** (-(order + 1))) / 3.0
+            if not nxt > 0:
+                val = math.nan
+            else:
+                tau = (const * dfact(s1) * dfact(s2) / (math.pi * n_eff * nxt)) ** (1.0 / (2 + order))
+                val = psi(s1, s2, tau)
+        memo[key] = val
+        return val
+
+    def gap(t: float) -> float:
+        memo: dict = {}
+        total = psi_hat(2, 0, t, memo) + 2.0 * psi_hat(1, 1, t, memo) + psi_hat(0, 2, t, memo)
+        if not (math.isfinite(total) and total > 0):
+            return math.nan
+        return t - (2.0 * math.pi * n_eff * total) ** (-1.0 / 3.0)
+
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        lo_t, hi_t = 1e-9, 0.1
+        g_lo, g_hi = gap(lo_t), gap(hi_t)
+        if not (math.isfinite(g_lo) and math.isfinite(g_hi)) or g_lo * g_hi > 0:
+            return None
+        try:
+            t = brentq(gap, lo_t, hi_t, xtol=1e-12, rtol=1e-10, maxiter=200)
+        except (ValueError, RuntimeError):
+            return None
+    if not (math.isfinite(t) and t > 0):
+        return None
+    return math.sqrt(t) * scale
+
+
+# --------------------------------------------------------------------------- KDE
+
+
+def _taylor_order(rho: float) -> int:
+    """Smallest Taylor order whose truncation error is below ``_TAYLOR_TOL`` (relative,
+    at ``_TAIL`` bandwidths from a point) when offsets are at most ``rho / 2`` bandwidths."""
+    u = 0.5 * rho * _TAIL
+    term = u
+    for q in range(1, _MAX_ORDER + 1):
+        term *= u / (q + 1)  # u**(q+1) / (q+1)!
+        if term <= _TAYLOR_TOL:
+            return q
+    return _MAX_ORDER
+
+
+def _hermite_kernels(order: int, ratio: float, half: int) -> np.ndarray:
+    """``(order + 1, 2 * half + 1)``: ``He_a(x) exp(-x**2 / 2)`` at ``x = k * ratio``,
+    ``k = -half..half`` (probabilists' Hermite polynomials)."""
+    x = np.arange(-half, half + 1, dtype=np.float64) * ratio
+    out = np.empty((order + 1, x.size))
+    out[0] = 1.0
+    if order >= 1:
+        out[1] = x
+    for a in range(1, order):
+        out[a + 1] = x * out[a] - a * out[a - 1]
+    out *= np.exp(-0.5 * x * x)
+    return out
+
+
+def _hermite_convolve(moments: np.ndarray, order: int, ratio: np.ndarray) -> np.ndarray:
+    """Sum over moments ``(a, b)`` of ``M_ab`` convolved with ``He_a(x) phi(x) He_b(y) phi(y)``.
+
+    By the Hermite generating function, a unit point at offset ``u`` bandwidths from a
+    node contributes ``phi(x - u) = phi(x) * sum_a He_a(x) u**a / a!`` per axis, so this is
+    the Gaussian sum up to the truncated Taylor order. Linear ('same') convolutions by
+    zero-padded real FFTs, summed in the frequency domain; no wrap-around.
+    """
+    from scipy.fft import irfft, next_fast_len, rfft
+
+    g = moments.shape[1]
+    half = [int(min(math.ceil(_TRUNCATE / r), g - 1)) for r in ratio]
+    n0 = next_fast_len(g + 2 * half[0], real=True)
+    n1 = next_fast_len(g + 2 * half[1], real=True)
+    kx = rfft(_hermite_kernels(order, float(ratio[0]), half[0]), n0, axis=1)
+    ky = rfft(_hermite_kernels(order, float(ratio[1]), half[1]), n1, axis=1)
+    fm = rfft(moments, n1, axis=2)  # (m, g, n1 // 2 + 1)
+    acc = np.zeros((n0 // 2 + 1, g), dtype=np.complex128)
+    idx = 0
+    for a in range(order + 1):  # at most _MAX_ORDER + 1 iterations over whole grids
+        nb = order + 1 - a
+        rows = np.einsum("bik,bk->ik", fm[idx : idx + nb], ky[:nb])
+        idx += nb
+        part = irfft(rows, n1, axis=1)[:, half[1] : half[1] + g]
+        acc += rfft(part, n0, axis=0) * kx[a][:, None]
+    return irfft(acc, n0, axis=0)[half[0] : half[0] + g]
+
+
+def kde_grid(
+    points: np.ndarray,
+    grid_size: int = 128,
+    bandwidth: str | float | Sequence[float] = "scott",
+    margin: float = 3.0,
+    weights: np.ndarray | None = None,
+) -> DensityGrid:
+    """Gaussian KDE of 2D points on a ``grid_size x grid_size`` grid (binned + FFT).
+
+    Parameters
+    ----------
+    points : np.ndarray
+        ``(n, 2)`` embedding coordinates, ``n >= 2``, finite. Not modified.
+    grid_size : int
+        Nodes per axis ``G``, 16 <= G <= 2048.
+    bandwidth : str or float or sequence of two floats
+        A rule (``"scott"``, ``"silverman"``, ``"botev"``) or explicit kernel standard
+        deviation(s) in embedding units; see :func:`select_bandwidth`.
+    margin : float
+        The grid spans the points' bounding box widened by ``margin * h_k`` on each side
+        of axis ``k``. Must be >= 0; with 0 the box must have positive size.
+    weights : np.ndarray, optional
+        ``(n,)`` non-negative point weights (the estimate is the weighted mean of kernels).
+
+    Returns
+    -------
+    DensityGrid
+        ``values`` of shape ``(G, G)``, ``values.sum() * dx * dy == 1``.
+
+    Raises
+    ------
+    ValueError
+        For bad arguments (the message names the argument) or degenerate data.
+    """
+    p = _as_points(points, "points")
+    if isinstance(grid_size, bool) or not isinstance(grid_size, (int, np.integer)):
+        raise ValueError(f"grid_size must be an integer, got {grid_size!r}")
+    g = int(grid_size)
+    if not 16 <= g <= 2048:
+        raise ValueError(f"grid_size must be in [16, 2048], got {g}")
+    if isinstance(margin, bool) or not isinstance(margin, Real) or not math.isfinite(margin):
+        raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
+    if margin < 0:
+        raise ValueError(f"margin must be >= 0, got {margin}")
+    w = _as_weights(weights, p.shape[0])
+    h = _select_bandwidth(p, bandwidth, w)
+
+    lo = p.min(axis=0) - margin * h
+    hi = p.max(axis=0) + margin * h
+    if not (hi > lo).all():
+        raise ValueError(
+            "points: all points coincide along an axis and margin is 0, so the grid "
+            "would have zero size; use margin > 0"
+        )
+    d = (hi - lo) / (g - 1)
+    order = _taylor_order(float(np.max(d / h)))
+    from napari_volume_puzzle._density_kernels import taylor_binning
+
+    moments = taylor_binning(
+        p, np.empty(0) if w is None else w, lo[0], lo[1], d[0], d[1], h[0], h[1], g, order
+    )
+    dens = _hermite_convolve(np.moveaxis(moments, 2, 0), order, d / h)
+    np.maximum(dens, 0.0, out=dens)
+    top = dens.max()
+    if not top > 0:  # pragma: no cover - cannot happen with positive weights
+        raise ValueError("points: the density is zero everywhere")
+    dens[dens < _FLOOR * top] = 0.0
+    dens /= dens.sum() * d[0] * d[1]
+
+    x = lo[0] + d[0] * np.arange(g)
+    y = lo[1] + d[1] * np.arange(g)
+    return DensityGrid(values=dens, x=x, y=y, bandwidth=h.copy())
