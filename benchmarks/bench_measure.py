@@ -1,0 +1,135 @@
+"""Benchmark: ``measure_segments`` against ``skimage.measure.regionprops_table``.
+
+A volume of jittered balls on a regular grid (default 512^3 with 16^3 = 4096 balls) and a
+uint16 intensity image. Prints the numba compile time (first call) separately from warm
+timings (median of repeats), the regionprops time for the attributes both compute, the
+speed-up ratio, peak resident memory and a numeric agreement check.
+
+Usage::
+
+    python benchmarks/bench_measure.py            # 512^3, ~4K segments
+    python benchmarks/bench_measure.py --quick    # 128^3, 512 segments
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import time
+
+import numpy as np
+
+REGIONPROPS = (
+    "label",
+    "area",
+    "centroid",
+    "bbox",
+    "axis_major_length",
+    "axis_minor_length",
+    "inertia_tensor_eigvals",
+    "intensity_mean",
+    "intensity_min",
+    "intensity_max",
+)
+
+
+def make_balls(size: int, cell: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Balls on a grid of ``(size // cell)^3`` cells, jittered centre and radius."""
+    rng = np.random.default_rng(seed)
+    g = size // cell
+    n = g**3
+    centres = (np.indices((g, g, g)).reshape(3, -1).T + 0.5) * cell
+    centres = centres + rng.uniform(-0.1, 0.1, size=(n, 3)) * cell
+    radii = rng.uniform(0.25, 0.42, size=n) * cell
+    ids = rng.permutation(np.arange(1, n + 1, dtype=np.uint32) * 7)  # non-consecutive
+    means = rng.uniform(500, 3000, size=n)
+    labels = np.zeros((size, size, size), np.uint32)
+    image = np.empty((size, size, size), np.uint16)
+    y, x = np.ogrid[:size, :size]
+    cy, cx = (y // cell).astype(np.int64), (x // cell).astype(np.int64)
+    for z in range(size):
+        cz = z // cell
+        k = (cz * g + cy) * g + cx  # (size, size) cell index
+        c = centres[k]
+        d2 = (z - c[..., 0]) ** 2 + (y - c[..., 1]) ** 2 + (x - c[..., 2]) ** 2
+        inside = d2 <= radii[k] ** 2
+        labels[z] = np.where(inside, ids[k], 0)
+        noise = rng.normal(0.0, 100.0, size=(size, size))
+        image[z] = np.clip(np.where(inside, means[k], 200.0) + noise, 0, 65535).astype(np.uint16)
+    return labels, image
+
+
+def peak_rss_mib() -> float:
+    """Peak resident set size of this process so far (MiB, Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small fast run (128^3)")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--skip-regionprops", action="store_true")
+    args = parser.parse_args()
+    size, cell = (128, 16) if args.quick else (512, 32)
+
+    t0 = time.perf_counter()
+    labels, image = make_balls(size, cell)
+    n_seg = len(np.unique(labels)) - 1
+    print(f"volume {labels.shape} {labels.dtype}, {n_seg} segments, image {image.dtype} "
+          f"(generated in {time.perf_counter() - t0:.1f} s)")
+    rss0 = peak_rss_mib()
+
+    t0 = time.perf_counter()
+    from napari_volume_puzzle.measure import measure_segments
+
+    # first call on a tiny volume of the same dtypes: numba compile (or cache load)
+    tiny = labels[:cell, :cell, :cell].copy()
+    measure_segments(tiny, image[:cell, :cell, :cell].copy())
+    print(f"import + first call (numba compile or cache load): {time.perf_counter() - t0:.2f} s")
+
+    from napari_volume_puzzle.measure import _available_cpus
+
+    def timed(n_threads: int) -> tuple[float, list[float], object]:
+        times = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            table = measure_segments(labels, image, n_threads=n_threads)
+            times.append(time.perf_counter() - t0)
+        return statistics.median(times), times, table
+
+    n_cpu = _available_cpus()
+    results = {}
+    for n_threads in sorted({1, n_cpu}):
+        t_med, times, table = timed(n_threads)
+        results[n_threads] = t_med
+        print(f"measure_segments, {n_threads} thread(s) (with image, all {table.shape[1]} columns incl. "
+              f"surface area): median {t_med:.3f} s of {args.repeats} ({', '.join(f'{t:.3f}' for t in times)})")
+    t_ours = results[n_cpu]
+    print(f"peak RSS: {peak_rss_mib():.0f} MiB (after data generation {rss0:.0f} MiB)")
+
+    if args.skip_regionprops:
+        return
+    from skimage.measure import regionprops_table
+
+    t0 = time.perf_counter()
+    ref = regionprops_table(labels, intensity_image=image, properties=REGIONPROPS)
+    t_ref = time.perf_counter() - t0
+    print(f"skimage regionprops_table ({', '.join(REGIONPROPS)}): {t_ref:.2f} s (once)")
+    print(f"speed-up: {t_ref / t_ours:.1f}x with {n_cpu} thread(s), {t_ref / results[1]:.1f}x with 1 thread  (compared attributes: count/area, centroid, bbox, "
+          "major axis length, covariance eigenvalues, intensity mean/min/max; "
+          "ours additionally: surface area, sphericity, orientation, intensity std)")
+
+    # agreement (same order: both sorted by label)
+    assert np.array_equal(ref["label"], table["label"].to_numpy())
+    ok = np.array_equal(ref["area"], table["voxel_count"].to_numpy())
+    for ax, name in enumerate("zyx"):
+        ok &= np.allclose(ref[f"centroid-{ax}"], table[f"centroid_{name}"], rtol=1e-9, atol=1e-9)
+    ok &= np.allclose(ref["intensity_mean"], table["intensity_mean"], rtol=1e-9)
+    # skimage: voxel centres; ours adds s^2/12 per axis: major^2 = length^2 - 5/3
+    ok &= np.allclose(ref["axis_major_length"], np.sqrt(table["length"] ** 2 - 5.0 / 3.0), rtol=1e-6)
+    print(f"agreement with regionprops: {'OK' if ok else 'MISMATCH'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,917 @@
+"""Per-segment attributes measured from a label volume in one pass over the voxels.
+
+The measurement is split in two stages so that a chunked (e.g. dask) version is a thin
+layer on top:
+
+1. :meth:`SegmentMoments.from_chunk` makes one pass over the voxels of a chunk with a
+   numba kernel and accumulates, per segment id, raw sums that *merge exactly*: voxel
+   count, sums of voxel indices and of their products (int64, exact), bounding box,
+   boundary crossings in the 13 lattice directions (int64, exact) and, with an intensity
+   image, shifted sums / sums of squares / min / max of the intensities (float64).
+2. :meth:`SegmentMoments.merge` combines two accumulators (union of ids) and
+   :meth:`SegmentMoments.to_dataframe` turns the sums into the attribute table.
+
+:func:`measure_segments` is the one-chunk case.
+
+Coordinates: voxel ``(z, y, x)`` of the volume has its centre at physical position
+``(z * sz, y * sy, x * sx)``; every voxel is treated as a solid box of size
+``(sz, sy, sx)`` centred there, so a segment is the union of its voxel boxes.
+
+Surface area estimator
+----------------------
+Cauchy-Crofton formula on the 26-neighbourhood (13 line directions). For a surface ``S``
+and a unit direction ``u``, the number of crossings of ``S`` by all lines parallel to ``u``
+(per unit area of the orthogonal plane) is ``integral_S |n . u| dA``, whose mean over
+isotropic directions is ``A / 2``. Digitally, lattice lines along the lattice vector
+``d`` (physical vector ``d * spacing``) have an areal density ``|d * spacing| / v`` (``v``
+the voxel volume), and a crossing is a neighbour pair ``(p, p + d)`` with exactly one
+voxel in the segment. Hence::
+
+    A = 2 * sum_d  w_d * c_d * v / |d * spacing|
+
+where ``c_d`` counts the crossings of the segment's boundary along direction ``d`` and
+``w_d`` is the fraction of the unit sphere closer to ``+-d * spacing / |d * spacing|``
+than to any other of the 26 neighbour directions (exact spherical Voronoi areas, so the
+weights adapt to anisotropic voxels). Neighbours outside the volume count as outside the
+segment (the volume boundary is surface). Measured error on digital balls (voxel
+centres inside ``|x| <= r``) against ``4 pi r^2``: -2.2 % (r = 4), -0.9 % (r = 8),
+-0.5 % (r = 12), -0.1 % (r = 20), tested in ``tests/test_measure.py``. The estimator
+under-estimates tiny segments (a single voxel gets area 3 instead of 6, hence
+sphericity 1.61) and axis-aligned flat faces (an axis-aligned box gets about -7 %).
+
+Chunks
+------
+A chunk is a block of the volume plus, where the volume continues, a halo of one voxel on
+each side; ``core`` says which part of the block the chunk owns. Every attribute sums over
+the core voxels only; the halo is read only to decide whether a core voxel's neighbours
+belong to the same segment, and each voxel adds crossings to its own segment only, so
+the crossings of a face between two chunks are counted once from each side and merging
+chunks gives exactly the one-chunk integers. A block without halo on a side is treated
+as if the volume ended there (surface is counted on that face).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numba
+import numpy as np
+import pandas as pd
+
+__all__ = ["SegmentMoments", "measure_segments", "GEOMETRY_COLUMNS", "INTENSITY_COLUMNS"]
+
+logger = logging.getLogger(__name__)
+
+GEOMETRY_COLUMNS: tuple[str, ...] = (
+    "label",
+    "voxel_count",
+    "volume",
+    "centroid_z",
+    "centroid_y",
+    "centroid_x",
+    "extent_z",
+    "extent_y",
+    "extent_x",
+    "length",
+    "diameter",
+    "orientation_z",
+    "orientation_y",
+    "orientation_x",
+    "elongation",
+    "flatness",
+    "surface_area",
+    "sphericity",
+)
+INTENSITY_COLUMNS: tuple[str, ...] = (
+    "intensity_mean",
+    "intensity_std",
+    "intensity_min",
+    "intensity_max",
+)
+
+# 26 neighbour offsets (dz, dy, dx) and, for each, the index 0..12 of its line direction
+# (d and -d share a direction). The 13 directions are the offsets that are
+# lexicographically positive.
+_OFFSETS = np.array(
+    [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) != (0, 0, 0)],
+    dtype=np.int64,
+)
+_DIRECTIONS = np.array([o for o in _OFFSETS if tuple(o) > (0, 0, 0)], dtype=np.int64)
+
+
+def _direction_index() -> np.ndarray:
+    index = np.empty(len(_OFFSETS), dtype=np.int64)
+    for i, o in enumerate(_OFFSETS):
+        d = o if tuple(o) > (0, 0, 0) else -o
+        index[i] = int(np.flatnonzero((_DIRECTIONS == d).all(axis=1))[0])
+    return index
+
+
+_OFFSET_DIRECTION = _direction_index()
+# the same indexed by (dz + 1) * 9 + (dy + 1) * 3 + (dx + 1); -1 for the centre
+_DIR27 = np.full(27, -1, dtype=np.int64)
+_DIR27[(_OFFSETS[:, 0] + 1) * 9 + (_OFFSETS[:, 1] + 1) * 3 + (_OFFSETS[:, 2] + 1)] = _OFFSET_DIRECTION
+N_DIRECTIONS = len(_DIRECTIONS)  # 13
+
+# ids below this always use direct (id-indexed) accumulator rows
+_DIRECT_MIN_ROWS = 1 << 16
+
+# z slabs of measure_segments: at least _MIN_SLAB slices each, at most _MAX_SLABS
+_MIN_SLAB = 16
+_MAX_SLABS = 16
+
+# The largest value a per-segment second-moment sum may reach (int64 safety margin).
+_SUM_LIMIT = 2.0**62
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@numba.njit(cache=True, nogil=True)
+def _run_values_slice(lab, z, y0, y1, x0, x1, out, n, have_last, last):  # pragma: no cover - numba
+    f = lab.ravel()
+    ny, nx = lab.shape[1], lab.shape[2]
+    one = np.uint64(1)
+    ux1 = np.uint64(x1)
+    for y in range(y0, y1):
+        urow = np.uint64(z * ny * nx + y * nx)
+        ux = np.uint64(x0)
+        while True:
+            while ux < ux1 and f[urow + ux] == 0:
+                ux += one
+            if ux >= ux1:
+                break
+            v = f[urow + ux]
+            ux += one
+            while ux < ux1 and f[urow + ux] == v:
+                ux += one
+            if not have_last or v != last:
+                out[n] = v
+                n += 1
+                last = v
+                have_last = True
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _run_values(lab, z0, z1, y0, y1, x0, x1):  # pragma: no cover - numba
+    """Values of the maximal runs of equal non-zero values of the core, raster order.
+
+    Every non-zero value of the core appears at least once; consecutive duplicates are
+    dropped, so the result is usually far shorter than the core.
+    """
+    per_slice = (y1 - y0) * (x1 - x0)
+    out = np.empty(max(1024, per_slice), dtype=lab.dtype)
+    n = 0
+    have_last = False
+    last = lab[z0, y0, x0]
+    for z in range(z0, z1):
+        if out.shape[0] - n < per_slice:
+            # grow between slices only, so that the inner loops see a fixed buffer
+            grown = np.empty(2 * out.shape[0] + per_slice, dtype=lab.dtype)
+            grown[:n] = out[:n]
+            out = grown
+        n = _run_values_slice(lab, z, y0, y1, x0, x1, out, n, have_last, last)
+        if n > 0:
+            have_last = True
+            last = out[n - 1]
+    return out[:n]
+
+
+@numba.njit(cache=True, inline="always")
+def _sum_sq(a, b):  # pragma: no cover - numba
+    """Exact ``sum(x^2 for x in a..b)`` for integers ``0 <= a <= b``."""
+    return (b * (b + 1) * (2 * b + 1) - (a - 1) * a * (2 * a - 1)) // 6
+
+
+@numba.njit(cache=True, nogil=True)
+def _accumulate(
+    lab,
+    img,
+    has_img,
+    direct,
+    ids,
+    z0,
+    z1,
+    y0,
+    y1,
+    x0,
+    x1,
+    oz,
+    oy,
+    ox,
+    dir27,
+    count,
+    sum1,
+    sum2,
+    bmin,
+    bmax,
+    cross,
+    iref,
+    isum,
+    isumsq,
+    imin,
+    imax,
+):  # pragma: no cover - numba
+    """One pass over the core voxels ``[z0:z1, y0:y1, x0:x1]`` of the block ``lab``.
+
+    The core is scanned as runs of equal labels along x. Per run, the moments are added
+    in closed form, the intensities in one contiguous loop, and the boundary crossings
+    from one count loop per neighbouring row (8 rows; the three x offsets of a row differ
+    only at the run ends). ``lab`` and ``img`` are C-contiguous 3D arrays. The row of a
+    label value ``v`` is ``v`` itself if ``direct`` (non-negative ids, accumulators of
+    length ``max + 1``), else its position in ``ids`` (sorted, holding every non-zero
+    value of the core). ``dir27[(dz+1)*9 + (dy+1)*3 + dx+1]`` is the direction index of a
+    neighbour offset. Coordinates are global voxel indices (block index + ``(oz, oy, ox)``).
+    """
+    nz, ny, nx = lab.shape
+    f = lab.ravel()
+    fi = img.ravel()
+    sy = nx
+    sz = ny * nx
+    one = np.uint64(1)
+    ux1 = np.uint64(x1)
+    last = lab[z0, y0, x0]
+    k = -1
+    for z in range(z0, z1):
+        gz = z + oz
+        for y in range(y0, y1):
+            gy = y + oy
+            row = z * sz + y * sy
+            urow = np.uint64(row)
+            ux = np.uint64(x0)
+            while True:
+                # unsigned indices: no negative-index wrap-around test in the scan
+                while ux < ux1 and f[urow + ux] == 0:
+                    ux += one
+                if ux >= ux1:
+                    break
+                v = f[urow + ux]
+                uxa = ux
+                ux += one
+                while ux < ux1 and f[urow + ux] == v:
+                    ux += one
+                xa = np.int64(uxa)
+                xb = np.int64(ux) - 1
+                if direct:
+                    k = np.int64(v)
+                elif k < 0 or v != last:
+                    k = np.searchsorted(ids, v)
+                    last = v
+                n_run = xb - xa + 1
+                ga = xa + ox
+                gb = xb + ox
+                if count[k] == 0:
+                    bmin[k, 0] = gz
+                    bmin[k, 1] = gy
+                    bmin[k, 2] = ga
+                    bmax[k, 0] = gz
+                    bmax[k, 1] = gy
+                    bmax[k, 2] = gb
+                    if has_img:
+                        iref[k] = np.float64(fi[row + xa])
+                else:
+                    bmin[k, 0] = min(bmin[k, 0], gz)
+                    bmax[k, 0] = max(bmax[k, 0], gz)
+                    bmin[k, 1] = min(bmin[k, 1], gy)
+                    bmax[k, 1] = max(bmax[k, 1], gy)
+                    bmin[k, 2] = min(bmin[k, 2], ga)
+                    bmax[k, 2] = max(bmax[k, 2], gb)
+                sx1 = (ga + gb) * n_run // 2
+                count[k] += n_run
+                sum1[k, 0] += n_run * gz
+                sum1[k, 1] += n_run * gy
+                sum1[k, 2] += sx1
+                sum2[k, 0] += n_run * gz * gz
+                sum2[k, 1] += n_run * gy * gy
+                sum2[k, 2] += _sum_sq(ga, gb)
+                sum2[k, 3] += n_run * gz * gy
+                sum2[k, 4] += gz * sx1
+                sum2[k, 5] += gy * sx1
+                if has_img:
+                    ref = iref[k]
+                    s = 0.0
+                    ss = 0.0
+                    lo = imin[k]
+                    hi = imax[k]
+                    for p in range(urow + uxa, urow + ux):
+                        val = np.float64(fi[p])
+                        dv = val - ref
+                        s += dv
+                        ss += dv * dv
+                        lo = min(lo, val)
+                        hi = max(hi, val)
+                    isum[k] += s
+                    isumsq[k] += ss
+                    imin[k] = lo
+                    imax[k] = hi
+                # boundary crossings; outside the block counts as outside the segment
+                left_out = xa == 0
+                right_out = xb == nx - 1
+                for dz in range(-1, 2):
+                    qz = z + dz
+                    for dy in range(-1, 2):
+                        qy = y + dy
+                        base = (dz + 1) * 9 + (dy + 1) * 3 + 1  # dir27 index of dx = 0
+                        if dz == 0 and dy == 0:
+                            # own row: only the two run ends have an x neighbour outside
+                            c = 0
+                            if left_out or f[row + xa - 1] != v:
+                                c += 1
+                            if right_out or f[row + xb + 1] != v:
+                                c += 1
+                            cross[k, dir27[base + 1]] += c
+                            continue
+                        if qz < 0 or qz >= nz or qy < 0 or qy >= ny:
+                            cross[k, dir27[base - 1]] += n_run
+                            cross[k, dir27[base]] += n_run
+                            cross[k, dir27[base + 1]] += n_run
+                            continue
+                        q = qz * sz + qy * sy
+                        uq = np.uint64(q)
+                        c = 0
+                        for p in range(uq + uxa, uq + ux):
+                            c += f[p] != v
+                        # dx = -1 looks at xa-1 .. xb-1, dx = +1 at xa+1 .. xb+1
+                        end_a = 1 if f[q + xa] != v else 0
+                        end_b = 1 if f[q + xb] != v else 0
+                        out_a = 1 if (left_out or f[q + xa - 1] != v) else 0
+                        out_b = 1 if (right_out or f[q + xb + 1] != v) else 0
+                        cross[k, dir27[base - 1]] += c - end_b + out_a
+                        cross[k, dir27[base]] += c
+                        cross[k, dir27[base + 1]] += c - end_a + out_b
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+@lru_cache(maxsize=64)
+def _crofton_factors(spacing: tuple[float, float, float]) -> np.ndarray:
+    """Per-direction factors ``2 * w_d * v / |d * spacing|`` of the surface estimator.
+
+    Returns
+    -------
+    numpy.ndarray, shape (13,)
+        Multiply by the crossing counts of the 13 directions and sum to get the area in
+        physical units squared.
+    """
+    from scipy.spatial import SphericalVoronoi
+
+    s = np.asarray(spacing, dtype=np.float64)
+    vectors = _OFFSETS * s  # (26, 3) physical neighbour vectors
+    norms = np.linalg.norm(vectors, axis=1)
+    units = vectors / norms[:, None]
+    areas = SphericalVoronoi(units).calculate_areas()  # sums to 4 pi
+    weights = np.zeros(N_DIRECTIONS)
+    np.add.at(weights, _OFFSET_DIRECTION, areas / (4.0 * np.pi))
+    dir_norms = np.linalg.norm(_DIRECTIONS * s, axis=1)
+    return 2.0 * weights * float(np.prod(s)) / dir_norms
+
+
+def _check_spacing(spacing: Sequence[float] | None, ndim: int) -> tuple[float, float, float]:
+    if spacing is None:
+        return (1.0, 1.0, 1.0)
+    try:
+        s = np.asarray(spacing, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"spacing must be a sequence of {ndim} positive numbers, got {spacing!r}") from None
+    if s.ndim != 1 or s.shape[0] != ndim:
+        raise ValueError(f"spacing must have {ndim} entries (one per axis of labels), got {spacing!r}")
+    if not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise ValueError(f"spacing entries must be finite and positive, got {spacing!r}")
+    if ndim == 2:
+        s = np.concatenate([[1.0], s])
+    return (float(s[0]), float(s[1]), float(s[2]))
+
+
+def _check_labels(labels: np.ndarray, name: str = "labels") -> np.ndarray:
+    if not hasattr(labels, "dtype") or not hasattr(labels, "shape"):
+        labels = np.asarray(labels)
+    labels = np.asarray(labels)
+    if labels.dtype.kind == "b":
+        labels = labels.view(np.uint8)
+    if labels.dtype.kind not in "iu":
+        raise ValueError(f"{name} must have an integer dtype, got {labels.dtype}")
+    if labels.ndim not in (2, 3):
+        raise ValueError(f"{name} must be 3D (z, y, x) or 2D (y, x), got shape {labels.shape}")
+    return labels
+
+
+def _check_image(image, shape: tuple[int, ...]) -> np.ndarray:
+    image = np.asarray(image)
+    if image.dtype.kind not in "biuf":
+        raise ValueError(f"image must have a real numeric dtype, got {image.dtype}")
+    if image.shape != tuple(shape):
+        raise ValueError(f"image shape {image.shape} does not match labels shape {tuple(shape)}")
+    if image.dtype.kind == "b":
+        image = image.view(np.uint8)
+    return image
+
+
+def _check_core(core, shape: tuple[int, int, int]) -> tuple[int, int, int, int, int, int]:
+    if core is None:
+        return (0, shape[0], 0, shape[1], 0, shape[2])
+    if len(core) != 3:
+        raise ValueError(f"core must be 3 slices (z, y, x), got {core!r}")
+    bounds: list[int] = []
+    for sl, n in zip(core, shape):
+        if not isinstance(sl, slice) or sl.step not in (None, 1):
+            raise ValueError(f"core must be 3 slices with step 1, got {core!r}")
+        start, stop, _ = sl.indices(n)
+        if stop < start:
+            stop = start
+        bounds += [start, stop]
+    return tuple(bounds)  # type: ignore[return-value]
+
+
+def _empty_frame(dtype: np.dtype, with_image: bool) -> pd.DataFrame:
+    columns = list(GEOMETRY_COLUMNS) + (list(INTENSITY_COLUMNS) if with_image else [])
+    data = {c: np.empty(0, dtype=np.float64) for c in columns}
+    data["label"] = np.empty(0, dtype=dtype)
+    data["voxel_count"] = np.empty(0, dtype=np.int64)
+    return pd.DataFrame(data, columns=columns)
+
+
+# --------------------------------------------------------------------------- public
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentMoments:
+    """Mergeable raw per-segment sums of one or more chunks of a label volume.
+
+    All arrays have one row per segment id, in the order of ``ids`` (sorted ascending).
+    Coordinates are global voxel indices ``(z, y, x)``; sums of them are exact int64.
+
+    Attributes
+    ----------
+    ids : numpy.ndarray, shape (n,)
+        Segment ids, sorted, in the volume's integer dtype (0 never appears).
+    spacing : tuple of float
+        Physical voxel size ``(sz, sy, sx)``.
+    count : numpy.ndarray of int64, shape (n,)
+        Voxel counts.
+    sum1 : numpy.ndarray of int64, shape (n, 3)
+        Sums of ``z, y, x`` voxel indices.
+    sum2 : numpy.ndarray of int64, shape (n, 6)
+        Sums of ``zz, yy, xx, zy, zx, yx``.
+    bbox_min, bbox_max : numpy.ndarray of int64, shape (n, 3)
+        Inclusive bounding box in voxel indices.
+    crossings : numpy.ndarray of int64, shape (n, 13)
+        Boundary crossings per lattice direction (see the module docstring).
+    intensity_ref : numpy.ndarray of float64, shape (n,) or None
+        Per-segment shift ``r`` of the intensity sums (a value of the segment).
+    intensity_sum, intensity_sumsq : numpy.ndarray of float64, shape (n,) or None
+        ``sum(I - r)`` and ``sum((I - r)^2)``.
+    intensity_min, intensity_max : numpy.ndarray of float64, shape (n,) or None
+        Intensity extremes.
+    """
+
+    ids: np.ndarray
+    spacing: tuple[float, float, float]
+    count: np.ndarray
+    sum1: np.ndarray
+    sum2: np.ndarray
+    bbox_min: np.ndarray
+    bbox_max: np.ndarray
+    crossings: np.ndarray
+    intensity_ref: np.ndarray | None = None
+    intensity_sum: np.ndarray | None = None
+    intensity_sumsq: np.ndarray | None = None
+    intensity_min: np.ndarray | None = None
+    intensity_max: np.ndarray | None = None
+
+    @property
+    def n_segments(self) -> int:
+        """Number of segments (rows)."""
+        return int(self.ids.shape[0])
+
+    @property
+    def has_image(self) -> bool:
+        """Whether intensity sums are present."""
+        return self.intensity_sum is not None
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def from_chunk(
+        cls,
+        labels: np.ndarray,
+        image: np.ndarray | None = None,
+        *,
+        offset: Sequence[int] = (0, 0, 0),
+        spacing: Sequence[float] | None = None,
+        core: tuple[slice, slice, slice] | None = None,
+    ) -> SegmentMoments:
+        """Accumulate the sums of one chunk in a single pass over its voxels.
+
+        Parameters
+        ----------
+        labels : numpy.ndarray, shape (nz, ny, nx) or (ny, nx), integer dtype
+            The block: the chunk's core plus, on each side where the volume continues, a
+            one-voxel halo. 0 is background. Any integer dtype up to uint64 (ids are
+            never converted to float); bool is read as 0/1.
+        image : numpy.ndarray, same shape as ``labels``, real dtype, optional
+            Intensity image.
+        offset : sequence of 3 int
+            Global voxel index of ``labels[0, 0, 0]`` in the volume (non-negative).
+        spacing : sequence of float, optional
+            Physical voxel size ``(sz, sy, sx)`` (``(sy, sx)`` for 2D); default ones.
+        core : tuple of 3 slices, optional
+            The part of ``labels`` this chunk owns (default: all of it). Voxels outside
+            ``core`` are halo, read only for neighbour tests.
+
+        Returns
+        -------
+        SegmentMoments
+            One row per id present in the core.
+
+        Raises
+        ------
+        ValueError
+            For a non-integer ``labels``, an ``image`` of another shape or a non-real
+            dtype, bad ``spacing``/``offset``/``core``, or a chunk whose second-moment
+            sums could overflow int64 (global coordinate ``c`` and ``m`` core voxels
+            with ``c^2 m >= 2^62``).
+        """
+        labels = _check_labels(labels)
+        ndim = labels.ndim
+        sp = _check_spacing(spacing, ndim)
+        if image is not None:
+            image = _check_image(image, labels.shape)
+        if ndim == 2:
+            labels = labels[None]
+            if image is not None:
+                image = image[None]
+        try:
+            off = [int(o) for o in offset]
+        except (TypeError, ValueError):
+            raise ValueError(f"offset must be {ndim} non-negative integers, got {offset!r}") from None
+        if len(off) == 2 and ndim == 2:
+            off = [0] + off
+        if len(off) != 3 or min(off) < 0:
+            raise ValueError(f"offset must be {ndim} non-negative integers, got {offset!r}")
+        if core is not None and ndim == 2:
+            core = (slice(None),) + tuple(core)  # type: ignore[assignment]
+        z0, z1, y0, y1, x0, x1 = _check_core(core, labels.shape)
+
+        dtype = labels.dtype
+        n_core = (z1 - z0) * (y1 - y0) * (x1 - x0)
+        if n_core == 0:
+            return cls._empty(dtype, sp, image is not None)
+        max_coord = float(max(off[0] + z1, off[1] + y1, off[2] + x1))
+        if max_coord * max_coord * n_core >= _SUM_LIMIT:
+            raise ValueError(
+                "labels chunk too large for exact int64 moment sums "
+                f"(max coordinate {max_coord:.0f}, {n_core} voxels); split it into chunks"
+            )
+
+        lab = np.ascontiguousarray(labels)
+        core_view = lab[z0:z1, y0:y1, x0:x1]
+        # ids < ~max(65536, voxels / 256): accumulate straight into rows indexed by the
+        # id (no pass to find the ids); otherwise find the ids first (sorted runs)
+        direct = False
+        if dtype.kind == "u" or int(core_view.min()) >= 0:
+            top = int(core_view.max())
+            direct = top < max(_DIRECT_MIN_ROWS, n_core // 256)
+        if direct:
+            ids = np.empty(0, dtype)
+            n = top + 1
+        else:
+            ids = np.unique(_run_values(lab, z0, z1, y0, y1, x0, x1))
+            n = ids.shape[0]
+            if n == 0:
+                return cls._empty(dtype, sp, image is not None)
+
+        count = np.zeros(n, np.int64)
+        sum1 = np.zeros((n, 3), np.int64)
+        sum2 = np.zeros((n, 6), np.int64)
+        bmin = np.zeros((n, 3), np.int64)
+        bmax = np.zeros((n, 3), np.int64)
+        cross = np.zeros((n, N_DIRECTIONS), np.int64)
+        has_img = image is not None
+        if has_img:
+            img = np.ascontiguousarray(image)
+            iref = np.zeros(n)
+            isum = np.zeros(n)
+            isumsq = np.zeros(n)
+            imin = np.full(n, np.inf)
+            imax = np.full(n, -np.inf)
+        else:
+            img = np.zeros((1, 1, 1), np.uint8)
+            iref = isum = isumsq = imin = imax = np.zeros(1)
+        _accumulate(
+            lab, img, has_img, direct, ids, z0, z1, y0, y1, x0, x1, off[0], off[1], off[2],
+            _DIR27, count, sum1, sum2, bmin, bmax, cross,
+            iref, isum, isumsq, imin, imax,
+        )  # fmt: skip
+        if direct:
+            rows = np.flatnonzero(count)
+            ids = rows.astype(dtype)
+            count, sum1, sum2, bmin, bmax, cross = (a[rows] for a in (count, sum1, sum2, bmin, bmax, cross))
+            if has_img:
+                iref, isum, isumsq, imin, imax = (a[rows] for a in (iref, isum, isumsq, imin, imax))
+            if rows.shape[0] == 0:
+                return cls._empty(dtype, sp, has_img)
+        if has_img:
+            return cls(ids, sp, count, sum1, sum2, bmin, bmax, cross, iref, isum, isumsq, imin, imax)
+        return cls(ids, sp, count, sum1, sum2, bmin, bmax, cross)
+
+    @classmethod
+    def _empty(cls, dtype: np.dtype, spacing: tuple[float, float, float], with_image: bool) -> SegmentMoments:
+        z = np.zeros
+        extra = (z(0), z(0), z(0), z(0), z(0)) if with_image else (None,) * 5
+        return cls(
+            np.empty(0, dtype), spacing, z(0, np.int64), z((0, 3), np.int64), z((0, 6), np.int64),
+            z((0, 3), np.int64), z((0, 3), np.int64), z((0, N_DIRECTIONS), np.int64), *extra,
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ merge
+    def merge(self, other: SegmentMoments) -> SegmentMoments:
+        """Combine the sums of two disjoint sets of voxels (e.g. two chunks).
+
+        Parameters
+        ----------
+        other : SegmentMoments
+            Same id dtype, spacing and image presence as ``self``.
+
+        Returns
+        -------
+        SegmentMoments
+            Rows for the union of ids. Integer sums are exact; intensity sums are
+            re-shifted to a common reference (exact up to float rounding).
+        """
+        if not isinstance(other, SegmentMoments):
+            raise ValueError(f"other must be a SegmentMoments, got {type(other).__name__}")
+        if other.ids.dtype != self.ids.dtype:
+            raise ValueError(f"other has id dtype {other.ids.dtype}, expected {self.ids.dtype}")
+        if not np.allclose(other.spacing, self.spacing, rtol=1e-12, atol=0):
+            raise ValueError(f"other has spacing {other.spacing}, expected {self.spacing}")
+        if other.has_image != self.has_image:
+            raise ValueError("cannot merge moments with and without intensity sums")
+        ids = np.union1d(self.ids, other.ids)
+        ia = np.searchsorted(ids, self.ids)
+        ib = np.searchsorted(ids, other.ids)
+        n = ids.shape[0]
+
+        def add(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            out = np.zeros((n,) + a.shape[1:], dtype=a.dtype)
+            out[ia] += a
+            out[ib] += b
+            return out
+
+        def extreme(a: np.ndarray, b: np.ndarray, fn, fill) -> np.ndarray:
+            out = np.full((n,) + a.shape[1:], fill, dtype=a.dtype)
+            out[ia] = a
+            out[ib] = fn(out[ib], b)
+            return out
+
+        big = np.iinfo(np.int64).max
+        count = add(self.count, other.count)
+        sum1 = add(self.sum1, other.sum1)
+        sum2 = add(self.sum2, other.sum2)
+        if n and float(np.max(self.sum2[:, :3], initial=0)) + float(np.max(other.sum2[:, :3], initial=0)) >= _SUM_LIMIT:
+            raise ValueError("merged moment sums would overflow int64; the volume is too large")
+        bmin = extreme(self.bbox_min, other.bbox_min, np.minimum, big)
+        bmax = extreme(self.bbox_max, other.bbox_max, np.maximum, -big)
+        cross = add(self.crossings, other.crossings)
+        if not self.has_image:
+            return SegmentMoments(ids, self.spacing, count, sum1, sum2, bmin, bmax, cross)
+        ref = np.zeros(n)
+        ref[ib] = other.intensity_ref
+        ref[ia] = self.intensity_ref  # self's reference wins where both have the id
+        da = self.intensity_ref - ref[ia]  # zeros
+        db = other.intensity_ref - ref[ib]
+        isum = np.zeros(n)
+        isumsq = np.zeros(n)
+        for idx, d, cnt, s, ss in (
+            (ia, da, self.count, self.intensity_sum, self.intensity_sumsq),
+            (ib, db, other.count, other.intensity_sum, other.intensity_sumsq),
+        ):
+            # sum(I - r') = sum(I - r) + cnt d ; sum((I - r')^2) = ss + 2 d s + cnt d^2
+            isum[idx] += s + cnt * d
+            isumsq[idx] += ss + 2.0 * d * s + cnt * d * d
+        imin = extreme(self.intensity_min, other.intensity_min, np.minimum, np.inf)
+        imax = extreme(self.intensity_max, other.intensity_max, np.maximum, -np.inf)
+        return SegmentMoments(ids, self.spacing, count, sum1, sum2, bmin, bmax, cross, ref, isum, isumsq, imin, imax)
+
+    # ------------------------------------------------------------------ attributes
+    def covariance(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centroids and second-moment tensors in physical units.
+
+        Returns
+        -------
+        centroid : numpy.ndarray, shape (n, 3)
+            Mean voxel-centre position ``(z, y, x) * spacing``.
+        cov : numpy.ndarray, shape (n, 3, 3)
+            Covariance of the uniform distribution over the union of the segment's voxel
+            boxes: covariance of the voxel centres (normalised by n) times
+            ``spacing_i * spacing_j``, plus ``spacing_i^2 / 12`` on the diagonal (the
+            second moment of one box).
+        """
+        n = self.count.astype(np.float64)
+        c0 = self.bbox_min
+        # exact int64 shift of the sums to the bounding-box corner
+        a = self.sum1 - self.count[:, None] * c0  # sum(z - z0) ...
+        pairs = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+        b = np.empty_like(self.sum2)
+        for col, (i, j) in enumerate(pairs):
+            # sum((i - i0)(j - j0)) = S_ij - j0 S_i - i0 (S_j - n j0)
+            b[:, col] = self.sum2[:, col] - c0[:, j] * self.sum1[:, i] - c0[:, i] * a[:, j]
+        mean = a / n[:, None]
+        s = np.asarray(self.spacing)
+        cov = np.empty((self.n_segments, 3, 3))
+        for col, (i, j) in enumerate(pairs):
+            v = (b[:, col] / n - mean[:, i] * mean[:, j]) * (s[i] * s[j])
+            cov[:, i, j] = v
+            cov[:, j, i] = v
+        cov[:, (0, 1, 2), (0, 1, 2)] += s * s / 12.0
+        centroid = (c0 + mean) * s
+        return centroid, cov
+
+    def surface_area(self) -> np.ndarray:
+        """Crofton surface-area estimate per segment, physical units squared, shape (n,)."""
+        return self.crossings @ _crofton_factors(self.spacing)
+
+    def to_dataframe(self) -> pd.DataFrame:
+        """The attribute table, one row per segment sorted by id.
+
+        See :func:`measure_segments` for the columns.
+        """
+        if self.n_segments == 0:
+            return _empty_frame(self.ids.dtype, self.has_image)
+        s = np.asarray(self.spacing)
+        centroid, cov = self.covariance()
+        evals, evecs = np.linalg.eigh(cov)  # ascending
+        evals = np.maximum(evals, 0.0)
+        lmin, lmid, lmax = evals[:, 0], evals[:, 1], evals[:, 2]
+        major = np.abs(evecs[:, :, 2])
+        volume = self.count * float(np.prod(s))
+        area = self.surface_area()
+        extent = (self.bbox_max - self.bbox_min + 1) * s
+        with np.errstate(divide="ignore", invalid="ignore"):
+            data = {
+                "label": self.ids.copy(),
+                "voxel_count": self.count.copy(),
+                "volume": volume,
+                "centroid_z": centroid[:, 0],
+                "centroid_y": centroid[:, 1],
+                "centroid_x": centroid[:, 2],
+                "extent_z": extent[:, 0],
+                "extent_y": extent[:, 1],
+                "extent_x": extent[:, 2],
+                "length": 2.0 * np.sqrt(5.0 * lmax),
+                "diameter": 2.0 * np.sqrt(5.0 * np.sqrt(lmid * lmin)),
+                "orientation_z": major[:, 0],
+                "orientation_y": major[:, 1],
+                "orientation_x": major[:, 2],
+                "elongation": np.sqrt(lmid / lmax),
+                "flatness": np.sqrt(lmin / lmid),
+                "surface_area": area,
+                "sphericity": np.pi ** (1.0 / 3.0) * (6.0 * volume) ** (2.0 / 3.0) / area,
+            }
+            if self.has_image:
+                n = self.count.astype(np.float64)
+                m = self.intensity_sum / n
+                data["intensity_mean"] = self.intensity_ref + m
+                data["intensity_std"] = np.sqrt(np.maximum(self.intensity_sumsq / n - m * m, 0.0))
+                data["intensity_min"] = self.intensity_min.copy()
+                data["intensity_max"] = self.intensity_max.copy()
+        return pd.DataFrame(data)
+
+
+def measure_segments(
+    labels: np.ndarray,
+    image: np.ndarray | None = None,
+    spacing: Sequence[float] | None = None,
+    *,
+    n_threads: int | None = None,
+) -> pd.DataFrame:
+    """Measure per-segment attributes of a label volume in one pass over its voxels.
+
+    Parameters
+    ----------
+    labels : numpy.ndarray, shape (nz, ny, nx) or (ny, nx)
+        Segment ids, any integer dtype up to uint64 (exact for ids above 2^53; ids need
+        not be consecutive; negative ids are ordinary segments); 0 is background. A 2D
+        array is one z slice (a slab one voxel thick). bool is read as 0/1.
+    image : numpy.ndarray, same shape as ``labels``, optional
+        Intensity image, any real dtype (values are read as float64).
+    spacing : sequence of float, optional
+        Physical voxel size ``(sz, sy, sx)`` (``(sy, sx)`` for 2D); default ``(1, 1, 1)``.
+        Every physical quantity below is in these units.
+    n_threads : int, optional
+        Worker threads (default: the CPUs this process may use). The volume is measured
+        as a fixed set of z slabs merged in a fixed order, so the result does not depend
+        on ``n_threads``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per segment, sorted by id, with columns (``s`` the spacing, ``v`` the
+        voxel volume, ``C`` the second-moment tensor of the segment's union of voxel boxes
+        (covariance of voxel centres in physical units plus ``s_i^2/12`` on the
+        diagonal), ``l_min <= l_mid <= l_max`` its eigenvalues):
+
+        - ``label``: segment id, in the dtype of ``labels``.
+        - ``voxel_count`` (int64): number of voxels ``N``.
+        - ``volume``: ``N * v`` (units^3).
+        - ``centroid_z``, ``centroid_y``, ``centroid_x``: mean voxel centre, voxel
+          ``(z, y, x)`` being at ``(z sz, y sy, x sx)`` (units).
+        - ``extent_z``, ``extent_y``, ``extent_x``: bounding-box size
+          ``(max - min + 1) * s`` (units).
+        - ``length``: ``2 sqrt(5 l_max)``, the major axis of the solid ellipsoid with the
+          same second moments (a solid ellipsoid with semi-axes a >= b >= c has
+          eigenvalues a^2/5, b^2/5, c^2/5, so a ball of radius r gives 2r; a solid
+          cylinder of length L along its axis gives ``sqrt(5/3) L`` = 1.29 L) (units).
+          For isotropic spacing ``s``, skimage's ``axis_major_length`` equals
+          ``sqrt(length^2 - 5 s^2 / 3)`` (skimage uses voxel centres only).
+        - ``diameter``: ``2 sqrt(5 sqrt(l_mid l_min))``, the geometric mean of the two
+          minor axes of that ellipsoid: a ball gives 2r, a solid cylinder of radius r
+          gives ``sqrt(5) r`` = 1.118 * 2r (no second-moment formula gives 2r for both) (units).
+        - ``orientation_z``, ``orientation_y``, ``orientation_x``: absolute components
+          ``|e . axis|`` of the unit major eigenvector of ``C`` (physical space;
+          arbitrary for segments without a unique major axis, e.g. balls).
+        - ``elongation``: ``sqrt(l_mid / l_max)`` in (0, 1]; 1 for a ball or a
+          disc, small for needles.
+        - ``flatness``: ``sqrt(l_min / l_mid)`` in (0, 1]; 1 for a ball or a
+          cylinder, small for discs.
+        - ``surface_area``: Crofton estimate on the 26-neighbourhood (module docstring:
+          error -0.5 % on a digital ball of radius 12; the volume boundary counts as
+          surface; faces shared with other segments count) (units^2).
+        - ``sphericity``: ``pi^(1/3) (6 volume)^(2/3) / surface_area`` (1 for a
+          ball; may exceed 1 for segments of a few voxels).
+
+        With ``image`` also (population statistics over the segment's voxels):
+        ``intensity_mean``, ``intensity_std`` (ddof 0), ``intensity_min``,
+        ``intensity_max`` (float64, image units).
+
+        A volume without segments gives an empty DataFrame with these columns.
+
+    Raises
+    ------
+    ValueError
+        Non-integer ``labels`` or not 2D/3D, ``image`` of another shape or non-real dtype,
+        ``spacing`` of the wrong length or with non-positive / non-finite entries.
+
+    Notes
+    -----
+    One numba pass over the voxels (compiled once per label/image dtype and cached), no
+    Python loop over segments; the inputs are never modified.
+    """
+    labels = _check_labels(labels)
+    sp = _check_spacing(spacing, labels.ndim)
+    if image is not None:
+        image = _check_image(image, labels.shape)
+    if n_threads is None:
+        n_threads = _available_cpus()
+    elif not isinstance(n_threads, (int, np.integer)) or n_threads < 1:
+        raise ValueError(f"n_threads must be a positive integer or None, got {n_threads!r}")
+    if labels.ndim == 2:
+        labels = labels[None]
+        image = None if image is None else image[None]
+    moments = _measure_slabs(labels, image, sp, int(n_threads))
+    return moments.to_dataframe()
+
+
+def _available_cpus() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _slab_bounds(nz: int) -> list[tuple[int, int]]:
+    """Fixed z partition (from the shape only, so results never depend on threads)."""
+    n_slabs = min(_MAX_SLABS, max(1, nz // _MIN_SLAB))
+    edges = np.linspace(0, nz, n_slabs + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _measure_slabs(
+    labels: np.ndarray, image: np.ndarray | None, spacing: tuple[float, float, float], n_threads: int
+) -> SegmentMoments:
+    """Moments of a 3D volume as z slabs with a one-voxel halo, merged in slab order."""
+    nz = labels.shape[0]
+
+    def one(bounds: tuple[int, int]) -> SegmentMoments:
+        z0, z1 = bounds
+        lo, hi = max(z0 - 1, 0), min(z1 + 1, nz)
+        core = (slice(z0 - lo, z1 - lo), slice(None), slice(None))
+        block_image = None if image is None else image[lo:hi]
+        return SegmentMoments.from_chunk(labels[lo:hi], block_image, offset=(lo, 0, 0), spacing=spacing, core=core)
+
+    slabs = _slab_bounds(nz)
+    if n_threads == 1 or len(slabs) == 1:
+        parts = [one(b) for b in slabs]
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # the numba kernels release the GIL
+        with ThreadPoolExecutor(max_workers=min(n_threads, len(slabs))) as pool:
+            parts = list(pool.map(one, slabs))
+    while len(parts) > 1:  # pairwise, in a fixed order
+        parts = [parts[i].merge(parts[i + 1]) if i + 1 < len(parts) else parts[i] for i in range(0, len(parts), 2)]
+    return parts[0]
