@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import scipy.stats
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from napari_volume_puzzle.table import (
@@ -565,3 +565,55 @@ def test_real_data_table_round_trip():
     np.testing.assert_array_equal(t.ids, ids)
     assert t.has_attributes.tolist() == [False] * 5 + [True] * (ids.size - 5)
     np.testing.assert_array_equal(t.column("voxels")[5:], counts[5:])
+
+
+def test_csv_written_with_index_and_duplicate_columns(tmp_path):
+    df = _table_df()
+    df.to_csv(tmp_path / "with_index.csv")  # pandas writes an unnamed index column
+    t = read_table(tmp_path / "with_index.csv")
+    assert t.columns == ["volume", "count", "tissue", "flag"]
+    np.testing.assert_array_equal(t.ids, np.sort(df["label"].to_numpy()))
+    dup = pd.DataFrame([[1, 2.0, 3.0]], columns=["label", "a", "a"])
+    with pytest.raises(SegmentTableError, match="duplicate column names: a"):
+        SegmentTable.from_dataframe(dup)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    values=st.lists(
+        st.tuples(
+            st.one_of(st.floats(-1e6, 1e6), st.just(np.nan), st.just(np.inf)),
+            st.one_of(st.integers(-1000, 1000).map(float), st.just(np.nan)),
+        ),
+        min_size=3,
+        max_size=25,
+    )
+)
+def test_drop_policy_property(values):
+    """Dropping equals z-scoring the complete rows with numpy."""
+    raw = np.array(values, dtype=float)
+    n = raw.shape[0]
+    assume(np.isfinite(raw).any(axis=0).all())  # else that column is excluded instead
+    df = pd.DataFrame({"label": np.arange(n, 0, -1), "a": raw[:, 0], "b": raw[:, 1]})
+    t = SegmentTable.from_dataframe(df)  # sorted: table row i is raw row n - 1 - i
+    raw = raw[::-1]
+    complete = np.isfinite(raw).all(axis=1)
+    good = raw[complete]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SegmentTableWarning)
+        if complete.sum() < 3:
+            with pytest.raises(SegmentTableError, match="at least 3 segments"):
+                t.feature_matrix()
+            return
+        std = good.std(axis=0)
+        usable = [j for j in range(2) if np.ptp(good[:, j]) > 0 and std[j] > 0]
+        if not usable:
+            with pytest.raises(SegmentTableError, match="constant"):
+                t.feature_matrix()
+            return
+        fm = t.feature_matrix()
+    assert fm.names == [["a", "b"][j] for j in usable]
+    np.testing.assert_array_equal(fm.rows, np.flatnonzero(complete))
+    np.testing.assert_array_equal(fm.ids, np.flatnonzero(complete) + 1)
+    expect = (good[:, usable] - good[:, usable].mean(0)) / std[usable]
+    np.testing.assert_allclose(fm.X, expect, rtol=1e-9, atol=1e-9)

@@ -395,9 +395,9 @@ class SegmentTable:
                 "each segment must have exactly one row"
             )
         names = [str(c) for c in frame.columns]
-        if len(set(names)) != len(names):
-            seen: set[str] = set()
-            dup_cols = [c for c in names if c in seen or seen.add(c)]  # type: ignore[func-returns-value]
+        name_counts = pd.Series(names, dtype=object).value_counts()
+        if (name_counts > 1).any():
+            dup_cols = sorted(name_counts.index[name_counts > 1])
             raise SegmentTableError(f"duplicate column names: {_preview(dup_cols)}")
         out = frame.iloc[order].reset_index(drop=True).copy(deep=True)
         out.columns = names
@@ -526,6 +526,11 @@ class SegmentTable:
             See :meth:`from_dataframe`.
         **kw
             Passed to :func:`pandas.read_csv` (e.g. ``sep="\\t"``).
+
+        Notes
+        -----
+        An unnamed first column (the index ``DataFrame.to_csv()`` writes by default) is
+        ignored, as napari ignores a DataFrame's index.
         """
         header_kw = {k: v for k, v in kw.items() if k not in ("dtype", "nrows")}
         header = pd.read_csv(path, nrows=0, **header_kw)
@@ -544,6 +549,15 @@ class SegmentTable:
                 dtype = dict(dtype)
             dtype[id_col] = str  # exact: never parsed as float
         df = pd.read_csv(path, dtype=dtype, **kw)
+        if (
+            "index_col" not in kw
+            and len(df.columns)
+            and str(df.columns[0]) == "Unnamed: 0"
+            and label_column != "Unnamed: 0"
+        ):
+            # a DataFrame index written by ``to_csv()`` (empty header): not an attribute
+            logger.info("ignoring the unnamed first column of %s (a written index)", path)
+            df = df.drop(columns=df.columns[0])
         return cls.from_dataframe(df, label_column=label_column)
 
     @classmethod
@@ -795,12 +809,14 @@ class SegmentTable:
 
         # raw columns over the attribute rows: ('num', float values) or ('cat', codes)
         raw: list[tuple[str, str, np.ndarray, list[Any]]] = []
+        # numpy first, then take the rows: fancy indexing gives this function its own
+        # copies (the table's arrays are never written)
         for c in selected:
-            s = self.frame[c].iloc[rows]
+            s = self.frame[c]
             if c in self.numeric_columns:
-                raw.append((c, "num", _series_as_float(s), []))
+                raw.append((c, "num", s.to_numpy(dtype=np.float64, na_value=np.nan)[rows], []))
             else:
-                codes = s.cat.codes.to_numpy().astype(np.int64)
+                codes = s.cat.codes.to_numpy().astype(np.int64, copy=False)[rows]
                 cats = list(s.cat.categories)
                 if categorical == "ordinal":
                     vals = codes.astype(np.float64)
@@ -809,25 +825,23 @@ class SegmentTable:
                 else:
                     raw.append((c, "cat", codes, cats))
 
-        def missing_of(kind: str, v: np.ndarray) -> np.ndarray:
-            return ~np.isfinite(v) if kind == "num" else v < 0
-
-        empty = [c for c, kind, v, _ in raw if missing_of(kind, v).all()]
+        # one missing mask per column (computed once)
+        masks = [~np.isfinite(v) if kind == "num" else v < 0 for _, kind, v, _ in raw]
+        empty = [r[0] for r, m in zip(raw, masks, strict=True) if m.all()]
         if empty:
             _warn(f"columns with no finite values were excluded: {_preview(empty)}")
-            raw = [r for r in raw if r[0] not in empty]
+            kept = [j for j, r in enumerate(raw) if r[0] not in empty]
+            raw = [raw[j] for j in kept]
+            masks = [masks[j] for j in kept]
         if not raw:
             raise SegmentTableError(
                 "no usable columns: every selected column is entirely missing"
             )
 
-        miss = np.zeros((rows.size, len(raw)), dtype=bool)
-        for j, (_, kind, v, _) in enumerate(raw):
-            miss[:, j] = missing_of(kind, v)
-        bad_rows = miss.any(axis=1)
+        bad_rows = np.logical_or.reduce(masks) if len(masks) > 1 else masks[0].copy()
         if bad_rows.any():
             bad_ids = self.ids[rows[bad_rows]]
-            bad_cols = [raw[j][0] for j in np.flatnonzero(miss.any(axis=0))]
+            bad_cols = [r[0] for r, m in zip(raw, masks, strict=True) if m.any()]
             if nan_policy == "drop":
                 _warn(
                     f"dropped {bad_ids.size} segment(s) with missing or non-finite "
@@ -844,10 +858,10 @@ class SegmentTable:
                     )
             else:
                 imputed = []
-                for c, kind, v, _ in raw:
-                    m = missing_of(kind, v)
+                for (c, kind, v, _), m in zip(raw, masks, strict=True):
                     if not m.any():
                         continue
+                    # v is this function's own copy: filling it leaves the table alone
                     if kind == "num":
                         v[m] = np.median(v[~m])
                     else:
@@ -859,63 +873,81 @@ class SegmentTable:
                     f"{_preview(imputed)}: ids {_preview(bad_ids)}"
                 )
 
+        # plan the output columns: (first column, kind, values or codes, a, b) where a
+        # numeric column is (v - a) / b and a one-hot block takes b where hit, else a
         m_rows = rows.size
-        blocks: list[np.ndarray] = []
+        fills: list[tuple[int, str, np.ndarray, Any, Any]] = []
         names: list[str] = []
         constant: list[str] = []
         for c, kind, v, cats in raw:
-            if kind == "num":
-                if np.ptp(v) == 0:
+            j = len(names)
+            if kind == "cat":
+                counts = np.bincount(v, minlength=len(cats))
+                present = np.flatnonzero(counts)
+                if present.size < 2:
                     constant.append(c)
                     continue
-                blocks.append(v[:, None])
-                names.append(c)
+                k = present.size
+                lut = np.full(len(cats), -1, dtype=np.int64)
+                lut[present] = np.arange(k)
+                codes = lut[v]
+                if standardize is None:
+                    lo, hi = np.zeros(k), np.ones(k)
+                else:
+                    p = counts[present] / m_rows
+                    scale = 1.0 / np.sqrt(1.0 - float(np.sum(p * p)))
+                    lo, hi = -p * scale, (1.0 - p) * scale
+                fills.append((j, "cat", codes, lo, hi))
+                names.extend(f"{c}={cats[q]}" for q in present)
                 continue
-            counts = np.bincount(v, minlength=len(cats))
-            present = np.flatnonzero(counts)
-            if present.size < 2:
+            if v.min() == v.max():
                 constant.append(c)
                 continue
-            lut = np.full(len(cats), -1, dtype=np.int64)
-            lut[present] = np.arange(present.size)
-            onehot = np.zeros((m_rows, present.size), dtype=np.float64)
-            onehot[np.arange(m_rows), lut[v]] = 1.0
-            blocks.append(onehot)
-            names.extend(f"{c}={cats[k]}" for k in present)
+            centre, scale = 0.0, 1.0
+            if standardize == "zscore":
+                centre, scale = v.mean(), v.std()
+            elif standardize == "robust":
+                q25, centre, q75 = np.percentile(v, [25.0, 50.0, 75.0])
+                scale = (q75 - q25) / _IQR_TO_STD
+                if scale == 0:
+                    _warn(
+                        f"column {c!r} has zero interquartile range; scaled by its "
+                        "standard deviation instead"
+                    )
+                    scale = v.std()
+            if not (np.isfinite(scale) and scale > 0 and np.isfinite(centre)):
+                # spread too small (or too large) for float64 arithmetic
+                constant.append(c)
+                continue
+            fills.append((j, "num", v, centre, scale))
+            names.append(c)
         if constant:
             _warn(
-                f"constant columns were excluded from the feature matrix: "
+                f"constant (or numerically degenerate) columns were excluded from the feature "
+                f"matrix: "
                 f"{_preview(constant)}"
             )
-        if not blocks:
+        if not fills:
             raise SegmentTableError(
                 "no usable columns: every selected column is constant over the "
                 f"{m_rows} segments"
             )
 
-        if standardize is not None:
-            scaled = []
-            block_kinds = [kind for c, kind, v, cats in raw if c not in constant]
-            for kind, b in zip(block_kinds, blocks, strict=True):
+        # fill C-ordered X in row blocks that stay in cache (strided column writes)
+        X = np.empty((m_rows, len(names)), dtype=np.float64)
+        block = max(1, (1 << 19) // max(1, len(names)))  # ~4 MiB of X per block
+        for r0 in range(0, m_rows, block):
+            r1 = min(m_rows, r0 + block)
+            for j0, kind, v, a, b in fills:
                 if kind == "cat":
-                    p = b.mean(axis=0)
-                    scaled.append((b - p) / np.sqrt(1.0 - np.sum(p * p)))
-                    continue
-                x = b[:, 0]
-                if standardize == "zscore":
-                    centre, scale = x.mean(), x.std()
+                    k = a.size
+                    hit = v[r0:r1, None] == np.arange(k)[None, :]
+                    X[r0:r1, j0 : j0 + k] = np.where(hit, b, a)
                 else:
-                    q25, centre, q75 = np.percentile(x, [25.0, 50.0, 75.0])
-                    scale = (q75 - q25) / _IQR_TO_STD
-                    if scale == 0:
-                        _warn(
-                            "a column has zero interquartile range; scaled by its "
-                            "standard deviation instead"
-                        )
-                        scale = x.std()
-                scaled.append(((x - centre) / scale)[:, None])
-            blocks = scaled
-        X = np.ascontiguousarray(np.hstack(blocks), dtype=np.float64)
+                    out = X[r0:r1, j0]
+                    np.subtract(v[r0:r1], a, out=out)
+                    if b != 1.0:
+                        out /= b
         return FeatureMatrix(X=X, ids=self.ids[rows].copy(), rows=rows, names=names)
 
 
