@@ -70,7 +70,13 @@ def test_attach_table_features_in_napari_convention():
     big = 2**63 + 5
     layer = _labels([3, big, 9])
     df = pd.DataFrame(
-        {"label": np.array([9, big, 4], dtype=np.uint64), "v": [0.9, 0.5, 0.4], "t": ["x", "y", "z"]}
+        {
+            "label": np.array([9, big, 4], dtype=np.uint64),
+            "v": [0.9, 0.5, 0.4],
+            "t": ["x", "y", "z"],
+            "n": np.array([2**62 + 1, 2, 3], dtype=np.uint64),
+            "ok": [True, False, True],
+        }
     )
     df_copy = df.copy(deep=True)
     table = SegmentTable.from_dataframe(df)
@@ -81,6 +87,10 @@ def test_attach_table_features_in_napari_convention():
     assert _napari_row_attributes(layer, 9)["v"] == 0.9
     assert _napari_row_attributes(layer, big)["t"] == "y"
     assert np.isnan(_napari_row_attributes(layer, 3)["v"])
+    assert _napari_row_attributes(layer, 9)["n"] == 2**62 + 1  # exact beside a missing row
+    assert pd.isna(_napari_row_attributes(layer, 3)["n"])
+    assert not _napari_row_attributes(layer, big)["ok"]
+    assert _napari_row_attributes(layer, 9)["ok"]
     aligned = layer.metadata[METADATA_KEY]
     assert isinstance(aligned, SegmentTable)
     assert aligned.has_attributes.tolist() == [False, True, True]
@@ -121,7 +131,8 @@ def test_attach_table_errors():
     with pytest.raises(TableReaderError, match="no Labels layer"):
         attach_table([], table)
     a = _labels([1, 2, 3], name="cells")
-    with pytest.raises(TableReaderError, match="table's 2 segment ids.*0 ids matched.*'cells': 3 ids"):
+    msg = "table's 2 segment ids.*0 ids matched.*'cells': 3 ids"
+    with pytest.raises(TableReaderError, match=msg):
         attach_table(a, table)
     with pytest.raises(TableReaderError, match="must be a SegmentTable"):
         attach_table(a, pd.DataFrame({"label": [1]}))

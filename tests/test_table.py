@@ -444,7 +444,8 @@ def test_onehot_ordinal_exclude():
     np.testing.assert_array_equal(fo.X[:, 1], [cats.index(s) for s in tis])
     fe = t.feature_matrix(categorical="exclude")
     assert fe.names == ["v"]
-    with pytest.raises(SegmentTableError, match="'tissue' is categorical.*numeric columns: \\['v'\\]"):
+    msg = "'tissue' is categorical.*numeric columns: \\['v'\\]"
+    with pytest.raises(SegmentTableError, match=msg):
         t.feature_matrix(["v", "tissue"], categorical="exclude")
     only_cat = SegmentTable.from_dataframe(df[["label", "tissue"]])
     with pytest.raises(SegmentTableError, match="no usable columns"):

@@ -923,9 +923,8 @@ class SegmentTable:
             names.append(c)
         if constant:
             _warn(
-                f"constant (or numerically degenerate) columns were excluded from the feature "
-                f"matrix: "
-                f"{_preview(constant)}"
+                "constant (or numerically degenerate) columns were excluded from the "
+                f"feature matrix: {_preview(constant)}"
             )
         if not fills:
             raise SegmentTableError(
