@@ -87,7 +87,7 @@ def test_attach_table_features_in_napari_convention():
     assert _napari_row_attributes(layer, 9)["v"] == 0.9
     assert _napari_row_attributes(layer, big)["t"] == "y"
     assert np.isnan(_napari_row_attributes(layer, 3)["v"])
-    assert _napari_row_attributes(layer, 9)["n"] == 2**62 + 1  # exact beside a missing row
+    assert int(_napari_row_attributes(layer, 9)["n"]) == 2**62 + 1  # exact beside a missing row
     assert pd.isna(_napari_row_attributes(layer, 3)["n"])
     assert not _napari_row_attributes(layer, big)["ok"]
     assert _napari_row_attributes(layer, 9)["ok"]

@@ -309,7 +309,8 @@ def test_align_warns_and_fills():
     assert a.has_attributes.tolist() == [True, True, False, False]
     np.testing.assert_array_equal(a.column("a"), [0.3, 0.5, np.nan, np.nan])
     # integer column stays exact next to missing rows
-    assert a.frame["n"].iloc[0] == 2**60 + 1
+    assert a.frame["n"].dtype == pd.UInt64Dtype()
+    assert int(a.frame["n"].iloc[0]) == 2**60 + 1  # int(): numpy compares ints as floats
     assert a.frame["n"].isna().tolist() == [False, False, True, True]
     assert a.frame["t"].iloc[:2].tolist() == ["x", "y"]
     assert a.frame["t"].isna().tolist() == [False, False, True, True]
