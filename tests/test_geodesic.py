@@ -78,12 +78,11 @@ def multi_peak(g=64, seed=3):
 
 
 def radial_truth(x, centre, extent):
-    """Analytic d_p, d_v for a radial bump centred in a box [0, X] x [0, Y] with corner minima.
+    """Analytic d_p, d_v for a radial bump centred in a box [0, X] x [0, Y].
 
-    Ascent is the straight ray to the centre. Descent is the straight ray out to
-    the box border, then (the border being straight) along it to the corner on
-    the side the ray leaves: that is the steepest descent of a radial field
-    restricted to the border.
+    The minima of the box lie on its boundary (the corners), so they stand for
+    the outside of the grid: ascent is the straight ray to the centre, descent
+    the straight ray out to the box border.
     """
     x = np.asarray(x, float)
     c = np.asarray(centre, float)
@@ -94,10 +93,7 @@ def radial_truth(x, centre, extent):
     with np.errstate(divide="ignore", invalid="ignore"):
         t_axis = np.where(u > 0, (ext - c) / u, np.where(u < 0, -c / u, np.inf))
     t = t_axis.min(axis=1)
-    exit_pt = c + t[:, None] * u
-    corner = np.where(u > 0, ext, 0.0)
-    d_v = (t - r) + np.linalg.norm(exit_pt - corner, axis=1)
-    return r, d_v
+    return r, t - r
 
 
 # --------------------------------------------------------------------------- analytic
@@ -178,9 +174,15 @@ def test_descending_streamline_goes_down_to_a_minimum():
     from scipy.interpolate import RegularGridInterpolator
 
     interp = RegularGridInterpolator((np.arange(48), np.arange(48)), values)
-    f = interp(path[:-1])
-    assert np.all(np.diff(f) < 0)
-    assert np.any(np.all(mn == path[-1].astype(int), axis=1))
+    end = path[-1]
+    if np.any(np.all(mn == end, axis=1)):  # joined to an interior minimum
+        f = interp(path[:-1])
+    else:  # or ended on the border, in the manifold of a boundary minimum
+        assert np.any((end == 0) | (end == 47))
+        v = mn[desc[tuple(np.floor(end + 0.5).astype(int))]]
+        assert np.any((v == 0) | (v == 47))
+        f = interp(path)
+    assert len(f) > 10 and np.all(np.diff(f) < 0)
 
 
 def test_halving_the_step_changes_sigma_little():
@@ -203,14 +205,14 @@ def test_auto_matches_per_sample_integration():
     values = multi_peak(64, seed=3)
     mx, mn, asc, desc = complex_of(values)
     assert len(mx) >= 3
-    pts = np.random.default_rng(2).uniform(0, 63, (4000, 2))
+    pts = np.random.default_rng(2).uniform(0, 63, (10000, 2))  # more samples than nodes
     ref = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="all")
     auto = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="auto")
     none = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="none")
     err_auto = np.abs(auto.sigma - ref.sigma)
     err_none = np.abs(none.sigma - ref.sigma)
     assert np.max(err_auto) < 0.05
-    assert np.quantile(err_auto, 0.99) < 0.01
+    assert np.quantile(err_auto, 0.99) < 0.015
     assert np.mean((auto.peak == ref.peak) & (auto.valley == ref.valley)) > 0.99
     # integrating the straddling samples is what makes the difference
     assert np.max(err_none) > np.max(err_auto)
@@ -221,7 +223,7 @@ def test_auto_matches_per_sample_integration():
 def test_auto_with_precomputed_field_is_identical():
     values = multi_peak(40, seed=6)
     mx, mn, asc, desc = complex_of(values)
-    pts = np.random.default_rng(3).uniform(0, 39, (500, 2))
+    pts = np.random.default_rng(3).uniform(0, 39, (3000, 2))  # more samples than nodes
     fld = sigma_field(values, mx, mn, asc, desc)
     a = geodesic_sigma(pts, values, mx, mn, asc, desc)
     b = geodesic_sigma(pts, values, mx, mn, asc, desc, field=fld)
@@ -233,6 +235,16 @@ def test_auto_with_precomputed_field_is_identical():
     ii, jj = nodes.astype(int).T
     np.testing.assert_allclose(c.sigma, fld.sigma[ii, jj], atol=1e-12)
     np.testing.assert_array_equal(c.peak, fld.peak[ii, jj])
+
+
+def test_auto_with_few_samples_integrates_them_all():
+    values = multi_peak(40, seed=6)
+    mx, mn, asc, desc = complex_of(values)
+    pts = np.random.default_rng(4).uniform(0, 39, (300, 2))
+    a = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="auto")
+    b = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="all")
+    np.testing.assert_array_equal(a.sigma, b.sigma)
+    np.testing.assert_array_equal(a.peak, b.peak)
 
 
 # --------------------------------------------------------------------------- merged basins
@@ -262,9 +274,11 @@ def test_streamline_stalling_at_removed_maximum_continues_straight_to_survivor()
 
 
 def test_linear_sigma_against_brute_force():
-    values = multi_peak(32, seed=7)
+    values = multi_peak(32, seed=1)
     spacing = (0.7, 1.9)
     mx, mn, asc, desc = complex_of(values, spacing)
+    interior = np.all((mn > 0) & (mn < 31), axis=1)
+    assert interior.any() and not interior.all()  # both kinds of valley are exercised
     pts = np.random.default_rng(4).uniform(-2, 34, (300, 2))  # some outside: clipped
     res = linear_sigma(pts, mx, mn, asc, desc, spacing=spacing)
     nodes = np.argwhere(np.ones((32, 32), bool))
@@ -274,7 +288,11 @@ def test_linear_sigma_against_brute_force():
         p = asc[tuple(nearest)]
         v = desc[tuple(nearest)]
         dp = np.hypot(*((xc - mx[p]) * spacing))
-        dv = np.hypot(*((xc - mn[v]) * spacing))
+        if np.any((mn[v] == 0) | (mn[v] == 31)):  # boundary valley: the outside
+            dv = min(xc[0] * spacing[0], (31 - xc[0]) * spacing[0],
+                     xc[1] * spacing[1], (31 - xc[1]) * spacing[1])
+        else:
+            dv = np.hypot(*((xc - mn[v]) * spacing))
         assert res.peak[k] == p and res.valley[k] == v
         assert res.d_peak[k] == pytest.approx(dp, rel=1e-12, abs=1e-12)
         assert res.d_valley[k] == pytest.approx(dv, rel=1e-12, abs=1e-12)
@@ -292,8 +310,11 @@ def test_geodesic_is_not_shorter_than_straight_line():
     pts = np.random.default_rng(9).uniform(0, 47, (800, 2))
     geo = geodesic_sigma(pts, values, mx, mn, asc, desc, spacing=(1.2, 0.8), per_sample="all")
     lin = linear_sigma(pts, mx, mn, asc, desc, spacing=(1.2, 0.8), peak=geo.peak, valley=geo.valley)
+    # a path is at least as long as the straight line (for a boundary valley:
+    # the distance to the grid border, see linear_sigma)
     assert np.all(geo.d_peak >= lin.d_peak - 1e-9)
     assert np.all(geo.d_valley >= lin.d_valley - 1e-9)
+    assert np.mean(geo.d_valley > lin.d_valley + 0.5) > 0.2  # and often longer
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -69,26 +69,27 @@ def _value(c, qi: float, qj: float) -> float:
 def _direction(c, qi, qj, sgn, dx, dy, gmin2):
     """Unit grid-space direction of (sgn times) the gradient at ``(qi, qj)``.
 
-    The position is clamped to the grid box; on the box boundary the
-    outward component is removed so that a streamline slides along the
+    Positions outside the grid box (RK4 stages of a step that leaves it)
+    take the gradient of the nearest box point. Exactly on the box boundary
+    the outward component is removed, so that a streamline slides along the
     border instead of leaving the grid. Returns ``(ui, uj, ok)`` with
     ``ok = False`` where the (projected) embedding gradient magnitude is not
     above ``sqrt(gmin2)``.
     """
     hi_i = float(c.shape[0])
     hi_j = float(c.shape[1])
-    qi = _clamp(qi, hi_i)
-    qj = _clamp(qj, hi_j)
-    i0, j0, ti, tj = _cell(c, qi, qj)
+    ci = _clamp(qi, hi_i)
+    cj = _clamp(qj, hi_j)
+    i0, j0, ti, tj = _cell(c, ci, cj)
     vi = sgn * (c[i0, j0, 0] + ti * c[i0, j0, 1] + tj * (c[i0, j0, 2] + ti * c[i0, j0, 3]))
     vj = sgn * (c[i0, j0, 4] + ti * c[i0, j0, 5] + tj * (c[i0, j0, 6] + ti * c[i0, j0, 7]))
-    if qi <= 0.0 and vi < 0.0:
+    if qi == 0.0 and vi < 0.0:
         vi = 0.0
-    elif qi >= hi_i and vi > 0.0:
+    elif qi == hi_i and vi > 0.0:
         vi = 0.0
-    if qj <= 0.0 and vj < 0.0:
+    if qj == 0.0 and vj < 0.0:
         vj = 0.0
-    elif qj >= hi_j and vj > 0.0:
+    elif qj == hi_j and vj > 0.0:
         vj = 0.0
     gi = vi * dx
     gj = vj * dy
@@ -100,7 +101,7 @@ def _direction(c, qi, qj, sgn, dx, dy, gmin2):
 
 @njit(cache=True, fastmath=True)
 def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
-          gmin2, min_h, path, record):
+          gmin2, min_h, border_ends, path, record):
     """Integrate one streamline with unit-speed RK4 and return its length.
 
     Parameters
@@ -127,6 +128,10 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
         Squared embedding-gradient magnitude below which the flow stalls.
     min_h : float
         Smallest step tried after halving.
+    border_ends : bool
+        If true, a critical point on the grid boundary stands for the outside
+        of the grid (``morse``'s outer minimum): a streamline in its manifold
+        ends, at distance 0 from it, where it reaches the boundary.
     path : (max_steps + 2, 2) float64
         Output buffer for the visited positions when ``record`` is true.
     record : bool
@@ -136,7 +141,8 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
     -------
     length : float
         Arc length in embedding units, including the straight segment
-        from the end point to the critical point of the label reached.
+        from the end point to the critical point of the label reached
+        (none when the streamline ended on the boundary, see ``border_ends``).
     label : int
         Label of the node nearest to the end point.
     npath : int
@@ -146,7 +152,6 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
     hi_i = float(n0 - 1)
     hi_j = float(n1 - 1)
     s = 0.0
-    fcur = _value(c, qi, qj)
     h = h0
     ai = qi
     aj = qj
@@ -156,10 +161,17 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
         path[0, 0] = qi
         path[0, 1] = qj
         npath = 1
+    outside = False
     for _ in range(max_steps):
         lab = labels[_nearest(qi, n0), _nearest(qj, n1)]
-        ei = qi - targets[lab, 0]
-        ej = qj - targets[lab, 1]
+        ti = targets[lab, 0]
+        tj = targets[lab, 1]
+        if border_ends and (qi == 0.0 or qi == hi_i or qj == 0.0 or qj == hi_j) and (
+                ti == 0 or ti == n0 - 1 or tj == 0 or tj == n1 - 1):
+            outside = True
+            break
+        ei = qi - ti
+        ej = qj - tj
         if ei * ei + ej * ej <= 1.0:
             break
         k1i, k1j, ok = _direction(c, qi, qj, sgn, dx, dy, gmin2)
@@ -181,21 +193,30 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
             break
         ni = qi + h / 6.0 * (k1i + 2.0 * k2i + 2.0 * k3i + k4i)
         nj = qj + h / 6.0 * (k1j + 2.0 * k2j + 2.0 * k3j + k4j)
+        # a step that leaves the box is cut where it crosses the boundary
         clamped = False
-        if ni < 0.0 or ni > hi_i:
-            ni = _clamp(ni, hi_i)
+        frac = 1.0
+        if ni < 0.0:
+            frac = min(frac, qi / (qi - ni))
+        elif ni > hi_i:
+            frac = min(frac, (hi_i - qi) / (ni - qi))
+        if nj < 0.0:
+            frac = min(frac, qj / (qj - nj))
+        elif nj > hi_j:
+            frac = min(frac, (hi_j - qj) / (nj - qj))
+        if frac < 1.0:
             clamped = True
-        if nj < 0.0 or nj > hi_j:
-            nj = _clamp(nj, hi_j)
-            clamped = True
-        fnew = _value(c, ni, nj)
-        if sgn * (fnew - fcur) <= 0.0:
-            # passed an extremum of f along the path, or a zig-zag across a
-            # ridge / valley line: retry with a smaller step, then give up
-            if h * 0.5 >= min_h:
-                h *= 0.5
-                continue
-            break
+            ni = _clamp(qi + frac * (ni - qi), hi_i)
+            nj = _clamp(qj + frac * (nj - qj), hi_j)
+            # land exactly on the boundary that was crossed (round-off)
+            if abs(ni) < 1e-9:
+                ni = 0.0
+            elif abs(ni - hi_i) < 1e-9:
+                ni = hi_i
+            if abs(nj) < 1e-9:
+                nj = 0.0
+            elif abs(nj - hi_j) < 1e-9:
+                nj = hi_j
         if clamped:
             ds = math.sqrt(((ni - qi) * dx) ** 2 + ((nj - qj) * dy) ** 2)
         else:
@@ -208,7 +229,6 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
         s += ds
         qi = ni
         qj = nj
-        fcur = fnew
         if record:
             path[npath, 0] = qi
             path[npath, 1] = qj
@@ -225,13 +245,22 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
         if h < h0:
             h = min(h0, 2.0 * h)
     lab = labels[_nearest(qi, n0), _nearest(qj, n1)]
-    ti = float(targets[lab, 0])
-    tj = float(targets[lab, 1])
-    s += math.sqrt(((qi - ti) * dx) ** 2 + ((qj - tj) * dy) ** 2)
-    if record:
-        path[npath, 0] = ti
-        path[npath, 1] = tj
-        npath += 1
+    if not outside and border_ends:
+        ti = targets[lab, 0]
+        tj = targets[lab, 1]
+        if ti == 0 or ti == n0 - 1 or tj == 0 or tj == n1 - 1:
+            # stalled in the manifold of the outside: straight to the border
+            s += min(qi * dx, (hi_i - qi) * dx, qj * dy, (hi_j - qj) * dy)
+            outside = True
+    if not outside:
+        # continue in a straight line to the critical point of the label reached
+        ti = float(targets[lab, 0])
+        tj = float(targets[lab, 1])
+        s += math.sqrt(((qi - ti) * dx) ** 2 + ((qj - tj) * dy) ** 2)
+        if record:
+            path[npath, 0] = ti
+            path[npath, 1] = tj
+            npath += 1
     return s, lab, npath
 
 
@@ -248,9 +277,9 @@ def trace_points(c, asc, maxima, desc, minima, pts, h0, max_steps, dx, dy,
         qi = pts[k, 0]
         qj = pts[k, 1]
         dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, max_steps, dx, dy,
-                         gmin2, min_h, dummy, False)
+                         gmin2, min_h, False, dummy, False)
         dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, max_steps, dx, dy,
-                         gmin2, min_h, dummy, False)
+                         gmin2, min_h, True, dummy, False)
         d_peak[k] = dp
         d_valley[k] = dv
         peak[k] = p
@@ -271,9 +300,9 @@ def trace_nodes(c, asc, maxima, desc, minima, nodes, h0, max_steps, dx, dy,
         qi = float(k // n1)
         qj = float(k % n1)
         dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, max_steps, dx, dy,
-                         gmin2, min_h, dummy, False)
+                         gmin2, min_h, False, dummy, False)
         dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, max_steps, dx, dy,
-                         gmin2, min_h, dummy, False)
+                         gmin2, min_h, True, dummy, False)
         d_peak[k] = dp
         d_valley[k] = dv
         peak[k] = p

@@ -42,9 +42,14 @@ length is integrated alongside with the same RK4 weights). A streamline stops
   removed, or on a sharp ridge (valley line),
 * after ``max_steps`` steps.
 
-On the grid border the outward component of the gradient is removed, so a
-descending streamline slides along the border (to a corner minimum, say)
-instead of leaving the grid.
+**Valleys on the grid boundary.** A minimum that lies on the boundary of the
+grid stands for the outside of the grid (``morse.morse_smale`` drains the whole
+boundary of a KDE grid into one such *outer minimum*; the density goes on
+decreasing beyond the grid). A descending streamline in the manifold of such
+a minimum ends where it reaches the boundary, with no straight segment added:
+``d_valley`` is the arc length to the border. Elsewhere on the border the
+outward component of the gradient is removed, so a streamline slides along
+the border instead of leaving the grid.
 
 **Which peak and valley.** The peak (valley) of a sample is the label of the
 node nearest to the point where its ascending (descending) streamline
@@ -281,6 +286,12 @@ def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max
     )
 
 
+def _on_boundary(nodes: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(m,) bool: which of the (m, 2) node indices lie on the grid boundary."""
+    return ((nodes[:, 0] == 0) | (nodes[:, 0] == shape[0] - 1)
+            | (nodes[:, 1] == 0) | (nodes[:, 1] == shape[1] - 1))
+
+
 def _nearest_node(q: np.ndarray) -> np.ndarray:
     """Nearest node index of in-box coordinates (halves round up, as in the kernels)."""
     return np.floor(q + 0.5).astype(np.int64)
@@ -434,7 +445,9 @@ def geodesic_sigma(
         interpolates ``d_peak`` and ``d_valley`` everywhere (peak and valley
         are those of the sample's nearest node). ``"auto"`` (default)
         interpolates in cells whose four corners reach the same (peak,
-        valley) pair and integrates the samples of the other cells.
+        valley) pair and integrates the samples of the other cells; when
+        there are no more samples than grid nodes around them it integrates
+        every sample (same result as ``"all"``, and cheaper).
     field : SigmaResult, optional
         A :func:`sigma_field` result for the same inputs, to reuse the node
         streamlines across calls (``"auto"`` and ``"none"`` only).
@@ -479,7 +492,13 @@ def geodesic_sigma(
         need = np.zeros(g0 * g1, dtype=bool)
         for c in corners:
             need[c] = True
-        nd_p, nd_v, np_, nv_ = _trace_nodes(flow, np.flatnonzero(need))
+        nodes = np.flatnonzero(need)
+        if per_sample == "auto" and nodes.size >= n:
+            # fewer samples than nodes around them: integrating them all is cheaper
+            d_p, d_v, p, v = _trace_points(flow, pts)
+            return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p,
+                               d_valley=d_v)
+        nd_p, nd_v, np_, nv_ = _trace_nodes(flow, nodes)
 
     d_p = np.zeros(n)
     d_v = np.zeros(n)
@@ -523,7 +542,10 @@ def linear_sigma(
     from each sample to the peak and valley of the manifolds of its nearest
     grid node (``ascending`` / ``descending`` at ``floor(coords + 0.5)``), unless
     ``peak`` / ``valley`` (n,) indices are given, e.g. the labels of a
-    :func:`geodesic_sigma` result for a like-for-like comparison.
+    :func:`geodesic_sigma` result for a like-for-like comparison. As in
+    :func:`geodesic_sigma`, a valley on the grid boundary stands for the
+    outside of the grid: ``d_valley`` is then the distance to the nearest
+    point of the grid boundary.
 
     Parameters
     ----------
@@ -577,6 +599,11 @@ def linear_sigma(
     scale = np.array([dx, dy])
     d_p = np.sqrt(np.sum(((pts - mx[p]) * scale) ** 2, axis=1))
     d_v = np.sqrt(np.sum(((pts - mn[v]) * scale) ** 2, axis=1))
+    outer = _on_boundary(mn, shape)[v]
+    if np.any(outer):
+        to_border = np.minimum(np.minimum(pts[:, 0], shape[0] - 1 - pts[:, 0]) * dx,
+                               np.minimum(pts[:, 1], shape[1] - 1 - pts[:, 1]) * dy)
+        d_v = np.where(outer, to_border, d_v)
     return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p, d_valley=d_v)
 
 
@@ -612,7 +639,9 @@ def trace_streamline(
     -------
     np.ndarray
         (k, 2) float64 grid coordinates: the seed, every accepted RK4 step,
-        and last the critical point the streamline is joined to.
+        and last the critical point the streamline is joined to by a straight
+        segment (no such row when a descent ends on the grid boundary in the
+        manifold of a boundary minimum, see the module docstring).
     """
     from napari_volume_puzzle import _geodesic_kernels as K
 
@@ -639,5 +668,5 @@ def trace_streamline(
     coef = K.cell_coefficients(gi / dx, gj / dy, f)
     _, _, npath = K.trace(coef, lab, tg,
                           float(pt[0]), float(pt[1]), sgn, h, n_steps, dx, dy, gmin2,
-                          h * _MIN_STEP_FRACTION, path, True)
+                          h * _MIN_STEP_FRACTION, sgn < 0, path, True)
     return path[:npath].copy()
