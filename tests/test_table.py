@@ -66,6 +66,15 @@ def test_label_ids_exact_above_2_53():
     assert got.tolist() == sorted(set(int(v) for v in vals) - {0})
 
 
+def test_label_ids_dask_array():
+    import dask.array as da
+
+    vol = np.zeros((20, 20), dtype=np.uint64)
+    vol[:5], vol[5:9], vol[12:] = 2**63 + 3, 2**53 + 1, 7
+    got = label_ids(da.from_array(vol, chunks=(5, 5)))
+    assert got.tolist() == [7, 2**53 + 1, 2**63 + 3]
+
+
 def test_label_ids_real_volume():
     for name in ("plantseg_1135_mini.npz", "gala_fibsem_train.npz"):
         labels = np.load(DATA / name)["labels"]
