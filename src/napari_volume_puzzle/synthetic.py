@@ -1,0 +1,785 @@
+"""Synthetic puzzles: label volumes whose spatial pattern hides in the attributes.
+
+Two generators, both pure numpy (plus one small numba kernel for the fibres) and
+deterministic given a seed:
+
+``make_sphere_puzzle``
+    The paper's synthetic data (section 4): ``K`` identical spheres on a jittered regular
+    3D grid, each with ``S`` normally distributed scalar attributes. A short word, drawn
+    with a built-in 5x7 bitmap font in the (y, x) plane of the grid and extruded through
+    the middle half of the z layers, marks a hidden group of spheres. No single attribute
+    (and no pair of attributes) reveals the word; a 2D projection of all the z-scored
+    attributes (PCA, UMAP) puts the word's spheres into their own dense cluster.
+
+``make_fibre_puzzle``
+    Cylinders ("fibres") of random length and diameter arranged in plies, like a CT scan
+    of a fibre-reinforced laminate: each ply has one orientation family, so the spatial
+    pattern (the ply stack) is in the orientation attributes.
+
+Attribute design of the sphere puzzle
+-------------------------------------
+Each sphere gets a latent point ``u`` in 3D. The word's spheres sit at the cube corner
+``(+1, +1, +1)``; every background sphere sits, at random, at one of the three corners
+next to it, ``(+1, +1, -1)``, ``(+1, -1, +1)`` or ``(-1, +1, +1)``; all four clusters
+have the same isotropic normal spread. Along every latent axis, and in every pair of latent
+axes, the word's cluster coincides with a background cluster, so thresholds, intervals and
+2D scatter plots of the attributes cannot isolate it. Jointly the four clusters form a
+triangular pyramid: the three background clusters span the two directions of largest
+variance (what PCA keeps) and the word projects onto the centre of that triangle, far
+from each vertex, where it forms its own density peak. Each informative attribute is an
+affine image (random mean, scale and sign) of one latent axis plus a little private noise;
+the remaining attributes are pure normal noise with their own means and variances. With
+``S >= 8`` each latent axis feeds ``S // 4`` attributes, which keeps the cluster structure
+dominant over the noise attributes for neighbour-graph embeddings such as UMAP.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["Puzzle", "make_sphere_puzzle", "make_fibre_puzzle", "FONT_5X7", "render_word"]
+
+
+@dataclass(frozen=True, eq=False)
+class Puzzle:
+    """A synthetic label volume with its attribute table and the hidden truth.
+
+    Attributes
+    ----------
+    labels : numpy.ndarray
+        ``(Z, Y, X)`` integer label volume, 0 = background.
+    features : pandas.DataFrame
+        One row per segment; the first column ``"label"`` holds the ids (same dtype as
+        ``labels``), the other columns are float64 attributes.
+    truth : numpy.ndarray
+        ``(n,)`` int64, aligned with the rows of ``features``: the hidden group of each
+        segment (0 = background group, 1..G = hidden groups; for the fibre puzzle the
+        orientation family, 0 = the first family).
+    meta : dict
+        JSON-friendly description of the generator parameters and the hidden pattern.
+    """
+
+    labels: np.ndarray
+    features: pd.DataFrame
+    truth: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- font
+
+# A 5x7 bitmap font drawn for this project: '#' = on. Rows top to bottom.
+_GLYPHS: dict[str, tuple[str, ...]] = {
+    "A": (".###.", "#...#", "#...#", "#####", "#...#", "#...#", "#...#"),
+    "B": ("####.", "#...#", "#...#", "####.", "#...#", "#...#", "####."),
+    "C": (".###.", "#...#", "#....", "#....", "#....", "#...#", ".###."),
+    "D": ("####.", "#...#", "#...#", "#...#", "#...#", "#...#", "####."),
+    "E": ("#####", "#....", "#....", "####.", "#....", "#....", "#####"),
+    "F": ("#####", "#....", "#....", "####.", "#....", "#....", "#...."),
+    "G": (".###.", "#...#", "#....", "#.###", "#...#", "#...#", ".####"),
+    "H": ("#...#", "#...#", "#...#", "#####", "#...#", "#...#", "#...#"),
+    "I": (".###.", "..#..", "..#..", "..#..", "..#..", "..#..", ".###."),
+    "J": ("..###", "...#.", "...#.", "...#.", "...#.", "#..#.", ".##.."),
+    "K": ("#...#", "#..#.", "#.#..", "##...", "#.#..", "#..#.", "#...#"),
+    "L": ("#....", "#....", "#....", "#....", "#....", "#....", "#####"),
+    "M": ("#...#", "##.##", "#.#.#", "#.#.#", "#...#", "#...#", "#...#"),
+    "N": ("#...#", "#...#", "##..#", "#.#.#", "#..##", "#...#", "#...#"),
+    "O": (".###.", "#...#", "#...#", "#...#", "#...#", "#...#", ".###."),
+    "P": ("####.", "#...#", "#...#", "####.", "#....", "#....", "#...."),
+    "Q": (".###.", "#...#", "#...#", "#...#", "#.#.#", "#..#.", ".##.#"),
+    "R": ("####.", "#...#", "#...#", "####.", "#.#..", "#..#.", "#...#"),
+    "S": (".####", "#....", "#....", ".###.", "....#", "....#", "####."),
+    "T": ("#####", "..#..", "..#..", "..#..", "..#..", "..#..", "..#.."),
+    "U": ("#...#", "#...#", "#...#", "#...#", "#...#", "#...#", ".###."),
+    "V": ("#...#", "#...#", "#...#", "#...#", "#...#", ".#.#.", "..#.."),
+    "W": ("#...#", "#...#", "#...#", "#.#.#", "#.#.#", "#.#.#", ".#.#."),
+    "X": ("#...#", "#...#", ".#.#.", "..#..", ".#.#.", "#...#", "#...#"),
+    "Y": ("#...#", "#...#", ".#.#.", "..#..", "..#..", "..#..", "..#.."),
+    "Z": ("#####", "....#", "...#.", "..#..", ".#...", "#....", "#####"),
+    "0": (".###.", "#...#", "#..##", "#.#.#", "##..#", "#...#", ".###."),
+    "1": ("..#..", ".##..", "..#..", "..#..", "..#..", "..#..", ".###."),
+    "2": (".###.", "#...#", "....#", "...#.", "..#..", ".#...", "#####"),
+    "3": ("####.", "....#", "....#", ".###.", "....#", "....#", "####."),
+    "4": ("...#.", "..##.", ".#.#.", "#..#.", "#####", "...#.", "...#."),
+    "5": ("#####", "#....", "####.", "....#", "....#", "#...#", ".###."),
+    "6": ("..##.", ".#...", "#....", "####.", "#...#", "#...#", ".###."),
+    "7": ("#####", "....#", "...#.", "..#..", ".#...", ".#...", ".#..."),
+    "8": (".###.", "#...#", "#...#", ".###.", "#...#", "#...#", ".###."),
+    "9": (".###.", "#...#", "#...#", ".####", "....#", "...#.", ".##.."),
+    " ": (".....",) * 7,
+    "-": (".....", ".....", ".....", ".###.", ".....", ".....", "....."),
+    ".": (".....", ".....", ".....", ".....", ".....", ".##..", ".##.."),
+}
+
+#: glyph bitmaps, ``(7, 5)`` bool arrays (row 0 at the top), for A-Z, 0-9, space, '-', '.'
+FONT_5X7: dict[str, np.ndarray] = {
+    ch: np.array([[c == "#" for c in row] for row in rows], dtype=bool)
+    for ch, rows in _GLYPHS.items()
+}
+
+_GLYPH_H, _GLYPH_W, _GLYPH_GAP = 7, 5, 1
+
+
+def render_word(word: str) -> np.ndarray:
+    """The bitmap of a word in the built-in 5x7 font.
+
+    Parameters
+    ----------
+    word : str
+        Letters A-Z (case-insensitive), digits, space, '-' and '.'.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(7, 6 * len(word) - 1)`` bool, row 0 at the top (smallest y), one blank column
+        between glyphs.
+    """
+    if not isinstance(word, str):
+        raise ValueError(f"word must be a str, got {type(word).__name__}")
+    if len(word) == 0:
+        raise ValueError("word must not be empty")
+    up = word.upper()
+    bad = sorted({c for c in up if c not in FONT_5X7})
+    if bad:
+        raise ValueError(
+            f"word {word!r} has characters without a glyph: {bad}; "
+            "use A-Z, 0-9, space, '-' or '.'"
+        )
+    width = len(up) * (_GLYPH_W + _GLYPH_GAP) - _GLYPH_GAP
+    out = np.zeros((_GLYPH_H, width), dtype=bool)
+    for i, ch in enumerate(up):
+        x0 = i * (_GLYPH_W + _GLYPH_GAP)
+        out[:, x0 : x0 + _GLYPH_W] = FONT_5X7[ch]
+    return out
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _as_triple(value: Any, name: str) -> tuple[int, int, int]:
+    """An int or a 3-sequence of ints -> positive ``(z, y, x)`` ints."""
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a positive int or a 3-tuple of ints, got {value!r}")
+    if isinstance(value, (int, np.integer)):
+        vals = (int(value),) * 3
+    else:
+        try:
+            seq = tuple(value)
+        except TypeError:
+            raise ValueError(
+                f"{name} must be a positive int or a 3-tuple of ints, got {value!r}"
+            ) from None
+        if len(seq) != 3 or not all(
+            isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in seq
+        ):
+            raise ValueError(f"{name} must be a positive int or a 3-tuple of ints, got {value!r}")
+        vals = tuple(int(v) for v in seq)
+    if min(vals) < 1:
+        raise ValueError(f"{name} must be positive, got {vals}")
+    return vals  # type: ignore[return-value]
+
+
+def _int_dtype(dtype: Any) -> np.dtype:
+    try:
+        dt = np.dtype(dtype)
+    except TypeError:
+        raise ValueError(f"dtype must be an integer dtype, got {dtype!r}") from None
+    if dt.kind not in "iu":
+        raise ValueError(f"dtype must be an integer dtype (int8..uint64), got {dt}")
+    return dt
+
+
+def _check_int(value: Any, name: str, low: int | None = None) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an int, got {value!r}")
+    v = int(value)
+    if low is not None and v < low:
+        raise ValueError(f"{name} must be >= {low}, got {v}")
+    return v
+
+
+def _check_float(value: Any, name: str) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    return v
+
+
+def _check_range(value: Any, name: str) -> tuple[float, float]:
+    try:
+        lo, hi = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (min, max) pair, got {value!r}") from None
+    lo, hi = _check_float(lo, name), _check_float(hi, name)
+    if not 0 < lo <= hi:
+        raise ValueError(f"{name} must satisfy 0 < min <= max, got {(lo, hi)}")
+    return lo, hi
+
+
+def _seed(seed: Any) -> np.random.Generator:
+    s = _check_int(seed, "seed")
+    if s < 0:
+        raise ValueError(f"seed must be >= 0, got {s}")
+    return np.random.default_rng(s)
+
+
+# --------------------------------------------------------------------------- ids
+
+
+def _draw_ids(rng: np.random.Generator, n: int, dtype: np.dtype, consecutive: bool) -> np.ndarray:
+    """``n`` distinct positive ids of ``dtype`` (exact integers, never via float).
+
+    ``consecutive`` gives ``1..n``; otherwise ids are drawn uniformly from
+    ``[1, iinfo(dtype).max]`` and shuffled.
+    """
+    top = int(np.iinfo(dtype).max)
+    if n > top:
+        raise ValueError(f"dtype {dtype} holds at most {top} positive ids, {n} segments requested")
+    if consecutive:
+        return np.arange(1, n + 1, dtype=dtype)
+    if top <= 1 << 20:
+        return (rng.choice(top, size=n, replace=False) + 1).astype(dtype)
+    ids = np.empty(0, dtype=dtype)
+    while ids.size < n:
+        more = rng.integers(1, top, size=2 * (n - ids.size) + 8, dtype=dtype, endpoint=True)
+        ids = np.union1d(ids, more)
+    return rng.permutation(ids)[:n]
+
+
+# --------------------------------------------------------------------------- spheres
+
+
+def _ball_offsets(radius: float) -> np.ndarray:
+    """Integer offsets ``(M, 3)`` of the lattice points within ``radius`` of the origin."""
+    r = int(math.floor(radius))
+    ax = np.arange(-r, r + 1)
+    dz, dy, dx = np.meshgrid(ax, ax, ax, indexing="ij")
+    inside = dz * dz + dy * dy + dx * dx <= radius * radius
+    return np.stack([dz[inside], dy[inside], dx[inside]], axis=1).astype(np.int64)
+
+
+def _word_layout(word: str, gy: int, gx: int) -> tuple[np.ndarray, int, tuple[int, int]]:
+    """The word's bitmap scaled into a ``(gy, gx)`` grid: mask, scale, (y, x) origin."""
+    bitmap = render_word(word)
+    if not bitmap.any():
+        raise ValueError(f"word {word!r} has no visible glyph pixels")
+    h, w = bitmap.shape
+    scale = min((gy - 2) // h, (gx - 2) // w)  # largest integer scale keeping a 1-cell margin
+    if scale < 1:
+        scale = 1 if (h <= gy and w <= gx) else 0
+    if scale < 1:
+        raise ValueError(
+            f"word {word!r} needs a grid of at least {h} (y) x {w} (x) cells, "
+            f"grid has {gy} x {gx}"
+        )
+    big = np.kron(bitmap, np.ones((scale, scale), dtype=bool))
+    oy = (gy - big.shape[0]) // 2
+    ox = (gx - big.shape[1]) // 2
+    mask = np.zeros((gy, gx), dtype=bool)
+    mask[oy : oy + big.shape[0], ox : ox + big.shape[1]] = big
+    return mask, scale, (oy, ox)
+
+
+def _cell_bounds(n_cells: int, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """First and last voxel index of each of ``n_cells`` equal cells along an axis."""
+    edges = np.ceil(np.arange(n_cells + 1) * (size / n_cells)).astype(np.int64)
+    return edges[:-1], edges[1:] - 1
+
+
+#: latent corners of the sphere puzzle: word, then the three background clusters
+_WORD_CORNER = np.array([1.0, 1.0, 1.0])
+_BACKGROUND_CORNERS = np.array([[1.0, 1.0, -1.0], [1.0, -1.0, 1.0], [-1.0, 1.0, 1.0]])
+_LATENT_SPREAD = 0.18  # within-cluster standard deviation per latent axis
+_PRIVATE_NOISE = 0.08  # extra standard deviation of each informative attribute
+
+
+def make_sphere_puzzle(
+    grid: int | tuple[int, int, int] = 16,
+    shape: int | tuple[int, int, int] = 512,
+    n_attributes: int = 6,
+    word: str = "VP",
+    radius: float | None = None,
+    jitter: float = 0.15,
+    seed: int = 0,
+    dtype: Any = np.uint32,
+    consecutive_ids: bool = False,
+) -> Puzzle:
+    """Identical spheres on a jittered grid; a word hidden in a combination of attributes.
+
+    Parameters
+    ----------
+    grid : int or (gz, gy, gx)
+        Spheres per axis; ``K = gz * gy * gx`` segments (default 16^3 = 4096).
+    shape : int or (Z, Y, X)
+        Volume shape in voxels (default 512^3; uint32 at 512^3 is 512 MiB, pass
+        ``dtype=np.uint16`` to halve it when ``K < 65535``).
+    n_attributes : int
+        Number of attributes ``S >= 3`` (the paper uses 4 to 10). Three (``S // 4`` times
+        three for ``S >= 8``) are informative, the rest are noise.
+    word : str
+        Hidden word (A-Z, 0-9, space, '-', '.'), drawn with a 5x7 font in the (y, x) plane
+        of the grid, row 0 of the glyphs at the smallest y, at the largest integer scale
+        that leaves a one-cell margin (or scale 1 without margin), centred, and extruded
+        through the z layers ``gz // 4 .. gz - gz // 4 - 1``.
+    radius : float, optional
+        Sphere radius in voxels (voxels whose centre lies within ``radius`` of the sphere
+        centre voxel). Default ``0.3 * min(shape / grid)``. Must be >= 1 and leave a gap
+        of at least one voxel between spheres.
+    jitter : float
+        Maximum displacement of each sphere from its cell centre, as a fraction of the cell
+        size, uniform per axis, in ``[0, 0.5)``. Displacements are clipped so that a
+        sphere never leaves its cell (neighbouring spheres never touch).
+    seed : int
+        Seed of :func:`numpy.random.default_rng`; equal seeds give equal puzzles.
+    dtype : integer dtype
+        dtype of ``labels`` and of the ``label`` column (up to uint64).
+    consecutive_ids : bool
+        ``True``: ids ``1..K`` in grid raster order. ``False`` (default): distinct random
+        ids drawn uniformly from ``[1, iinfo(dtype).max]`` (for uint64 almost all above
+        2^53).
+
+    Returns
+    -------
+    Puzzle
+        ``features`` rows are in grid raster order (z slowest, x fastest) with columns
+        ``label, attr_0 .. attr_{S-1}``; ``truth`` is 1 for the word's spheres, else 0.
+        ``meta`` holds the parameters, the word layout (``word_scale``,
+        ``word_origin_yx``, ``word_z_layers``), ``grid_positions`` and ``centres``
+        (per row, voxels), and which attributes are informative.
+
+    Raises
+    ------
+    ValueError
+        For a bad argument (named in the message), a word that does not fit the grid, a
+        radius that does not fit the cells, or a dtype too small for ``K`` ids.
+    """
+    gz, gy, gx = _as_triple(grid, "grid")
+    shp = _as_triple(shape, "shape")
+    dt = _int_dtype(dtype)
+    n_attr = _check_int(n_attributes, "n_attributes", low=3)
+    if n_attr > 1024:
+        raise ValueError(f"n_attributes must be <= 1024, got {n_attr}")
+    jit = _check_float(jitter, "jitter")
+    if not 0.0 <= jit < 0.5:
+        raise ValueError(f"jitter must be in [0, 0.5), got {jit}")
+    if not isinstance(consecutive_ids, (bool, np.bool_)):
+        raise ValueError(f"consecutive_ids must be a bool, got {consecutive_ids!r}")
+    rng = _seed(seed)
+    word_mask, word_scale, word_origin = _word_layout(word, gy, gx)
+
+    g3 = np.array([gz, gy, gx])
+    spacing = np.array(shp, dtype=float) / g3
+    if spacing.min() < 3:
+        raise ValueError(
+            f"shape {shp} is too small for grid {(gz, gy, gx)}: need >= 3 voxels per cell"
+        )
+    r = 0.3 * float(spacing.min()) if radius is None else _check_float(radius, "radius")
+    if r < 1.0:
+        raise ValueError(f"radius must be >= 1 voxel, got {r}")
+    r_int = int(math.floor(r))
+    bounds = [_cell_bounds(int(g3[a]), shp[a]) for a in range(3)]
+    for a in range(3):
+        lo, hi = bounds[a]
+        room = int((hi - lo).min())  # last - first voxel index of the smallest cell
+        if 2 * r_int > room - 1:
+            raise ValueError(
+                f"radius {r} does not fit the cells along axis {a} ({room + 1} voxels): "
+                f"need 2 * floor(radius) + 2 <= cell size; use a smaller radius or grid"
+            )
+
+    n = int(gz * gy * gx)
+    ids = _draw_ids(rng, n, dt, bool(consecutive_ids))
+
+    # grid positions (raster order) and jittered, clipped integer centres
+    iz, iy, ix = np.meshgrid(np.arange(gz), np.arange(gy), np.arange(gx), indexing="ij")
+    pos = np.stack([iz.ravel(), iy.ravel(), ix.ravel()], axis=1)
+    offs = rng.uniform(-jit, jit, size=(n, 3)) * spacing
+    centres = np.empty((n, 3), dtype=np.int64)
+    for a in range(3):  # three axes, vectorised over spheres
+        lo, hi = bounds[a]
+        c = np.floor((pos[:, a] + 0.5) * spacing[a] + offs[:, a]).astype(np.int64)
+        centres[:, a] = np.clip(c, lo[pos[:, a]] + r_int, hi[pos[:, a]] - 1 - r_int)
+
+    # truth: the word in (y, x), extruded through the middle half of z
+    z_lo, z_hi = gz // 4, gz - gz // 4
+    in_z = (pos[:, 0] >= z_lo) & (pos[:, 0] < z_hi)
+    truth = (word_mask[pos[:, 1], pos[:, 2]] & in_z).astype(np.int64)
+
+    # attributes
+    features, informative, latent_axis = _sphere_attributes(rng, truth, n_attr)
+    features.insert(0, "label", ids)
+
+    labels = _paint_balls(shp, dt, centres, ids, _ball_offsets(r))
+
+    meta: dict[str, Any] = {
+        "generator": "sphere_puzzle",
+        "grid": [gz, gy, gx],
+        "shape": list(shp),
+        "n_segments": n,
+        "n_attributes": n_attr,
+        "radius": r,
+        "voxels_per_sphere": int(_ball_offsets(r).shape[0]),
+        "jitter": jit,
+        "seed": int(seed),
+        "dtype": dt.name,
+        "consecutive_ids": bool(consecutive_ids),
+        "word": word.upper(),
+        "word_scale": int(word_scale),
+        "word_origin_yx": [int(word_origin[0]), int(word_origin[1])],
+        "word_z_layers": [int(z_lo), int(z_hi)],
+        "n_hidden": int(truth.sum()),
+        "informative_attributes": informative,
+        "latent_axis": latent_axis,
+        "grid_positions": pos.tolist(),
+        "centres": centres.tolist(),
+    }
+    return Puzzle(labels=labels, features=features, truth=truth, meta=meta)
+
+
+def _sphere_attributes(
+    rng: np.random.Generator, truth: np.ndarray, n_attr: int
+) -> tuple[pd.DataFrame, list[str], dict[str, int]]:
+    """Attribute table of the sphere puzzle (see the module docstring for the design)."""
+    n = truth.shape[0]
+    corner = rng.integers(0, 3, size=n)
+    latent = np.where(truth[:, None] == 1, _WORD_CORNER[None, :], _BACKGROUND_CORNERS[corner])
+    latent = latent + rng.normal(0.0, _LATENT_SPREAD, size=(n, 3))
+
+    reps = max(1, n_attr // 4)
+    n_inf = 3 * reps
+    role = rng.permutation(n_attr)  # column j plays role role[j]: < n_inf informative
+    means = rng.uniform(-50.0, 50.0, size=n_attr)
+    scales = 10.0 ** rng.uniform(-1.0, 1.0, size=n_attr)
+    signs = rng.choice(np.array([-1.0, 1.0]), size=n_attr)
+    noise = rng.normal(0.0, 1.0, size=(n, n_attr))
+
+    cols: dict[str, np.ndarray] = {}
+    informative: list[str] = []
+    latent_axis: dict[str, int] = {}
+    for j in range(n_attr):  # loop over attributes (<= 1024), vectorised over segments
+        name = f"attr_{j}"
+        k = int(role[j])
+        if k < n_inf:
+            axis = k % 3
+            base = latent[:, axis] + _PRIVATE_NOISE * noise[:, j]
+            informative.append(name)
+            latent_axis[name] = axis
+        else:
+            base = noise[:, j]
+        cols[name] = means[j] + signs[j] * scales[j] * base
+    return pd.DataFrame(cols), informative, latent_axis
+
+
+def _paint_balls(
+    shape: tuple[int, int, int],
+    dtype: np.dtype,
+    centres: np.ndarray,
+    ids: np.ndarray,
+    offsets: np.ndarray,
+    chunk_voxels: int = 1 << 22,
+) -> np.ndarray:
+    """Scatter one precomputed ball per centre into a new zero volume (chunks of spheres)."""
+    labels = np.zeros(shape, dtype=dtype)
+    flat = labels.reshape(-1)
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+    cflat = centres @ strides
+    oflat = offsets @ strides
+    m = oflat.shape[0]
+    step = max(1, chunk_voxels // m)
+    for s in range(0, cflat.shape[0], step):  # chunks of spheres, not one per sphere
+        idx = (cflat[s : s + step, None] + oflat[None, :]).ravel()
+        flat[idx] = np.repeat(ids[s : s + step], m)
+    return labels
+
+
+# --------------------------------------------------------------------------- fibres
+
+
+def _paint_cylinders_py(labels, centres, dirs, half_len, radius, ids, gap, accepted, counts):
+    """Place candidate cylinders in order; skip those that would come within ``gap``.
+
+    Numba kernel (compiled lazily, ``cache=True``). For each candidate ``f``: scan the
+    bounding box of the cylinder grown by ``gap`` (half length ``half_len + gap``, radius
+    ``radius + gap``); if any voxel there is already labelled, reject; otherwise paint the
+    voxels with ``|t| <= half_len`` and distance to the axis ``<= radius`` (``t`` = axial
+    coordinate) with the next id. Stops when all ``ids`` are used.
+
+    Returns the number of placed fibres; ``accepted[i]`` is the candidate index and
+    ``counts[i]`` the voxel count of the ``i``-th placed fibre.
+    """
+    nz, ny, nx = labels.shape
+    n_acc = 0
+    n_ids = ids.shape[0]
+    for f in range(centres.shape[0]):
+        if n_acc >= n_ids:
+            break
+        cz, cy, cx = centres[f, 0], centres[f, 1], centres[f, 2]
+        uz, uy, ux = dirs[f, 0], dirs[f, 1], dirs[f, 2]
+        h = half_len[f]
+        r = radius[f]
+        hg = h + gap
+        rg = r + gap
+        ez = abs(uz) * hg + rg * math.sqrt(max(0.0, 1.0 - uz * uz))
+        ey = abs(uy) * hg + rg * math.sqrt(max(0.0, 1.0 - uy * uy))
+        ex = abs(ux) * hg + rg * math.sqrt(max(0.0, 1.0 - ux * ux))
+        z0 = max(0, int(math.floor(cz - ez)))
+        z1 = min(nz - 1, int(math.ceil(cz + ez)))
+        y0 = max(0, int(math.floor(cy - ey)))
+        y1 = min(ny - 1, int(math.ceil(cy + ey)))
+        x0 = max(0, int(math.floor(cx - ex)))
+        x1 = min(nx - 1, int(math.ceil(cx + ex)))
+        free = True
+        for z in range(z0, z1 + 1):
+            if not free:
+                break
+            dz = z - cz
+            for y in range(y0, y1 + 1):
+                if not free:
+                    break
+                dy = y - cy
+                for x in range(x0, x1 + 1):
+                    dx = x - cx
+                    t = dz * uz + dy * uy + dx * ux
+                    if abs(t) > hg:
+                        continue
+                    if dz * dz + dy * dy + dx * dx - t * t > rg * rg:
+                        continue
+                    if labels[z, y, x] != 0:
+                        free = False
+                        break
+        if not free:
+            continue
+        cnt = 0
+        lab = ids[n_acc]
+        for z in range(z0, z1 + 1):
+            dz = z - cz
+            for y in range(y0, y1 + 1):
+                dy = y - cy
+                for x in range(x0, x1 + 1):
+                    dx = x - cx
+                    t = dz * uz + dy * uy + dx * ux
+                    if abs(t) > h:
+                        continue
+                    if dz * dz + dy * dy + dx * dx - t * t > r * r:
+                        continue
+                    labels[z, y, x] = lab
+                    cnt += 1
+        if cnt == 0:
+            continue
+        accepted[n_acc] = f
+        counts[n_acc] = cnt
+        n_acc += 1
+    return n_acc
+
+
+_PAINT_CYLINDERS = None
+
+
+def _paint_cylinders(*args):
+    global _PAINT_CYLINDERS
+    if _PAINT_CYLINDERS is None:
+        import numba
+
+        _PAINT_CYLINDERS = numba.njit(cache=True, nogil=True)(_paint_cylinders_py)
+    return _PAINT_CYLINDERS(*args)
+
+
+def make_fibre_puzzle(
+    shape: int | tuple[int, int, int] = 256,
+    n_fibres: int = 1500,
+    seed: int = 0,
+    *,
+    n_plies: int = 6,
+    ply_axis: int = 1,
+    ply_angles: tuple[float, ...] = (0.0, 45.0, 90.0),
+    length: tuple[float, float] = (24.0, 64.0),
+    diameter: tuple[float, float] = (3.0, 7.0),
+    angle_spread: float = 4.0,
+    gap: float = 2.0,
+    max_candidates: int | None = None,
+    dtype: Any = np.uint32,
+    consecutive_ids: bool = False,
+) -> Puzzle:
+    """Fibres (cylinders) in plies of different orientation, like a laminate CT scan.
+
+    The volume is cut into ``n_plies`` equal slabs along ``ply_axis``; ply ``k`` holds
+    fibres of orientation family ``k % len(ply_angles)``, whose axis lies in the ply plane
+    at angle ``ply_angles[family]`` (degrees) from the last in-plane axis towards the first
+    (for ``ply_axis=1``: 0 = along x, 90 = along z), perturbed by a random tilt of about
+    ``angle_spread`` degrees. Families are told apart by the orientation attributes
+    (absolute unit-vector components, so angles should lie in ``[0, 90]``).
+
+    Fibres never overlap or touch: candidates are drawn (centres uniform within their ply,
+    lengths and diameters uniform in their ranges) and placed in order, each one rejected
+    when it would come within ``gap`` voxels of a fibre already placed (``gap >= 1.75``
+    keeps fibres apart even under 26-connectivity). Every fibre lies wholly inside the
+    volume, so its attributes describe exactly what is painted.
+
+    Parameters
+    ----------
+    shape : int or (Z, Y, X)
+        Volume shape in voxels (default 256^3).
+    n_fibres : int
+        Number of fibres wanted. Fewer are placed (with a logged warning, and
+        ``meta["n_fibres"]`` telling how many) when the candidates run out.
+    seed : int
+        Seed of :func:`numpy.random.default_rng`.
+    n_plies, ply_axis, ply_angles
+        The ply stack (``ply_axis`` in 0, 1, 2 = z, y, x).
+    length, diameter : (min, max)
+        Ranges of fibre length and diameter in voxels (uniform); ``length[0]`` should
+        exceed ``diameter[1]`` for the fibres to be elongated.
+    angle_spread : float
+        Standard deviation (degrees, approximately) of each fibre's tilt from its family
+        direction.
+    gap : float
+        Minimum clearance between fibres, voxels.
+    max_candidates : int, optional
+        Candidates to draw (default ``4 * n_fibres``).
+    dtype, consecutive_ids
+        As in :func:`make_sphere_puzzle`; ids are given in placement order.
+
+    Returns
+    -------
+    Puzzle
+        ``features`` columns: ``label, length, diameter, orientation_z, orientation_y,
+        orientation_x, volume, noise`` (lengths and diameters in voxels, ``volume`` =
+        voxel count, orientations = ``|unit vector|`` components, ``noise`` = a normal
+        attribute unrelated to anything); ``truth`` = orientation family (0-based);
+        ``meta`` holds the parameters, ``families`` (angle and unit direction of each) and
+        ``centres``/``directions`` per row.
+    """
+    shp = _as_triple(shape, "shape")
+    n_want = _check_int(n_fibres, "n_fibres", low=1)
+    rng = _seed(seed)
+    n_pl = _check_int(n_plies, "n_plies", low=1)
+    axis = _check_int(ply_axis, "ply_axis")
+    if axis not in (0, 1, 2):
+        raise ValueError(f"ply_axis must be 0, 1 or 2, got {axis}")
+    try:
+        angles = [_check_float(a, "ply_angles") for a in ply_angles]
+    except TypeError:
+        raise ValueError(f"ply_angles must be a sequence of numbers, got {ply_angles!r}") from None
+    if len(angles) == 0:
+        raise ValueError("ply_angles must not be empty")
+    lmin, lmax = _check_range(length, "length")
+    dmin, dmax = _check_range(diameter, "diameter")
+    spread = _check_float(angle_spread, "angle_spread")
+    if spread < 0:
+        raise ValueError(f"angle_spread must be >= 0, got {spread}")
+    g = _check_float(gap, "gap")
+    if g < 0:
+        raise ValueError(f"gap must be >= 0, got {g}")
+    n_cand = 4 * n_want if max_candidates is None else _check_int(max_candidates, "max_candidates", 1)
+    dt = _int_dtype(dtype)
+    if not isinstance(consecutive_ids, (bool, np.bool_)):
+        raise ValueError(f"consecutive_ids must be a bool, got {consecutive_ids!r}")
+    thickness = shp[axis] / n_pl
+    if thickness < 1:
+        raise ValueError(f"n_plies {n_pl} exceeds the {shp[axis]} voxels along ply_axis")
+
+    # family directions: in-plane axes (a_first, a_last) are the two axes != ply_axis
+    a_first, a_last = [a for a in range(3) if a != axis]
+    fam_dirs = np.zeros((len(angles), 3))
+    rad = np.deg2rad(np.array(angles))
+    fam_dirs[:, a_last] = np.cos(rad)
+    fam_dirs[:, a_first] = np.sin(rad)
+
+    ids = _draw_ids(rng, n_want, dt, bool(consecutive_ids))
+
+    ply = rng.integers(0, n_pl, size=n_cand)
+    family = ply % len(angles)
+    dirs = fam_dirs[family] + rng.normal(0.0, np.deg2rad(spread), size=(n_cand, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    lengths = rng.uniform(lmin, lmax, size=n_cand)
+    diams = rng.uniform(dmin, dmax, size=n_cand)
+    half = lengths / 2.0
+    rads = diams / 2.0
+    # half extent of each cylinder along each axis (+ 1 voxel): keep it inside the volume
+    ext = np.abs(dirs) * half[:, None] + rads[:, None] * np.sqrt(np.clip(1 - dirs**2, 0, None)) + 1
+    size = np.array(shp, dtype=float)
+    fits = np.all(2 * ext <= size[None, :] - 1, axis=1)
+    if not fits.any():
+        raise ValueError(
+            f"fibres of length {length} and diameter {diameter} do not fit shape {shp}"
+        )
+    lo = ext.copy()
+    hi = size[None, :] - 1 - ext
+    lo[:, axis] = np.maximum(lo[:, axis], ply * thickness)
+    hi[:, axis] = np.minimum(hi[:, axis], (ply + 1) * thickness - 1)
+    hi = np.maximum(hi, lo)
+    centres = lo + rng.uniform(0.0, 1.0, size=(n_cand, 3)) * (hi - lo)
+    noise = rng.normal(0.0, 1.0, size=n_cand)
+
+    keep = np.flatnonzero(fits)  # candidates that cannot fit at all are dropped up front
+    labels = np.zeros(shp, dtype=dt)
+    accepted = np.zeros(n_want, dtype=np.int64)
+    counts = np.zeros(n_want, dtype=np.int64)
+    n_acc = int(
+        _paint_cylinders(
+            labels,
+            np.ascontiguousarray(centres[keep]),
+            np.ascontiguousarray(dirs[keep]),
+            np.ascontiguousarray(half[keep]),
+            np.ascontiguousarray(rads[keep]),
+            ids,
+            float(g),
+            accepted,
+            counts,
+        )
+    )
+    if n_acc < n_want:
+        logger.warning("placed %d of %d fibres (candidates ran out)", n_acc, n_want)
+    sel = keep[accepted[:n_acc]]
+    ids = ids[:n_acc]
+    d = dirs[sel]
+    features = pd.DataFrame(
+        {
+            "label": ids,
+            "length": lengths[sel],
+            "diameter": diams[sel],
+            "orientation_z": np.abs(d[:, 0]),
+            "orientation_y": np.abs(d[:, 1]),
+            "orientation_x": np.abs(d[:, 2]),
+            "volume": counts[:n_acc].astype(np.float64),
+            "noise": 10.0 + 2.0 * noise[sel],
+        }
+    )
+    truth = family[sel].astype(np.int64)
+    meta: dict[str, Any] = {
+        "generator": "fibre_puzzle",
+        "shape": list(shp),
+        "n_fibres_requested": n_want,
+        "n_fibres": n_acc,
+        "n_candidates": n_cand,
+        "seed": int(seed),
+        "dtype": dt.name,
+        "consecutive_ids": bool(consecutive_ids),
+        "n_plies": n_pl,
+        "ply_axis": axis,
+        "ply_thickness": float(thickness),
+        "length": [lmin, lmax],
+        "diameter": [dmin, dmax],
+        "angle_spread_deg": spread,
+        "gap": g,
+        "families": [
+            {"family": i, "angle_deg": angles[i], "direction_zyx": fam_dirs[i].tolist()}
+            for i in range(len(angles))
+        ],
+        "ply_family": [k % len(angles) for k in range(n_pl)],
+        "centres": centres[sel].tolist(),
+        "directions": d.tolist(),
+    }
+    return Puzzle(labels=labels, features=features, truth=truth, meta=meta)
