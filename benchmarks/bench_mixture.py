@@ -26,10 +26,10 @@ import os
 import resource
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -142,48 +142,58 @@ def survivors(name: str, labels: np.ndarray, k: int) -> None:
     print(f"  {name:24s} of {d.n} segments visible | " + " | ".join(parts))
 
 
-_MEM_CHILD = r"""
-import json, resource, sys, numpy as np
-from napari_volume_puzzle.mixture import DenseLabels, build_mixture_pyramid
-ids = np.load(sys.argv[2])
-tiny = np.zeros((64, 64, 64), np.uint16); tiny[::2] = 1  # warm: compile and one-time runtime allocations
-build_mixture_pyramid(DenseLabels(tiny, np.ones(1, np.uint64)), k=int(sys.argv[3]))  # compile / load cache
-if len(ids) > 65535:
-    t = np.zeros((64, 64, 64), np.uint32); t[0, 0, 0] = len(ids)
-    build_mixture_pyramid(DenseLabels(t, np.arange(1, len(ids) + 1, dtype=np.uint64)), k=int(sys.argv[3]))
-index = np.load(sys.argv[1])
-dense = DenseLabels(index, ids)
-def status(key):
+def _status_kb(key: str) -> int:
     with open("/proc/self/status") as fh:
         for line in fh:
             if line.startswith(key):
                 return int(line.split()[1])
-try:  # reset the peak-RSS watermark (Linux >= 4.0)
-    with open("/proc/self/clear_refs", "w") as fh:
-        fh.write("5")
-    reset = True
-except OSError:
-    reset = False
-now = status("VmRSS:")
-before = status("VmHWM:") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-pyr = build_mixture_pyramid(dense, k=int(sys.argv[3]))
-after = status("VmHWM:") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({"before_peak_kb": before, "rss_kb": now, "after_peak_kb": after, "watermark_reset": reset,
-                  "index_bytes": int(index.nbytes), "out_bytes": int(pyr.nbytes - index.nbytes)}))
-"""
+    raise KeyError(key)
 
 
-def peak_memory(index: np.ndarray, ids: np.ndarray, k: int) -> dict:
-    with tempfile.TemporaryDirectory() as tmp:
-        pi, pd = os.path.join(tmp, "index.npy"), os.path.join(tmp, "ids.npy")
-        np.save(pi, index)
-        np.save(pd, ids)
-        res = subprocess.run(
-            [sys.executable, "-c", _MEM_CHILD, pi, pd, str(k)],
-            capture_output=True,
-            text=True,
-            check=True,
+def _reset_peak() -> bool:
+    """Reset the peak-RSS watermark VmHWM to the current RSS (Linux >= 4.0)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_extra(fn) -> tuple[float, object]:
+    """Run ``fn`` and return (peak RSS above the RSS before it, in bytes; result)."""
+    reset = _reset_peak()
+    before = _status_kb("VmRSS:") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    result = fn()
+    after = _status_kb("VmHWM:") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return float(after - before) * 1024, result
+
+
+def memory_child(size: int, grid: int, kind: str, k: int) -> None:
+    """Fresh process: warm everything up on a small volume, then measure peaks."""
+    warm = make_volume(64, 4, kind)
+    build_mixture_pyramid(dense_index(warm), k=k)
+    labels = make_volume(size, grid, kind)
+    extra_dense, dense = _peak_extra(lambda: dense_index(labels))
+    del labels
+    extra_pyr, pyr = _peak_extra(lambda: build_mixture_pyramid(dense, k=k))
+    print(
+        json.dumps(
+            {
+                "index_bytes": int(dense.index.nbytes),
+                "dense_extra": extra_dense,
+                "pyramid_extra": extra_pyr,
+                "out_bytes": int(pyr.nbytes - dense.index.nbytes),
+                "watermark_reset": _reset_peak(),
+            }
         )
+    )
+
+
+def peak_memory(size: int, grid: int, kind: str, k: int) -> dict:
+    cmd = [sys.executable, __file__, "--memory-child", "--size", str(size), "--grid", str(grid)]
+    cmd += ["--kind", kind, "--k", str(k)]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -196,11 +206,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--k", type=int, default=4)
     p.add_argument("--repeats", type=int, default=None)
     p.add_argument("--no-unique-baseline", action="store_true", help="skip np.unique at full size")
+    p.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     size = args.size or (128 if args.quick else 512)
+    if args.memory_child:
+        memory_child(size, args.grid, args.kind, args.k)
+        return
     repeats = args.repeats or (1 if args.quick else 3)
 
     print(f"# bench_mixture: {size}^3 {args.kind}, {args.grid ** 3} cells, K={args.k}, repeats={repeats}")
+    print(f"# {os.cpu_count()} CPUs, numba threads {numba.get_num_threads()}, load average {os.getloadavg()[0]:.1f}")
     t0 = time.perf_counter()
     make_volume(16, 2, args.kind)  # compile
     labels = make_volume(size, args.grid, args.kind)
@@ -239,11 +254,13 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"mode_downsample all levels (baseline): {t_mode_all:.3f} s  -> pyramid / mode = {t_pyr / t_mode_all:.2f}")
 
-    mem = peak_memory(dense.index, dense.ids, args.k)
-    extra = (mem["after_peak_kb"] - max(mem["before_peak_kb"], mem["rss_kb"])) * 1024
+    mem = peak_memory(size, args.grid, args.kind, args.k)
+    ib = mem["index_bytes"]
     print(
-        f"peak extra memory of the build: {extra / 2**20:.1f} MiB = {extra / mem['index_bytes']:.2f} x level 0 "
-        f"(output {mem['out_bytes'] / 2**20:.1f} MiB; target <= 2.00)"
+        f"peak extra memory (fresh process, VmHWM reset={mem['watermark_reset']}): "
+        f"dense_index {mem['dense_extra'] / 2**20:.1f} MiB = {mem['dense_extra'] / ib:.2f} x level 0; "
+        f"build_mixture_pyramid {mem['pyramid_extra'] / 2**20:.1f} MiB = {mem['pyramid_extra'] / ib:.2f} x level 0 "
+        f"(its output {mem['out_bytes'] / 2**20:.1f} MiB; target <= 2.00)"
     )
 
     # --- K statistics --------------------------------------------------------

@@ -469,7 +469,9 @@ def dense_index(labels: np.ndarray) -> DenseLabels:
         parts = list(pool.map(lambda zz: _unique_nonzero_slab(a, zz[0], zz[1]), chunks))
     if any(neg for _, neg in parts):
         raise ValueError("labels must be non-negative (0 = background)")
-    ids = np.unique(np.concatenate([p for p, _ in parts]))
+    ids = np.sort(np.concatenate([p for p, _ in parts]))  # np.unique is slow on many uint64 values
+    if ids.shape[0] > 1:
+        ids = ids[np.concatenate(([True], ids[1:] != ids[:-1]))]
     n = int(ids.shape[0])
     if n > 0xFFFFFFFF:
         raise ValueError(f"labels has {n} segments; at most 2**32 - 1 are supported")
@@ -726,7 +728,9 @@ def mode_downsample(index: np.ndarray, factor: int) -> np.ndarray:
     a = _check_volume(index, "index")
     f = _check_factor(factor)
     shift = f.bit_length() - 1
-    if a.dtype in (np.dtype(np.uint16), np.dtype(np.uint32)) and (a.size == 0 or int(a.max()) <= 1 << 24):
+    if a.dtype in (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.uint32)) and (
+        a.size == 0 or int(a.max()) <= max(1 << 16, a.size)
+    ):  # small values: count directly (scratch of max + 1 per chunk), else re-index first
         n_ids = int(a.max()) if a.size else 0
         ids, _ = _block_reduce(a, shift, 1, n_ids, False, False)
         return ids[..., 0]
