@@ -186,3 +186,27 @@ def test_viewer_open_attaches_table(tmp_path, monkeypatch, request):
             viewer.open(str(tmp_path / "empty_match.csv"), plugin="napari-volume-puzzle")
     finally:
         viewer.close()
+
+
+def test_reader_several_files_with_a_viewer_model(tmp_path, monkeypatch):
+    """The reader callable on a list of paths, against a Qt-free ViewerModel."""
+    import napari
+    from napari.components import ViewerModel
+
+    model = ViewerModel()
+    a = model.add_labels(np.array([[0, 1], [2, 3]], dtype=np.uint8), name="a")
+    b = model.add_labels(np.array([[0, 10], [20, 30]], dtype=np.int32), name="b")
+    model.layers.selection.active = a
+    pd.DataFrame({"label": [10, 20, 30], "v": [1.0, 2.0, 3.0]}).to_csv(tmp_path / "b.csv")
+    pd.DataFrame({"index": [3, 2, 1], "v": [0.3, 0.2, 0.1]}).to_parquet(tmp_path / "a.parquet")
+    monkeypatch.setattr(napari, "current_viewer", lambda: model)
+    paths = [str(tmp_path / "b.csv"), str(tmp_path / "a.parquet")]
+    reader = get_table_reader(paths)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SegmentTableWarning)  # exact matches: no warning
+        assert reader(paths) == [(None,)]
+    assert b.features["index"].tolist() == [10, 20, 30]
+    assert b.features["v"].tolist() == [1.0, 2.0, 3.0]
+    assert a.features["index"].tolist() == [1, 2, 3]
+    assert a.features["v"].tolist() == [0.1, 0.2, 0.3]
+    assert len(model.layers) == 2
