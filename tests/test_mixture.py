@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from napari_volume_puzzle.mixture import (
     MAX_RGB8_ID,
@@ -250,6 +252,30 @@ def test_pyramid_matches_brute_force(shape, k, n_labels):
         assert lv.weights.dtype == np.uint8
         assert np.array_equal(d.labels(lv.ids).astype(np.int64), ref_ids), f"level {level}"
         assert np.array_equal(lv.weights.astype(np.int64), ref_w), f"level {level}"
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    shape=st.tuples(*[st.integers(1, 9)] * 3),
+    n_labels=st.integers(1, 9),
+    k=st.integers(1, 5),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_pyramid_property_all_levels(shape, n_labels, k, seed):
+    rng = np.random.default_rng(seed)
+    values = np.concatenate([[0], np.uint64(2**60) + rng.choice(2**40, n_labels, replace=False).astype(np.uint64)])
+    labels = values.astype(np.uint64)[rng.integers(0, n_labels + 1, shape)]
+    n_levels = max(1, int(np.ceil(np.log2(max(shape)))) + 1)
+    pyr = build_mixture_pyramid(labels, n_levels=n_levels, k=k)
+    assert pyr.n_levels == n_levels
+    dense = pyr.dense.index.astype(np.int64)
+    assert np.array_equal(pyr.dense.labels(pyr.dense.index), labels)
+    for lv in pyr.levels:
+        ref_ids, ref_w = brute_block_mixtures(dense, lv.factor, k)
+        assert np.array_equal(lv.ids.astype(np.int64), ref_ids)
+        assert np.array_equal(lv.weights.astype(np.int64), ref_w)
+    if pyr.levels:  # the coarsest level is one voxel covering everything
+        assert pyr.levels[-1].shape == (1, 1, 1)
 
 
 def test_covered_voxels_counts_only_inside():
