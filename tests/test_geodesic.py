@@ -419,3 +419,62 @@ def test_bad_input_other_functions():
         trace_streamline(values, (1.0, 1.0), mx, asc, direction="up")
     with pytest.raises(ValueError, match="seed"):
         trace_streamline(values, (1.0, 1.0, 1.0), mx, asc)
+
+
+# --------------------------------------------------------------------------- with the project's KDE and Morse-Smale complex
+
+
+def _kde_complex(persistence):
+    from napari_volume_puzzle.density import kde_grid
+    from napari_volume_puzzle.morse import morse_smale
+
+    rng = np.random.default_rng(11)
+    centres = np.array([[0.0, 0.0], [6.0, 1.0], [2.0, 7.0], [8.0, 8.0]])
+    pts = np.concatenate([c + rng.normal(scale=s, size=(k, 2))
+                          for c, s, k in zip(centres, (1.0, 0.7, 1.3, 0.5), (2000, 1200, 1500, 400))])
+    dens = kde_grid(pts, grid_size=64, bandwidth=0.5)
+    msc = morse_smale(dens.values, persistence=persistence)
+    return dens, msc, dens.to_grid(pts)
+
+
+def test_with_project_kde_and_morse_smale_complex():
+    dens, msc, coords = _kde_complex(0.05)
+    values, spacing = dens.values, dens.spacing
+    args = (values, msc.maxima, msc.minima, msc.ascending, msc.descending)
+    assert len(msc.maxima) >= 3
+    fld = sigma_field(*args, spacing=spacing)
+    assert np.all(fld.sigma[msc.maxima[:, 0], msc.maxima[:, 1]] == 1.0)
+    # the boundary is morse's outer minimum: sigma 0 all along it
+    border = np.concatenate([fld.sigma[0], fld.sigma[-1], fld.sigma[:, 0], fld.sigma[:, -1]])
+    assert np.all(border == 0.0)
+    ref = geodesic_sigma(coords, *args, spacing=spacing, per_sample="all")
+    auto = geodesic_sigma(coords, *args, spacing=spacing, per_sample="auto")
+    assert np.all((ref.sigma >= 0) & (ref.sigma <= 1))
+    err = np.abs(auto.sigma - ref.sigma)
+    assert np.max(err) < 0.05 and np.quantile(err, 0.99) < 0.01
+    # the streamlines end in the basin the discrete complex assigns to the nearest node
+    near = np.floor(coords + 0.5).astype(int)
+    assert np.mean(ref.peak == msc.ascending[near[:, 0], near[:, 1]]) > 0.97
+    # points of a dense cluster sit high: their sigma exceeds that of sparse outskirts
+    rho = dens.evaluate(dens.to_embedding(coords))
+    assert np.median(ref.sigma[rho > np.quantile(rho, 0.75)]) > np.median(
+        ref.sigma[rho < np.quantile(rho, 0.25)]) + 0.1
+
+
+def test_with_project_complex_merged_basins():
+    dens, msc, coords = _kde_complex(0.3)
+    values, spacing = dens.values, dens.spacing
+    assert len(msc.all_maxima) > len(msc.maxima)  # simplification removed peaks
+    res = geodesic_sigma(coords, values, msc.maxima, msc.minima, msc.ascending, msc.descending,
+                         spacing=spacing, per_sample="all")
+    assert np.all((res.sigma >= 0) & (res.sigma <= 1))
+    assert np.all((res.peak >= 0) & (res.peak < len(msc.maxima)))
+    # streamlines that stall at a removed maximum are joined straight to the survivor
+    removed = [tuple(m) for m in msc.all_maxima if not np.any(np.all(msc.maxima == m, axis=1))]
+    at = np.array(removed, float)
+    r = geodesic_sigma(at, values, msc.maxima, msc.minima, msc.ascending, msc.descending,
+                       spacing=spacing, per_sample="all")
+    surv = msc.maxima[msc.ascending[at[:, 0].astype(int), at[:, 1].astype(int)]]
+    straight = np.hypot(*((at - surv) * spacing).T)
+    np.testing.assert_allclose(r.d_peak, straight, rtol=1e-9)
+    assert np.all(r.sigma < 1)

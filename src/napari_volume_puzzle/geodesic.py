@@ -65,10 +65,14 @@ Speed
 :func:`geodesic_sigma` with ``per_sample="auto"`` traces streamlines from the
 grid nodes around the samples (in parallel, numba), and bilinearly
 interpolates ``d_peak`` and ``d_valley`` at every sample whose grid cell has
-four corners with the same (peak, valley) pair; sigma is then computed from
-the interpolated distances, so ``sigma == d_valley / (d_peak + d_valley)``
-holds for every sample. Samples in cells that straddle a separatrix (a few
-percent) get their own streamlines.
+four corners with the same (peak, valley) pair and corner distances that
+differ by at most two cell diagonals; sigma is then computed from the
+interpolated distances, so ``sigma == d_valley / (d_peak + d_valley)`` holds
+for every sample (interpolating sigma itself instead was measured to be no
+more accurate). Samples in the other cells (a few percent: cells that
+straddle a separatrix, or in which the corner streamlines reach the same
+extremum by different routes, e.g. around both sides of a saddle) get their
+own streamlines.
 """
 
 from __future__ import annotations
@@ -92,6 +96,9 @@ _log = logging.getLogger(__name__)
 
 _PER_SAMPLE = ("auto", "all", "none")
 _MIN_STEP_FRACTION = 1.0 / 64.0
+# "auto" integrates the samples of cells whose corner distances spread by more
+# than this many cell diagonals (see _smooth_cells)
+_MAX_SPREAD = 2.0
 
 
 @dataclass(frozen=True)
@@ -346,6 +353,28 @@ def _trace_nodes(flow: _Flow, nodes: np.ndarray | None) -> tuple[np.ndarray, ...
     return d_p, d_v, p, v
 
 
+def _smooth_cells(corners, peak, valley, d_peak, d_valley, dx, dy) -> np.ndarray:
+    """(n,) bool: the sample's cell may be interpolated.
+
+    True where the four corner streamlines reach the same (peak, valley) pair
+    and the corner distances spread by at most ``_MAX_SPREAD`` cell
+    diagonals: a larger spread means that the corner streamlines take
+    different routes to the same extremum (around the two sides of a saddle,
+    typically, to the outer minimum), so ``d_peak`` / ``d_valley`` jump
+    inside the cell.
+    """
+    c00 = corners[0]
+    ok = np.ones(c00.shape[0], dtype=bool)
+    for c in corners[1:]:
+        ok &= (peak[c] == peak[c00]) & (valley[c] == valley[c00])
+    limit = _MAX_SPREAD * math.hypot(dx, dy)
+    for d in (d_peak, d_valley):
+        lo = np.minimum(np.minimum(d[corners[0]], d[corners[1]]), np.minimum(d[corners[2]], d[corners[3]]))
+        hi = np.maximum(np.maximum(d[corners[0]], d[corners[1]]), np.maximum(d[corners[2]], d[corners[3]]))
+        ok &= hi - lo <= limit
+    return ok
+
+
 # --------------------------------------------------------------------------- public API
 
 
@@ -445,7 +474,8 @@ def geodesic_sigma(
         interpolates ``d_peak`` and ``d_valley`` everywhere (peak and valley
         are those of the sample's nearest node). ``"auto"`` (default)
         interpolates in cells whose four corners reach the same (peak,
-        valley) pair and integrates the samples of the other cells; when
+        valley) pair with corner distances that differ by at most two cell
+        diagonals, and integrates the samples of the other cells; when
         there are no more samples than grid nodes around them it integrates
         every sample (same result as ``"all"``, and cheaper).
     field : SigmaResult, optional
@@ -510,10 +540,8 @@ def geodesic_sigma(
     v = nv_[near]
 
     if per_sample == "auto" and n:
-        uniform = np.ones(n, dtype=bool)
-        for c in corners[1:]:
-            uniform &= (np_[c] == np_[c00]) & (nv_[c] == nv_[c00])
-        idx = np.flatnonzero(~uniform)
+        smooth = _smooth_cells(corners, np_, nv_, nd_p, nd_v, flow.dx, flow.dy)
+        idx = np.flatnonzero(~smooth)
         _log.debug("geodesic_sigma: %d of %d samples straddle a separatrix", idx.size, n)
         if idx.size:
             s_p, s_v, s_pk, s_vl = _trace_points(flow, pts[idx])
