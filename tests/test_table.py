@@ -628,3 +628,17 @@ def test_drop_policy_property(values):
     np.testing.assert_array_equal(fm.ids, np.flatnonzero(complete) + 1)
     expect = (good[:, usable] - good[:, usable].mean(0)) / std[usable]
     np.testing.assert_allclose(fm.X, expect, rtol=1e-9, atol=1e-9)
+
+
+def test_import_is_light():
+    """The table module imports neither Qt, napari, vispy nor the heavy projections."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, napari_volume_puzzle.table, napari_volume_puzzle._napari.reader\n"
+        "heavy = {'napari', 'vispy', 'qtpy', 'PyQt6', 'PyQt5', 'sklearn', 'umap', 'numba'}\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & heavy))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
