@@ -89,20 +89,25 @@ def _find(parent: np.ndarray, x: int) -> int:
 
 @numba.njit(cache=True, nogil=True)
 def merge_tree(
-    order: np.ndarray, key: np.ndarray, g0: int, g1: int, boundary_link: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    order: np.ndarray, key: np.ndarray, ptr: np.ndarray, g0: int, g1: int, boundary_link: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Union-find over nodes in ``order`` (decreasing ``key``), 8-connectivity.
 
     With ``boundary_link`` all boundary nodes are also mutually adjacent (joined through
-    a virtual node outside the grid).
+    a virtual node outside the grid). ``ptr`` are the steepest pointers towards larger
+    ``key`` (from :func:`steepest`).
 
     Returns
     -------
     born : (n,) bool, node starts a component (an extremum)
-    death : (n,) int64, for an extremum the node at which its component merged into an
-        older one (elder rule: the component whose extremum has the larger key survives);
-        -1 for the oldest extremum and for non-extrema
+    death : (n,) int64, for an extremum the node (saddle) at which its component merged
+        into an older one (elder rule: the component whose extremum has the larger key
+        survives); -1 for the oldest extremum and for non-extrema
     absorber : (n,) int64, the surviving component's extremum at that merge; -1 otherwise
+    die_node, other_node : (n,) int64, for an extremum that dies: a node on its side of
+        the saddle and a node on the other side, both adjacent to or equal to the saddle
+        (the saddle's steepest pointer on one side, the saddle's neighbour of largest key
+        on the other); -1 otherwise
     """
     n = g0 * g1
     parent = np.full(n, -1, dtype=np.int64)
@@ -110,40 +115,41 @@ def merge_tree(
     born = np.zeros(n, dtype=np.bool_)
     death = np.full(n, -1, dtype=np.int64)
     absorber = np.full(n, -1, dtype=np.int64)
+    die_node = np.full(n, -1, dtype=np.int64)
+    other_node = np.full(n, -1, dtype=np.int64)
     roots = np.empty(9, dtype=np.int64)
+    best = np.empty(9, dtype=np.int64)  # neighbour of largest key in each root's component
     first_boundary = -1
     for p in order:
         i = p // g1
         j = p - i * g1
         on_boundary = i == 0 or j == 0 or i == g0 - 1 or j == g1 - 1
         nr = 0
-        for k in range(8):
-            ii = i + _DI[k]
-            jj = j + _DJ[k]
-            if ii < 0 or ii >= g0 or jj < 0 or jj >= g1:
-                continue
-            q = ii * g1 + jj
-            if parent[q] < 0:
-                continue
+        for k in range(9):
+            if k < 8:
+                ii = i + _DI[k]
+                jj = j + _DJ[k]
+                if ii < 0 or ii >= g0 or jj < 0 or jj >= g1:
+                    continue
+                q = ii * g1 + jj
+                if parent[q] < 0:
+                    continue
+            else:
+                if not (boundary_link and on_boundary and first_boundary >= 0):
+                    continue
+                q = first_boundary
             r = _find(parent, q)
-            dup = False
+            slot = -1
             for t in range(nr):
                 if roots[t] == r:
-                    dup = True
+                    slot = t
                     break
-            if not dup:
+            if slot < 0:
                 roots[nr] = r
+                best[nr] = q
                 nr += 1
-        if boundary_link and on_boundary and first_boundary >= 0:
-            r = _find(parent, first_boundary)
-            dup = False
-            for t in range(nr):
-                if roots[t] == r:
-                    dup = True
-                    break
-            if not dup:
-                roots[nr] = r
-                nr += 1
+            elif key[q] > key[best[slot]]:
+                best[slot] = q
         if on_boundary and first_boundary < 0:
             first_boundary = p
         if nr == 0:
@@ -151,32 +157,58 @@ def merge_tree(
             top[p] = p
             born[p] = True
             continue
-        win = roots[0]
+        w = 0
         for t in range(1, nr):
-            if key[top[roots[t]]] > key[top[win]]:
-                win = roots[t]
+            if key[top[roots[t]]] > key[top[roots[w]]]:
+                w = t
+        win = roots[w]
+        sp = ptr[p]
+        rsp = _find(parent, sp)
         for t in range(nr):
             r = roots[t]
             if r != win:
                 m = top[r]
                 death[m] = p
                 absorber[m] = top[win]
-                parent[r] = win
+                if rsp == r:
+                    die_node[m] = sp
+                    other_node[m] = best[w]
+                else:
+                    die_node[m] = best[t]
+                    other_node[m] = sp
+        for t in range(nr):
+            if roots[t] != win:
+                parent[roots[t]] = win
         parent[p] = win
-    return born, death, absorber
+    return born, death, absorber, die_node, other_node
 
 
 @numba.njit(cache=True, nogil=True)
-def resolve_survivors(
-    extrema: np.ndarray, survive: np.ndarray, absorber: np.ndarray, n: int
+def simplify(
+    removed: np.ndarray, other_node: np.ndarray, absorber: np.ndarray, root: np.ndarray, n: int
 ) -> np.ndarray:
-    """Map every extremum to the surviving extremum that absorbed it, transitively.
+    """Cancel extrema with their saddles in the given order (increasing persistence).
 
-    ``extrema`` must be ordered oldest first (an absorber precedes what it absorbs);
-    ``survive`` is aligned with ``extrema``; ``absorber`` is node-indexed.
+    Each removed extremum's group joins the current group of the gradient extremum on the
+    other side of its saddle (``root[other_node[m]]``), so every simplified manifold stays
+    connected. Returns ``grp`` (n,): follow ``grp`` with :func:`find_groups` to the
+    surviving representative.
     """
-    final = np.full(n, -1, dtype=np.int64)
-    for t in range(extrema.size):
-        m = extrema[t]
-        final[m] = m if survive[t] else final[absorber[m]]
-    return final
+    grp = np.arange(n, dtype=np.int64)
+    for t in range(removed.size):
+        m = removed[t]
+        target = _find(grp, root[other_node[m]])
+        if target == m:  # cannot happen for a valid merge tree; stay safe
+            target = _find(grp, absorber[m])
+        if target != m:
+            grp[m] = target
+    return grp
+
+
+@numba.njit(cache=True, nogil=True)
+def find_all(grp: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """Group representative of each of ``nodes``."""
+    out = np.empty(nodes.size, dtype=np.int64)
+    for t in range(nodes.size):
+        out[t] = _find(grp, nodes[t])
+    return out

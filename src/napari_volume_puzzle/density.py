@@ -7,27 +7,39 @@ Implements the estimator of the paper (eq. 3-4),
 with a Gaussian kernel of diagonal covariance ``diag(hx**2, hy**2)``, evaluated on a
 ``G x G`` grid in ``O(N + G**2 log G)``:
 
-1. *Linear binning* (cloud-in-cell): every point spreads its weight bilinearly over the
-   four grid nodes around it (``np.bincount``).
-2. *Convolution* of the binned weights with the Gaussian sampled at the grid offsets,
-   separably along each axis, by zero-padded real FFTs (no wrap-around, also when the
-   kernel is wider than the grid). The sampled kernel is truncated at 6 bandwidths.
-3. Normalisation so that ``values.sum() * dx * dy == 1``; values below
-   ``1e-12 * values.max()`` (FFT round-off) are set to exactly 0.
+1. *Binning with Taylor moments*: every point goes to its nearest grid node; with
+   ``u = (offset from the node) / h`` per axis, the node also accumulates the moments
+   ``w * ux**a * uy**b / (a! b!)`` for ``a + b <= Q`` (numba, one pass over the points).
+   By the generating function of the (probabilists') Hermite polynomials,
+   ``phi(x - u) = phi(x) * sum_a He_a(x) u**a / a!``, so the exact Gaussian sum equals
+   the sum over moments of each moment grid convolved with ``He_a(x) He_b(y) phi(x, y)``
+   sampled at the grid offsets. ``Q`` (1..8) is chosen from ``d / h`` so that the
+   truncation error is below 1e-4 of a kernel's value out to 4 bandwidths from its
+   centre. Plain linear binning (cloud-in-cell) has errors of several percent in the
+   tails at ``h ~ 5 d``; this is exact to ~1e-4 there at the same cost class.
+2. *Convolution*: separable, by zero-padded real FFTs (no wrap-around, also when the
+   kernel is wider than the grid), the moment terms summed in the frequency domain.
+   Kernels are truncated at 9 bandwidths.
+3. Normalisation so that ``values.sum() * dx * dy == 1`` (this absorbs the mass of the
+   kernels that falls outside the grid, < 0.3 % for ``margin=3``); values below
+   ``1e-12 * values.max()`` (FFT round-off) are set to exactly 0, so the far field is an
+   exact-0 plateau rather than noise.
+
+Cost ``O(N Q**2 + Q**2 G**2 log G)``.
 
 Grid
 ----
 The grid covers the bounding box of the points widened by ``margin`` bandwidths on
 each side (per axis, ``margin * h_k``), so the density has decayed to
 ``exp(-margin**2 / 2)`` of a point's peak at the border (1.1 % for ``margin=3``).
+Node ``k`` along axis 0 is at ``x[k] = x0 + k * dx``.
 
 Accuracy
 --------
-Linear binning replaces each kernel by its bilinear interpolant; the relative error is
-of order ``(d / h)**2 / 12`` times the relative curvature of the density, where ``d`` is
-the grid spacing. For ``h >= 2 d`` (the usual case on a 128 x 128 grid) the result
-agrees with the exact sum to well under 1 % wherever the density exceeds 1e-3 of its
-maximum.
+Relative to the exact kernel sum (evaluated at the nodes) the error is ~1e-4 wherever
+the density exceeds 1e-3 of its maximum, for kernels at least as wide as a grid cell
+(``h >= d``). Narrower kernels cannot be represented on the grid and are less accurate
+(the Taylor order is capped at 8).
 
 Bandwidth rules (``select_bandwidth``)
 --------------------------------------

@@ -4,8 +4,11 @@ Definitions used throughout (all on the grid nodes, indices ``(i, j)``):
 
 Order
     Nodes are compared by ``(value, flat index)`` lexicographically (simulation of
-    simplicity, flat index ``i * g1 + j``), so no two nodes tie and a plateau contains
-    at most one extremum (its last / first node in flat order).
+    simplicity, flat index ``i * g1 + j``), so no two nodes tie. On a plateau, index
+    order can still leave several local extrema (e.g. at corners of a digital disk);
+    all but one of them die at a node of the same value, i.e. with persistence exactly
+    0, and extrema of zero persistence are always cancelled (also with
+    ``persistence=0``), so a plateau yields one extremum in the simplified complex.
 Neighbourhood
     The 8-neighbourhood. Steepest ascent from node ``p`` goes to the higher neighbour
     maximising ``(v[q] - v[p]) / dist`` with ``dist`` = 1 (edge) or sqrt 2 (diagonal),
@@ -42,15 +45,23 @@ Saddles
 Simplification
     With threshold ``persistence * (values.max() - values.min())`` (``persistence *
     values.max()`` for a density with minimum 0), extrema with persistence below it are
-    removed: each is merged, transitively, into the extremum that absorbed it, and the
-    manifolds are relabelled accordingly. Persistence strictly grows along absorption
-    chains, so the chains end at survivors. A saddle remains iff the extremum that died
-    at it survives; then both extrema it pairs survive. With threshold 0 nothing is
-    removed.
+    removed, in order of increasing persistence, each cancelled with the saddle where
+    it died: its manifold joins the (current, partly simplified) manifold on the other
+    side of that saddle, i.e. the one containing the saddle's steepest neighbour outside
+    the dying component (or the saddle itself). This is Morse-Smale cancellation; it
+    keeps every manifold connected (merging into the elder-rule absorber instead can
+    join regions that do not touch). A removed extremum always ends in a surviving one
+    of the same merge-tree branch. A saddle remains iff the extremum that died at it
+    survives; ``saddles_pair`` then holds the two surviving extrema whose manifolds meet
+    at it. With threshold 0 only the zero-persistence extrema of ties are removed.
 
-The result depends only on the order of the values for ``persistence == 0``, so a
-strictly increasing transformation of the field (``log1p``, ``sqrt``) gives the same
-complex, provided it creates no new ties.
+Invariance: the extrema, saddles and their pairing depend only on the order of the
+values, so for ``persistence == 0`` a strictly increasing transformation of the field
+(``log1p``, ``sqrt``; provided it creates no new ties) gives the same critical points and
+pairs. The manifolds follow the steepest *slope*, which such a transformation can change
+where two neighbours are nearly equally steep: their borders may move by a cell (over
+99 % of the nodes keep their labels in the tests). An increasing affine map
+``a * values + b`` leaves the whole complex unchanged at any ``persistence``.
 """
 
 from __future__ import annotations
@@ -101,7 +112,8 @@ class MorseSmaleComplex:
         (pairs two minima).
     saddles_pair : np.ndarray
         ``(s, 2)`` int32: indices into ``maxima`` (kind 1) or ``minima`` (kind -1) of
-        the extremum that died at the saddle and of the one that absorbed it.
+        the two extrema whose manifolds meet at the saddle: first the side of the
+        younger (lower) component that died there, then the other side.
     all_maxima, all_maxima_value, all_maxima_persistence : np.ndarray
         Every maximum before simplification, sorted by value descending.
     all_minima, all_minima_value, all_minima_persistence : np.ndarray
@@ -209,33 +221,42 @@ def morse_smale(values: np.ndarray, persistence: float = 0.05) -> MorseSmaleComp
     root_up = K.resolve_roots(desc_order, ptr_up)
     root_dn = K.resolve_roots(order, ptr_dn)
 
-    born_up, death_up, absorb_up = K.merge_tree(desc_order, rank, g0, g1, False)
-    born_dn, death_dn, absorb_dn = K.merge_tree(order, n - 1 - rank, g0, g1, True)
+    tree_up = K.merge_tree(desc_order, rank, ptr_up, g0, g1, False)
+    tree_dn = K.merge_tree(order, n - 1 - rank, ptr_dn, g0, g1, True)
 
     vmin, vmax = float(flat.min()), float(flat.max())
     threshold = persistence * (vmax - vmin)
 
-    def side(born, death, absorber, oldest_first, sign):
+    def side(tree, root, oldest_first, sign):
+        born, death, absorber, die_node, other_node = tree
         ext = oldest_first[born[oldest_first]]  # extrema, oldest (most extreme) first
         d = death[ext]
         pers = np.full(ext.size, np.inf)
         alive = d >= 0
         pers[alive] = sign * (flat[ext[alive]] - flat[d[alive]])
-        survive = ~(pers < threshold)
-        final = K.resolve_survivors(ext, survive, absorber, n)
+        survive = (pers >= threshold) & (pers > 0)  # ties (persistence 0) always go
+        gone = ~survive
+        # cancel in order of increasing persistence, ties: less extreme first
+        age = np.arange(ext.size)
+        cancel = ext[gone][np.lexsort((-age[gone], pers[gone]))]
+        grp = K.simplify(cancel, other_node, absorber, root, n)
+        final = np.full(n, -1, dtype=np.int64)
+        final[ext] = K.find_all(grp, ext)
         kept = ext[survive]
         label = np.full(n, -1, dtype=np.int64)
         label[kept] = np.arange(kept.size)
-        dying = ext[survive & alive]  # extrema that die at a surviving saddle
+        dying = ext[survive & alive]  # extrema whose saddle survives
         sad = death[dying]
-        pair = np.column_stack((label[dying], label[final[absorber[dying]]]))
+        pair = np.column_stack(
+            (label[final[root[die_node[dying]]]], label[final[root[other_node[dying]]]])
+        )
         return ext, pers, survive, final, label, kept, sad, pair
 
     mx, mx_pers, mx_surv, mx_final, mx_label, mx_kept, sad_up, pair_up = side(
-        born_up, death_up, absorb_up, desc_order, 1.0
+        tree_up, root_up, desc_order, 1.0
     )
     mn, mn_pers, mn_surv, mn_final, mn_label, mn_kept, sad_dn, pair_dn = side(
-        born_dn, death_dn, absorb_dn, order, -1.0
+        tree_dn, root_dn, order, -1.0
     )
 
     ascending = mx_label[mx_final[root_up]].astype(np.int32).reshape(g0, g1)
