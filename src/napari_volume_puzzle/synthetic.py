@@ -1,7 +1,7 @@
 """Synthetic puzzles: label volumes whose spatial pattern hides in the attributes.
 
-Two generators, both pure numpy (plus one small numba kernel for the fibres) and
-deterministic given a seed:
+Two generators, numpy plus two small numba kernels (``cache=True``, compiled on first
+use) that paint the voxels, both deterministic given a seed:
 
 ``make_sphere_puzzle``
     The paper's synthetic data (section 4): ``K`` identical spheres on a jittered regular
@@ -482,25 +482,38 @@ def _sphere_attributes(
     return pd.DataFrame(cols), informative, latent_axis
 
 
+def _paint_balls_py(labels, centres, ids, offsets):
+    """Write ``ids[i]`` at ``centres[i] + offsets[j]`` for all i, j (numba kernel)."""
+    for i in range(centres.shape[0]):
+        cz, cy, cx = centres[i, 0], centres[i, 1], centres[i, 2]
+        v = ids[i]
+        for j in range(offsets.shape[0]):
+            labels[cz + offsets[j, 0], cy + offsets[j, 1], cx + offsets[j, 2]] = v
+
+
+_KERNELS: dict[str, Any] = {}
+
+
+def _kernel(name: str) -> Any:
+    """The numba-compiled kernel ``name`` (compiled on first use, cached on disk)."""
+    if name not in _KERNELS:
+        import numba
+
+        py = {"balls": _paint_balls_py, "cylinders": _paint_cylinders_py}[name]
+        _KERNELS[name] = numba.njit(cache=True, nogil=True)(py)
+    return _KERNELS[name]
+
+
 def _paint_balls(
     shape: tuple[int, int, int],
     dtype: np.dtype,
     centres: np.ndarray,
     ids: np.ndarray,
     offsets: np.ndarray,
-    chunk_voxels: int = 1 << 22,
 ) -> np.ndarray:
-    """Scatter one precomputed ball per centre into a new zero volume (chunks of spheres)."""
+    """A new zero volume with one precomputed ball painted at each (in-bounds) centre."""
     labels = np.zeros(shape, dtype=dtype)
-    flat = labels.reshape(-1)
-    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
-    cflat = centres @ strides
-    oflat = offsets @ strides
-    m = oflat.shape[0]
-    step = max(1, chunk_voxels // m)
-    for s in range(0, cflat.shape[0], step):  # chunks of spheres, not one per sphere
-        idx = (cflat[s : s + step, None] + oflat[None, :]).ravel()
-        flat[idx] = np.repeat(ids[s : s + step], m)
+    _kernel("balls")(labels, np.ascontiguousarray(centres, dtype=np.int64), ids, offsets)
     return labels
 
 
@@ -582,18 +595,6 @@ def _paint_cylinders_py(labels, centres, dirs, half_len, radius, ids, gap, accep
         counts[n_acc] = cnt
         n_acc += 1
     return n_acc
-
-
-_PAINT_CYLINDERS = None
-
-
-def _paint_cylinders(*args):
-    global _PAINT_CYLINDERS
-    if _PAINT_CYLINDERS is None:
-        import numba
-
-        _PAINT_CYLINDERS = numba.njit(cache=True, nogil=True)(_paint_cylinders_py)
-    return _PAINT_CYLINDERS(*args)
 
 
 def make_fibre_puzzle(
@@ -728,7 +729,7 @@ def make_fibre_puzzle(
     accepted = np.zeros(n_want, dtype=np.int64)
     counts = np.zeros(n_want, dtype=np.int64)
     n_acc = int(
-        _paint_cylinders(
+        _kernel("cylinders")(
             labels,
             np.ascontiguousarray(centres[keep]),
             np.ascontiguousarray(dirs[keep]),
