@@ -471,12 +471,12 @@ def _hermite_convolve(moments: np.ndarray, order: int, ratio: np.ndarray) -> np.
     n1 = next_fast_len(g + 2 * half[1], real=True)
     kx = rfft(_hermite_kernels(order, float(ratio[0]), half[0]), n0, axis=1)
     ky = rfft(_hermite_kernels(order, float(ratio[1]), half[1]), n1, axis=1)
-    fm = rfft(moments, n1, axis=2)  # (m, g, n1 // 2 + 1)
     acc = np.zeros((n0 // 2 + 1, g), dtype=np.complex128)
     idx = 0
     for a in range(order + 1):  # at most _MAX_ORDER + 1 iterations over whole grids
         nb = order + 1 - a
-        rows = np.einsum("bik,bk->ik", fm[idx : idx + nb], ky[:nb])
+        fm = rfft(moments[idx : idx + nb], n1, axis=2)  # (nb, g, n1 // 2 + 1)
+        rows = np.einsum("bik,bk->ik", fm, ky[:nb])
         idx += nb
         part = irfft(rows, n1, axis=1)[:, half[1] : half[1] + g]
         acc += rfft(part, n0, axis=0) * kx[a][:, None]
