@@ -90,21 +90,25 @@ def main() -> None:
 
     from napari_volume_puzzle.measure import _available_cpus
 
-    def timed(n_threads: int) -> tuple[float, list[float], object]:
-        times = []
+    def timed(n_threads: int) -> tuple[float, list[float], float, object]:
+        times, cpu = [], []
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             table = measure_segments(labels, image, n_threads=n_threads)
             times.append(time.perf_counter() - t0)
-        return statistics.median(times), times, table
+            cpu.append(time.process_time() - c0)
+        return statistics.median(times), times, statistics.median(cpu), table
 
     n_cpu = _available_cpus()
-    results = {}
+    results, cpu_1 = {}, 0.0
     for n_threads in sorted({1, n_cpu}):
-        t_med, times, table = timed(n_threads)
+        t_med, times, c_med, table = timed(n_threads)
         results[n_threads] = t_med
+        if n_threads == 1:
+            cpu_1 = c_med
         print(f"measure_segments, {n_threads} thread(s) (with image, all {table.shape[1]} columns incl. "
-              f"surface area): median {t_med:.3f} s of {args.repeats} ({', '.join(f'{t:.3f}' for t in times)})")
+              f"surface area): median {t_med:.3f} s wall, {c_med:.3f} s CPU, of {args.repeats} "
+              f"({', '.join(f'{t:.3f}' for t in times)})")
     t_ours = results[n_cpu]
     print(f"peak RSS: {peak_rss_mib():.0f} MiB (after data generation {rss0:.0f} MiB)")
 
@@ -112,11 +116,12 @@ def main() -> None:
         return
     from skimage.measure import regionprops_table
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     ref = regionprops_table(labels, intensity_image=image, properties=REGIONPROPS)
-    t_ref = time.perf_counter() - t0
-    print(f"skimage regionprops_table ({', '.join(REGIONPROPS)}): {t_ref:.2f} s (once)")
-    print(f"speed-up: {t_ref / t_ours:.1f}x with {n_cpu} thread(s), {t_ref / results[1]:.1f}x with 1 thread  (compared attributes: count/area, centroid, bbox, "
+    t_ref, c_ref = time.perf_counter() - t0, time.process_time() - c0
+    print(f"skimage regionprops_table ({', '.join(REGIONPROPS)}): {t_ref:.2f} s wall, {c_ref:.2f} s CPU (once)")
+    print(f"speed-up (wall): {t_ref / t_ours:.1f}x with {n_cpu} thread(s), {t_ref / results[1]:.1f}x with 1 thread; "
+          f"(CPU, 1 thread): {c_ref / cpu_1:.1f}x  (compared attributes: count/area, centroid, bbox, "
           "major axis length, covariance eigenvalues, intensity mean/min/max; "
           "ours additionally: surface area, sphericity, orientation, intensity std)")
 

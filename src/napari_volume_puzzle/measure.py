@@ -11,7 +11,9 @@ layer on top:
 2. :meth:`SegmentMoments.merge` combines two accumulators (union of ids) and
    :meth:`SegmentMoments.to_dataframe` turns the sums into the attribute table.
 
-:func:`measure_segments` is the one-chunk case.
+:func:`measure_segments` measures a whole volume as a fixed set of z slabs (each a chunk
+with its halo, measured in worker threads; the kernels release the GIL) merged in a fixed
+order.
 
 Coordinates: voxel ``(z, y, x)`` of the volume has its centre at physical position
 ``(z * sz, y * sy, x * sx)``; every voxel is treated as a solid box of size
@@ -33,11 +35,17 @@ where ``c_d`` counts the crossings of the segment's boundary along direction ``d
 ``w_d`` is the fraction of the unit sphere closer to ``+-d * spacing / |d * spacing|``
 than to any other of the 26 neighbour directions (exact spherical Voronoi areas, so the
 weights adapt to anisotropic voxels). Neighbours outside the volume count as outside the
-segment (the volume boundary is surface). Measured error on digital balls (voxel
-centres inside ``|x| <= r``) against ``4 pi r^2``: -2.2 % (r = 4), -0.9 % (r = 8),
--0.5 % (r = 12), -0.1 % (r = 20), tested in ``tests/test_measure.py``. The estimator
-under-estimates tiny segments (a single voxel gets area 3 instead of 6, hence
-sphericity 1.61) and axis-aligned flat faces (an axis-aligned box gets about -7 %).
+segment (the volume boundary is surface); faces shared with other segments count.
+
+Measured error against ``4 pi r^2`` on digital balls (voxel centres within ``r`` of a
+random sub-voxel centre; 6 balls each): r = 4: mean -0.8 % (range -2.6 .. +0.9 %);
+r = 8: -0.4 % (-0.7 .. -0.1 %); r = 12: -0.2 % (-0.6 .. +0.2 %); r = 20: -0.04 %
+(-0.1 .. +0.03 %). A ball of radius 12 centred on a voxel: -1.7 % (its voxel count is
+itself 1.2 % below ``4/3 pi r^3``). A physical ball of radius 12 on voxels of
+``(2, 1, 0.5)``: -1.3 %. Known biases: axis-aligned flat faces are under-estimated
+(cubes of side 20 / 60 / 120: -10.0 / -8.2 / -7.8 %, tending to -7.3 %), and tiny
+segments are too (a single voxel gets 3.0 instead of 6, hence sphericity 1.61). Tested
+in ``tests/test_measure.py``.
 
 Chunks
 ------
@@ -389,8 +397,6 @@ def _check_spacing(spacing: Sequence[float] | None, ndim: int) -> tuple[float, f
 
 
 def _check_labels(labels: np.ndarray, name: str = "labels") -> np.ndarray:
-    if not hasattr(labels, "dtype") or not hasattr(labels, "shape"):
-        labels = np.asarray(labels)
     labels = np.asarray(labels)
     if labels.dtype.kind == "b":
         labels = labels.view(np.uint8)
@@ -573,7 +579,10 @@ class SegmentMoments:
         # ids < ~max(65536, voxels / 256): accumulate straight into rows indexed by the
         # id (no pass to find the ids); otherwise find the ids first (sorted runs)
         direct = False
-        if dtype.kind == "u" or int(core_view.min()) >= 0:
+        if dtype.kind == "u" and dtype.itemsize == 1:
+            top = 255  # no pass needed
+            direct = True
+        elif dtype.kind == "u" or int(core_view.min()) >= 0:
             top = int(core_view.max())
             direct = top < max(_DIRECT_MIN_ROWS, n_core // 256)
         if direct:
@@ -859,7 +868,9 @@ def measure_segments(
     Notes
     -----
     One numba pass over the voxels (compiled once per label/image dtype and cached), no
-    Python loop over segments; the inputs are never modified.
+    Python loop over segments; the inputs are never modified. Ids below
+    ``max(65536, voxels / 256)`` index the accumulators directly; larger (or negative)
+    ids take one extra scan to collect the sorted ids first.
     """
     labels = _check_labels(labels)
     sp = _check_spacing(spacing, labels.ndim)
