@@ -1,0 +1,295 @@
+"""CPU-side packing of label-volume data into texture layouts (numpy only, no GL).
+
+Everything the GPU sees is prepared here, so it can be tested without a context:
+
+* the dense index volume as three bytes per voxel (RGB8, exact ids up to 2**24 - 1);
+* the colour table as a row-major 2D RGBA32F image of fixed width :data:`TABLE_WIDTH`;
+* a coarse geometric occupancy grid (any non-background voxel per block) used for
+  empty-space skipping; it depends only on the index volume, never on the colours;
+* each coarse mixture level as one RGB8 id texture and one RGBA8 weight texture,
+  with the ``K`` slots of a coarse voxel laid side by side along the x axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+#: width of the colour-table texture (a power of two, so id / width is exact in float32)
+TABLE_WIDTH: int = 4096
+
+#: largest dense id an RGB8 texel can hold
+MAX_DENSE_ID: int = (1 << 24) - 1
+
+#: edge of an occupancy block in level-0 voxels
+OCCUPANCY_BLOCK: int = 8
+
+#: largest texture extent along one axis we rely on (GL 3.x guarantees 256 for 3D, llvmpipe 2048)
+MAX_3D_EXTENT: int = 2048
+
+
+def check_index(index: Any, name: str = "index") -> np.ndarray:
+    """Validate a dense index volume.
+
+    Parameters
+    ----------
+    index : array_like
+        ``(Z, Y, X)`` unsigned or signed integer array of dense ids ``0..n``.
+    name : str
+        Argument name used in error messages.
+
+    Returns
+    -------
+    np.ndarray
+        The same array (no copy when already an ndarray).
+
+    Raises
+    ------
+    ValueError
+        If the array is not 3D, not integer, empty, negative or above 2**24 - 1.
+    """
+    arr = np.asarray(index)
+    if arr.ndim != 3:
+        raise ValueError(f"{name} must be a 3D (Z, Y, X) array, got shape {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"{name} must have an integer dtype (dense ids), got {arr.dtype}")
+    if arr.size == 0:
+        raise ValueError(f"{name} must not be empty, got shape {arr.shape}")
+    if max(arr.shape) > MAX_3D_EXTENT:
+        raise ValueError(f"{name} is larger than {MAX_3D_EXTENT} voxels along an axis: {arr.shape}")
+    lo, hi = int(arr.min()), int(arr.max())
+    if lo < 0 or hi > MAX_DENSE_ID:
+        raise ValueError(f"{name} values must lie in [0, 2**24 - 1], got [{lo}, {hi}]")
+    return arr
+
+
+def pack_rgb8(index: np.ndarray) -> np.ndarray:
+    """Pack dense ids into three bytes, ``id = r + 256 g + 65536 b``.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        Integer array of any shape ``(...)`` with values in ``[0, 2**24 - 1]``
+        (validated by the caller).
+
+    Returns
+    -------
+    np.ndarray
+        ``(..., 3)`` uint8, C-contiguous.
+    """
+    u = np.asarray(index).astype(np.uint32, copy=False)
+    out = np.empty(u.shape + (3,), np.uint8)
+    np.bitwise_and(u, 0xFF, out=out[..., 0], casting="unsafe")
+    np.bitwise_and(u >> 8, 0xFF, out=out[..., 1], casting="unsafe")
+    np.right_shift(u, 16, out=out[..., 2], casting="unsafe")
+    return out
+
+
+def check_colors(colors: Any, n_ids: int | None = None, name: str = "colors") -> np.ndarray:
+    """Validate an ``(n + 1, 4)`` RGBA colour table and return a float32 copy.
+
+    Row 0 (background) of the copy is set to transparent black; the caller's
+    array is never modified.
+
+    Parameters
+    ----------
+    colors : array_like
+        ``(n + 1, 4)`` straight-alpha RGBA in ``[0, 1]``.
+    n_ids : int, optional
+        Largest dense id of the index volume; the table needs at least
+        ``n_ids + 1`` rows.
+    name : str
+        Argument name used in error messages.
+    """
+    try:
+        arr = np.array(colors, dtype=np.float32, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric (n + 1, 4) array: {exc}") from None
+    if arr.ndim != 2 or arr.shape[1] != 4 or arr.shape[0] < 1:
+        raise ValueError(f"{name} must have shape (n + 1, 4), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    if arr.shape[0] - 1 > MAX_DENSE_ID:
+        raise ValueError(f"{name} has more than 2**24 - 1 segment rows: {arr.shape[0] - 1}")
+    if n_ids is not None and arr.shape[0] < n_ids + 1:
+        raise ValueError(
+            f"{name} has {arr.shape[0]} rows but the index volume uses dense ids up to {n_ids}: "
+            f"it needs at least {n_ids + 1} rows (row 0 = background)"
+        )
+    np.clip(arr, 0.0, 1.0, out=arr)
+    arr[0] = 0.0
+    return arr
+
+
+def table_image(colors: np.ndarray, width: int = TABLE_WIDTH) -> np.ndarray:
+    """Lay a validated ``(m, 4)`` float32 table out as a row-major RGBA image.
+
+    Dense id ``d`` lives at texel ``(d % width, d // width)``.
+
+    Returns
+    -------
+    np.ndarray
+        ``(ceil(m / width), width, 4)`` float32 (a single row of ``m`` texels
+        when ``m <= width``).
+    """
+    m = colors.shape[0]
+    if m <= width:
+        return np.ascontiguousarray(colors.reshape(1, m, 4))
+    rows = -(-m // width)
+    img = np.zeros((rows * width, 4), np.float32)
+    img[:m] = colors
+    return img.reshape(rows, width, 4)
+
+
+def occupancy(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> np.ndarray:
+    """Geometric occupancy of ``block**3`` blocks of level-0 voxels.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        ``(Z, Y, X)`` dense index volume.
+    block : int
+        Block edge in voxels.
+
+    Returns
+    -------
+    np.ndarray
+        ``(ceil(Z / block), ceil(Y / block), ceil(X / block))`` uint8: 255 where the
+        block holds any non-background voxel, else 0.
+    """
+    z, y, x = index.shape
+    bz, by, bx = -(-z // block), -(-y // block), -(-x // block)
+    nz = index != 0
+    # pad to whole blocks, then reduce each block with any()
+    padded = np.zeros((bz * block, by * block, bx * block), bool)
+    padded[:z, :y, :x] = nz
+    occ = padded.reshape(bz, block, by, block, bx, block).any(axis=(1, 3, 5))
+    return occ.astype(np.uint8) * np.uint8(255)
+
+
+@dataclass(frozen=True)
+class PackedLevel:
+    """One coarse mixture level in texture layout.
+
+    Attributes
+    ----------
+    ids : np.ndarray
+        ``(z, y, x * Kp, 3)`` uint8: slot ``k`` of coarse voxel ``(cz, cy, cx)`` at
+        column ``cx * Kp + k``; ``Kp`` = K rounded up to a multiple of 4.
+    weights : np.ndarray
+        ``(z, y, x * Kp / 4, 4)`` uint8: slots ``4g .. 4g + 3`` in the RGBA texel at
+        column ``cx * Kp / 4 + g``.
+    factor : int
+        Level-0 voxels per coarse voxel along each axis (a power of two >= 2).
+    shape : tuple of int
+        ``(z, y, x)`` coarse shape.
+    groups : int
+        ``Kp / 4``.
+    """
+
+    ids: np.ndarray
+    weights: np.ndarray
+    factor: int
+    shape: tuple[int, int, int]
+    groups: int
+
+
+def _level_parts(level: Any, i: int) -> tuple[np.ndarray, np.ndarray, int]:
+    if hasattr(level, "ids") and hasattr(level, "weights") and hasattr(level, "factor"):
+        return np.asarray(level.ids), np.asarray(level.weights), level.factor
+    try:
+        ids, weights, factor = level
+    except (TypeError, ValueError):
+        raise ValueError(f"levels[{i}] must be a (ids, weights, factor) triple") from None
+    return np.asarray(ids), np.asarray(weights), factor
+
+
+def check_levels(levels: Any, index_shape: tuple[int, int, int], n_ids: int) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """Validate mixture levels against the index volume.
+
+    Parameters
+    ----------
+    levels : sequence or None
+        ``(ids, weights, factor)`` triples (or objects with those attributes, or an
+        object with a ``levels`` attribute holding them). ``factor`` must be
+        ``2, 4, 8, ...`` in order; an entry with factor 1 (level 0) is ignored.
+        ``ids`` ``(z, y, x, K)`` integer dense ids (0 = empty slot), ``weights``
+        ``(z, y, x, K)`` uint8, ``(z, y, x) = ceil(index_shape / factor)``.
+    index_shape : tuple of int
+        ``(Z, Y, X)`` of the level-0 volume.
+    n_ids : int
+        Largest dense id in the index volume (ids in levels may not exceed it).
+
+    Returns
+    -------
+    list of (ids, weights, factor)
+        The coarse levels, finest first.
+    """
+    if levels is None:
+        return []
+    if hasattr(levels, "levels") and not isinstance(levels, (list, tuple)):
+        levels = levels.levels
+    if not isinstance(levels, Sequence):
+        raise ValueError(f"levels must be a sequence of (ids, weights, factor), got {type(levels).__name__}")
+    out = []
+    expected = 2
+    for i, level in enumerate(levels):
+        ids, weights, factor = _level_parts(level, i)
+        try:
+            factor = int(factor)
+        except (TypeError, ValueError):
+            raise ValueError(f"levels[{i}]: factor must be an integer, got {factor!r}") from None
+        if factor == 1 and not out:
+            continue  # level 0 is the index volume itself
+        if factor != expected:
+            raise ValueError(f"levels[{i}]: factor must be {expected} (consecutive powers of two from 2), got {factor}")
+        expected *= 2
+        want = tuple(-(-s // factor) for s in index_shape)
+        if ids.ndim != 4 or ids.shape[:3] != want:
+            raise ValueError(f"levels[{i}]: ids must have shape {want} + (K,), got {ids.shape}")
+        if weights.shape != ids.shape:
+            raise ValueError(f"levels[{i}]: weights shape {weights.shape} differs from ids shape {ids.shape}")
+        if not np.issubdtype(ids.dtype, np.integer):
+            raise ValueError(f"levels[{i}]: ids must be integer dense ids, got {ids.dtype}")
+        if weights.dtype != np.uint8:
+            raise ValueError(f"levels[{i}]: weights must be uint8, got {weights.dtype}")
+        if ids.shape[3] < 1 or ids.shape[3] > 16:
+            raise ValueError(f"levels[{i}]: K (slots) must be in 1..16, got {ids.shape[3]}")
+        if ids.size:
+            lo, hi = int(ids.min()), int(ids.max())
+            if lo < 0 or hi > n_ids:
+                raise ValueError(f"levels[{i}]: ids must lie in [0, {n_ids}], got [{lo}, {hi}]")
+        out.append((ids, weights, factor))
+    return out
+
+
+def pack_level(ids: np.ndarray, weights: np.ndarray, factor: int) -> PackedLevel:
+    """Pack one validated mixture level into its two texture images.
+
+    Parameters
+    ----------
+    ids : np.ndarray
+        ``(z, y, x, K)`` dense ids.
+    weights : np.ndarray
+        ``(z, y, x, K)`` uint8 weights (255 = the whole coarse voxel).
+    factor : int
+        Level factor.
+
+    Returns
+    -------
+    PackedLevel
+    """
+    z, y, x, k = ids.shape
+    kp = -(-k // 4) * 4
+    if kp != k:
+        ids = np.concatenate([ids, np.zeros((z, y, x, kp - k), ids.dtype)], axis=3)
+        weights = np.concatenate([weights, np.zeros((z, y, x, kp - k), np.uint8)], axis=3)
+    if x * kp > MAX_3D_EXTENT:
+        raise ValueError(
+            f"mixture level with factor {factor} is too wide for a texture: {x} x {kp} slots > {MAX_3D_EXTENT}"
+        )
+    id_img = pack_rgb8(ids.reshape(z, y, x * kp))
+    w_img = np.ascontiguousarray(weights.reshape(z, y, x * kp // 4, 4))
+    return PackedLevel(ids=id_img, weights=w_img, factor=int(factor), shape=(z, y, x), groups=kp // 4)

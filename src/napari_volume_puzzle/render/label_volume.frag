@@ -1,0 +1,263 @@
+// Label volume ray caster: fragment stage.
+//
+// Conventions
+// -----------
+// * "data coordinates" are level-0 voxel units with x = last array axis;
+//   voxel (x, y, z) has its centre at (x, y, z), the box spans -0.5 .. shape - 0.5.
+// * Dense ids travel as three bytes (RGB8, nearest sampling) and are decoded
+//   exactly: id = r + 256 g + 65536 b with each byte = floor(255 v + 0.5).
+// * The colour table is a row-major RGBA32F image; dense id d is texel
+//   (d mod W, d div W) with W a power of two, so the division is exact.
+// * Colours are straight alpha in the table; "alpha" is opacity per unit
+//   length of one level-0 voxel.  Sampling works with premultiplied colour.
+// * Coarse level l (factor f = 2^l) stores per coarse voxel K (dense id,
+//   weight) slots; its sample is the weighted sum of the slots' premultiplied
+//   table colours: the transfer function is applied before filtering, and
+//   background (the missing weight) contributes nothing.
+//
+// The two marker lines below (LEVEL_UNIFORMS, LEVEL_DISPATCH) are replaced by Python
+// with one block per uploaded coarse level (GLSL 1.20 cannot index sampler
+// arrays with a variable).
+
+uniform sampler3D u_index;        // RGB8 dense ids, nearest
+uniform vec3 u_shape;             // (X, Y, Z) level-0 voxels
+uniform sampler2D u_table;        // RGBA32F colour table, nearest
+uniform vec2 u_table_size;        // (W, rows) texels of the table image
+uniform sampler3D u_occupancy;    // 1 byte per block: any non-background voxel
+uniform vec3 u_occ_shape;         // (x, y, z) blocks
+uniform float u_block;            // block edge in level-0 voxels
+uniform float u_relative_step_size;
+uniform float u_opacity;          // global multiplier of the output alpha
+uniform float u_mode;             // 0 = translucent accumulation, 1 = first hit
+uniform float u_threshold;        // first hit: sample alpha must exceed this
+uniform float u_forced_level;     // < 0: automatic level from the screen footprint
+uniform float u_n_levels;         // number of usable coarse levels
+
+//@LEVEL_UNIFORMS
+
+varying vec3 v_position;
+varying vec4 v_nearpos;
+varying vec4 v_farpos;
+
+// accumulated alpha above which a ray stops (early ray termination)
+const float OPAQUE = 0.99;
+// first-hit shading: ambient + diffuse * |cos(normal, view ray)|
+const float AMBIENT = 0.3;
+const float DIFFUSE = 0.7;
+// hard bound on loop iterations (a ray takes at most ~ length / step samples)
+const int MAX_ITER = 100000;
+
+
+float decode_id(vec3 rgb) {
+    vec3 b = floor(rgb * 255.0 + 0.5);
+    return b.r + 256.0 * b.g + 65536.0 * b.b;
+}
+
+// premultiplied colour of dense id `id` (> 0)
+vec4 table_color(float id) {
+    float row = floor(id / u_table_size.x);
+    float col = id - row * u_table_size.x;
+    vec2 tc = vec2((col + 0.5) / u_table_size.x, (row + 0.5) / u_table_size.y);
+    vec4 c = texture2D(u_table, tc);
+    return vec4(c.rgb * c.a, c.a);
+}
+
+// 1.0 inside the box, 0.0 outside (vispy's shader parser knows no bool functions)
+float inside_box(vec3 p) {
+    return float(all(greaterThanEqual(p, vec3(-0.5))) && all(lessThan(p, u_shape - 0.5)));
+}
+
+// level 0: exact id of the nearest voxel
+vec4 sample_level0(vec3 p) {
+    vec3 v = clamp(floor(p + 0.5), vec3(0.0), u_shape - 1.0);
+    float id = decode_id(texture3D(u_index, (v + 0.5) / u_shape).rgb);
+    if (id < 0.5)
+        return vec4(0.0);
+    return table_color(id);
+}
+
+// one mixture slot: weight times the slot's premultiplied colour
+vec4 mixture_slot(sampler3D ids, vec3 tc, float w) {
+    if (w <= 0.0)
+        return vec4(0.0);
+    float id = decode_id(texture3D(ids, tc).rgb);
+    if (id < 0.5)
+        return vec4(0.0);
+    return w * table_color(id);
+}
+
+// coarse level: weighted sum of the slots of the nearest coarse voxel.
+// Slots of coarse voxel (cx, cy, cz): id texels at columns cx * 4G + k,
+// weights (RGBA = 4 slots) at columns cx * G + g, G = `groups`.
+vec4 sample_mixture(sampler3D ids, sampler3D wts, vec3 lshape, float factor,
+                    float groups, vec3 p) {
+    vec3 v = floor(p + 0.5);
+    vec3 cell = clamp(floor(v / factor), vec3(0.0), lshape - 1.0);
+    vec2 tc_yz = (cell.yz + 0.5) / lshape.yz;
+    float id_width = lshape.x * groups * 4.0;
+    float w_width = lshape.x * groups;
+    vec4 acc = vec4(0.0);
+    for (int g = 0; g < 4; g++) {
+        if (float(g) >= groups)
+            break;
+        float wcol = cell.x * groups + float(g);
+        vec4 w = texture3D(wts, vec3((wcol + 0.5) / w_width, tc_yz));
+        float c0 = cell.x * groups * 4.0 + 4.0 * float(g) + 0.5;
+        acc += mixture_slot(ids, vec3((c0 + 0.0) / id_width, tc_yz), w.r);
+        acc += mixture_slot(ids, vec3((c0 + 1.0) / id_width, tc_yz), w.g);
+        acc += mixture_slot(ids, vec3((c0 + 2.0) / id_width, tc_yz), w.b);
+        acc += mixture_slot(ids, vec3((c0 + 3.0) / id_width, tc_yz), w.a);
+    }
+    // rounded weights may sum to slightly more than one
+    if (acc.a > 1.0)
+        acc /= acc.a;
+    return acc;
+}
+
+// premultiplied sample of level `lev` at data position p
+vec4 sample_at(float lev, vec3 p) {
+//@LEVEL_DISPATCH
+    return sample_level0(p);
+}
+
+// sample alpha, zero outside the box (for gradients)
+float alpha_at(float lev, vec3 p) {
+    if (inside_box(p) < 0.5)
+        return 0.0;
+    return sample_at(lev, p).a;
+}
+
+// distance along `dir` from p (inside block `blk`) to the block's far side
+float block_exit(vec3 p, vec3 dir, vec3 blk) {
+    vec3 lo = blk * u_block - 0.5;
+    vec3 hi = lo + u_block;
+    float d = 1e30;
+    if (dir.x > 0.0) d = min(d, (hi.x - p.x) / dir.x);
+    if (dir.x < 0.0) d = min(d, (lo.x - p.x) / dir.x);
+    if (dir.y > 0.0) d = min(d, (hi.y - p.y) / dir.y);
+    if (dir.y < 0.0) d = min(d, (lo.y - p.y) / dir.y);
+    if (dir.z > 0.0) d = min(d, (hi.z - p.z) / dir.z);
+    if (dir.z < 0.0) d = min(d, (lo.z - p.z) / dir.z);
+    return max(d, 0.0);
+}
+
+void main() {
+    // --- the view ray through this pixel, in data coordinates -------------
+    vec3 nearp = v_nearpos.xyz / v_nearpos.w;
+    vec3 farp = v_farpos.xyz / v_farpos.w;
+    // screen-space derivatives for the level choice; taken before any
+    // branch or discard (derivatives need uniform control flow)
+    vec3 dnear_x = dFdx(nearp);
+    vec3 dnear_y = dFdy(nearp);
+    vec3 dfar_x = dFdx(farp);
+    vec3 dfar_y = dFdy(farp);
+    float ray_len = max(length(farp - nearp), 1e-20);
+    vec3 ray = (farp - nearp) / ray_len;
+
+    // --- chord of the ray inside the box, anchored at this surface point ---
+    // Walk back from v_position (opposite to the ray) to the box entry; a
+    // fragment of a front face has a zero chord and is discarded, so each
+    // pixel is shaded once, by the back face.
+    vec3 back = -ray;
+    float chord = 1e30;
+    if (back.x > 0.0) chord = min(chord, (u_shape.x - 0.5 - v_position.x) / back.x);
+    if (back.x < 0.0) chord = min(chord, (-0.5 - v_position.x) / back.x);
+    if (back.y > 0.0) chord = min(chord, (u_shape.y - 0.5 - v_position.y) / back.y);
+    if (back.y < 0.0) chord = min(chord, (-0.5 - v_position.y) / back.y);
+    if (back.z > 0.0) chord = min(chord, (u_shape.z - 0.5 - v_position.z) / back.z);
+    if (back.z < 0.0) chord = min(chord, (-0.5 - v_position.z) / back.z);
+    // the near clipping plane can cut the chord (camera inside the volume)
+    float t_exit = dot(v_position - nearp, ray);
+    chord = min(chord, t_exit);
+    if (chord < 1e-3)
+        discard;
+    vec3 entry = v_position - ray * chord;
+    float t_entry = t_exit - chord;   // distance of the entry from the near plane
+
+    // --- sampling lattice: nsteps equal intervals, samples at midpoints ---
+    float nsteps = max(floor(chord / u_relative_step_size + 0.5), 1.0);
+    float h0 = chord / nsteps;
+
+    vec4 acc = vec4(0.0);          // premultiplied, front to back
+    vec3 depth_point = vec3(0.0);
+    bool hit = false;
+    vec3 hit_color = vec3(0.0);
+
+    float i = 0.0;                 // start of the current interval, in h0 units
+    for (int it = 0; it < MAX_ITER; it++) {
+        if (i >= nsteps)
+            break;
+
+        // level of this sample
+        float lev;
+        if (u_forced_level >= 0.0) {
+            lev = u_forced_level;
+        } else {
+            float s = (t_entry + (i + 0.5) * h0) / ray_len;
+            float fp = max(length(mix(dnear_x, dfar_x, s)), length(mix(dnear_y, dfar_y, s)));
+            lev = floor(log2(max(fp, 1e-6)) + 0.5);
+        }
+        lev = clamp(lev, 0.0, u_n_levels);
+        float factor = exp2(lev);
+
+        // coarse samples take proportionally longer steps
+        float m = min(factor, nsteps - i);
+        float t = (i + 0.5 * m) * h0;
+        vec3 p = entry + ray * t;
+
+        // empty-space skipping: a block without any non-background voxel
+        // (valid for every level whose voxels nest inside blocks)
+        if (factor <= u_block) {
+            vec3 blk = clamp(floor((floor(p + 0.5)) / u_block), vec3(0.0), u_occ_shape - 1.0);
+            float occ = texture3D(u_occupancy, (blk + 0.5) / u_occ_shape).r;
+            if (occ < 0.5) {
+                float t_out = t + block_exit(p, ray, blk);
+                // next lattice interval whose midpoint lies beyond the block
+                i = max(ceil(t_out / h0 - 0.5), i + 1.0);
+                continue;
+            }
+        }
+
+        vec4 smp = sample_at(lev, p);
+        if (u_mode < 0.5) {
+            // translucent: opacity corrected for the interval length
+            if (smp.a > 0.0) {
+                float seg = m * h0;
+                float a_step = smp.a >= 1.0 ? 1.0 : 1.0 - pow(1.0 - smp.a, seg);
+                vec3 c_step = smp.rgb * (a_step / smp.a);
+                if (acc.a <= 0.0)
+                    depth_point = p;
+                acc.rgb += (1.0 - acc.a) * c_step;
+                acc.a += (1.0 - acc.a) * a_step;
+                if (acc.a > OPAQUE)
+                    break;
+            }
+        } else if (smp.a > u_threshold) {
+            // first hit: shade with the gradient of the sample alpha
+            vec3 g;
+            g.x = alpha_at(lev, p + vec3(factor, 0.0, 0.0)) - alpha_at(lev, p - vec3(factor, 0.0, 0.0));
+            g.y = alpha_at(lev, p + vec3(0.0, factor, 0.0)) - alpha_at(lev, p - vec3(0.0, factor, 0.0));
+            g.z = alpha_at(lev, p + vec3(0.0, 0.0, factor)) - alpha_at(lev, p - vec3(0.0, 0.0, factor));
+            float glen = length(g);
+            float shade = glen > 1e-6 ? AMBIENT + DIFFUSE * abs(dot(g / glen, ray)) : AMBIENT + DIFFUSE;
+            hit_color = (smp.rgb / smp.a) * shade;
+            depth_point = p;
+            hit = true;
+            break;
+        }
+        i += m;
+    }
+
+    if (u_mode < 0.5) {
+        if (acc.a <= 0.0)
+            discard;
+        gl_FragColor = vec4(acc.rgb / acc.a, acc.a * u_opacity);
+    } else {
+        if (!hit)
+            discard;
+        gl_FragColor = vec4(hit_color, u_opacity);
+    }
+
+    vec4 cam = $to_camera(vec4(depth_point, 1.0));
+    gl_FragDepth = clamp((cam.z / cam.w + 1.0) * 0.5, 0.0, 1.0);
+}

@@ -1,0 +1,188 @@
+"""CPU reference ray caster for label volumes (numpy only, no GL).
+
+An independent, deliberately plain implementation of the rendering rule of
+:class:`~napari_volume_puzzle.render.visual.LabelVolumeVisual` for orthographic
+views along one array axis, used to check the GPU image pixel by pixel.
+
+Rendering rule (shared with the shader)
+---------------------------------------
+* The ray crosses the box ``-0.5 .. D - 0.5`` along the view axis (``D`` voxels
+  deep); the chord is cut into ``nsteps = max(1, round_half_up(D / step))`` equal
+  intervals of length ``h0 = D / nsteps`` and each interval is sampled at its
+  midpoint. At level ``l`` an interval spans ``min(2**l, nsteps - i)`` base
+  intervals.
+* Level 0: nearest voxel ``floor(p + 0.5)``, dense id -> table colour.  Coarse
+  level with factor ``f``: the coarse voxel ``voxel // f`` and the weighted sum
+  of its slots' premultiplied colours (weights / 255), alpha clamped to 1.
+* Translucent: ``a_step = 1 - (1 - a)**len`` with ``len`` the interval length in
+  level-0 voxels, premultiplied colour scaled by ``a_step / a``, composited front
+  to back; a ray stops once its alpha exceeds 0.99.
+* First hit: the first sample with alpha above ``threshold``; colour = straight
+  colour times ``0.3 + 0.7 |cos(g, ray)|`` where ``g`` is the central difference
+  of the sample alpha at ``+-f`` along each axis (zero outside the box; a zero
+  gradient gives factor 1); alpha 1.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["raycast_reference", "OPAQUE", "AMBIENT", "DIFFUSE"]
+
+#: accumulated alpha above which a ray stops
+OPAQUE: float = 0.99
+#: first-hit shading terms
+AMBIENT: float = 0.3
+DIFFUSE: float = 0.7
+
+
+def _premultiplied(colors: np.ndarray) -> np.ndarray:
+    c = np.clip(np.asarray(colors, dtype=np.float64), 0.0, 1.0).copy()
+    c[0] = 0.0
+    out = np.empty_like(c)
+    out[:, :3] = c[:, :3] * c[:, 3:4]
+    out[:, 3] = c[:, 3]
+    return out
+
+
+class _Sampler:
+    """Premultiplied RGBA at arbitrary (z, y, x) points for one level."""
+
+    def __init__(self, index: np.ndarray, pm: np.ndarray, level: int, levels: Any) -> None:
+        self.shape = np.array(index.shape)
+        self.index = index
+        self.pm = pm
+        self.factor = 1
+        if level > 0:
+            ids, weights, factor = levels[level - 1]
+            self.ids = np.asarray(ids).astype(np.int64)
+            self.w = np.asarray(weights).astype(np.float64) / 255.0
+            self.factor = int(factor)
+
+    def __call__(self, pts: np.ndarray) -> np.ndarray:
+        """``pts`` (N, 3) float (z, y, x) -> (N, 4) premultiplied; 0 outside the box."""
+        inside = np.all((pts >= -0.5) & (pts < self.shape - 0.5), axis=1)
+        vox = np.clip(np.floor(pts + 0.5).astype(np.int64), 0, self.shape - 1)
+        if self.factor == 1:
+            rgba = self.pm[self.index[vox[:, 0], vox[:, 1], vox[:, 2]].astype(np.int64)]
+        else:
+            cell = vox // self.factor
+            cell = np.minimum(cell, np.array(self.ids.shape[:3]) - 1)
+            ids = self.ids[cell[:, 0], cell[:, 1], cell[:, 2]]  # (N, K)
+            w = self.w[cell[:, 0], cell[:, 1], cell[:, 2]]
+            rgba = np.einsum("nk,nkc->nc", w, self.pm[ids])
+            over = rgba[:, 3] > 1.0
+            rgba[over] /= rgba[over, 3:4]
+        return np.where(inside[:, None], rgba, 0.0)
+
+
+def raycast_reference(
+    index: np.ndarray,
+    colors: np.ndarray,
+    *,
+    axis: int = 0,
+    reverse: bool = False,
+    relative_step_size: float = 0.8,
+    mode: str = "translucent",
+    level: int = 0,
+    levels: Any = None,
+    threshold: float = 0.0,
+    opacity: float = 1.0,
+) -> np.ndarray:
+    """Orthographic reference rendering of a dense label volume along one axis.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        ``(Z, Y, X)`` integer dense index (0 = background).
+    colors : np.ndarray
+        ``(m, 4)`` straight-alpha RGBA table, row 0 ignored (transparent).
+    axis : int
+        Array axis the rays travel along (0 = z, the first axis).
+    reverse : bool
+        ``False``: rays travel towards increasing index along ``axis`` (the slice
+        at index 0 is in front); ``True``: the opposite.
+    relative_step_size : float
+        Base step in level-0 voxels.
+    mode : {"translucent", "first_hit"}
+    level : int
+        0 for the exact index volume, ``l >= 1`` for ``levels[l - 1]``.
+    levels : sequence of (ids, weights, factor), optional
+        Coarse mixture levels, finest first (factor ``2**l`` at position ``l - 1``).
+    threshold : float
+        First-hit alpha threshold.
+    opacity : float
+        Global multiplier of the output alpha.
+
+    Returns
+    -------
+    np.ndarray
+        ``(H, W, 4)`` float64: premultiplied RGB and alpha of the frame drawn over
+        transparent black, ``H, W`` = the sizes of the two other axes in increasing
+        axis order (e.g. ``(Y, X)`` for ``axis=0``); pixel ``(h, w)`` is the ray
+        through the voxel centres with those coordinates.
+    """
+    index = np.asarray(index)
+    if index.ndim != 3:
+        raise ValueError(f"index must be 3D, got shape {index.shape}")
+    if axis not in (0, 1, 2):
+        raise ValueError(f"axis must be 0, 1 or 2, got {axis}")
+    if mode not in ("translucent", "first_hit"):
+        raise ValueError(f"mode must be 'translucent' or 'first_hit', got {mode!r}")
+    if level > 0 and (levels is None or len(levels) < level):
+        raise ValueError(f"level {level} needs at least {level} entries in levels")
+    pm = _premultiplied(colors)
+    sampler = _Sampler(index, pm, level, levels)
+    f = sampler.factor
+
+    depth = index.shape[axis]
+    lateral = [a for a in range(3) if a != axis]
+    hh, ww = index.shape[lateral[0]], index.shape[lateral[1]]
+    gh, gw = np.meshgrid(np.arange(hh, dtype=np.float64), np.arange(ww, dtype=np.float64), indexing="ij")
+    base = np.zeros((hh * ww, 3))
+    base[:, lateral[0]] = gh.ravel()
+    base[:, lateral[1]] = gw.ravel()
+    ray = np.zeros(3)
+    ray[axis] = -1.0 if reverse else 1.0
+
+    nsteps = max(int(np.floor(depth / relative_step_size + 0.5)), 1)
+    h0 = depth / nsteps
+    acc = np.zeros((hh * ww, 4))
+    hit = np.zeros(hh * ww, bool)
+    i = 0
+    while i < nsteps:
+        m = min(f, nsteps - i)
+        t = (i + 0.5 * m) * h0
+        pts = base.copy()
+        pts[:, axis] = (depth - 0.5 - t) if reverse else (-0.5 + t)
+        smp = sampler(pts)
+        a = smp[:, 3]
+        if mode == "translucent":
+            live = (acc[:, 3] <= OPAQUE) & (a > 0.0)
+            seg = m * h0
+            a_step = np.where(a >= 1.0, 1.0, 1.0 - np.power(np.clip(1.0 - a, 0.0, 1.0), seg))
+            scale = np.divide(a_step, a, out=np.zeros_like(a), where=a > 0)
+            rem = 1.0 - acc[:, 3]
+            acc[live, :3] += (rem * scale)[live, None] * smp[live, :3]
+            acc[live, 3] += (rem * a_step)[live]
+        else:
+            new = (~hit) & (a > threshold)
+            if np.any(new):
+                p = pts[new]
+                g = np.zeros((p.shape[0], 3))
+                for ax in range(3):
+                    e = np.zeros(3)
+                    e[ax] = f
+                    g[:, ax] = sampler(p + e)[:, 3] - sampler(p - e)[:, 3]
+                gl = np.linalg.norm(g, axis=1)
+                cosang = np.divide(np.abs(g @ ray), gl, out=np.ones_like(gl), where=gl > 1e-6)
+                shade = AMBIENT + DIFFUSE * cosang
+                straight = smp[new, :3] / a[new, None]
+                acc[new, :3] = straight * shade[:, None]
+                acc[new, 3] = 1.0
+                hit |= new
+        i += m
+    acc *= opacity
+    return acc.reshape(hh, ww, 4)

@@ -1,0 +1,420 @@
+"""A vispy visual that ray casts a dense label volume with a per-segment colour table.
+
+The visual keeps three kinds of GPU data apart, so that a transfer-function edit
+costs one small upload:
+
+* geometry (never changes with colours): the dense index volume (RGB8, three bytes
+  per voxel, nearest sampling), an occupancy grid for empty-space skipping and, per
+  coarse level, the label mixtures (one RGB8 id texture + one RGBA8 weight texture);
+* the colour table (``(n + 1, 4)`` RGBA32F, row-major, 4096 texels wide): the only
+  thing :meth:`LabelVolumeVisual.set_colors` uploads.
+
+Coordinates follow vispy's ``VolumeVisual``: data ``(Z, Y, X)``, scene x = last
+axis, voxel centres at integer coordinates, the proxy box spans ``-0.5 .. shape - 0.5``
+and ``_compute_bounds`` reports ``0 .. shape`` like ``VolumeVisual`` does.
+"""
+
+from __future__ import annotations
+
+import logging
+from importlib import resources
+from typing import Any
+
+import numpy as np
+from vispy.gloo import IndexBuffer, Texture2D, Texture3D, VertexBuffer
+from vispy.scene.visuals import create_visual_node
+from vispy.visuals import Visual
+
+from . import _textures as tx
+
+__all__ = ["LabelVolumeVisual", "LabelVolume", "MODES"]
+
+logger = logging.getLogger(__name__)
+
+#: rendering modes
+MODES: tuple[str, ...] = ("translucent", "first_hit")
+
+
+def _shader_source(name: str) -> str:
+    return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
+
+
+def _fragment_source(n_levels: int) -> str:
+    """Fragment shader with uniforms and dispatch for ``n_levels`` coarse levels."""
+    code = _shader_source("label_volume.frag")
+    uniforms = []
+    dispatch = []
+    for lv in range(1, n_levels + 1):
+        uniforms.append(
+            f"uniform sampler3D u_ids_{lv};     // level {lv}: RGB8 slot ids\n"
+            f"uniform sampler3D u_wts_{lv};     // level {lv}: RGBA8 slot weights\n"
+            f"uniform vec3 u_lshape_{lv};       // level {lv}: (x, y, z) coarse voxels\n"
+            f"uniform float u_groups_{lv};      // level {lv}: slots / 4"
+        )
+        dispatch.append(
+            f"    if (lev == {lv}.0)\n"
+            f"        return sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {2**lv}.0, "
+            f"u_groups_{lv}, p);"
+        )
+    lines = []
+    for line in code.splitlines():
+        if line.strip() == "//@LEVEL_UNIFORMS":
+            lines.extend(uniforms)
+        elif line.strip() == "//@LEVEL_DISPATCH":
+            lines.extend(dispatch)
+        else:
+            lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
+def _box_vertices(shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of the volume's box and a triangle strip over its six faces.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        ``(Z, Y, X)``.
+
+    Returns
+    -------
+    positions : np.ndarray
+        ``(8, 3)`` float32 ``(x, y, z)`` corners, ``-0.5`` and ``size - 0.5`` per axis.
+    strip : np.ndarray
+        ``(14,)`` uint32 vertex indices of one strip covering all faces.
+    """
+    z, y, x = shape
+    lo = -0.5
+    hx, hy, hz = x - 0.5, y - 0.5, z - 0.5
+    # corner c has bit 0 -> x high, bit 1 -> y high, bit 2 -> z high
+    pos = np.array(
+        [[hx if c & 1 else lo, hy if c & 2 else lo, hz if c & 4 else lo] for c in range(8)],
+        dtype=np.float32,
+    )
+    # a 14-index strip that visits all 12 triangles of a cube
+    strip = np.array([3, 2, 7, 6, 4, 2, 0, 3, 1, 7, 5, 4, 1, 0], dtype=np.uint32)
+    return pos, strip
+
+
+class LabelVolumeVisual(Visual):
+    """Ray-cast label volume: exact ids at level 0, label mixtures at coarse levels.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        ``(Z, Y, X)`` integer dense index, 0 = background, ``1..n`` segments
+        (at most ``2**24 - 1``).
+    colors : np.ndarray
+        ``(m, 4)`` float RGBA in ``[0, 1]``, ``m >= max(index) + 1``; row 0 is
+        background and always transparent; straight alpha, alpha = opacity per
+        unit length of one level-0 voxel.
+    levels : sequence of (ids, weights, factor), optional
+        Coarse mixture levels, finest first, factors ``2, 4, 8, ...``;
+        ``ids`` / ``weights`` ``(ceil(Z/f), ceil(Y/f), ceil(X/f), K)`` (dense ids,
+        uint8 weights with 255 = whole coarse voxel). ``mixture.MixtureLevel``
+        objects or a ``MixturePyramid`` work too.
+    mode : {"translucent", "first_hit"}
+        Front-to-back accumulation, or the first sample whose alpha exceeds
+        :attr:`threshold`, shaded with the alpha gradient and drawn opaque.
+    relative_step_size : float
+        Ray step in level-0 voxels (coarse samples step ``2**level`` times as far).
+    level : int, optional
+        ``None``: per-sample level from the screen footprint of a voxel; an int
+        forces that level (clamped to the uploaded levels).
+    opacity : float
+        Global multiplier of the output alpha.
+    max_gpu_levels : int
+        At most this many coarse levels (the finest ones) are uploaded; each takes
+        two texture units.
+    """
+
+    _shaders = {"vertex": _shader_source("label_volume.vert")}
+
+    def __init__(
+        self,
+        index: np.ndarray,
+        colors: np.ndarray,
+        levels: Any = None,
+        *,
+        mode: str = "translucent",
+        relative_step_size: float = 0.8,
+        level: int | None = None,
+        opacity: float = 1.0,
+        max_gpu_levels: int = 3,
+    ) -> None:
+        try:
+            max_gpu_levels = int(max_gpu_levels)
+        except (TypeError, ValueError):
+            raise ValueError(f"max_gpu_levels must be an integer, got {max_gpu_levels!r}") from None
+        if not 0 <= max_gpu_levels <= 12:
+            raise ValueError(f"max_gpu_levels must be in 0..12, got {max_gpu_levels}")
+        self._max_gpu_levels = max_gpu_levels
+        self._vol_shape: tuple[int, int, int] = (0, 0, 0)
+        self._n_ids = 0
+        self._need_vertex_update = True
+        self._mode = "translucent"
+        self._level: int | None = None
+        self._global_opacity = 1.0
+        self._relative_step_size = 0.8
+        self._threshold = 0.0
+        self._n_levels = 0
+
+        self._table_len = 0
+        self._vertices = VertexBuffer()
+        # textures are created on first data; placeholders keep samplers bound
+        self._index_tex = Texture3D(np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest",
+                                    wrapping="clamp_to_edge", internalformat="rgb8")
+        self._occ_tex = Texture3D(np.zeros((1, 1, 1), np.uint8), interpolation="nearest",
+                                  wrapping="clamp_to_edge")
+        self._table_tex = Texture2D(np.zeros((1, 1, 4), np.float32), interpolation="nearest",
+                                    wrapping="clamp_to_edge", internalformat="rgba32f")
+        self._level_tex: list[tuple[Texture3D, Texture3D]] = []
+        for _ in range(max_gpu_levels):
+            ids = Texture3D(np.zeros((1, 1, 4, 3), np.uint8), interpolation="nearest",
+                            wrapping="clamp_to_edge", internalformat="rgb8")
+            wts = Texture3D(np.zeros((1, 1, 1, 4), np.uint8), interpolation="nearest",
+                            wrapping="clamp_to_edge", internalformat="rgba8")
+            self._level_tex.append((ids, wts))
+
+        Visual.__init__(self, vcode=self._shaders["vertex"], fcode=_fragment_source(max_gpu_levels))
+        self._index_buffer = IndexBuffer()
+        prog = self.shared_program
+        prog["a_position"] = self._vertices
+        prog["u_index"] = self._index_tex
+        prog["u_occupancy"] = self._occ_tex
+        prog["u_table"] = self._table_tex
+        prog["u_block"] = float(tx.OCCUPANCY_BLOCK)
+        for lv, (ids, wts) in enumerate(self._level_tex, start=1):
+            prog[f"u_ids_{lv}"] = ids
+            prog[f"u_wts_{lv}"] = wts
+            prog[f"u_lshape_{lv}"] = (1.0, 1.0, 1.0)
+            prog[f"u_groups_{lv}"] = 1.0
+        self._draw_mode = "triangle_strip"
+        # both faces are rasterised; front-face fragments discard themselves,
+        # which keeps the visual correct under mirroring transforms
+        self.set_gl_state("translucent", cull_face=False)
+
+        self.set_data(index, levels=levels, colors=colors)
+        self.mode = mode
+        self.relative_step_size = relative_step_size
+        self.level = level
+        # not through the property: on the scene node, `opacity` is vispy's node
+        # opacity (an alpha filter), see LabelVolume below
+        self._set_global_opacity(opacity)
+        self.threshold = 0.0
+        self.freeze()
+
+    # ------------------------------------------------------------------ data
+    def set_data(self, index: np.ndarray, levels: Any = None, colors: np.ndarray | None = None) -> None:
+        """Replace the label volume (and optionally the mixture levels and colours).
+
+        Parameters
+        ----------
+        index : np.ndarray
+            ``(Z, Y, X)`` integer dense index (see the class docstring).
+        levels : sequence of (ids, weights, factor), optional
+            Coarse mixture levels for this volume; ``None`` removes coarse levels.
+        colors : np.ndarray, optional
+            New ``(m, 4)`` colour table; ``None`` keeps the current one, which must
+            then still cover the new ids.
+
+        Raises
+        ------
+        ValueError
+            If an argument has the wrong shape, dtype or value range.
+        """
+        index = tx.check_index(index, "index")
+        n_ids = int(index.max())
+        checked = tx.check_levels(levels, index.shape, n_ids)
+        table = None
+        if colors is not None:
+            table = tx.check_colors(colors, n_ids, "colors")
+        elif self._table_rows < n_ids + 1:
+            raise ValueError(
+                f"index uses dense ids up to {n_ids} but the current colour table has "
+                f"{self._table_rows} rows: pass colors= with at least {n_ids + 1} rows"
+            )
+        if len(checked) > self._max_gpu_levels:
+            logger.info("uploading %d of %d coarse levels (max_gpu_levels)", self._max_gpu_levels, len(checked))
+        packed = []
+        for ids, weights, factor in checked[: self._max_gpu_levels]:
+            try:
+                packed.append(tx.pack_level(ids, weights, factor))
+            except ValueError as exc:  # too wide for a texture: stop at the finer levels
+                logger.warning("%s; coarse levels from factor %d on are not uploaded", exc, factor)
+                break
+
+        # geometry textures
+        self._index_tex.set_data(tx.pack_rgb8(index))
+        self._occ_tex.set_data(tx.occupancy(index))
+        for lv, pl in enumerate(packed, start=1):
+            ids_tex, wts_tex = self._level_tex[lv - 1]
+            ids_tex.set_data(pl.ids)
+            wts_tex.set_data(pl.weights)
+            self.shared_program[f"u_lshape_{lv}"] = (float(pl.shape[2]), float(pl.shape[1]), float(pl.shape[0]))
+            self.shared_program[f"u_groups_{lv}"] = float(pl.groups)
+        self._n_levels = len(packed)
+        self.shared_program["u_n_levels"] = float(self._n_levels)
+        z, y, x = index.shape
+        self.shared_program["u_shape"] = (float(x), float(y), float(z))
+        occ_shape = tuple(-(-s // tx.OCCUPANCY_BLOCK) for s in index.shape)
+        self.shared_program["u_occ_shape"] = (float(occ_shape[2]), float(occ_shape[1]), float(occ_shape[0]))
+        self._n_ids = n_ids
+        if tuple(index.shape) != self._vol_shape:
+            self._vol_shape = tuple(int(s) for s in index.shape)
+            self._need_vertex_update = True
+        if table is not None:
+            self._upload_table(table)
+        self.update()
+
+    @property
+    def _table_rows(self) -> int:
+        return self._table_len
+
+    def set_colors(self, colors: np.ndarray) -> None:
+        """Replace the colour table; uploads only the table texture, never the volume.
+
+        Parameters
+        ----------
+        colors : np.ndarray
+            ``(m, 4)`` float RGBA in ``[0, 1]`` (straight alpha, alpha per level-0
+            voxel length), ``m >= n + 1`` for the current volume's largest dense id
+            ``n``; row 0 is ignored (background is transparent).
+        """
+        self._upload_table(tx.check_colors(colors, self._n_ids, "colors"))
+        self.update()
+
+    def _upload_table(self, table: np.ndarray) -> None:
+        img = tx.table_image(table)
+        self._table_tex.set_data(img)
+        self.shared_program["u_table_size"] = (float(img.shape[1]), float(img.shape[0]))
+        self._table_len = table.shape[0]
+
+    # ------------------------------------------------------------ properties
+    @property
+    def mode(self) -> str:
+        """``"translucent"`` (front-to-back accumulation) or ``"first_hit"``."""
+        return self._mode
+
+    @mode.setter
+    def mode(self, value: str) -> None:
+        if value not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {value!r}")
+        self._mode = value
+        self.shared_program["u_mode"] = float(MODES.index(value))
+        self.update()
+
+    @property
+    def level(self) -> int | None:
+        """Forced level (int) or ``None`` for the automatic per-sample level."""
+        return self._level
+
+    @level.setter
+    def level(self, value: int | None) -> None:
+        if value is None:
+            self._level = None
+            self.shared_program["u_forced_level"] = -1.0
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise ValueError(f"level must be None or an integer >= 0, got {value!r}")
+            self._level = int(value)
+            self.shared_program["u_forced_level"] = float(value)
+        self.update()
+
+    @property
+    def n_levels(self) -> int:
+        """Number of coarse levels on the GPU (levels ``1..n_levels`` can be drawn)."""
+        return self._n_levels
+
+    @property
+    def opacity(self) -> float:
+        """Global multiplier of the output alpha, in ``[0, 1]``."""
+        return self._global_opacity
+
+    @opacity.setter
+    def opacity(self, value: float) -> None:
+        self._set_global_opacity(value)
+
+    def _set_global_opacity(self, value: float) -> None:
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"opacity must be a number in [0, 1], got {value!r}") from None
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"opacity must be in [0, 1], got {value}")
+        self._global_opacity = value
+        self.shared_program["u_opacity"] = value
+        self.update()
+
+    @property
+    def relative_step_size(self) -> float:
+        """Ray step in level-0 voxels (> 0)."""
+        return self._relative_step_size
+
+    @relative_step_size.setter
+    def relative_step_size(self, value: float) -> None:
+        value = float(value)
+        if not value > 0.0 or not np.isfinite(value):
+            raise ValueError(f"relative_step_size must be a positive number, got {value}")
+        if value < 0.05:
+            logger.warning("relative_step_size %.3g is very small; clipping to 0.05", value)
+            value = 0.05
+        self._relative_step_size = value
+        self.shared_program["u_relative_step_size"] = value
+        self.update()
+
+    @property
+    def threshold(self) -> float:
+        """First-hit mode: a sample counts as a hit when its alpha exceeds this."""
+        return self._threshold
+
+    @threshold.setter
+    def threshold(self, value: float) -> None:
+        value = float(value)
+        if not 0.0 <= value < 1.0:
+            raise ValueError(f"threshold must be in [0, 1), got {value}")
+        self._threshold = value
+        self.shared_program["u_threshold"] = value
+        self.update()
+
+    # -------------------------------------------------------------- drawing
+    def _create_vertex_data(self) -> None:
+        pos, strip = _box_vertices(self._vol_shape)
+        self._vertices.set_data(pos)
+        self._index_buffer.set_data(strip)
+        self._need_vertex_update = False
+
+    def _compute_bounds(self, axis: int, view: Any) -> tuple[float, float]:
+        # same convention as vispy's VolumeVisual: axis 0 = x = last array axis
+        return 0, self._vol_shape[2 - axis]
+
+    def _prepare_transforms(self, view: Any) -> None:
+        trs = view.transforms
+        to_camera = trs.get_transform("visual", "document")
+        view.view_program.vert["transform"] = trs.get_transform()
+        view.view_program.vert["to_camera"] = to_camera
+        view.view_program.vert["from_camera"] = to_camera.inverse
+        view.view_program.frag["to_camera"] = to_camera
+
+    def _prepare_draw(self, view: Any) -> bool:
+        if self._need_vertex_update:
+            self._create_vertex_data()
+        return True
+
+
+_LabelVolumeNode = create_visual_node(LabelVolumeVisual)
+
+
+class LabelVolume(_LabelVolumeNode):  # type: ignore[misc, valid-type]
+    """Scene-graph node of :class:`LabelVolumeVisual` (``parent=``, ``name=`` as usual).
+
+    On the node, :attr:`opacity` is vispy's node opacity (an alpha filter that
+    multiplies the output alpha, which is what napari sets for layer opacity);
+    it has the same effect as the visual's ``opacity``.
+    """
+
+    def __init__(self, *args: Any, opacity: float = 1.0, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        opacity = float(opacity)
+        if not 0.0 <= opacity <= 1.0:
+            raise ValueError(f"opacity must be in [0, 1], got {opacity}")
+        self.opacity = opacity

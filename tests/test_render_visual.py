@@ -1,0 +1,530 @@
+"""The label-volume visual renders real pixels that match the CPU reference.
+
+GL tests: they need an X display (Xvfb); without one they fail, never skip.
+The canvas is set up with an explicit orthographic mapping (no camera), so the
+pixel <-> voxel correspondence is known exactly: ``s`` pixels per voxel, a margin
+of ``m`` pixels, rays along one array axis.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from napari_volume_puzzle.render import _textures as tx
+from napari_volume_puzzle.render.reference import raycast_reference
+
+pytestmark = pytest.mark.gl
+
+TOL = 2.0 / 255.0  # mean absolute difference per channel
+
+
+# --------------------------------------------------------------------------- GL setup
+@pytest.fixture(scope="module")
+def gl_app():
+    if not os.environ.get("DISPLAY"):
+        pytest.fail("GL test needs an X display (run under xvfb-run)", pytrace=False)
+    from vispy import app
+
+    app.use_app("pyqt6")
+    return app
+
+
+@pytest.fixture(scope="module")
+def canvas_factory(gl_app):
+    """One shown canvas, reused: each call resizes it and empties its scene."""
+    from vispy import scene
+
+    canvas = scene.SceneCanvas(size=(128, 128), show=True, bgcolor=(0, 0, 0, 0), keys=None)
+
+    def make(size):
+        for child in list(canvas.scene.children):
+            child.parent = None
+        canvas.size = size
+        return canvas
+
+    yield make
+    canvas.close()
+
+
+@pytest.fixture
+def view_canvas(gl_app):
+    """A fresh canvas with a camera view (closed after the test)."""
+    from vispy import scene
+
+    made = []
+
+    def make(size, camera):
+        c = scene.SceneCanvas(size=size, show=True, bgcolor=(0, 0, 0, 0), keys=None)
+        made.append(c)
+        view = c.central_widget.add_view()
+        view.camera = camera
+        return c, view
+
+    yield make
+    for c in made:
+        c.close()
+
+
+def _axis_transform(shape, axis, reverse, s, m):
+    """Data (x, y, z) -> canvas pixels: rows = first lateral axis, cols = second."""
+    from vispy.visuals.transforms import MatrixTransform
+
+    data_coord = {0: 2, 1: 1, 2: 0}  # array axis -> data coordinate (x = last axis)
+    lateral = [a for a in range(3) if a != axis]
+    depth = shape[axis]
+    mat = np.zeros((4, 4))
+    mat[data_coord[lateral[1]], 0] = s
+    mat[data_coord[lateral[0]], 1] = s
+    sz = (1.6 / depth) * (-1.0 if reverse else 1.0)  # document z grows away from the viewer
+    mat[data_coord[axis], 2] = sz
+    mat[3, 0] = m + 0.5 * s
+    mat[3, 1] = m + 0.5 * s
+    mat[3, 2] = -sz * (depth - 1) / 2.0
+    mat[3, 3] = 1.0
+    return MatrixTransform(mat)
+
+
+def render_axis(canvas_factory, index, colors, *, axis=0, reverse=False, s=8, m=4, levels=None,
+                straight_alpha_readback=True, **kw):
+    """Render with rays along ``axis``; return (crop, full image) as float in [0, 1]."""
+    from napari_volume_puzzle.render import LabelVolume
+
+    lateral = [a for a in range(3) if a != axis]
+    h, w = index.shape[lateral[0]], index.shape[lateral[1]]
+    canvas = canvas_factory((w * s + 2 * m, h * s + 2 * m))
+    vis = LabelVolume(index, colors, levels, parent=canvas.scene, **kw)
+    vis.transform = _axis_transform(index.shape, axis, reverse, s, m)
+    if straight_alpha_readback:
+        # read back premultiplied colour and alpha over transparent black
+        vis.set_gl_state("translucent", cull_face=False,
+                         blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha"))
+    img = canvas.render().astype(np.float64) / 255.0
+    crop = img[m:m + h * s, m:m + w * s]
+    return crop, img, vis, canvas
+
+
+def upsample(ref, s):
+    return np.repeat(np.repeat(ref, s, axis=0), s, axis=1)
+
+
+def random_volume(shape, n, seed, empty_fraction=0.3):
+    """Blocky random labels 1..n with empty space (several empty 8^3 blocks)."""
+    rng = np.random.default_rng(seed)
+    coarse = rng.integers(0, n + 1, size=tuple(-(-d // 3) for d in shape))
+    vol = np.kron(coarse, np.ones((3, 3, 3), int))[: shape[0], : shape[1], : shape[2]]
+    vol[rng.random(shape) < 0.1] = 0
+    vol[:, :, : shape[2] // 2][rng.random((shape[0], shape[1], shape[2] // 2)) < empty_fraction] = 0
+    vol[:8, :8, :8] = 0  # an empty occupancy block in a corner
+    return vol.astype(np.uint16)
+
+
+def random_colors(n, seed, alpha=(0.05, 0.6)):
+    rng = np.random.default_rng(seed)
+    c = rng.random((n + 1, 4)).astype(np.float32)
+    c[:, 3] = rng.uniform(*alpha, n + 1)
+    return c
+
+
+def brute_mixture(index, factor, k=4):
+    """Independent top-K mixtures per factor^3 block (Python loop, small volumes only)."""
+    shp = tuple(-(-s // factor) for s in index.shape)
+    ids = np.zeros(shp + (k,), np.uint32)
+    wts = np.zeros(shp + (k,), np.uint8)
+    for cz in range(shp[0]):
+        for cy in range(shp[1]):
+            for cx in range(shp[2]):
+                blk = index[cz * factor:(cz + 1) * factor, cy * factor:(cy + 1) * factor,
+                            cx * factor:(cx + 1) * factor]
+                vals, counts = np.unique(blk, return_counts=True)
+                keep = vals != 0
+                vals, counts = vals[keep], counts[keep]
+                order = np.lexsort((vals, -counts))[:k]
+                ids[cz, cy, cx, : len(order)] = vals[order]
+                wts[cz, cy, cx, : len(order)] = np.floor(255.0 * counts[order] / blk.size + 0.5)
+    return ids, wts, factor
+
+
+def brute_mode(index, factor):
+    """Most frequent value (background included) per block: the aliasing baseline."""
+    shp = tuple(-(-s // factor) for s in index.shape)
+    out = np.zeros(shp, index.dtype)
+    for cz in range(shp[0]):
+        for cy in range(shp[1]):
+            for cx in range(shp[2]):
+                blk = index[cz * factor:(cz + 1) * factor, cy * factor:(cy + 1) * factor,
+                            cx * factor:(cx + 1) * factor]
+                vals, counts = np.unique(blk, return_counts=True)
+                out[cz, cy, cx] = vals[np.argmax(counts)]
+    return out
+
+
+# --------------------------------------------------------------------------- GL vs CPU
+@pytest.mark.parametrize("axis,reverse", [(0, False), (0, True), (1, False), (2, True)])
+def test_translucent_matches_reference(canvas_factory, axis, reverse):
+    index = random_volume((11, 13, 15), n=40, seed=axis + 3 * reverse)
+    colors = random_colors(40, seed=1)
+    colors[5, 3] = 1.0  # a fully opaque segment (a_step = 1 branch)
+    crop, img, _, _ = render_axis(canvas_factory, index, colors, axis=axis, reverse=reverse)
+    ref = raycast_reference(index, colors, axis=axis, reverse=reverse)
+    exp = upsample(ref, 8)
+    assert crop.shape == exp.shape
+    mad = np.abs(crop - exp).mean(axis=(0, 1))
+    assert np.all(mad <= TOL), mad
+    assert exp[..., 3].max() > 0.9 and exp[..., 3].mean() > 0.3  # not a trivial image
+    # outside the box nothing is drawn
+    outside = np.ones(img.shape[:2], bool)
+    outside[4:4 + crop.shape[0], 4:4 + crop.shape[1]] = False
+    assert img[outside].max() == 0.0
+
+
+def test_step_size_and_early_termination_match(canvas_factory):
+    index = random_volume((13, 11, 9), n=12, seed=7, empty_fraction=0.0)
+    colors = random_colors(12, seed=3, alpha=(0.5, 0.95))
+    for step in (0.37, 1.3):
+        crop, *_ = render_axis(canvas_factory, index, colors, relative_step_size=step)
+        ref = raycast_reference(index, colors, relative_step_size=step)
+        mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
+        assert np.all(mad <= TOL), (step, mad)
+    # the early-termination rule is visible: the reference stops above 0.99
+    assert ref[..., 3].max() < 1.0 and ref[..., 3].max() > 0.99
+
+
+@pytest.mark.parametrize("axis,reverse", [(0, False), (2, True)])
+def test_first_hit_matches_reference(canvas_factory, axis, reverse):
+    index = random_volume((11, 13, 15), n=30, seed=11, empty_fraction=0.6)
+    colors = random_colors(30, seed=2)
+    colors[1:8, 3] = 0.0  # invisible segments: rays pass through them
+    crop, *_ = render_axis(canvas_factory, index, colors, axis=axis, reverse=reverse, mode="first_hit")
+    ref = raycast_reference(index, colors, axis=axis, reverse=reverse, mode="first_hit")
+    exp = upsample(ref, 8)
+    mad = np.abs(crop - exp).mean(axis=(0, 1))
+    assert np.all(mad <= TOL), mad
+    # first hit is opaque where anything visible is hit, and shading varies
+    assert set(np.unique(ref[..., 3])) <= {0.0, 1.0}
+    lum = ref[..., :3].sum(-1)[ref[..., 3] > 0]
+    assert lum.std() > 0.05
+
+
+def test_opacity_scales_alpha(canvas_factory):
+    index = random_volume((9, 11, 13), n=10, seed=5)
+    colors = random_colors(10, seed=5)
+    crop, _, vis, canvas = render_axis(canvas_factory, index, colors, opacity=0.5)
+    ref = raycast_reference(index, colors, opacity=0.5)
+    assert np.all(np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1)) <= TOL)
+    vis.opacity = 1.0
+    full = canvas.render().astype(np.float64)[4:-4, 4:-4] / 255.0
+    ref1 = raycast_reference(index, colors)
+    assert np.all(np.abs(full - upsample(ref1, 8)).mean(axis=(0, 1)) <= TOL)
+
+
+def test_plain_visual_opacity_property(canvas_factory):
+    from napari_volume_puzzle.render import LabelVolumeVisual
+
+    index = random_volume((9, 9, 9), n=5, seed=1)
+    vis = LabelVolumeVisual(index, random_colors(5, 0), opacity=0.25)
+    assert vis.opacity == 0.25
+    vis.opacity = 0.75
+    assert vis.opacity == 0.75
+    with pytest.raises(ValueError, match="opacity"):
+        vis.opacity = 2.0
+
+
+# --------------------------------------------------------------------------- coarse levels
+def test_checkerboard_blends_at_coarse_level(canvas_factory):
+    z, y, x = 15, 16, 16
+    yy, xx = np.meshgrid(np.arange(y), np.arange(x), indexing="ij")
+    board = np.where((yy + xx) % 2 == 0, 1, 2).astype(np.uint8)
+    index = np.broadcast_to(board, (z, y, x)).copy()
+    colors = np.array([[0, 0, 0, 0], [1, 0, 0, 0.1], [0, 1, 0, 0.1]], np.float32)
+    levels = [brute_mixture(index, 2), brute_mixture(index, 4)]
+    # aliasing baseline: a stride / mode pyramid keeps only one of the two labels
+    assert np.unique(index[::2, ::2, ::2]).tolist() == [1]
+
+    fine, *_ = render_axis(canvas_factory, index, colors, levels=levels, s=7, level=0)
+    coarse, *_ = render_axis(canvas_factory, index, colors, levels=levels, s=7, level=1)
+    # level 0: every pixel is one label (pure red or pure green)
+    assert np.all(np.minimum(fine[..., 0], fine[..., 1]) < 2 / 255)
+    # level 1: every pixel is the blend of both, red == green
+    assert np.all(np.abs(coarse[..., 0] - coarse[..., 1]) <= 2 / 255)
+    assert coarse[..., 0].min() > 0.1
+    # analytic: a medium of alpha 0.1 * (2 * 128 / 255) per voxel over 15 voxels,
+    # sampled in intervals of 2 * h0 (h0 = 15 / 19) with a last interval of h0
+    a = 0.1 * 2 * 128 / 255
+    h0 = 15 / 19
+    transmit = (1 - a) ** (9 * 2 * h0 + h0)
+    assert abs(coarse[..., 3].mean() - (1 - transmit)) < 2 / 255
+    ref = raycast_reference(index, colors, level=1, levels=levels)
+    assert np.all(np.abs(coarse - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
+
+
+def test_single_voxel_segment_tints_coarse_level(canvas_factory):
+    index = np.zeros((15, 16, 16), np.uint16)
+    index[:, 8:, 8:] = 1
+    index[7, 5, 5] = 2  # one voxel
+    colors = np.array([[0, 0, 0, 0], [0.5, 0.5, 0.5, 0.2], [0, 0, 1, 1]], np.float32)
+    levels = [brute_mixture(index, 2), brute_mixture(index, 4)]
+    assert 2 not in brute_mode(index, 2)  # mode downsampling drops it
+    assert levels[0][0][3, 2, 2, 0] == 2 and levels[0][1][3, 2, 2, 0] == 32  # weight 255 / 8
+    for lv, cell in ((1, slice(4, 6)), (2, slice(4, 8))):
+        crop, *_ = render_axis(canvas_factory, index, colors, levels=levels, s=7, level=lv)
+        ref = raycast_reference(index, colors, level=lv, levels=levels)
+        assert np.all(np.abs(crop - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
+        px = crop[cell.start * 7:cell.stop * 7, cell.start * 7:cell.stop * 7]
+        # the weighted blue shows over the whole coarse cell, nowhere else
+        assert px[..., 2].min() > 0.08 and np.allclose(px[..., 0], 0, atol=1 / 255)
+        tint = crop[..., 2] - crop[..., 0]  # grey has blue == red
+        tint[cell.start * 7:cell.stop * 7, cell.start * 7:cell.stop * 7] = 0
+        assert np.abs(tint).max() <= 2 / 255
+
+
+def test_automatic_level_prefilters_when_zoomed_out(canvas_factory):
+    # 2 x 2 voxel checker squares, 32 voxels wide, drawn 8 pixels wide:
+    # 4 voxels per pixel -> automatic level 2
+    z, y, x = 9, 32, 32
+    yy, xx = np.meshgrid(np.arange(y) // 2, np.arange(x) // 2, indexing="ij")
+    index = np.broadcast_to(np.where((yy + xx) % 2 == 0, 1, 2).astype(np.uint8), (z, y, x)).copy()
+    colors = np.array([[0, 0, 0, 0], [1, 0, 0, 1], [0, 1, 0, 1]], np.float32)
+    levels = [brute_mixture(index, 2), brute_mixture(index, 4), brute_mixture(index, 8)]
+    from napari_volume_puzzle.render import LabelVolume
+    from vispy.visuals.transforms import STTransform
+
+    canvas = canvas_factory((8, 8))
+    vis = LabelVolume(index, colors, levels, parent=canvas.scene)
+    vis.transform = STTransform(scale=(0.25, 0.25, 1.6 / z), translate=(0.125, 0.125, -0.8 * (z - 1) / z))
+    auto = canvas.render()[..., :3].astype(int)
+    vis.level = 0
+    forced0 = canvas.render()[..., :3].astype(int)
+    # level 0 aliases: each pixel sees one label
+    assert np.all(np.minimum(forced0[..., 0], forced0[..., 1]) <= 2)
+    # automatic level: every pixel is the even blend
+    assert np.all(np.abs(auto[..., 0] - auto[..., 1]) <= 3)
+    assert auto[..., 0].min() > 100
+
+
+def test_mixture_module_levels_are_accepted(canvas_factory):
+    from napari_volume_puzzle.mixture import build_mixture_pyramid
+
+    index = random_volume((15, 16, 16), n=20, seed=4, empty_fraction=0.0)
+    colors = random_colors(20, seed=9)
+    pyr = build_mixture_pyramid(index, n_levels=3)
+    levels = [brute_mixture(pyr.dense.index, 2), brute_mixture(pyr.dense.index, 4)]
+    crop, *_ = render_axis(canvas_factory, pyr.dense.index, colors, levels=pyr.levels, s=7, level=1)
+    ref = raycast_reference(pyr.dense.index, colors, level=1, levels=levels)
+    assert np.all(np.abs(crop - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
+
+
+# --------------------------------------------------------------------------- big ids
+def test_uint64_ids_and_many_segments(canvas_factory):
+    side = 272  # 73 984 segments > 65 535, table of 19 rows of 4096
+    rng = np.random.default_rng(0)
+    labels = (np.uint64(2**60) + rng.permutation(side * side).astype(np.uint64) * np.uint64(977)
+              + np.uint64(3)).reshape(1, side, side)
+    assert labels.min() > 2**53
+    uniq, inv = np.unique(labels, return_inverse=True)
+    index = (inv.reshape(labels.shape) + 1).astype(np.uint32)
+    assert index.max() > 65535
+
+    def colour_of(label_ids):  # computed from the original uint64 ids, never via float
+        out = np.empty(label_ids.shape + (4,), np.float32)
+        out[..., 0] = (label_ids % np.uint64(251)).astype(np.float32) / 250
+        out[..., 1] = (label_ids % np.uint64(241)).astype(np.float32) / 240
+        out[..., 2] = (label_ids % np.uint64(239)).astype(np.float32) / 238
+        out[..., 3] = 1.0
+        return out
+
+    colors = np.vstack([np.zeros((1, 4), np.float32), colour_of(uniq)])
+    from napari_volume_puzzle.render import LabelVolume
+    from vispy.visuals.transforms import STTransform
+
+    # one pixel per voxel; the canvas shows the 72 x 72 voxels at the origin
+    # (the random permutation puts dense ids from the whole range there)
+    canvas = canvas_factory((80, 80))
+    vis = LabelVolume(index, colors, parent=canvas.scene)
+    vis.transform = STTransform(scale=(1, 1, 1), translate=(8.5, 8.5, 0))
+    vis.set_gl_state("translucent", cull_face=False,
+                     blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha"))
+    crop = canvas.render().astype(np.float64)[8:80, 8:80] / 255.0
+    window = labels[0, :72, :72]
+    dense = index[0, :72, :72]
+    assert dense.max() > 65536 and dense.min() < 4096
+    expected = colour_of(window)
+    assert np.abs(crop[..., :3] - expected[..., :3]).max() <= 1 / 255 + 1e-9
+    assert np.all(crop[..., 3] == 1.0)
+    # a few segments explicitly, including dense ids that use the third byte
+    for r, c in np.argwhere(dense > 65536)[:5]:
+        assert np.allclose(crop[r, c, :3], colour_of(uniq[dense[r, c] - 1])[:3], atol=1 / 255)
+
+
+# --------------------------------------------------------------------------- uploads
+def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
+    index = random_volume((15, 16, 16), n=20, seed=2)
+    levels = [brute_mixture(index, 2)]
+    crop, _, vis, canvas = render_axis(canvas_factory, index, random_colors(20, 0), levels=levels, s=7)
+    parser = canvas.context.shared.parser
+    seen = []
+    orig = parser.parse
+
+    def spy(commands):
+        seen.extend(commands)
+        return orig(commands)
+
+    monkeypatch.setattr(parser, "parse", spy)
+    volume_ids = {vis._index_tex.id, vis._occ_tex.id}
+    for ids_tex, wts_tex in vis._level_tex:
+        volume_ids |= {ids_tex.id, wts_tex.id}
+    new = random_colors(20, 1)
+    vis.set_colors(new)
+    img = canvas.render().astype(np.float64)[4:-4, 4:-4] / 255.0
+    data_targets = [c[1] for c in seen if c[0] == "DATA"]
+    assert vis._table_tex.id in data_targets
+    assert not volume_ids & set(data_targets)
+    uploaded = sum(np.asarray(c[3]).nbytes for c in seen if c[0] == "DATA")
+    assert uploaded == 21 * 16  # the table only: 21 RGBA32F texels
+    # and the new colours are on screen
+    ref = raycast_reference(index, new)
+    assert np.all(np.abs(img - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
+    # control: set_data does re-upload the volume (the spy sees volume uploads)
+    seen.clear()
+    vis.set_data(index, levels=levels)
+    canvas.render()
+    assert vis._index_tex.id in [c[1] for c in seen if c[0] == "DATA"]
+
+
+def test_set_colors_does_not_modify_callers_array(canvas_factory):
+    index = random_volume((9, 9, 9), n=5, seed=1)
+    colors = random_colors(5, 0)
+    colors[0] = (1, 1, 1, 1)
+    before = colors.copy()
+    _, _, vis, canvas = render_axis(canvas_factory, index, colors)
+    vis.set_colors(colors)
+    np.testing.assert_array_equal(colors, before)
+    # background row is transparent anyway: voxels of id 0 draw nothing
+    empty = np.zeros((9, 9, 9), np.uint16)
+    vis.set_data(empty)
+    assert canvas.render().max() == 0
+
+
+# --------------------------------------------------------------------------- coordinates
+def test_bounds_match_vispy_volume():
+    from vispy.visuals import VolumeVisual
+
+    from napari_volume_puzzle.render import LabelVolumeVisual
+
+    shape = (7, 11, 13)
+    ref = VolumeVisual(np.zeros(shape, np.float32))
+    ours = LabelVolumeVisual(np.zeros(shape, np.uint16), np.zeros((1, 4), np.float32))
+    for axis in range(3):
+        assert ours._compute_bounds(axis, None) == ref._compute_bounds(axis, None)
+    # the proxy box: voxel centres at integers, box -0.5 .. shape - 0.5
+    from napari_volume_puzzle.render.visual import _box_vertices
+
+    pos, _ = _box_vertices(shape)
+    np.testing.assert_array_equal(pos.min(0), [-0.5, -0.5, -0.5])
+    np.testing.assert_array_equal(pos.max(0), [12.5, 10.5, 6.5])
+
+
+def test_silhouette_matches_vispy_volume_in_perspective(view_canvas):
+    from scipy import ndimage
+    from vispy import scene
+
+    from napari_volume_puzzle.render import LabelVolume
+
+    shape = (7, 11, 13)
+    masks = []
+    for which in ("vispy", "ours"):
+        camera = scene.TurntableCamera(fov=45, elevation=25, azimuth=35, distance=40, center=(6, 5, 3))
+        canvas, view = view_canvas((96, 96), camera)
+        if which == "vispy":
+            scene.visuals.Volume(np.ones(shape, np.float32), parent=view.scene, method="mip",
+                                 clim=(0, 1), interpolation="nearest")
+        else:
+            LabelVolume(np.ones(shape, np.uint8), np.array([[0, 0, 0, 0], [1, 1, 1, 1]], np.float32),
+                        parent=view.scene)
+        masks.append(canvas.render()[..., :3].max(-1) > 0)
+    theirs, ours = masks
+    assert theirs.sum() > 500
+    # same placement: every pixel vispy draws we draw, and ours adds at most a
+    # one-pixel rim (vispy drops rays whose chord is shorter than half a step)
+    assert not (theirs & ~ours).any()
+    assert not (ours & ~ndimage.binary_dilation(theirs)).any()
+
+
+def test_camera_inside_volume_still_renders(view_canvas):
+    from vispy import scene
+
+    from napari_volume_puzzle.render import LabelVolume
+
+    camera = scene.TurntableCamera(fov=60, elevation=0, azimuth=0, distance=2, center=(20, 20, 20))
+    canvas, view = view_canvas((64, 64), camera)
+    LabelVolume(np.ones((41, 41, 41), np.uint8), np.array([[0, 0, 0, 0], [1, 0, 0, 0.05]], np.float32),
+                parent=view.scene)
+    img = canvas.render()
+    assert (img[..., 0] > 0).mean() > 0.9
+
+
+# --------------------------------------------------------------------------- validation
+def test_bad_arguments_raise_value_error(canvas_factory):
+    from napari_volume_puzzle.render import LabelVolumeVisual
+
+    index = np.zeros((4, 5, 6), np.uint16)
+    index[1, 1, 1] = 3
+    colors = np.zeros((4, 4), np.float32)
+    with pytest.raises(ValueError, match="index"):
+        LabelVolumeVisual(np.zeros((4, 5)), colors)
+    with pytest.raises(ValueError, match="index"):
+        LabelVolumeVisual(index.astype(np.float32), colors)
+    with pytest.raises(ValueError, match="colors"):
+        LabelVolumeVisual(index, np.zeros((3, 4), np.float32))
+    with pytest.raises(ValueError, match="colors"):
+        LabelVolumeVisual(index, np.zeros((4, 3), np.float32))
+    vis = LabelVolumeVisual(index, colors)
+    with pytest.raises(ValueError, match="mode"):
+        vis.mode = "mip"
+    with pytest.raises(ValueError, match="level"):
+        vis.level = -1
+    with pytest.raises(ValueError, match="relative_step_size"):
+        vis.relative_step_size = 0
+    with pytest.raises(ValueError, match="levels"):
+        vis.set_data(index, levels=[(np.zeros((2, 3, 3, 4), np.uint16), np.zeros((2, 3, 3, 4), np.uint8), 4)])
+    with pytest.raises(ValueError, match="levels"):
+        vis.set_data(index, levels=[(np.zeros((2, 2, 3, 4), np.uint16), np.zeros((2, 2, 3, 4), np.uint8), 2)])
+    with pytest.raises(ValueError, match="colors"):
+        vis.set_colors(np.zeros((2, 4)))
+    big = index.astype(np.int64)
+    big[0, 0, 0] = 2**24
+    with pytest.raises(ValueError, match="index"):
+        vis.set_data(big)
+
+
+# --------------------------------------------------------------------------- packing (no GL)
+def test_packing_helpers_against_brute_force():
+    rng = np.random.default_rng(0)
+    index = rng.integers(0, 2**24, size=(5, 6, 7)).astype(np.uint32)
+    index[rng.random(index.shape) < 0.7] = 0
+    rgb = tx.pack_rgb8(index)
+    back = rgb[..., 0].astype(np.int64) + 256 * rgb[..., 1].astype(np.int64) + 65536 * rgb[..., 2].astype(np.int64)
+    np.testing.assert_array_equal(back, index)
+    # occupancy against a triple loop
+    occ = tx.occupancy(index, block=4)
+    for bz in range(2):
+        for by in range(2):
+            for bx in range(2):
+                blk = index[bz * 4:bz * 4 + 4, by * 4:by * 4 + 4, bx * 4:bx * 4 + 4]
+                assert occ[bz, by, bx] == (255 if blk.any() else 0)
+    # table layout: id d at (d // W, d % W)
+    table = rng.random((10000, 4)).astype(np.float32)
+    img = tx.table_image(table)
+    for d in (0, 1, 4095, 4096, 9999):
+        np.testing.assert_array_equal(img[d // tx.TABLE_WIDTH, d % tx.TABLE_WIDTH], table[d])
+    # mixture slot layout
+    ids, wts, f = brute_mixture(rng.integers(0, 9, size=(6, 6, 6)), 2, k=3)
+    pl = tx.pack_level(ids, wts, f)
+    assert pl.groups == 1 and pl.ids.shape == (3, 3, 12, 3) and pl.weights.shape == (3, 3, 3, 4)
+    cz, cy, cx, k = 1, 2, 1, 2
+    col = cx * 4 + k
+    assert tx.pack_rgb8(np.array(ids[cz, cy, cx, k]))[0] == pl.ids[cz, cy, col, 0]
+    assert pl.weights[cz, cy, cx, k] == wts[cz, cy, cx, k]
+    assert pl.weights[cz, cy, cx, 3] == 0  # padded slot
