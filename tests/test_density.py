@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,8 @@ from scipy.stats import gaussian_kde
 
 from napari_volume_puzzle import density as D
 from napari_volume_puzzle.density import DensityGrid, kde_grid, select_bandwidth
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 def exact_kde(points, h, x, y, weights=None):
@@ -248,3 +251,19 @@ def test_density_grid_is_frozen():
     assert isinstance(g, DensityGrid)
     with pytest.raises(AttributeError):
         g.values = None  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("name", ["plantseg_1135_mini.npz", "gala_fibsem_train.npz"])
+def test_real_segment_attributes(name):
+    """Per-segment (log size, mean intensity) of real label volumes: exact agreement."""
+    with np.load(DATA / name) as f:
+        labels, image = f["labels"].ravel(), f["image"].ravel().astype(float)
+    ids, inv = np.unique(labels, return_inverse=True)
+    size = np.bincount(inv)
+    mean = np.bincount(inv, weights=image) / size
+    keep = ids != 0
+    p = np.column_stack([np.log(size[keep]), mean[keep]])
+    for bw in ("scott", "botev"):
+        grid = kde_grid(p, 128, bw, weights=size[keep])
+        ref = exact_kde(p, grid.bandwidth, grid.x, grid.y, size[keep])
+        assert_close_where_dense(grid.values, ref)

@@ -8,6 +8,9 @@ from collections import deque
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 from scipy import ndimage
 
 from napari_volume_puzzle.density import kde_grid
@@ -405,3 +408,23 @@ def test_input_not_modified_and_integer_fields_accepted():
 def test_bad_input_raises_value_error_naming_argument(values, persistence, match):
     with pytest.raises(ValueError, match=match):
         morse_smale(values, persistence)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    arrays(np.float64, st.tuples(st.integers(2, 9), st.integers(2, 9)), elements=st.integers(0, 6).map(float)),
+    st.sampled_from([0.0, 0.1, 0.4]),
+)
+def test_random_small_fields_properties(v, persistence):
+    msc = morse_smale(v, persistence)
+    key = sos_key(v)
+    assert [tuple(m) for m in msc.all_maxima.tolist()] == [tuple(map(int, m)) for m in ref_extrema(key)]
+    assert [tuple(m) for m in msc.all_minima.tolist()] == [
+        tuple(map(int, m)) for m in ref_extrema(-key, boundary_link=True)
+    ]
+    assert euler(msc) == 2
+    for labels, ext in ((msc.ascending, msc.maxima), (msc.descending, msc.minima)):
+        assert len(ext) >= 1 and labels.min() == 0 and labels.max() == len(ext) - 1
+        assert np.array_equal(labels[ext[:, 0], ext[:, 1]], np.arange(len(ext)))
+    for k in range(len(msc.maxima)):
+        assert ndimage.label(msc.ascending == k, np.ones((3, 3), bool))[1] == 1
