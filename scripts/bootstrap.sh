@@ -40,7 +40,12 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "bootstrap: installing napari-volume-puzzle and its test dependencies into $VENV"
-  "$VENV/bin/python" -m pip install -q --upgrade pip
-  "$VENV/bin/python" -m pip install -q -e ".[testing]"
+  mkdir -p "$VENV"
+  if ! { "$VENV/bin/python" -m pip install -q --upgrade pip &&
+         "$VENV/bin/python" -m pip install -q -e ".[testing]"; } >"$VENV/install.log" 2>&1; then
+    cat "$VENV/install.log" >&2
+    echo "bootstrap: pip install failed (log above)" >&2
+    exit 1
+  fi
   touch "$stamp"
 fi

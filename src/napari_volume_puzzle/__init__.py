@@ -23,6 +23,10 @@ _LAZY: dict[str, str] = {
     # segment tables
     "SegmentTable": "table",
     "read_table": "table",
+    "label_ids": "table",
+    "FeatureMatrix": "table",
+    "SegmentTableError": "table",
+    "SegmentTableWarning": "table",
     # measured attributes
     "measure_segments": "measure",
     "SegmentMoments": "measure",
@@ -38,16 +42,24 @@ _LAZY: dict[str, str] = {
     "MorseSmaleComplex": "morse",
     "geodesic_sigma": "geodesic",
     "linear_sigma": "geodesic",
+    "sigma_field": "geodesic",
+    "persistence_diagram": "morse",
+    "select_bandwidth": "density",
     # transfer functions
     "TransferFunction1D": "transfer",
     "TransferFunction2D": "transfer",
     "AutoTransferFunction": "transfer",
     "auto_transfer_function": "pipeline",
     "AutoResult": "pipeline",
+    "load_result": "pipeline",
+    "best_peak_f1": "pipeline",
+    "load_transfer_function": "transfer",
+    "categorical_palette": "transfer",
     # rendering data (no GL)
     "DenseLabels": "mixture",
     "dense_index": "mixture",
     "build_mixture_pyramid": "mixture",
+    "MixturePyramid": "mixture",
     # napari (imports napari only when called)
     "add_puzzle_volume": "_napari.puzzle_layer",
 }

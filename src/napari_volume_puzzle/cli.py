@@ -1,0 +1,204 @@
+"""The ``volume-puzzle`` command.
+
+``volume-puzzle demo``
+    Generate the paper's synthetic sphere puzzle, solve it with the automatic transfer
+    function, show it in napari 3D and save a screenshot. Prints each step and its time.
+``volume-puzzle solve TABLE``
+    Run the automatic transfer function on an attribute table (CSV / Parquet, a ``label``
+    column) and save the result (JSON) for scripts or the napari widget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+
+class _Steps:
+    """Prints what was done and how long it took."""
+
+    def __init__(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def __call__(self, what: str, seconds: float) -> None:
+        print(f"  {what:<58s} {seconds:8.2f} s", flush=True)
+
+    def total(self) -> None:
+        print(f"  {'total':<58s} {time.perf_counter() - self.t0:8.2f} s", flush=True)
+
+
+def _timed(steps: _Steps, what: str, fn, *args, **kwargs):
+    t = time.perf_counter()
+    out = fn(*args, **kwargs)
+    steps(what, time.perf_counter() - t)
+    return out
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle.pipeline import best_peak_f1
+
+    steps = _Steps()
+    print(f"Volume Puzzle demo: {args.grid}^3 spheres on a {args.size}^3 volume, "
+          f"{args.attributes} attributes, hidden word {args.word!r}", flush=True)
+    puzzle = _timed(steps, "generate the synthetic puzzle", vp.make_sphere_puzzle, grid=args.grid,
+                    shape=args.size, n_attributes=args.attributes, word=args.word, seed=args.seed)
+    n = len(puzzle.features)
+    print(f"    {n} segments, label dtype {puzzle.labels.dtype}, "
+          f"{int((puzzle.truth > 0).sum())} of them spell the word", flush=True)
+    table = _timed(steps, "segment table from the attributes", vp.SegmentTable.from_dataframe, puzzle.features)
+    res = _timed(steps, f"automatic transfer function ({args.method})", vp.auto_transfer_function, table,
+                 method=args.method, seed=args.seed)
+    for stage, sec in res.timings.items():
+        print(f"      {stage:<20s} {sec:8.3f} s", flush=True)
+    truth = _align_truth(puzzle, res.segment_ids)
+    f1, word_peak = best_peak_f1(res.peak, truth)
+    print(f"    {res.n_peaks} density peaks; the word falls into peak {word_peak} with F1 = {f1:.3f}", flush=True)
+
+    if args.output:
+        out = Path(args.output)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        _timed(steps, f"save the result to {out.with_suffix('.json')}", res.save, out.with_suffix(".json"))
+        shot = _timed(steps, "napari 3D: all peaks, then each peak highlighted", _montage, puzzle, res, truth, args)
+        _timed(steps, f"save the screenshot to {out}", _write_png, out, shot)
+    steps.total()
+    return 0
+
+
+def _align_truth(puzzle, segment_ids):
+    import numpy as np
+
+    ids = puzzle.features["label"].to_numpy().astype(np.uint64)
+    order = np.argsort(ids)
+    pos = np.searchsorted(ids[order], np.asarray(segment_ids, np.uint64))
+    return np.asarray(puzzle.truth)[order][pos]
+
+
+def _montage(puzzle, res, truth, args):
+    """Screenshots of napari 3D: all peaks coloured, then each peak alone (what a user
+    does in the widget: make one peak opaque and fade the others), tiled with captions."""
+    import napari
+    import numpy as np
+
+    from napari_volume_puzzle._napari._private import resize_window
+    from napari_volume_puzzle._napari.colors import apply_segment_colors
+
+    counts = np.bincount(res.peak[res.peak >= 0], minlength=res.n_peaks)
+    order = np.argsort(-counts)[: args.max_panels - 1]
+    word = truth > 0
+    viewer = napari.Viewer(show=True, title="Volume Puzzle")
+    panels = []
+    try:
+        resize_window(viewer, args.width, args.height)
+        layer = viewer.add_labels(puzzle.labels, name="sphere puzzle", features=puzzle.features)
+        viewer.dims.ndisplay = 3
+        viewer.camera.angles = tuple(args.angles)
+        apply_segment_colors(layer, res.segment_ids, res.rgba)
+        panels.append((viewer.screenshot(canvas_only=True, flash=False),
+                       f"automatic TF: {res.n_peaks} peaks"))
+        for p in order:
+            alphas = np.where(np.arange(res.n_peaks) == p, 1.0, args.background_opacity)
+            shown = res.recolor(peak_opacity=alphas)
+            apply_segment_colors(layer, shown.segment_ids, shown.rgba)
+            n_word = int(np.sum(word & (res.peak == p)))
+            panels.append((viewer.screenshot(canvas_only=True, flash=False),
+                           f"peak {p}: {counts[p]} segments ({n_word} of the word)"))
+    finally:
+        viewer.close()
+    return _tile(panels)
+
+
+def _tile(panels):
+    """Tile (image, caption) pairs in a row, captions drawn on top."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    h = max(img.shape[0] for img, _ in panels)
+    w = max(img.shape[1] for img, _ in panels)
+    canvas = Image.new("RGB", (w * len(panels), h + 28), (16, 16, 16))
+    draw = ImageDraw.Draw(canvas)
+    for k, (img, caption) in enumerate(panels):
+        canvas.paste(Image.fromarray(np.ascontiguousarray(img[..., :3])), (k * w, 28))
+        draw.text((k * w + 8, 8), caption, fill=(230, 230, 230))
+    return np.asarray(canvas)
+
+
+def _write_png(path: Path, image) -> None:
+    import imageio.v3 as iio
+
+    iio.imwrite(path, image)
+
+
+def _solve(args: argparse.Namespace) -> int:
+    import napari_volume_puzzle as vp
+
+    steps = _Steps()
+    table = _timed(steps, f"read {args.table}", vp.read_table, args.table)
+    attributes = args.attributes.split(",") if args.attributes else None
+    res = _timed(steps, f"automatic transfer function ({args.method})", vp.auto_transfer_function, table,
+                 attributes=attributes, method=args.method, grid_size=args.grid_size,
+                 bandwidth=args.bandwidth, persistence=args.persistence, seed=args.seed)
+    print(f"    {len(res.segment_ids)} segments, {res.n_peaks} peaks", flush=True)
+    _timed(steps, f"save {args.output}", res.save, args.output)
+    steps.total()
+    return 0
+
+
+def _bandwidth(s: str):
+    try:
+        return float(s)
+    except ValueError:
+        return s
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="volume-puzzle", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="solve the synthetic sphere puzzle and save a 3D screenshot")
+    d.add_argument("--grid", type=int, default=16, help="spheres per axis (default 16: 4096 spheres)")
+    d.add_argument("--size", type=int, default=256, help="volume edge in voxels (default 256)")
+    d.add_argument("--attributes", type=int, default=6, help="attributes per sphere (4-10)")
+    d.add_argument("--word", default="VP", help="the hidden word")
+    d.add_argument("--method", default="umap", choices=("umap", "pca", "tsne"))
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--background-opacity", type=float, default=0.0,
+                   help="opacity of the other peaks when one is highlighted")
+    d.add_argument("--output", default="out/puzzle.png", help="screenshot file (PNG); '' for none")
+    d.add_argument("--width", type=int, default=700)
+    d.add_argument("--height", type=int, default=700)
+    d.add_argument("--angles", type=float, nargs=3, default=(0.0, 0.0, 90.0),
+                   help="napari 3D camera angles (default: looking down z onto the y-x plane)")
+    d.add_argument("--max-panels", type=int, default=5, help="all peaks + this many minus one peaks")
+    d.set_defaults(func=_demo)
+
+    s = sub.add_parser("solve", help="automatic transfer function of an attribute table")
+    s.add_argument("table", help="CSV or Parquet file with a 'label' column")
+    s.add_argument("--attributes", default="", help="comma-separated columns (default: all)")
+    s.add_argument("--method", default="umap", choices=("umap", "pca", "tsne"))
+    s.add_argument("--grid-size", type=int, default=128)
+    s.add_argument("--bandwidth", type=_bandwidth, default="scott")
+    s.add_argument("--persistence", type=float, default=0.05)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("-o", "--output", default="volume-puzzle-result.json")
+    s.set_defaults(func=_solve)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:  # bad input: a clear message, no traceback
+        print(f"volume-puzzle: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
