@@ -14,7 +14,7 @@ with a Gaussian kernel of diagonal covariance ``diag(hx**2, hy**2)``, evaluated 
    ``phi(x - u) = phi(x) * sum_a He_a(x) u**a / a!``, so the exact Gaussian sum equals
    the sum over moments of each moment grid convolved with ``He_a(x) He_b(y) phi(x, y)``
    sampled at the grid offsets. ``Q`` (1..8) is chosen from ``d / h`` so that the
-   truncation error is below 1e-4 of a kernel's value out to 4 bandwidths from its
+   truncation error is below 1e-3 of a kernel's value out to 4 bandwidths from its
    centre. Plain linear binning (cloud-in-cell) has errors of several percent in the
    tails at ``h ~ 5 d``; this is exact to ~1e-4 there at the same cost class.
 2. *Convolution*: separable, by zero-padded real FFTs (no wrap-around, also when the
@@ -83,7 +83,7 @@ log = logging.getLogger(__name__)
 _TRUNCATE = 9.0  # kernel truncation, in bandwidths
 _FLOOR = 1e-12  # relative round-off floor
 _BOTEV_BINS = 256
-_TAYLOR_TOL = 1e-4  # truncation error target of the binning expansion
+_TAYLOR_TOL = 1e-3  # truncation error target of the binning expansion
 _TAIL = 4.0  # ... at this many bandwidths from a point
 _MAX_ORDER = 8
 
@@ -538,7 +538,13 @@ def kde_grid(
             "would have zero size; use margin > 0"
         )
     d = (hi - lo) / (g - 1)
-    order = _taylor_order(float(np.max(d / h)))
+    rho = float(np.max(d / h))
+    if rho > 1.0:
+        log.warning(
+            "kde_grid: bandwidth %s is narrower than a grid cell %s; the grid cannot "
+            "resolve the kernels (increase grid_size)", h.tolist(), d.tolist()
+        )
+    order = _taylor_order(rho)
     from napari_volume_puzzle._density_kernels import taylor_binning
 
     moments = taylor_binning(
