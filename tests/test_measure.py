@@ -385,7 +385,7 @@ def test_chunk_merge_equals_one_chunk():
 
 
 def test_threads_do_not_change_the_result():
-    labels = np.concatenate([blobs(seed=8)] * 3, axis=0)  # 54 slices: several slabs
+    labels = np.concatenate([blobs(seed=8)] * 4, axis=0)  # 72 slices: several slabs
     image = np.random.default_rng(8).random(labels.shape)
     one = measure_segments(labels, image, n_threads=1)
     two = measure_segments(labels, image, n_threads=2)
@@ -415,6 +415,18 @@ def test_inputs_are_not_modified_and_layout_does_not_matter():
     lt = np.ascontiguousarray(labels.transpose(2, 1, 0)).transpose(2, 1, 0)
     it = np.asfortranarray(image)
     pd.testing.assert_frame_equal(measure_segments(lt, it, spacing=(2.0, 1.0, 1.0)), df)
+
+
+def test_big_endian_and_read_only_inputs():
+    labels = blobs(seed=10).astype(np.int32)
+    image = np.random.default_rng(10).random(labels.shape)
+    ref = measure_segments(labels, image)
+    be_labels, be_image = labels.astype(">i4"), image.astype(">f8")
+    be_labels.setflags(write=False)
+    be_image.setflags(write=False)
+    df = measure_segments(be_labels, be_image)
+    np.testing.assert_array_equal(df.label.to_numpy(), ref.label.to_numpy())
+    pd.testing.assert_frame_equal(df.drop(columns="label"), ref.drop(columns="label"))
 
 
 def test_empty_volume_gives_empty_table():

@@ -129,8 +129,8 @@ N_DIRECTIONS = len(_DIRECTIONS)  # 13
 _DIRECT_MIN_ROWS = 1 << 16
 
 # z slabs of measure_segments: at least _MIN_SLAB slices each, at most _MAX_SLABS
-_MIN_SLAB = 16
-_MAX_SLABS = 16
+_MIN_SLAB = 32
+_MAX_SLABS = 8
 
 # The largest value a per-segment second-moment sum may reach (int64 safety margin).
 _SUM_LIMIT = 2.0**62
@@ -404,6 +404,8 @@ def _check_labels(labels: np.ndarray, name: str = "labels") -> np.ndarray:
         raise ValueError(f"{name} must have an integer dtype, got {labels.dtype}")
     if labels.ndim not in (2, 3):
         raise ValueError(f"{name} must be 3D (z, y, x) or 2D (y, x), got shape {labels.shape}")
+    if not labels.dtype.isnative:  # numba reads native byte order only (a converted copy)
+        labels = labels.astype(labels.dtype.newbyteorder("="))
     return labels
 
 
@@ -415,6 +417,8 @@ def _check_image(image, shape: tuple[int, ...]) -> np.ndarray:
         raise ValueError(f"image shape {image.shape} does not match labels shape {tuple(shape)}")
     if image.dtype.kind == "b":
         image = image.view(np.uint8)
+    if not image.dtype.isnative:
+        image = image.astype(image.dtype.newbyteorder("="))
     return image
 
 
@@ -585,6 +589,7 @@ class SegmentMoments:
         elif dtype.kind == "u" or int(core_view.min()) >= 0:
             top = int(core_view.max())
             direct = top < max(_DIRECT_MIN_ROWS, n_core // 256)
+        logger.debug("chunk of %d voxels: %s accumulator rows", n_core, "id-indexed" if direct else "sorted-id")
         if direct:
             ids = np.empty(0, dtype)
             n = top + 1
