@@ -267,3 +267,15 @@ def test_real_segment_attributes(name):
         grid = kde_grid(p, 128, bw, weights=size[keep])
         ref = exact_kde(p, grid.bandwidth, grid.x, grid.y, size[keep])
         assert_close_where_dense(grid.values, ref)
+
+
+def test_kernel_narrower_than_a_cell_warns(caplog):
+    p = mixture(200)
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.density"):
+        g = kde_grid(p, 32, 0.01)
+    assert any("narrower than a grid cell" in r.getMessage() for r in caplog.records)
+    assert g.values.sum() * np.prod(g.spacing) == pytest.approx(1.0)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.density"):
+        kde_grid(p, 32, "scott")
+    assert not caplog.records

@@ -95,7 +95,7 @@ class MorseSmaleComplex:
         The same for the surviving minima, sorted by value ascending; ``np.inf`` for the
         global minimum.
     saddles : np.ndarray
-        ``(s,)`` x 2 int64 grid indices of the saddles that survive simplification,
+        ``(s, 2)`` int64 grid indices of the saddles that survive simplification,
         sorted by value descending.
     saddles_value : np.ndarray
         ``(s,)`` float64.
