@@ -397,3 +397,26 @@ def test_fibre_uint64_and_shortfall(caplog: pytest.LogCaptureFixture) -> None:
     assert p.meta["n_fibres"] < 400 and len(ids) == p.meta["n_fibres"]
     assert any("placed" in r.getMessage() for r in caplog.records)
     np.testing.assert_array_equal(np.unique(p.labels)[1:], np.sort(ids))
+
+
+def test_single_attribute_f1_follows_the_design(caplog: pytest.LogCaptureFixture) -> None:
+    # the word shares each informative attribute's mode with 2 of the 3 background
+    # clusters: selecting that mode gives F1 = 2w / (2w + 2/3 (1 - w)) for word share w
+    big = make_sphere_puzzle(grid=(2, 8, 12), shape=(16, 64, 96), n_attributes=4, seed=0)
+    assert any("covers" in r.getMessage() for r in caplog.records)  # w ~ 0.29 warns
+    for p in (big, make_sphere_puzzle(grid=(8, 16, 16), shape=(48, 96, 96), n_attributes=4)):
+        x, t = _attributes(p), p.truth
+        w = t.mean()
+        predicted = 2 * w / (2 * w + 2 / 3 * (1 - w))
+        best = max(_best_interval_f1(x[:, j], t) for j in range(x.shape[1]))
+        assert predicted - 0.02 < best < predicted + 0.06, (w, predicted, best)
+
+
+def test_umap_embedding_separates_the_word() -> None:
+    from napari_volume_puzzle.projection import project
+
+    p = make_sphere_puzzle(grid=(8, 16, 16), shape=(48, 96, 96), n_attributes=8, seed=8)
+    t = p.truth == 1
+    y = project(_zscore(_attributes(p)), "umap", seed=0)
+    modes = _mode_clusters(y)
+    assert max(_f1(modes == m, t) for m in np.unique(modes)) > 0.95

@@ -355,6 +355,9 @@ def make_sphere_puzzle(
     Puzzle
         ``features`` rows are in grid raster order (z slowest, x fastest) with columns
         ``label, attr_0 .. attr_{S-1}``; ``truth`` is 1 for the word's spheres, else 0.
+        Keep the word below ~20 % of the spheres (a warning is logged above): the best
+        single-attribute threshold reaches F1 = 2w / (2w + 2/3 (1 - w)) for a word share w
+        (0.16 for the default 224 of 4096).
         ``meta`` holds the parameters, the word layout (``word_scale``,
         ``word_origin_yx``, ``word_z_layers``), ``grid_positions`` and ``centres``
         (per row, voxels), and which attributes are informative.
@@ -416,6 +419,14 @@ def make_sphere_puzzle(
     z_lo, z_hi = gz // 4, gz - gz // 4
     in_z = (pos[:, 0] >= z_lo) & (pos[:, 0] < z_hi)
     truth = (word_mask[pos[:, 1], pos[:, 2]] & in_z).astype(np.int64)
+    share = float(truth.mean())
+    if share > 0.2:
+        # the word's cluster shares each attribute's mode with 2/3 of the background, so a
+        # single threshold reaches F1 = 2w / (2w + 2/3 (1 - w)), 0.5 at w = 1/4
+        logger.warning(
+            "the word covers %.0f %% of the spheres: single attributes start to reveal it; "
+            "use a larger grid or a shorter word", 100 * share,
+        )
 
     # attributes
     features, informative, latent_axis = _sphere_attributes(rng, truth, n_attr)
