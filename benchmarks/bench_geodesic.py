@@ -31,17 +31,19 @@ import time
 import numpy as np
 
 from napari_volume_puzzle.density import kde_grid
-from napari_volume_puzzle.geodesic import geodesic_sigma, sigma_field
+from napari_volume_puzzle.geodesic import _auto_integrate, geodesic_sigma, sigma_field
 
 
-def median_time(fn, repeats: int) -> tuple[float, object]:
-    times = []
+def median_time(fn, repeats: int) -> tuple[float, float, object]:
+    """Median wall-clock seconds, median process CPU seconds, last result."""
+    walls, cpus = [], []
     out = None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus), out
 
 
 def cluster_points(n: int, seed: int = 0) -> np.ndarray:
@@ -129,12 +131,16 @@ def naive_field(values, maxima, minima, asc, desc, spacing, step=0.5):
         norm = np.where(ok, np.hypot(v[:, 0], v[:, 1]), 1.0)
         return v / norm[:, None] * ok[:, None], ok
 
+    def on_border(p):
+        return (p[:, 0] == 0) | (p[:, 0] == g0 - 1) | (p[:, 1] == 0) | (p[:, 1] == g1 - 1)
+
     nodes = np.argwhere(np.ones((g0, g1), bool)).astype(float)
     dist = []
     for sgn, labels, targets in ((1.0, asc, maxima), (-1.0, desc, minima)):
         q = nodes.copy()
         s = np.zeros(len(q))
         active = np.ones(len(q), bool)
+        outside = np.zeros(len(q), bool)
         fcur = bil(values, q)
         for _ in range(max_steps):
             a = np.flatnonzero(active)
@@ -143,6 +149,10 @@ def naive_field(values, maxima, minima, asc, desc, spacing, step=0.5):
             qa = q[a]
             t = targets[labels[np.floor(qa[:, 0] + 0.5).astype(int), np.floor(qa[:, 1] + 0.5).astype(int)]]
             far = np.sum((qa - t) ** 2, axis=1) > 1.0
+            if sgn < 0:  # a boundary minimum stands for the outside: stop at the border
+                out = on_border(qa) & on_border(t)
+                outside[a[out]] = True
+                far &= ~out
             k1, ok = direction(qa, sgn)
             go = far & ok
             k2, _ = direction(qa + 0.5 * step * k1, sgn)
@@ -159,7 +169,12 @@ def naive_field(values, maxima, minima, asc, desc, spacing, step=0.5):
             fcur[acc] = fn[go]
             active[a[~go]] = False
         lab = labels[np.floor(q[:, 0] + 0.5).astype(int), np.floor(q[:, 1] + 0.5).astype(int)]
-        s += np.hypot((q[:, 0] - targets[lab, 0]) * dx, (q[:, 1] - targets[lab, 1]) * dy)
+        rest = np.hypot((q[:, 0] - targets[lab, 0]) * dx, (q[:, 1] - targets[lab, 1]) * dy)
+        if sgn < 0:
+            to_border = np.minimum(np.minimum(q[:, 0], g0 - 1 - q[:, 0]) * dx,
+                                   np.minimum(q[:, 1], g1 - 1 - q[:, 1]) * dy)
+            rest = np.where(on_border(targets[lab]), to_border, rest)
+        s += np.where(outside, 0.0, rest)
         dist.append(s)
     d_p, d_v = dist
     return (d_v / np.maximum(d_p + d_v, 1e-300)).reshape(g0, g1)
@@ -205,43 +220,52 @@ def main() -> None:
     print(f"cold start (empty numba cache): import {imp:.2f} s, first calls (compile) {comp:.2f} s")
 
     pts = cluster_points(max(sizes), seed=0)
-    dens = kde_grid(pts[:100_000], grid_size=args.grid, bandwidth="botev")
+    dens = kde_grid(pts[:10_000], grid_size=args.grid, bandwidth="botev")
     values, spacing = dens.values, dens.spacing
     mx, mn, asc, desc, source = manifolds(values, spacing)
-    print(f"KDE of 1e5 points, bandwidth {np.round(dens.bandwidth, 3)}; {len(mx)} peaks, "
+    print(f"KDE of the first 1e4 points, bandwidth {np.round(dens.bandwidth, 3)}; {len(mx)} peaks, "
           f"{len(mn)} valleys ({source})")
     coords = dens.to_grid(pts)
 
     t0 = time.perf_counter()
     sigma_field(values, mx, mn, asc, desc, spacing=spacing)
     print(f"sigma_field first call in this process (cache load): {time.perf_counter() - t0:.3f} s")
-    t_field, fld = median_time(lambda: sigma_field(values, mx, mn, asc, desc, spacing=spacing),
-                               repeats)
-    t_naive, naive = median_time(lambda: naive_field(values, mx, mn, asc, desc, spacing),
-                                 1 if not args.quick else 1)
-    print(f"per-node field {args.grid}^2: {t_field * 1e3:8.1f} ms   naive numpy RK4 baseline "
-          f"{t_naive * 1e3:8.1f} ms   speed-up x{t_naive / t_field:5.1f}   "
-          f"max|sigma - naive| {np.max(np.abs(fld.sigma - naive)):.3f} (baseline has no step control)")
+    t_field, c_field, fld = median_time(
+        lambda: sigma_field(values, mx, mn, asc, desc, spacing=spacing), repeats)
+    t_naive, c_naive, naive = median_time(
+        lambda: naive_field(values, mx, mn, asc, desc, spacing), 1)
+    dn = np.abs(fld.sigma - naive)
+    print(f"per-node field {args.grid}^2: {t_field * 1e3:.1f} ms (cpu {c_field * 1e3:.1f} ms)   "
+          f"naive numpy lock-step RK4 baseline {t_naive * 1e3:.1f} ms (cpu {c_naive * 1e3:.1f} ms)"
+          f"   speed-up x{t_naive / t_field:.1f}")
+    print(f"  |sigma - naive|: median {np.median(dn):.4f}, p99 {np.quantile(dn, 0.99):.4f} "
+          "(the baseline has no step control)")
 
-    print(f"{'n':>9} {'auto ms':>10} {'all ms':>10} {'all/auto':>9} {'traced %':>9} "
+    print("per-segment sigma, auto vs baseline all (every sample integrated); ms wall (cpu)")
+    print(f"{'n':>9} {'auto ms':>17} {'all ms':>17} {'all/auto':>9} {'traced %':>9} "
           f"{'max|diff|':>10} {'p99|diff|':>10}")
+    g0, g1 = values.shape
     for n in sizes:
         c = coords[:n]
-        t_auto, auto = median_time(
+        t_auto, c_auto, auto = median_time(
             lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing), repeats)
-        t_all, ref = median_time(
+        t_all, c_all, ref = median_time(
             lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing,
                                    per_sample="all"), repeats if n <= 100_000 else 1)
-        # fraction of samples auto integrates: those in cells with mixed corner labels
-        g1 = values.shape[1]
-        i0 = np.minimum(np.clip(c[:, 0], 0, None).astype(int), values.shape[0] - 2)
-        j0 = np.minimum(np.clip(c[:, 1], 0, None).astype(int), g1 - 2)
-        key = fld.peak * (len(mn) + 1) + fld.valley
-        k00 = key[i0, j0]
-        mixed = (key[i0 + 1, j0] != k00) | (key[i0, j0 + 1] != k00) | (key[i0 + 1, j0 + 1] != k00)
+        # samples auto integrates itself (when it interpolates at all: n > nodes needed)
+        cc = np.column_stack((np.clip(c[:, 0], 0, g0 - 1), np.clip(c[:, 1], 0, g1 - 1)))
+        i0 = np.minimum(cc[:, 0].astype(np.int64), g0 - 2)
+        j0 = np.minimum(cc[:, 1].astype(np.int64), g1 - 2)
+        c00 = i0 * g1 + j0
+        corners = (c00, c00 + g1, c00 + 1, c00 + g1 + 1)
+        need = np.unique(np.concatenate(corners)).size
+        integrate = _auto_integrate(corners, fld.peak.ravel(), fld.valley.ravel(),
+                                    fld.d_peak.ravel(), fld.d_valley.ravel(), 0.05)
+        traced = 100.0 if need >= n else 100 * integrate.mean()
         diff = np.abs(auto.sigma - ref.sigma)
-        print(f"{n:>9} {t_auto * 1e3:>10.1f} {t_all * 1e3:>10.1f} {t_all / t_auto:>9.1f} "
-              f"{100 * mixed.mean():>9.2f} {diff.max():>10.4f} {np.quantile(diff, 0.99):>10.4f}")
+        print(f"{n:>9} {t_auto * 1e3:>8.1f} ({c_auto * 1e3:>6.1f}) {t_all * 1e3:>8.1f} "
+              f"({c_all * 1e3:>6.1f}) {t_all / t_auto:>9.1f} {traced:>9.2f} {diff.max():>10.4f} "
+              f"{np.quantile(diff, 0.99):>10.4f}   nodes traced {need}")
 
 
 if __name__ == "__main__":

@@ -216,6 +216,9 @@ def test_auto_matches_per_sample_integration():
     assert np.mean((auto.peak == ref.peak) & (auto.valley == ref.valley)) > 0.99
     # integrating the straddling samples is what makes the difference
     assert np.max(err_none) > np.max(err_auto)
+    # a stricter threshold integrates more samples and gets closer still
+    strict = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="auto", auto_threshold=0.0)
+    assert np.max(np.abs(strict.sigma - ref.sigma)) <= np.max(err_auto)
     for r in (ref, auto, none):
         assert np.allclose(r.sigma, r.d_valley / (r.d_peak + r.d_valley))
 
@@ -393,6 +396,8 @@ def _bad_cases():
         ("max_steps", dict(max_steps=0)),
         ("per_sample", dict(per_sample="some")),
         ("field", dict(field="nope")),
+        ("auto_threshold", dict(auto_threshold=2.0)),
+        ("max_step", dict(max_step=0.1)),
     ]
     return good, cases
 

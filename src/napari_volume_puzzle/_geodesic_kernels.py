@@ -24,6 +24,8 @@ _MIN_COS = 0.7
 # every _CHECK_ARC grid cells of accepted path the net displacement must be at
 # least _MIN_PROGRESS times the path length, else the streamline has stalled
 _CHECK_ARC = 8.0
+# the step grows (up to h_max) after a step whose stages turn by less than this
+_GROW_COS = 0.998
 _MIN_PROGRESS = 0.25
 
 
@@ -100,7 +102,7 @@ def _direction(c, qi, qj, sgn, dx, dy, gmin2):
 
 
 @njit(cache=True, fastmath=True)
-def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
+def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy,
           gmin2, min_h, border_ends, path, record):
     """Integrate one streamline with unit-speed RK4 and return its length.
 
@@ -120,6 +122,10 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
         +1 to ascend, -1 to descend.
     h0 : float
         Step in grid cells (grid-space arc length per step).
+    h_max : float
+        Longest step, grid cells: where the four RK4 stages turn by less
+        than about 3.6 degrees the step doubles, up to ``h_max``; back to
+        ``h0`` where the flow bends. ``h_max == h0`` gives fixed steps.
     max_steps : int
         Step limit (rejected, halved steps count too).
     dx, dy : float
@@ -242,8 +248,12 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
             ai = qi
             aj = qj
             arc = 0.0
-        if h < h0:
-            h = min(h0, 2.0 * h)
+        if turn >= _GROW_COS:
+            h = min(2.0 * h, h_max)  # straight flow: longer steps (up to h_max)
+        elif h > h0:
+            h = max(0.5 * h, h0)
+        elif h < h0:
+            h = min(2.0 * h, h0)
     lab = labels[_nearest(qi, n0), _nearest(qj, n1)]
     if not outside and border_ends:
         ti = targets[lab, 0]
@@ -265,7 +275,7 @@ def trace(c, labels, targets, qi, qj, sgn, h0, max_steps, dx, dy,
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def trace_points(c, asc, maxima, desc, minima, pts, h0, max_steps, dx, dy,
+def trace_points(c, asc, maxima, desc, minima, pts, h0, h_max, max_steps, dx, dy,
                  gmin2, min_h, d_peak, d_valley, peak, valley):
     """Trace ascent and descent from every row of ``pts`` (n, 2) in parallel.
 
@@ -276,9 +286,9 @@ def trace_points(c, asc, maxima, desc, minima, pts, h0, max_steps, dx, dy,
     for k in prange(pts.shape[0]):
         qi = pts[k, 0]
         qj = pts[k, 1]
-        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, max_steps, dx, dy,
+        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy,
                          gmin2, min_h, False, dummy, False)
-        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, max_steps, dx, dy,
+        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy,
                          gmin2, min_h, True, dummy, False)
         d_peak[k] = dp
         d_valley[k] = dv
@@ -287,7 +297,7 @@ def trace_points(c, asc, maxima, desc, minima, pts, h0, max_steps, dx, dy,
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def trace_nodes(c, asc, maxima, desc, minima, nodes, h0, max_steps, dx, dy,
+def trace_nodes(c, asc, maxima, desc, minima, nodes, h0, h_max, max_steps, dx, dy,
                 gmin2, min_h, d_peak, d_valley, peak, valley):
     """Trace from the grid nodes with flat indices ``nodes`` (r,) int64.
 
@@ -299,9 +309,9 @@ def trace_nodes(c, asc, maxima, desc, minima, nodes, h0, max_steps, dx, dy,
         k = nodes[r]
         qi = float(k // n1)
         qj = float(k % n1)
-        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, max_steps, dx, dy,
+        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy,
                          gmin2, min_h, False, dummy, False)
-        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, max_steps, dx, dy,
+        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy,
                          gmin2, min_h, True, dummy, False)
         d_peak[k] = dp
         d_valley[k] = dv

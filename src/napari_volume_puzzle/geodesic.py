@@ -36,18 +36,22 @@ length is integrated alongside with the same RK4 weights). A streamline stops
 * within one grid cell of the critical point of the manifold it is in (the
   label of its nearest node),
 * where the gradient magnitude falls to ``grad_tol * max |gradient|``,
-* where a step would not climb (descend) in the bilinear density even after
-  halving it a few times: the streamline passed a density extremum, which
-  happens at a low-persistence local maximum (minimum) that simplification
-  removed, or on a sharp ridge (valley line),
-* after ``max_steps`` steps.
+* where the four RK4 stages of a step disagree in direction (one turns by
+  more than ~45 degrees from the first) even after halving the step six
+  times: the streamline has run into a density extremum, which happens at a
+  low-persistence local maximum (minimum) that simplification removed;
+  (a halved step grows back after each accepted step),
+* where it stops making progress (net displacement below a quarter of the
+  path length over every 8 cells of path: creeping on the spot),
+* after ``max_steps`` steps (including rejected, halved ones).
 
 **Valleys on the grid boundary.** A minimum that lies on the boundary of the
 grid stands for the outside of the grid (``morse.morse_smale`` drains the whole
 boundary of a KDE grid into one such *outer minimum*; the density goes on
 decreasing beyond the grid). A descending streamline in the manifold of such
 a minimum ends where it reaches the boundary, with no straight segment added:
-``d_valley`` is the arc length to the border. Elsewhere on the border the
+``d_valley`` is the arc length to the border (if it stalls before, the
+straight distance to the nearest border point is added). Elsewhere on the border the
 outward component of the gradient is removed, so a streamline slides along
 the border instead of leaving the grid.
 
@@ -65,14 +69,14 @@ Speed
 :func:`geodesic_sigma` with ``per_sample="auto"`` traces streamlines from the
 grid nodes around the samples (in parallel, numba), and bilinearly
 interpolates ``d_peak`` and ``d_valley`` at every sample whose grid cell has
-four corners with the same (peak, valley) pair and corner distances that
-differ by at most two cell diagonals; sigma is then computed from the
-interpolated distances, so ``sigma == d_valley / (d_peak + d_valley)`` holds
-for every sample (interpolating sigma itself instead was measured to be no
-more accurate). Samples in the other cells (a few percent: cells that
-straddle a separatrix, or in which the corner streamlines reach the same
-extremum by different routes, e.g. around both sides of a saddle) get their
-own streamlines.
+four corners reach the same (peak, valley) pair with sigmas that differ by at
+most ``auto_threshold`` (0.05); sigma is then computed from the interpolated
+distances, so ``sigma == d_valley / (d_peak + d_valley)`` holds for every
+sample (interpolating sigma itself instead was measured to be no more
+accurate). Samples in the other cells get their own streamlines: cells that
+straddle a separatrix, and cells where sigma is steep or jumps, e.g. where
+the corner streamlines reach the same extremum by different routes (around
+both sides of a saddle to the outer minimum, typically).
 """
 
 from __future__ import annotations
@@ -96,9 +100,8 @@ _log = logging.getLogger(__name__)
 
 _PER_SAMPLE = ("auto", "all", "none")
 _MIN_STEP_FRACTION = 1.0 / 64.0
-# "auto" integrates the samples of cells whose corner distances spread by more
-# than this many cell diagonals (see _smooth_cells)
-_MAX_SPREAD = 2.0
+# default max_step / step
+_DEFAULT_GROWTH = 1.0
 
 
 @dataclass(frozen=True)
@@ -213,13 +216,23 @@ def _check_coords(coords: Any, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def _check_step(step: Any, max_steps: Any, grad_tol: Any, shape: tuple[int, int]) -> tuple[float, int, float]:
+def _check_step(step: Any, max_steps: Any, grad_tol: Any, shape: tuple[int, int],
+                max_step: Any = None) -> tuple[float, int, float, float]:
     try:
         h = float(step)
     except (TypeError, ValueError):
         raise ValueError(f"step must be a positive number of grid cells, got {step!r}") from None
     if not math.isfinite(h) or h <= 0:
         raise ValueError(f"step must be a positive number of grid cells, got {step!r}")
+    if max_step is None:
+        h_max = _DEFAULT_GROWTH * h
+    else:
+        try:
+            h_max = float(max_step)
+        except (TypeError, ValueError):
+            raise ValueError(f"max_step must be a number >= step or None, got {max_step!r}") from None
+        if not math.isfinite(h_max) or h_max < h:
+            raise ValueError(f"max_step must be a finite number >= step ({h}), got {max_step!r}")
     if max_steps is None:
         n_steps = int(math.ceil(2.0 * (shape[0] + shape[1]) / h))
     else:
@@ -232,7 +245,7 @@ def _check_step(step: Any, max_steps: Any, grad_tol: Any, shape: tuple[int, int]
         raise ValueError(f"grad_tol must be a number in [0, 1), got {grad_tol!r}") from None
     if not (0.0 <= tol < 1.0):
         raise ValueError(f"grad_tol must be a number in [0, 1), got {grad_tol!r}")
-    return h, n_steps, tol
+    return h, n_steps, tol, h_max
 
 
 @dataclass(frozen=True)
@@ -250,6 +263,7 @@ class _Flow:
     gmin2: float
     step: float
     max_steps: int
+    max_step: float
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -259,19 +273,19 @@ class _Flow:
         return (self.coef, self.asc, self.maxima, self.desc, self.minima)
 
     def step_args(self) -> tuple:
-        return (self.step, self.max_steps, self.dx, self.dy, self.gmin2,
+        return (self.step, self.max_step, self.max_steps, self.dx, self.dy, self.gmin2,
                 self.step * _MIN_STEP_FRACTION)
 
 
 def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
-               grad_tol) -> _Flow:
+               grad_tol, max_step) -> _Flow:
     f = _check_values(values)
     shape = f.shape
     dx, dy = _check_spacing(spacing)
     mx, mn = _check_extrema(maxima, minima, shape)
     asc = _check_labels(ascending, "ascending", shape, mx.shape[0], "maxima")
     desc = _check_labels(descending, "descending", shape, mn.shape[0], "minima")
-    h, n_steps, tol = _check_step(step, max_steps, grad_tol, shape)
+    h, n_steps, tol, h_max = _check_step(step, max_steps, grad_tol, shape, max_step)
     fi, fj = np.gradient(f)  # per grid step; central inside, one-sided at the border
     gi = fi / dx  # embedding gradient
     gj = fj / dy
@@ -290,6 +304,7 @@ def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max
         gmin2=(tol * gmax) ** 2,
         step=h,
         max_steps=n_steps,
+        max_step=h_max,
     )
 
 
@@ -353,26 +368,21 @@ def _trace_nodes(flow: _Flow, nodes: np.ndarray | None) -> tuple[np.ndarray, ...
     return d_p, d_v, p, v
 
 
-def _smooth_cells(corners, peak, valley, d_peak, d_valley, dx, dy) -> np.ndarray:
-    """(n,) bool: the sample's cell may be interpolated.
+def _auto_integrate(corners, peak, valley, d_peak, d_valley, threshold: float) -> np.ndarray:
+    """(n,) bool: the samples ``"auto"`` integrates itself.
 
-    True where the four corner streamlines reach the same (peak, valley) pair
-    and the corner distances spread by at most ``_MAX_SPREAD`` cell
-    diagonals: a larger spread means that the corner streamlines take
-    different routes to the same extremum (around the two sides of a saddle,
-    typically, to the outer minimum), so ``d_peak`` / ``d_valley`` jump
-    inside the cell.
+    Those whose cell's four corner streamlines do not all reach the same
+    (peak, valley) pair, or whose corner sigmas spread by more than
+    ``threshold``.
     """
     c00 = corners[0]
-    ok = np.ones(c00.shape[0], dtype=bool)
+    mixed = np.zeros(c00.shape[0], dtype=bool)
     for c in corners[1:]:
-        ok &= (peak[c] == peak[c00]) & (valley[c] == valley[c00])
-    limit = _MAX_SPREAD * math.hypot(dx, dy)
-    for d in (d_peak, d_valley):
-        lo = np.minimum(np.minimum(d[corners[0]], d[corners[1]]), np.minimum(d[corners[2]], d[corners[3]]))
-        hi = np.maximum(np.maximum(d[corners[0]], d[corners[1]]), np.maximum(d[corners[2]], d[corners[3]]))
-        ok &= hi - lo <= limit
-    return ok
+        mixed |= (peak[c] != peak[c00]) | (valley[c] != valley[c00])
+    sig = [_sigma_from(d_peak[c], d_valley[c]) for c in corners]
+    spread = np.maximum(np.maximum(sig[0], sig[1]), np.maximum(sig[2], sig[3])) - np.minimum(
+        np.minimum(sig[0], sig[1]), np.minimum(sig[2], sig[3]))
+    return mixed | (spread > threshold)
 
 
 # --------------------------------------------------------------------------- public API
@@ -389,6 +399,7 @@ def sigma_field(
     step: float = 0.5,
     max_steps: int | None = None,
     grad_tol: float = 1e-10,
+    max_step: float | None = None,
 ) -> SigmaResult:
     """Geodesic sigma at every grid node.
 
@@ -410,6 +421,11 @@ def sigma_field(
     grad_tol : float
         Relative gradient magnitude (fraction of the grid maximum) at which a
         streamline stalls.
+    max_step : float, optional
+        Longest RK4 step, grid cells; default ``step`` (fixed steps, classic
+        RK4). Larger values let the step double where the flow is straight
+        (the four stages turn by < 3.6 degrees): on KDE grids this saved
+        ~20 % of the time for 4x the p99 error, so it is off by default.
 
     Returns
     -------
@@ -425,7 +441,7 @@ def sigma_field(
         On malformed input; the message names the argument.
     """
     flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
-                      grad_tol)
+                      grad_tol, max_step)
     d_p, d_v, p, v = _trace_nodes(flow, None)
     shape = flow.shape
     d_p = d_p.reshape(shape)
@@ -458,6 +474,8 @@ def geodesic_sigma(
     per_sample: str = "auto",
     grad_tol: float = 1e-10,
     field: SigmaResult | None = None,
+    max_step: float | None = None,
+    auto_threshold: float = 0.05,
 ) -> SigmaResult:
     """Geodesic interpolation factor of each sample (paper eq. for sigma, fig. 3a).
 
@@ -466,7 +484,7 @@ def geodesic_sigma(
     coords : (n, 2) array
         Samples in fractional grid coordinates ``(i, j)``; clipped onto the
         grid box.
-    values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol
+    values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step
         As in :func:`sigma_field`.
     per_sample : {"auto", "all", "none"}
         ``"all"`` integrates two streamlines from every sample. ``"none"``
@@ -474,13 +492,17 @@ def geodesic_sigma(
         interpolates ``d_peak`` and ``d_valley`` everywhere (peak and valley
         are those of the sample's nearest node). ``"auto"`` (default)
         interpolates in cells whose four corners reach the same (peak,
-        valley) pair with corner distances that differ by at most two cell
-        diagonals, and integrates the samples of the other cells; when
+        valley) pair with corner sigmas within ``auto_threshold`` of each
+        other, and integrates the samples of the other cells; when
         there are no more samples than grid nodes around them it integrates
         every sample (same result as ``"all"``, and cheaper).
     field : SigmaResult, optional
         A :func:`sigma_field` result for the same inputs, to reuse the node
         streamlines across calls (``"auto"`` and ``"none"`` only).
+    auto_threshold : float
+        Largest spread of the corner sigmas of a cell that ``"auto"`` still
+        interpolates; 0 integrates every sample of every cell whose corners
+        are not identical, 1 only cells that straddle a separatrix.
 
     Returns
     -------
@@ -494,8 +516,14 @@ def geodesic_sigma(
     """
     if per_sample not in _PER_SAMPLE:
         raise ValueError(f"per_sample must be one of {_PER_SAMPLE}, got {per_sample!r}")
+    try:
+        thr = float(auto_threshold)
+    except (TypeError, ValueError):
+        raise ValueError(f"auto_threshold must be a number in [0, 1], got {auto_threshold!r}") from None
+    if not 0.0 <= thr <= 1.0:
+        raise ValueError(f"auto_threshold must be a number in [0, 1], got {auto_threshold!r}")
     flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
-                      grad_tol)
+                      grad_tol, max_step)
     shape = flow.shape
     pts = _check_coords(coords, shape)
     n = pts.shape[0]
@@ -540,9 +568,8 @@ def geodesic_sigma(
     v = nv_[near]
 
     if per_sample == "auto" and n:
-        smooth = _smooth_cells(corners, np_, nv_, nd_p, nd_v, flow.dx, flow.dy)
-        idx = np.flatnonzero(~smooth)
-        _log.debug("geodesic_sigma: %d of %d samples straddle a separatrix", idx.size, n)
+        idx = np.flatnonzero(_auto_integrate(corners, np_, nv_, nd_p, nd_v, thr))
+        _log.debug("geodesic_sigma: %d of %d samples integrated", idx.size, n)
         if idx.size:
             s_p, s_v, s_pk, s_vl = _trace_points(flow, pts[idx])
             d_p[idx] = s_p
@@ -646,6 +673,7 @@ def trace_streamline(
     step: float = 0.5,
     max_steps: int | None = None,
     grad_tol: float = 1e-10,
+    max_step: float | None = None,
 ) -> np.ndarray:
     """Polyline of one streamline, for drawing (fig. 3a) and checking.
 
@@ -660,7 +688,7 @@ def trace_streamline(
     labels : (G0, G1) integer array
         ``ascending`` or ``descending`` respectively.
     direction : {"ascent", "descent"}
-    spacing, step, max_steps, grad_tol
+    spacing, step, max_steps, grad_tol, max_step
         As in :func:`sigma_field`.
 
     Returns
@@ -687,7 +715,7 @@ def trace_streamline(
     tg = np.ascontiguousarray(tg, dtype=np.int64)
     lab = _check_labels(labels, "labels", shape, tg.shape[0], "targets")
     dx, dy = _check_spacing(spacing)
-    h, n_steps, tol = _check_step(step, max_steps, grad_tol, shape)
+    h, n_steps, tol, h_max = _check_step(step, max_steps, grad_tol, shape, max_step)
     fi, fj = np.gradient(f)
     gi, gj = fi / dx, fj / dy
     gmin2 = (tol * float(np.sqrt(np.max(gi * gi + gj * gj)))) ** 2
@@ -695,6 +723,6 @@ def trace_streamline(
     sgn = 1.0 if direction == "ascent" else -1.0
     coef = K.cell_coefficients(gi / dx, gj / dy, f)
     _, _, npath = K.trace(coef, lab, tg,
-                          float(pt[0]), float(pt[1]), sgn, h, n_steps, dx, dy, gmin2,
+                          float(pt[0]), float(pt[1]), sgn, h, h_max, n_steps, dx, dy, gmin2,
                           h * _MIN_STEP_FRACTION, sgn < 0, path, True)
     return path[:npath].copy()
