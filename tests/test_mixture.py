@@ -125,6 +125,21 @@ def test_dense_index_matches_np_unique(dtype):
     assert np.array_equal(d.lookup(labels), d.index)
 
 
+@pytest.mark.parametrize("dtype", [np.uint16, np.int32, np.uint64])
+def test_dense_index_lut_and_hash_paths_agree_with_np_unique(dtype):
+    from napari_volume_puzzle import mixture
+
+    rng = np.random.default_rng(11)
+    labels = rng.integers(0, 3000, (7, 30, 33)).astype(dtype)  # noisy: runs of length ~1
+    labels[:, :10] = 17  # and long runs
+    u, inv = np.unique(labels, return_inverse=True)
+    assert labels.max() < mixture._lut_limit(labels.size)  # dense_index takes the table path
+    for impl in (mixture._dense_index_lut, mixture._dense_index_hash, dense_index):
+        d = impl(labels)
+        assert np.array_equal(d.ids, u[u != 0].astype(np.uint64))
+        assert np.array_equal(d.index, inv.reshape(labels.shape))
+
+
 def test_dense_index_uint64_above_2_53_exact():
     big = np.array(
         [2**53, 2**53 + 1, 2**53 + 3, 2**63 + 5, 2**64 - 1, 2**64 - 2, 7], dtype=np.uint64

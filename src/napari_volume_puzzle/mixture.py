@@ -242,6 +242,31 @@ def _map_slab(labels, keys, vals, out, z0, z1):
                 out[z, y, x] = prev_out
 
 
+@njit(cache=True, parallel=True)
+def _presence(labels, present):
+    """``present[c, v] = 1`` for every value ``v`` in z-chunk ``c`` of ``labels``."""
+    n_chunks = present.shape[0]
+    nz, ny, nx = labels.shape
+    for c in prange(n_chunks):
+        z0 = (c * nz) // n_chunks
+        z1 = ((c + 1) * nz) // n_chunks
+        row = present[c]
+        for z in range(z0, z1):
+            for y in range(ny):
+                for x in range(nx):
+                    row[labels[z, y, x]] = 1
+
+
+@njit(cache=True, parallel=True)
+def _apply_lut(labels, lut, out):
+    """``out = lut[labels]`` (parallel over z)."""
+    nz, ny, nx = labels.shape
+    for z in prange(nz):
+        for y in range(ny):
+            for x in range(nx):
+                out[z, y, x] = lut[labels[z, y, x]]
+
+
 # ---------------------------------------------------------------------------
 # numba kernels: block histograms
 # ---------------------------------------------------------------------------
@@ -454,17 +479,57 @@ def dense_index(labels: np.ndarray) -> DenseLabels:
 
     Notes
     -----
-    Exact for every integer (no float conversion).  Two parallel passes over the
-    volume (z-slabs on a thread pool, numba ``nogil`` kernels): a hash set of the
-    distinct values, probed only where the value changes along x, then a hash
-    map lookup per run of equal values.  Much faster than ``np.unique`` on the
-    whole volume, which sorts every voxel.
+    Exact for every integer (no float conversion), and much faster than
+    ``np.unique`` on the whole volume, which sorts every voxel.  When the largest
+    label is below ``max(2**16, labels.size / 4)``: a parallel presence table of the
+    values, then a parallel table look-up ``lut[labels]``.  Otherwise (large or
+    uint64 ids) two parallel passes over z-slabs: a hash set of the distinct
+    values, probed only where the value changes along x, then a hash-map lookup
+    per run of equal values.  Extra memory besides the output is at most about
+    half the output (tables) in the first case, the hash tables in the second.
     """
     a = _check_volume(labels, "labels")
-    nz = a.shape[0]
     if a.size == 0:
         return DenseLabels(np.zeros(a.shape, np.uint16), np.zeros(0, np.uint64))
-    chunks = _z_chunks(nz, _n_workers())
+    if np.issubdtype(a.dtype, np.signedinteger) and int(a.min()) < 0:
+        raise ValueError("labels must be non-negative (0 = background)")
+    if int(a.max()) < _lut_limit(a.size):
+        return _dense_index_lut(a)
+    return _dense_index_hash(a)
+
+
+def _lut_limit(size: int) -> int:
+    """Largest label value + 1 for the look-up-table path (tables <= 0.25 byte/voxel each)."""
+    return max(1 << 16, size // 4)
+
+
+def _check_n(n: int) -> None:
+    if n > 0xFFFFFFFF:
+        raise ValueError(f"labels has {n} segments; at most 2**32 - 1 are supported")
+
+
+def _dense_index_lut(a: np.ndarray) -> DenseLabels:
+    """Small label values: presence table, then ``out = lut[labels]`` (both parallel)."""
+    hi = int(a.max())
+    present = np.zeros((min(a.shape[0], _n_workers()), hi + 1), np.uint8)
+    _presence(a, present)
+    any_present = present.any(axis=0)
+    del present
+    any_present[0] = False
+    values = np.flatnonzero(any_present)
+    n = int(values.shape[0])
+    _check_n(n)
+    dtype = _index_dtype(n)
+    lut = np.zeros(hi + 1, dtype)
+    lut[values] = np.arange(1, n + 1, dtype=dtype)
+    out = np.empty(a.shape, dtype)
+    _apply_lut(a, lut, out)
+    return DenseLabels(out, values.astype(np.uint64))
+
+
+def _dense_index_hash(a: np.ndarray) -> DenseLabels:
+    """Any label values (uint64 included): hash set of values, then hash map per run."""
+    chunks = _z_chunks(a.shape[0], _n_workers())
     with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
         parts = list(pool.map(lambda zz: _unique_nonzero_slab(a, zz[0], zz[1]), chunks))
     if any(neg for _, neg in parts):
@@ -473,8 +538,7 @@ def dense_index(labels: np.ndarray) -> DenseLabels:
     if ids.shape[0] > 1:
         ids = ids[np.concatenate(([True], ids[1:] != ids[:-1]))]
     n = int(ids.shape[0])
-    if n > 0xFFFFFFFF:
-        raise ValueError(f"labels has {n} segments; at most 2**32 - 1 are supported")
+    _check_n(n)
     out = np.empty(a.shape, dtype=_index_dtype(n))
     keys, vals = _build_map(ids)
     with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
