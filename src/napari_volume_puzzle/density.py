@@ -197,7 +197,9 @@ def _as_points(points: object, name: str, min_n: int = 2) -> np.ndarray:
         raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
     if arr.shape[0] < min_n:
         raise ValueError(f"{name} needs at least {min_n} rows, got {arr.shape[0]}")
-    arr = arr.astype(np.float64)  # always a copy: the caller's array is never touched
+    # always a copy (the caller's array is never touched), column-major so that the
+    # per-column reductions run over contiguous memory
+    arr = arr.astype(np.float64, order="F")
     if not np.isfinite(arr).all():
         raise ValueError(f"{name} contains non-finite values (NaN or inf)")
     return arr
@@ -550,7 +552,7 @@ def kde_grid(
     moments = taylor_binning(
         p, np.empty(0) if w is None else w, lo[0], lo[1], d[0], d[1], h[0], h[1], g, order
     )
-    dens = _hermite_convolve(np.moveaxis(moments, 2, 0), order, d / h)
+    dens = _hermite_convolve(np.ascontiguousarray(np.moveaxis(moments, 2, 0)), order, d / h)
     np.maximum(dens, 0.0, out=dens)
     top = dens.max()
     if not top > 0:  # pragma: no cover - cannot happen with positive weights
