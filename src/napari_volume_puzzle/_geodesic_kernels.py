@@ -61,13 +61,6 @@ def _cell(c, qi: float, qj: float):
 
 
 @njit(cache=True, fastmath=True)
-def _value(c, qi: float, qj: float) -> float:
-    """Bilinear density at an in-box position (coefficients 8..11)."""
-    i0, j0, ti, tj = _cell(c, qi, qj)
-    return c[i0, j0, 8] + ti * c[i0, j0, 9] + tj * (c[i0, j0, 10] + ti * c[i0, j0, 11])
-
-
-@njit(cache=True, fastmath=True)
 def _direction(c, qi, qj, sgn, dx, dy, gmin2):
     """Unit grid-space direction of (sgn times) the gradient at ``(qi, qj)``.
 
@@ -108,10 +101,9 @@ def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy,
 
     Parameters
     ----------
-    c : (G0 - 1, G1 - 1, 12) float64
-        Per-cell bilinear coefficients (see :func:`cell_coefficients`) of
-        the grid-space velocity (0..7) and of the density (8..11; used to
-        check that every step climbs, or descends).
+    c : (G0 - 1, G1 - 1, 8) float64
+        Per-cell bilinear coefficients of the grid-space velocity (see
+        :func:`cell_coefficients`).
     labels : (G0, G1) int64
         Manifold label of each node (index into ``targets``).
     targets : (m, 2) int64
@@ -319,16 +311,16 @@ def trace_nodes(c, asc, maxima, desc, minima, nodes, h0, h_max, max_steps, dx, d
         valley[k] = v
 
 
-def cell_coefficients(vi: np.ndarray, vj: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Per-cell bilinear coefficients of three (G0, G1) node fields.
+def cell_coefficients(vi: np.ndarray, vj: np.ndarray) -> np.ndarray:
+    """Per-cell bilinear coefficients of two (G0, G1) node fields.
 
-    Returns a (G0 - 1, G1 - 1, 12) float64 array; for field ``k`` (0: vi,
-    1: vj, 2: f) and cell ``(i, j)`` with local coordinates ``ti, tj`` in
-    [0, 1], the value is ``a + b * ti + tj * (c + d * ti)`` with
+    Returns a (G0 - 1, G1 - 1, 8) float64 array; for field ``k`` (0: vi,
+    1: vj) and cell ``(i, j)`` with local coordinates ``ti, tj`` in [0, 1],
+    the value is ``a + b * ti + tj * (c + d * ti)`` with
     ``a, b, c, d = out[i, j, 4 * k: 4 * k + 4]``.
     """
-    out = np.empty((f.shape[0] - 1, f.shape[1] - 1, 12))
-    for k, a in enumerate((vi, vj, f)):
+    out = np.empty((vi.shape[0] - 1, vi.shape[1] - 1, 8))
+    for k, a in enumerate((vi, vj)):
         a00 = a[:-1, :-1]
         a10 = a[1:, :-1]
         a01 = a[:-1, 1:]

@@ -294,7 +294,7 @@ def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max
 
     return _Flow(
         f=f,
-        coef=cell_coefficients(gi / dx, gj / dy, f),
+        coef=cell_coefficients(gi / dx, gj / dy),
         maxima=mx,
         minima=mn,
         asc=asc,
@@ -721,7 +721,7 @@ def trace_streamline(
     gmin2 = (tol * float(np.sqrt(np.max(gi * gi + gj * gj)))) ** 2
     path = np.empty((n_steps + 2, 2))
     sgn = 1.0 if direction == "ascent" else -1.0
-    coef = K.cell_coefficients(gi / dx, gj / dy, f)
+    coef = K.cell_coefficients(gi / dx, gj / dy)
     _, _, npath = K.trace(coef, lab, tg,
                           float(pt[0]), float(pt[1]), sgn, h, h_max, n_steps, dx, dy, gmin2,
                           h * _MIN_STEP_FRACTION, sgn < 0, path, True)
