@@ -105,14 +105,25 @@ def make_volume(size: int, grid: int, kind: str, seed: int = 0) -> np.ndarray:
 # ---------------------------------------------------------------------------
 
 
+_CPU: list[float] = []
+
+
 def timeit(fn, repeats: int) -> tuple[float, object]:
-    times = []
+    """Median wall time of ``repeats`` calls; the median process CPU time (all
+    threads) goes to ``_CPU[-1]`` - on a loaded machine it is the steadier figure."""
+    times, cpus = [], []
     result = None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         result = fn()
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    _CPU.append(float(np.median(cpus)))
     return float(np.median(times)), result
+
+
+def cpu() -> str:
+    return f"[cpu {_CPU[-1]:.3f} s]"
 
 
 def k_stats(name: str, labels: np.ndarray, n_levels: int | None = None) -> None:
@@ -224,35 +235,41 @@ def main(argv: list[str] | None = None) -> None:
     # --- dense index -------------------------------------------------------
     dense_index(labels[:4, :4, :4].copy())  # compile / load cache (C-contiguous specialisation)
     t_dense, dense = timeit(lambda: dense_index(labels), repeats)
-    print(f"dense_index: {t_dense:.3f} s  ({dense.n} segments, index {dense.index.dtype})")
+    print(f"dense_index (sparse uint32 ids, hash path): {t_dense:.3f} s {cpu()}  ({dense.n} segments, index {dense.index.dtype})")
     if not args.no_unique_baseline:
         t_uniq, (u, inv) = timeit(lambda: np.unique(labels, return_inverse=True), 1)
         assert np.array_equal(u[u != 0].astype(np.uint64), dense.ids)
-        print(f"np.unique(return_inverse) baseline: {t_uniq:.3f} s  -> speed-up x{t_uniq / t_dense:.1f}")
+        print(f"np.unique(return_inverse) baseline: {t_uniq:.3f} s {cpu()}  -> speed-up x{t_uniq / t_dense:.1f}")
         del u, inv
     big = (labels.astype(np.uint64) << np.uint64(30)) | np.uint64(1 << 62)
     big[labels == 0] = 0
     dense_index(big[:4, :4, :4].copy())
     t_big, dbig = timeit(lambda: dense_index(big), 1)
     assert np.array_equal(dbig.index, dense.index)
-    print(f"dense_index uint64 ids > 2^62: {t_big:.3f} s (same index: ok)")
+    print(f"dense_index uint64 ids > 2^62 (hash path): {t_big:.3f} s {cpu()} (same index: ok)")
     del big, dbig
+    small = (labels // np.uint32(104729)).astype(np.uint16)  # ids 1..n: look-up-table path
+    dense_index(small[:4, :4, :4].copy())
+    t_small, dsmall = timeit(lambda: dense_index(small), repeats)
+    assert np.array_equal(dsmall.index, dense.index)
+    print(f"dense_index uint16 ids 1..n (table path): {t_small:.3f} s {cpu()} (same index: ok)")
+    del small, dsmall
 
     # --- pyramid -------------------------------------------------------------
     build_mixture_pyramid(dense_index(labels[:40, :40, :40]), k=args.k)  # compile / load cache
     t_pyr, pyr = timeit(lambda: build_mixture_pyramid(dense, k=args.k), repeats)
-    print(f"build_mixture_pyramid (warm, {pyr.n_levels} levels): {t_pyr:.3f} s")
+    print(f"build_mixture_pyramid (warm, {pyr.n_levels} levels): {t_pyr:.3f} s {cpu()}")
     print(f"  level 0: {dense.index.shape} {dense.index.nbytes / 2**20:.1f} MiB")
     for i, lv in enumerate(pyr.levels, start=1):
         print(f"  level {i}: {lv.shape} x{lv.ids.shape[-1]} {lv.nbytes / 2**20:.2f} MiB")
     out_bytes = pyr.nbytes - dense.index.nbytes
     print(f"  coarse levels total: {out_bytes / 2**20:.1f} MiB = {out_bytes / dense.index.nbytes:.2f} x level 0")
     t_mode, _ = timeit(lambda: mode_downsample(dense.index, 2), repeats)
-    print(f"mode_downsample factor 2 (baseline): {t_mode:.3f} s")
+    print(f"mode_downsample factor 2 (baseline): {t_mode:.3f} s {cpu()}")
     t_mode_all, _ = timeit(
         lambda: [mode_downsample(dense.index, lv.factor) for lv in pyr.levels], repeats
     )
-    print(f"mode_downsample all levels (baseline): {t_mode_all:.3f} s  -> pyramid / mode = {t_pyr / t_mode_all:.2f}")
+    print(f"mode_downsample all levels (baseline): {t_mode_all:.3f} s {cpu()}  -> pyramid / mode = {t_pyr / t_mode_all:.2f}")
 
     mem = peak_memory(size, args.grid, args.kind, args.k)
     ib = mem["index_bytes"]
