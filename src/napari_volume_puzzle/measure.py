@@ -42,10 +42,11 @@ random sub-voxel centre; 6 balls each): r = 4: mean -0.8 % (range -2.6 .. +0.9 %
 r = 8: -0.4 % (-0.7 .. -0.1 %); r = 12: -0.2 % (-0.6 .. +0.2 %); r = 20: -0.04 %
 (-0.1 .. +0.03 %). A ball of radius 12 centred on a voxel: -1.7 % (its voxel count is
 itself 1.2 % below ``4/3 pi r^3``). A physical ball of radius 12 on voxels of
-``(2, 1, 0.5)``: -1.3 %. Known biases: axis-aligned flat faces are under-estimated
-(cubes of side 20 / 60 / 120: -10.0 / -8.2 / -7.8 %, tending to -7.3 %), and tiny
-segments are too (a single voxel gets 3.0 instead of 6, hence sphericity 1.61). Tested
-in ``tests/test_measure.py``.
+``(2, 1, 0.5)``: -1.3 %. Known biases: large flat faces get -7.3 % (axis-aligned) to
++2.3 % depending on their orientation (cubes of side 20 / 60 / 120: -10.0 / -8.2 /
+-7.8 %); on voxels of ``(2, 1, 0.5)`` flat faces get -20 % to +12 %. Tiny segments are
+under-estimated (a single voxel gets 3.0 instead of 6, hence sphericity 1.61). Tested in
+``tests/test_measure.py``.
 
 Chunks
 ------
@@ -545,6 +546,20 @@ class SegmentMoments:
             dtype, bad ``spacing``/``offset``/``core``, or a chunk whose second-moment
             sums could overflow int64 (global coordinate ``c`` and ``m`` core voxels
             with ``c^2 m >= 2^62``).
+
+        Examples
+        --------
+        Two chunks of 4 slices each, given with their one-slice halo, merge to the
+        one-chunk result:
+
+        >>> vol = np.zeros((8, 4, 4), np.uint8)
+        >>> vol[2:6, 1:3, 1:3] = 1
+        >>> every = (slice(None), slice(None))
+        >>> a = SegmentMoments.from_chunk(vol[0:5], core=(slice(0, 4), *every))
+        >>> b = SegmentMoments.from_chunk(vol[3:8], offset=(3, 0, 0), core=(slice(1, 5), *every))
+        >>> whole = SegmentMoments.from_chunk(vol)
+        >>> bool((a.merge(b).crossings == whole.crossings).all())
+        True
         """
         labels = _check_labels(labels)
         ndim = labels.ndim
