@@ -5,7 +5,7 @@ Implements the estimator of the paper (eq. 3-4),
 .. math:: \\delta(\\mathbf{x}) = \\frac{1}{N} \\sum_k K_h(\\mathbf{x} - \\mathbf{x}_k),
 
 with a Gaussian kernel of diagonal covariance ``diag(hx**2, hy**2)``, evaluated on a
-``G x G`` grid in ``O(N + G**2 log G)``:
+``G x G`` grid in ``O(N + G**2 log G)`` (times a small Taylor-order factor):
 
 1. *Binning with Taylor moments*: every point goes to its nearest grid node; with
    ``u = (offset from the node) / h`` per axis, the node also accumulates the moments
@@ -54,11 +54,11 @@ Bandwidth rules (``select_bandwidth``)
 ``"botev"``
     The diffusion estimator of Botev, Grotowski and Kroese (2010, Ann. Stat. 38(5)),
     "improved Sheather-Jones" fixed point in 2D, computed from the discrete cosine
-    transform of the binned data in the unit square that contains the points (bounding
-    box widened by 10 % of its size on each side). The bandwidth is isotropic in that
-    square, so ``h_x / h_y`` equals the ratio of the data ranges. Better than the
-    normal-reference rules for multimodal data (they oversmooth). Falls back to Scott
-    with a logged warning when the fixed point has no solution.
+    transform of the data binned on 256 x 256 in the unit square that contains the
+    points (bounding box widened by 10 % of its size on each side). The bandwidth is
+    isotropic in that square, so ``h_x / h_y`` equals the ratio of the data ranges.
+    Better than the normal-reference rules for multimodal data (they oversmooth).
+    Falls back to Scott with a logged warning when the fixed point has no solution.
 a float ``h`` or a pair ``(hx, hy)``
     Explicit bandwidths in embedding units.
 
