@@ -279,3 +279,12 @@ def test_kernel_narrower_than_a_cell_warns(caplog):
     with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.density"):
         kde_grid(p, 32, "scott")
     assert not caplog.records
+
+
+def test_botev_fallback_on_tiny_sample(caplog):
+    # 10 points carry too little information: no fixed point in (0, 0.1]
+    p = np.random.default_rng(0).normal(size=(10, 2))
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.density"):
+        h = select_bandwidth(p, "botev")
+    assert any("falling back" in r.getMessage() for r in caplog.records)
+    assert np.array_equal(h, select_bandwidth(p, "scott"))
