@@ -17,6 +17,7 @@ import argparse
 import resource
 import statistics
 import time
+import tracemalloc
 
 import numpy as np
 
@@ -110,6 +111,12 @@ def main() -> None:
               f"surface area): median {t_med:.3f} s wall, {c_med:.3f} s CPU, of {args.repeats} "
               f"({', '.join(f'{t:.3f}' for t in times)})")
     t_ours = results[n_cpu]
+    tracemalloc.start()
+    measure_segments(labels, image, n_threads=n_cpu)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    print(f"measure_segments peak traced allocation (tracemalloc, numpy buffers included): {peak / 2**20:.1f} MiB "
+          f"(labels {labels.nbytes / 2**20:.0f} MiB, image {image.nbytes / 2**20:.0f} MiB)")
     print(f"peak RSS: {peak_rss_mib():.0f} MiB (after data generation {rss0:.0f} MiB)")
 
     if args.skip_regionprops:
