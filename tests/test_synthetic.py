@@ -83,13 +83,16 @@ def _mode_clusters(y: np.ndarray, iters: int = 100) -> np.ndarray:
     w = y @ np.linalg.cholesky(np.linalg.inv(kde.covariance))  # whitened: unit kernel
     x = w.copy()
     ww = (w * w).sum(1)
+    active = np.arange(len(x))  # points still moving
     for _ in range(iters):
-        d2 = (x * x).sum(1)[:, None] + ww[None, :] - 2.0 * x @ w.T
+        xa = x[active]
+        d2 = (xa * xa).sum(1)[:, None] + ww[None, :] - 2.0 * xa @ w.T
         k = np.exp(-0.5 * np.maximum(d2, 0.0))
         nx = (k @ w) / k.sum(1, keepdims=True)
-        step = np.abs(nx - x).max()
-        x = nx
-        if step < 1e-4:
+        moving = np.abs(nx - xa).max(1) > 1e-3
+        x[active] = nx
+        active = active[moving]
+        if active.size == 0:
             break
     peaks: list[np.ndarray] = []
     lab = np.empty(len(x), dtype=np.int64)
