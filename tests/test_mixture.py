@@ -125,7 +125,7 @@ def test_dense_index_matches_np_unique(dtype):
     assert np.array_equal(d.lookup(labels), d.index)
 
 
-@pytest.mark.parametrize("dtype", [np.uint16, np.int32, np.uint64])
+@pytest.mark.parametrize("dtype", [np.uint16, np.uint32, np.uint64])
 def test_dense_index_lut_and_hash_paths_agree_with_np_unique(dtype):
     from napari_volume_puzzle import mixture
 
@@ -289,6 +289,7 @@ def test_pyramid_property_all_levels(shape, n_labels, k, seed):
         ref_ids, ref_w = brute_block_mixtures(dense, lv.factor, k)
         assert np.array_equal(lv.ids.astype(np.int64), ref_ids)
         assert np.array_equal(lv.weights.astype(np.int64), ref_w)
+        assert (lv.weights.astype(np.int64).sum(-1) <= 255 + k - 1).all()  # documented bound
     if pyr.levels:  # the coarsest level is one voxel covering everything
         assert pyr.levels[-1].shape == (1, 1, 1)
 

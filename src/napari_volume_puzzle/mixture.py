@@ -30,9 +30,9 @@ Conventions
   (dense id 0) counts in ``covered_voxels`` but takes no slot, so
   ``1 - sum(weights) / 255`` is background plus truncated labels.  An occupied
   slot never has weight 0: fractions below ``1 / 510`` are stored as 1 so a
-  present segment never vanishes.  Because each weight is rounded on its own,
-  ``sum(weights)`` can exceed 255 by a few units (at most ``K``); treat
-  ``max(0, 1 - sum / 255)`` as the remaining fraction.
+  present segment never vanishes.  Because each weight is rounded on its own
+  (each is off by less than 1), ``sum(weights)`` can exceed 255 by at most
+  ``K - 1``; treat ``max(0, 1 - sum / 255)`` as the remaining fraction.
 * Slots are sorted by count, descending; equal counts are ordered by the
   smaller dense id first (= the smaller original label id, since dense ids
   follow the sorted label ids).  Unused slots hold id 0 and weight 0.
@@ -50,6 +50,7 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = [
+    "MAX_RGB8_ID",
     "DenseLabels",
     "MixtureLevel",
     "MixturePyramid",
@@ -365,7 +366,8 @@ class DenseLabels:
     ----------
     index : np.ndarray
         ``(Z, Y, X)`` uint16 if ``n <= 65535`` else uint32; 0 is background and
-        ``k >= 1`` stands for the label id ``ids[k - 1]``.  Read-only.
+        ``k >= 1`` stands for the label id ``ids[k - 1]``.  Stored as a read-only
+        view (not a copy) of the array given.
     ids : np.ndarray
         ``(n,)`` uint64, the sorted unique non-zero label ids (exact, never
         passed through float).  Read-only.
@@ -491,8 +493,10 @@ def dense_index(labels: np.ndarray) -> DenseLabels:
     a = _check_volume(labels, "labels")
     if a.size == 0:
         return DenseLabels(np.zeros(a.shape, np.uint16), np.zeros(0, np.uint64))
-    if np.issubdtype(a.dtype, np.signedinteger) and int(a.min()) < 0:
-        raise ValueError("labels must be non-negative (0 = background)")
+    if np.issubdtype(a.dtype, np.signedinteger):
+        if int(a.min()) < 0:
+            raise ValueError("labels must be non-negative (0 = background)")
+        a = a.view(np.dtype(f"u{a.dtype.itemsize}"))  # same values; fewer compiled kernels
     if int(a.max()) < _lut_limit(a.size):
         return _dense_index_lut(a)
     return _dense_index_hash(a)
