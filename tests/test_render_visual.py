@@ -49,23 +49,25 @@ def canvas_factory(gl_app):
     canvas.close()
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def view_canvas(gl_app):
-    """A fresh canvas with a camera view (closed after the test)."""
+    """One shown canvas with a view, reused: each call sets the camera, empties the view."""
     from vispy import scene
+    from vispy.scene.visuals import VisualNode
 
-    made = []
+    canvas = scene.SceneCanvas(size=(96, 96), show=True, bgcolor=(0, 0, 0, 0), keys=None)
+    view = canvas.central_widget.add_view()
 
     def make(size, camera):
-        c = scene.SceneCanvas(size=size, show=True, bgcolor=(0, 0, 0, 0), keys=None)
-        made.append(c)
-        view = c.central_widget.add_view()
+        for child in list(view.scene.children):
+            if isinstance(child, VisualNode):
+                child.parent = None
+        canvas.size = size
         view.camera = camera
-        return c, view
+        return canvas, view
 
     yield make
-    for c in made:
-        c.close()
+    canvas.close()
 
 
 def _axis_transform(shape, axis, reverse, s, m):

@@ -28,7 +28,6 @@ uniform vec3 u_occ_shape;         // (x, y, z) blocks
 uniform float u_block;            // block edge in level-0 voxels
 uniform float u_relative_step_size;
 uniform float u_opacity;          // global multiplier of the output alpha
-uniform float u_mode;             // 0 = translucent accumulation, 1 = first hit
 uniform float u_threshold;        // first hit: sample alpha must exceed this
 uniform float u_forced_level;     // < 0: automatic level from the screen footprint
 uniform float u_n_levels;         // number of usable coarse levels
@@ -141,6 +140,14 @@ float block_exit(vec3 p, vec3 dir, vec3 blk) {
     return max(d, 0.0);
 }
 
+// level of the sample at lattice position i (footprint fp_a + fp_b * i)
+float level_at(float i, float fp_a, float fp_b) {
+    if (u_forced_level >= 0.0)
+        return min(u_forced_level, u_n_levels);
+    float fp = max(fp_a + fp_b * i, 1e-6);
+    return clamp(floor(log2(fp) + 0.5), 0.0, u_n_levels);
+}
+
 void main() {
     // --- the view ray through this pixel, in data coordinates -------------
     vec3 nearp = v_nearpos.xyz / v_nearpos.w;
@@ -178,85 +185,32 @@ void main() {
     float nsteps = max(floor(chord / u_relative_step_size + 0.5), 1.0);
     float h0 = chord / nsteps;
 
+    // --- level choice: screen footprint of a pixel, in level-0 voxels ------
+    // The footprint grows linearly from the near to the far plane (constant
+    // for orthographic views); it is evaluated at each sample.
+    float fp_near = max(length(dnear_x), length(dnear_y));
+    float fp_far = max(length(dfar_x), length(dfar_y));
+    // footprint at lattice position i: fp_a + fp_b * (i + 0.5)
+    float fp_b = (fp_far - fp_near) * h0 / ray_len;
+    float fp_a = fp_near + (fp_far - fp_near) * t_entry / ray_len + 0.5 * fp_b;
+
     vec4 acc = vec4(0.0);          // premultiplied, front to back
     vec3 depth_point = vec3(0.0);
-    bool hit = false;
-    vec3 hit_color = vec3(0.0);
-
+    bool done = false;             // ray terminated (opaque) or hit (first hit)
+    float hit_lev = -1.0;
+    vec3 hit_p = vec3(0.0);
+    vec4 hit_smp = vec4(0.0);
     float i = 0.0;                 // start of the current interval, in h0 units
-    for (int it = 0; it < MAX_ITER; it++) {
-        if (i >= nsteps)
-            break;
 
-        // level of this sample
-        float lev;
-        if (u_forced_level >= 0.0) {
-            lev = u_forced_level;
-        } else {
-            float s = (t_entry + (i + 0.5) * h0) / ray_len;
-            float fp = max(length(mix(dnear_x, dfar_x, s)), length(mix(dnear_y, dfar_y, s)));
-            lev = floor(log2(max(fp, 1e-6)) + 0.5);
-        }
-        lev = clamp(lev, 0.0, u_n_levels);
-        float factor = exp2(lev);
+    // One marching loop per level, in order of increasing level: the level
+    // of a sample never decreases along a ray, so each loop takes over where
+    // the previous one stopped.  Keeping the level fixed inside a loop keeps
+    // the other levels' texture fetches out of it (software rasterisers run
+    // both sides of a data-dependent branch).
+//@LEVEL_MARCH
 
-        // coarse samples take proportionally longer steps
-        float m = min(factor, nsteps - i);
-        float t = (i + 0.5 * m) * h0;
-        vec3 p = entry + ray * t;
-
-        // empty-space skipping: a block without any non-background voxel
-        // (valid for every level whose voxels nest inside blocks)
-        if (factor <= u_block) {
-            vec3 blk = clamp(floor((floor(p + 0.5)) / u_block), vec3(0.0), u_occ_shape - 1.0);
-            float occ = texture3D(u_occupancy, (blk + 0.5) / u_occ_shape).r;
-            if (occ < 0.5) {
-                float t_out = t + block_exit(p, ray, blk);
-                // next lattice interval whose midpoint lies beyond the block
-                i = max(ceil(t_out / h0 - 0.5), i + 1.0);
-                continue;
-            }
-        }
-
-        vec4 smp = sample_at(lev, p);
-        if (u_mode < 0.5) {
-            // translucent: opacity corrected for the interval length
-            if (smp.a > 0.0) {
-                float seg = m * h0;
-                float a_step = smp.a >= 1.0 ? 1.0 : 1.0 - pow(1.0 - smp.a, seg);
-                vec3 c_step = smp.rgb * (a_step / smp.a);
-                if (acc.a <= 0.0)
-                    depth_point = p;
-                acc.rgb += (1.0 - acc.a) * c_step;
-                acc.a += (1.0 - acc.a) * a_step;
-                if (acc.a > OPAQUE)
-                    break;
-            }
-        } else if (smp.a > u_threshold) {
-            // first hit: shade with the gradient of the sample alpha
-            vec3 g;
-            g.x = alpha_at(lev, p + vec3(factor, 0.0, 0.0)) - alpha_at(lev, p - vec3(factor, 0.0, 0.0));
-            g.y = alpha_at(lev, p + vec3(0.0, factor, 0.0)) - alpha_at(lev, p - vec3(0.0, factor, 0.0));
-            g.z = alpha_at(lev, p + vec3(0.0, 0.0, factor)) - alpha_at(lev, p - vec3(0.0, 0.0, factor));
-            float glen = length(g);
-            float shade = glen > 1e-6 ? AMBIENT + DIFFUSE * abs(dot(g / glen, ray)) : AMBIENT + DIFFUSE;
-            hit_color = (smp.rgb / smp.a) * shade;
-            depth_point = p;
-            hit = true;
-            break;
-        }
-        i += m;
-    }
-
-    if (u_mode < 0.5) {
-        if (acc.a <= 0.0)
-            discard;
-        gl_FragColor = vec4(acc.rgb / acc.a, acc.a * u_opacity);
-    } else {
-        if (!hit)
-            discard;
-        gl_FragColor = vec4(hit_color, u_opacity);
-    }
+    // mode-specific output (a snippet set from Python)
+    $finish
 
     vec4 cam = $to_camera(vec4(depth_point, 1.0));
     gl_FragDepth = clamp((cam.z / cam.w + 1.0) * 0.5, 0.0, 1.0);

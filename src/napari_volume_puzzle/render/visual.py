@@ -39,32 +39,60 @@ def _shader_source(name: str) -> str:
     return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
 
 
+def _strip_header(code: str) -> str:
+    """Drop the leading comment block of a GLSL snippet file."""
+    lines = code.splitlines()
+    while lines and lines[0].lstrip().startswith("//"):
+        lines.pop(0)
+    return "\n".join(lines)
+
+
 def _fragment_source(n_levels: int) -> str:
-    """Fragment shader with uniforms and dispatch for ``n_levels`` coarse levels."""
+    """Fragment shader with uniforms, dispatch and marching loops for ``n_levels`` coarse levels."""
     code = _shader_source("label_volume.frag")
+    march = _strip_header(_shader_source("label_volume_march.glsl"))
+    skip = _strip_header(_shader_source("label_volume_skip.glsl"))
     uniforms = []
     dispatch = []
-    for lv in range(1, n_levels + 1):
-        uniforms.append(
-            f"uniform sampler3D u_ids_{lv};     // level {lv}: RGB8 slot ids\n"
-            f"uniform sampler3D u_wts_{lv};     // level {lv}: RGBA8 slot weights\n"
-            f"uniform vec3 u_lshape_{lv};       // level {lv}: (x, y, z) coarse voxels\n"
-            f"uniform float u_groups_{lv};      // level {lv}: slots / 4"
+    loops = []
+    for lv in range(0, n_levels + 1):
+        factor = 2**lv
+        if lv == 0:
+            sample = "sample_level0(p)"
+        else:
+            sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
+            uniforms.append(
+                f"uniform sampler3D u_ids_{lv};     // level {lv}: RGB8 slot ids\n"
+                f"uniform sampler3D u_wts_{lv};     // level {lv}: RGBA8 slot weights\n"
+                f"uniform vec3 u_lshape_{lv};       // level {lv}: (x, y, z) coarse voxels\n"
+                f"uniform float u_groups_{lv};      // level {lv}: slots / 4"
+            )
+            dispatch.append(f"    if (lev == {lv}.0)\n        return {sample};")
+        body = march.replace("LEVEL", str(lv)).replace("FACTOR", str(factor)).replace("SAMPLE", sample)
+        body = "\n".join(
+            (skip if line.strip() == "//@SKIP" else line)
+            for line in body.splitlines()
+            if line.strip() != "//@SKIP" or factor <= tx.OCCUPANCY_BLOCK
         )
-        dispatch.append(
-            f"    if (lev == {lv}.0)\n"
-            f"        return sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {2**lv}.0, "
-            f"u_groups_{lv}, p);"
-        )
+        loops.append(body)
+    marker = {"//@LEVEL_UNIFORMS": uniforms, "//@LEVEL_DISPATCH": dispatch, "//@LEVEL_MARCH": loops}
     lines = []
     for line in code.splitlines():
-        if line.strip() == "//@LEVEL_UNIFORMS":
-            lines.extend(uniforms)
-        elif line.strip() == "//@LEVEL_DISPATCH":
-            lines.extend(dispatch)
-        else:
-            lines.append(line)
+        lines.extend(marker.get(line.strip(), [line]))
     return "\n".join(lines) + "\n"
+
+
+def _mode_snippets() -> dict[str, str]:
+    """``{"translucent composite": code, ...}`` from label_volume_modes.glsl."""
+    parts: dict[str, list[str]] = {}
+    current = None
+    for line in _shader_source("label_volume_modes.glsl").splitlines():
+        if line.startswith("//== "):
+            current = line[5:].strip()
+            parts[current] = []
+        elif current is not None:
+            parts[current].append(line)
+    return {k: "\n".join(v).strip() for k, v in parts.items()}
 
 
 def _box_vertices(shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -300,7 +328,9 @@ class LabelVolumeVisual(Visual):
         if value not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {value!r}")
         self._mode = value
-        self.shared_program["u_mode"] = float(MODES.index(value))
+        snippets = _mode_snippets()
+        self.shared_program.frag["composite"] = snippets[f"{value} composite"]
+        self.shared_program.frag["finish"] = snippets[f"{value} finish"]
         self.update()
 
     @property
