@@ -432,7 +432,8 @@ def make_sphere_puzzle(
     features, informative, latent_axis = _sphere_attributes(rng, truth, n_attr)
     features.insert(0, "label", ids)
 
-    labels = _paint_balls(shp, dt, centres, ids, _ball_offsets(r))
+    ball = _ball_offsets(r)
+    labels = _paint_balls(shp, dt, centres, ids, ball)
 
     meta: dict[str, Any] = {
         "generator": "sphere_puzzle",
@@ -441,7 +442,7 @@ def make_sphere_puzzle(
         "n_segments": n,
         "n_attributes": n_attr,
         "radius": r,
-        "voxels_per_sphere": int(_ball_offsets(r).shape[0]),
+        "voxels_per_sphere": int(ball.shape[0]),
         "jitter": jit,
         "seed": int(seed),
         "dtype": dt.name,
