@@ -260,7 +260,7 @@ def main() -> None:
         corners = (c00, c00 + g1, c00 + 1, c00 + g1 + 1)
         need = np.unique(np.concatenate(corners)).size
         integrate = _auto_integrate(corners, fld.peak.ravel(), fld.valley.ravel(),
-                                    fld.d_peak.ravel(), fld.d_valley.ravel(), 0.05)
+                                    fld.d_peak.ravel(), fld.d_valley.ravel(), 0.1)
         traced = 100.0 if need >= n else 100 * integrate.mean()
         diff = np.abs(auto.sigma - ref.sigma)
         print(f"{n:>9} {t_auto * 1e3:>8.1f} ({c_auto * 1e3:>6.1f}) {t_all * 1e3:>8.1f} "

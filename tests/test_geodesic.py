@@ -456,6 +456,9 @@ def test_with_project_kde_and_morse_smale_complex():
     auto = geodesic_sigma(coords, *args, spacing=spacing, per_sample="auto")
     assert np.all((ref.sigma >= 0) & (ref.sigma <= 1))
     err = np.abs(auto.sigma - ref.sigma)
+    assert np.max(err) < 0.05 and np.quantile(err, 0.99) < 0.03
+    strict = geodesic_sigma(coords, *args, spacing=spacing, auto_threshold=0.05)
+    err = np.abs(strict.sigma - ref.sigma)
     assert np.max(err) < 0.05 and np.quantile(err, 0.99) < 0.01
     # the streamlines end in the basin the discrete complex assigns to the nearest node
     near = np.floor(coords + 0.5).astype(int)

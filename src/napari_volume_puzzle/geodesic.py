@@ -70,7 +70,7 @@ Speed
 grid nodes around the samples (in parallel, numba), and bilinearly
 interpolates ``d_peak`` and ``d_valley`` at every sample whose grid cell has
 four corners reach the same (peak, valley) pair with sigmas that differ by at
-most ``auto_threshold`` (0.05); sigma is then computed from the interpolated
+most ``auto_threshold`` (0.1); sigma is then computed from the interpolated
 distances, so ``sigma == d_valley / (d_peak + d_valley)`` holds for every
 sample (interpolating sigma itself instead was measured to be no more
 accurate). Samples in the other cells get their own streamlines: cells that
@@ -475,7 +475,7 @@ def geodesic_sigma(
     grad_tol: float = 1e-10,
     field: SigmaResult | None = None,
     max_step: float | None = None,
-    auto_threshold: float = 0.05,
+    auto_threshold: float = 0.1,
 ) -> SigmaResult:
     """Geodesic interpolation factor of each sample (paper eq. for sigma, fig. 3a).
 
@@ -502,7 +502,13 @@ def geodesic_sigma(
     auto_threshold : float
         Largest spread of the corner sigmas of a cell that ``"auto"`` still
         interpolates; 0 integrates every sample of every cell whose corners
-        are not identical, 1 only cells that straddle a separatrix.
+        are not identical, 1 only cells that straddle a separatrix. Measured
+        on a 128^2 KDE of 1e5 clustered points (bandwidth ~1.1 cells; the
+        benchmark's data), against ``"all"``: 0.05 integrates ~30 % of the
+        samples, |error| p99 0.015, max 0.07; 0.1 (default) ~5 %, p99 0.034,
+        max 0.09; 1.0 ~1 %, p99 0.05, max 0.13. (Halving the RK4 step moves
+        per-sample sigma by up to 0.05 there too: a grid this coarse for
+        its bandwidth limits the accuracy anyway.)
 
     Returns
     -------
