@@ -132,6 +132,25 @@ def test_radial_gaussian_matches_analytic_arc_lengths(shape, spacing):
     assert np.array_equal(res.valley, want)
 
 
+def test_ascent_slides_along_the_border_to_a_boundary_peak():
+    # a bump centred outside the grid: its maximum on the grid is the boundary node (0, 20)
+    shape, centre = (40, 41), (-6.0, 20.0)
+    values = gaussian_mixture(shape, (1.0, 1.0), [centre], [12.0], [1.0])
+    mx, mn, asc, desc = complex_of(values)
+    assert mx.tolist() == [[0, 20]]
+    pts = np.array([[10.0, 5.0], [25.0, 33.0], [6.0, 28.0], [30.0, 12.0]])
+    res = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="all")
+    # truth: straight towards the centre until the border i = 0, then along it to (0, 20)
+    u = np.subtract(centre, pts)
+    t = pts[:, 0] / -u[:, 0]
+    exit_j = pts[:, 1] + t * u[:, 1]
+    truth = t * np.hypot(*u.T) + np.abs(exit_j - 20.0)
+    np.testing.assert_allclose(res.d_peak, truth, atol=1.0)
+    path = trace_streamline(values, pts[0], mx, asc)
+    on_border = path[:, 0] == 0.0
+    assert on_border.sum() > 5 and np.all(np.diff(path[on_border, 1]) > 0)  # slides up to j = 20
+
+
 def test_sigma_is_one_at_peaks_zero_at_valleys_and_in_unit_interval():
     values = multi_peak(48, seed=1)
     mx, mn, asc, desc = complex_of(values)
@@ -486,3 +505,14 @@ def test_with_project_complex_merged_basins():
     straight = np.hypot(*((at - surv) * spacing).T)
     np.testing.assert_allclose(r.d_peak, straight, rtol=1e-9)
     assert np.all(r.sigma < 1)
+
+
+def test_import_is_light():
+    import subprocess
+    import sys
+
+    code = ("import sys, napari_volume_puzzle.geodesic as g; "
+            "bad = [m for m in ('numba', 'napari', 'vispy', 'PyQt5', 'PyQt6', 'qtpy') if m in sys.modules]; "
+            "print(','.join(bad))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
