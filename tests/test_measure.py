@@ -427,6 +427,9 @@ def test_big_endian_and_read_only_inputs():
     df = measure_segments(be_labels, be_image)
     np.testing.assert_array_equal(df.label.to_numpy(), ref.label.to_numpy())
     pd.testing.assert_frame_equal(df.drop(columns="label"), ref.drop(columns="label"))
+    half = image.astype(np.float16)
+    d16 = measure_segments(labels, half)
+    np.testing.assert_array_equal(d16.intensity_max, ndimage.maximum(half.astype(np.float64), labels, d16.label))
 
 
 def test_empty_volume_gives_empty_table():

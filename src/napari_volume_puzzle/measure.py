@@ -145,11 +145,19 @@ def _run_values_slice(lab, z, y0, y1, x0, x1, out, n, have_last, last):  # pragm
     f = lab.ravel()
     ny, nx = lab.shape[1], lab.shape[2]
     one = np.uint64(1)
+    block = np.uint64(16)
     ux1 = np.uint64(x1)
     for y in range(y0, y1):
         urow = np.uint64(z * ny * nx + y * nx)
         ux = np.uint64(x0)
         while True:
+            while ux + block <= ux1:  # zero blocks of 16, as in _accumulate
+                acc = f[urow + ux]
+                for i in range(1, 16):
+                    acc |= f[urow + ux + np.uint64(i)]
+                if acc != 0:
+                    break
+                ux += block
             while ux < ux1 and f[urow + ux] == 0:
                 ux += one
             if ux >= ux1:
@@ -243,6 +251,7 @@ def _accumulate(
     sy = nx
     sz = ny * nx
     one = np.uint64(1)
+    block = np.uint64(16)
     ux1 = np.uint64(x1)
     last = lab[z0, y0, x0]
     k = -1
@@ -254,7 +263,15 @@ def _accumulate(
             urow = np.uint64(row)
             ux = np.uint64(x0)
             while True:
+                # skip zero blocks of 16 with a vectorisable OR, then single voxels;
                 # unsigned indices: no negative-index wrap-around test in the scan
+                while ux + block <= ux1:
+                    acc = f[urow + ux]
+                    for i in range(1, 16):
+                        acc |= f[urow + ux + np.uint64(i)]
+                    if acc != 0:
+                        break
+                    ux += block
                 while ux < ux1 and f[urow + ux] == 0:
                     ux += one
                 if ux >= ux1:
@@ -418,7 +435,9 @@ def _check_image(image, shape: tuple[int, ...]) -> np.ndarray:
         raise ValueError(f"image shape {image.shape} does not match labels shape {tuple(shape)}")
     if image.dtype.kind == "b":
         image = image.view(np.uint8)
-    if not image.dtype.isnative:
+    if image.dtype.kind == "f" and image.dtype.itemsize not in (4, 8):
+        image = image.astype(np.float64)  # float16 / longdouble: numba reads 32/64-bit floats
+    elif not image.dtype.isnative:
         image = image.astype(image.dtype.newbyteorder("="))
     return image
 
