@@ -24,9 +24,9 @@ _MIN_COS = 0.7
 # every _CHECK_ARC grid cells of accepted path the net displacement must be at
 # least _MIN_PROGRESS times the path length, else the streamline has stalled
 _CHECK_ARC = 8.0
+_MIN_PROGRESS = 0.25
 # the step grows (up to h_max) after a step whose stages turn by less than this
 _GROW_COS = 0.998
-_MIN_PROGRESS = 0.25
 
 
 @njit(cache=True, fastmath=True)
