@@ -475,7 +475,7 @@ def test_pyramid_outputs_are_read_only_and_largest_level_count():
 # ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("shape, factor", [((8, 8, 8), 2), ((9, 7, 5), 4), ((6, 10, 3), 2)])
+@pytest.mark.parametrize("shape, factor", [((8, 8, 8), 2), ((9, 7, 5), 4), ((6, 10, 3), 2), ((10, 7, 8), 3)])
 def test_mode_downsample_matches_brute_force(shape, factor):
     rng = np.random.default_rng(9)
     vol = rng.integers(0, 4, shape).astype(np.uint16) * 5
@@ -496,7 +496,8 @@ def test_stride_downsample_and_factor_validation():
     s = stride_downsample(vol, 2)
     assert s.shape == (4, 3, 3) and s[1, 2, 1] == vol[2, 4, 2] and s.flags.c_contiguous
     assert not np.shares_memory(s, vol)
-    with pytest.raises(ValueError, match="power of two"):
-        mode_downsample(vol, 3)
+    with pytest.raises(ValueError, match="factor"):
+        mode_downsample(vol, 1.5)
+    assert np.array_equal(mode_downsample(vol, 1), vol)  # factor 1: every block is one voxel
     with pytest.raises(ValueError, match="factor"):
         stride_downsample(vol, 0)

@@ -274,8 +274,8 @@ def _apply_lut(labels, lut, out):
 
 
 @njit(cache=True, parallel=True)
-def _mixture_level(index, shift, k, n_ids, skip_zero, out_ids, out_w, n_chunks):
-    """Top-``k`` dense ids and weights of each ``2^shift``-cube of ``index``.
+def _mixture_level(index, factor, k, n_ids, skip_zero, out_ids, out_w, n_chunks):
+    """Top-``k`` dense ids and weights of each ``factor``-cube of ``index``.
 
     The histogram of every block is exact (a scratch count array of ``n_ids + 1``
     entries per chunk, reset through the list of touched ids).  With
@@ -284,7 +284,7 @@ def _mixture_level(index, shift, k, n_ids, skip_zero, out_ids, out_w, n_chunks):
     ``out_w`` may have zero size, then only ids are written.
     """
     nz, ny, nx = index.shape
-    f = 1 << shift
+    f = factor
     cz_n = out_ids.shape[0]
     cy_n = out_ids.shape[1]
     cx_n = out_ids.shape[2]
@@ -689,14 +689,13 @@ def _max_levels(shape: tuple[int, ...]) -> int:
     return max(1, math.ceil(math.log2(side))) + 1
 
 
-def _block_reduce(index: np.ndarray, shift: int, k: int, n_ids: int, skip_zero: bool, with_weights: bool):
-    f = 1 << shift
+def _block_reduce(index: np.ndarray, f: int, k: int, n_ids: int, skip_zero: bool, with_weights: bool):
     cshape = tuple(-(-s // f) for s in index.shape)
     out_ids = np.zeros(cshape + (k,), index.dtype)
     out_w = np.zeros(cshape + (k,) if with_weights else (0, 0, 0, 0), np.uint8)
     if index.size:
         n_chunks = max(1, min(cshape[0], 4 * _n_workers()))
-        _mixture_level(index, shift, k, n_ids, skip_zero, out_ids, out_w, n_chunks)
+        _mixture_level(index, f, k, n_ids, skip_zero, out_ids, out_w, n_chunks)
     return out_ids, out_w
 
 
@@ -756,7 +755,7 @@ def build_mixture_pyramid(
     n_levels = int(n_levels)
     levels: list[MixtureLevel] = []
     for level in range(1, n_levels):
-        ids, w = _block_reduce(dense.index, level, k, dense.n, True, True)
+        ids, w = _block_reduce(dense.index, 1 << level, k, dense.n, True, True)
         levels.append(MixtureLevel(_readonly(ids), _readonly(w), 1 << level))
     return MixturePyramid(dense, levels, k)
 
@@ -769,10 +768,7 @@ def build_mixture_pyramid(
 def _check_factor(factor: object) -> int:
     if isinstance(factor, bool) or not isinstance(factor, (int, np.integer)) or int(factor) < 1:
         raise ValueError(f"factor must be a positive integer, got {factor!r}")
-    f = int(factor)
-    if f & (f - 1):
-        raise ValueError(f"factor must be a power of two, got {f}")
-    return f
+    return int(factor)
 
 
 def mode_downsample(index: np.ndarray, factor: int) -> np.ndarray:
@@ -785,7 +781,7 @@ def mode_downsample(index: np.ndarray, factor: int) -> np.ndarray:
     index : np.ndarray
         ``(Z, Y, X)`` non-negative integer labels (dense ids or any label ids).
     factor : int
-        Power of two; border blocks cover fewer voxels.
+        Block edge in voxels (any positive integer); border blocks cover fewer voxels.
 
     Returns
     -------
@@ -795,15 +791,14 @@ def mode_downsample(index: np.ndarray, factor: int) -> np.ndarray:
     """
     a = _check_volume(index, "index")
     f = _check_factor(factor)
-    shift = f.bit_length() - 1
     if a.dtype in (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.uint32)) and (
         a.size == 0 or int(a.max()) <= max(1 << 16, a.size)
     ):  # small values: count directly (scratch of max + 1 per chunk), else re-index first
         n_ids = int(a.max()) if a.size else 0
-        ids, _ = _block_reduce(a, shift, 1, n_ids, False, False)
+        ids, _ = _block_reduce(a, f, 1, n_ids, False, False)
         return ids[..., 0]
     d = dense_index(a)
-    ids, _ = _block_reduce(d.index, shift, 1, d.n, False, False)
+    ids, _ = _block_reduce(d.index, f, 1, d.n, False, False)
     return d.labels(ids[..., 0]).astype(a.dtype)
 
 
@@ -823,7 +818,5 @@ def stride_downsample(index: np.ndarray, factor: int) -> np.ndarray:
         ``(ceil(Z/f), ceil(Y/f), ceil(X/f))`` copy, dtype of ``index``.
     """
     a = _check_volume(index, "index")
-    if isinstance(factor, bool) or not isinstance(factor, (int, np.integer)) or int(factor) < 1:
-        raise ValueError(f"factor must be a positive integer, got {factor!r}")
-    f = int(factor)
+    f = _check_factor(factor)
     return np.ascontiguousarray(a[::f, ::f, ::f])
