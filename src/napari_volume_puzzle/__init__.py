@@ -43,6 +43,8 @@ _LAZY: dict[str, str] = {
     "geodesic_sigma": "geodesic",
     "linear_sigma": "geodesic",
     "sigma_field": "geodesic",
+    "SigmaResult": "geodesic",
+    "trace_streamline": "geodesic",
     "persistence_diagram": "morse",
     "select_bandwidth": "density",
     # transfer functions
