@@ -105,7 +105,7 @@ def test_cache_is_bounded():
     clear_cache()
     rng = np.random.default_rng(1)
     for i in range(P.CACHE_SIZE + 3):
-        project(rng.standard_normal((20, 3)), "pca")
+        project(rng.standard_normal((20, 3)), "umap", n_epochs=5)
     assert len(P._cache) == P.CACHE_SIZE
     clear_cache()
     assert len(P._cache) == 0
@@ -212,13 +212,18 @@ def test_umap_place_puts_copies_next_to_originals(blobs):
     assert np.abs(Yn - Yf[:50]).max() < 0.05 * spread
 
 
-def test_duplicate_rows_are_handled():
+@pytest.mark.parametrize("copies", [20, 120])
+def test_duplicate_rows_are_handled(copies):
     rng = np.random.default_rng(5)
-    base = rng.standard_normal((40, 4))
-    X = np.repeat(base, 10, axis=0)  # every point has 9 exact duplicates
+    base = rng.standard_normal((4, 4))
+    X = np.repeat(base, copies, axis=0)  # every point has copies - 1 exact duplicates
     for method in ("umap", "tsne"):
-        Y = project(X, method, cache=False, **({"perplexity": 10} if method == "tsne" else {}))
+        kw = {"perplexity": 10, "n_iter": 200} if method == "tsne" else {"n_epochs": 100}
+        Y = project(X, method, cache=False, **kw)
         assert np.isfinite(Y).all()
+        # copies of one point stay together, apart from the other groups
+        groups = np.repeat(np.arange(4), copies)
+        assert _knn_accuracy(Y, groups) > 0.95
 
 
 # ------------------------------------------------------------------------------ t-SNE

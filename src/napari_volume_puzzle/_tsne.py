@@ -80,7 +80,7 @@ def conditional_p(dist: np.ndarray, perplexity: float) -> np.ndarray:
         too_flat = H > target  # entropy too high -> sharpen (raise beta)
         lo = np.where(too_flat, beta, lo)
         hi = np.where(too_flat, hi, beta)
-        beta = np.where(np.isfinite(hi), 0.5 * (lo + hi), 2.0 * beta)
+        beta = np.where(np.isfinite(hi), 0.5 * (lo + hi), np.minimum(2.0 * beta, 1e300))
     e = np.exp(-d2 * beta[:, None])
     return e / e.sum(axis=1, keepdims=True)
 
@@ -139,8 +139,15 @@ def _spread(Y, lo0, lo1, h, G, charges):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _gather(Y, lo0, lo1, h, G, fields, out):  # pragma: no cover - compiled
-    """Bilinear samples of fields (3, N, N) at each point; out (n, 3)."""
+    """Bilinear samples of fields (3, N, N) at each point; out (n, 4).
+
+    out[:, 3] is the point's own smeared contribution to field 0, ``sum_ab w_a w_b K1(a-b)``
+    over its four cell corners, which the caller subtracts from Z.
+    """
     n = Y.shape[0]
+    h2 = h * h
+    k_edge = 1.0 / (1.0 + h2)
+    k_diag = 1.0 / (1.0 + 2.0 * h2)
     for i in range(n):
         fx = (Y[i, 0] - lo0) / h
         fy = (Y[i, 1] - lo1) / h
@@ -159,6 +166,10 @@ def _gather(Y, lo0, lo1, h, G, fields, out):  # pragma: no cover - compiled
                 + w01 * fields[c, ix, iy + 1]
                 + w11 * fields[c, ix + 1, iy + 1]
             )
+        same = w00 * w00 + w10 * w10 + w01 * w01 + w11 * w11
+        edge = 2.0 * (w00 * w10 + w00 * w01 + w11 * w10 + w11 * w01)
+        diag = 2.0 * (w00 * w11 + w10 * w01)
+        out[i, 3] = same + edge * k_edge + diag * k_diag
 
 
 _KERNEL_CACHE: dict[tuple[int, float], np.ndarray] = {}
@@ -192,16 +203,19 @@ def _kernel_fft(N: int, G: int, h: float, workers: int | None) -> np.ndarray:
 def _grid_geometry(span: float, spacing: float, max_cells: int) -> tuple[float, int, int]:
     """Grid spacing h, node count G and FFT length N for an embedding of the given span.
 
-    h is ``spacing`` until the span needs more than ``max_cells`` cells, then grows in 5 %
-    steps; G is rounded up to a multiple of 16. Both change rarely between iterations, so
-    the kernel transforms are reused.
+    h is ``spacing``, except that it shrinks (in 5 % steps) while the embedding is smaller
+    than ``_MIN_CELLS`` cells and grows (in 5 % steps) when it would need more than
+    ``max_cells``; G is rounded up to a multiple of 16. Both change rarely between
+    iterations, so the kernel transforms are reused.
     """
     from scipy import fft as sfft
 
     h = spacing
-    if span / h > max_cells:
-        steps = math.ceil(math.log(span / (spacing * max_cells)) / math.log(1.05))
-        h = spacing * 1.05**steps
+    small = span / _MIN_CELLS
+    if small < spacing:
+        h = spacing * 1.05 ** math.floor(math.log(small / spacing) / math.log(1.05))
+    elif span / spacing > max_cells:
+        h = spacing * 1.05 ** math.ceil(math.log(span / (spacing * max_cells)) / math.log(1.05))
     G = max(_MIN_CELLS, 16 * math.ceil((span / h + 2.0) / 16.0))
     N = sfft.next_fast_len(2 * G - 1, real=True)
     return h, G, N
@@ -214,7 +228,8 @@ def repulsion(Y: np.ndarray, *, workers: int | None = None,
     Charges are spread bilinearly onto a grid, convolved (FFT, float32) with
     ``1 / (1 + r^2)`` and with its gradient's kernel ``r / (1 + r^2)^2``, and interpolated
     back bilinearly. A point's own charge contributes nothing to its force (the kernel is odd
-    and the spreading symmetric) and about 1 to Z, which is subtracted.
+    and the spreading symmetric); its smeared contribution to Z is computed exactly and
+    subtracted.
 
     Parameters
     ----------
@@ -245,10 +260,12 @@ def repulsion(Y: np.ndarray, *, workers: int | None = None,
     _spread(Y, float(lo[0]), float(lo[1]), h, G, charges)
     qf = sfft.rfft2(charges.astype(np.float32), workers=workers)
     fields = sfft.irfft2(kf * qf[None], s=(N, N), workers=workers)
-    vals = np.empty((n, 3))
+    vals = np.empty((n, 4))
     _gather(Y, float(lo[0]), float(lo[1]), h, G, np.ascontiguousarray(fields), vals)
-    Z = float(vals[:, 0].sum() - n)
-    return np.ascontiguousarray(vals[:, 1:3]), max(Z, 1e-12)
+    Z = float((vals[:, 0] - vals[:, 3]).sum())
+    # every pair is at most span * sqrt(2) apart: a lower bound that keeps 1/Z finite
+    Z_min = n * (n - 1) / (1.0 + 2.0 * span * span)
+    return np.ascontiguousarray(vals[:, 1:3]), max(Z, Z_min, 1e-300)
 
 
 def fit(

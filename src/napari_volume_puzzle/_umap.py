@@ -113,7 +113,7 @@ def smooth_knn(
         too_big = s > target
         hi = np.where(too_big, mid, hi)
         lo = np.where(too_big, lo, mid)
-        mid = np.where(np.isfinite(hi), 0.5 * (lo + hi), 2.0 * mid)
+        mid = np.where(np.isfinite(hi), 0.5 * (lo + hi), np.minimum(2.0 * mid, 1e300))
     sigma = mid
     vd = np.where(valid, dist, 0.0)
     cnt = np.maximum(valid.sum(axis=1), 1)

@@ -37,8 +37,9 @@ The same ``X``, ``method``, ``seed`` and parameters give bit-identical output wi
 process (and across processes on the same machine and library versions). ``n_jobs`` only
 sets the threads of the neighbour search and FFTs, which do not change the result.
 
-Results are cached within the process (LRU of :data:`CACHE_SIZE` entries, keyed by a hash of
-X's bytes, shape and dtype, the method, seed, subsample and parameters); a copy is returned.
+UMAP and t-SNE results are cached within the process (LRU of :data:`CACHE_SIZE` entries,
+keyed by a hash of X's bytes, shape and dtype, the method, seed, subsample and parameters); a
+copy is returned. PCA is not cached: hashing X costs about as much as the PCA itself.
 """
 
 from __future__ import annotations
@@ -215,19 +216,23 @@ def _cache_key(X: np.ndarray, method: str, seed: int, n_components: int,
 
 
 def _pca(X: np.ndarray, n_components: int, fit_rows: np.ndarray | None) -> np.ndarray:
+    """PCA scores via the p x p covariance (one BLAS pass over X when X is near-centred)."""
     Xf = X if fit_rows is None else X[fit_rows]
+    m = Xf.shape[0]
     mean = Xf.mean(axis=0)
-    Xc = Xf - mean
-    cov = Xc.T @ Xc
+    gram = Xf.T @ Xf
+    cov = gram - m * np.outer(mean, mean)
+    # the one-pass formula loses digits when a column's mean dwarfs its spread: recentre then
+    if np.any(np.diag(cov) < 1e-6 * np.maximum(np.diag(gram), 1e-300)):
+        Xc = Xf - mean
+        cov = Xc.T @ Xc
     vals, vecs = np.linalg.eigh(cov)
     order = np.argsort(vals)[::-1][:n_components]
     V = vecs[:, order]
     s = np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(n_components)])
     s[s == 0] = 1.0
     V = V * s
-    if fit_rows is None:
-        return Xc @ V
-    return (X - mean) @ V
+    return X @ V - mean @ V
 
 
 def _umap(X: np.ndarray, seed: int, fit_rows: np.ndarray | None, n_jobs: int | None,
@@ -299,7 +304,7 @@ def project(
         Fit on a random subsample of this many rows when ``n`` is larger and place the rest.
         Default: :data:`SUBSAMPLE_DEFAULTS` of the method. Pass ``subsample >= n`` to fit all.
     cache : bool
-        Look up / store the result in the process-wide LRU cache.
+        Look up / store the result in the process-wide LRU cache (UMAP and t-SNE only).
     n_jobs : int, optional
         Threads for neighbour search and FFTs (no effect on the result).
     **params
@@ -354,6 +359,7 @@ def project(
         sub = None
 
     key = None
+    cache = bool(cache) and method != "pca"
     if cache:
         key = _cache_key(Xf, method, seed, int(n_components), sub, full)
         with _cache_lock:
