@@ -501,3 +501,16 @@ def test_stride_downsample_and_factor_validation():
     assert np.array_equal(mode_downsample(vol, 1), vol)  # factor 1: every block is one voxel
     with pytest.raises(ValueError, match="factor"):
         stride_downsample(vol, 0)
+
+
+def test_module_imports_no_gui_packages():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, napari_volume_puzzle.mixture as m, numpy as np\n"
+        "m.build_mixture_pyramid(np.ones((4, 4, 4), np.uint8))\n"
+        "bad = [k for k in ('napari', 'vispy', 'qtpy', 'PyQt5', 'PyQt6', 'umap') if k in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
