@@ -7,9 +7,183 @@ renames one fails there, loudly, rather than somewhere deep in the GUI.
 
 from __future__ import annotations
 
-__all__ = ["resize_window"]
+__all__ = [
+    "resize_window",
+    "PrivateAPIError",
+    "labels_vispy_layer_class",
+    "register_layer_visual",
+    "vispy_layer_of",
+    "scene_canvas_of",
+    "layer_ndisplay",
+    "LabelsTypeString",
+    "custom_3d_labels_vispy_layer",
+]
 
 
 def resize_window(viewer, width: int, height: int) -> None:
     """Resize the viewer's main window (there is no public setter for the size)."""
     viewer.window._qt_window.resize(int(width), int(height))
+
+
+# --------------------------------------------------------------------------------------
+# custom rendering of a Labels subclass (the puzzle volume)
+# --------------------------------------------------------------------------------------
+
+
+class PrivateAPIError(RuntimeError):
+    """napari's private API this plugin relies on is missing or changed."""
+
+
+def labels_vispy_layer_class() -> type:
+    """napari's vispy view class of Labels layers (``VispyLabelsLayer``)."""
+    try:
+        from napari._vispy.layers.labels import VispyLabelsLayer
+    except ImportError as exc:  # pragma: no cover - depends on the napari version
+        raise PrivateAPIError(f"napari._vispy.layers.labels.VispyLabelsLayer is gone: {exc}") from exc
+    return VispyLabelsLayer
+
+
+def register_layer_visual(layer_cls: type, vispy_cls: type) -> None:
+    """Make napari draw layers of ``layer_cls`` (and subclasses) with ``vispy_cls``.
+
+    napari looks the vispy class of a new layer up along the layer class's MRO in
+    ``napari._vispy.utils.visual.layer_to_visual``; registering is idempotent.
+
+    Raises
+    ------
+    PrivateAPIError
+        If that registry is missing or not a dict keyed by layer classes.
+    """
+    try:
+        from napari._vispy.utils import visual as _visual
+    except ImportError as exc:  # pragma: no cover
+        raise PrivateAPIError(f"napari._vispy.utils.visual is gone: {exc}") from exc
+    registry = getattr(_visual, "layer_to_visual", None)
+    if not isinstance(registry, dict) or not all(isinstance(k, type) for k in registry):
+        raise PrivateAPIError("napari._vispy.utils.visual.layer_to_visual is not a dict of layer classes")
+    if not callable(getattr(_visual, "create_vispy_layer", None)):
+        raise PrivateAPIError("napari._vispy.utils.visual.create_vispy_layer is gone")
+    registry[layer_cls] = vispy_cls
+
+
+def vispy_layer_of(viewer, layer):
+    """The vispy view object napari made for ``layer`` in ``viewer`` (None if none)."""
+    window = getattr(viewer, "window", None)
+    if window is None:
+        return None
+    return window._qt_viewer.canvas.layer_to_visual.get(layer)
+
+
+def scene_canvas_of(viewer):
+    """The vispy ``SceneCanvas`` of a shown viewer (its GL context, for upload spies)."""
+    return viewer.window._qt_viewer.canvas._scene_canvas
+
+
+def layer_ndisplay(layer) -> int:
+    """Number of displayed dimensions of a layer's current slice (2 or 3)."""
+    return int(layer._slice_input.ndisplay)
+
+
+class LabelsTypeString:
+    """Mixin for a Labels subclass: napari still treats it as ``"labels"`` (writers, tuples)."""
+
+    @property
+    def _type_string(self) -> str:
+        return "labels"
+
+
+_CUSTOM_3D_CLASS: type | None = None
+
+
+def custom_3d_labels_vispy_layer() -> type:
+    """A subclass of napari's ``VispyLabelsLayer`` that draws a custom node in 3D.
+
+    The napari layer model provides the node: ``layer.custom_3d_sync(state)`` is
+    called whenever the view needs its 3D node (display or data change, and on the
+    layer's ``custom_3d`` event); it returns an object with a ``node`` attribute (a
+    vispy scene node, brought up to date by the model) or ``None`` to let napari
+    draw the slice itself. The state it returned last time is passed back in.
+
+    In 2D, and whenever ``custom_3d_sync`` returns ``None``, everything is napari's
+    own labels rendering. With the custom node, napari's base class still applies
+    the layer's data-to-world transform (``_on_matrix_change``), visibility, opacity
+    (vispy node opacity) and blending (GL state); napari's colormap, rendering,
+    plane, iso-gradient and clipping-plane settings do not apply to it.
+    """
+    global _CUSTOM_3D_CLASS
+    if _CUSTOM_3D_CLASS is not None:
+        return _CUSTOM_3D_CLASS
+    base = labels_vispy_layer_class()
+    for name in ("_on_display_change", "_on_data_change", "_on_colormap_change",
+                 "_on_partial_labels_update", "_on_matrix_change", "reset"):
+        if not callable(getattr(base, name, None)):
+            raise PrivateAPIError(f"VispyLabelsLayer.{name} is gone")
+
+    class VispyCustom3DLabelsLayer(base):  # type: ignore[misc, valid-type]
+        def __init__(self, layer, **kwargs) -> None:
+            self._custom_state = None
+            super().__init__(layer, **kwargs)
+            emitter = getattr(layer.events, "custom_3d", None)
+            if emitter is not None:
+                emitter.connect(self._on_custom_3d_change)
+
+        # -- which node
+        def _custom_node(self):
+            if self.layer._slice_input.ndisplay != 3:
+                return None
+            self._custom_state = self.layer.custom_3d_sync(self._custom_state)
+            return None if self._custom_state is None else self._custom_state.node
+
+        def _showing_custom(self) -> bool:
+            return self._custom_state is not None and self.node is self._custom_state.node
+
+        def _swap_to(self, new) -> None:
+            old = self.node
+            parent, children, order = old.parent, list(old.children), old.order
+            old.parent = None
+            self.node = new
+            new.visible = not self.layer._slice.empty and self.layer.visible
+            new.parent = parent
+            new.order = order
+            for child in children:
+                child.parent = new
+
+        # -- napari hooks
+        def _on_display_change(self, data=None) -> None:
+            node = self._custom_node()
+            if node is None:
+                super()._on_display_change(data)
+                return
+            if self.node is not node:
+                self._swap_to(node)
+            self.reset()
+
+        def _on_data_change(self) -> None:
+            node = self._custom_node()
+            if node is None:
+                super()._on_data_change()
+                return
+            self._data = self.layer._data_view
+            if self.node is not node:
+                self._on_display_change()
+            self.node.visible = not self.layer._slice.empty and self.layer.visible
+            self._on_matrix_change()
+            self.node.update()
+
+        def _on_colormap_change(self, event=None) -> None:
+            if self._showing_custom():
+                return  # the custom node has its own colour table
+            super()._on_colormap_change(event)
+
+        def _on_partial_labels_update(self, event) -> None:
+            if self._showing_custom():
+                return  # the model rebuilds the custom node after the stroke
+            super()._on_partial_labels_update(event)
+
+        def _on_custom_3d_change(self, event=None) -> None:
+            if self.layer._slice_input.ndisplay == 3:
+                self._on_data_change()
+
+    VispyCustom3DLabelsLayer.__name__ = VispyCustom3DLabelsLayer.__qualname__ = "VispyCustom3DLabelsLayer"
+    _CUSTOM_3D_CLASS = VispyCustom3DLabelsLayer
+    return VispyCustom3DLabelsLayer

@@ -1,0 +1,598 @@
+"""The label-volume visual inside napari: one call turns a Labels layer into the puzzle view.
+
+:func:`add_puzzle_volume` puts a :class:`PuzzleLabels` layer (a ``Labels`` subclass
+that shares the user's data array, never copying or modifying it) directly above the
+user's Labels layer and hides the original; :meth:`PuzzleVolume.remove` takes the
+puzzle layer out again and restores the original's visibility. napari draws a
+``PuzzleLabels`` layer with :func:`._private.custom_3d_labels_vispy_layer`:
+
+* in 3D, the custom :class:`~napari_volume_puzzle.render.LabelVolume` ray caster
+  (dense ids, a per-segment colour table, label-mixture levels). napari's base view
+  class applies the layer's data-to-world transform (scale, translate, rotate, shear,
+  affine), visibility, opacity and blending to it, exactly as for its own volume node;
+* in 2D, napari's own labels image node; the same per-segment colours are put on the
+  layer's colormap with :func:`.colors.apply_segment_colors` (lazily: only when the
+  viewer is, or switches to, 2D, because a napari colormap change re-slices the layer).
+
+A colour change in 3D uploads only the ``(n + 1, 4)`` colour table. Replacing the
+layer's data (``layer.data = ...``), painting (``events.paint``, at the end of each
+stroke), undo / redo, or :meth:`PuzzleVolume.rebuild` (after in-place edits napari did
+not see) marks the dense index and mixture pyramid stale; they are rebuilt when next
+drawn in 3D (one :func:`~napari_volume_puzzle.mixture.dense_index` plus one
+:func:`~napari_volume_puzzle.mixture.build_mixture_pyramid` of the whole volume and a
+re-upload of all geometry textures; the colour table is re-mapped from the last
+``set_colors`` call). Clipping planes and napari's labels rendering modes do not apply
+to the custom node.
+
+Fallback: where the custom visual cannot be used (a layer that is not 3D, multiscale
+data, more than ``2**24 - 1`` segments, an axis longer than 2048 voxels, or a napari
+whose private API changed), :func:`add_puzzle_volume` logs a warning with the reason and
+returns a handle whose colours go to the user's layer itself through
+``apply_segment_colors``; :meth:`PuzzleVolume.remove` then restores its colormap.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+from napari.layers import Labels
+from napari.utils.events import Event
+
+from ..mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
+from . import _private
+from .colors import apply_segment_colors
+
+__all__ = ["add_puzzle_volume", "PuzzleVolume", "PuzzleLabels", "MODES"]
+
+logger = logging.getLogger(__name__)
+
+#: rendering modes of the custom visual
+MODES: tuple[str, ...] = ("translucent", "first_hit")
+
+#: largest dense id the visual's RGB8 index texture holds
+MAX_SEGMENTS: int = (1 << 24) - 1
+
+#: longest axis (voxels) the visual accepts
+MAX_EXTENT: int = 2048
+
+
+def _check_mode(mode: Any) -> str:
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    return str(mode)
+
+
+def _check_level(level: Any) -> int | None:
+    if level is None:
+        return None
+    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or int(level) < 0:
+        raise ValueError(f"level must be None (automatic) or an integer >= 0, got {level!r}")
+    return int(level)
+
+
+def _check_segment_colors(segment_ids: Any, rgba: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Validated copies: ``(n,)`` integer ids (dtype kept) and ``(n, 4)`` float32 in [0, 1]."""
+    ids = np.array(segment_ids, copy=True)
+    if ids.dtype == np.bool_ or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
+        raise ValueError(f"segment_ids must have an integer dtype, got {ids.dtype}")
+    if ids.size == 0:
+        ids = ids.astype(np.uint64)
+    if ids.ndim != 1:
+        raise ValueError(f"segment_ids must be 1D (n,), got shape {ids.shape}")
+    try:
+        col = np.array(rgba, dtype=np.float32, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"rgba must be a numeric (n, 4) array: {exc}") from None
+    if col.shape != (ids.shape[0], 4):
+        raise ValueError(f"rgba must have shape (n, 4) = ({ids.shape[0]}, 4) for n segment_ids, got {col.shape}")
+    if not np.all(np.isfinite(col)):
+        raise ValueError("rgba must be finite")
+    np.clip(col, 0.0, 1.0, out=col)
+    return ids, col
+
+
+def _colors_argument(
+    colors: Any, labels_layer: Labels, dense: DenseLabels | None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``colors=`` of :func:`add_puzzle_volume` as (segment_ids, rgba); None: leave the colormap."""
+    if colors is None:
+        if dense is None:
+            return None  # fallback: the layer keeps its own colormap
+        ids = dense.ids
+        rgba = np.asarray(labels_layer.colormap.map(ids), dtype=np.float32) if ids.size else np.zeros((0, 4))
+        return _check_segment_colors(ids, rgba)
+    if hasattr(colors, "segment_ids") and hasattr(colors, "rgba"):
+        return _check_segment_colors(colors.segment_ids, colors.rgba)
+    if isinstance(colors, Mapping):
+        keys = list(colors.keys())
+        if any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) for k in keys):
+            raise ValueError("colors as a mapping must have integer label ids as keys")
+        kinds = {"u" if int(k) >= 0 else "i" for k in keys}
+        ids = np.array([int(k) for k in keys], dtype=np.int64 if "i" in kinds else np.uint64)
+        rgba = np.array([np.asarray(v, dtype=np.float32) for v in colors.values()]).reshape(len(keys), -1)
+        return _check_segment_colors(ids, rgba)
+    if isinstance(colors, tuple) and len(colors) == 2:
+        return _check_segment_colors(colors[0], colors[1])
+    raise ValueError(
+        "colors must be None, (segment_ids, rgba), a mapping {label id: rgba} or an object "
+        f"with segment_ids and rgba attributes, got {type(colors).__name__}"
+    )
+
+
+
+
+def _table_from(dense: DenseLabels, ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
+    """``(n + 1, 4)`` float32 colour table over dense ids; unlisted segments transparent."""
+    table = np.zeros((dense.n + 1, 4), np.float32)
+    if ids.size:
+        d = dense.lookup(ids)
+        hit = d > 0
+        table[d[hit]] = rgba[hit]  # repeated ids: the later entry wins
+    table[0] = 0.0
+    return table
+
+
+@dataclass
+class _NodeState:
+    """What the vispy view holds between syncs: the node and what it shows."""
+
+    node: Any
+    geometry: int
+    table: int
+
+
+class PuzzleLabels(_private.LabelsTypeString, Labels):
+    """A Labels layer drawn by the custom label-volume visual in 3D.
+
+    Parameters are those of :class:`napari.layers.Labels`, plus the puzzle state
+    (keyword only): ``puzzle_mode``, ``puzzle_level``, ``build_pyramid`` and optionally
+    ``puzzle_pyramid`` (a prebuilt :class:`~napari_volume_puzzle.mixture.MixturePyramid`
+    or :class:`~napari_volume_puzzle.mixture.DenseLabels` of exactly ``data``).
+
+    Events
+    ------
+    custom_3d
+        The custom node's data, colours, mode or level changed.
+    """
+
+    def __init__(
+        self,
+        data: Any,
+        *,
+        puzzle_mode: str = "translucent",
+        puzzle_level: int | None = None,
+        build_pyramid: bool = True,
+        puzzle_pyramid: MixturePyramid | DenseLabels | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(data, **kwargs)
+        self.events.add(custom_3d=Event)
+        self._pz_mode = _check_mode(puzzle_mode)
+        self._pz_level = _check_level(puzzle_level)
+        self._pz_build_pyramid = bool(build_pyramid)
+        self._pz_dense: DenseLabels | None = None
+        self._pz_levels: list | None = None
+        self._pz_geometry = 0  # generation of dense index + levels
+        self._pz_table_gen = 0
+        self._pz_stale = True
+        self._pz_disabled: str | None = None
+        self._pz_ids = np.zeros(0, np.uint64)
+        self._pz_rgba = np.zeros((0, 4), np.float32)
+        self._pz_table = np.zeros((1, 4), np.float32)
+        if isinstance(puzzle_pyramid, MixturePyramid):
+            self._pz_adopt(puzzle_pyramid.dense, list(puzzle_pyramid.levels))
+        elif isinstance(puzzle_pyramid, DenseLabels):
+            self._pz_adopt(puzzle_pyramid, None if self._pz_build_pyramid else [])
+        self.events.data.connect(self._pz_invalidate)
+        # napari emits `paint` before it writes an unblocked edit (data_setitem) and after
+        # the writes of a stroke, and `labels_update` after every write it displays: mark
+        # stale on the first, rebuild on the second (napari's own view updates then too)
+        self.events.paint.connect(self._pz_mark_stale)
+        self.events.labels_update.connect(self._pz_invalidate)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def puzzle_dense(self) -> DenseLabels | None:
+        """Dense index of the data as last built (None before the first build)."""
+        return self._pz_dense
+
+    @property
+    def puzzle_disabled(self) -> str | None:
+        """Why the custom visual is not used for this data (None when it is)."""
+        return self._pz_disabled
+
+    @property
+    def puzzle_mode(self) -> str:
+        """``"translucent"`` or ``"first_hit"``."""
+        return self._pz_mode
+
+    @puzzle_mode.setter
+    def puzzle_mode(self, value: str) -> None:
+        self._pz_mode = _check_mode(value)
+        self.events.custom_3d()
+
+    @property
+    def puzzle_level(self) -> int | None:
+        """Forced mixture level, or None for the automatic level from the screen footprint."""
+        return self._pz_level
+
+    @puzzle_level.setter
+    def puzzle_level(self, value: int | None) -> None:
+        self._pz_level = _check_level(value)
+        self.events.custom_3d()
+
+    @property
+    def puzzle_table(self) -> np.ndarray:
+        """The ``(n + 1, 4)`` float32 colour table over dense ids (a read-only view)."""
+        view = self._pz_table.view()
+        view.setflags(write=False)
+        return view
+
+    def _pz_mark_stale(self, event: Any = None) -> None:
+        self._pz_stale = True
+
+    def _pz_invalidate(self, event: Any = None) -> None:
+        self._pz_stale = True
+        self.events.custom_3d()
+
+    def undo(self) -> None:
+        self._pz_stale = True  # before napari's refresh, which redraws
+        super().undo()
+        self._pz_invalidate()
+
+    def redo(self) -> None:
+        self._pz_stale = True
+        super().redo()
+        self._pz_invalidate()
+
+    def _pz_adopt(self, dense: DenseLabels, levels: list | None) -> None:
+        if levels is None:
+            t0 = time.perf_counter()
+            levels = list(build_mixture_pyramid(dense).levels)
+            logger.info("mixture pyramid of %s: %.3f s", dense.index.shape, time.perf_counter() - t0)
+        self._pz_dense = dense
+        self._pz_levels = levels
+        self._pz_geometry += 1
+        self._pz_stale = False
+        self._pz_remap()
+
+    def _pz_unusable(self) -> str | None:
+        """Why the current data cannot go to the custom visual, or None."""
+        if self.multiscale:
+            return "multiscale data"
+        if self.ndim != 3:
+            return f"the layer is {self.ndim}D (the custom visual draws 3D volumes)"
+        shape = tuple(int(s) for s in np.shape(self.data))
+        if max(shape) > MAX_EXTENT:
+            return f"an axis is longer than {MAX_EXTENT} voxels: {shape}"
+        return None
+
+    def _pz_ensure_built(self) -> None:
+        """Rebuild the dense index (and pyramid) if the data changed since the last build."""
+        if not self._pz_stale:
+            return
+        reason = self._pz_unusable()
+        if reason is None:
+            t0 = time.perf_counter()
+            dense = dense_index(np.asarray(self.data))
+            t1 = time.perf_counter()
+            logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, t1 - t0)
+            if dense.n > MAX_SEGMENTS:
+                reason = f"{dense.n} segments (the custom visual holds at most 2**24 - 1)"
+        if reason is not None:
+            if self._pz_disabled != reason:
+                logger.warning("puzzle volume %r: custom visual not used: %s; napari's labels "
+                               "rendering shows the segment colours instead", self.name, reason)
+            self._pz_disabled = reason
+            self._pz_stale = False
+            self._pz_dense = None
+            apply_segment_colors(self, self._pz_ids, self._pz_rgba)
+            return
+        self._pz_disabled = None
+        self._pz_adopt(dense, None if self._pz_build_pyramid else [])
+
+    def _pz_remap(self) -> None:
+        if self._pz_dense is not None:
+            self._pz_table = _table_from(self._pz_dense, self._pz_ids, self._pz_rgba)
+            self._pz_table_gen += 1
+
+    def _pz_set_colors(self, ids: np.ndarray, rgba: np.ndarray, *, colormap_2d: bool) -> None:
+        """Store validated colours; put them on the napari colormap too if ``colormap_2d``."""
+        self._pz_ids, self._pz_rgba = ids, rgba
+        if not self._pz_stale:
+            self._pz_remap()
+        if colormap_2d or self._pz_disabled is not None:
+            apply_segment_colors(self, ids, rgba)
+        self.events.custom_3d()
+
+    def _pz_apply_colormap(self) -> None:
+        apply_segment_colors(self, self._pz_ids, self._pz_rgba)
+
+    # ----------------------------------------------------- vispy view protocol
+    def custom_3d_sync(self, state: _NodeState | None) -> _NodeState | None:
+        """Bring the custom 3D node up to date (called by the vispy view, GL side).
+
+        Returns ``None`` when napari's own rendering must draw the layer.
+        """
+        self._pz_ensure_built()
+        if self._pz_disabled is not None or self._pz_dense is None:
+            return None
+        index = self._pz_dense.index
+        levels = self._pz_levels or None
+        if state is None:
+            from ..render import LabelVolume
+
+            t0 = time.perf_counter()
+            node = LabelVolume(index, self._pz_table, levels, mode=self._pz_mode, level=self._pz_level)
+            logger.info("label volume node for %s: %.3f s", index.shape, time.perf_counter() - t0)
+            return _NodeState(node, self._pz_geometry, self._pz_table_gen)
+        node = state.node
+        if state.geometry != self._pz_geometry:
+            node.set_data(index, levels=levels, colors=self._pz_table)
+            state.geometry, state.table = self._pz_geometry, self._pz_table_gen
+        elif state.table != self._pz_table_gen:
+            node.set_colors(self._pz_table)
+            state.table = self._pz_table_gen
+        if node.mode != self._pz_mode:
+            node.mode = self._pz_mode
+        if node.level != self._pz_level:
+            node.level = self._pz_level
+        return state
+
+
+class PuzzleVolume:
+    """Handle of a label volume shown by :func:`add_puzzle_volume`.
+
+    Attributes
+    ----------
+    source_layer : napari.layers.Labels
+        The user's layer (hidden while the puzzle layer shows; untouched otherwise).
+    fallback_reason : str or None
+        Why the custom visual is not used (colours then go to ``source_layer``).
+    """
+
+    def __init__(self, viewer: Any, source: Labels, layer: Labels, *, fallback_reason: str | None = None,
+                 ids: np.ndarray | None, rgba: np.ndarray | None, mode: str, level: int | None) -> None:
+        self._viewer = viewer
+        self.source_layer = source
+        self._layer = layer
+        self.fallback_reason = fallback_reason
+        self._removed = False
+        self._mode = mode
+        self._level = level
+        self._source_visible = bool(source.visible)
+        self._source_colormap = source.colormap if fallback_reason is not None else None
+        self._ids, self._rgba = ids, rgba
+        self._cmap_stale = True
+        if isinstance(layer, PuzzleLabels):
+            source.visible = False
+            viewer.dims.events.ndisplay.connect(self._on_ndisplay)
+            source.events.data.connect(self._on_source_data)
+            layer._pz_set_colors(ids, rgba, colormap_2d=self._in_2d())
+            self._cmap_stale = not self._in_2d()
+        elif ids is not None:
+            apply_segment_colors(layer, ids, rgba)
+            self._cmap_stale = False
+
+    # ----------------------------------------------------------- properties
+    @property
+    def layer(self) -> Labels:
+        """The napari layer that shows the volume (the user's layer in the fallback)."""
+        return self._layer
+
+    @property
+    def dense(self) -> DenseLabels | None:
+        """The dense index the custom visual draws (None in the fallback)."""
+        return self._layer.puzzle_dense if isinstance(self._layer, PuzzleLabels) else None
+
+    @property
+    def mode(self) -> str:
+        """``"translucent"`` (front-to-back accumulation) or ``"first_hit"`` (opaque first hit)."""
+        return self._mode
+
+    @mode.setter
+    def mode(self, value: str) -> None:
+        self._mode = _check_mode(value)
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer.puzzle_mode = self._mode
+
+    @property
+    def level(self) -> int | None:
+        """Forced mixture level (0 = exact ids), or None for the automatic level."""
+        return self._level
+
+    @level.setter
+    def level(self, value: int | None) -> None:
+        self._level = _check_level(value)
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer.puzzle_level = self._level
+
+    # -------------------------------------------------------------- actions
+    def set_colors(self, segment_ids: np.ndarray, rgba: np.ndarray) -> None:
+        """Colour each listed segment; unlisted segments become transparent.
+
+        Parameters
+        ----------
+        segment_ids : np.ndarray
+            ``(n,)`` label ids, any integer dtype up to uint64 (exact; ids absent
+            from the volume are ignored; for repeated ids the later entry wins).
+        rgba : np.ndarray
+            ``(n, 4)`` straight RGBA in ``[0, 1]`` (clipped). In 3D translucent mode
+            alpha is the opacity per voxel length.
+
+        Notes
+        -----
+        In 3D only the ``(n_segments + 1, 4)`` colour table is uploaded. In 2D (and
+        in the fallback) the colours go to the napari layer's colormap.
+        """
+        self._check_alive()
+        ids, rgba = _check_segment_colors(segment_ids, rgba)
+        self._ids, self._rgba = ids, rgba
+        if isinstance(self._layer, PuzzleLabels):
+            in_2d = self._in_2d()
+            self._layer._pz_set_colors(ids, rgba, colormap_2d=in_2d)
+            self._cmap_stale = not in_2d
+        else:
+            apply_segment_colors(self._layer, ids, rgba)
+
+    def rebuild(self) -> None:
+        """Rebuild the dense index and pyramid (after in-place edits napari did not see)."""
+        self._check_alive()
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer._pz_invalidate()
+
+    def remove(self) -> None:
+        """Take the puzzle view out and restore the user's layer as it was (idempotent)."""
+        if self._removed:
+            return
+        self._removed = True
+        source = self.source_layer
+        if isinstance(self._layer, PuzzleLabels):
+            self._viewer.dims.events.ndisplay.disconnect(self._on_ndisplay)
+            source.events.data.disconnect(self._on_source_data)
+            if self._layer in self._viewer.layers:
+                self._viewer.layers.remove(self._layer)
+            source.visible = self._source_visible
+            source.refresh()  # the shared array may have been painted through the puzzle layer
+            if source in self._viewer.layers:
+                self._viewer.layers.selection.active = source
+        elif self._source_colormap is not None:
+            source.colormap = self._source_colormap
+
+    # ------------------------------------------------------------- internals
+    def _check_alive(self) -> None:
+        if self._removed:
+            raise ValueError("this puzzle volume was removed")
+
+    def _in_2d(self) -> bool:
+        return int(self._viewer.dims.ndisplay) == 2
+
+    def _on_ndisplay(self, event: Any = None) -> None:
+        if self._cmap_stale and self._in_2d() and isinstance(self._layer, PuzzleLabels):
+            self._layer._pz_apply_colormap()
+            self._cmap_stale = False
+
+    def _on_source_data(self, event: Any = None) -> None:
+        if self.source_layer.data is not self._layer.data:
+            self._layer.data = self.source_layer.data
+
+
+def _copy_layer_kwargs(layer: Labels) -> dict[str, Any]:
+    """Constructor arguments that reproduce a layer's placement and look."""
+    return dict(
+        scale=layer.scale,
+        translate=layer.translate,
+        rotate=layer.rotate,
+        shear=layer.shear,
+        affine=layer.affine,
+        units=layer.units,
+        axis_labels=layer.axis_labels,
+        opacity=layer.opacity,
+        blending=layer.blending,
+        name=f"{layer.name} (puzzle)",
+        metadata=dict(layer.metadata),
+        features=layer.features,
+    )
+
+
+def add_puzzle_volume(
+    viewer: Any,
+    labels_layer: Labels,
+    *,
+    colors: Any = None,
+    mode: str = "translucent",
+    level: int | None = None,
+    build_pyramid: bool = True,
+) -> PuzzleVolume:
+    """Show a napari Labels layer with the custom label-volume visual, kept in sync.
+
+    Parameters
+    ----------
+    viewer : napari.Viewer
+        The viewer holding ``labels_layer`` (a ``ViewerModel`` works too).
+    labels_layer : napari.layers.Labels
+        A 3D Labels layer of ``viewer`` (any integer dtype up to uint64, 0 =
+        background). Its data array is shared, never copied or modified.
+    colors : optional
+        Initial segment colours: ``(segment_ids, rgba)``, a mapping ``{label id:
+        rgba}``, or an object with ``segment_ids`` and ``rgba`` attributes (e.g. an
+        :class:`~napari_volume_puzzle.pipeline.AutoResult`). Default: the layer's
+        current colormap.
+    mode : {"translucent", "first_hit"}
+        3D rendering mode.
+    level : int, optional
+        Force a mixture level (0 = exact ids); None: automatic from the screen footprint.
+    build_pyramid : bool
+        Build the label-mixture levels (better zoomed-out views, about ``3k/16``
+        bytes per voxel more); False draws level 0 only.
+
+    Returns
+    -------
+    PuzzleVolume
+        The handle: ``set_colors``, ``mode``, ``level``, ``layer``, ``remove()``.
+
+    Raises
+    ------
+    ValueError
+        If ``labels_layer`` is not a Labels layer of ``viewer``, or an argument is invalid.
+
+    Notes
+    -----
+    The puzzle layer is inserted directly above ``labels_layer``, which is hidden
+    (its other state is untouched); ``remove()`` reverses both. The dense index and
+    pyramid are built once here, synchronously (timings are logged at INFO).
+    """
+    if not isinstance(labels_layer, Labels):
+        raise ValueError(f"labels_layer must be a napari Labels layer, got {type(labels_layer).__name__}")
+    layers = getattr(viewer, "layers", None)
+    if layers is None or labels_layer not in layers:
+        raise ValueError("labels_layer must be a layer of viewer (add it with viewer.add_labels first)")
+    if isinstance(labels_layer, PuzzleLabels):
+        raise ValueError("labels_layer is already a puzzle volume")
+    mode = _check_mode(mode)
+    level = _check_level(level)
+
+    reason = None
+    try:
+        _private.register_layer_visual(PuzzleLabels, _private.custom_3d_labels_vispy_layer())
+    except (_private.PrivateAPIError, ImportError, AttributeError, TypeError) as exc:
+        reason = f"napari's private rendering API is not usable ({exc})"
+    probe = reason
+    if probe is None:
+        if labels_layer.multiscale:
+            probe = "multiscale data"
+        elif labels_layer.ndim != 3:
+            probe = f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
+        elif max(np.shape(labels_layer.data)) > MAX_EXTENT:
+            probe = f"an axis is longer than {MAX_EXTENT} voxels: {np.shape(labels_layer.data)}"
+    dense = None
+    if probe is None:
+        t0 = time.perf_counter()
+        dense = dense_index(np.asarray(labels_layer.data))
+        logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, time.perf_counter() - t0)
+        if dense.n > MAX_SEGMENTS:
+            probe = f"{dense.n} segments (the custom visual holds at most 2**24 - 1)"
+    parsed = _colors_argument(colors, labels_layer, dense)
+    ids, rgba = parsed if parsed is not None else (None, None)
+    if probe is not None:
+        logger.warning("add_puzzle_volume: custom visual not used for %r: %s; colours go to the "
+                       "Labels layer's colormap instead", labels_layer.name, probe)
+        return PuzzleVolume(viewer, labels_layer, labels_layer, fallback_reason=probe,
+                            ids=ids, rgba=rgba, mode=mode, level=level)
+
+    puzzle = PuzzleLabels(
+        labels_layer.data,
+        puzzle_mode=mode,
+        puzzle_level=level,
+        build_pyramid=build_pyramid,
+        puzzle_pyramid=dense,
+        **_copy_layer_kwargs(labels_layer),
+    )
+    handle = PuzzleVolume(viewer, labels_layer, puzzle, ids=ids, rgba=rgba, mode=mode, level=level)
+    layers.insert(list(layers).index(labels_layer) + 1, puzzle)
+    layers.selection.active = puzzle
+    return handle

@@ -1,0 +1,430 @@
+"""The custom label-volume visual inside a real napari viewer (GL, pixel read-back).
+
+Truth comes from napari itself: the same data drawn as a plain napari Labels layer
+(coloured with ``apply_segment_colors``) under the same camera gives the footprint and
+placement every puzzle rendering must match.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from conftest import canvas_pixels, dominant_mask
+
+pytestmark = pytest.mark.gl
+
+RED = (1.0, 0.0, 0.0, 1.0)
+GREEN = (0.0, 1.0, 0.0, 1.0)
+BLUE = (0.0, 0.0, 1.0, 1.0)
+
+# two ids that float64 cannot tell apart, and one more
+BIG = np.array([2**60 + 1, 2**60 + 2, 2**55 + 3], np.uint64)
+SPARSE = np.array([3, 1000, 70000], np.int32)
+
+
+def _boxes(ids: np.ndarray) -> np.ndarray:
+    """(24, 40, 48) volume: three boxes side by side in (y, x), at different depths."""
+    data = np.zeros((24, 40, 48), ids.dtype)
+    data[2:12, 4:18, 4:20] = ids[0]
+    data[8:20, 22:36, 6:22] = ids[1]
+    data[10:22, 10:30, 28:44] = ids[2]
+    return data
+
+
+def _add(viewer, data, **kwargs):
+    kwargs.setdefault("opacity", 1.0)
+    layer = viewer.add_labels(data, **kwargs)
+    viewer.dims.ndisplay = 3
+    return layer
+
+
+def _reference(viewer, layer, ids, colours):
+    """Masks of napari's own rendering of `layer` with `colours` (it is left as it was)."""
+    from napari_volume_puzzle._napari.colors import apply_segment_colors
+
+    saved = layer.colormap
+    apply_segment_colors(layer, ids, np.array(colours, np.float32))
+    img = canvas_pixels(viewer)
+    layer.colormap = saved
+    return img
+
+
+def _centroid(mask):
+    return np.argwhere(mask).mean(axis=0)
+
+
+def _iou(a, b):
+    return (a & b).sum() / max(1, (a | b).sum())
+
+
+def _vispy_node(viewer, layer):
+    from napari_volume_puzzle._napari._private import vispy_layer_of
+
+    return vispy_layer_of(viewer, layer).node
+
+
+# ------------------------------------------------------------------------ colours
+@pytest.mark.parametrize("ids", [BIG, SPARSE], ids=["uint64-above-2^53", "int32-sparse"])
+def test_set_colors_show_in_3d_and_unlisted_are_transparent(shown_viewer, ids):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = _boxes(ids)
+    layer = _add(viewer, data)
+    ref = _reference(viewer, layer, ids, [RED, BLUE, GREEN])
+    ref_masks = [dominant_mask(ref, c) for c in (0, 2, 1)]
+    assert all(m.sum() > 200 for m in ref_masks)
+
+    pv = vp.add_puzzle_volume(viewer, layer)
+    assert type(_vispy_node(viewer, pv.layer)).__name__ == "LabelVolume"
+    pv.set_colors(ids[:2], np.array([RED, BLUE]))  # the third segment unlisted
+    img = canvas_pixels(viewer)
+    red, blue = dominant_mask(img, 0), dominant_mask(img, 2)
+    assert _iou(red, ref_masks[0]) > 0.9
+    assert _iou(blue, ref_masks[1]) > 0.9
+    # the unlisted segment is transparent: background wherever only it was drawn
+    only_third = ref_masks[2] & ~ref_masks[0] & ~ref_masks[1]
+    assert only_third.sum() > 200
+    assert img[only_third][:, :3].max() <= 10
+
+    # swap: each id gets its own colour even where float64 cannot separate them
+    pv.set_colors(ids[::-1], np.array([GREEN, RED, BLUE]))
+    img = canvas_pixels(viewer)
+    assert _iou(dominant_mask(img, 2), ref_masks[0]) > 0.9
+    assert _iou(dominant_mask(img, 0), ref_masks[1]) > 0.9
+    assert _iou(dominant_mask(img, 1), ref_masks[2]) > 0.9
+
+
+def test_default_colours_are_the_layers_colormap(shown_viewer):
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari.colors import apply_segment_colors
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    apply_segment_colors(layer, SPARSE, np.array([RED, GREEN, BLUE]))
+    pv = vp.add_puzzle_volume(viewer, layer)
+    table = pv.layer.puzzle_table
+    np.testing.assert_allclose(table[pv.dense.lookup(SPARSE)], [RED, GREEN, BLUE])
+    assert np.all(table[0] == 0)
+
+
+def test_colour_change_uploads_only_the_table(shown_viewer, monkeypatch):
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari._private import scene_canvas_of
+
+    viewer = shown_viewer
+    data = _boxes(BIG)
+    layer = _add(viewer, data)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(BIG, np.array([RED, BLUE, GREEN])))
+    canvas_pixels(viewer)
+    vis = _vispy_node(viewer, pv.layer)
+    parser = scene_canvas_of(viewer).context.shared.parser
+    seen = []
+    orig = parser.parse
+
+    def spy(commands):
+        seen.extend(commands)
+        return orig(commands)
+
+    monkeypatch.setattr(parser, "parse", spy)
+    resliced = []
+    pv.layer.events.set_data.connect(lambda e: resliced.append(1))
+    volume_ids = {vis._index_tex.id, vis._occ_tex.id}
+    for ids_tex, wts_tex in vis._level_tex:
+        volume_ids |= {ids_tex.id, wts_tex.id}
+
+    pv.set_colors(BIG, np.array([GREEN, RED, BLUE]))
+    img = canvas_pixels(viewer)
+    targets = [c[1] for c in seen if c[0] == "DATA"]
+    assert vis._table_tex.id in targets
+    assert not volume_ids & set(targets)
+    table_bytes = sum(np.asarray(c[3]).nbytes for c in seen if c[0] == "DATA" and c[1] == vis._table_tex.id)
+    assert table_bytes == (len(BIG) + 1) * 16  # one RGBA32F texel per segment + background
+    assert not resliced  # napari did not re-slice the layer
+    assert dominant_mask(img, 1).sum() > 200  # and the new colours are on screen
+
+    # control: replacing the data does re-upload the volume
+    seen.clear()
+    pv.layer.data = data.copy()
+    canvas_pixels(viewer)
+    assert vis._index_tex.id in [c[1] for c in seen if c[0] == "DATA"]
+
+
+# --------------------------------------------------------------------- placement
+@pytest.mark.parametrize(
+    "placement",
+    [
+        dict(scale=(1.0, 2.0, 1.5), translate=(5.0, -20.0, 12.0)),
+        dict(affine=np.array([[1.0, 0, 0, 0], [0, 0.8, -0.6, 10.0], [0, 0.6, 0.8, -5.0], [0, 0, 0, 1]]),
+             scale=(1.0, 1.0, 1.2)),
+    ],
+    ids=["scale-translate", "affine-rotation"],
+)
+def test_lands_where_napari_puts_the_layer(shown_viewer, placement):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE), **placement)
+    viewer.scene.camera.angles = (5.0, 25.0, 80.0)  # oblique: all three axes matter
+    ref = _reference(viewer, layer, SPARSE, [RED, BLUE, GREEN])
+    camera = (viewer.scene.camera.center, viewer.scene.camera.zoom, viewer.scene.camera.angles)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE, np.array([RED, BLUE, GREEN])))
+    viewer.scene.camera.center, viewer.scene.camera.zoom, viewer.scene.camera.angles = camera
+    img = canvas_pixels(viewer)
+    for channel in (0, 1, 2):
+        want, got = dominant_mask(ref, channel), dominant_mask(img, channel)
+        assert want.sum() > 200
+        assert np.abs(_centroid(want) - _centroid(got)).max() <= 2.0
+        assert _iou(want, got) > 0.85
+    # napari's own transform reached our node: same matrix as the hidden layer would get
+    np.testing.assert_allclose(pv.layer.affine.affine_matrix, layer.affine.affine_matrix)
+    np.testing.assert_allclose(pv.layer.scale, layer.scale)
+    np.testing.assert_allclose(pv.layer.translate, layer.translate)
+
+
+# ----------------------------------------------------------- visibility, opacity
+def test_visibility_and_opacity(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE[:1], np.array([RED])))
+    full = canvas_pixels(viewer)
+    red = dominant_mask(full, 0)
+    assert red.sum() > 200
+    level_full = np.median(full[red][:, 0].astype(float))
+    assert level_full >= 250
+
+    pv.layer.visible = False
+    assert canvas_pixels(viewer)[red][:, :3].max() <= 10
+    pv.layer.visible = True
+    assert dominant_mask(canvas_pixels(viewer), 0).sum() == red.sum()
+
+    pv.layer.opacity = 0.5
+    half = canvas_pixels(viewer)
+    level_half = np.median(half[red][:, 0].astype(float))
+    assert abs(level_half - 0.5 * level_full) <= 6  # blended over the black canvas
+
+
+def test_blending_mode_reaches_the_node(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    viewer.add_image(np.zeros((24, 40, 48), np.float32))  # so the puzzle layer is not the first visible
+    layer = _add(viewer, _boxes(SPARSE))
+    pv = vp.add_puzzle_volume(viewer, layer)
+    node = _vispy_node(viewer, pv.layer)
+    assert type(node).__name__ == "LabelVolume"
+    pv.layer.blending = "additive"
+    assert node._vshare.gl_state["blend_func"] == ("src_alpha", "dst_alpha", "one", "one")
+    assert node._vshare.gl_state["depth_test"] is False
+    pv.layer.blending = "opaque"
+    assert node._vshare.gl_state["blend"] is False
+
+
+# ------------------------------------------------------------------------- 2D
+def test_2d_slice_shows_the_same_colours(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = _boxes(BIG)
+    layer = _add(viewer, data)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(BIG[:2], np.array([RED, BLUE])))
+    # colours set in 3D reach the 2D slice when the view switches
+    pv.set_colors(BIG, np.array([BLUE, RED, GREEN]))
+    viewer.dims.ndisplay = 2
+    viewer.dims.set_point(0, 10)  # z = 10 cuts all three boxes
+    img = canvas_pixels(viewer)
+    blue, red, green = dominant_mask(img, 2), dominant_mask(img, 0), dominant_mask(img, 1)
+    assert blue.sum() > 200 and red.sum() > 200 and green.sum() > 200
+    # areas in the slice are proportional to the boxes' (y, x) cross sections
+    areas = np.array([14 * 16, 14 * 16, 20 * 16], float)
+    got = np.array([blue.sum(), red.sum(), green.sum()], float)
+    np.testing.assert_allclose(got / got.sum(), areas / areas.sum(), atol=0.02)
+    # a colour change in 2D goes to the slice at once; unlisted is transparent
+    pv.set_colors(BIG[:1], np.array([GREEN]))
+    img = canvas_pixels(viewer)
+    assert dominant_mask(img, 1).sum() == pytest.approx(blue.sum(), rel=0.05)
+    assert dominant_mask(img, 0).sum() == 0 and dominant_mask(img, 2).sum() == 0
+    # and back in 3D the custom node shows the latest colours
+    viewer.dims.ndisplay = 3
+    img = canvas_pixels(viewer)
+    assert type(_vispy_node(viewer, pv.layer)).__name__ == "LabelVolume"
+    assert dominant_mask(img, 1).sum() > 200 and dominant_mask(img, 0).sum() == 0
+
+
+# --------------------------------------------------------------- mode and level
+def test_mode_and_level(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    faint = np.array([[1.0, 0, 0, 0.02]])
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE[:1], faint))
+    node = _vispy_node(viewer, pv.layer)
+    red = dominant_mask(_reference(viewer, pv.layer, SPARSE[:1], [RED]), 0)
+    translucent = np.median(canvas_pixels(viewer)[red][:, 0].astype(float))
+    assert 20 < translucent < 200  # ~10-16 voxels of 2 % opacity each
+    pv.mode = "first_hit"
+    assert node.mode == "first_hit" and pv.layer.puzzle_mode == "first_hit"
+    first_hit = np.median(canvas_pixels(viewer)[red][:, 0].astype(float))
+    assert first_hit > translucent + 40  # the first hit is drawn opaque (shaded)
+    pv.level = 1
+    assert node.level == 1
+    pv.level = None
+    assert node.level is None
+    with pytest.raises(ValueError, match="mode"):
+        pv.mode = "mip"
+    with pytest.raises(ValueError, match="level"):
+        pv.level = -1
+
+
+# ------------------------------------------------------------------ sync, remove
+def test_paint_and_data_replacement_rebuild(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(np.array([SPARSE[0], 99]), np.array([RED, GREEN])))
+    assert 99 not in pv.dense.ids
+    assert dominant_mask(canvas_pixels(viewer), 1).sum() == 0
+    # paint label 99 over the third box (napari's API, one undoable step)
+    idx = np.nonzero(data == SPARSE[2])
+    pv.layer.data_setitem(idx, 99)
+    img = canvas_pixels(viewer)
+    assert 99 in pv.dense.ids and SPARSE[2] not in pv.dense.ids
+    assert dominant_mask(img, 1).sum() > 200  # the colour waiting for id 99 shows
+    pv.layer.undo()
+    img = canvas_pixels(viewer)
+    assert 99 not in pv.dense.ids and dominant_mask(img, 1).sum() == 0
+    # replacing the data: a new array with new ids
+    new = np.zeros_like(data)
+    new[5:15, 5:30, 5:40] = 99
+    pv.layer.data = new
+    img = canvas_pixels(viewer)
+    assert list(pv.dense.ids) == [99]
+    assert dominant_mask(img, 1).sum() > 200 and dominant_mask(img, 0).sum() == 0
+
+
+def test_shares_data_never_modifies_and_remove_restores(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = _boxes(BIG)
+    before = data.copy()
+    layer = _add(viewer, data, name="cells")
+    other = viewer.add_points(np.zeros((1, 3)))
+    viewer.layers.move(viewer.layers.index(other), 0)
+    colormap = layer.colormap
+    names = [lyr.name for lyr in viewer.layers]
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(BIG, np.array([RED, GREEN, BLUE])))
+    assert pv.layer.data is data and layer.data is data
+    assert np.shares_memory(pv.layer.data, data)
+    assert not layer.visible and pv.layer.visible
+    assert viewer.layers.index(pv.layer) == viewer.layers.index(layer) + 1
+    pv.set_colors(BIG[:1], np.array([RED]))
+    pv.mode = "first_hit"
+    viewer.dims.ndisplay = 2
+    canvas_pixels(viewer)
+    viewer.dims.ndisplay = 3
+    canvas_pixels(viewer)
+    np.testing.assert_array_equal(data, before)
+
+    pv.remove()
+    assert [lyr.name for lyr in viewer.layers] == names
+    assert layer.visible and layer.colormap is colormap and layer.data is data
+    assert viewer.layers.selection.active is layer
+    np.testing.assert_array_equal(data, before)
+    pv.remove()  # idempotent
+    with pytest.raises(ValueError, match="removed"):
+        pv.set_colors(BIG, np.ones((3, 4)))
+    # napari draws the original again
+    img = canvas_pixels(viewer)
+    assert img[..., :3].max() > 50
+
+
+def test_source_data_replacement_follows(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    pv = vp.add_puzzle_volume(viewer, layer)
+    new = _boxes(BIG)
+    layer.data = new
+    assert pv.layer.data is new
+    canvas_pixels(viewer)
+    np.testing.assert_array_equal(pv.dense.ids, np.sort(BIG))
+
+
+# ----------------------------------------------------------------------- fallback
+@pytest.mark.parametrize("shape", [(40, 48), (2, 12, 16, 20)], ids=["2d", "4d"])
+def test_fallback_colours_a_plain_labels_layer(shown_viewer, caplog, shape):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = np.zeros(shape, np.uint64)
+    data[..., 2:10, 3:12] = BIG[0]
+    data[..., 12:20, 3:12] = BIG[1]
+    layer = viewer.add_labels(data, opacity=1.0)
+    colormap = layer.colormap
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle"):
+        pv = vp.add_puzzle_volume(viewer, layer, colors=(BIG[:2], np.array([RED, BLUE])))
+    assert pv.layer is layer and pv.fallback_reason and f"{len(shape)}D" in pv.fallback_reason
+    assert any("custom visual not used" in r.getMessage() for r in caplog.records)
+    np.testing.assert_allclose(layer.colormap.map(BIG[:2]), [RED, BLUE], atol=1e-6)
+    img = canvas_pixels(viewer)
+    assert dominant_mask(img, 0).sum() > 100 and dominant_mask(img, 2).sum() > 100
+    pv.set_colors(BIG[:1], np.array([GREEN]))
+    np.testing.assert_allclose(layer.colormap.map(BIG[:1]), [GREEN], atol=1e-6)
+    assert layer.colormap.map(BIG[1:2])[0, 3] == 0
+    pv.remove()
+    assert layer.colormap is colormap and len(viewer.layers) == 1
+
+
+def test_fallback_when_private_registration_fails(shown_viewer, caplog, monkeypatch):
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari import _private
+
+    def broken(*args, **kwargs):
+        raise _private.PrivateAPIError("layer_to_visual is gone")
+
+    monkeypatch.setattr(_private, "register_layer_visual", broken)
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle"):
+        pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE[:1], np.array([RED])))
+    assert pv.layer is layer and "private" in pv.fallback_reason
+    assert any("private" in r.getMessage() for r in caplog.records)
+    assert dominant_mask(canvas_pixels(viewer), 0).sum() > 200
+
+
+def test_bad_arguments(shown_viewer):
+    import napari_volume_puzzle as vp
+    from napari.layers import Labels
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    with pytest.raises(ValueError, match="labels_layer"):
+        vp.add_puzzle_volume(viewer, viewer.add_points(np.zeros((1, 3))))
+    with pytest.raises(ValueError, match="labels_layer"):
+        vp.add_puzzle_volume(viewer, Labels(np.zeros((4, 4, 4), np.uint8)))
+    with pytest.raises(ValueError, match="mode"):
+        vp.add_puzzle_volume(viewer, layer, mode="mip")
+    with pytest.raises(ValueError, match="level"):
+        vp.add_puzzle_volume(viewer, layer, level=1.5)
+    with pytest.raises(ValueError, match="colors"):
+        vp.add_puzzle_volume(viewer, layer, colors="red")
+    assert len(viewer.layers) == 2  # nothing was added by the failed calls
+    pv = vp.add_puzzle_volume(viewer, layer)
+    with pytest.raises(ValueError, match="rgba"):
+        pv.set_colors(SPARSE, np.ones((2, 4)))
+    with pytest.raises(ValueError, match="segment_ids"):
+        pv.set_colors(np.array([1.5, 2.0]), np.ones((2, 4)))
+    with pytest.raises(ValueError, match="rgba"):
+        pv.set_colors(SPARSE[:1], np.array([[np.nan, 0, 0, 1]]))
+    with pytest.raises(ValueError, match="already"):
+        vp.add_puzzle_volume(viewer, pv.layer)
