@@ -863,7 +863,8 @@ def measure_segments(
         (covariance of voxel centres in physical units plus ``s_i^2/12`` on the
         diagonal), ``l_min <= l_mid <= l_max`` its eigenvalues):
 
-        - ``label``: segment id, in the dtype of ``labels``.
+        - ``label``: segment id, in the dtype of ``labels`` (native byte order; bool gives
+          uint8).
         - ``voxel_count`` (int64): number of voxels ``N``.
         - ``volume``: ``N * v`` (units^3).
         - ``centroid_z``, ``centroid_y``, ``centroid_x``: mean voxel centre, voxel
