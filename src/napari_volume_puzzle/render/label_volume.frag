@@ -15,9 +15,11 @@
 //   table colours: the transfer function is applied before filtering, and
 //   background (the missing weight) contributes nothing.
 //
-// The two marker lines below (LEVEL_UNIFORMS, LEVEL_DISPATCH) are replaced by Python
-// with one block per uploaded coarse level (GLSL 1.20 cannot index sampler
-// arrays with a variable).
+// The marker line LEVEL_UNIFORMS below is replaced by Python with the
+// samplers of max_gpu_levels coarse levels (GLSL 1.20 cannot index sampler
+// arrays with a variable); the template variable level_march becomes one
+// marching loop per level actually uploaded (label_volume_march.glsl), and
+// finish the mode's output (label_volume_modes.glsl).
 
 uniform sampler3D u_index;        // RGB8 dense ids, nearest
 uniform vec3 u_shape;             // (X, Y, Z) level-0 voxels
@@ -113,17 +115,11 @@ vec4 sample_mixture(sampler3D ids, sampler3D wts, vec3 lshape, float factor,
     return acc;
 }
 
-// premultiplied sample of level `lev` at data position p
-vec4 sample_at(float lev, vec3 p) {
-//@LEVEL_DISPATCH
-    return sample_level0(p);
-}
-
-// sample alpha, zero outside the box (for gradients)
-float alpha_at(float lev, vec3 p) {
+// level-0 sample alpha, zero outside the box (first-hit gradients)
+float alpha_at(vec3 p) {
     if (inside_box(p) < 0.5)
         return 0.0;
-    return sample_at(lev, p).a;
+    return sample_level0(p).a;
 }
 
 // distance along `dir` from p (inside block `blk`) to the block's far side
@@ -207,7 +203,7 @@ void main() {
     // the previous one stopped.  Keeping the level fixed inside a loop keeps
     // the other levels' texture fetches out of it (software rasterisers run
     // both sides of a data-dependent branch).
-//@LEVEL_MARCH
+    $level_march
 
     // mode-specific output (a snippet set from Python)
     $finish

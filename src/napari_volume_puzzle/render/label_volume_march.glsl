@@ -1,8 +1,9 @@
 // Label volume ray caster: the marching loop of one level, inlined into
 // label_volume.frag once per level by Python (see visual._fragment_source).
 // Placeholders: LEVEL (level number), FACTOR (2^LEVEL), SAMPLE (the sample
-// expression for this level at point p), and a line //@SKIP replaced by the
-// empty-space skipping block where the level's voxels nest inside blocks.
+// expression for this level at point p), a line //@SKIP replaced by the
+// empty-space skipping block where the level's voxels nest inside blocks, and
+// a line //@COMPOSITE replaced by the mode's compositing step.
     // ---- level LEVEL (factor FACTOR) ----
     for (int it = 0; it < MAX_ITER; it++) {
         if (done || i >= nsteps || level_at(i, fp_a, fp_b) != LEVEL.0)
@@ -15,8 +16,7 @@
         vec4 smp = SAMPLE;
         float smp_len = m * h0;         // interval length, level-0 voxels
         float smp_level = LEVEL.0;
-        // mode-specific compositing (translucent or first hit), a snippet
-        // set from Python so that the other mode costs nothing here
-        $composite
+        // mode-specific compositing (translucent or first hit)
+//@COMPOSITE
         i += m;
     }

@@ -1,6 +1,6 @@
 // Label volume ray caster: the per-mode snippets.  Python splits this file at
-// the "//== name" lines and sets each part as a template snippet of the
-// fragment shader ($composite inside every marching loop, $finish after them).
+// the "//== name" lines: "composite" goes into every marching loop, "finish"
+// after them (the "finish" template snippet of label_volume.frag).
 
 //== translucent composite
 // front-to-back compositing of premultiplied colour, opacity corrected for
@@ -31,15 +31,16 @@ if (smp.a > u_threshold) {
 //== first_hit finish
 if (hit_lev < 0.0)
     discard;
-// shade with the central-difference gradient of the sample alpha at the hit's level
-// (a loop rather than six inlined calls keeps the compiled shader small)
+// shade with the central-difference gradient of the level-0 alpha, taken
+// +-f voxels away (f = the hit level's factor); level 0 only, so the six
+// lookups stay cheap (a loop rather than six inlined calls keeps the shader small)
 float f = exp2(hit_lev);
 vec3 g = vec3(0.0);
 for (int d = 0; d < 6; d++) {
     float axis = floor(float(d) * 0.5);
     float sgn = float(d) - 2.0 * axis == 0.0 ? 1.0 : -1.0;
     vec3 e = vec3(float(axis == 0.0), float(axis == 1.0), float(axis == 2.0));
-    g += sgn * e * alpha_at(hit_lev, hit_p + sgn * f * e);
+    g += sgn * e * alpha_at(hit_p + sgn * f * e);
 }
 float glen = length(g);
 float shade = glen > 1e-6 ? AMBIENT + DIFFUSE * abs(dot(g / glen, ray)) : AMBIENT + DIFFUSE;

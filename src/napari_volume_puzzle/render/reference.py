@@ -19,8 +19,8 @@ Rendering rule (shared with the shader)
   to back; a ray stops once its alpha exceeds 0.99.
 * First hit: the first sample with alpha above ``threshold``; colour = straight
   colour times ``0.3 + 0.7 |cos(g, ray)|`` where ``g`` is the central difference
-  of the sample alpha at ``+-f`` along each axis (zero outside the box; a zero
-  gradient gives factor 1); alpha 1.
+  of the *level-0* alpha at ``+-f`` along each axis (``f`` = the level's factor;
+  zero outside the box; a zero gradient gives factor 1); alpha 1.
 """
 
 from __future__ import annotations
@@ -135,6 +135,7 @@ def raycast_reference(
         raise ValueError(f"level {level} needs at least {level} entries in levels")
     pm = _premultiplied(colors)
     sampler = _Sampler(index, pm, level, levels)
+    fine = _Sampler(index, pm, 0, None)
     f = sampler.factor
 
     depth = index.shape[axis]
@@ -175,7 +176,7 @@ def raycast_reference(
                 for ax in range(3):
                     e = np.zeros(3)
                     e[ax] = f
-                    g[:, ax] = sampler(p + e)[:, 3] - sampler(p - e)[:, 3]
+                    g[:, ax] = fine(p + e)[:, 3] - fine(p - e)[:, 3]
                 gl = np.linalg.norm(g, axis=1)
                 cosang = np.divide(np.abs(g @ ray), gl, out=np.ones_like(gl), where=gl > 1e-6)
                 shade = AMBIENT + DIFFUSE * cosang

@@ -47,38 +47,20 @@ def _strip_header(code: str) -> str:
     return "\n".join(lines)
 
 
-def _fragment_source(n_levels: int) -> str:
-    """Fragment shader with uniforms, dispatch and marching loops for ``n_levels`` coarse levels."""
+def _fragment_source(max_levels: int) -> str:
+    """Fragment shader template with the samplers of ``max_levels`` coarse levels."""
     code = _shader_source("label_volume.frag")
-    march = _strip_header(_shader_source("label_volume_march.glsl"))
-    skip = _strip_header(_shader_source("label_volume_skip.glsl"))
     uniforms = []
-    dispatch = []
-    loops = []
-    for lv in range(0, n_levels + 1):
-        factor = 2**lv
-        if lv == 0:
-            sample = "sample_level0(p)"
-        else:
-            sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
-            uniforms.append(
-                f"uniform sampler3D u_ids_{lv};     // level {lv}: RGB8 slot ids\n"
-                f"uniform sampler3D u_wts_{lv};     // level {lv}: RGBA8 slot weights\n"
-                f"uniform vec3 u_lshape_{lv};       // level {lv}: (x, y, z) coarse voxels\n"
-                f"uniform float u_groups_{lv};      // level {lv}: slots / 4"
-            )
-            dispatch.append(f"    if (lev == {lv}.0)\n        return {sample};")
-        body = march.replace("LEVEL", str(lv)).replace("FACTOR", str(factor)).replace("SAMPLE", sample)
-        body = "\n".join(
-            (skip if line.strip() == "//@SKIP" else line)
-            for line in body.splitlines()
-            if line.strip() != "//@SKIP" or factor <= tx.OCCUPANCY_BLOCK
+    for lv in range(1, max_levels + 1):
+        uniforms.append(
+            f"uniform sampler3D u_ids_{lv};     // level {lv}: RGB8 slot ids\n"
+            f"uniform sampler3D u_wts_{lv};     // level {lv}: RGBA8 slot weights\n"
+            f"uniform vec3 u_lshape_{lv};       // level {lv}: (x, y, z) coarse voxels\n"
+            f"uniform float u_groups_{lv};      // level {lv}: slots / 4"
         )
-        loops.append(body)
-    marker = {"//@LEVEL_UNIFORMS": uniforms, "//@LEVEL_DISPATCH": dispatch, "//@LEVEL_MARCH": loops}
     lines = []
     for line in code.splitlines():
-        lines.extend(marker.get(line.strip(), [line]))
+        lines.extend(uniforms if line.strip() == "//@LEVEL_UNIFORMS" else [line])
     return "\n".join(lines) + "\n"
 
 
@@ -93,6 +75,38 @@ def _mode_snippets() -> dict[str, str]:
         elif current is not None:
             parts[current].append(line)
     return {k: "\n".join(v).strip() for k, v in parts.items()}
+
+
+def _march_source(n_levels: int, mode: str) -> str:
+    """One marching loop per level ``0..n_levels`` with the compositing of ``mode``.
+
+    Only the levels actually uploaded get a loop: a software rasteriser runs every
+    loop body at least once, so unused loops would still cost texture fetches.
+    """
+    march = _strip_header(_shader_source("label_volume_march.glsl"))
+    skip = _strip_header(_shader_source("label_volume_skip.glsl"))
+    composite = _mode_snippets()[f"{mode} composite"]
+    indent = " " * 8
+    composite = "\n".join(indent + line if line else line for line in composite.splitlines())
+    loops = []
+    for lv in range(0, n_levels + 1):
+        factor = 2**lv
+        if lv == 0:
+            sample = "sample_level0(p)"
+        else:
+            sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
+        body = march.replace("LEVEL", str(lv)).replace("FACTOR", str(factor)).replace("SAMPLE", sample)
+        out = []
+        for line in body.splitlines():
+            if line.strip() == "//@SKIP":
+                if factor <= tx.OCCUPANCY_BLOCK:
+                    out.append(skip)
+            elif line.strip() == "//@COMPOSITE":
+                out.append(composite)
+            else:
+                out.append(line)
+        loops.append("\n".join(out))
+    return "\n".join(loops)
 
 
 def _box_vertices(shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -185,6 +199,7 @@ class LabelVolumeVisual(Visual):
         self._relative_step_size = 0.8
         self._threshold = 0.0
         self._n_levels = 0
+        self._shader_key: tuple[str, int] | None = None
 
         self._table_len = 0
         self._vertices = VertexBuffer()
@@ -282,6 +297,7 @@ class LabelVolumeVisual(Visual):
             self.shared_program[f"u_groups_{lv}"] = float(pl.groups)
         self._n_levels = len(packed)
         self.shared_program["u_n_levels"] = float(self._n_levels)
+        self._update_shader()
         z, y, x = index.shape
         self.shared_program["u_shape"] = (float(x), float(y), float(z))
         occ_shape = tuple(-(-s // tx.OCCUPANCY_BLOCK) for s in index.shape)
@@ -328,9 +344,16 @@ class LabelVolumeVisual(Visual):
         if value not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {value!r}")
         self._mode = value
-        snippets = _mode_snippets()
-        self.shared_program.frag["composite"] = snippets[f"{value} composite"]
-        self.shared_program.frag["finish"] = snippets[f"{value} finish"]
+        self._update_shader()
+
+    def _update_shader(self) -> None:
+        """Set the marching loops and output for the current mode and level count."""
+        key = (self._mode, self._n_levels)
+        if key == self._shader_key:
+            return
+        self._shader_key = key
+        self.shared_program.frag["level_march"] = _march_source(self._n_levels, self._mode)
+        self.shared_program.frag["finish"] = _mode_snippets()[f"{self._mode} finish"]
         self.update()
 
     @property

@@ -1,0 +1,225 @@
+"""Benchmark the label-volume visual against napari's own 3D Labels rendering.
+
+Run under a (virtual) display, e.g.::
+
+    xvfb-run -a -s "-screen 0 1280x1024x24" python benchmarks/bench_render.py --quick
+
+Prints two tables (median of a few repeats, same process, same GL driver):
+
+1. Recolour latency: a new per-segment colour table until the frame is drawn.
+   Ours: ``set_colors`` + ``canvas.render()`` (draw + read-back).  Baseline: napari
+   ``layer.colormap = DirectLabelColormap(...)`` + ``viewer.screenshot()`` on the
+   same labels (the colormap object is built beforehand and reported apart).
+2. Frame time of a full volume view (orthographic, rays along the first axis,
+   the volume filling the canvas).  Ours in translucent mode (opaque segments and
+   translucent alpha 0.1 per voxel) and first-hit mode; baseline napari 3D Labels
+   with its default rendering (``viewer.screenshot()``; both read pixels back).
+
+Full run: recolour at 1e4, 1e5, 1e6 segments on 128^3; frames at 256^3 and 512^3 on
+800 x 800 pixels.  ``--quick``: 64^3 / 1e3 and 1e4 segments; frames at 128^3 on
+400 x 400 pixels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import time
+
+import numpy as np
+
+
+def _median_time(fn, repeats: int) -> float:
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def _labels_with_n_segments(shape, n, seed):
+    """Exactly ``n`` segments (ids 1..n) in small random pieces, no background."""
+    rng = np.random.default_rng(seed)
+    size = int(np.prod(shape))
+    if n * 8 <= size:
+        # blocks of 2x2x2 voxels, then shuffled block labels
+        bshape = tuple(s // 2 for s in shape)
+        nb = int(np.prod(bshape))
+        lab = (np.arange(nb) % n + 1)[rng.permutation(nb)].reshape(bshape)
+        lab = np.kron(lab, np.ones((2, 2, 2), np.int64))
+    else:
+        lab = (np.arange(size) % n + 1)[rng.permutation(size)].reshape(shape)
+    return lab.astype(np.uint32)
+
+
+def _blocky_labels(shape, n, block, seed, background=0.3):
+    """Random labels 1..n on blocks of ``block^3`` voxels, a fraction of background blocks."""
+    rng = np.random.default_rng(seed)
+    bshape = tuple(-(-s // block) for s in shape)
+    lab = rng.integers(1, n + 1, size=bshape).astype(np.uint32)
+    lab[rng.random(bshape) < background] = 0
+    out = np.repeat(np.repeat(np.repeat(lab, block, 0), block, 1), block, 2)
+    return np.ascontiguousarray(out[: shape[0], : shape[1], : shape[2]])
+
+
+def _random_table(n, seed, alpha):
+    rng = np.random.default_rng(seed)
+    t = rng.random((n + 1, 4)).astype(np.float32)
+    t[:, 3] = alpha
+    t[0] = 0
+    return t
+
+
+def _napari_colormap(table):
+    from napari.utils.colormaps import DirectLabelColormap
+
+    color_dict = {i: tuple(map(float, table[i])) for i in range(1, table.shape[0])}
+    color_dict[0] = (0.0, 0.0, 0.0, 0.0)
+    color_dict[None] = (0.0, 0.0, 0.0, 0.0)
+    return DirectLabelColormap(color_dict=color_dict)
+
+
+class Ours:
+    """Our visual on a plain vispy canvas with an orthographic fit along axis 0."""
+
+    def __init__(self, size):
+        from vispy import scene
+
+        self.canvas = scene.SceneCanvas(size=size, show=True, bgcolor="black", keys=None)
+        self.size = size
+        self.vis = None
+
+    def show(self, index, table, **kw):
+        from vispy.visuals.transforms import STTransform
+
+        from napari_volume_puzzle.render import LabelVolume
+
+        if self.vis is not None:
+            self.vis.parent = None
+            self.vis = None
+            gc.collect()
+        self.vis = LabelVolume(index, table, parent=self.canvas.scene, **kw)
+        z, y, x = index.shape
+        s = min(self.size) / max(x, y)
+        self.vis.transform = STTransform(scale=(s, s, 1.6 / z), translate=(s / 2, s / 2, -0.8 + 0.8 / z))
+        self.canvas.render()  # upload + compile outside the timings
+
+    def render(self):
+        return self.canvas.render()
+
+
+class Napari:
+    def __init__(self, size):
+        import napari
+
+        self.viewer = napari.Viewer(show=True)
+        self.layer = None
+        # grow the window until the canvas has (about) the requested size
+        w, h = size[0] + 300, size[1] + 200
+        for _ in range(4):
+            self.viewer.window.resize(w, h)
+            ch, cw = self.canvas_size()
+            if abs(cw - size[0]) <= 2 and abs(ch - size[1]) <= 2:
+                break
+            w, h = w + size[0] - cw, h + size[1] - ch
+
+    def show(self, labels):
+        if self.layer is not None:
+            self.viewer.layers.remove(self.layer)
+            self.layer = None
+            gc.collect()
+        self.layer = self.viewer.add_labels(labels)
+        self.viewer.dims.ndisplay = 3
+        self.viewer.reset_view()
+        self.render()
+
+    def render(self):
+        return self.viewer.screenshot(canvas_only=True, flash=False)
+
+    def canvas_size(self):
+        return self.render().shape[:2]
+
+
+def bench_recolour(ours, nap, shape, counts, repeats):
+    print(f"\n== recolour latency, labels {shape} (median of {repeats}) ==")
+    print(f"{'segments':>9} {'ours ms':>9} {'napari ms':>10} {'ratio':>8} {'napari cmap build ms':>21}")
+    for n in counts:
+        labels = _labels_with_n_segments(shape, n, seed=n)
+        tables = [_random_table(n, seed=k, alpha=0.3) for k in range(repeats + 1)]
+        ours.show(labels, tables[0])
+        it = iter(tables[1:])
+        t_ours = _median_time(lambda: (ours.vis.set_colors(next(it)), ours.render()), repeats)
+        t_set = _median_time(lambda: ours.vis.set_colors(tables[0]), repeats)
+        ours.render()  # flush the queued uploads before the visual may be dropped
+        nap.show(labels)
+        nrep = repeats if n <= 10**5 else 1
+        t0 = time.perf_counter()
+        cmaps = [_napari_colormap(tables[k]) for k in range(nrep)]
+        t_build = (time.perf_counter() - t0) / nrep
+        cit = iter(cmaps)
+
+        def napari_recolour():
+            nap.layer.colormap = next(cit)
+            nap.render()
+
+        t_nap = _median_time(napari_recolour, nrep)
+        print(f"{n:>9d} {1e3 * t_ours:>9.1f} {1e3 * t_nap:>10.1f} {t_nap / t_ours:>7.1f}x {1e3 * t_build:>21.1f}"
+              f"   (ours set_colors alone {1e3 * t_set:.1f} ms)")
+
+
+def bench_frames(ours, nap, shapes, repeats, canvas_px):
+    print(f"\n== frame time, {canvas_px} canvas, rays along axis 0 (median of {repeats}) ==")
+    print(f"{'volume':>9} {'variant':>28} {'ms':>9} {'vs napari':>10}")
+    for side in shapes:
+        shape = (side, side, side)
+        labels = _blocky_labels(shape, n=5000, block=8, seed=side)
+        nap.show(labels)
+        t_nap = _median_time(nap.render, repeats)
+        print(f"{side:>6}^3 {'napari 3D labels (default)':>28} {1e3 * t_nap:>9.1f} {'1.00x':>10}")
+        for name, alpha, mode in (
+            ("ours translucent, opaque", 1.0, "translucent"),
+            ("ours translucent, a=0.1", 0.1, "translucent"),
+            ("ours first_hit", 1.0, "first_hit"),
+        ):
+            ours.show(labels, _random_table(5000, seed=1, alpha=alpha), mode=mode)
+            t = _median_time(ours.render, repeats)
+            print(f"{side:>6}^3 {name:>28} {1e3 * t:>9.1f} {t / t_nap:>9.2f}x")
+        ours.vis.parent = None
+        ours.vis = None
+        del labels
+        gc.collect()
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small, fast run")
+    ap.add_argument("--repeats", type=int, default=None)
+    ap.add_argument("--skip-recolour", action="store_true")
+    ap.add_argument("--skip-frames", action="store_true")
+    args = ap.parse_args(argv)
+    repeats = args.repeats or (3 if args.quick else 5)
+
+    # napari first: it creates the Qt application that vispy then reuses
+    frame_px = (400, 400) if args.quick else (800, 800)
+    nap = Napari(frame_px)
+    from vispy import app
+
+    app.use_app("pyqt6")
+    got = nap.canvas_size() if hasattr(nap, "canvas_size") else None
+    print(f"napari canvas {got}; our canvas {frame_px}")
+    ours = Ours(tuple(int(v) for v in got[::-1])) if got is not None else Ours(frame_px)
+    if not args.skip_recolour:
+        if args.quick:
+            bench_recolour(ours, nap, (64, 64, 64), [10**3, 10**4], repeats)
+        else:
+            bench_recolour(ours, nap, (128, 128, 128), [10**4, 10**5, 10**6], repeats)
+    if not args.skip_frames:
+        shapes = [128] if args.quick else [256, 512]
+        bench_frames(ours, nap, shapes, repeats, tuple(int(v) for v in got[::-1]))
+    nap.viewer.close()
+    ours.canvas.close()
+
+
+if __name__ == "__main__":
+    main()
