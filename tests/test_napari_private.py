@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.gl
@@ -13,3 +14,158 @@ def test_resize_window(shown_viewer):
     resize_window(shown_viewer, 1000, 800)
     win = shown_viewer.window._qt_window
     assert (win.width(), win.height()) == (1000, 800)
+
+
+def test_labels_vispy_layer_class_is_napari_labels_view():
+    from napari._vispy.layers.base import VispyBaseLayer
+    from napari._vispy.utils.visual import layer_to_visual
+    from napari.layers import Labels
+
+    from napari_volume_puzzle._napari._private import labels_vispy_layer_class
+
+    cls = labels_vispy_layer_class()
+    assert issubclass(cls, VispyBaseLayer)
+    assert layer_to_visual[Labels] is cls
+    # the hooks the custom view overrides or relies on
+    for name in ("_on_display_change", "_on_data_change", "_on_colormap_change",
+                 "_on_partial_labels_update", "_on_matrix_change", "_on_blending_change",
+                 "_on_opacity_change", "_on_visible_change", "reset", "close"):
+        assert callable(getattr(cls, name)), name
+    assert callable(VispyBaseLayer._on_matrix_change)
+
+
+def test_register_layer_visual_is_honoured_by_create_vispy_layer():
+    from napari._vispy.utils import visual
+    from napari.layers import Labels
+
+    from napari_volume_puzzle._napari._private import register_layer_visual
+
+    assert isinstance(visual.layer_to_visual, dict)
+    assert all(isinstance(k, type) for k in visual.layer_to_visual)
+
+    class MyLabels(Labels):
+        pass
+
+    class MySubLabels(MyLabels):
+        pass
+
+    class FakeView:
+        def __init__(self, layer, **kwargs):
+            self.layer, self.kwargs = layer, kwargs
+
+    register_layer_visual(MyLabels, FakeView)
+    try:
+        view = visual.create_vispy_layer(MySubLabels(np.zeros((2, 3, 4), np.uint8)), font_info=None)
+        assert isinstance(view, FakeView)  # found along the MRO
+        assert view.kwargs == {"font_info": None}
+    finally:
+        del visual.layer_to_visual[MyLabels]
+
+
+def test_vispy_layer_of_and_matrix_change(shown_viewer):
+    from napari._vispy.layers.base import VispyBaseLayer
+
+    from napari_volume_puzzle._napari._private import vispy_layer_of
+
+    layer = shown_viewer.add_labels(np.zeros((4, 5, 6), np.uint8), scale=(2.0, 3.0, 4.0), translate=(1, 2, 3))
+    view = vispy_layer_of(shown_viewer, layer)
+    assert isinstance(view, VispyBaseLayer) and view.layer is layer
+    shown_viewer.dims.ndisplay = 3
+    matrix = view.node.transform.matrix  # napari put the data-to-world transform here (vispy xyz)
+    np.testing.assert_allclose(np.diag(matrix)[:3], [4.0, 3.0, 2.0])
+    np.testing.assert_allclose(matrix[3, :3], [3, 2, 1])
+    assert vispy_layer_of(shown_viewer, object()) is None
+
+
+def test_scene_canvas_of(shown_viewer):
+    from vispy.scene import SceneCanvas
+
+    from napari_volume_puzzle._napari._private import scene_canvas_of
+
+    canvas = scene_canvas_of(shown_viewer)
+    assert isinstance(canvas, SceneCanvas)
+    assert callable(canvas.context.shared.parser.parse)  # the GLIR parser the upload spies wrap
+
+
+def test_layer_ndisplay_follows_the_viewer(shown_viewer):
+    from napari_volume_puzzle._napari._private import layer_ndisplay
+
+    layer = shown_viewer.add_labels(np.zeros((4, 5, 6), np.uint8))
+    assert layer_ndisplay(layer) == 2
+    shown_viewer.dims.ndisplay = 3
+    assert layer_ndisplay(layer) == 3
+
+
+def test_labels_type_string():
+    from napari.layers import Labels
+
+    from napari_volume_puzzle._napari._private import LabelsTypeString
+
+    class Sub(LabelsTypeString, Labels):
+        pass
+
+    plain = Labels(np.zeros((2, 2), np.uint8))
+    assert plain._type_string == "labels"
+    assert plain.as_layer_data_tuple()[2] == "labels"
+    assert Sub(np.zeros((2, 2), np.uint8)).as_layer_data_tuple()[2] == "labels"
+
+
+def test_custom_3d_view_swaps_nodes(shown_viewer):
+    from dataclasses import dataclass
+
+    from napari.layers import Labels
+    from napari.utils.events import Event
+    from vispy.scene.visuals import Markers
+
+    from napari_volume_puzzle._napari._private import (
+        custom_3d_labels_vispy_layer,
+        register_layer_visual,
+        vispy_layer_of,
+    )
+    from napari._vispy.utils import visual
+
+    @dataclass
+    class State:
+        node: object
+
+    class Custom(Labels):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.events.add(custom_3d=Event)
+            self.calls = 0
+            self.use = True
+
+        def custom_3d_sync(self, state):
+            self.calls += 1
+            if not self.use:
+                return None
+            return state or State(Markers())
+
+    register_layer_visual(Custom, custom_3d_labels_vispy_layer())
+    try:
+        layer = Custom(np.ones((4, 5, 6), np.uint8), scale=(1.0, 2.0, 3.0))
+        shown_viewer.add_layer(layer)
+        view = vispy_layer_of(shown_viewer, layer)
+        assert type(view).__name__ == "VispyCustom3DLabelsLayer"
+        napari_2d = view.node
+        assert not isinstance(napari_2d, Markers) and layer.calls == 0  # 2D: napari's own node
+        shown_viewer.dims.ndisplay = 3
+        assert isinstance(view.node, Markers) and view.node.parent is not None
+        np.testing.assert_allclose(np.diag(view.node.transform.matrix)[:3], [3.0, 2.0, 1.0])
+        layer.opacity = 0.25
+        assert view.node.opacity == 0.25
+        layer.visible = False
+        assert not view.node.visible
+        layer.visible = True
+        custom = view.node
+        custom_parent = custom.parent
+        layer.use = False
+        layer.events.custom_3d()
+        assert not isinstance(view.node, Markers) and custom.parent is None  # napari's volume again
+        layer.use = True
+        layer.events.custom_3d()
+        assert isinstance(view.node, Markers) and view.node.parent is custom_parent
+        shown_viewer.dims.ndisplay = 2
+        assert view.node is napari_2d
+    finally:
+        del visual.layer_to_visual[Custom]
