@@ -514,3 +514,12 @@ def test_module_imports_no_gui_packages():
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_single_voxel_volume_has_only_level_zero():
+    pyr = build_mixture_pyramid(np.full((1, 1, 1), 5, np.uint32))
+    assert pyr.n_levels == 1 and pyr.levels == [] and pyr.dense.ids.tolist() == [5]
+    with pytest.raises(ValueError, match="n_levels"):
+        build_mixture_pyramid(np.full((1, 1, 1), 5, np.uint32), n_levels=2)
+    with pytest.raises(ValueError, match="n_levels"):
+        build_mixture_pyramid(pyr.dense, n_levels=2)

@@ -685,8 +685,9 @@ def default_n_levels(shape: tuple[int, ...], coarsest_side: int = DEFAULT_COARSE
 
 
 def _max_levels(shape: tuple[int, ...]) -> int:
-    side = max(1, max(int(s) for s in shape))
-    return max(1, math.ceil(math.log2(side))) + 1
+    """Levels (including 0) until the coarsest level is one voxel."""
+    side = max([1] + [int(s) for s in shape])
+    return math.ceil(math.log2(side)) + 1
 
 
 def _block_reduce(index: np.ndarray, f: int, k: int, n_ids: int, skip_zero: bool, with_weights: bool):
@@ -733,15 +734,23 @@ def build_mixture_pyramid(
     scratch count array of ``n + 1`` int64 per chunk), so a coarse mixture is
     exact whenever at most ``k`` labels meet in its block and otherwise is the
     top ``k`` of the exact block histogram.  Extra memory is the output (about
-    ``3k/16`` bytes per level-0 voxel for uint16 ids) plus the scratch arrays.
+    ``3k/7`` bytes per level-0 voxel with uint16 ids, ``5k/7`` with uint32: 0.86 x
+    the uint16 index for ``k = 4``) plus the small scratch arrays.
     """
-    if isinstance(labels_or_dense, DenseLabels):
-        dense = labels_or_dense
-    else:
-        dense = dense_index(labels_or_dense)
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= int(k) <= 16:
         raise ValueError(f"k must be an integer in [1, 16], got {k!r}")
     k = int(k)
+    if isinstance(labels_or_dense, DenseLabels):
+        dense = labels_or_dense
+    else:
+        shape = _check_volume(labels_or_dense, "labels_or_dense").shape
+        if n_levels is not None and not (
+            isinstance(n_levels, (int, np.integer)) and 1 <= int(n_levels) <= _max_levels(shape)
+        ):
+            raise ValueError(
+                f"n_levels must be an integer in [1, {_max_levels(shape)}] for shape {shape}, got {n_levels!r}"
+            )
+        dense = dense_index(labels_or_dense)
     shape = dense.index.shape
     max_levels = _max_levels(shape)
     if n_levels is None:
