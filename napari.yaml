@@ -12,6 +12,9 @@ contributions:
     - id: napari-volume-puzzle.get_table_reader
       title: Read a segment attribute table
       python_name: napari_volume_puzzle._napari.reader:get_table_reader
+    - id: napari-volume-puzzle.volume_puzzle_widget
+      title: Volume Puzzle
+      python_name: napari_volume_puzzle._napari.widget:VolumePuzzleWidget
   sample_data:
     - key: sphere_puzzle
       display_name: Sphere puzzle (hidden word)
@@ -23,3 +26,6 @@ contributions:
     - command: napari-volume-puzzle.get_table_reader
       filename_patterns: ["*.csv", "*.parquet", "*.pq"]
       accepts_directories: false
+  widgets:
+    - command: napari-volume-puzzle.volume_puzzle_widget
+      display_name: Volume Puzzle

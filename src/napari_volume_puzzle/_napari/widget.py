@@ -1,0 +1,1247 @@
+"""The "Volume Puzzle" dock widget: pick a Labels layer, get an attribute table, colour segments.
+
+Three ways to colour the segments of a napari Labels layer, one tab each:
+
+* **Automatic** - the density-based transfer function of the paper
+  (:func:`~napari_volume_puzzle.pipeline.auto_transfer_function`), computed in a background
+  thread; the result view shows the 2D density with its peaks and valleys and the
+  embedding coloured by each segment's RGBA. Peak colours and opacities, the valley colour
+  and alpha(sigma) are edited with cheap :meth:`AutoResult.recolor` calls; bandwidth,
+  grid size, persistence and interpolation changes call :meth:`AutoResult.recompute` in
+  the background (the projection is kept).
+* **1D** - one attribute through a colormap and a three-point opacity ramp.
+* **2D** - two attributes, two colormaps, per-axis opacity ramps and a mix weight.
+
+The attribute table comes from (first found): a table measured or loaded in this widget for
+the layer, ``layer.metadata["segment_table"]`` (stored by the plugin's table reader), or
+``layer.features`` (napari's convention). The user's layer data, features and metadata are
+never modified: only its colormap (or, with "custom 3D renderer", the colours of the
+puzzle layer :func:`~napari_volume_puzzle.add_puzzle_volume` puts above it).
+
+Errors are shown as napari notifications and in the widget's status line, never as a
+traceback dialog. Heavy modules (numerics, numba, umap) are imported only when used.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from typing import Any, Callable
+
+import numpy as np
+from napari.utils.notifications import show_error, show_info, show_warning
+from qtpy.QtCore import Qt, QTimer, Signal
+from qtpy.QtGui import QColor
+from qtpy.QtWidgets import (
+    QCheckBox,
+    QColorDialog,
+    QComboBox,
+    QDoubleSpinBox,
+    QFileDialog,
+    QFormLayout,
+    QGridLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QListWidget,
+    QListWidgetItem,
+    QProgressBar,
+    QPushButton,
+    QScrollArea,
+    QSlider,
+    QSpinBox,
+    QTabWidget,
+    QVBoxLayout,
+    QWidget,
+)
+
+from ._plot import Line, Marker, PlotCanvas, bar_image, grid_image, scatter_image, to_unit
+
+__all__ = ["VolumePuzzleWidget", "SIGMA_POINTS", "RAMP_POINTS"]
+
+logger = logging.getLogger(__name__)
+
+#: sigma positions of the alpha(sigma) control points
+SIGMA_POINTS: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: attribute positions (0 = range start, 1 = range end) of the 1D / 2D opacity control points
+RAMP_POINTS: tuple[float, ...] = (0.0, 0.5, 1.0)
+METADATA_KEY = "segment_table"
+_HIST_BINS = 64
+
+
+def _slider(value: int = 100, orientation: Any = Qt.Horizontal) -> QSlider:
+    s = QSlider(orientation)
+    s.setRange(0, 100)
+    s.setValue(value)
+    s.setTracking(False)  # apply on release: napari re-slices the layer on a colormap change
+    return s
+
+
+def _swatch_style(rgb: Any) -> str:
+    r, g, b = (int(round(255 * float(c))) for c in np.clip(np.asarray(rgb, float)[:3], 0, 1))
+    return f"background-color: rgb({r},{g},{b}); min-width: 28px; border: 1px solid #444;"
+
+
+class VolumePuzzleWidget(QWidget):
+    """The plugin's dock widget.
+
+    Parameters
+    ----------
+    napari_viewer : napari.Viewer
+        The viewer whose Labels layers are coloured.
+
+    Notes
+    -----
+    Signals: ``result_ready`` after an automatic result (run, recompute or load) is
+    shown; ``colors_applied`` after segment colours reached the layer; ``busy_changed``
+    when a background job starts or ends; ``message(level, text)`` for every
+    notification.
+    """
+
+    progress_changed = Signal(str, float)
+    result_ready = Signal()
+    colors_applied = Signal()
+    busy_changed = Signal(bool)
+    message = Signal(str, str)
+
+    def __init__(self, napari_viewer: Any, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        from ..transfer import COLORMAPS
+
+        self.viewer = napari_viewer
+        self._layer: Any = None
+        self._layer_choices: list = []
+        self._image_choices: list = []
+        self._own_tables: dict[int, tuple[Any, Any]] = {}
+        self._table: Any = None
+        self._table_source = ""
+        self._result: Any = None
+        self._result_layer: Any = None
+        self._worker: Any = None
+        self._puzzle: Any = None
+        self._colors: tuple[np.ndarray, np.ndarray] | None = None
+        self._pending_recompute = False
+        self._cmap_1d_custom: Any = None
+        self._range_1d: tuple[float, float] | None = None
+        self._ranges_2d: list = [None, None]
+        self.last_message: tuple[str, str] | None = None
+        self._colormap_names = list(COLORMAPS)
+
+        self.progress_changed.connect(self._on_progress)
+        self._recompute_timer = QTimer(self)
+        self._recompute_timer.setSingleShot(True)
+        self._recompute_timer.setInterval(300)
+        self._recompute_timer.timeout.connect(self._recompute)
+
+        outer = QVBoxLayout(self)
+        outer.addWidget(self._build_source())
+        self.tabs = QTabWidget()
+        self.tabs.addTab(self._build_auto_tab(), "Automatic")
+        self.tabs.addTab(self._build_1d_tab(), "1D")
+        self.tabs.addTab(self._build_2d_tab(), "2D")
+        self.tabs.currentChanged.connect(self._on_tab_changed)
+        outer.addWidget(self.tabs, 1)
+        row = QHBoxLayout()
+        self.save_tf_button = QPushButton("Save transfer function...")
+        self.load_tf_button = QPushButton("Load transfer function...")
+        self.save_tf_button.clicked.connect(lambda: self._ask_path(self.save_transfer_function, save=True))
+        self.load_tf_button.clicked.connect(lambda: self._ask_path(self.load_transfer_function, save=False))
+        row.addWidget(self.save_tf_button)
+        row.addWidget(self.load_tf_button)
+        outer.addLayout(row)
+        self.progress = QProgressBar()
+        self.progress.setRange(0, 100)
+        self.progress.setValue(0)
+        self.progress.setFormat("%p%")
+        outer.addWidget(self.progress)
+        self.status = QLabel("")
+        self.status.setWordWrap(True)
+        outer.addWidget(self.status)
+
+        layers = self.viewer.layers
+        layers.events.inserted.connect(self._refresh_layers)
+        layers.events.removed.connect(self._refresh_layers)
+        layers.events.reordered.connect(self._refresh_layers)
+        self._refresh_layers()
+
+    # ================================================================== building
+    def _build_source(self) -> QWidget:
+        box = QGroupBox("Source")
+        form = QFormLayout(box)
+        self.layer_combo = QComboBox()
+        self.layer_combo.currentIndexChanged.connect(self._on_layer_choice)
+        form.addRow("Labels layer", self.layer_combo)
+        self.image_combo = QComboBox()
+        form.addRow("Intensity image", self.image_combo)
+        row = QHBoxLayout()
+        self.measure_button = QPushButton("Measure attributes")
+        self.measure_button.clicked.connect(self.measure)
+        self.load_table_button = QPushButton("Load table...")
+        self.load_table_button.clicked.connect(lambda: self._ask_path(self.load_table, save=False,
+                                                                      filter="Tables (*.csv *.tsv *.parquet *.pq)"))
+        row.addWidget(self.measure_button)
+        row.addWidget(self.load_table_button)
+        form.addRow(row)
+        self.table_label = QLabel("no attribute table")
+        self.table_label.setWordWrap(True)
+        form.addRow(self.table_label)
+        self.attribute_list = QListWidget()
+        self.attribute_list.setMaximumHeight(110)
+        form.addRow("Attributes", self.attribute_list)
+        row = QHBoxLayout()
+        all_button, none_button = QPushButton("All"), QPushButton("None")
+        all_button.clicked.connect(lambda: self._check_all(True))
+        none_button.clicked.connect(lambda: self._check_all(False))
+        row.addWidget(all_button)
+        row.addWidget(none_button)
+        form.addRow(row)
+        self.renderer_check = QCheckBox("custom 3D renderer")
+        self.renderer_check.setToolTip("Show the layer with the plugin's label-volume ray caster "
+                                       "(falls back to napari's Labels rendering on failure)")
+        self.renderer_check.toggled.connect(self._on_renderer_toggled)
+        form.addRow(self.renderer_check)
+        return box
+
+    def _build_auto_tab(self) -> QWidget:
+        page = QWidget()
+        lay = QVBoxLayout(page)
+        form = QFormLayout()
+        self.method_combo = QComboBox()
+        self.method_combo.addItems(["umap", "pca", "tsne"])
+        form.addRow("Projection", self.method_combo)
+        self.grid_spin = QSpinBox()
+        self.grid_spin.setRange(16, 2048)
+        self.grid_spin.setValue(128)
+        form.addRow("Grid size", self.grid_spin)
+        row = QHBoxLayout()
+        self.bandwidth_combo = QComboBox()
+        self.bandwidth_combo.addItems(["scott", "silverman", "botev", "value"])
+        self.bandwidth_value = QDoubleSpinBox()
+        self.bandwidth_value.setDecimals(4)
+        self.bandwidth_value.setRange(1e-4, 1e6)
+        self.bandwidth_value.setValue(0.5)
+        self.bandwidth_value.setEnabled(False)
+        self.bandwidth_combo.currentTextChanged.connect(
+            lambda t: self.bandwidth_value.setEnabled(t == "value"))
+        row.addWidget(self.bandwidth_combo)
+        row.addWidget(self.bandwidth_value)
+        form.addRow("Bandwidth", row)
+        self.persistence_spin = QDoubleSpinBox()
+        self.persistence_spin.setDecimals(3)
+        self.persistence_spin.setRange(0.0, 1.0)
+        self.persistence_spin.setSingleStep(0.01)
+        self.persistence_spin.setValue(0.05)
+        form.addRow("Persistence", self.persistence_spin)
+        self.interpolation_combo = QComboBox()
+        self.interpolation_combo.addItems(["geodesic", "linear"])
+        form.addRow("Interpolation", self.interpolation_combo)
+        self.seed_spin = QSpinBox()
+        self.seed_spin.setRange(0, 2**31 - 1)
+        form.addRow("Seed", self.seed_spin)
+        lay.addLayout(form)
+        for w in (self.grid_spin, self.persistence_spin, self.bandwidth_value):
+            w.valueChanged.connect(self._schedule_recompute)
+        for w in (self.bandwidth_combo, self.interpolation_combo):
+            w.currentIndexChanged.connect(self._schedule_recompute)
+        self.run_button = QPushButton("Run")
+        self.run_button.clicked.connect(self.run)
+        lay.addWidget(self.run_button)
+
+        plots = QHBoxLayout()
+        self.density_plot = PlotCanvas(side=180)
+        self.embedding_plot = PlotCanvas(side=180)
+        plots.addWidget(self.density_plot)
+        plots.addWidget(self.embedding_plot)
+        lay.addLayout(plots)
+
+        self.peak_area = QScrollArea()
+        self.peak_area.setWidgetResizable(True)
+        self.peak_area.setMinimumHeight(120)
+        self._peak_box = QWidget()
+        self._peak_grid = QGridLayout(self._peak_box)
+        self.peak_area.setWidget(self._peak_box)
+        lay.addWidget(self.peak_area)
+        self.peak_color_buttons: list[QPushButton] = []
+        self.peak_opacity_sliders: list[QSlider] = []
+
+        row = QHBoxLayout()
+        row.addWidget(QLabel("Valley colour"))
+        self.valley_button = QPushButton("")
+        self.valley_button.clicked.connect(self._pick_valley_color)
+        row.addWidget(self.valley_button)
+        row.addStretch(1)
+        lay.addLayout(row)
+
+        sig = QGroupBox("alpha(sigma)")
+        grid = QGridLayout(sig)
+        self.sigma_sliders: list[QSlider] = []
+        for k, s in enumerate(SIGMA_POINTS):
+            sl = _slider(int(round(100 * s)), Qt.Vertical)
+            sl.setMinimumHeight(50)
+            sl.valueChanged.connect(self._on_sigma_opacity)
+            self.sigma_sliders.append(sl)
+            grid.addWidget(sl, 0, k, Qt.AlignHCenter)
+            grid.addWidget(QLabel(f"{s:g}"), 1, k, Qt.AlignHCenter)
+        lay.addWidget(sig)
+
+        row = QHBoxLayout()
+        self.save_result_button = QPushButton("Save result...")
+        self.load_result_button = QPushButton("Load result...")
+        self.save_result_button.clicked.connect(lambda: self._ask_path(self.save_result, save=True))
+        self.load_result_button.clicked.connect(lambda: self._ask_path(self.load_result, save=False))
+        row.addWidget(self.save_result_button)
+        row.addWidget(self.load_result_button)
+        lay.addLayout(row)
+        self._update_auto_controls()
+        return page
+
+    def _colormap_combo(self, default: str) -> QComboBox:
+        c = QComboBox()
+        c.addItems(self._colormap_names)
+        if default in self._colormap_names:
+            c.setCurrentText(default)
+        return c
+
+    def _ramp(self, values: tuple[int, ...], callback: Callable) -> tuple[QWidget, list[QSlider]]:
+        w = QWidget()
+        lay = QHBoxLayout(w)
+        lay.setContentsMargins(0, 0, 0, 0)
+        sliders = []
+        for x, v in zip(RAMP_POINTS, values):
+            sl = _slider(v)
+            sl.setToolTip(f"opacity at {x:g} of the range")
+            sl.valueChanged.connect(callback)
+            lay.addWidget(sl)
+            sliders.append(sl)
+        return w, sliders
+
+    def _build_1d_tab(self) -> QWidget:
+        page = QWidget()
+        lay = QVBoxLayout(page)
+        form = QFormLayout()
+        self.attr1d_combo = QComboBox()
+        self.attr1d_combo.currentIndexChanged.connect(self._on_attr1d_changed)
+        form.addRow("Attribute", self.attr1d_combo)
+        self.cmap1d_combo = self._colormap_combo("viridis")
+        self.cmap1d_combo.currentIndexChanged.connect(self._on_1d_edit)
+        form.addRow("Colormap", self.cmap1d_combo)
+        ramp, self.ramp1d_sliders = self._ramp((100, 100, 100), self._on_1d_edit)
+        form.addRow("Opacity (low, mid, high)", ramp)
+        lay.addLayout(form)
+        self.plot_1d = PlotCanvas(side=200)
+        lay.addWidget(self.plot_1d, 1)
+        return page
+
+    def _build_2d_tab(self) -> QWidget:
+        page = QWidget()
+        lay = QVBoxLayout(page)
+        form = QFormLayout()
+        self.attr2d_combos = [QComboBox(), QComboBox()]
+        self.cmap2d_combos = [self._colormap_combo("blue"), self._colormap_combo("red")]
+        self.ramp2d_sliders: list[list[QSlider]] = []
+        for axis, name in enumerate(("x", "y")):
+            self.attr2d_combos[axis].currentIndexChanged.connect(
+                lambda _i, a=axis: self._on_attr2d_changed(a))
+            self.cmap2d_combos[axis].currentIndexChanged.connect(self._on_2d_edit)
+            form.addRow(f"Attribute {name}", self.attr2d_combos[axis])
+            form.addRow(f"Colormap {name}", self.cmap2d_combos[axis])
+            ramp, sliders = self._ramp((100, 100, 100), self._on_2d_edit)
+            self.ramp2d_sliders.append(sliders)
+            form.addRow(f"Opacity {name}", ramp)
+        self.mix_slider = _slider(50)
+        self.mix_slider.valueChanged.connect(self._on_2d_edit)
+        form.addRow("Mix (x .. y)", self.mix_slider)
+        lay.addLayout(form)
+        self.plot_2d = PlotCanvas(side=200)
+        lay.addWidget(self.plot_2d, 1)
+        return page
+
+    # ================================================================== messages
+    def _notify(self, level: str, text: str) -> None:
+        """Show ``text`` in the status line and as a napari notification."""
+        self.last_message = (level, text)
+        colour = {"error": "#ff6b6b", "warning": "#f0c674"}.get(level, "")
+        self.status.setStyleSheet(f"color: {colour};" if colour else "")
+        self.status.setText(text)
+        self.message.emit(level, text)
+        (show_error if level == "error" else show_warning if level == "warning" else show_info)(text)
+
+    def _status(self, text: str) -> None:
+        self.status.setStyleSheet("")
+        self.status.setText(text)
+
+    def _guard(self, what: str, fn: Callable, *args: Any) -> Any:
+        """Call ``fn``; a ValueError/OSError/TypeError becomes an error notification."""
+        try:
+            return fn(*args)
+        except (ValueError, TypeError, OSError, KeyError) as exc:
+            logger.debug("%s failed", what, exc_info=True)
+            self._notify("error", f"{what}: {exc}")
+            return None
+
+    def _with_table_warnings(self, fn: Callable, *args: Any, **kw: Any) -> Any:
+        """Run ``fn``; SegmentTableWarnings it emits become warning notifications."""
+        from ..table import SegmentTableWarning
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", SegmentTableWarning)
+            out = fn(*args, **kw)
+        for w in caught:
+            if issubclass(w.category, SegmentTableWarning):
+                self._notify("warning", str(w.message))
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return out
+
+    # ================================================================== layers
+    def _is_own_layer(self, layer: Any) -> bool:
+        if self._puzzle is not None and layer is getattr(self._puzzle, "layer", None):
+            return True
+        return type(layer).__name__ == "PuzzleLabels"
+
+    def _refresh_layers(self, event: Any = None) -> None:
+        from napari.layers import Image, Labels
+
+        labels = [ly for ly in self.viewer.layers if isinstance(ly, Labels) and not self._is_own_layer(ly)]
+        images = [ly for ly in self.viewer.layers if isinstance(ly, Image)]
+        if [id(x) for x in labels] != [id(x) for x in self._layer_choices]:
+            current = self._layer
+            self._layer_choices = labels
+            self.layer_combo.blockSignals(True)
+            self.layer_combo.clear()
+            self.layer_combo.addItems([ly.name for ly in labels])
+            keep = next((i for i, ly in enumerate(labels) if ly is current), None)
+            if keep is None and labels:
+                active = self.viewer.layers.selection.active
+                keep = next((i for i, ly in enumerate(labels) if ly is active), len(labels) - 1)
+            self.layer_combo.setCurrentIndex(-1 if keep is None else keep)
+            self.layer_combo.blockSignals(False)
+            self._set_layer(None if keep is None else labels[keep])
+        current_image = self.image_layer
+        self._image_choices = images
+        self.image_combo.blockSignals(True)
+        self.image_combo.clear()
+        self.image_combo.addItems(["(none)"] + [ly.name for ly in images])
+        idx = next((i + 1 for i, ly in enumerate(images) if ly is current_image), 0)
+        self.image_combo.setCurrentIndex(idx)
+        self.image_combo.blockSignals(False)
+        alive = {id(ly) for ly in labels}
+        self._own_tables = {k: v for k, v in self._own_tables.items() if k in alive}
+
+    @property
+    def layer(self) -> Any:
+        """The Labels layer being coloured (or None)."""
+        return self._layer
+
+    @property
+    def image_layer(self) -> Any:
+        i = self.image_combo.currentIndex() - 1 if hasattr(self, "image_combo") else -1
+        return self._image_choices[i] if 0 <= i < len(self._image_choices) else None
+
+    @property
+    def table(self) -> Any:
+        """The :class:`~napari_volume_puzzle.table.SegmentTable` in use (or None)."""
+        return self._table
+
+    @property
+    def result(self) -> Any:
+        """The current :class:`~napari_volume_puzzle.pipeline.AutoResult` (or None)."""
+        return self._result
+
+    def _on_layer_choice(self, index: int) -> None:
+        self._set_layer(self._layer_choices[index] if 0 <= index < len(self._layer_choices) else None)
+
+    def select_layer(self, layer: Any) -> None:
+        """Make ``layer`` (a Labels layer of the viewer) the one being coloured."""
+        for i, ly in enumerate(self._layer_choices):
+            if ly is layer:
+                self.layer_combo.setCurrentIndex(i)
+                return
+        raise ValueError(f"layer {getattr(layer, 'name', layer)!r} is not a Labels layer of the viewer")
+
+    def _set_layer(self, layer: Any) -> None:
+        if layer is self._layer:
+            return
+        self._drop_puzzle()
+        self._layer = layer
+        self._colors = None
+        if self._result_layer is not layer:
+            self._result = None
+            self._result_layer = None
+        self._load_layer_table()
+        self._update_auto_controls()
+
+    def _load_layer_table(self) -> None:
+        layer = self._layer
+        table, source = None, ""
+        if layer is not None:
+            own = self._own_tables.get(id(layer))
+            if own is not None and own[0] is layer:
+                table, source = own[1], "measured / loaded here"
+            else:
+                found = self._guard(f"Attribute table of {layer.name!r}", self._table_from_layer, layer)
+                table, source = found if found is not None else (None, "")
+        self._set_table(table, source)
+
+    def _table_from_layer(self, layer: Any) -> tuple[Any, str]:
+        from ..table import SegmentTable
+
+        meta = getattr(layer, "metadata", {}) or {}
+        stored = meta.get(METADATA_KEY)
+        if isinstance(stored, SegmentTable):
+            return stored, "layer metadata (table reader)"
+        features = getattr(layer, "features", None)
+        if features is None or len(features) == 0 or len(features.columns) == 0:
+            return None, ""
+        table = self._with_table_warnings(SegmentTable.from_dataframe, features)
+        return table, "layer features"
+
+    def _set_table(self, table: Any, source: str) -> None:
+        self._table = table
+        self._table_source = source
+        self.attribute_list.clear()
+        names_numeric = [] if table is None else list(table.numeric_columns)
+        names_cat = [] if table is None else list(table.categorical_columns)
+        for name, kind in [(n, "") for n in names_numeric] + [(n, " (categorical)") for n in names_cat]:
+            item = QListWidgetItem(name + kind)
+            item.setData(Qt.UserRole, name)
+            item.setFlags(item.flags() | Qt.ItemIsUserCheckable)
+            item.setCheckState(Qt.Checked)
+            self.attribute_list.addItem(item)
+        if table is None:
+            self.table_label.setText("no attribute table: measure the segments or load a table"
+                                     if self._layer is not None else "no Labels layer")
+        else:
+            self.table_label.setText(f"{len(table)} segments, {len(names_numeric)} numeric and "
+                                     f"{len(names_cat)} categorical attributes ({source})")
+        for combo, default in ((self.attr1d_combo, 0), (self.attr2d_combos[0], 0), (self.attr2d_combos[1], 1)):
+            combo.blockSignals(True)
+            combo.clear()
+            combo.addItems(names_numeric)
+            if names_numeric:
+                combo.setCurrentIndex(min(default, len(names_numeric) - 1))
+            combo.blockSignals(False)
+        self._range_1d = None
+        self._ranges_2d = [None, None]
+        self._update_1d_plot()
+        self._update_2d_plot()
+
+    def selected_attributes(self) -> list[str]:
+        """Names of the checked attributes, in table order."""
+        out = []
+        for i in range(self.attribute_list.count()):
+            item = self.attribute_list.item(i)
+            if item.checkState() == Qt.Checked:
+                out.append(item.data(Qt.UserRole))
+        return out
+
+    def set_attributes(self, names: list[str]) -> None:
+        """Check exactly the attributes in ``names``."""
+        wanted = set(names)
+        for i in range(self.attribute_list.count()):
+            item = self.attribute_list.item(i)
+            item.setCheckState(Qt.Checked if item.data(Qt.UserRole) in wanted else Qt.Unchecked)
+
+    def _check_all(self, on: bool) -> None:
+        for i in range(self.attribute_list.count()):
+            self.attribute_list.item(i).setCheckState(Qt.Checked if on else Qt.Unchecked)
+
+    # ================================================================== tables
+    def load_table(self, path: str) -> None:
+        """Read a CSV / Parquet table, align it to the layer's segments and use it."""
+        if self._layer is None:
+            self._notify("error", "Load table: no Labels layer selected")
+            return
+        from ..table import read_table
+
+        layer = self._layer
+        data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data
+        table = self._guard("Load table", self._with_table_warnings, read_table, path, np.asarray(data))
+        if table is None:
+            return
+        self._own_tables[id(layer)] = (layer, table)
+        self._set_table(table, "measured / loaded here")
+        self._status(f"table loaded: {len(table)} segments")
+
+    def measure(self) -> None:
+        """Measure the segments of the layer (optionally with the intensity image) in a worker."""
+        if self._busy_refuse():
+            return
+        layer = self._layer
+        if layer is None:
+            self._notify("error", "Measure attributes: no Labels layer selected")
+            return
+        data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data
+        data = np.asarray(data)
+        if data.ndim not in (2, 3):
+            self._notify("error", f"Measure attributes: the Labels layer must be 2D or 3D, it is {data.ndim}D")
+            return
+        image = None
+        img_layer = self.image_layer
+        if img_layer is not None:
+            image = img_layer.data[0] if getattr(img_layer, "multiscale", False) else img_layer.data
+            image = np.asarray(image)
+            if image.shape != data.shape:
+                self._notify("error", f"Measure attributes: intensity image {img_layer.name!r} has shape "
+                                      f"{image.shape}, the labels {data.shape}")
+                return
+        spacing = tuple(float(s) for s in layer.scale[-data.ndim:])
+
+        def job() -> Any:
+            from ..measure import measure_segments
+
+            self.progress_changed.emit("measure", 0.1)
+            return measure_segments(data, image=image, spacing=spacing)
+
+        def done(df: Any) -> None:
+            from ..table import SegmentTable
+
+            if self._layer is not layer:
+                return
+            table = self._guard("Measure attributes", self._with_table_warnings,
+                                SegmentTable.from_dataframe, df)
+            if table is None:
+                return
+            self._own_tables[id(layer)] = (layer, table)
+            self._set_table(table, "measured / loaded here")
+            self._status(f"measured {len(table)} segments")
+            self.progress.setValue(100)
+
+        self._start(job, done, "Measure attributes")
+
+    # ================================================================== workers
+    def _busy_refuse(self) -> bool:
+        if self._worker is not None:
+            self._status("busy: a computation is running; wait for it to finish")
+            return True
+        return False
+
+    @property
+    def busy(self) -> bool:
+        """True while a background job runs."""
+        return self._worker is not None
+
+    def _start(self, job: Callable[[], Any], done: Callable[[Any], None], what: str) -> None:
+        from napari.qt.threading import thread_worker
+
+        worker = thread_worker(job, ignore_errors=True, start_thread=False)()
+        worker.returned.connect(done)
+        worker.errored.connect(lambda exc: self._on_worker_error(what, exc))
+        worker.finished.connect(lambda: self._on_worker_finished(worker))
+        self._worker = worker
+        self._set_busy(True)
+        self.progress.setValue(0)
+        self._status(f"{what}...")
+        worker.start()
+
+    def _on_worker_error(self, what: str, exc: BaseException) -> None:
+        logger.debug("%s failed", what, exc_info=exc)
+        self._notify("error", f"{what}: {exc}")
+
+    def _on_worker_finished(self, worker: Any) -> None:
+        if self._worker is worker:
+            self._worker = None
+            self._set_busy(False)
+            if self._pending_recompute:
+                self._pending_recompute = False
+                self._recompute()
+
+    def _set_busy(self, busy: bool) -> None:
+        self.run_button.setEnabled(not busy)
+        self.run_button.setText("Running..." if busy else "Run")
+        self.measure_button.setEnabled(not busy)
+        self.busy_changed.emit(busy)
+
+    def _on_progress(self, stage: str, fraction: float) -> None:
+        self.progress.setValue(int(round(100 * float(fraction))))
+        self.progress.setFormat(f"{stage} %p%")
+
+    def _emit_progress(self, stage: str, fraction: float) -> None:
+        self.progress_changed.emit(str(stage), float(fraction))
+
+    # ================================================================== automatic
+    def _bandwidth(self) -> Any:
+        rule = self.bandwidth_combo.currentText()
+        return float(self.bandwidth_value.value()) if rule == "value" else rule
+
+    def auto_parameters(self) -> dict:
+        """The automatic tab's parameters as keyword arguments of ``auto_transfer_function``."""
+        return {"method": self.method_combo.currentText(), "grid_size": int(self.grid_spin.value()),
+                "bandwidth": self._bandwidth(), "persistence": float(self.persistence_spin.value()),
+                "interpolation": self.interpolation_combo.currentText(), "seed": int(self.seed_spin.value())}
+
+    def run(self) -> None:
+        """Compute the automatic transfer function in a background worker."""
+        if self._busy_refuse():
+            return
+        if self._layer is None:
+            self._notify("error", "Run: no Labels layer selected")
+            return
+        if self._table is None:
+            self._notify("error", "Run: the layer has no attribute table; measure the segments or load a table")
+            return
+        attributes = self.selected_attributes()
+        if not attributes:
+            self._notify("error", "Run: no attributes selected")
+            return
+        if len(self._table) < 3:
+            self._notify("error", f"Run: the table has {len(self._table)} segment(s); "
+                                  "the automatic transfer function needs at least 3")
+            return
+        params = self.auto_parameters()
+        table, layer = self._table, self._layer
+        transfer = None
+
+        def job() -> Any:
+            from ..pipeline import auto_transfer_function
+
+            return auto_transfer_function(table, attributes, progress=self._emit_progress,
+                                          transfer=transfer, **params)
+
+        self._start(job, lambda r: self._on_result(r, layer), "Run")
+
+    def _schedule_recompute(self, *args: Any) -> None:
+        if self._result is not None:
+            self._recompute_timer.start()
+
+    def _recompute(self) -> None:
+        result = self._result
+        if result is None:
+            return
+        if self._worker is not None:
+            self._pending_recompute = True
+            return
+        p = self.auto_parameters()
+        changes = {k: p[k] for k in ("bandwidth", "grid_size", "persistence", "interpolation")
+                   if p[k] != result.params.get(k)}
+        if not changes:
+            return
+        layer = self._result_layer
+
+        def job() -> Any:
+            return result.recompute(progress=self._emit_progress, **changes)
+
+        self._start(job, lambda r: self._on_result(r, layer), "Recompute")
+
+    def _on_result(self, result: Any, layer: Any) -> None:
+        if layer is not self._layer:
+            self._status("result discarded: the Labels layer changed while it was computed")
+            return
+        self._result = result
+        self._result_layer = layer
+        self._rebuild_peak_editor()
+        self._update_auto_controls()
+        self._update_auto_plots()
+        if self.tabs.currentIndex() != 0:
+            self.tabs.blockSignals(True)
+            self.tabs.setCurrentIndex(0)
+            self.tabs.blockSignals(False)
+        self._apply_colors(result.segment_ids, result.rgba)
+        used = int(np.count_nonzero(result.used))
+        self._status(f"{result.n_peaks} peaks, {used} of {len(result.segment_ids)} segments projected")
+        self.progress.setValue(100)
+        self.result_ready.emit()
+
+    def _rebuild_peak_editor(self) -> None:
+        while self._peak_grid.count():
+            item = self._peak_grid.takeAt(0)
+            w = item.widget()
+            if w is not None:
+                w.deleteLater()
+        self.peak_color_buttons, self.peak_opacity_sliders = [], []
+        r = self._result
+        if r is None:
+            return
+        counts = np.bincount(r.peak[r.peak >= 0], minlength=r.n_peaks)
+        tf = r.transfer
+        for k in range(r.n_peaks):
+            self._peak_grid.addWidget(QLabel(f"peak {k}  ({int(counts[k])} segments)"), k, 0)
+            b = QPushButton("")
+            b.setStyleSheet(_swatch_style(tf.peak_colors[k]))
+            b.setToolTip(f"colour of peak {k}")
+            b.clicked.connect(lambda _c=False, kk=k: self._pick_peak_color(kk))
+            self._peak_grid.addWidget(b, k, 1)
+            s = _slider(int(round(100 * tf.peak_opacity[k])))
+            s.setToolTip(f"opacity of peak {k}")
+            s.valueChanged.connect(lambda v, kk=k: self.set_peak_opacity(kk, v / 100.0))
+            self._peak_grid.addWidget(s, k, 2)
+            self.peak_color_buttons.append(b)
+            self.peak_opacity_sliders.append(s)
+
+    def _update_auto_controls(self) -> None:
+        r = self._result
+        tf = None if r is None else r.transfer
+        for w in [self.valley_button, self.save_result_button] + self.sigma_sliders:
+            w.setEnabled(tf is not None)
+        if tf is None:
+            self._rebuild_peak_editor()
+            self.density_plot.clear()
+            self.embedding_plot.clear()
+            self.valley_button.setStyleSheet("")
+            return
+        self.valley_button.setStyleSheet(_swatch_style(tf.valley_color))
+        alpha = tf.sigma_opacity(np.asarray(SIGMA_POINTS))
+        for sl, a in zip(self.sigma_sliders, alpha):
+            sl.blockSignals(True)
+            sl.setValue(int(round(100 * a)))
+            sl.blockSignals(False)
+        for k, (b, s) in enumerate(zip(self.peak_color_buttons, self.peak_opacity_sliders)):
+            b.setStyleSheet(_swatch_style(tf.peak_colors[k]))
+            s.blockSignals(True)
+            s.setValue(int(round(100 * tf.peak_opacity[k])))
+            s.blockSignals(False)
+
+    def _update_auto_plots(self) -> None:
+        r = self._result
+        if r is None:
+            return
+        d = r.density
+        x0, x1, y0, y1 = d.extent
+        g0, g1 = d.values.shape
+        tf = r.transfer
+        maxima = np.asarray(r.complex.maxima).reshape(-1, 2)
+        minima = np.asarray(r.complex.minima).reshape(-1, 2)
+        markers = [Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), tuple(tf.peak_colors[k]), "^", str(k))
+                   for k, (i, j) in enumerate(maxima.tolist())]
+        markers += [Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), (0.8, 0.8, 0.8), "x")
+                    for i, j in minima.tolist()]
+        self.density_plot.set_content(grid_image(d.values), markers, title="density")
+        u = to_unit(r.embedding[:, 0], x0, x1)
+        v = to_unit(r.embedding[:, 1], y0, y1)
+        self.embedding_plot.set_content(scatter_image(u, v, r.rgba, size=256, point=3),
+                                        [m for m in markers if m.shape == "^"], title="embedding")
+
+    # ------------------------------------------------------------- cheap edits
+    def _recolor(self, **changes: Any) -> None:
+        if self._result is None:
+            return
+        try:
+            result = self._result.recolor(**changes)
+        except ValueError as exc:
+            self._notify("error", f"Transfer function: {exc}")
+            return
+        self._result = result
+        self._update_auto_controls()
+        self._update_auto_plots()
+        if self.tabs.currentIndex() == 0:
+            self._apply_colors(result.segment_ids, result.rgba)
+
+    def set_peak_opacity(self, peak: int, opacity: float) -> None:
+        """Set the opacity (in [0, 1]) of one Morse-Smale peak and repaint."""
+        if self._result is None:
+            return
+        tf = self._result.transfer.with_peak(int(peak), opacity=float(opacity))
+        self._recolor(peak_opacity=tf.peak_opacity)
+
+    def set_peak_color(self, peak: int, rgb: Any) -> None:
+        """Set the colour (RGB in [0, 1]) of one peak and repaint."""
+        if self._result is None:
+            return
+        try:
+            tf = self._result.transfer.with_peak(int(peak), color=rgb)
+        except ValueError as exc:
+            self._notify("error", f"Peak colour: {exc}")
+            return
+        self._recolor(peak_colors=tf.peak_colors)
+
+    def set_valley_color(self, rgb: Any) -> None:
+        """Set the valley colour (RGB in [0, 1]) and repaint."""
+        self._recolor(valley_color=np.asarray(rgb, float)[:3])
+
+    def set_sigma_opacity(self, alphas: Any) -> None:
+        """Set alpha(sigma) at :data:`SIGMA_POINTS` (one value in [0, 1] each) and repaint."""
+        a = np.asarray(alphas, float)
+        if a.shape != (len(SIGMA_POINTS),):
+            self._notify("error", f"alpha(sigma) needs {len(SIGMA_POINTS)} values, got {a.shape}")
+            return
+        self._recolor(sigma_opacity=np.column_stack([SIGMA_POINTS, a]))
+
+    def _on_sigma_opacity(self, *args: Any) -> None:
+        self.set_sigma_opacity([s.value() / 100.0 for s in self.sigma_sliders])
+
+    def _pick_color(self, rgb: Any, title: str) -> Any:
+        r, g, b = (int(round(255 * c)) for c in np.clip(np.asarray(rgb, float), 0, 1))
+        c = QColorDialog.getColor(QColor(r, g, b), self, title)
+        return (c.redF(), c.greenF(), c.blueF()) if c.isValid() else None
+
+    def _pick_peak_color(self, peak: int) -> None:
+        if self._result is None:
+            return
+        rgb = self._pick_color(self._result.transfer.peak_colors[peak], f"Colour of peak {peak}")
+        if rgb is not None:
+            self.set_peak_color(peak, rgb)
+
+    def _pick_valley_color(self) -> None:
+        if self._result is None:
+            return
+        rgb = self._pick_color(self._result.transfer.valley_color, "Valley colour")
+        if rgb is not None:
+            self.set_valley_color(rgb)
+
+    # ------------------------------------------------------------- save / load
+    def _ask_path(self, action: Callable[[str], None], *, save: bool,
+                  filter: str = "JSON (*.json)") -> None:
+        if save:
+            path, _ = QFileDialog.getSaveFileName(self, "Save", "", filter)
+        else:
+            path, _ = QFileDialog.getOpenFileName(self, "Open", "", filter)
+        if path:
+            action(path)
+
+    def save_result(self, path: str) -> None:
+        """Save the automatic result as JSON."""
+        if self._result is None:
+            self._notify("error", "Save result: nothing computed yet")
+            return
+        try:
+            self._result.save(path)
+        except (OSError, ValueError, TypeError) as exc:
+            self._notify("error", f"Save result: {exc}")
+            return
+        self._status(f"result saved to {path}")
+
+    def load_result(self, path: str) -> None:
+        """Load a saved automatic result, show it and colour the layer with it."""
+        if self._busy_refuse():
+            return
+        if self._layer is None:
+            self._notify("error", "Load result: no Labels layer selected")
+            return
+        from ..pipeline import load_result
+
+        result = self._guard("Load result", load_result, path)
+        if result is None:
+            return
+        if self._table is not None and not np.isin(result.segment_ids, self._table.ids).any():
+            self._notify("warning", "Load result: none of its segment ids are in the layer's table")
+        self._set_auto_parameters(result.params)
+        self._on_result(result, self._layer)
+        self._status(f"result loaded from {path}")
+
+    def _set_auto_parameters(self, p: dict) -> None:
+        widgets = [self.method_combo, self.grid_spin, self.bandwidth_combo, self.bandwidth_value,
+                   self.persistence_spin, self.interpolation_combo, self.seed_spin]
+        for w in widgets:
+            w.blockSignals(True)
+        try:
+            if p.get("method") in ("umap", "pca", "tsne"):
+                self.method_combo.setCurrentText(p["method"])
+            self.grid_spin.setValue(int(p.get("grid_size", self.grid_spin.value())))
+            bw = p.get("bandwidth", "scott")
+            if isinstance(bw, str):
+                self.bandwidth_combo.setCurrentText(bw)
+            else:
+                self.bandwidth_combo.setCurrentText("value")
+                self.bandwidth_value.setValue(float(np.ravel(bw)[0]))
+            self.bandwidth_value.setEnabled(self.bandwidth_combo.currentText() == "value")
+            self.persistence_spin.setValue(float(p.get("persistence", self.persistence_spin.value())))
+            if p.get("interpolation") in ("geodesic", "linear"):
+                self.interpolation_combo.setCurrentText(p["interpolation"])
+            self.seed_spin.setValue(int(p.get("seed", 0)))
+        finally:
+            for w in widgets:
+                w.blockSignals(False)
+
+    def current_transfer_function(self) -> Any:
+        """The transfer function of the current tab (None if there is none)."""
+        tab = self.tabs.currentIndex()
+        if tab == 0:
+            return None if self._result is None else self._result.transfer
+        return self._guard("Transfer function", self.transfer_1d if tab == 1 else self.transfer_2d)
+
+    def save_transfer_function(self, path: str) -> None:
+        """Save the current tab's transfer function as JSON."""
+        tf = self.current_transfer_function()
+        if tf is None:
+            self._notify("error", "Save transfer function: none defined in this tab")
+            return
+        try:
+            tf.save(path)
+        except (OSError, ValueError) as exc:
+            self._notify("error", f"Save transfer function: {exc}")
+            return
+        self._status(f"transfer function saved to {path}")
+
+    def load_transfer_function(self, path: str) -> None:
+        """Load a transfer function; its kind selects the tab it goes to."""
+        from ..transfer import AutoTransferFunction, TransferFunction1D, load_transfer_function
+
+        tf = self._guard("Load transfer function", load_transfer_function, path)
+        if tf is None:
+            return
+        if isinstance(tf, AutoTransferFunction):
+            if self._result is None:
+                self._notify("error", "Load transfer function: run the automatic transfer function first")
+                return
+            if tf.n_peaks != self._result.n_peaks:
+                self._notify("warning", f"Load transfer function: it has {tf.n_peaks} peaks, the result "
+                                        f"{self._result.n_peaks}; extra peaks dropped / missing ones default")
+                from ..pipeline import _fit_transfer
+
+                tf = _fit_transfer(tf, self._result.n_peaks)
+            self.tabs.setCurrentIndex(0)
+            self._recolor(transfer=tf)
+        elif isinstance(tf, TransferFunction1D):
+            self._set_1d_controls(tf)
+        else:
+            self._set_2d_controls(tf)
+        self._status(f"transfer function loaded from {path}")
+
+    # ================================================================== 1D / 2D
+    def _numeric(self) -> list[str]:
+        return [] if self._table is None else list(self._table.numeric_columns)
+
+    def _colormap_of(self, combo: QComboBox, custom: Any = None) -> Any:
+        if custom is not None and combo.currentIndex() == combo.count() - 1 and \
+                combo.currentText().startswith("custom"):
+            return custom
+        return combo.currentText()
+
+    def _ramp_points(self, sliders: list[QSlider]) -> list[tuple[float, float]]:
+        return [(x, s.value() / 100.0) for x, s in zip(RAMP_POINTS, sliders)]
+
+    def transfer_1d(self) -> Any:
+        """The 1D tab's :class:`~napari_volume_puzzle.transfer.TransferFunction1D` (None without attributes)."""
+        from ..transfer import TransferFunction1D
+
+        attr = self.attr1d_combo.currentText()
+        if not attr:
+            return None
+        return TransferFunction1D(attr, self._colormap_of(self.cmap1d_combo, self._cmap_1d_custom),
+                                  self._ramp_points(self.ramp1d_sliders), self._range_1d)
+
+    def transfer_2d(self) -> Any:
+        """The 2D tab's :class:`~napari_volume_puzzle.transfer.TransferFunction2D` (None without attributes)."""
+        from ..transfer import TransferFunction2D
+
+        ax, ay = (c.currentText() for c in self.attr2d_combos)
+        if not ax or not ay:
+            return None
+        return TransferFunction2D((ax, ay), tuple(c.currentText() for c in self.cmap2d_combos),
+                                  tuple(self._ramp_points(s) for s in self.ramp2d_sliders),
+                                  tuple(self._ranges_2d), self.mix_slider.value() / 100.0)
+
+    def _on_attr1d_changed(self, *args: Any) -> None:
+        self._range_1d = None
+        self._on_1d_edit()
+
+    def _on_attr2d_changed(self, axis: int) -> None:
+        self._ranges_2d[axis] = None
+        self._on_2d_edit()
+
+    def _on_1d_edit(self, *args: Any) -> None:
+        self._update_1d_plot()
+        if self.tabs.currentIndex() == 1:
+            self._apply_tab(1)
+
+    def _on_2d_edit(self, *args: Any) -> None:
+        self._update_2d_plot()
+        if self.tabs.currentIndex() == 2:
+            self._apply_tab(2)
+
+    def _on_tab_changed(self, index: int) -> None:
+        self._apply_tab(index)
+
+    def _apply_tab(self, index: int) -> None:
+        """Colour the layer with the transfer function of tab ``index``."""
+        if self._layer is None:
+            return
+        if index == 0:
+            if self._result is not None:
+                self._apply_colors(self._result.segment_ids, self._result.rgba)
+            return
+        if self._table is None:
+            self._status("no attribute table: measure the segments or load a table")
+            return
+        tf = self._guard("Transfer function", self.transfer_1d if index == 1 else self.transfer_2d)
+        if tf is None:
+            return
+        rgba = self._guard("Transfer function", tf.evaluate, self._table)
+        if rgba is not None:
+            self._apply_colors(self._table.ids, rgba)
+
+    def _update_1d_plot(self) -> None:
+        if not hasattr(self, "plot_1d"):
+            return
+        tf = self._guard("1D transfer function", self.transfer_1d) if self._table is not None else None
+        if tf is None:
+            self.plot_1d.clear()
+            return
+        values = self._table.column(tf.attribute)
+        finite = values[np.isfinite(values)]
+        if finite.size == 0:
+            self.plot_1d.set_content(None, title=f"{tf.attribute}: no values")
+            return
+        lo, hi = tf.range if tf.range is not None else (float(finite.min()), float(finite.max()))
+        edges = np.linspace(lo, hi if hi > lo else lo + 1.0, _HIST_BINS + 1)
+        counts, _ = np.histogram(np.clip(finite, edges[0], edges[-1]), bins=edges)
+        centres = 0.5 * (edges[:-1] + edges[1:])
+        t = to_unit(centres, lo, hi) if hi > lo else np.zeros_like(centres)
+        rgba = np.column_stack([tf.colormap(t), tf.opacity(t)])
+        heights = np.sqrt(counts / max(counts.max(), 1))  # sqrt: small bins stay visible
+        curve = np.column_stack([np.linspace(0, 1, 101), tf.opacity(np.linspace(0, 1, 101))])
+        self.plot_1d.set_content(bar_image(heights, rgba), lines=[Line(curve, (1.0, 1.0, 1.0))],
+                                 title=f"{tf.attribute}  [{lo:.4g}, {hi:.4g}]")
+
+    def _update_2d_plot(self) -> None:
+        if not hasattr(self, "plot_2d"):
+            return
+        tf = self._guard("2D transfer function", self.transfer_2d) if self._table is not None else None
+        if tf is None:
+            self.plot_2d.clear()
+            return
+        a = self._table.column(tf.attributes[0])
+        b = self._table.column(tf.attributes[1])
+        rgba = self._guard("2D transfer function", tf.evaluate, self._table)
+        if rgba is None:
+            return
+
+        def unit(vals: np.ndarray, rng: Any) -> np.ndarray:
+            f = vals[np.isfinite(vals)]
+            if rng is None:
+                rng = (float(f.min()), float(f.max())) if f.size else (0.0, 1.0)
+            return to_unit(vals, *rng)
+
+        self.plot_2d.set_content(scatter_image(unit(a, tf.ranges[0]), unit(b, tf.ranges[1]), rgba,
+                                               size=256, point=3),
+                                 title=f"{tf.attributes[0]} vs {tf.attributes[1]}")
+
+    def _set_1d_controls(self, tf: Any) -> None:
+        from ..transfer import COLORMAPS
+
+        if tf.attribute not in self._numeric():
+            self._notify("error", f"Load transfer function: attribute {tf.attribute!r} is not a numeric "
+                                  "attribute of the table")
+            return
+        widgets = [self.attr1d_combo, self.cmap1d_combo] + self.ramp1d_sliders
+        for w in widgets:
+            w.blockSignals(True)
+        try:
+            self.attr1d_combo.setCurrentText(tf.attribute)
+            # drop an earlier custom entry
+            if self.cmap1d_combo.count() > len(self._colormap_names):
+                self.cmap1d_combo.removeItem(self.cmap1d_combo.count() - 1)
+            self._cmap_1d_custom = None
+            if tf.colormap.name in COLORMAPS:
+                self.cmap1d_combo.setCurrentText(tf.colormap.name)
+            else:
+                self._cmap_1d_custom = tf.colormap
+                self.cmap1d_combo.addItem("custom (loaded)")
+                self.cmap1d_combo.setCurrentIndex(self.cmap1d_combo.count() - 1)
+            for s, a in zip(self.ramp1d_sliders, tf.opacity(np.asarray(RAMP_POINTS))):
+                s.setValue(int(round(100 * a)))
+            self._range_1d = tf.range
+        finally:
+            for w in widgets:
+                w.blockSignals(False)
+        if len(tf.opacity.points) != len(RAMP_POINTS) or \
+                not np.allclose(tf.opacity.points[:, 0], RAMP_POINTS):
+            self._notify("warning", f"opacity resampled at {RAMP_POINTS} of the range")
+        if self.tabs.currentIndex() != 1:
+            self.tabs.setCurrentIndex(1)  # applies
+        else:
+            self._on_1d_edit()
+        self._update_1d_plot()
+
+    def _set_2d_controls(self, tf: Any) -> None:
+        missing = [a for a in tf.attributes if a not in self._numeric()]
+        if missing:
+            self._notify("error", f"Load transfer function: attribute(s) {missing} are not numeric "
+                                  "attributes of the table")
+            return
+        bad = [c.name for c in tf.colormaps if c.name not in self._colormap_names]
+        if bad:
+            self._notify("warning", "Load transfer function: custom 2D colormaps are shown as 'gray'")
+        widgets = self.attr2d_combos + self.cmap2d_combos + [self.mix_slider] + \
+            [s for ss in self.ramp2d_sliders for s in ss]
+        for w in widgets:
+            w.blockSignals(True)
+        try:
+            for axis in range(2):
+                self.attr2d_combos[axis].setCurrentText(tf.attributes[axis])
+                name = tf.colormaps[axis].name
+                self.cmap2d_combos[axis].setCurrentText(name if name in self._colormap_names else "gray")
+                for s, a in zip(self.ramp2d_sliders[axis], tf.opacities[axis](np.asarray(RAMP_POINTS))):
+                    s.setValue(int(round(100 * a)))
+            self.mix_slider.setValue(int(round(100 * tf.mix)))
+            self._ranges_2d = list(tf.ranges)
+        finally:
+            for w in widgets:
+                w.blockSignals(False)
+        if self.tabs.currentIndex() != 2:
+            self.tabs.setCurrentIndex(2)
+        else:
+            self._on_2d_edit()
+        self._update_2d_plot()
+
+    # ================================================================== colours
+    def _apply_colors(self, segment_ids: np.ndarray, rgba: np.ndarray) -> None:
+        """Colour the segments: through the custom renderer when on, else the layer's colormap."""
+        layer = self._layer
+        if layer is None:
+            return
+        self._colors = (np.asarray(segment_ids), np.asarray(rgba, np.float32))
+        if self._puzzle is not None:
+            try:
+                self._puzzle.set_colors(segment_ids, rgba)
+                self.colors_applied.emit()
+                return
+            except Exception as exc:  # noqa: BLE001 - any renderer failure falls back
+                logger.debug("custom renderer failed", exc_info=True)
+                self._notify("warning", f"custom 3D renderer failed ({exc}); using napari's Labels rendering")
+                self._drop_puzzle(uncheck=True)
+        from .colors import apply_segment_colors
+
+        try:
+            apply_segment_colors(layer, segment_ids, rgba)
+        except ValueError as exc:
+            self._notify("error", f"Colours: {exc}")
+            return
+        self.colors_applied.emit()
+
+    def _on_renderer_toggled(self, on: bool) -> None:
+        if not on:
+            self._drop_puzzle()
+            if self._colors is not None:
+                self._apply_colors(*self._colors)
+            return
+        if self._layer is None:
+            self._notify("warning", "custom 3D renderer: no Labels layer selected")
+            self._uncheck_renderer()
+            return
+        try:
+            from .puzzle_layer import add_puzzle_volume
+
+            handle = add_puzzle_volume(self.viewer, self._layer, colors=self._colors)
+        except Exception as exc:  # noqa: BLE001 - unavailable or broken: fall back
+            logger.debug("custom renderer unavailable", exc_info=True)
+            self._notify("warning", f"custom 3D renderer unavailable ({exc}); using napari's Labels rendering")
+            self._uncheck_renderer()
+            return
+        reason = getattr(handle, "fallback_reason", None)
+        if reason:
+            self._notify("warning", f"custom 3D renderer not used: {reason}")
+            try:
+                handle.remove()
+            except Exception:  # noqa: BLE001
+                logger.debug("removing the fallback handle failed", exc_info=True)
+            self._uncheck_renderer()
+            if self._colors is not None:
+                self._apply_colors(*self._colors)
+            return
+        self._puzzle = handle
+
+    def _uncheck_renderer(self) -> None:
+        self.renderer_check.blockSignals(True)
+        self.renderer_check.setChecked(False)
+        self.renderer_check.blockSignals(False)
+
+    def _drop_puzzle(self, uncheck: bool = False) -> None:
+        handle, self._puzzle = self._puzzle, None
+        if handle is not None:
+            try:
+                handle.remove()
+            except Exception:  # noqa: BLE001 - the layer may already be gone
+                logger.debug("removing the puzzle volume failed", exc_info=True)
+        if uncheck or handle is not None:
+            self._uncheck_renderer()

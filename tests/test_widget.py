@@ -1,0 +1,409 @@
+"""The Volume Puzzle dock widget, driven like a user would through a really shown viewer.
+
+Colours are read back from the layer's napari colormap (``layer.colormap.map(ids)``) and
+compared with transfer functions evaluated independently of the widget.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+TIMEOUT_MS = 60_000
+
+
+@pytest.fixture(scope="module")
+def puzzle():
+    import napari_volume_puzzle as vp
+
+    return vp.make_sphere_puzzle(grid=8, shape=48, word="V", seed=0)
+
+
+@pytest.fixture
+def setup(shown_viewer, puzzle, qtbot):
+    """A viewer with the sample layer and the widget docked; checks the layer is untouched after."""
+    from napari_volume_puzzle._napari.sample_data import puzzle_layer_data
+    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+
+    data, kwargs, _ = puzzle_layer_data(puzzle, "spheres")[0]
+    layer = shown_viewer.add_labels(data, **kwargs)
+    features_before = layer.features.copy(deep=True)
+    data_before = np.array(layer.data, copy=True)
+    widget = VolumePuzzleWidget(shown_viewer)
+    shown_viewer.window.add_dock_widget(widget, name="Volume Puzzle")
+    yield shown_viewer, layer, widget
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    pd.testing.assert_frame_equal(layer.features, features_before)
+    np.testing.assert_array_equal(layer.data, data_before)
+    assert layer.data.dtype == data_before.dtype
+
+
+def layer_rgba(layer, ids) -> np.ndarray:
+    return np.asarray(layer.colormap.map(np.asarray(ids).astype(layer.data.dtype)), np.float64)
+
+
+def table_of(layer):
+    from napari_volume_puzzle.table import SegmentTable
+
+    return SegmentTable.from_dataframe(layer.features)
+
+
+def run_pca(widget, qtbot, **params):
+    widget.method_combo.setCurrentText("pca")
+    widget.grid_spin.blockSignals(True)
+    widget.grid_spin.setValue(params.get("grid_size", 64))
+    widget.grid_spin.blockSignals(False)
+    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
+        widget.run()
+    return widget.result
+
+
+def test_manifest_names_the_widget():
+    import importlib
+
+    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+
+    manifest = yaml.safe_load((Path(__file__).resolve().parents[1] / "napari.yaml").read_text())
+    commands = {c["id"]: c["python_name"] for c in manifest["contributions"]["commands"]}
+    (contribution,) = manifest["contributions"]["widgets"]
+    module, name = commands[contribution["command"]].split(":")
+    assert getattr(importlib.import_module(module), name) is VolumePuzzleWidget
+    assert contribution["display_name"] == "Volume Puzzle"
+
+
+def test_builds_and_lists_attributes(setup, puzzle):
+    viewer, layer, widget = setup
+    assert widget.layer is layer
+    attrs = [c for c in puzzle.features.columns if c != "label"]
+    assert widget.selected_attributes() == attrs
+    assert widget.attribute_list.count() == len(attrs)
+    np.testing.assert_array_equal(widget.table.ids, np.sort(puzzle.features["label"].to_numpy()).astype(np.uint64))
+    # a second Labels layer appears in the picker; removing it leaves the first selected
+    other = viewer.add_labels(np.zeros((4, 4, 4), np.uint8), name="empty")
+    assert widget.layer_combo.count() == 2
+    widget.select_layer(other)
+    assert widget.layer is other and widget.table is None
+    widget.select_layer(layer)
+    assert widget.table is not None
+    viewer.layers.remove(other)
+    assert widget.layer is layer and widget.layer_combo.count() == 1
+
+
+def test_run_colours_the_layer_with_the_result(setup, qtbot):
+    import napari_volume_puzzle as vp
+
+    _, layer, widget = setup
+    stages = []
+    widget.progress_changed.connect(lambda s, f: stages.append((s, f)))
+    result = run_pca(widget, qtbot)
+    # the same computation outside the widget
+    expected = vp.auto_transfer_function(table_of(layer), widget.selected_attributes(), method="pca",
+                                         grid_size=64, seed=0)
+    np.testing.assert_array_equal(result.segment_ids, expected.segment_ids)
+    np.testing.assert_allclose(result.rgba, expected.rgba, atol=1e-12)
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
+    assert layer_rgba(layer, [0])[0, 3] == 0
+    assert result.n_peaks >= 2
+    assert len(widget.peak_opacity_sliders) == result.n_peaks == len(widget.peak_color_buttons)
+    assert widget.progress.value() == 100
+    assert [s for s, _ in stages][-1] == "done" and "projection" in [s for s, _ in stages]
+    assert widget.density_plot.image is not None and widget.embedding_plot.image is not None
+    assert len([m for m in widget.density_plot.markers if m.shape == "^"]) == result.n_peaks
+
+
+def test_second_click_while_running_is_ignored(setup, qtbot):
+    _, _, widget = setup
+    widget.method_combo.setCurrentText("pca")
+    results = []
+    widget.result_ready.connect(lambda: results.append(widget.result))
+    widget.run()
+    first = widget._worker
+    assert first is not None and not widget.run_button.isEnabled()
+    widget.run()
+    assert widget._worker is first
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    qtbot.wait(50)
+    assert len(results) == 1
+
+
+def test_peak_opacity_changes_exactly_that_peaks_segments(setup, qtbot):
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    counts = np.bincount(result.peak[result.peak >= 0], minlength=result.n_peaks)
+    k = int(np.argmax(counts))
+    before = layer_rgba(layer, result.segment_ids)
+    widget.peak_opacity_sliders[k].setValue(30)
+    after = layer_rgba(layer, result.segment_ids)
+    alphas = result.transfer.peak_opacity.copy()
+    alphas[k] = 0.3
+    # independent evaluation of C and alpha for the edited peak
+    s = result.sigma
+    ok = (result.peak >= 0) & np.isfinite(s)
+    expected_alpha = np.where(ok, alphas[np.maximum(result.peak, 0)] * np.interp(s, [0, 1], [0, 1]), 0)
+    np.testing.assert_allclose(after[:, 3], expected_alpha, atol=1e-6)
+    mine = result.peak == k
+    np.testing.assert_array_equal(after[~mine], before[~mine])
+    np.testing.assert_allclose(after[mine, :3], before[mine, :3], atol=1e-7)
+    assert np.any(after[mine, 3] != before[mine, 3])
+    assert widget.result.transfer.peak_opacity[k] == pytest.approx(0.3)
+
+
+def test_peak_colour_valley_colour_and_alpha_sigma(setup, qtbot):
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    widget.set_peak_color(0, (1.0, 0.0, 0.0))
+    widget.set_valley_color((0.0, 0.0, 1.0))
+    for slider, a in zip(widget.sigma_sliders, (0.2, 0.2, 0.6, 1.0, 1.0)):
+        slider.setValue(int(a * 100))
+    got = layer_rgba(layer, result.segment_ids)
+    ok = (result.peak >= 0) & np.isfinite(result.sigma)
+    s = np.where(ok, result.sigma, 0)
+    peak_rgb = result.transfer.peak_colors[np.maximum(result.peak, 0)].copy()
+    peak_rgb[result.peak == 0] = (1, 0, 0)
+    rgb = s[:, None] * peak_rgb + (1 - s[:, None]) * np.array([0.0, 0.0, 1.0])
+    alpha = result.transfer.peak_opacity[np.maximum(result.peak, 0)] * np.interp(
+        s, [0, 0.25, 0.5, 0.75, 1], [0.2, 0.2, 0.6, 1.0, 1.0])
+    np.testing.assert_allclose(got[ok, :3], rgb[ok], atol=1e-6)
+    np.testing.assert_allclose(got[ok, 3], alpha[ok], atol=1e-6)
+
+
+def test_recompute_on_persistence_change(setup, qtbot):
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
+        widget.persistence_spin.setValue(0.5)
+    new = widget.result
+    assert new.params["persistence"] == 0.5
+    np.testing.assert_array_equal(new.embedding, result.embedding)  # projection kept
+    expected = result.recompute(persistence=0.5)
+    assert new.n_peaks == expected.n_peaks <= result.n_peaks
+    np.testing.assert_allclose(layer_rgba(layer, new.segment_ids), expected.rgba, atol=1e-6)
+
+
+def test_1d_tab_applies_the_expected_colours(setup):
+    from napari_volume_puzzle.transfer import TransferFunction1D
+
+    _, layer, widget = setup
+    widget.tabs.setCurrentIndex(1)
+    widget.attr1d_combo.setCurrentText("attr_2")
+    widget.cmap1d_combo.setCurrentText("magma")
+    for slider, v in zip(widget.ramp1d_sliders, (0, 50, 100)):
+        slider.setValue(v)
+    table = table_of(layer)
+    expected = TransferFunction1D("attr_2", "magma", [(0, 0), (0.5, 0.5), (1, 1)]).evaluate(table)
+    np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)
+    # the colour really follows the attribute: the largest value gets magma's last colour
+    top = int(np.argmax(table.column("attr_2")))
+    np.testing.assert_allclose(layer_rgba(layer, table.ids)[top], [0xfc / 255, 0xfd / 255, 0xbf / 255, 1], atol=1e-6)
+    assert widget.plot_1d.image is not None
+
+
+def test_2d_tab_applies_the_expected_colours(setup):
+    from napari_volume_puzzle.transfer import TransferFunction2D
+
+    _, layer, widget = setup
+    widget.tabs.setCurrentIndex(2)
+    widget.attr2d_combos[0].setCurrentText("attr_0")
+    widget.attr2d_combos[1].setCurrentText("attr_3")
+    widget.cmap2d_combos[0].setCurrentText("green")
+    widget.cmap2d_combos[1].setCurrentText("blue")
+    for slider, v in zip(widget.ramp2d_sliders[0], (20, 100, 100)):
+        slider.setValue(v)
+    for slider, v in zip(widget.ramp2d_sliders[1], (100, 100, 40)):
+        slider.setValue(v)
+    widget.mix_slider.setValue(25)
+    table = table_of(layer)
+    a, b = table.column("attr_0"), table.column("attr_3")
+    u = (a - a.min()) / (a.max() - a.min())
+    v = (b - b.min()) / (b.max() - b.min())
+    rgb = 0.75 * np.column_stack([0 * u, u, 0 * u]) + 0.25 * np.column_stack([0 * v, 0 * v, v])
+    alpha = np.interp(u, [0, 0.5, 1], [0.2, 1, 1]) * np.interp(v, [0, 0.5, 1], [1, 1, 0.4])
+    got = layer_rgba(layer, table.ids)
+    np.testing.assert_allclose(got[:, :3], rgb, atol=1e-6)
+    np.testing.assert_allclose(got[:, 3], alpha, atol=1e-6)
+    tf = TransferFunction2D(("attr_0", "attr_3"), ("green", "blue"),
+                            ([(0, .2), (.5, 1), (1, 1)], [(0, 1), (.5, 1), (1, .4)]), mix=0.25)
+    np.testing.assert_allclose(got, tf.evaluate(table), atol=1e-6)
+    assert widget.plot_2d.image is not None
+
+
+def test_no_attributes_selected_is_an_error_message(setup, qtbot):
+    _, layer, widget = setup
+    before = layer_rgba(layer, [1, 2, 3])
+    widget.set_attributes([])
+    widget.run()
+    assert not widget.busy
+    assert widget.last_message[0] == "error" and "no attributes" in widget.last_message[1]
+    assert "no attributes" in widget.status.text()
+    np.testing.assert_array_equal(layer_rgba(layer, [1, 2, 3]), before)
+
+
+def test_tiny_table_and_numerics_errors_are_messages(shown_viewer, qtbot):
+    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+
+    data = np.zeros((6, 6, 6), np.uint16)
+    data[1, 1, 1], data[3, 3, 3], data[4, 4, 4], data[5, 5, 5] = 7, 9, 11, 13
+    widget = VolumePuzzleWidget(shown_viewer)
+    widget.run()  # no layer at all
+    assert widget.last_message[0] == "error" and "no Labels layer" in widget.last_message[1]
+    two = pd.DataFrame({"index": [7, 9], "a": [1.0, 2.0], "b": [3.0, 1.0]})
+    shown_viewer.add_labels(data, features=two, name="two rows")
+    assert len(widget.table) == 2
+    widget.run()
+    assert widget.last_message[0] == "error" and "at least 3" in widget.last_message[1]
+    # an error raised by the numerics in the worker: every selected value missing
+    nan = pd.DataFrame({"index": [7, 9, 11, 13], "a": [np.nan] * 4, "b": [1.0, 2, 3, 4]})
+    layer = shown_viewer.add_labels(data, features=nan, name="missing")
+    assert widget.layer is not layer  # a new layer does not take over the widget
+    widget.select_layer(layer)
+    assert widget.layer is layer and len(widget.table) == 4
+    widget.set_attributes(["a"])
+    widget.method_combo.setCurrentText("pca")
+    widget.run()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    assert widget.last_message[0] == "error" and "missing" in widget.last_message[1]
+    assert widget.result is None
+    widget.close()
+
+
+def test_table_warnings_become_notifications(setup, tmp_path, puzzle):
+    _, layer, widget = setup
+    df = puzzle.features.iloc[:-1].copy()  # one segment without a row
+    extra = df.iloc[:1].copy()
+    extra["label"] = 10**6  # and a row for a segment that is not in the volume
+    pd.concat([df, extra]).to_csv(tmp_path / "t.csv", index=False)
+    seen = []
+    widget.message.connect(lambda level, text: seen.append((level, text)))
+    widget.load_table(str(tmp_path / "t.csv"))
+    assert len(widget.table) == len(puzzle.features)
+    assert [lvl for lvl, _ in seen] == ["warning", "warning"]
+    assert any("1000000" in t for _, t in seen)
+    widget.load_table(str(tmp_path / "missing.csv"))
+    assert widget.last_message[0] == "error"
+
+
+def test_measure_attributes_in_the_worker(setup, qtbot, puzzle):
+    from napari_volume_puzzle.measure import measure_segments
+
+    viewer, layer, widget = setup
+    layer.scale = (2.0, 1.0, 1.0)
+    with qtbot.waitSignal(widget.busy_changed, timeout=TIMEOUT_MS, check_params_cb=lambda b: not b):
+        widget.measure()
+    expected = measure_segments(puzzle.labels, spacing=(2.0, 1.0, 1.0))
+    assert "volume" in widget.selected_attributes()
+    np.testing.assert_allclose(widget.table.column("volume"), expected["volume"].to_numpy(float))
+    np.testing.assert_array_equal(widget.table.ids, expected["label"].to_numpy().astype(np.uint64))
+
+
+def test_save_and_load_result_round_trip(setup, qtbot, tmp_path):
+    from napari_volume_puzzle.pipeline import load_result
+
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    widget.set_peak_color(1, (0.0, 1.0, 0.0))
+    saved = widget.result
+    widget.save_result(str(tmp_path / "r.json"))
+    widget.save_transfer_function(str(tmp_path / "tf.json"))
+    on_disk = load_result(tmp_path / "r.json")
+    np.testing.assert_array_equal(on_disk.rgba, saved.rgba)
+    # change everything, then load back
+    widget.set_peak_opacity(0, 0.0)
+    widget.set_valley_color((1.0, 0.0, 1.0))
+    widget.persistence_spin.blockSignals(True)
+    widget.persistence_spin.setValue(0.9)
+    widget.persistence_spin.blockSignals(False)
+    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
+        widget.load_result(str(tmp_path / "r.json"))
+    assert widget.result.transfer == saved.transfer
+    assert widget.persistence_spin.value() == pytest.approx(saved.params["persistence"])
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), saved.rgba, atol=1e-6)
+    # the auto transfer function alone
+    widget.set_peak_opacity(0, 0.0)
+    widget.load_transfer_function(str(tmp_path / "tf.json"))
+    assert widget.result.transfer == saved.transfer
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), saved.rgba, atol=1e-6)
+    widget.load_result(str(tmp_path / "nothing.json"))
+    assert widget.last_message[0] == "error"
+
+
+def test_save_and_load_1d_transfer_function(setup, tmp_path):
+    from napari_volume_puzzle.transfer import TransferFunction1D
+
+    _, layer, widget = setup
+    path = tmp_path / "tf1d.json"
+    TransferFunction1D("attr_4", "plasma", [(0, 0.1), (0.5, 0.7), (1, 0.3)]).save(path)
+    widget.load_transfer_function(str(path))
+    assert widget.tabs.currentIndex() == 1
+    assert widget.attr1d_combo.currentText() == "attr_4"
+    table = table_of(layer)
+    expected = TransferFunction1D("attr_4", "plasma", [(0, 0.1), (0.5, 0.7), (1, 0.3)]).evaluate(table)
+    np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)
+    widget.save_transfer_function(str(tmp_path / "again.json"))
+    assert (tmp_path / "again.json").read_text() == path.read_text()
+
+
+def test_custom_renderer_checkbox_falls_back_on_failure(setup, qtbot, monkeypatch):
+    import napari_volume_puzzle._napari.puzzle_layer as pl
+
+    viewer, layer, widget = setup
+    result = run_pca(widget, qtbot)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no GL for you")
+
+    monkeypatch.setattr(pl, "add_puzzle_volume", broken)
+    widget.renderer_check.setChecked(True)
+    assert not widget.renderer_check.isChecked()
+    assert widget.last_message[0] == "warning" and "no GL for you" in widget.last_message[1]
+    widget.set_peak_opacity(0, 0.5)
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), widget.result.rgba, atol=1e-6)
+
+
+def test_custom_renderer_checkbox(setup, qtbot):
+    viewer, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    n_layers = len(viewer.layers)
+    widget.renderer_check.setChecked(True)
+    if widget.renderer_check.isChecked():  # the custom visual is in use
+        puzzle = widget._puzzle
+        assert len(viewer.layers) == n_layers + 1 and widget.layer_combo.count() == 1
+        widget.set_peak_opacity(0, 0.25)
+        assert widget._colors is not None
+        np.testing.assert_allclose(widget._colors[1], widget.result.rgba)
+        widget.renderer_check.setChecked(False)
+        assert puzzle.layer not in viewer.layers and layer.visible
+    else:  # fell back with a notification, never an exception
+        assert widget.last_message[0] == "warning"
+    assert len(viewer.layers) == n_layers
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), widget.result.rgba, atol=1e-6)
+
+
+def test_module_import_is_light():
+    import subprocess
+    import sys
+
+    code = ("import sys, napari_volume_puzzle._napari.widget as w; "
+            "bad = [m for m in ('umap', 'sklearn.manifold', 'openTSNE', 'napari_volume_puzzle.pipeline', "
+            "'napari_volume_puzzle.measure', 'pynndescent') if m in sys.modules]; print(bad)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_plot_rasterisers_against_direct_pixels():
+    from napari_volume_puzzle._napari._plot import bar_image, grid_image, scatter_image
+
+    img = scatter_image(np.array([0.0, 1.0, np.nan]), np.array([0.0, 1.0, 0.5]),
+                        np.array([[1, 0, 0, 1], [0, 1, 0, 1], [0, 0, 1, 1]], float), size=10, point=1)
+    assert tuple(img[9, 0, :3]) == (255, 0, 0)  # (0, 0) is the bottom-left pixel
+    assert tuple(img[0, 9, :3]) == (0, 255, 0)  # (1, 1) the top-right one
+    assert np.count_nonzero((img[..., :3] != img[5, 5, :3]).any(-1)) == 2  # NaN not drawn
+    vals = np.zeros((3, 4))
+    vals[2, 0] = 1.0  # x index 2 (right), y index 0 (bottom)
+    g = grid_image(vals)
+    assert g.shape == (4, 3, 4) and g[3, 2, 0] > g[0, 0, 0]
+    b = bar_image(np.array([0.0, 1.0]), np.ones((2, 4)), height=8, bar=2)
+    assert b.shape == (8, 4, 4) and (b[:, 2:, :3] == 255).all() and not (b[:, :2, :3] == 255).any()
