@@ -30,6 +30,8 @@ _LAZY: dict[str, str] = {
     # measured attributes
     "measure_segments": "measure",
     "SegmentMoments": "measure",
+    "GEOMETRY_COLUMNS": "measure",
+    "INTENSITY_COLUMNS": "measure",
     # synthetic data
     "make_sphere_puzzle": "synthetic",
     "make_fibre_puzzle": "synthetic",
@@ -62,6 +64,11 @@ _LAZY: dict[str, str] = {
     "dense_index": "mixture",
     "build_mixture_pyramid": "mixture",
     "MixturePyramid": "mixture",
+    "MixtureLevel": "mixture",
+    "pack_rgb8": "mixture",
+    "unpack_rgb8": "mixture",
+    "mode_downsample": "mixture",
+    "stride_downsample": "mixture",
     # napari (imports napari only when called)
     "add_puzzle_volume": "_napari.puzzle_layer",
 }
