@@ -291,7 +291,7 @@ def test_umap_path_does_not_import_umap_learn(blobs):
         f"X = np.array({X[:60].tolist()!r})\n"
         "project(X, 'umap', n_epochs=20)\n"
         "project(X, 'tsne', perplexity=5, n_iter=20)\n"
-        "print(json.dumps([m for m in ('umap', 'openTSNE', 'pynndescent', 'sklearn.manifold')\n"
+        "print(json.dumps([m for m in ('umap', 'openTSNE', 'pynndescent', 'sklearn')\n"
         "                  if m in sys.modules]))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

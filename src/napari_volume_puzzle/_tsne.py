@@ -4,7 +4,7 @@ Private module behind :func:`napari_volume_puzzle.projection.project` (``method=
 After van der Maaten & Hinton (2008) with the usual accelerations:
 
 * input affinities only between each point and its ``3 * perplexity`` exact nearest
-  neighbours (scikit-learn's tree search), bandwidths by vectorised bisection on the entropy,
+  neighbours (scipy's KD tree), bandwidths by vectorised bisection on the entropy,
   symmetrised ``P = (P_cond + P_cond.T) / (2 n)``;
 * attractive forces summed over those sparse edges in a numba kernel;
 * repulsive forces and the normalisation ``Z`` by interpolating unit charges onto a regular

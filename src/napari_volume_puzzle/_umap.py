@@ -4,7 +4,7 @@ Private module behind :func:`napari_volume_puzzle.projection.project` (``method=
 It follows McInnes, Healy & Melville (2018), *UMAP: Uniform Manifold Approximation and
 Projection for Dimension Reduction*, arXiv:1802.03426:
 
-1. exact k nearest neighbours (scikit-learn's KD tree, fast for the ~10 attributes a segment
+1. exact k nearest neighbours (scipy's KD tree, fast for the ~10 attributes a segment
    table has);
 2. a fuzzy simplicial set: per point a local connectivity offset ``rho`` (distance to the
    nearest neighbour) and a bandwidth ``sigma`` calibrated by vectorised bisection so that the
@@ -20,7 +20,7 @@ Determinism: the SGD kernel runs on one thread with numba's own seeded generator
 input and seed give bit-identical output (threaded "hogwild" SGD as in umap-learn would not).
 Only the kNN search uses ``n_jobs`` threads; its result does not depend on the thread count.
 
-Numerics only: no Qt, napari or vispy. scikit-learn and scipy are imported inside functions.
+Numerics only: no Qt, napari, vispy or scikit-learn; scipy is imported inside functions.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ _MIN_DIST_SCALE = 1e-3  # sigma floor, relative to the mean neighbour distance
 def exact_knn(
     X: np.ndarray, k: int, *, query: np.ndarray | None = None, n_jobs: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact k nearest neighbours (Euclidean) with scikit-learn's tree search.
+    """Exact k nearest neighbours (Euclidean) with scipy's KD tree.
 
     Parameters
     ----------
@@ -58,7 +58,7 @@ def exact_knn(
         Query points; default ``X`` itself (each point is then usually its own first
         neighbour, at distance 0).
     n_jobs : int, optional
-        Threads for the query (result does not depend on it).
+        Threads for the query, -1 for all (the result does not depend on it).
 
     Returns
     -------
@@ -67,10 +67,11 @@ def exact_knn(
     ind : (m, k) int64
         Indices into ``X``.
     """
-    from sklearn.neighbors import NearestNeighbors
+    from scipy.spatial import cKDTree
 
-    nn = NearestNeighbors(n_neighbors=k, algorithm="auto", n_jobs=n_jobs).fit(X)
-    dist, ind = nn.kneighbors(X if query is None else query, return_distance=True)
+    tree = cKDTree(X)
+    dist, ind = tree.query(X if query is None else query, k=[*range(1, k + 1)],
+                           workers=1 if n_jobs is None else int(n_jobs))
     return np.ascontiguousarray(dist, dtype=np.float64), np.ascontiguousarray(ind, dtype=np.int64)
 
 
