@@ -174,10 +174,16 @@ def test_lands_where_napari_puts_the_layer(shown_viewer, placement):
     pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE, np.array([RED, BLUE, GREEN])))
     viewer.scene.camera.center, viewer.scene.camera.zoom, viewer.scene.camera.angles = camera
     img = canvas_pixels(viewer)
+    # the whole silhouette: same place and shape
+    want, got = ref[..., :3].max(axis=2) > 30, img[..., :3].max(axis=2) > 30
+    assert np.abs(_centroid(want) - _centroid(got)).max() <= 1.5
+    assert _iou(want, got) > 0.95
+    # each segment (napari outlines its surfaces with dark shading, which moves the
+    # occlusion boundaries by a pixel or two)
     for channel in (0, 1, 2):
         want, got = dominant_mask(ref, channel), dominant_mask(img, channel)
         assert want.sum() > 200
-        assert np.abs(_centroid(want) - _centroid(got)).max() <= 2.0
+        assert np.abs(_centroid(want) - _centroid(got)).max() <= 4.0
         assert _iou(want, got) > 0.85
     # napari's own transform reached our node: same matrix as the hidden layer would get
     np.testing.assert_allclose(pv.layer.affine.affine_matrix, layer.affine.affine_matrix)
