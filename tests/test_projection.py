@@ -336,3 +336,15 @@ def test_umap_path_does_not_import_umap_learn(blobs):
 def test_bad_input_raises_value_error_naming_argument(args, kwargs, match):
     with pytest.raises(ValueError, match=match):
         project(*args, **kwargs)
+
+
+def test_default_subsample_threshold_applies(blobs, monkeypatch):
+    from napari_volume_puzzle import projection as P
+
+    X, _ = blobs
+    explicit = project(X, "umap", subsample=300, n_epochs=50, cache=False)
+    full = project(X, "umap", subsample=len(X), n_epochs=50, cache=False)
+    monkeypatch.setitem(P.SUBSAMPLE_DEFAULTS, "umap", 300)
+    auto = project(X, "umap", n_epochs=50, cache=False)
+    assert np.array_equal(auto, explicit)
+    assert not np.array_equal(auto, full)
