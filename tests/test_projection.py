@@ -348,3 +348,11 @@ def test_default_subsample_threshold_applies(blobs, monkeypatch):
     auto = project(X, "umap", n_epochs=50, cache=False)
     assert np.array_equal(auto, explicit)
     assert not np.array_equal(auto, full)
+
+
+def test_huge_finite_values_are_not_mistaken_for_non_finite():
+    from napari_volume_puzzle.projection import _as_matrix
+
+    X = np.array([[1e308, 1.0], [1e308, 2.0], [1e308, 3.5], [-1e308, 0.0]])
+    assert not np.isfinite(X.sum())  # the quick check overflows ...
+    assert np.array_equal(_as_matrix(X), X)  # ... and the exact check clears it

@@ -120,9 +120,12 @@ def _as_matrix(X: Any) -> np.ndarray:
     if arr.shape[1] < 2:
         raise ValueError(f"X needs at least 2 attributes (columns), got {arr.shape[1]}")
     Xf = np.ascontiguousarray(arr, dtype=np.float64)
-    if not np.isfinite(Xf).all():
+    # a NaN or inf anywhere makes the sum non-finite; only then look element by element
+    # (a finite-but-huge X can overflow the sum, which the exact check then clears)
+    if not np.isfinite(Xf.sum()):
         bad = int((~np.isfinite(Xf)).any(axis=1).sum())
-        raise ValueError(f"X contains non-finite values (NaN or inf) in {bad} row(s)")
+        if bad:
+            raise ValueError(f"X contains non-finite values (NaN or inf) in {bad} row(s)")
     return Xf
 
 
