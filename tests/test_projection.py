@@ -354,5 +354,6 @@ def test_huge_finite_values_are_not_mistaken_for_non_finite():
     from napari_volume_puzzle.projection import _as_matrix
 
     X = np.array([[1e308, 1.0], [1e308, 2.0], [1e308, 3.5], [-1e308, 0.0]])
-    assert not np.isfinite(X.sum())  # the quick check overflows ...
+    with np.errstate(over="ignore"):
+        assert not np.isfinite(X.sum())  # the quick check overflows ...
     assert np.array_equal(_as_matrix(X), X)  # ... and the exact check clears it

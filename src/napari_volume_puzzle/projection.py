@@ -122,7 +122,9 @@ def _as_matrix(X: Any) -> np.ndarray:
     Xf = np.ascontiguousarray(arr, dtype=np.float64)
     # a NaN or inf anywhere makes the sum non-finite; only then look element by element
     # (a finite-but-huge X can overflow the sum, which the exact check then clears)
-    if not np.isfinite(Xf.sum()):
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = Xf.sum()
+    if not np.isfinite(total):
         bad = int((~np.isfinite(Xf)).any(axis=1).sum())
         if bad:
             raise ValueError(f"X contains non-finite values (NaN or inf) in {bad} row(s)")
