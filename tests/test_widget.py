@@ -407,3 +407,73 @@ def test_plot_rasterisers_against_direct_pixels():
     assert g.shape == (4, 3, 4) and g[3, 2, 0] > g[0, 0, 0]
     b = bar_image(np.array([0.0, 1.0]), np.ones((2, 4)), height=8, bar=2)
     assert b.shape == (8, 4, 4) and (b[:, 2:, :3] == 255).all() and not (b[:, :2, :3] == 255).any()
+
+
+def test_colour_edits_during_a_recompute_are_kept(setup, qtbot):
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    widget.persistence_spin.blockSignals(True)
+    widget.persistence_spin.setValue(0.01)
+    widget.persistence_spin.blockSignals(False)
+    widget._recompute()  # what the debounce timer calls
+    assert widget.busy
+    widget.set_peak_color(0, (1.0, 1.0, 0.0))  # edited while the worker runs
+    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
+        pass
+    new = widget.result
+    assert new.params["persistence"] == 0.01
+    np.testing.assert_array_equal(new.transfer.peak_colors[0], [1.0, 1.0, 0.0])
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), new.rgba, atol=1e-6)
+
+
+def test_auto_transfer_function_with_other_peak_count(setup, qtbot, tmp_path):
+    from napari_volume_puzzle.transfer import AutoTransferFunction
+
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    m = result.n_peaks
+    AutoTransferFunction([(0.0, 0.0, 1.0)], [0.5]).save(tmp_path / "one.json")
+    widget.load_transfer_function(str(tmp_path / "one.json"))
+    assert widget.last_message[0] == "warning"
+    tf = widget.result.transfer
+    assert tf.n_peaks == m and tf.peak_opacity[0] == 0.5
+    np.testing.assert_array_equal(tf.peak_colors[0], [0, 0, 1])
+    np.testing.assert_array_equal(tf.peak_opacity[1:], np.ones(m - 1))
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), tf.evaluate(result.sigma, result.peak),
+                               atol=1e-6)
+
+
+def test_closed_widget_stops_following_the_viewer(shown_viewer):
+    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+
+    widget = VolumePuzzleWidget(shown_viewer)
+    widget.close()
+    shown_viewer.add_labels(np.ones((2, 2, 2), np.uint8))
+    assert widget.layer is None and widget.layer_combo.count() == 0
+
+
+def test_categorical_attributes_and_worker_warnings(shown_viewer, qtbot):
+    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+
+    rng = np.random.default_rng(1)
+    n = 60
+    data = np.arange(1, n + 1, dtype=np.uint64).reshape(3, 4, 5) * np.uint64(2**40)
+    ids = data.ravel()
+    features = pd.DataFrame({"index": ids, "size": rng.normal(size=n), "empty": np.full(n, np.nan),
+                             "kind": rng.choice(["a", "b", "c"], n)})
+    layer = shown_viewer.add_labels(data, features=features)
+    widget = VolumePuzzleWidget(shown_viewer)
+    assert widget.selected_attributes() == ["size", "empty", "kind"]
+    assert widget.attribute_list.item(2).text() == "kind (categorical)"
+    seen = []
+    widget.message.connect(lambda level, text: seen.append((level, text)))
+    widget.method_combo.setCurrentText("pca")
+    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
+        widget.run()
+    result = widget.result
+    assert any(a.startswith("kind") for a in result.attributes) and "empty" not in result.attributes
+    # the numerics warned (in the worker) that "empty" was excluded: shown as a notification
+    assert any(level == "warning" and "empty" in text for level, text in seen)
+    # ids above 2**53 reach the layer's colormap exactly
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
+    widget.close()

@@ -82,6 +82,17 @@ def _swatch_style(rgb: Any) -> str:
     return f"background-color: rgb({r},{g},{b}); min-width: 28px; border: 1px solid #444;"
 
 
+def _fit_peaks(tf: Any, n_peaks: int) -> Any:
+    """An AutoTransferFunction with exactly ``n_peaks`` peaks: cut, or padded with new
+    distinct colours at full opacity."""
+    from ..transfer import categorical_palette
+
+    k = min(tf.n_peaks, n_peaks)
+    colors = np.vstack([tf.peak_colors[:k], categorical_palette(n_peaks)[k:]])
+    alphas = np.concatenate([tf.peak_opacity[:k], np.ones(n_peaks - k)])
+    return tf.replace(peak_colors=colors, peak_opacity=alphas)
+
+
 class VolumePuzzleWidget(QWidget):
     """The plugin's dock widget.
 
@@ -133,7 +144,16 @@ class VolumePuzzleWidget(QWidget):
         self._recompute_timer.setInterval(300)
         self._recompute_timer.timeout.connect(self._recompute)
 
-        outer = QVBoxLayout(self)
+        # everything in a scroll area: the dock may be shorter than the widget
+        scroll = QScrollArea()
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QScrollArea.NoFrame)
+        content = QWidget()
+        scroll.setWidget(content)
+        root = QVBoxLayout(self)
+        root.setContentsMargins(0, 0, 0, 0)
+        root.addWidget(scroll)
+        outer = QVBoxLayout(content)
         outer.addWidget(self._build_source())
         self.tabs = QTabWidget()
         self.tabs.addTab(self._build_auto_tab(), "Automatic")
@@ -159,10 +179,21 @@ class VolumePuzzleWidget(QWidget):
         outer.addWidget(self.status)
 
         layers = self.viewer.layers
-        layers.events.inserted.connect(self._refresh_layers)
-        layers.events.removed.connect(self._refresh_layers)
-        layers.events.reordered.connect(self._refresh_layers)
+        for emitter in (layers.events.inserted, layers.events.removed, layers.events.reordered):
+            emitter.connect(self._refresh_layers)
         self._refresh_layers()
+
+    def closeEvent(self, event: Any) -> None:  # noqa: N802 (Qt API)
+        """Stop following the viewer's layers and take the custom renderer out."""
+        layers = self.viewer.layers
+        for emitter in (layers.events.inserted, layers.events.removed, layers.events.reordered):
+            try:
+                emitter.disconnect(self._refresh_layers)
+            except (TypeError, ValueError, RuntimeError):
+                pass
+        self._recompute_timer.stop()
+        self._drop_puzzle()
+        super().closeEvent(event)
 
     # ================================================================== building
     def _build_source(self) -> QWidget:
@@ -386,12 +417,18 @@ class VolumePuzzleWidget(QWidget):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", SegmentTableWarning)
             out = fn(*args, **kw)
+        self._show_warnings(caught)
+        return out
+
+    def _show_warnings(self, caught: list) -> None:
+        """SegmentTableWarnings become notifications; other warnings are re-issued."""
+        from ..table import SegmentTableWarning
+
         for w in caught:
             if issubclass(w.category, SegmentTableWarning):
                 self._notify("warning", str(w.message))
             else:
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        return out
 
     # ================================================================== layers
     def _is_own_layer(self, layer: Any) -> bool:
@@ -400,6 +437,12 @@ class VolumePuzzleWidget(QWidget):
         return type(layer).__name__ == "PuzzleLabels"
 
     def _refresh_layers(self, event: Any = None) -> None:
+        try:
+            self._refresh_layer_choices()
+        except RuntimeError:  # the Qt side of this widget is already deleted
+            logger.debug("layer list changed after the widget was deleted", exc_info=True)
+
+    def _refresh_layer_choices(self) -> None:
         from napari.layers import Image, Labels
 
         labels = [ly for ly in self.viewer.layers if isinstance(ly, Labels) and not self._is_own_layer(ly)]
@@ -624,8 +667,20 @@ class VolumePuzzleWidget(QWidget):
     def _start(self, job: Callable[[], Any], done: Callable[[Any], None], what: str) -> None:
         from napari.qt.threading import thread_worker
 
-        worker = thread_worker(job, ignore_errors=True, start_thread=False)()
-        worker.returned.connect(done)
+        def recorded() -> tuple[Any, list]:
+            # warnings of the numerics (e.g. SegmentTableWarning) come back to the GUI thread
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                value = job()
+            return value, list(caught)
+
+        def returned(out: tuple[Any, list]) -> None:
+            value, caught = out
+            self._show_warnings(caught)
+            done(value)
+
+        worker = thread_worker(recorded, ignore_errors=True, start_thread=False)()
+        worker.returned.connect(returned)
         worker.errored.connect(lambda exc: self._on_worker_error(what, exc))
         worker.finished.connect(lambda: self._on_worker_finished(worker))
         self._worker = worker
@@ -721,7 +776,17 @@ class VolumePuzzleWidget(QWidget):
         def job() -> Any:
             return result.recompute(progress=self._emit_progress, **changes)
 
-        self._start(job, lambda r: self._on_result(r, layer), "Recompute")
+        self._start(job, lambda r: self._on_result(self._keep_edits(r, result.transfer), layer), "Recompute")
+
+    def _keep_edits(self, new: Any, started_with: Any) -> Any:
+        """``new`` recoloured with colour edits made while it was recomputed."""
+        current = None if self._result is None else self._result.transfer
+        if current is None or current == started_with:
+            return new
+        try:
+            return new.recolor(transfer=_fit_peaks(current, new.n_peaks))
+        except ValueError:
+            return new
 
     def _on_result(self, result: Any, layer: Any) -> None:
         if layer is not self._layer:
@@ -976,9 +1041,7 @@ class VolumePuzzleWidget(QWidget):
             if tf.n_peaks != self._result.n_peaks:
                 self._notify("warning", f"Load transfer function: it has {tf.n_peaks} peaks, the result "
                                         f"{self._result.n_peaks}; extra peaks dropped / missing ones default")
-                from ..pipeline import _fit_transfer
-
-                tf = _fit_transfer(tf, self._result.n_peaks)
+                tf = _fit_peaks(tf, self._result.n_peaks)
             self.tabs.setCurrentIndex(0)
             self._recolor(transfer=tf)
         elif isinstance(tf, TransferFunction1D):
