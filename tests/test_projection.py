@@ -357,3 +357,12 @@ def test_huge_finite_values_are_not_mistaken_for_non_finite():
     with np.errstate(over="ignore"):
         assert not np.isfinite(X.sum())  # the quick check overflows ...
     assert np.array_equal(_as_matrix(X), X)  # ... and the exact check clears it
+
+
+@pytest.mark.parametrize("method", ["umap", "tsne"])
+def test_thread_count_does_not_change_result(method, blobs):
+    X, _ = blobs
+    kw = {"n_epochs": 60} if method == "umap" else {"n_iter": 120}
+    a = project(X[:300], method, n_jobs=None, cache=False, **kw)
+    b = project(X[:300], method, n_jobs=2, cache=False, **kw)
+    assert np.array_equal(a, b)

@@ -14,7 +14,7 @@ Methods
     A lean UMAP of our own (:mod:`napari_volume_puzzle._umap`): exact kNN, fuzzy simplicial
     set, spectral/PCA initialisation, single-threaded numba SGD compiled with ``cache=True``.
     Parameters (keyword ``**params``): ``n_neighbors=15``, ``min_dist=0.1``, ``spread=1.0``,
-    ``n_epochs=None`` (200), ``learning_rate=1.0``, ``negative_sample_rate=5``,
+    ``n_epochs=None`` (500 up to 2 000 rows, 200 beyond), ``learning_rate=1.0``, ``negative_sample_rate=5``,
     ``repulsion_strength=1.0``, ``init="auto"`` (``"spectral"``, ``"pca"``, ``"random"``),
     ``refine=True`` (SGD refinement of subsample-placed points).
 ``"tsne"``
