@@ -143,6 +143,7 @@ class Napari:
 
 def bench_recolour(ours, nap, shape, counts, repeats):
     print(f"\n== recolour latency, labels {shape} (median of {repeats}) ==")
+    print("ours = set_colors + frame; napari = colormap assignment + screenshot; ratio = napari / ours")
     print(f"{'segments':>9} {'ours ms':>9} {'napari ms':>10} {'ratio':>8} {'napari cmap build ms':>21}")
     for n in counts:
         labels = _labels_with_n_segments(shape, n, seed=n)
@@ -152,6 +153,7 @@ def bench_recolour(ours, nap, shape, counts, repeats):
         t_ours = _median_time(lambda: (ours.vis.set_colors(next(it)), ours.render()), repeats)
         t_set = _median_time(lambda: ours.vis.set_colors(tables[0]), repeats)
         ours.render()  # flush the queued uploads before the visual may be dropped
+        t_frame = _median_time(ours.render, repeats)
         nap.show(labels)
         nrep = repeats if n <= 10**5 else 1
         t0 = time.perf_counter()
@@ -165,7 +167,7 @@ def bench_recolour(ours, nap, shape, counts, repeats):
 
         t_nap = _median_time(napari_recolour, nrep)
         print(f"{n:>9d} {1e3 * t_ours:>9.1f} {1e3 * t_nap:>10.1f} {t_nap / t_ours:>7.1f}x {1e3 * t_build:>21.1f}"
-              f"   (ours set_colors alone {1e3 * t_set:.1f} ms)")
+              f"   (ours: set_colors alone {1e3 * t_set:.1f} ms, frame alone {1e3 * t_frame:.1f} ms)")
 
 
 def bench_frames(ours, nap, shapes, repeats, canvas_px):

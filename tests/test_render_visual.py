@@ -169,7 +169,8 @@ def test_translucent_matches_reference(canvas_factory, axis, reverse):
     index = random_volume((11, 13, 15), n=40, seed=axis + 3 * reverse)
     colors = random_colors(40, seed=1)
     colors[5, 3] = 1.0  # a fully opaque segment (a_step = 1 branch)
-    crop, img, _, _ = render_axis(canvas_factory, index, colors, axis=axis, reverse=reverse)
+    crop, img, vis, _ = render_axis(canvas_factory, index, colors, axis=axis, reverse=reverse)
+    assert vis._skip_empty  # empty blocks: the occupancy test is compiled in
     ref = raycast_reference(index, colors, axis=axis, reverse=reverse)
     exp = upsample(ref, 8)
     assert crop.shape == exp.shape
@@ -184,9 +185,11 @@ def test_translucent_matches_reference(canvas_factory, axis, reverse):
 
 def test_step_size_and_early_termination_match(canvas_factory):
     index = random_volume((13, 11, 9), n=12, seed=7, empty_fraction=0.0)
+    index[index == 0] = 1  # dense: no empty block
     colors = random_colors(12, seed=3, alpha=(0.5, 0.95))
     for step in (0.37, 1.3):
-        crop, *_ = render_axis(canvas_factory, index, colors, relative_step_size=step)
+        crop, _, vis, _ = render_axis(canvas_factory, index, colors, relative_step_size=step)
+        assert not vis._skip_empty  # no empty block: compiled without the occupancy test
         ref = raycast_reference(index, colors, relative_step_size=step)
         mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
         assert np.all(mad <= TOL), (step, mad)

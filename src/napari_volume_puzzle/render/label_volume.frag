@@ -136,12 +136,20 @@ float block_exit(vec3 p, vec3 dir, vec3 blk) {
     return max(d, 0.0);
 }
 
-// level of the sample at lattice position i (footprint fp_a + fp_b * i)
-float level_at(float i, float fp_a, float fp_b) {
+// End (exclusive, in lattice positions) of the part of the ray drawn at
+// level k or finer.  The level of lattice position i is
+// clamp(floor(log2(fp_a + fp_b * i) + 0.5), 0, n_levels) (or the forced
+// level), which never decreases along the ray; so level <= k exactly while
+// fp_a + fp_b * i < 2^(k + 0.5).
+float level_end(float k, float fp_a, float fp_b, float nsteps) {
     if (u_forced_level >= 0.0)
-        return min(u_forced_level, u_n_levels);
-    float fp = max(fp_a + fp_b * i, 1e-6);
-    return clamp(floor(log2(fp) + 0.5), 0.0, u_n_levels);
+        return min(u_forced_level, u_n_levels) > k ? 0.0 : nsteps;
+    if (k >= u_n_levels)
+        return nsteps;
+    float limit = exp2(k + 0.5);
+    if (fp_b <= 0.0)
+        return fp_a < limit ? nsteps : 0.0;
+    return clamp(ceil((limit - fp_a) / fp_b), 0.0, nsteps);
 }
 
 void main() {

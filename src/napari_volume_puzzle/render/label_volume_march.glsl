@@ -5,8 +5,9 @@
 // empty-space skipping block where the level's voxels nest inside blocks, and
 // a line //@COMPOSITE replaced by the mode's compositing step.
     // ---- level LEVEL (factor FACTOR) ----
+    float end_LEVEL = level_end(LEVEL.0, fp_a, fp_b, nsteps);
     for (int it = 0; it < MAX_ITER; it++) {
-        if (done || i >= nsteps || level_at(i, fp_a, fp_b) != LEVEL.0)
+        if (done || i >= end_LEVEL)
             break;
         // coarse samples take proportionally longer steps
         float m = min(FACTOR.0, nsteps - i);

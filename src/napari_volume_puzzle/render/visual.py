@@ -34,6 +34,9 @@ logger = logging.getLogger(__name__)
 #: rendering modes
 MODES: tuple[str, ...] = ("translucent", "first_hit")
 
+#: empty-space skipping is compiled in when at least this fraction of occupancy blocks is empty
+SKIP_MIN_EMPTY_FRACTION: float = 0.05
+
 
 def _shader_source(name: str) -> str:
     return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
@@ -77,11 +80,13 @@ def _mode_snippets() -> dict[str, str]:
     return {k: "\n".join(v).strip() for k, v in parts.items()}
 
 
-def _march_source(n_levels: int, mode: str) -> str:
+def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
     """One marching loop per level ``0..n_levels`` with the compositing of ``mode``.
 
     Only the levels actually uploaded get a loop: a software rasteriser runs every
     loop body at least once, so unused loops would still cost texture fetches.
+    ``skip_empty=False`` leaves out the occupancy test (for volumes without empty
+    blocks, where it would only cost a fetch per sample).
     """
     march = _strip_header(_shader_source("label_volume_march.glsl"))
     skip = _strip_header(_shader_source("label_volume_skip.glsl"))
@@ -99,7 +104,7 @@ def _march_source(n_levels: int, mode: str) -> str:
         out = []
         for line in body.splitlines():
             if line.strip() == "//@SKIP":
-                if factor <= tx.OCCUPANCY_BLOCK:
+                if skip_empty and factor <= tx.OCCUPANCY_BLOCK:
                     out.append(skip)
             elif line.strip() == "//@COMPOSITE":
                 out.append(composite)
@@ -199,7 +204,8 @@ class LabelVolumeVisual(Visual):
         self._relative_step_size = 0.8
         self._threshold = 0.0
         self._n_levels = 0
-        self._shader_key: tuple[str, int] | None = None
+        self._shader_key: tuple[str, int, bool] | None = None
+        self._skip_empty = True
 
         self._table_len = 0
         self._vertices = VertexBuffer()
@@ -288,7 +294,11 @@ class LabelVolumeVisual(Visual):
 
         # geometry textures
         self._index_tex.set_data(tx.pack_rgb8(index))
-        self._occ_tex.set_data(tx.occupancy(index))
+        occ = tx.occupancy(index)
+        self._occ_tex.set_data(occ)
+        # empty-space skipping pays off only where there is empty space: it costs
+        # one fetch per sample (a geometric property: colour edits never change it)
+        self._skip_empty = bool(np.count_nonzero(occ == 0) >= SKIP_MIN_EMPTY_FRACTION * occ.size)
         for lv, pl in enumerate(packed, start=1):
             ids_tex, wts_tex = self._level_tex[lv - 1]
             ids_tex.set_data(pl.ids)
@@ -348,11 +358,11 @@ class LabelVolumeVisual(Visual):
 
     def _update_shader(self) -> None:
         """Set the marching loops and output for the current mode and level count."""
-        key = (self._mode, self._n_levels)
+        key = (self._mode, self._n_levels, self._skip_empty)
         if key == self._shader_key:
             return
         self._shader_key = key
-        self.shared_program.frag["level_march"] = _march_source(self._n_levels, self._mode)
+        self.shared_program.frag["level_march"] = _march_source(self._n_levels, self._mode, self._skip_empty)
         self.shared_program.frag["finish"] = _mode_snippets()[f"{self._mode} finish"]
         self.update()
 
