@@ -477,3 +477,19 @@ def test_categorical_attributes_and_worker_warnings(shown_viewer, qtbot):
     # ids above 2**53 reach the layer's colormap exactly
     np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
     widget.close()
+
+
+def test_table_attached_by_the_reader_is_picked_up(shown_viewer, qtbot, puzzle):
+    from napari_volume_puzzle._napari.reader import attach_table
+    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle.table import SegmentTable
+
+    layer = shown_viewer.add_labels(puzzle.labels)  # no features yet
+    widget = VolumePuzzleWidget(shown_viewer)
+    assert widget.table is None and "no attribute table" in widget.table_label.text()
+    df = puzzle.features[["label", "attr_1"]].copy()
+    df["group"] = np.where(df["attr_1"] > df["attr_1"].median(), "hi", "lo")
+    attach_table(layer, SegmentTable.from_dataframe(df))  # what opening a CSV does
+    qtbot.waitUntil(lambda: widget.selected_attributes() == ["attr_1", "group"], timeout=5000)
+    assert widget.table is layer.metadata["segment_table"]
+    widget.close()

@@ -193,6 +193,7 @@ class VolumePuzzleWidget(QWidget):
                 pass
         self._recompute_timer.stop()
         self._drop_puzzle()
+        self._follow_features(self._layer, False)
         super().closeEvent(event)
 
     # ================================================================== building
@@ -506,13 +507,40 @@ class VolumePuzzleWidget(QWidget):
         if layer is self._layer:
             return
         self._drop_puzzle()
+        self._follow_features(self._layer, False)
         self._layer = layer
+        self._follow_features(layer, True)
         self._colors = None
         if self._result_layer is not layer:
             self._result = None
             self._result_layer = None
         self._load_layer_table()
         self._update_auto_controls()
+
+    def _follow_features(self, layer: Any, on: bool) -> None:
+        emitter = getattr(getattr(layer, "events", None), "features", None)
+        if emitter is None:
+            return
+        try:
+            (emitter.connect if on else emitter.disconnect)(self._on_features_changed)
+        except (TypeError, ValueError, RuntimeError):
+            logger.debug("features event (dis)connection failed", exc_info=True)
+
+    def _on_features_changed(self, event: Any = None) -> None:
+        # e.g. the table reader attached a table: it sets features, then metadata, so look
+        # again once control returns to the event loop
+        layer = self._layer
+        if layer is not None:
+            self._own_tables.pop(id(layer), None)
+        QTimer.singleShot(0, lambda: self._reload_table_of(layer))
+
+    def _reload_table_of(self, layer: Any) -> None:
+        try:
+            if layer is self._layer and layer is not None:
+                self._load_layer_table()
+                self._status(f"attribute table of {layer.name!r} changed")
+        except RuntimeError:  # widget deleted meanwhile
+            pass
 
     def _load_layer_table(self) -> None:
         layer = self._layer
