@@ -434,3 +434,38 @@ def test_bad_arguments(shown_viewer):
         pv.set_colors(SPARSE[:1], np.array([[np.nan, 0, 0, 1]]))
     with pytest.raises(ValueError, match="already"):
         vp.add_puzzle_volume(viewer, pv.layer)
+
+
+def test_deleting_the_puzzle_layer_restores_the_original(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    pv = vp.add_puzzle_volume(viewer, layer)
+    assert not layer.visible
+    viewer.layers.remove(pv.layer)
+    assert layer.visible and list(viewer.layers) == [layer]
+    pv.remove()  # nothing left to do
+    assert list(viewer.layers) == [layer]
+
+
+def test_big_volume_builds_the_pyramid_in_the_background(shown_viewer, qtbot, monkeypatch):
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari import puzzle_layer
+    from napari_volume_puzzle.mixture import build_mixture_pyramid
+
+    monkeypatch.setattr(puzzle_layer, "BACKGROUND_VOXELS", 1)
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE, np.array([RED, GREEN, BLUE])))
+    assert not pv.layer.puzzle_levels_ready  # the worker's result arrives through the event loop
+    assert dominant_mask(canvas_pixels(viewer), 0).sum() > 200  # level 0 meanwhile
+    qtbot.waitUntil(lambda: pv.layer.puzzle_levels_ready, timeout=20000)
+    canvas_pixels(viewer)
+    node = _vispy_node(viewer, pv.layer)
+    want = build_mixture_pyramid(data)
+    assert node.n_levels == min(3, len(want.levels)) > 0
+    for got, ref in zip(pv.layer._pz_levels, want.levels):
+        np.testing.assert_array_equal(got.ids, ref.ids)
+        np.testing.assert_array_equal(got.weights, ref.weights)

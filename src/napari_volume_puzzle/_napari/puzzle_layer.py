@@ -60,6 +60,30 @@ MAX_SEGMENTS: int = (1 << 24) - 1
 MAX_EXTENT: int = 2048
 
 
+#: volumes with at least this many voxels build their mixture pyramid in a worker thread
+#: (when a Qt application runs); level 0 is drawn meanwhile
+BACKGROUND_VOXELS: int = 1 << 24
+
+
+def _start_worker(fn: Any, *args: Any, done: Any) -> bool:
+    """Run ``fn(*args)`` in a napari worker thread, ``done(result)`` on the main thread.
+
+    Returns False (nothing started) without a running Qt application.
+    """
+    try:
+        from napari.qt.threading import create_worker
+        from qtpy.QtWidgets import QApplication
+    except ImportError:
+        return False
+    if QApplication.instance() is None:
+        return False
+    worker = create_worker(fn, *args, _start_thread=False)
+    worker.returned.connect(done)
+    worker.errored.connect(lambda exc: logger.warning("mixture pyramid build failed: %s", exc))
+    worker.start()
+    return True
+
+
 def _check_mode(mode: Any) -> str:
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -250,15 +274,36 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_invalidate()
 
     def _pz_adopt(self, dense: DenseLabels, levels: list | None) -> None:
-        if levels is None:
-            t0 = time.perf_counter()
-            levels = list(build_mixture_pyramid(dense).levels)
-            logger.info("mixture pyramid of %s: %.3f s", dense.index.shape, time.perf_counter() - t0)
+        """Use ``dense`` (and ``levels``; None: build the pyramid, in the background if big)."""
+        background = levels is None and dense.index.size >= BACKGROUND_VOXELS and _start_worker(
+            self._pz_pyramid_levels, dense, done=lambda result: self._pz_pyramid_done(dense, result))
+        if levels is None and not background:
+            levels = self._pz_pyramid_levels(dense)
         self._pz_dense = dense
-        self._pz_levels = levels
+        self._pz_levels = levels or []  # level 0 only until a background pyramid is done
         self._pz_geometry += 1
         self._pz_stale = False
         self._pz_remap()
+
+    @staticmethod
+    def _pz_pyramid_levels(dense: DenseLabels) -> list:
+        t0 = time.perf_counter()
+        levels = list(build_mixture_pyramid(dense).levels)
+        logger.info("mixture pyramid of %s: %.3f s", dense.index.shape, time.perf_counter() - t0)
+        return levels
+
+    def _pz_pyramid_done(self, dense: DenseLabels, levels: list) -> None:
+        """A background pyramid is ready (main thread); dropped if the data changed meanwhile."""
+        if self._pz_dense is not dense or self._pz_stale:
+            return
+        self._pz_levels = levels
+        self._pz_geometry += 1
+        self.events.custom_3d()
+
+    @property
+    def puzzle_levels_ready(self) -> bool:
+        """Whether the mixture levels of the current data are built (or not wanted)."""
+        return not self._pz_build_pyramid or bool(self._pz_levels) or self._pz_dense is None
 
     def _pz_unusable(self) -> str | None:
         """Why the current data cannot go to the custom visual, or None."""
@@ -371,6 +416,7 @@ class PuzzleVolume:
         if isinstance(layer, PuzzleLabels):
             source.visible = False
             viewer.dims.events.ndisplay.connect(self._on_ndisplay)
+            viewer.layers.events.removed.connect(self._on_layer_removed)
             source.events.data.connect(self._on_source_data)
             layer._pz_set_colors(ids, rgba, colormap_2d=self._in_2d())
             self._cmap_stale = not self._in_2d()
@@ -446,13 +492,17 @@ class PuzzleVolume:
             self._layer._pz_invalidate()
 
     def remove(self) -> None:
-        """Take the puzzle view out and restore the user's layer as it was (idempotent)."""
+        """Take the puzzle view out and restore the user's layer as it was (idempotent).
+
+        Also happens by itself when the puzzle layer is deleted from the layer list.
+        """
         if self._removed:
             return
         self._removed = True
         source = self.source_layer
         if isinstance(self._layer, PuzzleLabels):
             self._viewer.dims.events.ndisplay.disconnect(self._on_ndisplay)
+            self._viewer.layers.events.removed.disconnect(self._on_layer_removed)
             source.events.data.disconnect(self._on_source_data)
             if self._layer in self._viewer.layers:
                 self._viewer.layers.remove(self._layer)
@@ -475,6 +525,10 @@ class PuzzleVolume:
         if self._cmap_stale and self._in_2d() and isinstance(self._layer, PuzzleLabels):
             self._layer._pz_apply_colormap()
             self._cmap_stale = False
+
+    def _on_layer_removed(self, event: Any = None) -> None:
+        if getattr(event, "value", None) is self._layer:
+            self.remove()  # the user deleted the puzzle layer: show the original again
 
     def _on_source_data(self, event: Any = None) -> None:
         if self.source_layer.data is not self._layer.data:
