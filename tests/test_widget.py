@@ -493,3 +493,21 @@ def test_table_attached_by_the_reader_is_picked_up(shown_viewer, qtbot, puzzle):
     qtbot.waitUntil(lambda: widget.selected_attributes() == ["attr_1", "group"], timeout=5000)
     assert widget.table is layer.metadata["segment_table"]
     widget.close()
+
+
+def test_scatter_draws_opaque_points_on_top_and_blends_alpha():
+    from napari_volume_puzzle._napari._plot import BACKGROUND, scatter_image
+
+    n = 500
+    u = np.full(n, 0.5)
+    v = np.full(n, 0.5)
+    rgba = np.zeros((n, 4))
+    rgba[:, 0] = 1.0
+    rgba[:, 3] = np.linspace(0.2, 0.9, n)
+    top = 137
+    rgba[top] = (0.0, 0.0, 1.0, 1.0)  # the only fully opaque point, somewhere in the middle
+    img = scatter_image(u, v, rgba, size=9, point=1)
+    assert tuple(img[4, 4]) == (0, 0, 255, 255)
+    half = scatter_image(np.array([0.5]), np.array([0.5]), np.array([[1.0, 1.0, 1.0, 0.5]]), size=9, point=1)
+    expected = np.round(0.5 * 255 + 0.5 * np.asarray(BACKGROUND, float))
+    np.testing.assert_allclose(half[4, 4, :3], expected, atol=1)

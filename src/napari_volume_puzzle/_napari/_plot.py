@@ -75,13 +75,33 @@ def scatter_image(u: np.ndarray, v: np.ndarray, rgba: np.ndarray, size: int = 25
     """
     u = np.asarray(u, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
-    rgba = np.asarray(rgba, dtype=np.float64)
+    rgba = np.asarray(rgba)
     img = np.empty((size, size, 4), np.uint8)
     img[..., :3] = np.asarray(background, np.uint8)
     img[..., 3] = 255
     ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
-    if not ok.any():
+    if not ok.all():
+        u, v, rgba = u[ok], v[ok], rgba[ok]
+    if u.size == 0:
         return img
+    a = np.clip(np.nan_to_num(rgba[:, 3].astype(np.float32)), min_alpha, 1.0)
+    # draw order by alpha quantised to 8 bits: a stable sort of uint8 is a linear-time radix sort
+    order = np.argsort(np.round(a * 255).astype(np.uint8), kind="stable")
+    a = a[order, None]
+    bg = np.asarray(background, np.float32) / 255.0
+    col = np.empty((u.size, 4), np.uint8)
+    col[:, :3] = np.round((a * np.clip(rgba[order, :3].astype(np.float32), 0, 1) + (1 - a) * bg) * 255)
+    col[:, 3] = 255
+    packed = col.view(np.uint32).ravel()  # one 32-bit store per pixel, byte order as in img
+    half = point // 2
+    px = np.clip(np.round(u[order] * (size - 1)).astype(np.int64) - half, 0, size - point)
+    py = np.clip(np.round((1 - v[order]) * (size - 1)).astype(np.int64) - half, 0, size - point)
+    flat = img.view(np.uint32).reshape(-1)
+    base = py * size + px
+    for dy in range(point):  # loop over marker pixels only (point**2 iterations)
+        for dx in range(point):
+            flat[base + (dy * size + dx)] = packed
+    return img
     u, v, rgba = u[ok], v[ok], rgba[ok]
     alpha = np.clip(rgba[:, 3], min_alpha, 1.0)
     order = np.argsort(alpha, kind="stable")

@@ -1,0 +1,91 @@
+"""Dock-widget plots: numpy-rasterised scatter vs drawing each point with QPainter.
+
+The widget's embedding and 2D scatter plots are rasterised by
+``napari_volume_puzzle._napari._plot.scatter_image`` (one fancy-indexed assignment per
+marker pixel) and shown as one QImage. The baseline is the straightforward alternative:
+a ``QPainter.fillRect`` per point onto a QImage of the same size. Also reported: one
+peak-opacity edit of the automatic tab without the layer update (``AutoResult.recolor``
+plus the scatter re-rasterisation), i.e. the plot part of the widget's edit latency.
+
+Prints the median of a few repeats per size and the ratio baseline / ours.
+
+Usage::
+
+    python benchmarks/bench_widget_plot.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _qpainter_scatter(u, v, rgba, size, point):
+    from qtpy.QtGui import QColor, QImage, QPainter
+
+    img = QImage(size, size, QImage.Format_RGBA8888)
+    img.fill(QColor(24, 24, 28))
+    p = QPainter(img)
+    order = np.argsort(rgba[:, 3], kind="stable")
+    px = np.round(u * (size - 1)).astype(int) - point // 2
+    py = np.round((1 - v) * (size - 1)).astype(int) - point // 2
+    c8 = np.round(np.clip(rgba, 0, 1) * 255).astype(int)
+    for k in order.tolist():
+        r, g, b, a = c8[k]
+        p.fillRect(int(px[k]), int(py[k]), point, point, QColor(int(r), int(g), int(b), max(int(a), 38)))
+    p.end()
+    return img
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes, fewer repeats")
+    args = ap.parse_args()
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    from qtpy.QtWidgets import QApplication
+
+    from napari_volume_puzzle._napari._plot import scatter_image
+    from napari_volume_puzzle.transfer import AutoTransferFunction
+
+    app = QApplication.instance() or QApplication([])  # noqa: F841 (keeps Qt alive)
+    sizes = [10_000, 100_000] if args.quick else [10_000, 100_000, 1_000_000]
+    repeats = 3 if args.quick else 5
+    size, point = 256, 3
+    rng = np.random.default_rng(0)
+    print(f"scatter {size}x{size} px, {point}x{point} px markers; median of {repeats}")
+    print(f"{'points':>10} {'numpy (ms)':>12} {'QPainter (ms)':>14} {'ratio':>7} {'edit (ms)':>10}")
+    for n in sizes:
+        u, v = rng.random(n), rng.random(n)
+        rgba = rng.random((n, 4))
+        ours = _median_time(lambda: scatter_image(u, v, rgba, size=size, point=point), repeats)
+        base_repeats = repeats if n <= 100_000 else 1
+        base = _median_time(lambda: _qpainter_scatter(u, v, rgba, size, point), base_repeats)
+        # one peak-opacity edit: recolour n segments (8 peaks) and re-rasterise
+        peak = rng.integers(0, 8, n)
+        sigma = rng.random(n)
+        tf = AutoTransferFunction.default(8)
+
+        def edit():
+            t2 = tf.with_peak(3, opacity=0.4)
+            scatter_image(u, v, t2.evaluate(sigma, peak), size=size, point=point)
+
+        t_edit = _median_time(edit, repeats)
+        print(f"{n:>10} {ours * 1e3:>12.1f} {base * 1e3:>14.1f} {base / ours:>7.1f} {t_edit * 1e3:>10.1f}")
+
+
+if __name__ == "__main__":
+    main()
