@@ -35,6 +35,9 @@ def _boxes(ids: np.ndarray) -> np.ndarray:
 
 
 def _add(viewer, data, **kwargs):
+    from napari_volume_puzzle._napari._private import resize_window
+
+    resize_window(viewer, 640, 480)  # a small canvas keeps the software ray casting quick
     kwargs.setdefault("opacity", 1.0)
     layer = viewer.add_labels(data, **kwargs)
     viewer.dims.ndisplay = 3
@@ -469,3 +472,22 @@ def test_big_volume_builds_the_pyramid_in_the_background(shown_viewer, qtbot, mo
     for got, ref in zip(pv.layer._pz_levels, want.levels):
         np.testing.assert_array_equal(got.ids, ref.ids)
         np.testing.assert_array_equal(got.weights, ref.weights)
+
+
+def test_fallback_for_too_many_segments_and_multiscale(shown_viewer, caplog, monkeypatch):
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari import puzzle_layer
+
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data)
+    monkeypatch.setattr(puzzle_layer, "MAX_SEGMENTS", 2)  # stands for 2**24 - 1
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle"):
+        pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE, np.array([RED, GREEN, BLUE])))
+    assert pv.layer is layer and "3 segments" in pv.fallback_reason
+    np.testing.assert_allclose(layer.colormap.map(SPARSE.astype(np.uint64)), [RED, GREEN, BLUE], atol=1e-6)
+    monkeypatch.undo()
+    multi = viewer.add_labels([data, data[::2, ::2, ::2]])
+    pv = vp.add_puzzle_volume(viewer, multi, colors=(SPARSE[:1], np.array([RED])))
+    assert pv.layer is multi and pv.fallback_reason == "multiscale data"
+    np.testing.assert_allclose(multi.colormap.map(SPARSE[:1].astype(np.uint64)), [RED], atol=1e-6)
