@@ -511,3 +511,20 @@ def test_scatter_draws_opaque_points_on_top_and_blends_alpha():
     half = scatter_image(np.array([0.5]), np.array([0.5]), np.array([[1.0, 1.0, 1.0, 0.5]]), size=9, point=1)
     expected = np.round(0.5 * 255 + 0.5 * np.asarray(BACKGROUND, float))
     np.testing.assert_allclose(half[4, 4, :3], expected, atol=1)
+
+
+def test_napari_opens_the_widget_from_the_plugin_menu(shown_viewer, puzzle):
+    from napari_volume_puzzle._napari.sample_data import puzzle_layer_data
+    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle.transfer import TransferFunction1D
+
+    data, kwargs, _ = puzzle_layer_data(puzzle, "spheres")[0]
+    layer = shown_viewer.add_labels(data, **kwargs)
+    # napari passes a public-only proxy of the viewer to plugin widgets
+    dock, widget = shown_viewer.window.add_plugin_dock_widget("napari-volume-puzzle", "Volume Puzzle")
+    assert isinstance(widget, VolumePuzzleWidget) and widget.viewer is shown_viewer
+    assert widget.layer is layer
+    widget.tabs.setCurrentIndex(1)
+    table = table_of(layer)
+    expected = TransferFunction1D(widget.attr1d_combo.currentText()).evaluate(table)
+    np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)

@@ -119,7 +119,13 @@ class VolumePuzzleWidget(QWidget):
         super().__init__(parent)
         from ..transfer import COLORMAPS
 
-        self.viewer = napari_viewer
+        # napari hands plugin widgets a public-only proxy of the viewer that re-wraps every
+        # layer it returns; the widget needs the layers themselves (identity, colours) and
+        # the custom renderer the real viewer, so use the object behind the proxy
+        viewer = napari_viewer
+        while hasattr(type(viewer), "__wrapped__") and hasattr(viewer, "__wrapped__"):
+            viewer = viewer.__wrapped__
+        self.viewer = viewer
         self._layer: Any = None
         self._layer_choices: list = []
         self._image_choices: list = []
