@@ -505,7 +505,7 @@ def test_bad_arguments_raise_value_error(canvas_factory):
 
 
 # --------------------------------------------------------------------------- packing (no GL)
-def test_packing_helpers_against_brute_force():
+def test_texture_packing_against_brute_force():
     rng = np.random.default_rng(0)
     index = rng.integers(0, 2**24, size=(5, 6, 7)).astype(np.uint32)
     index[rng.random(index.shape) < 0.7] = 0

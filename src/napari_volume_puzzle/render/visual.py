@@ -160,8 +160,11 @@ class LabelVolumeVisual(Visual):
         uint8 weights with 255 = whole coarse voxel). ``mixture.MixtureLevel``
         objects or a ``MixturePyramid`` work too.
     mode : {"translucent", "first_hit"}
-        Front-to-back accumulation, or the first sample whose alpha exceeds
-        :attr:`threshold`, shaded with the alpha gradient and drawn opaque.
+        Front-to-back accumulation (opacity corrected for the step length, rays
+        stop above alpha 0.99), or the first sample whose alpha exceeds
+        :attr:`threshold` (default 0), drawn opaque and shaded with
+        ``0.3 + 0.7 |cos|`` between the view ray and the gradient of the level-0
+        alpha (central differences ``+-2**level`` voxels away).
     relative_step_size : float
         Ray step in level-0 voxels (coarse samples step ``2**level`` times as far).
     level : int, optional
@@ -172,6 +175,22 @@ class LabelVolumeVisual(Visual):
     max_gpu_levels : int
         At most this many coarse levels (the finest ones) are uploaded; each takes
         two texture units.
+
+    Notes
+    -----
+    GPU layout: index volume RGB8 3D texture (3 bytes / voxel); occupancy 3D
+    texture of 8^3-voxel blocks (1 byte / block, any non-background voxel); colour
+    table RGBA32F 2D texture 4096 wide (16 bytes / segment); per coarse level one
+    RGB8 texture with the K slots side by side along x and one RGBA8 weight
+    texture.  Only :meth:`set_colors` runs on a transfer-function edit, and it
+    uploads only the table.  Empty-space skipping jumps over empty blocks
+    (results are identical to not skipping); it is compiled in only when at least
+    5 % of the blocks are empty.  The shader is specialised (recompiled, ~1-2 s on
+    llvmpipe) when the mode or the number of uploaded levels changes.
+
+    The output is straight-alpha colour with the usual ``translucent`` blending;
+    ``gl_FragDepth`` is the first contributing sample (translucent) or the hit.
+    Clipping planes are not supported.
     """
 
     _shaders = {"vertex": _shader_source("label_volume.vert")}
