@@ -291,12 +291,25 @@ def test_measure_attributes_in_the_worker(setup, qtbot, puzzle):
 
     viewer, layer, widget = setup
     layer.scale = (2.0, 1.0, 1.0)
+    image = np.random.default_rng(3).random(puzzle.labels.shape).astype(np.float32)
+    viewer.add_image(image, name="intensity")
+    viewer.add_image(image[:4], name="wrong shape")
+    widget.image_combo.setCurrentText("wrong shape")
+    widget.measure()
+    assert not widget.busy and widget.last_message[0] == "error" and "shape" in widget.last_message[1]
+    widget.image_combo.setCurrentText("intensity")
+    assert widget.image_layer.name == "intensity"
     with qtbot.waitSignal(widget.busy_changed, timeout=TIMEOUT_MS, check_params_cb=lambda b: not b):
         widget.measure()
-    expected = measure_segments(puzzle.labels, spacing=(2.0, 1.0, 1.0))
-    assert "volume" in widget.selected_attributes()
+    expected = measure_segments(puzzle.labels, image=image, spacing=(2.0, 1.0, 1.0))
+    assert "volume" in widget.selected_attributes() and "intensity_mean" in widget.selected_attributes()
     np.testing.assert_allclose(widget.table.column("volume"), expected["volume"].to_numpy(float))
+    np.testing.assert_allclose(widget.table.column("intensity_mean"), expected["intensity_mean"].to_numpy(float))
     np.testing.assert_array_equal(widget.table.ids, expected["label"].to_numpy().astype(np.uint64))
+    # the measured table is the one the widget keeps using for this layer
+    widget.tabs.setCurrentIndex(1)
+    widget.attr1d_combo.setCurrentText("volume")
+    assert widget.transfer_1d().attribute == "volume"
 
 
 def test_save_and_load_result_round_trip(setup, qtbot, tmp_path):
