@@ -491,3 +491,43 @@ def test_fallback_for_too_many_segments_and_multiscale(shown_viewer, caplog, mon
     pv = vp.add_puzzle_volume(viewer, multi, colors=(SPARSE[:1], np.array([RED])))
     assert pv.layer is multi and pv.fallback_reason == "multiscale data"
     np.testing.assert_allclose(multi.colormap.map(SPARSE[:1].astype(np.uint64)), [RED], atol=1e-6)
+
+
+def test_colour_table_against_brute_force_without_a_window():
+    """Headless (a ViewerModel): the table over dense ids, by a dict of the exact ids."""
+    from napari.components import ViewerModel
+
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari.puzzle_layer import PuzzleLabels
+    from napari_volume_puzzle.mixture import dense_index
+
+    rng = np.random.default_rng(3)
+    pool = np.array([5, 2**53 + 1, 2**53 + 2, 2**63 + 9, 2**64 - 1, 70000], np.uint64)
+    data = np.concatenate([np.zeros(1, np.uint64), pool])[rng.integers(0, 7, size=(6, 7, 8))]
+    data.flat[: pool.size] = pool  # every id present
+    viewer = ViewerModel()
+    layer = viewer.add_labels(data)
+    viewer.dims.ndisplay = 3
+    pv = vp.add_puzzle_volume(viewer, layer)
+    np.testing.assert_array_equal(pv.dense.ids, np.sort(pool))
+    ids = np.array([2**53 + 2, 7, 2**64 - 1, 5, 2**53 + 2], np.uint64)  # 7 absent, one repeated
+    rgba = rng.uniform(0, 1, (5, 4)).astype(np.float32)
+    given = rgba.copy()
+    pv.set_colors(ids, rgba)
+    np.testing.assert_array_equal(rgba, given)  # the caller's array untouched
+    want = {}
+    for i, c in zip(ids.tolist(), rgba):
+        want[i] = c  # later entries win
+    table = pv.layer.puzzle_table
+    for k, label in enumerate(pv.dense.ids.tolist(), start=1):
+        np.testing.assert_array_equal(table[k], want.get(label, np.zeros(4, np.float32)))
+    assert np.all(table[0] == 0)
+    # signed ids work too (negative ones are ignored)
+    pv.set_colors(np.array([-5, 5], np.int64), np.array([[1, 1, 1, 1], [0.5, 0, 0, 1]]))
+    np.testing.assert_array_equal(pv.layer.puzzle_table[pv.dense.lookup(np.array([5]))[0]], [0.5, 0, 0, 1])
+    assert np.count_nonzero(pv.layer.puzzle_table[:, 3]) == 1
+    # a prebuilt dense index must belong to the data
+    with pytest.raises(ValueError, match="puzzle_pyramid"):
+        PuzzleLabels(data, puzzle_pyramid=dense_index(data[:3]))
+    pv.remove()
+    assert list(viewer.layers) == [layer] and layer.visible

@@ -129,7 +129,7 @@ def custom_3d_labels_vispy_layer() -> type:
 
         # -- which node
         def _custom_node(self):
-            if self.layer._slice_input.ndisplay != 3:
+            if layer_ndisplay(self.layer) != 3:
                 return None
             self._custom_state = self.layer.custom_3d_sync(self._custom_state)
             return None if self._custom_state is None else self._custom_state.node
@@ -181,7 +181,7 @@ def custom_3d_labels_vispy_layer() -> type:
             super()._on_partial_labels_update(event)
 
         def _on_custom_3d_change(self, event=None) -> None:
-            if self.layer._slice_input.ndisplay == 3:
+            if layer_ndisplay(self.layer) == 3:
                 self._on_data_change()
 
     VispyCustom3DLabelsLayer.__name__ = VispyCustom3DLabelsLayer.__qualname__ = "VispyCustom3DLabelsLayer"

@@ -160,8 +160,6 @@ def _colors_argument(
     )
 
 
-
-
 def _table_from(dense: DenseLabels, ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
     """``(n + 1, 4)`` float32 colour table over dense ids; unlisted segments transparent."""
     table = np.zeros((dense.n + 1, 4), np.float32)
@@ -220,6 +218,11 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_ids = np.zeros(0, np.uint64)
         self._pz_rgba = np.zeros((0, 4), np.float32)
         self._pz_table = np.zeros((1, 4), np.float32)
+        if puzzle_pyramid is not None:
+            given = puzzle_pyramid.dense if isinstance(puzzle_pyramid, MixturePyramid) else puzzle_pyramid
+            if not isinstance(given, DenseLabels) or given.index.shape != tuple(np.shape(self.data)):
+                raise ValueError("puzzle_pyramid must be a MixturePyramid or DenseLabels of data "
+                                 f"(shape {tuple(np.shape(self.data))})")
         if isinstance(puzzle_pyramid, MixturePyramid):
             self._pz_adopt(puzzle_pyramid.dense, list(puzzle_pyramid.levels))
         elif isinstance(puzzle_pyramid, DenseLabels):
