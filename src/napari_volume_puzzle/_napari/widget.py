@@ -649,7 +649,6 @@ class VolumePuzzleWidget(QWidget):
             self._notify("error", "Measure attributes: no Labels layer selected")
             return
         data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data
-        data = np.asarray(data)
         if data.ndim not in (2, 3):
             self._notify("error", f"Measure attributes: the Labels layer must be 2D or 3D, it is {data.ndim}D")
             return
@@ -657,8 +656,7 @@ class VolumePuzzleWidget(QWidget):
         img_layer = self.image_layer
         if img_layer is not None:
             image = img_layer.data[0] if getattr(img_layer, "multiscale", False) else img_layer.data
-            image = np.asarray(image)
-            if image.shape != data.shape:
+            if tuple(image.shape) != tuple(data.shape):
                 self._notify("error", f"Measure attributes: intensity image {img_layer.name!r} has shape "
                                       f"{image.shape}, the labels {data.shape}")
                 return
@@ -668,7 +666,9 @@ class VolumePuzzleWidget(QWidget):
             from ..measure import measure_segments
 
             self.progress_changed.emit("measure", 0.1)
-            return measure_segments(data, image=image, spacing=spacing)
+            # a lazy (e.g. dask) array is read here, in the worker, not in the GUI thread
+            return measure_segments(np.asarray(data), image=None if image is None else np.asarray(image),
+                                    spacing=spacing)
 
         def done(df: Any) -> None:
             from ..table import SegmentTable
