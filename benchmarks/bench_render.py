@@ -208,9 +208,10 @@ def main(argv=None) -> None:
     from vispy import app
 
     app.use_app("pyqt6")
-    got = nap.canvas_size() if hasattr(nap, "canvas_size") else None
-    print(f"napari canvas {got}; our canvas {frame_px}")
-    ours = Ours(tuple(int(v) for v in got[::-1])) if got is not None else Ours(frame_px)
+    got = nap.canvas_size()  # (height, width) the window manager gave napari's canvas
+    size = (int(got[1]), int(got[0]))
+    print(f"asked for a {frame_px} canvas; napari's is {size} (width, height); ours uses the same")
+    ours = Ours(size)
     if not args.skip_recolour:
         if args.quick:
             bench_recolour(ours, nap, (64, 64, 64), [10**3, 10**4], repeats)
@@ -218,7 +219,7 @@ def main(argv=None) -> None:
             bench_recolour(ours, nap, (128, 128, 128), [10**4, 10**5, 10**6], repeats)
     if not args.skip_frames:
         shapes = [128] if args.quick else [256, 512]
-        bench_frames(ours, nap, shapes, repeats, tuple(int(v) for v in got[::-1]))
+        bench_frames(ours, nap, shapes, repeats, size)
     nap.viewer.close()
     ours.canvas.close()
 
