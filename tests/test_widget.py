@@ -267,6 +267,14 @@ def test_tiny_table_and_numerics_errors_are_messages(shown_viewer, qtbot):
     qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
     assert widget.last_message[0] == "error" and "missing" in widget.last_message[1]
     assert widget.result is None
+    # a bad table (a segment listed twice) is an error message, not a traceback
+    dup = pd.DataFrame({"index": [7, 7, 9], "a": [1.0, 2.0, 3.0]})
+    bad = shown_viewer.add_labels(data, features=dup, name="duplicates")
+    widget.select_layer(bad)
+    assert widget.table is None and widget.last_message[0] == "error"
+    assert "duplicate" in widget.last_message[1]
+    widget.run()
+    assert "no attribute table" in widget.last_message[1]
     widget.close()
 
 
