@@ -309,6 +309,32 @@ def test_automatic_level_prefilters_when_zoomed_out(canvas_factory):
     assert auto[..., 0].min() > 100
 
 
+def test_automatic_level_under_perspective(view_canvas):
+    from scipy import ndimage
+    from vispy import scene
+
+    from napari_volume_puzzle.render import LabelVolume
+
+    z, y, x = 9, 64, 64
+    yy, xx = np.meshgrid(np.arange(y) // 2, np.arange(x) // 2, indexing="ij")
+    index = np.broadcast_to(np.where((yy + xx) % 2 == 0, 1, 2).astype(np.uint8), (z, y, x)).copy()
+    colors = np.array([[0, 0, 0, 0], [1, 0, 0, 1], [0, 1, 0, 1]], np.float32)
+    levels = [brute_mixture(index, 2), brute_mixture(index, 4), brute_mixture(index, 8)]
+    # far away: about four voxels per pixel -> level 2, where each coarse voxel
+    # holds both labels half and half
+    camera = scene.TurntableCamera(fov=60, elevation=90, azimuth=0, distance=222, center=(31.5, 31.5, 4))
+    canvas, view = view_canvas((64, 64), camera)
+    vis = LabelVolume(index, colors, levels, parent=view.scene)
+    auto = canvas.render()[..., :3].astype(int)
+    vis.level = 0
+    fine = canvas.render()[..., :3].astype(int)
+    inner = ndimage.binary_erosion(auto.max(-1) > 0, iterations=2)
+    assert 100 < inner.sum() < 0.5 * inner.size
+    assert np.all(np.abs(auto[inner, 0] - auto[inner, 1]) <= 3)
+    assert auto[inner, 0].min() > 100
+    assert np.all(np.minimum(fine[inner, 0], fine[inner, 1]) <= 2)  # level 0 aliases
+
+
 def test_mixture_module_levels_are_accepted(canvas_factory):
     from napari_volume_puzzle.mixture import build_mixture_pyramid
 
