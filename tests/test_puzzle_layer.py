@@ -531,3 +531,29 @@ def test_colour_table_against_brute_force_without_a_window():
         PuzzleLabels(data, puzzle_pyramid=dense_index(data[:3]))
     pv.remove()
     assert list(viewer.layers) == [layer] and layer.visible
+
+
+def test_forced_level_blends_a_checkerboard(shown_viewer):
+    """Level 0 shows single voxels; a forced coarse level shows their mixture."""
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    z, y, x = np.indices((32, 32, 32))  # 32^3: one coarse level by default
+    data = ((x + y + z) % 2 + 1).astype(np.uint16)  # ids 1 and 2 alternate voxel by voxel
+    layer = _add(viewer, data)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(np.array([1, 2]), np.array([RED, BLUE])))
+
+    def mixed_fraction():
+        rgb = canvas_pixels(viewer)[..., :3].astype(int)
+        drawn = rgb.max(axis=2) > 60
+        both = (rgb[..., 0] > 60) & (rgb[..., 2] > 60)
+        return both[drawn].mean(), drawn.sum()
+
+    fine, n_fine = mixed_fraction()
+    pv.level = 1
+    coarse, n_coarse = mixed_fraction()
+    assert n_fine > 1000 and abs(n_coarse - n_fine) < 0.1 * n_fine
+    assert fine < 0.15  # voxels are ~15 px wide: only their edges mix
+    assert coarse > 0.8  # every coarse voxel is half red, half blue
+    pv.level = None
+    assert mixed_fraction()[0] < 0.15
