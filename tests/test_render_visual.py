@@ -432,6 +432,13 @@ def test_set_colors_does_not_modify_callers_array(canvas_factory):
     _, _, vis, canvas = render_axis(canvas_factory, index, colors)
     vis.set_colors(colors)
     np.testing.assert_array_equal(colors, before)
+    # a longer table (more rows than ids, two texture rows) resizes the table texture
+    longer = np.vstack([colors, np.tile([[0.0, 0.0, 1.0, 1.0]], (5000, 1))]).astype(np.float32)
+    longer[1:6] = (0, 0, 1, 1)
+    vis.set_colors(longer)
+    img = canvas.render()[4:-4, 4:-4].astype(np.float64) / 255.0
+    ref = raycast_reference(index, longer)
+    assert np.all(np.abs(img - upsample(ref, 8)).mean(axis=(0, 1)) <= TOL)
     # background row is transparent anyway: voxels of id 0 draw nothing
     empty = np.zeros((9, 9, 9), np.uint16)
     vis.set_data(empty)
