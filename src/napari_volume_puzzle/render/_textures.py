@@ -90,8 +90,10 @@ def pack_rgb8(index: np.ndarray) -> np.ndarray:
 def check_colors(colors: Any, n_ids: int | None = None, name: str = "colors") -> np.ndarray:
     """Validate an ``(n + 1, 4)`` RGBA colour table and return a float32 copy.
 
-    Row 0 (background) of the copy is set to transparent black; the caller's
-    array is never modified.
+    Values are clipped to ``[0, 1]`` and row 0 (background) of the copy is set to
+    transparent black; the caller's array is never modified.  The copy is a view
+    into a zero-padded buffer of whole :data:`TABLE_WIDTH` rows, which
+    :func:`table_image` hands to the GPU without another copy.
 
     Parameters
     ----------
@@ -104,29 +106,35 @@ def check_colors(colors: Any, n_ids: int | None = None, name: str = "colors") ->
         Argument name used in error messages.
     """
     try:
-        arr = np.array(colors, dtype=np.float32, copy=True)
+        src = np.asarray(colors, dtype=np.float32)  # no copy when already float32
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a numeric (n + 1, 4) array: {exc}") from None
-    if arr.ndim != 2 or arr.shape[1] != 4 or arr.shape[0] < 1:
-        raise ValueError(f"{name} must have shape (n + 1, 4), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if src.ndim != 2 or src.shape[1] != 4 or src.shape[0] < 1:
+        raise ValueError(f"{name} must have shape (n + 1, 4), got {src.shape}")
+    if not np.all(np.isfinite(src)):
         raise ValueError(f"{name} must be finite")
-    if arr.shape[0] - 1 > MAX_DENSE_ID:
-        raise ValueError(f"{name} has more than 2**24 - 1 segment rows: {arr.shape[0] - 1}")
-    if n_ids is not None and arr.shape[0] < n_ids + 1:
+    if src.shape[0] - 1 > MAX_DENSE_ID:
+        raise ValueError(f"{name} has more than 2**24 - 1 segment rows: {src.shape[0] - 1}")
+    if n_ids is not None and src.shape[0] < n_ids + 1:
         raise ValueError(
-            f"{name} has {arr.shape[0]} rows but the index volume uses dense ids up to {n_ids}: "
+            f"{name} has {src.shape[0]} rows but the index volume uses dense ids up to {n_ids}: "
             f"it needs at least {n_ids + 1} rows (row 0 = background)"
         )
-    np.clip(arr, 0.0, 1.0, out=arr)
-    arr[0] = 0.0
-    return arr
+    m = src.shape[0]
+    # one copy, straight into the padded row-major layout of the table texture
+    padded = m if m <= TABLE_WIDTH else -(-m // TABLE_WIDTH) * TABLE_WIDTH
+    out = np.empty((padded, 4), np.float32)
+    np.clip(src, 0.0, 1.0, out=out[:m])
+    out[m:] = 0.0
+    out[0] = 0.0
+    return out[:m]
 
 
 def table_image(colors: np.ndarray, width: int = TABLE_WIDTH) -> np.ndarray:
     """Lay a validated ``(m, 4)`` float32 table out as a row-major RGBA image.
 
-    Dense id ``d`` lives at texel ``(d % width, d // width)``.
+    Dense id ``d`` lives at texel ``(d % width, d // width)``.  A table from
+    :func:`check_colors` already sits in a padded buffer, so this is a view.
 
     Returns
     -------
@@ -138,6 +146,15 @@ def table_image(colors: np.ndarray, width: int = TABLE_WIDTH) -> np.ndarray:
     if m <= width:
         return np.ascontiguousarray(colors.reshape(1, m, 4))
     rows = -(-m // width)
+    base = colors.base if colors.base is not None else None
+    if (
+        base is not None
+        and isinstance(base, np.ndarray)
+        and base.dtype == np.float32
+        and base.shape == (rows * width, 4)
+        and colors.ctypes.data == base.ctypes.data
+    ):
+        return base.reshape(rows, width, 4)
     img = np.zeros((rows * width, 4), np.float32)
     img[:m] = colors
     return img.reshape(rows, width, 4)
