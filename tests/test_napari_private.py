@@ -169,3 +169,14 @@ def test_custom_3d_view_swaps_nodes(shown_viewer):
         assert view.node is napari_2d
     finally:
         del visual.layer_to_visual[Custom]
+
+
+def test_unwrap_viewer_sees_through_the_public_only_proxy(shown_viewer):
+    from napari.utils._proxies import PublicOnlyProxy
+
+    from napari_volume_puzzle._napari._private import unwrap_viewer
+
+    proxy = PublicOnlyProxy(shown_viewer)
+    assert proxy is not shown_viewer
+    assert unwrap_viewer(proxy) is shown_viewer
+    assert unwrap_viewer(shown_viewer) is shown_viewer

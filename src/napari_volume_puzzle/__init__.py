@@ -71,6 +71,7 @@ _LAZY: dict[str, str] = {
     "stride_downsample": "mixture",
     # napari (imports napari only when called)
     "add_puzzle_volume": "_napari.puzzle_layer",
+    "PuzzleVolume": "_napari.puzzle_layer",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

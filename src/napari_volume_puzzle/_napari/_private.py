@@ -17,6 +17,7 @@ __all__ = [
     "layer_ndisplay",
     "LabelsTypeString",
     "custom_3d_labels_vispy_layer",
+    "unwrap_viewer",
 ]
 
 
@@ -187,3 +188,14 @@ def custom_3d_labels_vispy_layer() -> type:
     VispyCustom3DLabelsLayer.__name__ = VispyCustom3DLabelsLayer.__qualname__ = "VispyCustom3DLabelsLayer"
     _CUSTOM_3D_CLASS = VispyCustom3DLabelsLayer
     return VispyCustom3DLabelsLayer
+
+
+def unwrap_viewer(viewer):
+    """The real viewer behind napari's ``PublicOnlyProxy`` (what plugin widgets receive).
+
+    The proxy re-wraps every layer it hands out, so layer identity and the vispy side
+    (the custom renderer) need the object behind it.
+    """
+    while hasattr(type(viewer), "__wrapped__") and hasattr(viewer, "__wrapped__"):
+        viewer = viewer.__wrapped__
+    return viewer

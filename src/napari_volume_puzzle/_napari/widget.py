@@ -122,10 +122,9 @@ class VolumePuzzleWidget(QWidget):
         # napari hands plugin widgets a public-only proxy of the viewer that re-wraps every
         # layer it returns; the widget needs the layers themselves (identity, colours) and
         # the custom renderer the real viewer, so use the object behind the proxy
-        viewer = napari_viewer
-        while hasattr(type(viewer), "__wrapped__") and hasattr(viewer, "__wrapped__"):
-            viewer = viewer.__wrapped__
-        self.viewer = viewer
+        from ._private import unwrap_viewer
+
+        self.viewer = unwrap_viewer(napari_viewer)
         self._layer: Any = None
         self._layer_choices: list = []
         self._image_choices: list = []
