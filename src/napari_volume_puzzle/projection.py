@@ -31,6 +31,16 @@ k nearest fitted points (UMAP: membership-weighted mean then a short SGD with th
 points fixed; t-SNE: affinity-weighted mean). PCA fits its axes on the subsample if one is
 asked for and projects all points.
 
+Why our own UMAP and t-SNE
+--------------------------
+On 1e4 x 10 (two cores, benchmarks/bench_projection.py) umap-learn 0.6 with a seed spends
+~2-9 s importing and 20-80 s in its first fit (numba compilation of uncached functions,
+seeded single-threaded layout); our UMAP takes ~4 s in a fresh process including imports,
+~3 s repeated, with the same trustworthiness (0.9672 vs 0.9673 clustered, 0.9991 vs 0.9993
+swiss roll). scikit-learn's TSNE takes 75 s CPU and openTSNE 43-64 s; ours 5-9 s at equal
+trustworthiness (0.9797 vs 0.9796 / 0.9798). No umap, pynndescent, openTSNE or
+scikit-learn import is needed.
+
 Determinism
 -----------
 The same ``X``, ``method``, ``seed`` and parameters give bit-identical output within a
@@ -58,9 +68,13 @@ __all__ = ["METHODS", "SUBSAMPLE_DEFAULTS", "CACHE_SIZE", "project", "clear_cach
 
 METHODS: tuple[str, ...] = ("pca", "umap", "tsne")
 
-#: Points above which the embedding is fitted on a random subsample of this many rows
-#: (None: never). Measured in ``benchmarks/bench_projection.py``.
-SUBSAMPLE_DEFAULTS: dict[str, int | None] = {"pca": None, "umap": 50_000, "tsne": 20_000}
+#: Rows above which the embedding is fitted on a seeded random subsample of this many rows
+#: and the rest placed (None: never). Chosen so a default call stays around 10 s of one core.
+#: Cost in quality, measured by ``benchmarks/bench_projection.py`` at n = 50 000 x 10
+#: (trustworthiness k=10 on 2 000 points, full fit vs fit on 10 000 + placement):
+#: UMAP blobs 0.9639 vs 0.9624, swiss roll 0.9950 vs 0.9990 (20 s vs 7 s CPU);
+#: t-SNE blobs 0.9758 vs 0.9653, swiss roll 0.9952 vs 0.9988 (34 s vs 8 s CPU).
+SUBSAMPLE_DEFAULTS: dict[str, int | None] = {"pca": None, "umap": 20_000, "tsne": 20_000}
 
 #: Number of cached projections kept in the process.
 CACHE_SIZE = 8
