@@ -87,6 +87,7 @@ def _montage(puzzle, res, truth, args):
 
     from napari_volume_puzzle._napari._private import resize_window
     from napari_volume_puzzle._napari.colors import apply_segment_colors
+    from napari_volume_puzzle._napari.puzzle_layer import add_puzzle_volume
 
     counts = np.bincount(res.peak[res.peak >= 0], minlength=res.n_peaks)
     order = np.argsort(-counts)[: args.max_panels - 1]
@@ -98,13 +99,24 @@ def _montage(puzzle, res, truth, args):
         layer = viewer.add_labels(puzzle.labels, name="sphere puzzle", features=puzzle.features)
         viewer.dims.ndisplay = 3
         viewer.camera.angles = tuple(args.angles)
-        apply_segment_colors(layer, res.segment_ids, res.rgba)
+        viewer.reset_view()
+        if args.renderer == "custom":
+            volume = add_puzzle_volume(viewer, layer, colors=(res.segment_ids, res.rgba))
+            if volume.fallback_reason:
+                print(f"    custom renderer unavailable ({volume.fallback_reason}): napari's own", flush=True)
+
+            def paint(ids, rgba):
+                volume.set_colors(ids, rgba)
+        else:
+            def paint(ids, rgba):
+                apply_segment_colors(layer, ids, rgba)
+        paint(res.segment_ids, res.rgba)
         panels.append((viewer.screenshot(canvas_only=True, flash=False),
                        f"automatic TF: {res.n_peaks} peaks"))
         for p in order:
             alphas = np.where(np.arange(res.n_peaks) == p, 1.0, args.background_opacity)
             shown = res.recolor(peak_opacity=alphas)
-            apply_segment_colors(layer, shown.segment_ids, shown.rgba)
+            paint(shown.segment_ids, shown.rgba)
             n_word = int(np.sum(word & (res.peak == p)))
             panels.append((viewer.screenshot(canvas_only=True, flash=False),
                            f"peak {p}: {counts[p]} segments ({n_word} of the word)"))
@@ -113,18 +125,21 @@ def _montage(puzzle, res, truth, args):
     return _tile(panels)
 
 
-def _tile(panels):
-    """Tile (image, caption) pairs in a row, captions drawn on top."""
+def _tile(panels, columns: int = 3):
+    """Tile (image, caption) pairs in rows of ``columns``, each caption above its image."""
     import numpy as np
     from PIL import Image, ImageDraw
 
-    h = max(img.shape[0] for img, _ in panels)
+    h = max(img.shape[0] for img, _ in panels) + 28
     w = max(img.shape[1] for img, _ in panels)
-    canvas = Image.new("RGB", (w * len(panels), h + 28), (16, 16, 16))
+    cols = min(columns, len(panels))
+    rows = -(-len(panels) // cols)
+    canvas = Image.new("RGB", (w * cols, h * rows), (16, 16, 16))
     draw = ImageDraw.Draw(canvas)
     for k, (img, caption) in enumerate(panels):
-        canvas.paste(Image.fromarray(np.ascontiguousarray(img[..., :3])), (k * w, 28))
-        draw.text((k * w + 8, 8), caption, fill=(230, 230, 230))
+        x, y = (k % cols) * w, (k // cols) * h
+        canvas.paste(Image.fromarray(np.ascontiguousarray(img[..., :3])), (x, y + 28))
+        draw.text((x + 8, y + 8), caption, fill=(230, 230, 230))
     return np.asarray(canvas)
 
 
@@ -171,10 +186,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--background-opacity", type=float, default=0.0,
                    help="opacity of the other peaks when one is highlighted")
     d.add_argument("--output", default="out/puzzle.png", help="screenshot file (PNG); '' for none")
-    d.add_argument("--width", type=int, default=700)
-    d.add_argument("--height", type=int, default=700)
+    d.add_argument("--width", type=int, default=1000)
+    d.add_argument("--height", type=int, default=720)
     d.add_argument("--angles", type=float, nargs=3, default=(0.0, 0.0, 90.0),
                    help="napari 3D camera angles (default: looking down z onto the y-x plane)")
+    d.add_argument("--renderer", choices=("custom", "napari"), default="custom",
+                   help="the plugin's label-volume renderer, or napari's own Labels rendering")
     d.add_argument("--max-panels", type=int, default=5, help="all peaks + this many minus one peaks")
     d.set_defaults(func=_demo)
 

@@ -525,7 +525,10 @@ class PuzzleVolume:
             source.visible = self._source_visible
             source.refresh()  # the shared array may have been painted through the puzzle layer
             if source in self._viewer.layers:
-                self._viewer.layers.selection.active = source
+                try:
+                    self._viewer.layers.selection.active = source
+                except Exception:  # noqa: BLE001 - napari's status update fails while a viewer closes
+                    logger.debug("could not reselect the source layer", exc_info=True)
         elif self._source_colormap is not None:
             source.colormap = self._source_colormap
 
