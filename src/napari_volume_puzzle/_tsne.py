@@ -315,6 +315,11 @@ def fit(
     return np.ascontiguousarray(Y)
 
 
+#: fitted neighbours a placed point is averaged from (fewer keep clusters' fine structure:
+#: at n = 6 000 blobs, trustworthiness 0.968 / 0.970 / 0.974 for k = 30 / 10 / 5)
+PLACE_NEIGHBORS = 5
+
+
 def place(
     X_fit: np.ndarray,
     Y_fit: np.ndarray,
@@ -323,15 +328,17 @@ def place(
     perplexity: float = 30.0,
     n_jobs: int | None = None,
 ) -> np.ndarray:
-    """Place new points at the affinity-weighted mean of their fitted neighbours' embedding.
+    """Place new points at the affinity-weighted mean of their nearest fitted points.
 
-    Each new point takes its ``min(3 * perplexity, n_fit)`` nearest fitted points with
-    Gaussian weights calibrated to ``perplexity`` (capped at a third of k, so the weights
-    stay local). Returns (m, 2) float64.
+    Each new point takes its ``PLACE_NEIGHBORS`` nearest fitted points with Gaussian weights
+    of perplexity ``k / 3`` (at least 1.5). ``perplexity`` (of the fit) is accepted for
+    symmetry and unused. Returns (m, 2) float64.
     """
     from napari_volume_puzzle._umap import exact_knn
 
-    k = int(min(max(3, round(perplexity)), X_fit.shape[0]))
+    k = int(min(PLACE_NEIGHBORS, X_fit.shape[0]))
     dist, ind = exact_knn(X_fit, k, query=X_new, n_jobs=n_jobs)
+    if k == 1:
+        return np.ascontiguousarray(Y_fit[ind[:, 0]])
     w = conditional_p(dist, max(1.5, k / 3.0))
     return np.ascontiguousarray(np.einsum("mk,mkd->md", w, Y_fit[ind]))

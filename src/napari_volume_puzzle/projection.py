@@ -28,7 +28,7 @@ Large inputs
 Past a per-method threshold (:data:`SUBSAMPLE_DEFAULTS`, overridable with ``subsample``)
 the embedding is fitted on a seeded random subsample and every other point is placed from its
 k nearest fitted points (UMAP: membership-weighted mean then a short SGD with the fitted
-points fixed; t-SNE: affinity-weighted mean). PCA fits its axes on the subsample if one is
+points fixed; t-SNE: affinity-weighted mean of the 5 nearest fitted points). PCA fits its axes on the subsample if one is
 asked for and projects all points.
 
 Why our own UMAP and t-SNE
