@@ -185,16 +185,55 @@ def test_translucent_matches_reference(canvas_factory, axis, reverse):
 
 def test_step_size_and_early_termination_match(canvas_factory):
     index = random_volume((13, 11, 9), n=12, seed=7, empty_fraction=0.0)
-    index[index == 0] = 1  # dense: no empty block
+    index[index == 0] = 1  # dense: no empty block; the corner block holds id 1 only
     colors = random_colors(12, seed=3, alpha=(0.5, 0.95))
-    for step in (0.37, 1.3):
-        crop, _, vis, _ = render_axis(canvas_factory, index, colors, relative_step_size=step)
-        assert not vis._skip_empty  # no empty block: compiled without the occupancy test
-        ref = raycast_reference(index, colors, relative_step_size=step)
-        mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
-        assert np.all(mad <= TOL), (step, mad)
+    mixed = index.copy()
+    mixed[0, 0, 0] = 2  # no single-id block either
+    for vol, runs in ((index, True), (mixed, False)):
+        for step in (0.37, 1.3):
+            crop, _, vis, _ = render_axis(canvas_factory, vol, colors, relative_step_size=step)
+            # block runs are compiled in only where a block is empty, single-id or invisible
+            assert vis._skip_empty == runs
+            ref = raycast_reference(vol, colors, relative_step_size=step)
+            mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
+            assert np.all(mad <= TOL), (runs, step, mad)
     # the early-termination rule is visible: the reference stops above 0.99
     assert ref[..., 3].max() < 1.0 and ref[..., 3].max() > 0.99
+
+
+@pytest.mark.parametrize("mode", ["translucent", "first_hit"])
+def test_transparent_segments_are_skipped_and_reappear(canvas_factory, mode):
+    """Most segments at alpha 0 (blocks skipped by colour), then one made visible."""
+    rng = np.random.default_rng(11)
+    # 4^3-voxel pieces, so that some 8^3 blocks hold a single id
+    coarse = rng.integers(1, 61, size=(5, 5, 6))
+    index = np.kron(coarse, np.ones((4, 4, 4), int))[:19, :18, :21].astype(np.uint32)
+    index[:8, :8, :8] = 7  # a single-id block
+    index[rng.random(index.shape) < 0.05] = 0
+    colors = random_colors(60, seed=5, alpha=(0.05, 0.4))
+    colors[rng.random(61) < 0.9, 3] = 0.0  # ~90 % fully transparent
+    colors[7, 3] = 0.3
+    hidden = 13
+    colors[hidden, 3] = 0.0
+    for axis, reverse in ((0, False), (2, True)):
+        crop, _, vis, canvas = render_axis(canvas_factory, index, colors, axis=axis, reverse=reverse, mode=mode)
+        assert vis._skip_empty
+        assert (vis._block_vis == 0).any() and (vis._block_vis > 0).any()  # the colour skip matters
+        ref = raycast_reference(index, colors, axis=axis, reverse=reverse, mode=mode)
+        assert np.all(np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1)) <= TOL), (axis, mode)
+        assert ref[..., 3].max() > 0.2  # something is drawn
+        # a segment that was invisible everywhere becomes visible
+        before = vis._block_vis.copy()
+        shown = colors.copy()
+        shown[hidden] = (1.0, 0.0, 1.0, 0.8)
+        vis.set_colors(shown)
+        assert (vis._block_vis > before).any()  # some blocks only hold hidden segments
+        lateral = [a for a in range(3) if a != axis]
+        crop = canvas.render().astype(np.float64)[4:4 + index.shape[lateral[0]] * 8,
+                                                   4:4 + index.shape[lateral[1]] * 8] / 255.0
+        ref2 = raycast_reference(index, shown, axis=axis, reverse=reverse, mode=mode)
+        assert np.abs(ref2 - ref).max() > 0.5  # the new segment changes the image
+        assert np.all(np.abs(crop - upsample(ref2, 8)).mean(axis=(0, 1)) <= TOL), (axis, mode)
 
 
 @pytest.mark.parametrize("axis,reverse", [(0, False), (2, True)])
@@ -403,7 +442,7 @@ def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
         return orig(commands)
 
     monkeypatch.setattr(parser, "parse", spy)
-    volume_ids = {vis._index_tex.id, vis._occ_tex.id}
+    volume_ids = {vis._index_tex.id, vis._block_uid_tex.id}
     for ids_tex, wts_tex in vis._level_tex:
         volume_ids |= {ids_tex.id, wts_tex.id}
     new = random_colors(20, 1)
@@ -416,6 +455,27 @@ def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
     assert uploaded == 21 * 16  # the table only: 21 RGBA32F texels
     # and the new colours are on screen
     ref = raycast_reference(index, new)
+    assert np.all(np.abs(img - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
+    # fading segments out changes which blocks are visible: the table and the
+    # 1-byte-per-block visibility texture travel, still never the volume
+    faded = new.copy()
+    inner = np.unique(index[8:16, 8:16, 8:16])
+    faded[inner, 3] = 0.0  # the far corner block only holds invisible segments now
+    seen.clear()
+    vis.set_colors(faded)
+    img = canvas.render().astype(np.float64)[4:-4, 4:-4] / 255.0
+    data = [c for c in seen if c[0] == "DATA"]
+    assert {c[1] for c in data} == {vis._table_tex.id, vis._block_vis_tex.id}
+    n_blocks = int(np.prod([-(-d // tx.OCCUPANCY_BLOCK) for d in index.shape]))
+    assert sum(np.asarray(c[3]).nbytes for c in data) == 21 * 16 + n_blocks
+    expected_vis = np.zeros(n_blocks, bool)
+    for b, (bz, by, bx) in enumerate(np.ndindex(*[-(-d // tx.OCCUPANCY_BLOCK) for d in index.shape])):
+        e = tx.OCCUPANCY_BLOCK
+        blk = index[bz * e:(bz + 1) * e, by * e:(by + 1) * e, bx * e:(bx + 1) * e]
+        expected_vis[b] = np.any(faded[blk[blk != 0], 3] > 0)
+    assert not expected_vis.all()  # some block really becomes invisible
+    np.testing.assert_array_equal(vis._block_vis.ravel() > 0, expected_vis)
+    ref = raycast_reference(index, faded)
     assert np.all(np.abs(img - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
     # control: set_data does re-upload the volume (the spy sees volume uploads)
     seen.clear()

@@ -310,3 +310,118 @@ def pack_level(ids: np.ndarray, weights: np.ndarray, factor: int) -> PackedLevel
     id_img = pack_rgb8(ids.reshape(z, y, x * kp))
     w_img = np.ascontiguousarray(weights.reshape(z, y, x * kp // 4, 4))
     return PackedLevel(ids=id_img, weights=w_img, factor=int(factor), shape=(z, y, x), groups=kp // 4)
+
+
+@dataclass(frozen=True)
+class BlockSegments:
+    """Which dense ids each occupancy block holds (geometry: colour edits never change it).
+
+    Attributes
+    ----------
+    shape : tuple of int
+        ``(bz, by, bx)`` blocks of ``block**3`` level-0 voxels.
+    indptr : np.ndarray
+        ``(bz * by * bx + 1,)`` int64 CSR row pointers, blocks in C order.
+    ids : np.ndarray
+        ``(nnz,)`` uint32 dense ids (background excluded), sorted within a block;
+        block ``b`` holds ``ids[indptr[b]:indptr[b + 1]]``.
+    uniform : np.ndarray
+        ``(bz, by, bx)`` uint32: the id of a block whose voxels all carry that one
+        non-background id, else 0.
+    block : int
+        Block edge in voxels.
+    """
+
+    shape: tuple[int, int, int]
+    indptr: np.ndarray
+    ids: np.ndarray
+    uniform: np.ndarray
+    block: int
+
+
+def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegments:
+    """List the dense ids of every ``block**3`` block (CSR) and find single-id blocks.
+
+    Works one slab of blocks at a time (numpy only, memory ~ one slab); blocks with
+    a single value cost a min/max, only mixed blocks are sorted.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        ``(Z, Y, X)`` dense index volume (validated by the caller); not modified.
+    block : int
+        Block edge in voxels.
+
+    Returns
+    -------
+    BlockSegments
+    """
+    z, y, x = index.shape
+    bz, by, bx = -(-z // block), -(-y // block), -(-x // block)
+    nper = bz and by * bx
+    counts = np.zeros(bz * by * bx, np.int64)
+    uniform = np.zeros(bz * by * bx, np.uint32)
+    chunks = []
+    slab = np.zeros((block, by * block, bx * block), np.uint32)
+    for k in range(bz):  # one slab of blocks per iteration (bz <= 256 slabs)
+        part = index[k * block:(k + 1) * block]
+        slab[:] = 0
+        slab[: part.shape[0], :y, :x] = part
+        rows = slab.reshape(block, by, block, bx, block).transpose(1, 3, 0, 2, 4).reshape(nper, block**3)
+        lo = rows.min(axis=1)
+        hi = rows.max(axis=1)
+        single = lo == hi
+        uni = np.where(single, lo, 0).astype(np.uint32)
+        uniform[k * nper:(k + 1) * nper] = uni
+        mixed = np.flatnonzero(~single)
+        # per block: its distinct non-zero values, in block order
+        cnt = (uni != 0).astype(np.int64)
+        vals = np.empty(0, np.uint32)
+        owner = np.empty(0, np.int64)
+        if mixed.size:
+            srt = np.sort(rows[mixed], axis=1)
+            keep = np.empty(srt.shape, bool)
+            keep[:, 0] = srt[:, 0] != 0
+            np.not_equal(srt[:, 1:], srt[:, :-1], out=keep[:, 1:])
+            keep[:, 1:] &= srt[:, 1:] != 0
+            cnt[mixed] = keep.sum(axis=1)
+            r, c = np.nonzero(keep)
+            vals = srt[r, c]
+            owner = mixed[r]
+        singles = np.flatnonzero(uni)
+        allv = np.concatenate([vals, uni[singles]])
+        allo = np.concatenate([owner, singles])
+        order = np.argsort(allo, kind="stable")
+        chunks.append(allv[order])
+        counts[k * nper:(k + 1) * nper] = cnt
+    indptr = np.zeros(counts.size + 1, np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    ids = np.concatenate(chunks) if chunks else np.empty(0, np.uint32)
+    return BlockSegments(shape=(bz, by, bx), indptr=indptr, ids=ids.astype(np.uint32, copy=False),
+                         uniform=uniform.reshape(bz, by, bx), block=int(block))
+
+
+def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
+    """Per block: does any of its segments have a non-zero alpha under ``colors``?
+
+    This is the transfer-function-aware occupancy: a block whose segments are all
+    fully transparent (or that holds only background) is skipped like empty space.
+    Cost: one gather of the alpha column over the CSR ids and a cumulative sum.
+
+    Parameters
+    ----------
+    blocks : BlockSegments
+        From :func:`block_segments`.
+    colors : np.ndarray
+        ``(m, 4)`` validated colour table, ``m`` above every id in ``blocks``.
+
+    Returns
+    -------
+    np.ndarray
+        ``(bz, by, bx)`` uint8: 255 where the block has a visible segment, else 0.
+    """
+    vis = colors[:, 3] > 0.0
+    hits = np.zeros(blocks.ids.size + 1, np.int64)
+    np.cumsum(vis[blocks.ids], out=hits[1:])
+    any_vis = hits[blocks.indptr[1:]] > hits[blocks.indptr[:-1]]
+    return (any_vis.astype(np.uint8) * np.uint8(255)).reshape(blocks.shape)

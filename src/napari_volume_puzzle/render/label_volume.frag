@@ -25,7 +25,8 @@ uniform sampler3D u_index;        // RGB8 dense ids, nearest
 uniform vec3 u_shape;             // (X, Y, Z) level-0 voxels
 uniform sampler2D u_table;        // RGBA32F colour table, nearest
 uniform vec2 u_table_size;        // (W, rows) texels of the table image
-uniform sampler3D u_occupancy;    // 1 byte per block: any non-background voxel
+uniform sampler3D u_block_visible; // R8 per block: any segment with alpha > 0 (colour-dependent)
+uniform sampler3D u_block_uniform; // RGB8 per block: the id of a single-id block, else 0
 uniform vec3 u_occ_shape;         // (x, y, z) blocks
 uniform float u_block;            // block edge in level-0 voxels
 uniform float u_relative_step_size;

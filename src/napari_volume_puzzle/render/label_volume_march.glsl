@@ -15,6 +15,7 @@
         vec3 p = entry + ray * t;
 //@SKIP
         vec4 smp = SAMPLE;
+        float smp_n = 1.0;              // one sample (runs are a level-0 thing)
         float smp_len = m * h0;         // interval length, level-0 voxels
         float smp_level = LEVEL.0;
         // mode-specific compositing (translucent or first hit)

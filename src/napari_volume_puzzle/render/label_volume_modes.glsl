@@ -5,8 +5,17 @@
 //== translucent composite
 // front-to-back compositing of premultiplied colour, opacity corrected for
 // the interval length: a_step = 1 - (1 - a)^length
+// (smp_len = the whole run of smp_n equal samples: one step of the summed
+// length equals smp_n single steps; a run is cut at the sample after which a
+// sample-by-sample march would stop)
 if (smp.a > 0.0) {
-    float a_step = smp.a >= 1.0 ? 1.0 : 1.0 - pow(1.0 - smp.a, smp_len);
+    float len = smp_len;
+    if (smp_n > 1.0 && smp.a < 1.0) {
+        float per = smp_len / smp_n;
+        float k = floor(log((1.0 - OPAQUE) / (1.0 - acc.a)) / min(per * log(1.0 - smp.a), -1e-30)) + 1.0;
+        len = per * clamp(k, 1.0, smp_n);
+    }
+    float a_step = smp.a >= 1.0 ? 1.0 : 1.0 - pow(1.0 - smp.a, len);
     if (acc.a <= 0.0)
         depth_point = p;
     acc.rgb += (1.0 - acc.a) * (a_step / smp.a) * smp.rgb;
@@ -20,7 +29,8 @@ if (acc.a <= 0.0)
 gl_FragColor = vec4(acc.rgb / acc.a, acc.a * u_opacity);
 
 //== first_hit composite
-// the first sample whose alpha exceeds the threshold; shaded after the loops
+// the first sample whose alpha exceeds the threshold (of a run: its first
+// sample, all are equal); shaded after the loops
 if (smp.a > u_threshold) {
     hit_lev = smp_level;
     hit_p = p;

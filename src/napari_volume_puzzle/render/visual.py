@@ -85,10 +85,13 @@ def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
 
     Only the levels actually uploaded get a loop: a software rasteriser runs every
     loop body at least once, so unused loops would still cost texture fetches.
-    ``skip_empty=False`` leaves out the occupancy test (for volumes without empty
-    blocks, where it would only cost a fetch per sample).
+    ``skip_empty=False`` leaves out the block tests (for volumes whose blocks are
+    all visible and mixed, where they would only cost two fetches per sample);
+    with them, level 0 marches in block-wise runs (label_volume_march0.glsl) and
+    the coarse levels skip invisible blocks.
     """
     march = _strip_header(_shader_source("label_volume_march.glsl"))
+    march0 = _strip_header(_shader_source("label_volume_march0.glsl"))
     skip = _strip_header(_shader_source("label_volume_skip.glsl"))
     composite = _mode_snippets()[f"{mode} composite"]
     indent = " " * 8
@@ -100,11 +103,14 @@ def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
             sample = "sample_level0(p)"
         else:
             sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
-        body = march.replace("LEVEL", str(lv)).replace("FACTOR", str(factor)).replace("SAMPLE", sample)
+        if lv == 0 and skip_empty:
+            body = march0
+        else:
+            body = march.replace("LEVEL", str(lv)).replace("FACTOR", str(factor)).replace("SAMPLE", sample)
         out = []
         for line in body.splitlines():
             if line.strip() == "//@SKIP":
-                if skip_empty and factor <= tx.OCCUPANCY_BLOCK:
+                if skip_empty and 1 < factor <= tx.OCCUPANCY_BLOCK:
                     out.append(skip)
             elif line.strip() == "//@COMPOSITE":
                 out.append(composite)
@@ -231,8 +237,13 @@ class LabelVolumeVisual(Visual):
         # textures are created on first data; placeholders keep samplers bound
         self._index_tex = Texture3D(np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest",
                                     wrapping="clamp_to_edge", internalformat="rgb8")
-        self._occ_tex = Texture3D(np.zeros((1, 1, 1), np.uint8), interpolation="nearest",
-                                  wrapping="clamp_to_edge")
+        self._block_vis_tex = Texture3D(np.zeros((1, 1, 1), np.uint8), interpolation="nearest",
+                                        wrapping="clamp_to_edge")
+        self._block_uid_tex = Texture3D(np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest",
+                                        wrapping="clamp_to_edge", internalformat="rgb8")
+        self._blocks: tx.BlockSegments | None = None
+        self._block_vis: np.ndarray | None = None
+        self._table: np.ndarray | None = None
         self._table_tex = Texture2D(np.zeros((1, 1, 4), np.float32), interpolation="nearest",
                                     wrapping="clamp_to_edge", internalformat="rgba32f")
         self._level_tex: list[tuple[Texture3D, Texture3D]] = []
@@ -248,7 +259,8 @@ class LabelVolumeVisual(Visual):
         prog = self.shared_program
         prog["a_position"] = self._vertices
         prog["u_index"] = self._index_tex
-        prog["u_occupancy"] = self._occ_tex
+        prog["u_block_visible"] = self._block_vis_tex
+        prog["u_block_uniform"] = self._block_uid_tex
         prog["u_table"] = self._table_tex
         prog["u_block"] = float(tx.OCCUPANCY_BLOCK)
         for lv, (ids, wts) in enumerate(self._level_tex, start=1):
@@ -313,11 +325,16 @@ class LabelVolumeVisual(Visual):
 
         # geometry textures
         self._index_tex.set_data(tx.pack_rgb8(index))
-        occ = tx.occupancy(index)
-        self._occ_tex.set_data(occ)
-        # empty-space skipping pays off only where there is empty space: it costs
-        # one fetch per sample (a geometric property: colour edits never change it)
-        self._skip_empty = bool(np.count_nonzero(occ == 0) >= SKIP_MIN_EMPTY_FRACTION * occ.size)
+        blocks = tx.block_segments(index)
+        self._blocks = blocks
+        self._block_uid_tex.set_data(tx.pack_rgb8(blocks.uniform))
+        # block runs / skipping pay off only where blocks are empty or single-id
+        # (geometry) or fully transparent (colours, see _upload_table): they cost
+        # two fetches per sample
+        empty = blocks.indptr[1:] == blocks.indptr[:-1]
+        n_runs = int(np.count_nonzero(empty)) + int(np.count_nonzero(blocks.uniform))
+        self._skip_empty = bool(n_runs >= SKIP_MIN_EMPTY_FRACTION * empty.size)
+        self._block_vis = None
         for lv, pl in enumerate(packed, start=1):
             ids_tex, wts_tex = self._level_tex[lv - 1]
             ids_tex.set_data(pl.ids)
@@ -335,8 +352,7 @@ class LabelVolumeVisual(Visual):
         if tuple(index.shape) != self._vol_shape:
             self._vol_shape = tuple(int(s) for s in index.shape)
             self._need_vertex_update = True
-        if table is not None:
-            self._upload_table(table)
+        self._upload_table(table if table is not None else self._table)
         self.update()
 
     @property
@@ -344,7 +360,11 @@ class LabelVolumeVisual(Visual):
         return self._table_len
 
     def set_colors(self, colors: np.ndarray) -> None:
-        """Replace the colour table; uploads only the table texture, never the volume.
+        """Replace the colour table; uploads only small tables, never the volume.
+
+        Uploads the table texture and, when it changed, the block-visibility
+        texture (1 byte per block: does the block hold a segment with alpha > 0),
+        computed from the per-block segment lists of :meth:`set_data`.
 
         Parameters
         ----------
@@ -361,6 +381,16 @@ class LabelVolumeVisual(Visual):
         self._table_tex.set_data(img)
         self.shared_program["u_table_size"] = (float(img.shape[1]), float(img.shape[0]))
         self._table_len = table.shape[0]
+        self._table = table
+        # transfer-function-aware skipping: blocks whose segments are all at alpha 0
+        vis = tx.block_visibility(self._blocks, table)
+        if self._block_vis is None or not np.array_equal(vis, self._block_vis):
+            self._block_vis_tex.set_data(vis)
+            self._block_vis = vis
+            if not self._skip_empty and np.count_nonzero(vis == 0) >= SKIP_MIN_EMPTY_FRACTION * vis.size:
+                # now worth the block tests (kept on until the next set_data)
+                self._skip_empty = True
+                self._update_shader()
 
     # ------------------------------------------------------------ properties
     @property
