@@ -72,8 +72,8 @@ METHODS: tuple[str, ...] = ("pca", "umap", "tsne")
 #: and the rest placed (None: never). Chosen so a default call stays around 10 s of one core.
 #: Cost in quality, measured by ``benchmarks/bench_projection.py`` at n = 50 000 x 10
 #: (trustworthiness k=10 on 2 000 points, full fit vs fit on 10 000 + placement):
-#: UMAP blobs 0.9639 vs 0.9624, swiss roll 0.9950 vs 0.9990 (20 s vs 7 s CPU);
-#: t-SNE blobs 0.9758 vs 0.9653, swiss roll 0.9952 vs 0.9988 (34 s vs 8 s CPU).
+#: UMAP blobs 0.9639 vs 0.9624, swiss roll 0.9950 vs 0.9990 (19-29 s vs 6-7 s CPU);
+#: t-SNE blobs 0.9758 vs 0.9699, swiss roll 0.9952 vs 0.9990 (34 s vs 7 s CPU).
 SUBSAMPLE_DEFAULTS: dict[str, int | None] = {"pca": None, "umap": 20_000, "tsne": 20_000}
 
 #: Number of cached projections kept in the process.
