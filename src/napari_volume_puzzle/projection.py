@@ -238,7 +238,7 @@ def _pca(X: np.ndarray, n_components: int, fit_rows: np.ndarray | None) -> np.nd
     """PCA scores via the p x p covariance (one BLAS pass over X when X is near-centred)."""
     Xf = X if fit_rows is None else X[fit_rows]
     m = Xf.shape[0]
-    mean = Xf.mean(axis=0)
+    mean = (np.ones(m) @ Xf) / m  # BLAS column sums: faster than ndarray.mean on tall X
     gram = Xf.T @ Xf
     cov = gram - m * np.outer(mean, mean)
     # the one-pass formula loses digits when a column's mean dwarfs its spread: recentre then
@@ -251,7 +251,7 @@ def _pca(X: np.ndarray, n_components: int, fit_rows: np.ndarray | None) -> np.nd
     s = np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(n_components)])
     s[s == 0] = 1.0
     V = V * s
-    return X @ V - mean @ V
+    return (V.T @ X.T).T - mean @ V
 
 
 def _umap(X: np.ndarray, seed: int, fit_rows: np.ndarray | None, n_jobs: int | None,
