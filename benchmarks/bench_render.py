@@ -11,9 +11,14 @@ Prints two tables (median of a few repeats, same process, same GL driver):
    ``layer.colormap = DirectLabelColormap(...)`` + ``viewer.screenshot()`` on the
    same labels (the colormap object is built beforehand and reported apart).
 2. Frame time of a full volume view (orthographic, rays along the first axis,
-   the volume filling the canvas).  Ours in translucent mode (opaque segments and
-   translucent alpha 0.1 per voxel) and first-hit mode; baseline napari 3D Labels
-   with its default rendering (``viewer.screenshot()``; both read pixels back).
+   the volume filling the canvas).  Ours in translucent mode (opaque segments,
+   translucent alpha 0.1 per voxel, and alpha 0.1 with 90 % of the segments faded
+   to alpha 0) and first-hit mode; baseline napari 3D Labels with its default
+   rendering (``viewer.screenshot()``; both read pixels back).
+
+``--before REV`` also times the visual as it was at git revision ``REV`` (its
+``render`` package is extracted into a temporary directory and imported as
+``render_before``), in the same process, for before/after figures.
 
 Full run: recolour at 1e4, 1e5, 1e6 segments on 128^3; frames at 256^3 and 512^3 on
 800 x 800 pixels.  ``--quick``: 64^3 / 1e3 and 1e4 segments; frames at 128^3 on
@@ -24,7 +29,12 @@ from __future__ import annotations
 
 import argparse
 import gc
+import importlib
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -63,6 +73,18 @@ def _blocky_labels(shape, n, block, seed, background=0.3):
     return np.ascontiguousarray(out[: shape[0], : shape[1], : shape[2]])
 
 
+def _sphere_labels(shape, radius=5, spacing=16):
+    """Balls of ``radius`` voxels centred on a ``spacing`` grid, one id each (sphere-puzzle-like)."""
+    cells = tuple(-(-s // spacing) for s in shape)
+    ids = np.arange(1, int(np.prod(cells)) + 1, dtype=np.uint32).reshape(cells)
+    out = np.repeat(np.repeat(np.repeat(ids, spacing, 0), spacing, 1), spacing, 2)
+    out = np.ascontiguousarray(out[: shape[0], : shape[1], : shape[2]])
+    r = [(np.arange(s) % spacing - spacing // 2) ** 2 for s in shape]
+    ball = (r[0][:, None, None] + r[1][None, :, None] + r[2][None, None, :]) <= radius * radius
+    out[~ball] = 0
+    return out, int(ids.size)
+
+
 def _random_table(n, seed, alpha):
     rng = np.random.default_rng(seed)
     t = rng.random((n + 1, 4)).astype(np.float32)
@@ -80,6 +102,31 @@ def _napari_colormap(table):
     return DirectLabelColormap(color_dict=color_dict)
 
 
+def _faded_table(n, seed, alpha, fraction):
+    """Like :func:`_random_table` with a random ``fraction`` of segments at alpha 0."""
+    t = _random_table(n, seed, alpha)
+    rng = np.random.default_rng(seed + 1000)
+    t[1:][rng.random(n) < fraction, 3] = 0.0
+    return t
+
+
+def _load_before(rev):
+    """Import the ``render`` package of git revision ``rev`` as ``render_before``."""
+    root = Path(__file__).resolve().parents[1]
+    sub = "src/napari_volume_puzzle/render"
+    names = subprocess.run(["git", "ls-tree", "--name-only", f"{rev}:{sub}"], cwd=root, check=True,
+                           capture_output=True, text=True).stdout.split()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_render_"))
+    pkg = tmp / "render_before"
+    pkg.mkdir()
+    for name in names:
+        blob = subprocess.run(["git", "show", f"{rev}:{sub}/{name}"], cwd=root, check=True,
+                              capture_output=True).stdout
+        (pkg / name).write_bytes(blob)
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module("render_before.visual")
+
+
 class Ours:
     """Our visual on a plain vispy canvas with an orthographic fit along axis 0."""
 
@@ -90,10 +137,13 @@ class Ours:
         self.size = size
         self.vis = None
 
-    def show(self, index, table, **kw):
+    def show(self, index, table, module=None, **kw):
         from vispy.visuals.transforms import STTransform
 
-        from napari_volume_puzzle.render import LabelVolume
+        if module is None:
+            from napari_volume_puzzle.render import LabelVolume
+        else:
+            LabelVolume = module.LabelVolume
 
         if self.vis is not None:
             self.vis.parent = None
@@ -170,23 +220,31 @@ def bench_recolour(ours, nap, shape, counts, repeats):
               f"   (ours: set_colors alone {1e3 * t_set:.1f} ms, frame alone {1e3 * t_frame:.1f} ms)")
 
 
-def bench_frames(ours, nap, shapes, repeats, canvas_px):
+def bench_frames(ours, nap, shapes, repeats, canvas_px, before=None, volume="blocky"):
     print(f"\n== frame time, {canvas_px} canvas, rays along axis 0 (median of {repeats}) ==")
-    print(f"{'volume':>9} {'variant':>28} {'ms':>9} {'vs napari':>10}")
+    print(f"{'volume':>9} {'variant':>36} {'ms':>9} {'vs napari':>10}")
+    versions = [("ours", None)] + ([("before", before)] if before is not None else [])
     for side in shapes:
         shape = (side, side, side)
-        labels = _blocky_labels(shape, n=5000, block=8, seed=side)
+        if volume == "spheres":
+            labels, n_seg = _sphere_labels(shape)
+        else:
+            labels, n_seg = _blocky_labels(shape, n=5000, block=8, seed=side), 5000
         nap.show(labels)
         t_nap = _median_time(nap.render, repeats)
-        print(f"{side:>6}^3 {'napari 3D labels (default)':>28} {1e3 * t_nap:>9.1f} {'1.00x':>10}")
-        for name, alpha, mode in (
-            ("ours translucent, opaque", 1.0, "translucent"),
-            ("ours translucent, a=0.1", 0.1, "translucent"),
-            ("ours first_hit", 1.0, "first_hit"),
+        print(f"{side:>6}^3 {volume + ': napari 3D labels (default)':>36} {1e3 * t_nap:>9.1f} {'1.00x':>10}")
+        for name, alpha, faded, mode in (
+            ("translucent, opaque", 1.0, 0.0, "translucent"),
+            ("translucent, a=0.1", 0.1, 0.0, "translucent"),
+            ("translucent, a=0.1, 90% a=0", 0.1, 0.9, "translucent"),
+            ("first_hit", 1.0, 0.0, "first_hit"),
         ):
-            ours.show(labels, _random_table(5000, seed=1, alpha=alpha), mode=mode)
-            t = _median_time(ours.render, repeats)
-            print(f"{side:>6}^3 {name:>28} {1e3 * t:>9.1f} {t / t_nap:>9.2f}x")
+            table = _faded_table(n_seg, seed=1, alpha=alpha, fraction=faded)
+            for who, module in versions:
+                ours.show(labels, table, module=module, mode=mode)
+                t = _median_time(ours.render, repeats)
+                label = f"{who} {name}"
+                print(f"{side:>6}^3 {label:>36} {1e3 * t:>9.1f} {t / t_nap:>9.2f}x")
         ours.vis.parent = None
         ours.vis = None
         del labels
@@ -199,6 +257,11 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--skip-recolour", action="store_true")
     ap.add_argument("--skip-frames", action="store_true")
+    ap.add_argument("--volume", choices=("blocky", "spheres"), default="blocky",
+                    help="frame volume: 8^3 blocks of 5000 labels with 30%% background blocks, or "
+                         "balls of radius 5 on a 16-voxel grid (sphere-puzzle-like)")
+    ap.add_argument("--before", metavar="REV", default=None,
+                    help="also time the render package of this git revision (frames only)")
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 5)
 
@@ -219,7 +282,8 @@ def main(argv=None) -> None:
             bench_recolour(ours, nap, (128, 128, 128), [10**4, 10**5, 10**6], repeats)
     if not args.skip_frames:
         shapes = [128] if args.quick else [256, 512]
-        bench_frames(ours, nap, shapes, repeats, size)
+        before = _load_before(args.before) if args.before else None
+        bench_frames(ours, nap, shapes, repeats, size, before, args.volume)
     nap.viewer.close()
     ours.canvas.close()
 

@@ -442,7 +442,7 @@ def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
         return orig(commands)
 
     monkeypatch.setattr(parser, "parse", spy)
-    volume_ids = {vis._index_tex.id, vis._block_uid_tex.id}
+    volume_ids = {vis._index_tex.id}
     for ids_tex, wts_tex in vis._level_tex:
         volume_ids |= {ids_tex.id, wts_tex.id}
     new = random_colors(20, 1)
@@ -457,7 +457,7 @@ def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
     ref = raycast_reference(index, new)
     assert np.all(np.abs(img - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
     # fading segments out changes which blocks are visible: the table and the
-    # 1-byte-per-block visibility texture travel, still never the volume
+    # 4-bytes-per-block block texture (single ids + visibility) travel, never the volume
     faded = new.copy()
     inner = np.unique(index[8:16, 8:16, 8:16])
     faded[inner, 3] = 0.0  # the far corner block only holds invisible segments now
@@ -465,9 +465,9 @@ def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
     vis.set_colors(faded)
     img = canvas.render().astype(np.float64)[4:-4, 4:-4] / 255.0
     data = [c for c in seen if c[0] == "DATA"]
-    assert {c[1] for c in data} == {vis._table_tex.id, vis._block_vis_tex.id}
+    assert {c[1] for c in data} == {vis._table_tex.id, vis._block_tex.id}
     n_blocks = int(np.prod([-(-d // tx.OCCUPANCY_BLOCK) for d in index.shape]))
-    assert sum(np.asarray(c[3]).nbytes for c in data) == 21 * 16 + n_blocks
+    assert sum(np.asarray(c[3]).nbytes for c in data) == 21 * 16 + 4 * n_blocks
     expected_vis = np.zeros(n_blocks, bool)
     for b, (bz, by, bx) in enumerate(np.ndindex(*[-(-d // tx.OCCUPANCY_BLOCK) for d in index.shape])):
         e = tx.OCCUPANCY_BLOCK

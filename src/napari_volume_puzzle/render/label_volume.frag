@@ -25,8 +25,8 @@ uniform sampler3D u_index;        // RGB8 dense ids, nearest
 uniform vec3 u_shape;             // (X, Y, Z) level-0 voxels
 uniform sampler2D u_table;        // RGBA32F colour table, nearest
 uniform vec2 u_table_size;        // (W, rows) texels of the table image
-uniform sampler3D u_block_visible; // R8 per block: any segment with alpha > 0 (colour-dependent)
-uniform sampler3D u_block_uniform; // RGB8 per block: the id of a single-id block, else 0
+uniform sampler3D u_blocks;       // RGBA8 per block: rgb = the id of a single-id block
+                                  // (else 0), a = any segment with alpha > 0 (colours)
 uniform vec3 u_occ_shape;         // (x, y, z) blocks
 uniform float u_block;            // block edge in level-0 voxels
 uniform float u_relative_step_size;
@@ -123,18 +123,12 @@ float alpha_at(vec3 p) {
     return sample_level0(p).a;
 }
 
-// distance along `dir` from p (inside block `blk`) to the block's far side
-float block_exit(vec3 p, vec3 dir, vec3 blk) {
+// distance along `dir` from p (inside block `blk`) to the block's far side;
+// inv_dir = 1 / max(|dir|, tiny) per axis (vector form: no branches)
+float block_exit(vec3 p, vec3 dir, vec3 inv_dir, vec3 blk) {
     vec3 lo = blk * u_block - 0.5;
-    vec3 hi = lo + u_block;
-    float d = 1e30;
-    if (dir.x > 0.0) d = min(d, (hi.x - p.x) / dir.x);
-    if (dir.x < 0.0) d = min(d, (lo.x - p.x) / dir.x);
-    if (dir.y > 0.0) d = min(d, (hi.y - p.y) / dir.y);
-    if (dir.y < 0.0) d = min(d, (lo.y - p.y) / dir.y);
-    if (dir.z > 0.0) d = min(d, (hi.z - p.z) / dir.z);
-    if (dir.z < 0.0) d = min(d, (lo.z - p.z) / dir.z);
-    return max(d, 0.0);
+    vec3 gap = mix(p - lo, lo + u_block - p, step(0.0, dir)) * inv_dir;
+    return max(min(gap.x, min(gap.y, gap.z)), 0.0);
 }
 
 // End (exclusive, in lattice positions) of the part of the ray drawn at
@@ -206,6 +200,7 @@ void main() {
     vec3 hit_p = vec3(0.0);
     vec4 hit_smp = vec4(0.0);
     float i = 0.0;                 // start of the current interval, in h0 units
+    vec3 inv_ray = 1.0 / max(abs(ray), vec3(1e-20));
 
     // One marching loop per level, in order of increasing level: the level
     // of a sample never decreases along a ray, so each loop takes over where

@@ -20,12 +20,13 @@
         vec3 vox = clamp(floor(p + 0.5), vec3(0.0), u_shape - 1.0);
         vec3 blk = clamp(floor(vox / u_block), vec3(0.0), u_occ_shape - 1.0);
         vec3 btc = (blk + 0.5) / u_occ_shape;
-        float visible = texture3D(u_block_visible, btc).r;
-        float uid = decode_id(texture3D(u_block_uniform, btc).rgb);
+        vec4 binfo = texture3D(u_blocks, btc);
+        float visible = binfo.a;
+        float uid = decode_id(binfo.rgb);
         float run = float(visible < 0.5 || uid > 0.5);
         float id = uid > 0.5 ? uid : decode_id(texture3D(u_index, (vox + 0.5) / u_shape).rgb);
         // samples i .. i_out - 1 have their midpoints inside the block
-        float i_out = max(ceil((t + block_exit(p, ray, blk)) / h0 - 0.5), i + 1.0);
+        float i_out = max(ceil((t + block_exit(p, ray, inv_ray, blk)) / h0 - 0.5), i + 1.0);
         float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
         vec4 smp = (visible < 0.5 || id < 0.5) ? vec4(0.0) : table_color(id);
         float smp_n = m;                // equal samples in this run

@@ -237,11 +237,10 @@ class LabelVolumeVisual(Visual):
         # textures are created on first data; placeholders keep samplers bound
         self._index_tex = Texture3D(np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest",
                                     wrapping="clamp_to_edge", internalformat="rgb8")
-        self._block_vis_tex = Texture3D(np.zeros((1, 1, 1), np.uint8), interpolation="nearest",
-                                        wrapping="clamp_to_edge")
-        self._block_uid_tex = Texture3D(np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest",
-                                        wrapping="clamp_to_edge", internalformat="rgb8")
+        self._block_tex = Texture3D(np.zeros((1, 1, 1, 4), np.uint8), interpolation="nearest",
+                                    wrapping="clamp_to_edge", internalformat="rgba8")
         self._blocks: tx.BlockSegments | None = None
+        self._block_rgba: np.ndarray | None = None  # (bz, by, bx, 4): single id bytes, visibility
         self._block_vis: np.ndarray | None = None
         self._table: np.ndarray | None = None
         self._table_tex = Texture2D(np.zeros((1, 1, 4), np.float32), interpolation="nearest",
@@ -259,8 +258,7 @@ class LabelVolumeVisual(Visual):
         prog = self.shared_program
         prog["a_position"] = self._vertices
         prog["u_index"] = self._index_tex
-        prog["u_block_visible"] = self._block_vis_tex
-        prog["u_block_uniform"] = self._block_uid_tex
+        prog["u_blocks"] = self._block_tex
         prog["u_table"] = self._table_tex
         prog["u_block"] = float(tx.OCCUPANCY_BLOCK)
         for lv, (ids, wts) in enumerate(self._level_tex, start=1):
@@ -327,7 +325,8 @@ class LabelVolumeVisual(Visual):
         self._index_tex.set_data(tx.pack_rgb8(index))
         blocks = tx.block_segments(index)
         self._blocks = blocks
-        self._block_uid_tex.set_data(tx.pack_rgb8(blocks.uniform))
+        self._block_rgba = np.zeros(blocks.shape + (4,), np.uint8)
+        self._block_rgba[..., :3] = tx.pack_rgb8(blocks.uniform)
         # block runs / skipping pay off only where blocks are empty or single-id
         # (geometry) or fully transparent (colours, see _upload_table): they cost
         # two fetches per sample
@@ -385,7 +384,8 @@ class LabelVolumeVisual(Visual):
         # transfer-function-aware skipping: blocks whose segments are all at alpha 0
         vis = tx.block_visibility(self._blocks, table)
         if self._block_vis is None or not np.array_equal(vis, self._block_vis):
-            self._block_vis_tex.set_data(vis)
+            self._block_rgba[..., 3] = vis
+            self._block_tex.set_data(self._block_rgba)
             self._block_vis = vis
             if not self._skip_empty and np.count_nonzero(vis == 0) >= SKIP_MIN_EMPTY_FRACTION * vis.size:
                 # now worth the block tests (kept on until the next set_data)
