@@ -626,3 +626,45 @@ def test_texture_packing_against_brute_force():
     assert tx.pack_rgb8(np.array(ids[cz, cy, cx, k]))[0] == pl.ids[cz, cy, col, 0]
     assert pl.weights[cz, cy, cx, k] == wts[cz, cy, cx, k]
     assert pl.weights[cz, cy, cx, 3] == 0  # padded slot
+
+
+def test_block_segments_and_visibility_against_brute_force():
+    rng = np.random.default_rng(4)
+    index = rng.integers(0, 7, size=(13, 17, 9)).astype(np.uint32) * 70001  # ids above 2**16
+    index[:8, :8, :8] = 5
+    index[8:, 8:16, :8] = 0
+    index[:8, 8:16, :4] = 9  # a single-id region that does not fill its block
+    bs = tx.block_segments(index, block=8)
+    assert bs.shape == (2, 3, 2)
+    colors = np.zeros((int(index.max()) + 1, 4), np.float32)
+    colors[[5, 140002], 3] = 0.5  # only these two ids are visible
+    vis = tx.block_visibility(bs, colors)
+    for b, (bz, by, bx) in enumerate(np.ndindex(*bs.shape)):
+        blk = index[bz * 8:bz * 8 + 8, by * 8:by * 8 + 8, bx * 8:bx * 8 + 8]
+        ids = sorted(set(blk.ravel().tolist()) - {0})
+        assert bs.ids[bs.indptr[b]:bs.indptr[b + 1]].tolist() == ids
+        # single id: the whole (padded) block holds one non-background id
+        whole = blk.shape == (8, 8, 8) and len(ids) == 1 and np.all(blk == ids[0])
+        assert bs.uniform[bz, by, bx] == (ids[0] if whole else 0)
+        assert vis[bz, by, bx] == (255 if any(colors[i, 3] > 0 for i in ids) else 0)
+    assert bs.uniform[0, 0, 0] == 5 and bs.uniform[0, 1, 0] == 0
+
+
+def test_block_skip_levels_against_brute_force():
+    rng = np.random.default_rng(3)
+    vis = rng.random((9, 12, 7)) < 0.03
+    vis[:8, :8] = False
+    out = tx.block_skip_levels(vis)
+    assert (out == 3).any()  # an 8^3 cube of invisible blocks is found
+    for z, y, x in np.ndindex(vis.shape):
+        if vis[z, y, x]:
+            assert out[z, y, x] == 255
+            continue
+        # largest s whose aligned cube of 2**s blocks (clipped to the grid) is invisible
+        best = 0
+        for s in range(1, tx.MAX_SKIP_LEVEL + 1):
+            f = 1 << s
+            if vis[z // f * f:z // f * f + f, y // f * f:y // f * f + f, x // f * f:x // f * f + f].any():
+                break
+            best = s
+        assert out[z, y, x] == best, (z, y, x)

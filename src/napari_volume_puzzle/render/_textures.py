@@ -425,3 +425,45 @@ def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
     np.cumsum(vis[blocks.ids], out=hits[1:])
     any_vis = hits[blocks.indptr[1:]] > hits[blocks.indptr[:-1]]
     return (any_vis.astype(np.uint8) * np.uint8(255)).reshape(blocks.shape)
+
+
+#: largest skip level of :func:`block_skip_levels`: invisible cubes of up to ``2**MAX_SKIP_LEVEL`` blocks
+MAX_SKIP_LEVEL: int = 6
+
+
+def block_skip_levels(visible: np.ndarray, max_level: int = MAX_SKIP_LEVEL) -> np.ndarray:
+    """Per block: 255 if visible, else the largest ``s`` whose aligned cube of ``2**s`` blocks is invisible.
+
+    The cube of level ``s`` holding block ``(z, y, x)`` is the blocks
+    ``(z >> s << s) .. + 2**s`` per axis; blocks beyond the grid count as
+    invisible.  A ray in an invisible block may jump to the exit of that cube.
+
+    Parameters
+    ----------
+    visible : np.ndarray
+        ``(bz, by, bx)`` bool or uint8 (non-zero = visible).
+    max_level : int
+        Largest level considered (< 255).
+
+    Returns
+    -------
+    np.ndarray
+        ``(bz, by, bx)`` uint8.
+    """
+    inv = np.asarray(visible) == 0
+    out = np.where(inv, 0, 255).astype(np.uint8)
+    level = inv
+    for s in range(1, max_level + 1):
+        # pad to even extents with invisible blocks, then all() over 2x2x2
+        shp = tuple(-(-d // 2) * 2 for d in level.shape)
+        if shp != level.shape:
+            padded = np.ones(shp, bool)
+            padded[: level.shape[0], : level.shape[1], : level.shape[2]] = level
+            level = padded
+        level = level.reshape(shp[0] // 2, 2, shp[1] // 2, 2, shp[2] // 2, 2).all(axis=(1, 3, 5))
+        if not level.any():
+            break
+        f = 1 << s
+        up = np.repeat(np.repeat(np.repeat(level, f, 0), f, 1), f, 2)[: inv.shape[0], : inv.shape[1], : inv.shape[2]]
+        out[up] = s
+    return out

@@ -26,7 +26,8 @@ uniform vec3 u_shape;             // (X, Y, Z) level-0 voxels
 uniform sampler2D u_table;        // RGBA32F colour table, nearest
 uniform vec2 u_table_size;        // (W, rows) texels of the table image
 uniform sampler3D u_blocks;       // RGBA8 per block: rgb = the id of a single-id block
-                                  // (else 0), a = any segment with alpha > 0 (colours)
+                                  // (else 0); a = 255 if any segment has alpha > 0, else
+                                  // the skip level s (aligned 2^s-block cube invisible)
 uniform vec3 u_occ_shape;         // (x, y, z) blocks
 uniform float u_block;            // block edge in level-0 voxels
 uniform float u_relative_step_size;
@@ -123,12 +124,21 @@ float alpha_at(vec3 p) {
     return sample_level0(p).a;
 }
 
-// distance along `dir` from p (inside block `blk`) to the block's far side;
+// distance along `dir` from p to the far side of the cube of `size` voxels
+// (a multiple of the block) of the aligned lattice that holds voxel `vox`;
 // inv_dir = 1 / max(|dir|, tiny) per axis (vector form: no branches)
-float block_exit(vec3 p, vec3 dir, vec3 inv_dir, vec3 blk) {
-    vec3 lo = blk * u_block - 0.5;
-    vec3 gap = mix(p - lo, lo + u_block - p, step(0.0, dir)) * inv_dir;
+float cube_exit(vec3 p, vec3 vox, vec3 dir, vec3 inv_dir, float size) {
+    vec3 lo = floor(vox / size) * size - 0.5;
+    vec3 gap = mix(p - lo, lo + size - p, step(0.0, dir)) * inv_dir;
     return max(min(gap.x, min(gap.y, gap.z)), 0.0);
+}
+
+// edge in voxels of the invisible cube a ray may jump over from a block whose
+// block-texture alpha is `a`: byte 255 = visible (the block itself), byte s =
+// the aligned cube of 2^s blocks is invisible
+float skip_size(float a) {
+    float code = floor(a * 255.0 + 0.5);
+    return u_block * exp2(code > 254.5 ? 0.0 : code);
 }
 
 // End (exclusive, in lattice positions) of the part of the ray drawn at

@@ -7,7 +7,8 @@
 // current colour table) or all its voxels carry one id, every lattice sample of
 // the ray inside the block has the same colour, so the loop takes them as one
 // run of `m` equal samples (composited exactly as m single samples, see the
-// modes' snippets) and jumps to the first lattice sample beyond the block.
+// modes' snippets) and jumps to the first lattice sample beyond the block
+// (beyond the largest invisible aligned cube of blocks, for invisible blocks).
 // Otherwise it takes one sample.  Both cases share one code path (no
 // data-dependent branch around the fetches: llvmpipe would run both sides).
     // ---- level 0 ----
@@ -21,12 +22,14 @@
         vec3 blk = clamp(floor(vox / u_block), vec3(0.0), u_occ_shape - 1.0);
         vec3 btc = (blk + 0.5) / u_occ_shape;
         vec4 binfo = texture3D(u_blocks, btc);
-        float visible = binfo.a;
+        float visible = float(binfo.a > 0.999);
         float uid = decode_id(binfo.rgb);
         float run = float(visible < 0.5 || uid > 0.5);
         float id = uid > 0.5 ? uid : decode_id(texture3D(u_index, (vox + 0.5) / u_shape).rgb);
-        // samples i .. i_out - 1 have their midpoints inside the block
-        float i_out = max(ceil((t + block_exit(p, ray, inv_ray, blk)) / h0 - 0.5), i + 1.0);
+        // samples i .. i_out - 1 have their midpoints inside the block (or, when
+        // invisible, inside the largest invisible aligned cube of blocks around it)
+        float t_out = t + cube_exit(p, vox, ray, inv_ray, skip_size(binfo.a));
+        float i_out = max(ceil(t_out / h0 - 0.5), i + 1.0);
         float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
         vec4 smp = (visible < 0.5 || id < 0.5) ? vec4(0.0) : table_color(id);
         float smp_n = m;                // equal samples in this run

@@ -384,7 +384,7 @@ class LabelVolumeVisual(Visual):
         # transfer-function-aware skipping: blocks whose segments are all at alpha 0
         vis = tx.block_visibility(self._blocks, table)
         if self._block_vis is None or not np.array_equal(vis, self._block_vis):
-            self._block_rgba[..., 3] = vis
+            self._block_rgba[..., 3] = tx.block_skip_levels(vis)
             self._block_tex.set_data(self._block_rgba)
             self._block_vis = vis
             if not self._skip_empty and np.count_nonzero(vis == 0) >= SKIP_MIN_EMPTY_FRACTION * vis.size:
