@@ -187,8 +187,12 @@ def test_step_size_and_early_termination_match(canvas_factory):
     index = random_volume((13, 11, 9), n=12, seed=7, empty_fraction=0.0)
     index[index == 0] = 1  # dense: no empty block; the corner block holds id 1 only
     colors = random_colors(12, seed=3, alpha=(0.5, 0.95))
+    # no single-id block either: the first voxel of every block differs from its second diagonal one
     mixed = index.copy()
-    mixed[0, 0, 0] = 2  # no single-id block either
+    e = tx.OCCUPANCY_BLOCK
+    sub = mixed[1::e, 1::e, 1::e]
+    z, y, x = (e * n for n in sub.shape)
+    mixed[0:z:e, 0:y:e, 0:x:e] = np.where(sub == 1, 2, 1)
     for vol, runs in ((index, True), (mixed, False)):
         for step in (0.37, 1.3):
             crop, _, vis, _ = render_axis(canvas_factory, vol, colors, relative_step_size=step)
@@ -650,21 +654,43 @@ def test_block_segments_and_visibility_against_brute_force():
     assert bs.uniform[0, 0, 0] == 5 and bs.uniform[0, 1, 0] == 0
 
 
-def test_block_skip_levels_against_brute_force():
+def test_block_run_levels_against_brute_force():
     rng = np.random.default_rng(3)
-    vis = rng.random((9, 12, 7)) < 0.03
-    vis[:8, :8] = False
-    out = tx.block_skip_levels(vis)
-    assert (out == 3).any()  # an 8^3 cube of invisible blocks is found
-    for z, y, x in np.ndindex(vis.shape):
-        if vis[z, y, x]:
-            assert out[z, y, x] == 255
+    shape = (9, 12, 7)
+    visible = rng.random(shape) < 0.03
+    visible[:8, :8] = False
+    uniform = np.zeros(shape, np.uint32)
+    uniform[rng.random(shape) < 0.3] = 4
+    uniform[:4, 8:12, :4] = 9  # a 4^3 cube of one single id (level 2)
+    uniform[4:6, 8:10, 4:6] = 9
+    uniform[8, 8:10, 0:2] = 9  # a partial cube at the grid's edge: does not count
+    visible[uniform == 9] = True
+    uni_levels = tx.uniform_run_levels(uniform)
+    out = tx.block_run_levels(visible, uniform, uni_levels)
+    assert (out[:8, :8] == 3).all()  # an 8^3 cube of invisible blocks
+    assert out[0, 8, 0] == 2 and out[4, 8, 4] == 1 and out[8, 8, 0] == 0
+
+    def cube(arr, z, y, x, f):
+        zz, yy, xx = z // f * f, y // f * f, x // f * f
+        full = zz + f <= shape[0] and yy + f <= shape[1] and xx + f <= shape[2]
+        return arr[zz:zz + f, yy:yy + f, xx:xx + f], full
+
+    for z, y, x in np.ndindex(shape):
+        if not visible[z, y, x]:
+            # invisible: largest aligned cube (clipped to the grid) without a visible block
+            kind = lambda c, full: not c.any()  # noqa: E731
+        elif uniform[z, y, x]:
+            # single id: largest aligned cube, whole inside the grid, of that id only
+            kind = lambda c, full, u=uniform[z, y, x]: full and np.all(c == u)  # noqa: E731
+        else:
+            assert out[z, y, x] == tx.MIXED
             continue
-        # largest s whose aligned cube of 2**s blocks (clipped to the grid) is invisible
         best = 0
-        for s in range(1, tx.MAX_SKIP_LEVEL + 1):
+        for s in range(1, tx.MAX_RUN_LEVEL + 1):
             f = 1 << s
-            if vis[z // f * f:z // f * f + f, y // f * f:y // f * f + f, x // f * f:x // f * f + f].any():
+            src = visible if not visible[z, y, x] else uniform
+            c, full = cube(src, z, y, x, f)
+            if not kind(c, full):
                 break
             best = s
         assert out[z, y, x] == best, (z, y, x)

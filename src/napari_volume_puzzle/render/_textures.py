@@ -24,7 +24,7 @@ TABLE_WIDTH: int = 4096
 MAX_DENSE_ID: int = (1 << 24) - 1
 
 #: edge of an occupancy block in level-0 voxels
-OCCUPANCY_BLOCK: int = 8
+OCCUPANCY_BLOCK: int = 4
 
 #: largest texture extent along one axis we rely on (GL 3.x guarantees 256 for 3D, llvmpipe 2048)
 MAX_3D_EXTENT: int = 2048
@@ -427,21 +427,92 @@ def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
     return (any_vis.astype(np.uint8) * np.uint8(255)).reshape(blocks.shape)
 
 
-#: largest skip level of :func:`block_skip_levels`: invisible cubes of up to ``2**MAX_SKIP_LEVEL`` blocks
-MAX_SKIP_LEVEL: int = 6
+
+#: largest run level of :func:`block_run_levels`: cubes of up to ``2**MAX_RUN_LEVEL`` blocks
+MAX_RUN_LEVEL: int = 7
+
+#: run-level byte of a block that is visible and holds several ids (sampled voxel by voxel)
+MIXED: int = 255
 
 
-def block_skip_levels(visible: np.ndarray, max_level: int = MAX_SKIP_LEVEL) -> np.ndarray:
-    """Per block: 255 if visible, else the largest ``s`` whose aligned cube of ``2**s`` blocks is invisible.
+def _pyramid_levels(value: np.ndarray, max_level: int, combine) -> np.ndarray:
+    """Largest ``s`` per block whose aligned ``2**s``-block cube is "constant" (see callers).
 
-    The cube of level ``s`` holding block ``(z, y, x)`` is the blocks
-    ``(z >> s << s) .. + 2**s`` per axis; blocks beyond the grid count as
-    invisible.  A ray in an invisible block may jump to the exit of that cube.
+    ``value`` is the level-0 state (0 = not constant); ``combine`` maps the
+    ``(z, 2, y, 2, x, 2)``-reshaped previous level (padded with ``pad``) to the next.
+    """
+    out = np.zeros(value.shape, np.uint8)
+    level = value
+    for s in range(1, max_level + 1):
+        level = combine(level)
+        if not level.any():
+            break
+        f = 1 << s
+        up = np.repeat(np.repeat(np.repeat(level != 0, f, 0), f, 1), f, 2)
+        out[up[: value.shape[0], : value.shape[1], : value.shape[2]]] = s
+    return out
+
+
+def _halve(level: np.ndarray, pad: Any) -> np.ndarray:
+    shp = tuple(-(-d // 2) * 2 for d in level.shape)
+    if shp != level.shape:
+        padded = np.full(shp, pad, level.dtype)
+        padded[: level.shape[0], : level.shape[1], : level.shape[2]] = level
+        level = padded
+    return level.reshape(shp[0] // 2, 2, shp[1] // 2, 2, shp[2] // 2, 2)
+
+
+def _all_invisible(level: np.ndarray) -> np.ndarray:
+    # blocks beyond the grid count as invisible (no ray sample lies there)
+    return _halve(level, True).all(axis=(1, 3, 5))
+
+
+def _same_single_id(level: np.ndarray) -> np.ndarray:
+    g = _halve(level, 0)
+    lo = g.min(axis=(1, 3, 5))
+    hi = g.max(axis=(1, 3, 5))
+    return np.where(lo == hi, lo, 0)
+
+
+def uniform_run_levels(uniform: np.ndarray, max_level: int = MAX_RUN_LEVEL) -> np.ndarray:
+    """Per single-id block: the largest ``s`` whose aligned cube of ``2**s`` blocks all hold that one id.
+
+    Geometry only (computed once per volume).  Blocks beyond the grid break a cube.
+
+    Parameters
+    ----------
+    uniform : np.ndarray
+        ``(bz, by, bx)`` uint32 single ids (0 = not a single-id block), from
+        :func:`block_segments`.
+    max_level : int
+        Largest level considered.
+
+    Returns
+    -------
+    np.ndarray
+        ``(bz, by, bx)`` uint8 (0 for blocks that are not single-id).
+    """
+    return _pyramid_levels(np.asarray(uniform), max_level, _same_single_id)
+
+
+def block_run_levels(visible: np.ndarray, uniform: np.ndarray, uniform_levels: np.ndarray,
+                     max_level: int = MAX_RUN_LEVEL) -> np.ndarray:
+    """Per block: how far a ray may take all its samples as one run of equal colour.
+
+    A block is a run when it has no visible segment (its samples are transparent)
+    or when it holds a single id (its samples share that id's colour).  Its byte
+    is the level ``s`` of the largest aligned cube of ``2**s`` blocks around it
+    that is of the same kind (all invisible, or all the same single id); other
+    blocks (visible, several ids) get :data:`MIXED`.
 
     Parameters
     ----------
     visible : np.ndarray
-        ``(bz, by, bx)`` bool or uint8 (non-zero = visible).
+        ``(bz, by, bx)``, non-zero where a segment of the block has alpha > 0.
+    uniform : np.ndarray
+        ``(bz, by, bx)`` single ids (0 = none).
+    uniform_levels : np.ndarray
+        :func:`uniform_run_levels` of ``uniform``.
     max_level : int
         Largest level considered (< 255).
 
@@ -451,19 +522,10 @@ def block_skip_levels(visible: np.ndarray, max_level: int = MAX_SKIP_LEVEL) -> n
         ``(bz, by, bx)`` uint8.
     """
     inv = np.asarray(visible) == 0
-    out = np.where(inv, 0, 255).astype(np.uint8)
-    level = inv
-    for s in range(1, max_level + 1):
-        # pad to even extents with invisible blocks, then all() over 2x2x2
-        shp = tuple(-(-d // 2) * 2 for d in level.shape)
-        if shp != level.shape:
-            padded = np.ones(shp, bool)
-            padded[: level.shape[0], : level.shape[1], : level.shape[2]] = level
-            level = padded
-        level = level.reshape(shp[0] // 2, 2, shp[1] // 2, 2, shp[2] // 2, 2).all(axis=(1, 3, 5))
-        if not level.any():
-            break
-        f = 1 << s
-        up = np.repeat(np.repeat(np.repeat(level, f, 0), f, 1), f, 2)[: inv.shape[0], : inv.shape[1], : inv.shape[2]]
-        out[up] = s
+    inv_levels = _pyramid_levels(inv, max_level, _all_invisible)
+    out = np.full(inv.shape, MIXED, np.uint8)
+    single = np.asarray(uniform) != 0
+    out[single] = uniform_levels[single]
+    out[inv] = inv_levels[inv]
     return out
+

@@ -26,8 +26,7 @@ uniform vec3 u_shape;             // (X, Y, Z) level-0 voxels
 uniform sampler2D u_table;        // RGBA32F colour table, nearest
 uniform vec2 u_table_size;        // (W, rows) texels of the table image
 uniform sampler3D u_blocks;       // RGBA8 per block: rgb = the id of a single-id block
-                                  // (else 0); a = 255 if any segment has alpha > 0, else
-                                  // the skip level s (aligned 2^s-block cube invisible)
+                                  // (else 0); a = run level s (see run_size) or 255
 uniform vec3 u_occ_shape;         // (x, y, z) blocks
 uniform float u_block;            // block edge in level-0 voxels
 uniform float u_relative_step_size;
@@ -133,10 +132,10 @@ float cube_exit(vec3 p, vec3 vox, vec3 dir, vec3 inv_dir, float size) {
     return max(min(gap.x, min(gap.y, gap.z)), 0.0);
 }
 
-// edge in voxels of the invisible cube a ray may jump over from a block whose
-// block-texture alpha is `a`: byte 255 = visible (the block itself), byte s =
-// the aligned cube of 2^s blocks is invisible
-float skip_size(float a) {
+// edge in voxels of the cube a ray takes as one run from a block whose
+// block-texture alpha is `a`: byte s < 255 = the aligned cube of 2^s blocks is
+// all invisible or all one single id; 255 = a mixed visible block (not a run)
+float run_size(float a) {
     float code = floor(a * 255.0 + 0.5);
     return u_block * exp2(code > 254.5 ? 0.0 : code);
 }

@@ -2,15 +2,16 @@
 // label_volume.frag by Python (see visual._march_source).  Placeholders: a line
 // //@COMPOSITE replaced by the mode's compositing step.
 //
-// Block-wise runs: the ray visits the occupancy block of each sample; when the
-// block has no visible segment (empty, or all its segments have alpha 0 in the
-// current colour table) or all its voxels carry one id, every lattice sample of
-// the ray inside the block has the same colour, so the loop takes them as one
-// run of `m` equal samples (composited exactly as m single samples, see the
-// modes' snippets) and jumps to the first lattice sample beyond the block
-// (beyond the largest invisible aligned cube of blocks, for invisible blocks).
-// Otherwise it takes one sample.  Both cases share one code path (no
-// data-dependent branch around the fetches: llvmpipe would run both sides).
+// Block-wise runs: the ray visits the occupancy block of each sample.  When
+// the block has no visible segment (empty, or all its segments have alpha 0
+// in the current colour table) or all its voxels carry one id, every lattice
+// sample of the ray inside it has the same colour, and so has every sample in
+// the largest aligned cube of 2^s blocks of the same kind around it (s from
+// the block texture); the loop takes them as one run of `m` equal samples
+// (composited exactly as m single samples, see the modes' snippets) and
+// jumps to the first lattice sample beyond the cube.  Otherwise it takes one
+// sample.  Both cases share one code path (no data-dependent branch around
+// the fetches: llvmpipe would run both sides).
     // ---- level 0 ----
     float end_0 = level_end(0.0, fp_a, fp_b, nsteps);
     for (int it = 0; it < MAX_ITER; it++) {
@@ -22,16 +23,15 @@
         vec3 blk = clamp(floor(vox / u_block), vec3(0.0), u_occ_shape - 1.0);
         vec3 btc = (blk + 0.5) / u_occ_shape;
         vec4 binfo = texture3D(u_blocks, btc);
-        float visible = float(binfo.a > 0.999);
+        float run = float(binfo.a < 0.999);
         float uid = decode_id(binfo.rgb);
-        float run = float(visible < 0.5 || uid > 0.5);
         float id = uid > 0.5 ? uid : decode_id(texture3D(u_index, (vox + 0.5) / u_shape).rgb);
-        // samples i .. i_out - 1 have their midpoints inside the block (or, when
-        // invisible, inside the largest invisible aligned cube of blocks around it)
-        float t_out = t + cube_exit(p, vox, ray, inv_ray, skip_size(binfo.a));
+        // samples i .. i_out - 1 have their midpoints inside the run's cube
+        float t_out = t + cube_exit(p, vox, ray, inv_ray, run_size(binfo.a));
         float i_out = max(ceil(t_out / h0 - 0.5), i + 1.0);
         float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
-        vec4 smp = (visible < 0.5 || id < 0.5) ? vec4(0.0) : table_color(id);
+        // (in an invisible block every id has alpha 0)
+        vec4 smp = id < 0.5 ? vec4(0.0) : table_color(id);
         float smp_n = m;                // equal samples in this run
         float smp_len = m * h0;         // run length, level-0 voxels
         float smp_level = 0.0;

@@ -242,6 +242,7 @@ class LabelVolumeVisual(Visual):
         self._blocks: tx.BlockSegments | None = None
         self._block_rgba: np.ndarray | None = None  # (bz, by, bx, 4): single id bytes, visibility
         self._block_vis: np.ndarray | None = None
+        self._uniform_levels: np.ndarray | None = None
         self._table: np.ndarray | None = None
         self._table_tex = Texture2D(np.zeros((1, 1, 4), np.float32), interpolation="nearest",
                                     wrapping="clamp_to_edge", internalformat="rgba32f")
@@ -325,6 +326,7 @@ class LabelVolumeVisual(Visual):
         self._index_tex.set_data(tx.pack_rgb8(index))
         blocks = tx.block_segments(index)
         self._blocks = blocks
+        self._uniform_levels = tx.uniform_run_levels(blocks.uniform)
         self._block_rgba = np.zeros(blocks.shape + (4,), np.uint8)
         self._block_rgba[..., :3] = tx.pack_rgb8(blocks.uniform)
         # block runs / skipping pay off only where blocks are empty or single-id
@@ -384,7 +386,7 @@ class LabelVolumeVisual(Visual):
         # transfer-function-aware skipping: blocks whose segments are all at alpha 0
         vis = tx.block_visibility(self._blocks, table)
         if self._block_vis is None or not np.array_equal(vis, self._block_vis):
-            self._block_rgba[..., 3] = tx.block_skip_levels(vis)
+            self._block_rgba[..., 3] = tx.block_run_levels(vis, self._blocks.uniform, self._uniform_levels)
             self._block_tex.set_data(self._block_rgba)
             self._block_vis = vis
             if not self._skip_empty and np.count_nonzero(vis == 0) >= SKIP_MIN_EMPTY_FRACTION * vis.size:
