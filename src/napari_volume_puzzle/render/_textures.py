@@ -406,7 +406,7 @@ def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
 
     This is the transfer-function-aware occupancy: a block whose segments are all
     fully transparent (or that holds only background) is skipped like empty space.
-    Cost: one gather of the alpha column over the CSR ids and a cumulative sum.
+    Cost: one gather of the alpha column over the CSR ids and a ``maximum.reduceat``.
 
     Parameters
     ----------
@@ -420,11 +420,13 @@ def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
     np.ndarray
         ``(bz, by, bx)`` uint8: 255 where the block has a visible segment, else 0.
     """
-    vis = colors[:, 3] > 0.0
-    hits = np.zeros(blocks.ids.size + 1, np.int64)
-    np.cumsum(vis[blocks.ids], out=hits[1:])
-    any_vis = hits[blocks.indptr[1:]] > hits[blocks.indptr[:-1]]
-    return (any_vis.astype(np.uint8) * np.uint8(255)).reshape(blocks.shape)
+    vis = (colors[:, 3] > 0.0).view(np.uint8)
+    starts = blocks.indptr[:-1]
+    nonempty = blocks.indptr[1:] > starts
+    out = np.zeros(starts.size, np.uint8)
+    if blocks.ids.size:
+        out[nonempty] = np.maximum.reduceat(vis[blocks.ids], starts[nonempty])
+    return (out * np.uint8(255)).reshape(blocks.shape)
 
 
 
@@ -438,19 +440,25 @@ MIXED: int = 255
 def _pyramid_levels(value: np.ndarray, max_level: int, combine) -> np.ndarray:
     """Largest ``s`` per block whose aligned ``2**s``-block cube is "constant" (see callers).
 
-    ``value`` is the level-0 state (0 = not constant); ``combine`` maps the
-    ``(z, 2, y, 2, x, 2)``-reshaped previous level (padded with ``pad``) to the next.
+    ``value`` is the level-0 state (0 = not constant); ``combine`` maps one level
+    to the next (2x2x2 groups).  Levels are built bottom-up, then the result is
+    expanded top-down one factor 2 at a time (about 1.2 full-size passes).
     """
-    out = np.zeros(value.shape, np.uint8)
-    level = value
-    for s in range(1, max_level + 1):
-        level = combine(level)
-        if not level.any():
+    pyramid = [np.asarray(value) != 0]
+    for _ in range(max_level):
+        nxt = combine(pyramid[-1])
+        if not nxt.any():
             break
-        f = 1 << s
-        up = np.repeat(np.repeat(np.repeat(level != 0, f, 0), f, 1), f, 2)
-        out[up[: value.shape[0], : value.shape[1], : value.shape[2]]] = s
-    return out
+        pyramid.append(nxt != 0)
+    code = np.zeros(pyramid[-1].shape, np.uint8)
+    code[pyramid[-1]] = len(pyramid) - 1
+    for s in range(len(pyramid) - 2, -1, -1):
+        fine = pyramid[s]
+        zc, yc, xc = code.shape
+        up = np.broadcast_to(code[:, None, :, None, :, None], (zc, 2, yc, 2, xc, 2)).reshape(2 * zc, 2 * yc, 2 * xc)
+        up = up[: fine.shape[0], : fine.shape[1], : fine.shape[2]]
+        code = np.where(up > 0, up, np.where(fine, np.uint8(s), np.uint8(0))).astype(np.uint8)
+    return code
 
 
 def _halve(level: np.ndarray, pad: Any) -> np.ndarray:
