@@ -202,6 +202,11 @@ def bench_recolour(ours, nap, shape, counts, repeats):
         it = iter(tables[1:])
         t_ours = _median_time(lambda: (ours.vis.set_colors(next(it)), ours.render()), repeats)
         t_set = _median_time(lambda: ours.vis.set_colors(tables[0]), repeats)
+        # tables with a different 90 % of the segments at alpha 0 each time: the
+        # block visibility changes, so the block texture is recomputed (and re-sent)
+        fit = iter([_faded_table(n, seed=100 + k, alpha=0.3, fraction=0.9) for k in range(repeats)])
+        t_fade = _median_time(lambda: ours.vis.set_colors(next(fit)), repeats)
+        ours.render()
         ours.render()  # flush the queued uploads before the visual may be dropped
         t_frame = _median_time(ours.render, repeats)
         nap.show(labels)
@@ -217,7 +222,8 @@ def bench_recolour(ours, nap, shape, counts, repeats):
 
         t_nap = _median_time(napari_recolour, nrep)
         print(f"{n:>9d} {1e3 * t_ours:>9.1f} {1e3 * t_nap:>10.1f} {t_nap / t_ours:>7.1f}x {1e3 * t_build:>21.1f}"
-              f"   (ours: set_colors alone {1e3 * t_set:.1f} ms, frame alone {1e3 * t_frame:.1f} ms)")
+              f"   (ours: set_colors alone {1e3 * t_set:.1f} ms, {1e3 * t_fade:.1f} ms when 90 % fade to"
+              f" alpha 0; frame alone {1e3 * t_frame:.1f} ms)")
 
 
 def bench_frames(ours, nap, shapes, repeats, canvas_px, before=None, volume="blocky"):

@@ -4,8 +4,10 @@ Everything the GPU sees is prepared here, so it can be tested without a context:
 
 * the dense index volume as three bytes per voxel (RGB8, exact ids up to 2**24 - 1);
 * the colour table as a row-major 2D RGBA32F image of fixed width :data:`TABLE_WIDTH`;
-* a coarse geometric occupancy grid (any non-background voxel per block) used for
-  empty-space skipping; it depends only on the index volume, never on the colours;
+* per block of ``OCCUPANCY_BLOCK**3`` voxels, the list of its dense ids (CSR) and its
+  single id, if it has one (geometry, computed once per volume), from which each
+  colour edit derives the block visibility and the run levels of the block texture;
+* a geometric occupancy grid (any non-background voxel per block);
 * each coarse mixture level as one RGB8 id texture and one RGBA8 weight texture,
   with the ``K`` slots of a coarse voxel laid side by side along the x axis.
 """
@@ -23,7 +25,8 @@ TABLE_WIDTH: int = 4096
 #: largest dense id an RGB8 texel can hold
 MAX_DENSE_ID: int = (1 << 24) - 1
 
-#: edge of an occupancy block in level-0 voxels
+#: edge of an occupancy / run block in level-0 voxels (4 pays on sphere-like volumes,
+#: where 8^3 blocks are rarely empty; aligned cubes of blocks make up for the small size)
 OCCUPANCY_BLOCK: int = 4
 
 #: largest texture extent along one axis we rely on (GL 3.x guarantees 256 for 3D, llvmpipe 2048)

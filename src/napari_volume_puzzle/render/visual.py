@@ -1,13 +1,18 @@
 """A vispy visual that ray casts a dense label volume with a per-segment colour table.
 
-The visual keeps three kinds of GPU data apart, so that a transfer-function edit
-costs one small upload:
+The visual keeps the kinds of GPU data apart, so that a transfer-function edit
+costs small uploads only:
 
 * geometry (never changes with colours): the dense index volume (RGB8, three bytes
-  per voxel, nearest sampling), an occupancy grid for empty-space skipping and, per
-  coarse level, the label mixtures (one RGB8 id texture + one RGBA8 weight texture);
-* the colour table (``(n + 1, 4)`` RGBA32F, row-major, 4096 texels wide): the only
-  thing :meth:`LabelVolumeVisual.set_colors` uploads.
+  per voxel, nearest sampling) and, per coarse level, the label mixtures (one RGB8
+  id texture + one RGBA8 weight texture);
+* the colour table (``(n + 1, 4)`` RGBA32F, row-major, 4096 texels wide);
+* the block texture (RGBA8, one texel per 4^3-voxel block: the id of a single-id
+  block and a run level that depends on which segments have alpha 0), for
+  empty-space / transparent-space skipping and block-wise runs.
+
+:meth:`LabelVolumeVisual.set_colors` uploads the table, and the block texture
+when the set of visible blocks changed.
 
 Coordinates follow vispy's ``VolumeVisual``: data ``(Z, Y, X)``, scene x = last
 axis, voxel centres at integer coordinates, the proxy box spans ``-0.5 .. shape - 0.5``
@@ -34,7 +39,8 @@ logger = logging.getLogger(__name__)
 #: rendering modes
 MODES: tuple[str, ...] = ("translucent", "first_hit")
 
-#: empty-space skipping is compiled in when at least this fraction of occupancy blocks is empty
+#: block runs / skipping are compiled in when at least this fraction of blocks is empty,
+#: single-id or (for the current colours) invisible
 SKIP_MIN_EMPTY_FRACTION: float = 0.05
 
 
@@ -184,15 +190,20 @@ class LabelVolumeVisual(Visual):
 
     Notes
     -----
-    GPU layout: index volume RGB8 3D texture (3 bytes / voxel); occupancy 3D
-    texture of 8^3-voxel blocks (1 byte / block, any non-background voxel); colour
-    table RGBA32F 2D texture 4096 wide (16 bytes / segment); per coarse level one
-    RGB8 texture with the K slots side by side along x and one RGBA8 weight
-    texture.  Only :meth:`set_colors` runs on a transfer-function edit, and it
-    uploads only the table.  Empty-space skipping jumps over empty blocks
-    (results are identical to not skipping); it is compiled in only when at least
-    5 % of the blocks are empty.  The shader is specialised (recompiled, ~1-2 s on
-    llvmpipe) when the mode or the number of uploaded levels changes.
+    GPU layout: index volume RGB8 3D texture (3 bytes / voxel); block texture
+    RGBA8 3D, one texel per 4^3-voxel block (rgb = id of a single-id block, a =
+    run level, see ``_textures.block_run_levels``); colour table RGBA32F 2D
+    texture 4096 wide (16 bytes / segment); per coarse level one RGB8 texture
+    with the K slots side by side along x and one RGBA8 weight texture.  Only
+    :meth:`set_colors` runs on a transfer-function edit: it uploads the table and,
+    when the set of visible blocks changed, the block texture (4 bytes / block).
+    Level-0 rays take invisible blocks (empty or all segments at alpha 0) and
+    single-id blocks, merged into aligned cubes of such blocks, as one run of
+    equal samples composited in closed form (the image is that of sampling each
+    lattice point); coarse levels skip invisible blocks.  This is compiled in
+    when at least 5 % of the blocks are runs (or become invisible on a colour
+    edit, which then recompiles once).  The shader is specialised (recompiled,
+    ~1-2 s on llvmpipe) when the mode or the number of uploaded levels changes.
 
     The output is straight-alpha colour with the usual ``translucent`` blending;
     ``gl_FragDepth`` is the first contributing sample (translucent) or the hit.
