@@ -12,8 +12,8 @@ Prints two tables (median of a few repeats, same process, same GL driver):
    same labels (the colormap object is built beforehand and reported apart).
 2. Frame time of a full volume view (orthographic, rays along the first axis,
    the volume filling the canvas).  Ours in translucent mode (opaque segments,
-   translucent alpha 0.1 per voxel, and alpha 0.1 with 90 % of the segments faded
-   to alpha 0) and first-hit mode; baseline napari 3D Labels with its default
+   translucent alpha 0.1 per voxel, and alpha 0.1 with 90 % or 99 % of the
+   segments faded to alpha 0) and first-hit mode; baseline napari 3D Labels with its default
    rendering (``viewer.screenshot()``; both read pixels back).
 
 ``--before REV`` also times the visual as it was at git revision ``REV`` (its
@@ -243,6 +243,7 @@ def bench_frames(ours, nap, shapes, repeats, canvas_px, before=None, volume="blo
             ("translucent, opaque", 1.0, 0.0, "translucent"),
             ("translucent, a=0.1", 0.1, 0.0, "translucent"),
             ("translucent, a=0.1, 90% a=0", 0.1, 0.9, "translucent"),
+            ("translucent, a=0.1, 99% a=0", 0.1, 0.99, "translucent"),
             ("first_hit", 1.0, 0.0, "first_hit"),
         ):
             table = _faded_table(n_seg, seed=1, alpha=alpha, fraction=faded)
