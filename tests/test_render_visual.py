@@ -460,8 +460,9 @@ def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
     # and the new colours are on screen
     ref = raycast_reference(index, new)
     assert np.all(np.abs(img - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
-    # fading segments out changes which blocks are visible: the table and the
-    # 4-bytes-per-block block texture (single ids + visibility) travel, never the volume
+    # fading segments out changes which blocks are visible: the table, the
+    # 4-bytes-per-block block texture (single ids + run levels) and the
+    # 3-bytes-per-block column texture travel, never the volume
     faded = new.copy()
     inner = np.unique(index[8:16, 8:16, 8:16])
     faded[inner, 3] = 0.0  # the far corner block only holds invisible segments now
@@ -469,9 +470,9 @@ def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
     vis.set_colors(faded)
     img = canvas.render().astype(np.float64)[4:-4, 4:-4] / 255.0
     data = [c for c in seen if c[0] == "DATA"]
-    assert {c[1] for c in data} == {vis._table_tex.id, vis._block_tex.id}
+    assert {c[1] for c in data} == {vis._table_tex.id, vis._block_tex.id, vis._column_tex.id}
     n_blocks = int(np.prod([-(-d // tx.OCCUPANCY_BLOCK) for d in index.shape]))
-    assert sum(np.asarray(c[3]).nbytes for c in data) == 21 * 16 + 4 * n_blocks
+    assert sum(np.asarray(c[3]).nbytes for c in data) == 21 * 16 + 7 * n_blocks
     expected_vis = np.zeros(n_blocks, bool)
     for b, (bz, by, bx) in enumerate(np.ndindex(*[-(-d // tx.OCCUPANCY_BLOCK) for d in index.shape])):
         e = tx.OCCUPANCY_BLOCK
@@ -694,3 +695,57 @@ def test_block_run_levels_against_brute_force():
                 break
             best = s
         assert out[z, y, x] == best, (z, y, x)
+
+
+def test_invisible_column_runs_against_brute_force():
+    rng = np.random.default_rng(1)
+    vis = rng.random((6, 30, 9)) < 0.08
+    out = tx.invisible_column_runs(vis)
+    assert (out[..., 1] & 15).max() == tx.MAX_COLUMN_RUN  # long runs along y are capped
+    for z, y, x in np.ndindex(vis.shape):
+        for c, ax in ((0, 2), (1, 1), (2, 0)):  # channel = data axis x, y, z
+            v = int(out[z, y, x, c])
+            if vis[z, y, x]:
+                assert v == 0
+                continue
+            for sgn, got in ((1, v & 15), (-1, v >> 4)):
+                # walk until a visible block; beyond the grid counts as invisible
+                k, p = 0, [z, y, x]
+                while k < tx.MAX_COLUMN_RUN:
+                    p[ax] += sgn
+                    if 0 <= p[ax] < vis.shape[ax] and vis[tuple(p)]:
+                        break
+                    k += 1
+                assert got == k, (z, y, x, c, sgn)
+
+
+@pytest.mark.parametrize("mode", ["translucent", "first_hit"])
+def test_oblique_rays_with_runs_match_plain_sampling(view_canvas, mode):
+    """Oblique perspective rays: cube and column jumps skip nothing visible.
+
+    The reference ray caster only does axis views, so the truth here is the
+    same visual compiled without block runs (one sample per lattice point).
+    """
+    from vispy import scene
+
+    from napari_volume_puzzle.render import LabelVolume
+
+    rng = np.random.default_rng(8)
+    coarse = rng.integers(1, 201, size=(6, 6, 6))
+    index = np.kron(coarse, np.ones((4, 4, 4), int))[:22, :23, :21].astype(np.uint32)
+    index[rng.random(index.shape) < 0.02] = 0  # some mixed blocks
+    colors = random_colors(200, seed=9, alpha=(0.05, 0.5))
+    colors[rng.random(201) < 0.85, 3] = 0.0
+    camera = scene.TurntableCamera(fov=40, elevation=27, azimuth=33, distance=36, center=(10, 11, 10.5))
+    canvas, view = view_canvas((96, 96), camera)
+    vis = LabelVolume(index, colors, mode=mode, parent=view.scene)
+    vis.set_gl_state("translucent", cull_face=False,
+                     blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha"))
+    assert vis._skip_empty and (vis._block_vis == 0).mean() > 0.2
+    runs = canvas.render().astype(np.float64) / 255.0
+    vis._skip_empty = False
+    vis._update_shader()
+    plain = canvas.render().astype(np.float64) / 255.0
+    assert plain[..., 3].mean() > 0.2  # something is drawn
+    mad = np.abs(runs - plain).mean(axis=(0, 1))
+    assert np.all(mad <= TOL), mad

@@ -540,3 +540,47 @@ def block_run_levels(visible: np.ndarray, uniform: np.ndarray, uniform_levels: n
     out[inv] = inv_levels[inv]
     return out
 
+
+
+#: longest invisible column run (in blocks) stored per direction (4 bits)
+MAX_COLUMN_RUN: int = 15
+
+
+def invisible_column_runs(visible: np.ndarray, cap: int = MAX_COLUMN_RUN) -> np.ndarray:
+    """Per invisible block: how many further invisible blocks follow it along each axis direction.
+
+    Lets a ray that is close to an axis jump over a long straight column of
+    invisible blocks, which aligned cubes (:func:`block_run_levels`) cut into
+    pieces.  Blocks beyond the grid count as invisible; visible blocks get 0.
+
+    Parameters
+    ----------
+    visible : np.ndarray
+        ``(bz, by, bx)``, non-zero where the block is visible.
+    cap : int
+        Largest run stored (at most 15).
+
+    Returns
+    -------
+    np.ndarray
+        ``(bz, by, bx, 3)`` uint8; channel ``c`` is data axis ``c`` (x = last array
+        axis): low nibble = run towards increasing, high nibble = towards
+        decreasing coordinates, in blocks, capped at ``cap``.
+    """
+    vis = np.asarray(visible) != 0
+    out = np.zeros(vis.shape + (3,), np.uint8)
+    for channel, axis in ((0, 2), (1, 1), (2, 0)):
+        n = vis.shape[axis]
+        shape = [1, 1, 1]
+        shape[axis] = n
+        pos = np.arange(n, dtype=np.int64).reshape(shape)
+        big = n + cap + 1
+        nxt = np.where(vis, pos, big)
+        nxt = np.flip(np.minimum.accumulate(np.flip(nxt, axis), axis=axis), axis)
+        prv = np.maximum.accumulate(np.where(vis, pos, -cap - 2), axis=axis)
+        plus = np.minimum(nxt - pos - 1, cap)
+        minus = np.minimum(pos - prv - 1, cap)
+        packed = (plus + 16 * minus).astype(np.uint8)
+        packed[vis] = 0
+        out[..., channel] = packed
+    return out

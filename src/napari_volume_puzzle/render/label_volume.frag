@@ -27,6 +27,8 @@ uniform sampler2D u_table;        // RGBA32F colour table, nearest
 uniform vec2 u_table_size;        // (W, rows) texels of the table image
 uniform sampler3D u_blocks;       // RGBA8 per block: rgb = the id of a single-id block
                                   // (else 0); a = run level s (see run_size) or 255
+uniform sampler3D u_columns;      // RGB8 per block: invisible column runs along x, y, z
+                                  // (low nibble: towards +, high nibble: towards -)
 uniform vec3 u_occ_shape;         // (x, y, z) blocks
 uniform float u_block;            // block edge in level-0 voxels
 uniform float u_relative_step_size;
@@ -132,6 +134,22 @@ float cube_exit(vec3 p, vec3 vox, vec3 dir, vec3 inv_dir, float size) {
     return max(min(gap.x, min(gap.y, gap.z)), 0.0);
 }
 
+// distance along `dir` from p to the far side of the column of invisible
+// blocks that starts at block `blk` and runs along the ray's dominant axis
+// (`dom`, a unit axis vector) in the ray's direction; `cols` = the block's
+// u_columns texel.  A visible block has runs 0: the column is the block.
+float column_exit(vec3 p, vec3 blk, vec3 dir, vec3 inv_dir, vec3 dom, vec3 cols) {
+    vec3 b = floor(cols * 255.0 + 0.5);
+    vec3 minus = floor(b / 16.0);
+    vec3 plus = b - 16.0 * minus;
+    vec3 fwd = step(0.0, dir);
+    vec3 ext = dom * mix(minus, plus, fwd);
+    vec3 lo = (blk - ext * (1.0 - fwd)) * u_block - 0.5;
+    vec3 hi = (blk + 1.0 + ext * fwd) * u_block - 0.5;
+    vec3 gap = mix(p - lo, hi - p, fwd) * inv_dir;
+    return max(min(gap.x, min(gap.y, gap.z)), 0.0);
+}
+
 // edge in voxels of the cube a ray takes as one run from a block whose
 // block-texture alpha is `a`: byte s < 255 = the aligned cube of 2^s blocks is
 // all invisible or all one single id; 255 = a mixed visible block (not a run)
@@ -210,6 +228,9 @@ void main() {
     vec4 hit_smp = vec4(0.0);
     float i = 0.0;                 // start of the current interval, in h0 units
     vec3 inv_ray = 1.0 / max(abs(ray), vec3(1e-20));
+    vec3 abs_ray = abs(ray);
+    vec3 dom_axis = abs_ray.x >= max(abs_ray.y, abs_ray.z) ? vec3(1.0, 0.0, 0.0)
+                  : (abs_ray.y >= abs_ray.z ? vec3(0.0, 1.0, 0.0) : vec3(0.0, 0.0, 1.0));
 
     // One marching loop per level, in order of increasing level: the level
     // of a sample never decreases along a ray, so each loop takes over where

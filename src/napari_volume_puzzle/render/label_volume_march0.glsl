@@ -27,7 +27,9 @@
         float uid = decode_id(binfo.rgb);
         float id = uid > 0.5 ? uid : decode_id(texture3D(u_index, (vox + 0.5) / u_shape).rgb);
         // samples i .. i_out - 1 have their midpoints inside the run's cube
-        float t_out = t + cube_exit(p, vox, ray, inv_ray, run_size(binfo.a));
+        // (or, when invisible, inside its column of invisible blocks if that is longer)
+        float t_out = t + max(cube_exit(p, vox, ray, inv_ray, run_size(binfo.a)),
+                              column_exit(p, blk, ray, inv_ray, dom_axis, texture3D(u_columns, btc).rgb));
         float i_out = max(ceil(t_out / h0 - 0.5), i + 1.0);
         float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
         // (in an invisible block every id has alpha 0)

@@ -250,6 +250,8 @@ class LabelVolumeVisual(Visual):
                                     wrapping="clamp_to_edge", internalformat="rgb8")
         self._block_tex = Texture3D(np.zeros((1, 1, 1, 4), np.uint8), interpolation="nearest",
                                     wrapping="clamp_to_edge", internalformat="rgba8")
+        self._column_tex = Texture3D(np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest",
+                                     wrapping="clamp_to_edge", internalformat="rgb8")
         self._blocks: tx.BlockSegments | None = None
         self._block_rgba: np.ndarray | None = None  # (bz, by, bx, 4): single id bytes, visibility
         self._block_vis: np.ndarray | None = None
@@ -271,6 +273,7 @@ class LabelVolumeVisual(Visual):
         prog["a_position"] = self._vertices
         prog["u_index"] = self._index_tex
         prog["u_blocks"] = self._block_tex
+        prog["u_columns"] = self._column_tex
         prog["u_table"] = self._table_tex
         prog["u_block"] = float(tx.OCCUPANCY_BLOCK)
         for lv, (ids, wts) in enumerate(self._level_tex, start=1):
@@ -404,6 +407,7 @@ class LabelVolumeVisual(Visual):
         if self._block_vis is None or not np.array_equal(vis, self._block_vis):
             self._block_rgba[..., 3] = tx.block_run_levels(vis, self._blocks.uniform, self._uniform_levels)
             self._block_tex.set_data(self._block_rgba)
+            self._column_tex.set_data(tx.invisible_column_runs(vis))
             self._block_vis = vis
             if not self._skip_empty and np.count_nonzero(vis == 0) >= SKIP_MIN_EMPTY_FRACTION * vis.size:
                 # now worth the block tests (kept on until the next set_data)
