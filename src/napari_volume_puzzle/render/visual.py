@@ -7,11 +7,12 @@ costs small uploads only:
   per voxel, nearest sampling) and, per coarse level, the label mixtures (one RGB8
   id texture + one RGBA8 weight texture);
 * the colour table (``(n + 1, 4)`` RGBA32F, row-major, 4096 texels wide);
-* the block texture (RGBA8, one texel per 4^3-voxel block: the id of a single-id
-  block and a run level that depends on which segments have alpha 0), for
-  empty-space / transparent-space skipping and block-wise runs.
+* the block textures (one texel per 4^3-voxel block): RGBA8 with the id of a
+  single-id block and a run level, RGB8 with the invisible column runs along each
+  axis; both depend on which segments have alpha 0.  They drive empty-space /
+  transparent-space skipping and block-wise runs.
 
-:meth:`LabelVolumeVisual.set_colors` uploads the table, and the block texture
+:meth:`LabelVolumeVisual.set_colors` uploads the table, and the block textures
 when the set of visible blocks changed.
 
 Coordinates follow vispy's ``VolumeVisual``: data ``(Z, Y, X)``, scene x = last
@@ -196,9 +197,10 @@ class LabelVolumeVisual(Visual):
     texture 4096 wide (16 bytes / segment); per coarse level one RGB8 texture
     with the K slots side by side along x and one RGBA8 weight texture.  Only
     :meth:`set_colors` runs on a transfer-function edit: it uploads the table and,
-    when the set of visible blocks changed, the block texture (4 bytes / block).
-    Level-0 rays take invisible blocks (empty or all segments at alpha 0) and
-    single-id blocks, merged into aligned cubes of such blocks, as one run of
+    when the set of visible blocks changed, the block textures (4 + 3 bytes /
+    block).  Level-0 rays take invisible blocks (empty or all segments at alpha
+    0) and single-id blocks, merged into aligned cubes of such blocks (and, for
+    invisible ones, into columns along the ray's dominant axis), as one run of
     equal samples composited in closed form (the image is that of sampling each
     lattice point); coarse levels skip invisible blocks.  This is compiled in
     when at least 5 % of the blocks are runs (or become invisible on a colour
