@@ -207,6 +207,7 @@ def bench_recolour(ours, nap, shape, counts, repeats):
         fit = iter([_faded_table(n, seed=100 + k, alpha=0.3, fraction=0.9) for k in range(repeats)])
         t_fade = _median_time(lambda: ours.vis.set_colors(next(fit)), repeats)
         ours.render()
+        ours.vis.set_colors(tables[0])  # back to all segments visible for the frame alone
         ours.render()  # flush the queued uploads before the visual may be dropped
         t_frame = _median_time(ours.render, repeats)
         nap.show(labels)
