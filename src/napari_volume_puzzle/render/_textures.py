@@ -573,14 +573,21 @@ def invisible_column_runs(visible: np.ndarray, cap: int = MAX_COLUMN_RUN) -> np.
         n = vis.shape[axis]
         shape = [1, 1, 1]
         shape[axis] = n
-        pos = np.arange(n, dtype=np.int64).reshape(shape)
-        big = n + cap + 1
+        # int16 is enough: extents are at most MAX_3D_EXTENT blocks
+        pos = np.arange(n, dtype=np.int16).reshape(shape)
+        big = np.int16(n + cap + 1)
         nxt = np.where(vis, pos, big)
         nxt = np.flip(np.minimum.accumulate(np.flip(nxt, axis), axis=axis), axis)
-        prv = np.maximum.accumulate(np.where(vis, pos, -cap - 2), axis=axis)
-        plus = np.minimum(nxt - pos - 1, cap)
-        minus = np.minimum(pos - prv - 1, cap)
-        packed = (plus + 16 * minus).astype(np.uint8)
-        packed[vis] = 0
-        out[..., channel] = packed
+        prv = np.maximum.accumulate(np.where(vis, pos, np.int16(-cap - 2)), axis=axis)
+        nxt -= pos
+        nxt -= 1
+        np.minimum(nxt, cap, out=nxt)
+        prv -= pos
+        np.negative(prv, out=prv)
+        prv -= 1
+        np.minimum(prv, cap, out=prv)
+        prv *= 16
+        prv += nxt
+        prv[vis] = 0
+        out[..., channel] = prv
     return out
