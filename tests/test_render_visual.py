@@ -749,3 +749,22 @@ def test_oblique_rays_with_runs_match_plain_sampling(view_canvas, mode):
     assert plain[..., 3].mean() > 0.2  # something is drawn
     mad = np.abs(runs - plain).mean(axis=(0, 1))
     assert np.all(mad <= TOL), mad
+
+
+def test_colour_driven_runs_switch_on_and_off(canvas_factory):
+    """A volume without empty or single-id blocks: runs only while colours hide blocks."""
+    rng = np.random.default_rng(12)
+    index = rng.integers(1, 31, size=(10, 12, 11)).astype(np.uint16)  # every block mixed
+    colors = random_colors(30, seed=4, alpha=(0.1, 0.5))
+    crop, _, vis, canvas = render_axis(canvas_factory, index, colors)
+    assert not vis._skip_empty
+    faded = colors.copy()
+    faded[1:, 3] = 0.0
+    faded[3, 3] = 0.6  # one visible segment: most blocks invisible
+    for table, runs in ((faded, True), (colors, False)):
+        vis.set_colors(table)
+        assert vis._skip_empty == runs
+        img = canvas.render().astype(np.float64)[4:-4, 4:-4] / 255.0
+        ref = raycast_reference(index, table)
+        assert ref[..., 3].max() > 0.3
+        assert np.all(np.abs(img - upsample(ref, 8)).mean(axis=(0, 1)) <= TOL), runs

@@ -44,6 +44,10 @@ MODES: tuple[str, ...] = ("translucent", "first_hit")
 #: single-id or (for the current colours) invisible
 SKIP_MIN_EMPTY_FRACTION: float = 0.05
 
+#: block runs switched on by colours (not geometry) are switched off again below this
+#: fraction of invisible blocks
+SKIP_OFF_INVISIBLE_FRACTION: float = 0.01
+
 
 def _shader_source(name: str) -> str:
     return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
@@ -204,7 +208,8 @@ class LabelVolumeVisual(Visual):
     equal samples composited in closed form (the image is that of sampling each
     lattice point); coarse levels skip invisible blocks.  This is compiled in
     when at least 5 % of the blocks are runs (or become invisible on a colour
-    edit, which then recompiles once).  The shader is specialised (recompiled,
+    edit, which then recompiles once; it is switched off again when fewer than
+    1 % stay invisible).  The shader is specialised (recompiled,
     ~1-2 s on llvmpipe) when the mode or the number of uploaded levels changes.
 
     The output is straight-alpha colour with the usual ``translucent`` blending;
@@ -244,6 +249,7 @@ class LabelVolumeVisual(Visual):
         self._n_levels = 0
         self._shader_key: tuple[str, int, bool] | None = None
         self._skip_empty = True
+        self._geometric_runs = True
 
         self._table_len = 0
         self._vertices = VertexBuffer()
@@ -350,7 +356,8 @@ class LabelVolumeVisual(Visual):
         # two fetches per sample
         empty = blocks.indptr[1:] == blocks.indptr[:-1]
         n_runs = int(np.count_nonzero(empty)) + int(np.count_nonzero(blocks.uniform))
-        self._skip_empty = bool(n_runs >= SKIP_MIN_EMPTY_FRACTION * empty.size)
+        self._geometric_runs = bool(n_runs >= SKIP_MIN_EMPTY_FRACTION * empty.size)
+        self._skip_empty = self._geometric_runs
         self._block_vis = None
         for lv, pl in enumerate(packed, start=1):
             ids_tex, wts_tex = self._level_tex[lv - 1]
@@ -411,10 +418,15 @@ class LabelVolumeVisual(Visual):
             self._block_tex.set_data(self._block_rgba)
             self._column_tex.set_data(tx.invisible_column_runs(vis))
             self._block_vis = vis
-            if not self._skip_empty and np.count_nonzero(vis == 0) >= SKIP_MIN_EMPTY_FRACTION * vis.size:
-                # now worth the block tests (kept on until the next set_data)
-                self._skip_empty = True
-                self._update_shader()
+            # volumes without geometric runs: the block tests pay only while enough
+            # blocks are invisible (hysteresis: on at 5 %, off below 1 %, so that
+            # small edits near the threshold do not recompile the shader each time)
+            if not self._geometric_runs:
+                frac = np.count_nonzero(vis == 0) / vis.size
+                want = frac >= (SKIP_OFF_INVISIBLE_FRACTION if self._skip_empty else SKIP_MIN_EMPTY_FRACTION)
+                if want != self._skip_empty:
+                    self._skip_empty = want
+                    self._update_shader()
 
     # ------------------------------------------------------------ properties
     @property
