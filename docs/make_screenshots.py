@@ -4,7 +4,9 @@
 
 Writes ``docs/images/puzzle.png`` (the demo's montage: the automatic transfer function on
 the synthetic puzzle, each peak highlighted in turn) and ``docs/images/widget.png``
-(the dock widget after a run on the sample data).
+(the dock widget after a run on the sample data) and ``docs/images/levels.png`` (the
+fibre puzzle through the custom visual at full resolution, at a coarse mixture level, and
+mode-downsampled to the same level: thin fibres vanish from the mode volume only).
 """
 
 from __future__ import annotations
@@ -60,9 +62,45 @@ def widget() -> None:
         viewer.close()
 
 
+def levels() -> None:
+    import imageio.v3 as iio
+    import numpy as np
+    from vispy import scene
+
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle.render import LabelVolume
+
+    from napari_volume_puzzle.cli import _tile
+
+    pz = vp.make_fibre_puzzle(shape=128, n_fibres=500, diameter=(2.0, 4.0), seed=1)
+    pyr = vp.build_mixture_pyramid(pz.labels, n_levels=4)
+    family = np.array([[0.9, 0.3, 0.2, 0.6], [0.2, 0.8, 0.3, 0.6], [0.3, 0.4, 1.0, 0.6]], np.float32)
+    ids = pz.features["label"].to_numpy().astype(np.uint64)
+    colors = np.zeros((pyr.dense.n + 1, 4), np.float32)
+    colors[pyr.dense.lookup(ids)] = family[np.asarray(pz.truth) % 3]
+    factor = 4
+    mode = vp.mode_downsample(pyr.dense.index, factor)
+
+    panels = []
+    for caption, index, levels, level, scale in (
+        ("level 0 (every voxel)", pyr.dense.index, pyr.levels, 0, 1),
+        (f"mixture level 2 (1/{factor} per axis): thin fibres blend in", pyr.dense.index, pyr.levels, 2, 1),
+        (f"mode downsampling by {factor}: thin fibres vanish", mode, None, 0, factor),
+    ):
+        canvas = scene.SceneCanvas(size=(420, 420), show=True, bgcolor="black")
+        view = canvas.central_widget.add_view()
+        view.camera = scene.TurntableCamera(fov=0, elevation=25, azimuth=35)
+        LabelVolume(index, colors, levels, parent=view.scene, level=level)
+        side = 128 / scale  # same framing for the downsampled volume
+        view.camera.set_range(x=(0, side), y=(0, side), z=(0, side))
+        panels.append((canvas.render(), caption))
+        canvas.close()
+    iio.imwrite(IMAGES / "levels.png", _tile(panels))
+
+
 if __name__ == "__main__":
     IMAGES.mkdir(exist_ok=True)
-    which = sys.argv[1:] or ["puzzle", "widget"]
+    which = sys.argv[1:] or ["puzzle", "widget", "levels"]
     for name in which:
         globals()[name]()
         print(f"wrote {IMAGES / (name + '.png')}")
