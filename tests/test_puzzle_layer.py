@@ -135,7 +135,7 @@ def test_colour_change_uploads_only_the_table(shown_viewer, monkeypatch):
     monkeypatch.setattr(parser, "parse", spy)
     resliced = []
     pv.layer.events.set_data.connect(lambda e: resliced.append(1))
-    volume_ids = {vis._index_tex.id, vis._occ_tex.id}
+    volume_ids = {vis._index_tex.id, vis._block_tex.id, vis._column_tex.id}
     for ids_tex, wts_tex in vis._level_tex:
         volume_ids |= {ids_tex.id, wts_tex.id}
 

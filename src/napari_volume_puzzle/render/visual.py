@@ -380,11 +380,6 @@ class LabelVolumeVisual(Visual):
         self.update()
 
     @property
-    def _occ_tex(self) -> Texture3D:
-        """The block texture under its former name (occupancy; older tests use it)."""
-        return self._block_tex
-
-    @property
     def _table_rows(self) -> int:
         return self._table_len
 
