@@ -98,7 +98,9 @@ def _montage(puzzle, res, truth, args):
         resize_window(viewer, args.width, args.height)
         layer = viewer.add_labels(puzzle.labels, name="sphere puzzle", features=puzzle.features)
         viewer.dims.ndisplay = 3
-        viewer.camera.angles = tuple(args.angles)
+        # napari >= 0.9 keeps the camera on viewer.scene; older versions on the viewer
+        camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera
+        camera.angles = tuple(args.angles)
         viewer.reset_view()
         if args.renderer == "custom":
             volume = add_puzzle_volume(viewer, layer, colors=(res.segment_ids, res.rgba))
