@@ -1,0 +1,56 @@
+"""The volume-puzzle command: solve a table file, and the demo's screenshot."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import napari_volume_puzzle as vp
+from napari_volume_puzzle.cli import main
+from napari_volume_puzzle.pipeline import best_peak_f1, load_result
+
+
+def test_solve_writes_a_result_that_solves_the_puzzle(tmp_path, capsys):
+    pz = vp.make_sphere_puzzle(grid=12, shape=60, word="VP", seed=2)
+    csv = tmp_path / "cells.csv"
+    pz.features.to_csv(csv, index=False)
+    out = tmp_path / "res.json"
+    assert main(["solve", str(csv), "--method", "pca", "-o", str(out)]) == 0
+    res = load_result(out)
+    ids = pz.features["label"].to_numpy().astype(np.uint64)
+    np.testing.assert_array_equal(np.sort(ids), res.segment_ids)
+    truth = dict(zip(ids.tolist(), pz.truth.tolist()))
+    f1, _ = best_peak_f1(res.peak, np.array([truth[int(i)] for i in res.segment_ids]))
+    assert f1 > 0.95
+    assert "peaks" in capsys.readouterr().out
+
+
+def test_bad_input_is_a_message_not_a_traceback(tmp_path, capsys):
+    csv = tmp_path / "tiny.csv"
+    csv.write_text("label,a,b\n1,0.0,1.0\n2,1.0,0.0\n")
+    assert main(["solve", str(csv), "--method", "pca", "-o", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("volume-puzzle: error:") and "Traceback" not in err
+    assert not (tmp_path / "x.json").exists()
+
+
+@pytest.mark.gl
+def test_demo_saves_a_screenshot_with_the_word(tmp_path, request):
+    from conftest import _require_display
+
+    _require_display()
+    request.getfixturevalue("qapp")
+    import imageio.v3 as iio
+
+    out = tmp_path / "demo.png"
+    assert main(["demo", "--grid", "8", "--size", "64", "--word", "T", "--method", "pca",
+                 "--output", str(out), "--width", "900", "--height", "640", "--max-panels", "3"]) == 0
+    img = iio.imread(out)
+    assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 600
+    res = load_result(out.with_suffix(".json"))
+    # every panel shows coloured segments: the picture is not black
+    w = img.shape[1] // 3
+    for k in range(3):
+        panel = img[40:, k * w:(k + 1) * w, :3]
+        assert (panel.max(axis=-1) > 60).mean() > 0.005, f"panel {k} is empty"
+    assert res.n_peaks >= 2
