@@ -39,6 +39,20 @@ def test_unlisted_labels_are_transparent():
     assert layer.colormap.map(np.array([4], np.uint8))[0, 3] == 0
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.int32, np.uint64])
+def test_unlisted_labels_above_the_listed_ones_stay_transparent(dtype):
+    # napari's cyclic colormap wraps labels beyond its last entry onto listed ones
+    from napari_volume_puzzle._napari.colors import apply_segment_colors
+
+    data = np.arange(12, dtype=dtype).reshape(1, 1, 12)
+    data[0, 0, -1] = 100 if dtype == np.uint8 else 70_000  # also beyond the cyclic budget
+    layer = _labels_layer(data)
+    apply_segment_colors(layer, np.array([3], dtype), np.array([[1, 0, 0, 1]]))
+    alpha = layer.colormap.map(data.ravel())[:, 3]
+    np.testing.assert_array_equal(alpha, (data.ravel() == 3).astype(np.float32))
+    np.testing.assert_array_equal(layer.data, data)
+
+
 def test_bad_shapes_are_rejected():
     from napari_volume_puzzle._napari.colors import apply_segment_colors
 

@@ -3,7 +3,11 @@
 napari's ``DirectLabelColormap`` is slow for many labels; a ``CyclicLabelColormap`` whose
 colour array has one exact entry per label is much faster, and exact whenever the ids are
 positive integers no larger than the colour budget (napari allows 2**16 colours): label
-``v`` then maps to entry ``v``. Other ids go through ``DirectLabelColormap``.
+``v`` then maps to entry ``v``. napari's cyclic map wraps labels beyond the last entry
+(``v -> (v - 1) % (n - 1) + 1``), so the colour array must also cover the largest label of
+the layer's data, not only the listed ids, or an unlisted label would take a listed one's
+colour. Other ids, data with labels beyond the budget, and data whose maximum cannot be
+known cheaply (lazy arrays) go through ``DirectLabelColormap``.
 """
 
 from __future__ import annotations
@@ -13,6 +17,24 @@ import numpy as np
 __all__ = ["apply_segment_colors", "CYCLIC_MAX_ID"]
 
 CYCLIC_MAX_ID = 2**16 - 1  # napari: at most 2**16 colours in a CyclicLabelColormap
+
+
+def _data_max_label(layer) -> int | None:
+    """Largest label value the layer's data can hold, or None when unknown without reading a lazy array."""
+    data = getattr(layer, "data", None)
+    if getattr(layer, "multiscale", False):
+        data = data[0]
+    dtype = getattr(data, "dtype", None)
+    if dtype is None or np.dtype(dtype).kind not in "iub":
+        return None
+    dtype = np.dtype(dtype)
+    if dtype.kind == "b":
+        return 1
+    if dtype.itemsize <= 2:  # the dtype bounds every value: no need to read the data
+        return int(np.iinfo(dtype).max)
+    if not isinstance(data, np.ndarray):
+        return None
+    return int(data.max()) if data.size else 0
 
 
 def apply_segment_colors(layer, segment_ids: np.ndarray, rgba: np.ndarray) -> None:
@@ -25,6 +47,7 @@ def apply_segment_colors(layer, segment_ids: np.ndarray, rgba: np.ndarray) -> No
         Label ids (any integer dtype, exact).
     rgba : (n, 4) float
         Straight RGBA in [0, 1] per segment. Labels not listed are transparent.
+        Neither the layer's data nor the arrays passed are modified.
     """
     from napari.utils.colormaps import CyclicLabelColormap, DirectLabelColormap
 
@@ -32,8 +55,10 @@ def apply_segment_colors(layer, segment_ids: np.ndarray, rgba: np.ndarray) -> No
     rgba = np.clip(np.asarray(rgba, dtype=np.float32), 0.0, 1.0)
     if ids.ndim != 1 or rgba.shape != (ids.size, 4):
         raise ValueError(f"segment_ids (n,) and rgba (n, 4) expected, got {ids.shape} and {rgba.shape}")
-    if ids.size and ids.dtype.kind in "iu" and int(ids.min()) >= 1 and int(ids.max()) <= CYCLIC_MAX_ID:
-        n = int(ids.max())
+    data_max = _data_max_label(layer)
+    if (ids.size and ids.dtype.kind in "iu" and int(ids.min()) >= 1 and int(ids.max()) <= CYCLIC_MAX_ID
+            and data_max is not None and data_max <= CYCLIC_MAX_ID):
+        n = max(int(ids.max()), data_max, 1)
         colors = np.zeros((n + 1, 4), np.float32)
         colors[ids.astype(np.int64)] = rgba
         # a fully transparent entry must stay transparent: napari treats entry 0 as background
