@@ -282,7 +282,8 @@ def auto_transfer_function(
     bandwidth : {"scott", "silverman", "botev"} or float or (float, float)
         KDE bandwidth rule, or kernel standard deviation(s) in embedding units.
     persistence : float
-        Maxima (and minima) whose persistence is below ``persistence * max density``
+        Maxima (and minima) whose persistence is below ``persistence * (max - min)`` of the
+        density grid (:func:`~napari_volume_puzzle.morse.morse_smale`)
         are merged into their neighbours; in [0, 1].
     interpolation : {"geodesic", "linear"}
         Arc lengths along RK4 gradient streamlines (the paper's), or straight lines.
