@@ -53,6 +53,15 @@ def test_unlisted_labels_above_the_listed_ones_stay_transparent(dtype):
     np.testing.assert_array_equal(layer.data, data)
 
 
+def test_negative_labels_do_not_wrap_onto_listed_colours():
+    from napari_volume_puzzle._napari.colors import apply_segment_colors
+
+    data = np.array([[[0, 1, 2, -3, 5, -1]]], np.int16)
+    layer = _labels_layer(data)
+    apply_segment_colors(layer, np.array([1, 2], np.int16), np.ones((2, 4)))
+    np.testing.assert_array_equal(layer.colormap.map(data.ravel())[:, 3], [0, 1, 1, 0, 0, 0])
+
+
 def test_bad_shapes_are_rejected():
     from napari_volume_puzzle._napari.colors import apply_segment_colors
 

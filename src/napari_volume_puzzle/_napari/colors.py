@@ -12,11 +12,19 @@ known cheaply (lazy arrays) go through ``DirectLabelColormap``.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 __all__ = ["apply_segment_colors", "CYCLIC_MAX_ID"]
 
 CYCLIC_MAX_ID = 2**16 - 1  # napari: at most 2**16 colours in a CyclicLabelColormap
+
+
+# layer -> (id of its data array, largest label; beyond the budget if any is negative): one scan per data array, not per colour edit
+# (a label painted later above that maximum may wrap onto a listed colour until the data
+# array is replaced)
+_MAX_CACHE: "weakref.WeakKeyDictionary[object, tuple[int, int]]" = weakref.WeakKeyDictionary()
 
 
 def _data_max_label(layer) -> int | None:
@@ -30,11 +38,24 @@ def _data_max_label(layer) -> int | None:
     dtype = np.dtype(dtype)
     if dtype.kind == "b":
         return 1
-    if dtype.itemsize <= 2:  # the dtype bounds every value: no need to read the data
+    if dtype.kind == "u" and dtype.itemsize <= 2:  # the dtype bounds every value: no scan
         return int(np.iinfo(dtype).max)
     if not isinstance(data, np.ndarray):
         return None
-    return int(data.max()) if data.size else 0
+    try:
+        cached = _MAX_CACHE.get(layer)
+    except TypeError:  # not weak-referenceable
+        cached = None
+    if cached is not None and cached[0] == id(data):
+        return cached[1]
+    lo, top = (int(data.min()), int(data.max())) if data.size else (0, 0)
+    if lo < 0:  # negative labels: the cyclic map would wrap them onto listed entries
+        top = CYCLIC_MAX_ID + 1
+    try:
+        _MAX_CACHE[layer] = (id(data), top)
+    except TypeError:
+        pass
+    return top
 
 
 def apply_segment_colors(layer, segment_ids: np.ndarray, rgba: np.ndarray) -> None:
