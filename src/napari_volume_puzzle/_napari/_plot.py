@@ -102,19 +102,6 @@ def scatter_image(u: np.ndarray, v: np.ndarray, rgba: np.ndarray, size: int = 25
         for dx in range(point):
             flat[base + (dy * size + dx)] = packed
     return img
-    u, v, rgba = u[ok], v[ok], rgba[ok]
-    alpha = np.clip(rgba[:, 3], min_alpha, 1.0)
-    order = np.argsort(alpha, kind="stable")
-    bg = np.asarray(background, np.float64) / 255.0
-    col = alpha[order, None] * np.clip(rgba[order, :3], 0, 1) + (1 - alpha[order, None]) * bg
-    col8 = np.round(col * 255).astype(np.uint8)
-    half = point // 2
-    px = np.clip(np.round(u[order] * (size - 1)).astype(np.int64) - half, 0, size - point)
-    py = np.clip(np.round((1 - v[order]) * (size - 1)).astype(np.int64) - half, 0, size - point)
-    for dy in range(point):  # loop over marker pixels only (point**2 iterations)
-        for dx in range(point):
-            img[py + dy, px + dx, :3] = col8
-    return img
 
 
 def grid_image(values: np.ndarray, colors: np.ndarray | None = None) -> np.ndarray:
