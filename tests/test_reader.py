@@ -122,6 +122,18 @@ def test_attach_table_picks_best_overlap_and_breaks_ties():
         assert attach_table([a, b, c], tie, selected=[b]) is b
 
 
+def test_attach_table_skips_a_labels_layer_with_negative_values():
+    from napari.layers import Labels
+
+    cells = _labels([1, 2, 3], name="cells")
+    ignore = Labels(np.full((2, 2, 2), -1, np.int8), name="ignore")  # -1 = "unlabelled"
+    table = SegmentTable.from_dataframe(pd.DataFrame({"label": [1, 2, 3], "v": [1.0, 2, 3]}))
+    assert attach_table([cells, ignore], table) is cells
+    assert cells.features["index"].tolist() == [1, 2, 3]
+    with pytest.raises(TableReaderError, match="'ignore': .*negative"):
+        attach_table([ignore], table)
+
+
 def test_attach_table_errors():
     from napari.layers import Image
 

@@ -91,6 +91,8 @@ def attach_table(
     ------
     TableReaderError
         No Labels layer among the candidates, or none shares an id with the table.
+        (A Labels layer whose ids cannot be read, e.g. one holding negative values, is
+        skipped as a candidate.)
     """
     if not isinstance(table, SegmentTable):
         raise TableReaderError(
@@ -106,14 +108,23 @@ def attach_table(
             "no Labels layer to attach the segment table to: open or add the label "
             "volume first, then open the table"
         )
-    ids_of = [_layer_ids(lyr) for lyr in labels]
+    ids_of: list[np.ndarray] = []
+    unreadable: dict[int, str] = {}
+    for k, lyr in enumerate(labels):
+        try:
+            ids_of.append(_layer_ids(lyr))
+        except SegmentTableError as exc:  # e.g. negative values: not a candidate, not fatal
+            logger.info("Labels layer %r is not a candidate for the table: %s", lyr.name, exc)
+            unreadable[k] = str(exc)
+            ids_of.append(np.zeros(0, dtype=np.uint64))
     overlaps = np.array(
         [np.count_nonzero(np.isin(table.ids, ids, assume_unique=True)) for ids in ids_of]
     )
     best = int(overlaps.max())
     if best == 0:
         detail = "; ".join(
-            f"{lyr.name!r}: {ids.size} ids" for lyr, ids in zip(labels, ids_of, strict=True)
+            f"{lyr.name!r}: " + (unreadable[k] if k in unreadable else f"{ids.size} ids")
+            for k, (lyr, ids) in enumerate(zip(labels, ids_of, strict=True))
         )
         raise TableReaderError(
             f"none of the table's {len(table)} segment ids occur in any Labels layer "
