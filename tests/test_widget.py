@@ -516,6 +516,29 @@ def test_table_attached_by_the_reader_is_picked_up(shown_viewer, qtbot, puzzle):
     widget.close()
 
 
+def test_features_replaced_after_the_reader_win_over_its_stale_table(shown_viewer, qtbot):
+    import warnings
+
+    from napari_volume_puzzle._napari.reader import attach_table
+    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle.table import SegmentTable, SegmentTableWarning
+
+    data = np.zeros((4, 4, 4), np.uint16)
+    data[0], data[1], data[2], data[3, 0] = 1, 2, 3, 4
+    layer = shown_viewer.add_labels(data)
+    widget = VolumePuzzleWidget(shown_viewer)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SegmentTableWarning)  # id 4 has no row
+        attach_table(layer, SegmentTable.from_dataframe(pd.DataFrame({"label": [1, 2, 3], "old": [1.0, 2, 3]})))
+    qtbot.waitUntil(lambda: widget.selected_attributes() == ["old"], timeout=5000)
+    assert widget.table is layer.metadata["segment_table"]  # keeps has_attributes
+    assert widget.table.has_attributes.tolist() == [True, True, True, False]
+    layer.features = pd.DataFrame({"index": [1, 2, 3, 4], "new": [4.0, 3, 2, 1]})
+    qtbot.waitUntil(lambda: widget.selected_attributes() == ["new"], timeout=5000)
+    np.testing.assert_array_equal(widget.table.column("new"), [4.0, 3, 2, 1])
+    widget.close()
+
+
 def test_scatter_draws_opaque_points_on_top_and_blends_alpha():
     from napari_volume_puzzle._napari._plot import BACKGROUND, scatter_image
 

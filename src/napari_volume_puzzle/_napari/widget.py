@@ -13,8 +13,8 @@ Three ways to colour the segments of a napari Labels layer, one tab each:
 * **2D** - two attributes, two colormaps, per-axis opacity ramps and a mix weight.
 
 The attribute table comes from (first found): a table measured or loaded in this widget for
-the layer, ``layer.metadata["segment_table"]`` (stored by the plugin's table reader), or
-``layer.features`` (napari's convention). The user's layer data, features and metadata are
+the layer, ``layer.metadata["segment_table"]`` (stored by the plugin's table reader, used
+while ``layer.features`` still holds that table), or ``layer.features`` (napari's convention). The user's layer data, features and metadata are
 never modified: only its colormap (or, with "custom 3D renderer", the colours of the
 puzzle layer :func:`~napari_volume_puzzle.add_puzzle_volume` puts above it).
 
@@ -80,6 +80,23 @@ def _slider(value: int = 100, orientation: Any = Qt.Horizontal) -> QSlider:
 def _swatch_style(rgb: Any) -> str:
     r, g, b = (int(round(255 * float(c))) for c in np.clip(np.asarray(rgb, float)[:3], 0, 1))
     return f"background-color: rgb({r},{g},{b}); min-width: 28px; border: 1px solid #444;"
+
+
+def _matches_features(table: Any, features: Any) -> bool:
+    """Whether ``features`` still is ``table`` in napari's convention (as the reader stored it).
+
+    A table the reader kept in ``layer.metadata`` goes stale when the layer's features are
+    replaced afterwards; the features win then.
+    """
+    if features is None or len(features) != len(table):
+        return False
+    if [str(c) for c in features.columns] != ["index"] + list(table.columns):
+        return False
+    try:
+        ids = np.asarray(features["index"])
+        return ids.dtype.kind in "iu" and bool(np.array_equal(ids.astype(np.uint64), table.ids))
+    except (TypeError, ValueError, OverflowError):
+        return False
 
 
 def _fit_peaks(tf: Any, n_peaks: int) -> Any:
@@ -564,9 +581,9 @@ class VolumePuzzleWidget(QWidget):
 
         meta = getattr(layer, "metadata", {}) or {}
         stored = meta.get(METADATA_KEY)
-        if isinstance(stored, SegmentTable):
-            return stored, "layer metadata (table reader)"
         features = getattr(layer, "features", None)
+        if isinstance(stored, SegmentTable) and _matches_features(stored, features):
+            return stored, "layer metadata (table reader)"
         if features is None or len(features) == 0 or len(features.columns) == 0:
             return None, ""
         table = self._with_table_warnings(SegmentTable.from_dataframe, features)
