@@ -180,3 +180,21 @@ def test_unwrap_viewer_sees_through_the_public_only_proxy(shown_viewer):
     assert proxy is not shown_viewer
     assert unwrap_viewer(proxy) is shown_viewer
     assert unwrap_viewer(shown_viewer) is shown_viewer
+
+
+def test_label_feature_row_is_the_row_napari_shows():
+    import pandas as pd
+    from napari.layers import Labels
+
+    from napari_volume_puzzle._napari._private import label_feature_row
+
+    vol = np.zeros((2, 3, 4), np.uint64)
+    vol.flat[:3] = [7, 2**60 + 1, 3]
+    layer = Labels(vol)
+    layer.features = pd.DataFrame({"index": np.array([3, 7, 2**60 + 1], np.uint64), "a": [0.5, 1.5, 2.5]})
+    for k, label in enumerate([7, 2**60 + 1, 3]):
+        row = label_feature_row(layer, label)
+        # napari's own status text for the voxel holding `label` names that row's value
+        status = layer.get_status((0, 0, k), view_direction=None, dims_displayed=[1, 2], world=True)
+        assert f"a: {layer.features['a'].iloc[row]}" in status["value"]
+    assert label_feature_row(layer, 5) is None

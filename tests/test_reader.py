@@ -28,8 +28,10 @@ def _labels(ids, shape=(4, 5, 6), name=None):
 
 
 def _napari_row_attributes(layer, label: int) -> dict:
-    """Attributes napari itself shows for `label` (its own row lookup, ``_label_index``)."""
-    row = layer._label_index[label]
+    """Attributes napari itself shows for `label` (its own row lookup)."""
+    from napari_volume_puzzle._napari._private import label_feature_row
+
+    row = label_feature_row(layer, label)
     return {k: v.iloc[row] for k, v in layer.features.items() if k != "index"}
 
 

@@ -18,6 +18,7 @@ __all__ = [
     "LabelsTypeString",
     "custom_3d_labels_vispy_layer",
     "unwrap_viewer",
+    "label_feature_row",
 ]
 
 
@@ -199,3 +200,13 @@ def unwrap_viewer(viewer):
     while hasattr(type(viewer), "__wrapped__") and hasattr(viewer, "__wrapped__"):
         viewer = viewer.__wrapped__
     return viewer
+
+
+def label_feature_row(layer, label: int) -> int | None:
+    """The row of ``layer.features`` napari itself shows for ``label`` (None: no row).
+
+    napari keeps that lookup in ``Labels._label_index`` (built from the ``index`` column,
+    else row i = label i); there is no public accessor.
+    """
+    row = layer._label_index.get(int(label))
+    return None if row is None else int(row)
