@@ -642,3 +642,19 @@ def test_import_is_light():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_a_file_without_an_id_column_warns_that_row_numbers_are_ids(tmp_path):
+    # "label;a" read with the default comma separator: one column, no id column
+    (tmp_path / "semi.csv").write_text("label;a\n1;0.5\n2;1.5\n")
+    with pytest.warns(SegmentTableWarning, match="no 'label' or 'index' column.*label_column="):
+        t = read_table(tmp_path / "semi.csv")
+    assert t.ids.tolist() == [1]  # row 0 = background, row 1 = label 1: the fallback
+    pd.DataFrame({"a": [1.0, 2.0, 3.0]}).to_parquet(tmp_path / "noid.parquet")
+    with pytest.warns(SegmentTableWarning, match="no 'label' or 'index' column"):
+        read_table(tmp_path / "noid.parquet")
+    (tmp_path / "ok.csv").write_text("label,a\n1,0.5\n2,1.5\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SegmentTableWarning)
+        assert read_table(tmp_path / "ok.csv").ids.tolist() == [1, 2]
+        assert read_table(tmp_path / "semi.csv", sep=";").ids.tolist() == [1, 2]

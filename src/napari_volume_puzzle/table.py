@@ -229,6 +229,19 @@ def label_ids(labels: np.ndarray) -> np.ndarray:
     return _label_ids(labels, "labels")
 
 
+def _warn_if_row_number_ids(df: pd.DataFrame, label_column: str | None, path: Any) -> None:
+    """A file without an id column falls back to "row i is label i": say so (it is rarely meant)."""
+    if label_column is not None or df.index.name == "label":
+        return
+    columns = [str(c) for c in df.columns]
+    if "label" in columns or "index" in columns:
+        return
+    _warn(
+        f"{os.fspath(path)!r} has no 'label' or 'index' column (columns: {_preview(columns)}); "
+        "row i is taken as segment id i. Pass label_column= to name the id column"
+    )
+
+
 def _label_ids(labels: Any, name: str) -> np.ndarray:
     arr = _volume_array(labels, name)
     if hasattr(arr, "__dask_graph__"):
@@ -558,6 +571,7 @@ class SegmentTable:
             # a DataFrame index written by ``to_csv()`` (empty header): not an attribute
             logger.info("ignoring the unnamed first column of %s (a written index)", path)
             df = df.drop(columns=df.columns[0])
+        _warn_if_row_number_ids(df, label_column, path)
         return cls.from_dataframe(df, label_column=label_column)
 
     @classmethod
@@ -575,6 +589,7 @@ class SegmentTable:
             Passed to :func:`pandas.read_parquet`.
         """
         df = pd.read_parquet(path, **kw)
+        _warn_if_row_number_ids(df, label_column, path)
         return cls.from_dataframe(df, label_column=label_column)
 
     # ------------------------------------------------------------------- accessors
