@@ -523,3 +523,13 @@ def test_single_voxel_volume_has_only_level_zero():
         build_mixture_pyramid(np.full((1, 1, 1), 5, np.uint32), n_levels=2)
     with pytest.raises(ValueError, match="n_levels"):
         build_mixture_pyramid(pyr.dense, n_levels=2)
+
+
+def test_big_endian_labels_give_the_native_result():
+    rng = np.random.default_rng(4)
+    native = rng.integers(0, 9, (6, 7, 9)).astype(np.uint64) * np.uint64(2**40)
+    swapped = native.astype(">u8")
+    a, b = dense_index(native), dense_index(swapped)
+    np.testing.assert_array_equal(a.ids, b.ids)
+    np.testing.assert_array_equal(a.index, b.index)
+    np.testing.assert_array_equal(mode_downsample(a.index, 2), mode_downsample(a.index.astype(">u2"), 2))

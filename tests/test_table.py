@@ -658,3 +658,17 @@ def test_a_file_without_an_id_column_warns_that_row_numbers_are_ids(tmp_path):
         warnings.simplefilter("error", SegmentTableWarning)
         assert read_table(tmp_path / "ok.csv").ids.tolist() == [1, 2]
         assert read_table(tmp_path / "semi.csv", sep=";").ids.tolist() == [1, 2]
+
+
+def test_big_endian_label_volumes():
+    rng = np.random.default_rng(3)
+    native = rng.integers(0, 7, (5, 6, 7)).astype(np.uint32)
+    native.flat[0] = 9
+    swapped = native.astype(">u4")
+    np.testing.assert_array_equal(label_ids(swapped), np.unique(native)[1:].astype(np.uint64))
+    t = SegmentTable.from_dataframe(pd.DataFrame({"label": [1, 2, 9], "a": [1.0, 2.0, 3.0]}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SegmentTableWarning)
+        got = t.align(swapped)
+    assert got.ids.tolist() == sorted(set(native.ravel().tolist()) - {0})
+    assert swapped.dtype == np.dtype(">u4")  # the caller's array untouched

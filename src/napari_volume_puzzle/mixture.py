@@ -92,6 +92,8 @@ def _check_volume(arr: object, name: str) -> np.ndarray:
         a = a.view(np.uint8)
     if not np.issubdtype(a.dtype, np.integer):
         raise ValueError(f"{name} must have an integer dtype, got {a.dtype}")
+    if not a.dtype.isnative:  # numba reads native byte order only (a converted copy)
+        a = a.astype(a.dtype.newbyteorder("="))
     return a
 
 

@@ -251,6 +251,8 @@ def _label_ids(labels: Any, name: str) -> np.ndarray:
     else:
         if arr.size == 0:
             return np.zeros(0, dtype=np.uint64)
+        if not arr.dtype.isnative:  # pandas' hash tables read native byte order only
+            arr = arr.astype(arr.dtype.newbyteorder("="))
         # hash-based, linear time; exact for uint64 (no float anywhere)
         uniq = np.asarray(pd.unique(np.ravel(arr, order="K")))
     if uniq.dtype.kind == "i" and uniq.size and uniq.min() < 0:
