@@ -195,3 +195,16 @@ def test_save_and_load(tmp_path, frame):
 def test_piecewise_linear_constant_outside():
     f = PiecewiseLinear.make([(0.2, 0.3), (0.8, 0.9)])
     np.testing.assert_allclose(f(np.array([0.0, 0.2, 0.5, 0.8, 1.0])), [0.3, 0.3, 0.6, 0.9, 0.9])
+
+
+def test_boolean_attribute_counts_as_0_1_for_a_dataframe_as_for_a_table():
+    from napari_volume_puzzle.table import SegmentTable
+
+    df = pd.DataFrame({"label": [1, 2, 3, 4], "flag": pd.array([True, False, None, True], dtype="boolean"),
+                       "plain": [False, True, True, False]})
+    tf = TransferFunction1D("flag", "gray")
+    by_frame = tf.evaluate(df)
+    np.testing.assert_array_equal(by_frame[:, 0], [1, 0, 0, 1])
+    np.testing.assert_array_equal(by_frame[:, 3], [1, 1, 0, 1])  # missing: transparent
+    np.testing.assert_array_equal(by_frame, tf.evaluate(SegmentTable.from_dataframe(df)))
+    np.testing.assert_array_equal(TransferFunction1D("plain", "gray").evaluate(df)[:, 0], [0, 1, 1, 0])

@@ -238,7 +238,8 @@ def _table_column(table: Any, name: str) -> np.ndarray:
         if name not in table.columns:
             raise ValueError(f"attribute {name!r} not in the table; columns: {list(table.columns)}")
         col = table[name]
-        if not pd.api.types.is_numeric_dtype(col) or pd.api.types.is_bool_dtype(col):
+        # booleans count as 0/1, as in SegmentTable.numeric_columns
+        if not (pd.api.types.is_numeric_dtype(col) or pd.api.types.is_bool_dtype(col)):
             raise ValueError(f"attribute {name!r} is not numeric (dtype {col.dtype})")
         return col.to_numpy(dtype=np.float64, na_value=np.nan)
     raise TypeError("table must be a SegmentTable or a pandas DataFrame")
