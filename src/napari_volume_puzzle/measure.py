@@ -843,7 +843,9 @@ def measure_segments(
     ----------
     labels : numpy.ndarray, shape (nz, ny, nx) or (ny, nx)
         Segment ids, any integer dtype up to uint64 (exact for ids above 2^53; ids need
-        not be consecutive; negative ids are ordinary segments); 0 is background. A 2D
+        not be consecutive; negative ids are measured as ordinary segments here, but
+        :class:`~napari_volume_puzzle.table.SegmentTable` and the renderer reject them,
+        so relabel them before the automatic transfer function); 0 is background. A 2D
         array is one z slice (a slab one voxel thick). bool is read as 0/1.
     image : numpy.ndarray, same shape as ``labels``, optional
         Intensity image, any real dtype (values are read as float64).
