@@ -51,14 +51,11 @@ def main() -> None:
         pz = vp.make_sphere_puzzle(grid=grid, shape=shape, n_attributes=s, seed=0)
         cols = [c for c in pz.features.columns if c != "label"]
         f1_single = max(best_single_attribute_f1(pz.features[c].to_numpy(), pz.truth) for c in cols)
-        ids = pz.features["label"].to_numpy().astype(np.uint64)
         for m in methods:
             t = time.perf_counter()
             res = vp.auto_transfer_function(pz.features, method=m, seed=0)
             dt = time.perf_counter() - t
-            order = np.argsort(ids)
-            truth = pz.truth[order][np.searchsorted(ids[order], res.segment_ids)]
-            f1, _ = best_peak_f1(res.peak, truth)
+            f1, _ = best_peak_f1(res.peak, pz.truth_for(res.segment_ids))
             print(f"{s:>3} {m:>6} {res.n_peaks:>5} {f1:>12.3f} {f1_single:>14.3f} {dt:>8.2f}", flush=True)
 
 

@@ -423,3 +423,13 @@ def test_umap_embedding_separates_the_word() -> None:
     y = project(_zscore(_attributes(p)), "umap", seed=0)
     modes = _mode_clusters(y)
     assert max(_f1(modes == m, t) for m in np.unique(modes)) > 0.95
+
+
+def test_truth_for_looks_ids_up_exactly():
+    pz = make_sphere_puzzle(grid=8, shape=48, word="V", seed=4, dtype=np.uint64)
+    ids = pz.features["label"].to_numpy()
+    lookup = dict(zip(ids.tolist(), np.asarray(pz.truth).tolist()))
+    query = np.random.default_rng(0).permutation(ids)[:100]
+    np.testing.assert_array_equal(pz.truth_for(query), [lookup[int(i)] for i in query])
+    with pytest.raises(ValueError, match="not segments"):
+        pz.truth_for(np.array([0], np.uint64))

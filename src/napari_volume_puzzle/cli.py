@@ -56,7 +56,7 @@ def _demo(args: argparse.Namespace) -> int:
                  method=args.method, seed=args.seed)
     for stage, sec in res.timings.items():
         print(f"      {stage:<20s} {sec:8.3f} s", flush=True)
-    truth = _align_truth(puzzle, res.segment_ids)
+    truth = puzzle.truth_for(res.segment_ids)
     f1, word_peak = best_peak_f1(res.peak, truth)
     print(f"    {res.n_peaks} density peaks; the word falls into peak {word_peak} with F1 = {f1:.3f}", flush=True)
 
@@ -68,15 +68,6 @@ def _demo(args: argparse.Namespace) -> int:
         _timed(steps, f"save the screenshot to {out}", _write_png, out, shot)
     steps.total()
     return 0
-
-
-def _align_truth(puzzle, segment_ids):
-    import numpy as np
-
-    ids = puzzle.features["label"].to_numpy().astype(np.uint64)
-    order = np.argsort(ids)
-    pos = np.searchsorted(ids[order], np.asarray(segment_ids, np.uint64))
-    return np.asarray(puzzle.truth)[order][pos]
 
 
 def _montage(puzzle, res, truth, args):

@@ -72,6 +72,26 @@ class Puzzle:
     truth: np.ndarray
     meta: dict = field(default_factory=dict)
 
+    def truth_for(self, segment_ids: np.ndarray) -> np.ndarray:
+        """The hidden group of each of ``segment_ids`` (any order; all must be segments).
+
+        Parameters
+        ----------
+        segment_ids : (m,) integer
+            Label ids, e.g. an ``AutoResult.segment_ids``; compared exactly as uint64.
+
+        Returns
+        -------
+        (m,) int64
+        """
+        ids = self.features["label"].to_numpy().astype(np.uint64)
+        query = np.asarray(segment_ids).astype(np.uint64)
+        order = np.argsort(ids)
+        pos = np.clip(np.searchsorted(ids[order], query), 0, max(len(ids) - 1, 0))
+        if len(ids) == 0 or not np.array_equal(ids[order][pos], query):
+            raise ValueError("segment_ids holds ids that are not segments of this puzzle")
+        return np.asarray(self.truth, dtype=np.int64)[order][pos]
+
 
 # --------------------------------------------------------------------------- font
 
