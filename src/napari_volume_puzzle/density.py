@@ -80,6 +80,7 @@ __all__ = ["DensityGrid", "kde_grid", "select_bandwidth"]
 
 log = logging.getLogger(__name__)
 
+BANDWIDTH_RULES = ("scott", "silverman", "botev")  # names accepted as ``bandwidth``
 _TRUNCATE = 9.0  # kernel truncation, in bandwidths
 _FLOOR = 1e-12  # relative round-off floor
 _BOTEV_BINS = 256
@@ -293,7 +294,7 @@ def select_bandwidth(
 def _select_bandwidth(p: np.ndarray, rule: object, w: np.ndarray | None) -> np.ndarray:
     if isinstance(rule, str):
         name = rule.strip().lower()
-        if name not in ("scott", "silverman", "botev"):
+        if name not in BANDWIDTH_RULES:
             raise ValueError(
                 f"bandwidth: unknown rule {rule!r}; use 'scott', 'silverman', 'botev', "
                 "a positive float or a pair (hx, hy)"

@@ -21,6 +21,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .density import BANDWIDTH_RULES
 from .transfer import AutoTransferFunction, categorical_palette
 
 log = logging.getLogger(__name__)
@@ -28,7 +29,6 @@ log = logging.getLogger(__name__)
 __all__ = ["AutoResult", "auto_transfer_function", "load_result", "best_peak_f1"]
 
 INTERPOLATIONS = ("geodesic", "linear")
-BANDWIDTH_RULES = ("scott", "silverman", "botev")
 _FORMAT_VERSION = 1
 
 ProgressCallback = Callable[[str, float], None]
