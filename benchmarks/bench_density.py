@@ -56,8 +56,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="small sizes, few repeats")
     args = parser.parse_args()
 
-    from napari_volume_puzzle.density import kde_grid
-    from napari_volume_puzzle.morse import morse_smale
+    from napari_volume_puzzle.auto.density import kde_grid
+    from napari_volume_puzzle.auto.morse import morse_smale
 
     sizes = [1_000, 10_000] if args.quick else [1_000, 10_000, 100_000, 1_000_000]
     scipy_max = 1_000 if args.quick else 100_000

@@ -30,8 +30,8 @@ import time
 
 import numpy as np
 
-from napari_volume_puzzle.density import kde_grid
-from napari_volume_puzzle.geodesic import _auto_integrate, geodesic_sigma, sigma_field
+from napari_volume_puzzle.auto.density import kde_grid
+from napari_volume_puzzle.auto.geodesic import _auto_integrate, geodesic_sigma, sigma_field
 
 
 def median_time(fn, repeats: int) -> tuple[float, float, object]:
@@ -72,7 +72,7 @@ def steepest_labels(values: np.ndarray, spacing, ascend: bool) -> tuple[np.ndarr
     for di in (-1, 0, 1):
         for dj in (-1, 0, 1):
             if di or dj:
-                nb = pad[1 + di:1 + di + g0, 1 + dj:1 + dj + g1]
+                nb = pad[1 + di : 1 + di + g0, 1 + dj : 1 + dj + g1]
                 slope = (nb - f) / np.hypot(di * dx, dj * dy)
                 better = slope > best
                 best = np.where(better, slope, best)
@@ -89,7 +89,7 @@ def steepest_labels(values: np.ndarray, spacing, ascend: bool) -> tuple[np.ndarr
 
 def manifolds(values: np.ndarray, spacing) -> tuple[np.ndarray, ...]:
     try:
-        from napari_volume_puzzle.morse import morse_smale
+        from napari_volume_puzzle.auto.morse import morse_smale
     except ImportError:
         morse_smale = None
     if morse_smale is not None:
@@ -116,8 +116,12 @@ def naive_field(values, maxima, minima, asc, desc, spacing, step=0.5):
         i0 = np.minimum(q[:, 0].astype(np.int64), g0 - 2)
         j0 = np.minimum(q[:, 1].astype(np.int64), g1 - 2)
         ti, tj = q[:, 0] - i0, q[:, 1] - j0
-        return (a[i0, j0] * (1 - ti) * (1 - tj) + a[i0 + 1, j0] * ti * (1 - tj)
-                + a[i0, j0 + 1] * (1 - ti) * tj + a[i0 + 1, j0 + 1] * ti * tj)
+        return (
+            a[i0, j0] * (1 - ti) * (1 - tj)
+            + a[i0 + 1, j0] * ti * (1 - tj)
+            + a[i0, j0 + 1] * (1 - ti) * tj
+            + a[i0 + 1, j0 + 1] * ti * tj
+        )
 
     def direction(q, sgn):
         q = np.column_stack((np.clip(q[:, 0], 0, g0 - 1), np.clip(q[:, 1], 0, g1 - 1)))
@@ -171,8 +175,9 @@ def naive_field(values, maxima, minima, asc, desc, spacing, step=0.5):
         lab = labels[np.floor(q[:, 0] + 0.5).astype(int), np.floor(q[:, 1] + 0.5).astype(int)]
         rest = np.hypot((q[:, 0] - targets[lab, 0]) * dx, (q[:, 1] - targets[lab, 1]) * dy)
         if sgn < 0:
-            to_border = np.minimum(np.minimum(q[:, 0], g0 - 1 - q[:, 0]) * dx,
-                                   np.minimum(q[:, 1], g1 - 1 - q[:, 1]) * dy)
+            to_border = np.minimum(
+                np.minimum(q[:, 0], g0 - 1 - q[:, 0]) * dx, np.minimum(q[:, 1], g1 - 1 - q[:, 1]) * dy
+            )
             rest = np.where(on_border(targets[lab]), to_border, rest)
         s += np.where(outside, 0.0, rest)
         dist.append(s)
@@ -184,7 +189,7 @@ COLD = """
 import time
 t0 = time.perf_counter()
 import numpy as np
-from napari_volume_puzzle.geodesic import geodesic_sigma, sigma_field
+from napari_volume_puzzle.auto.geodesic import geodesic_sigma, sigma_field
 v = np.exp(-((np.arange(16)[:, None] - 8.0) ** 2 + (np.arange(16)[None] - 7.0) ** 2) / 20)
 asc = np.zeros((16, 16), np.int32); desc = np.zeros((16, 16), np.int32)
 mx = np.array([[8, 7]]); mn = np.array([[0, 15]])
@@ -199,8 +204,9 @@ print(f"{t1 - t0:.3f} {t2 - t1:.3f}")
 def cold_compile_seconds() -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        out = subprocess.run([sys.executable, "-c", COLD], env=env, capture_output=True,
-                             text=True, check=True).stdout.split()
+        out = subprocess.run(
+            [sys.executable, "-c", COLD], env=env, capture_output=True, text=True, check=True
+        ).stdout.split()
     return float(out[0]), float(out[1])
 
 
@@ -223,35 +229,42 @@ def main() -> None:
     dens = kde_grid(pts[:10_000], grid_size=args.grid, bandwidth="botev")
     values, spacing = dens.values, dens.spacing
     mx, mn, asc, desc, source = manifolds(values, spacing)
-    print(f"KDE of the first 1e4 points, bandwidth {np.round(dens.bandwidth, 3)}; {len(mx)} peaks, "
-          f"{len(mn)} valleys ({source})")
+    print(
+        f"KDE of the first 1e4 points, bandwidth {np.round(dens.bandwidth, 3)}; {len(mx)} peaks, "
+        f"{len(mn)} valleys ({source})"
+    )
     coords = dens.to_grid(pts)
 
     t0 = time.perf_counter()
     sigma_field(values, mx, mn, asc, desc, spacing=spacing)
     print(f"sigma_field first call in this process (cache load): {time.perf_counter() - t0:.3f} s")
-    t_field, c_field, fld = median_time(
-        lambda: sigma_field(values, mx, mn, asc, desc, spacing=spacing), repeats)
-    t_naive, c_naive, naive = median_time(
-        lambda: naive_field(values, mx, mn, asc, desc, spacing), 1)
+    t_field, c_field, fld = median_time(lambda: sigma_field(values, mx, mn, asc, desc, spacing=spacing), repeats)
+    t_naive, c_naive, naive = median_time(lambda: naive_field(values, mx, mn, asc, desc, spacing), 1)
     dn = np.abs(fld.sigma - naive)
-    print(f"per-node field {args.grid}^2: {t_field * 1e3:.1f} ms (cpu {c_field * 1e3:.1f} ms)   "
-          f"naive numpy lock-step RK4 baseline {t_naive * 1e3:.1f} ms (cpu {c_naive * 1e3:.1f} ms)"
-          f"   speed-up x{t_naive / t_field:.1f}")
-    print(f"  |sigma - naive|: median {np.median(dn):.4f}, p99 {np.quantile(dn, 0.99):.4f} "
-          "(the baseline has no step control)")
+    print(
+        f"per-node field {args.grid}^2: {t_field * 1e3:.1f} ms (cpu {c_field * 1e3:.1f} ms)   "
+        f"naive numpy lock-step RK4 baseline {t_naive * 1e3:.1f} ms (cpu {c_naive * 1e3:.1f} ms)"
+        f"   speed-up x{t_naive / t_field:.1f}"
+    )
+    print(
+        f"  |sigma - naive|: median {np.median(dn):.4f}, p99 {np.quantile(dn, 0.99):.4f} "
+        "(the baseline has no step control)"
+    )
 
     print("per-segment sigma, auto vs baseline all (every sample integrated); ms wall (cpu)")
-    print(f"{'n':>9} {'auto ms':>17} {'all ms':>17} {'all/auto':>9} {'traced %':>9} "
-          f"{'max|diff|':>10} {'p99|diff|':>10}")
+    print(
+        f"{'n':>9} {'auto ms':>17} {'all ms':>17} {'all/auto':>9} {'traced %':>9} {'max|diff|':>10} {'p99|diff|':>10}"
+    )
     g0, g1 = values.shape
     for n in sizes:
         c = coords[:n]
         t_auto, c_auto, auto = median_time(
-            lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing), repeats)
+            lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing), repeats
+        )
         t_all, c_all, ref = median_time(
-            lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing,
-                                   per_sample="all"), repeats if n <= 100_000 else 1)
+            lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing, per_sample="all"),
+            repeats if n <= 100_000 else 1,
+        )
         # samples auto integrates itself (when it interpolates at all: n > nodes needed)
         cc = np.column_stack((np.clip(c[:, 0], 0, g0 - 1), np.clip(c[:, 1], 0, g1 - 1)))
         i0 = np.minimum(cc[:, 0].astype(np.int64), g0 - 2)
@@ -259,13 +272,16 @@ def main() -> None:
         c00 = i0 * g1 + j0
         corners = (c00, c00 + g1, c00 + 1, c00 + g1 + 1)
         need = np.unique(np.concatenate(corners)).size
-        integrate = _auto_integrate(corners, fld.peak.ravel(), fld.valley.ravel(),
-                                    fld.d_peak.ravel(), fld.d_valley.ravel(), 0.1)
+        integrate = _auto_integrate(
+            corners, fld.peak.ravel(), fld.valley.ravel(), fld.d_peak.ravel(), fld.d_valley.ravel(), 0.1
+        )
         traced = 100.0 if need >= n else 100 * integrate.mean()
         diff = np.abs(auto.sigma - ref.sigma)
-        print(f"{n:>9} {t_auto * 1e3:>8.1f} ({c_auto * 1e3:>6.1f}) {t_all * 1e3:>8.1f} "
-              f"({c_all * 1e3:>6.1f}) {t_all / t_auto:>9.1f} {traced:>9.2f} {diff.max():>10.4f} "
-              f"{np.quantile(diff, 0.99):>10.4f}   nodes traced {need}")
+        print(
+            f"{n:>9} {t_auto * 1e3:>8.1f} ({c_auto * 1e3:>6.1f}) {t_all * 1e3:>8.1f} "
+            f"({c_all * 1e3:>6.1f}) {t_all / t_auto:>9.1f} {traced:>9.2f} {diff.max():>10.4f} "
+            f"{np.quantile(diff, 0.99):>10.4f}   nodes traced {need}"
+        )
 
 
 if __name__ == "__main__":

@@ -77,19 +77,21 @@ def main() -> None:
     t0 = time.perf_counter()
     labels, image = make_balls(size, cell)
     n_seg = len(np.unique(labels)) - 1
-    print(f"volume {labels.shape} {labels.dtype}, {n_seg} segments, image {image.dtype} "
-          f"(generated in {time.perf_counter() - t0:.1f} s)")
+    print(
+        f"volume {labels.shape} {labels.dtype}, {n_seg} segments, image {image.dtype} "
+        f"(generated in {time.perf_counter() - t0:.1f} s)"
+    )
     rss0 = peak_rss_mib()
 
     t0 = time.perf_counter()
-    from napari_volume_puzzle.measure import measure_segments
+    from napari_volume_puzzle.data.measure import measure_segments
 
     # first call on a tiny volume of the same dtypes: numba compile (or cache load)
     tiny = labels[:cell, :cell, :cell].copy()
     measure_segments(tiny, image[:cell, :cell, :cell].copy())
     print(f"import + first call (numba compile or cache load): {time.perf_counter() - t0:.2f} s")
 
-    from napari_volume_puzzle.measure import _available_cpus
+    from napari_volume_puzzle.data.measure import _available_cpus
 
     def timed(n_threads: int) -> tuple[float, list[float], float, object]:
         times, cpu = [], []
@@ -107,16 +109,20 @@ def main() -> None:
         results[n_threads] = t_med
         if n_threads == 1:
             cpu_1 = c_med
-        print(f"measure_segments, {n_threads} thread(s) (with image, all {table.shape[1]} columns incl. "
-              f"surface area): median {t_med:.3f} s wall, {c_med:.3f} s CPU, of {args.repeats} "
-              f"({', '.join(f'{t:.3f}' for t in times)})")
+        print(
+            f"measure_segments, {n_threads} thread(s) (with image, all {table.shape[1]} columns incl. "
+            f"surface area): median {t_med:.3f} s wall, {c_med:.3f} s CPU, of {args.repeats} "
+            f"({', '.join(f'{t:.3f}' for t in times)})"
+        )
     t_ours = results[n_cpu]
     tracemalloc.start()
     measure_segments(labels, image, n_threads=n_cpu)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    print(f"measure_segments peak traced allocation (tracemalloc, numpy buffers included): {peak / 2**20:.1f} MiB "
-          f"(labels {labels.nbytes / 2**20:.0f} MiB, image {image.nbytes / 2**20:.0f} MiB)")
+    print(
+        f"measure_segments peak traced allocation (tracemalloc, numpy buffers included): {peak / 2**20:.1f} MiB "
+        f"(labels {labels.nbytes / 2**20:.0f} MiB, image {image.nbytes / 2**20:.0f} MiB)"
+    )
     print(f"peak RSS: {peak_rss_mib():.0f} MiB (after data generation {rss0:.0f} MiB)")
 
     if args.skip_regionprops:
@@ -127,10 +133,12 @@ def main() -> None:
     ref = regionprops_table(labels, intensity_image=image, properties=REGIONPROPS)
     t_ref, c_ref = time.perf_counter() - t0, time.process_time() - c0
     print(f"skimage regionprops_table ({', '.join(REGIONPROPS)}): {t_ref:.2f} s wall, {c_ref:.2f} s CPU (once)")
-    print(f"speed-up (wall): {t_ref / t_ours:.1f}x with {n_cpu} thread(s), {t_ref / results[1]:.1f}x with 1 thread; "
-          f"(CPU, 1 thread): {c_ref / cpu_1:.1f}x  (compared attributes: count/area, centroid, bbox, "
-          "major axis length, covariance eigenvalues, intensity mean/min/max; "
-          "ours additionally: surface area, sphericity, orientation, intensity std)")
+    print(
+        f"speed-up (wall): {t_ref / t_ours:.1f}x with {n_cpu} thread(s), {t_ref / results[1]:.1f}x with 1 thread; "
+        f"(CPU, 1 thread): {c_ref / cpu_1:.1f}x  (compared attributes: count/area, centroid, bbox, "
+        "major axis length, covariance eigenvalues, intensity mean/min/max; "
+        "ours additionally: surface area, sphericity, orientation, intensity std)"
+    )
 
     # agreement (same order: both sorted by label)
     assert np.array_equal(ref["label"], table["label"].to_numpy())

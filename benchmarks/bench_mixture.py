@@ -27,19 +27,20 @@ import resource
 import subprocess
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numba
 import numpy as np
 from numba import njit, prange
 
-from napari_volume_puzzle.mixture import (
+from napari_volume_puzzle.render.mixture import (
     build_mixture_pyramid,
     dense_index,
     mode_downsample,
 )
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
 
 
 # ---------------------------------------------------------------------------
@@ -185,7 +186,7 @@ def memory_child(size: int, grid: int, kind: str, k: int) -> None:
     warm = make_volume(64, 4, kind)
     build_mixture_pyramid(dense_index(warm), k=k)
     labels = make_volume(size, grid, kind)
-    extra_dense, dense = _peak_extra(lambda: dense_index(labels))
+    extra_dense, dense = _peak_extra(partial(dense_index, labels))
     del labels
     extra_pyr, pyr = _peak_extra(lambda: build_mixture_pyramid(dense, k=k))
     print(
@@ -225,7 +226,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     repeats = args.repeats or (1 if args.quick else 3)
 
-    print(f"# bench_mixture: {size}^3 {args.kind}, {args.grid ** 3} cells, K={args.k}, repeats={repeats}")
+    print(f"# bench_mixture: {size}^3 {args.kind}, {args.grid**3} cells, K={args.k}, repeats={repeats}")
     print(f"# {os.cpu_count()} CPUs, numba threads {numba.get_num_threads()}, load average {os.getloadavg()[0]:.1f}")
     t0 = time.perf_counter()
     make_volume(16, 2, args.kind)  # compile
@@ -235,7 +236,9 @@ def main(argv: list[str] | None = None) -> None:
     # --- dense index -------------------------------------------------------
     dense_index(labels[:4, :4, :4].copy())  # compile / load cache (C-contiguous specialisation)
     t_dense, dense = timeit(lambda: dense_index(labels), repeats)
-    print(f"dense_index (sparse uint32 ids, hash path): {t_dense:.3f} s {cpu()}  ({dense.n} segments, index {dense.index.dtype})")
+    print(
+        f"dense_index (sparse uint32 ids, hash path): {t_dense:.3f} s {cpu()}  ({dense.n} segments, index {dense.index.dtype})"
+    )
     if not args.no_unique_baseline:
         t_uniq, (u, inv) = timeit(lambda: np.unique(labels, return_inverse=True), 1)
         assert np.array_equal(u[u != 0].astype(np.uint64), dense.ids)
@@ -244,13 +247,13 @@ def main(argv: list[str] | None = None) -> None:
     big = (labels.astype(np.uint64) << np.uint64(30)) | np.uint64(1 << 62)
     big[labels == 0] = 0
     dense_index(big[:4, :4, :4].copy())
-    t_big, dbig = timeit(lambda: dense_index(big), 1)
+    t_big, dbig = timeit(partial(dense_index, big), 1)
     assert np.array_equal(dbig.index, dense.index)
     print(f"dense_index uint64 ids > 2^62 (hash path): {t_big:.3f} s {cpu()} (same index: ok)")
     del big, dbig
     small = (labels // np.uint32(104729)).astype(np.uint16)  # ids 1..n: look-up-table path
     dense_index(small[:4, :4, :4].copy())
-    t_small, dsmall = timeit(lambda: dense_index(small), repeats)
+    t_small, dsmall = timeit(partial(dense_index, small), repeats)
     assert np.array_equal(dsmall.index, dense.index)
     print(f"dense_index uint16 ids 1..n (table path): {t_small:.3f} s {cpu()} (same index: ok)")
     del small, dsmall
@@ -266,10 +269,10 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  coarse levels total: {out_bytes / 2**20:.1f} MiB = {out_bytes / dense.index.nbytes:.2f} x level 0")
     t_mode, _ = timeit(lambda: mode_downsample(dense.index, 2), repeats)
     print(f"mode_downsample factor 2 (baseline): {t_mode:.3f} s {cpu()}")
-    t_mode_all, _ = timeit(
-        lambda: [mode_downsample(dense.index, lv.factor) for lv in pyr.levels], repeats
+    t_mode_all, _ = timeit(lambda: [mode_downsample(dense.index, lv.factor) for lv in pyr.levels], repeats)
+    print(
+        f"mode_downsample all levels (baseline): {t_mode_all:.3f} s {cpu()}  -> pyramid / mode = {t_pyr / t_mode_all:.2f}"
     )
-    print(f"mode_downsample all levels (baseline): {t_mode_all:.3f} s {cpu()}  -> pyramid / mode = {t_pyr / t_mode_all:.2f}")
 
     mem = peak_memory(size, args.grid, args.kind, args.k)
     ib = mem["index_bytes"]

@@ -104,13 +104,17 @@ def run(quick: bool) -> None:
             layer.colormap = cmaps[0]
             viewer.screenshot(canvas_only=True, flash=False)
             it = iter(cmaps[1:])
-            direct = _median(lambda: (setattr(layer, "colormap", next(it)),
-                                      viewer.screenshot(canvas_only=True, flash=False)), repeats)
+            direct = _median(
+                lambda: (setattr(layer, "colormap", next(it)), viewer.screenshot(canvas_only=True, flash=False)),
+                repeats,
+            )
             apply_segment_colors(layer, ids, palettes[0])
             viewer.screenshot(canvas_only=True, flash=False)
             it = iter(palettes[1:])
-            cyclic = _median(lambda: (apply_segment_colors(layer, ids, next(it)),
-                                      viewer.screenshot(canvas_only=True, flash=False)), repeats)
+            cyclic = _median(
+                lambda: (apply_segment_colors(layer, ids, next(it)), viewer.screenshot(canvas_only=True, flash=False)),
+                repeats,
+            )
             napari_frame = _median(lambda: viewer.screenshot(canvas_only=True, flash=False), repeats)
 
             # ---- the puzzle volume on the same layer
@@ -119,8 +123,9 @@ def run(quick: bool) -> None:
             viewer.screenshot(canvas_only=True, flash=False)
             setup = time.perf_counter() - t0
             it = iter(palettes[1:])
-            puzzle = _median(lambda: (pv.set_colors(ids, next(it)),
-                                      viewer.screenshot(canvas_only=True, flash=False)), repeats)
+            puzzle = _median(
+                lambda: (pv.set_colors(ids, next(it)), viewer.screenshot(canvas_only=True, flash=False)), repeats
+            )
             puzzle_frame = _median(lambda: viewer.screenshot(canvas_only=True, flash=False), repeats)
             pv.remove()
             viewer.layers.remove(layer)
@@ -129,12 +134,16 @@ def run(quick: bool) -> None:
         viewer.close()
 
     print(f"recolour + screenshot, {shape[0]}^3 labels, {size}x{size} window, median of {repeats}")
-    print(f"{'segments':>9} {'puzzle':>9} {'napari-direct':>14} {'ratio':>7} {'direct-build':>13} "
-          f"{'napari-cyclic':>14} {'ratio':>7} {'setup':>7} {'frame ours':>11} {'frame napari':>13}")
+    print(
+        f"{'segments':>9} {'puzzle':>9} {'napari-direct':>14} {'ratio':>7} {'direct-build':>13} "
+        f"{'napari-cyclic':>14} {'ratio':>7} {'setup':>7} {'frame ours':>11} {'frame napari':>13}"
+    )
     for n, puzzle, direct, build, cyclic, setup, pf, nf in rows:
-        print(f"{n:>9d} {puzzle * 1e3:>7.1f}ms {direct * 1e3:>12.1f}ms {direct / puzzle:>6.1f}x "
-              f"{build * 1e3:>11.1f}ms {cyclic * 1e3:>12.1f}ms {cyclic / puzzle:>6.1f}x "
-              f"{setup:>6.2f}s {pf * 1e3:>9.1f}ms {nf * 1e3:>11.1f}ms")
+        print(
+            f"{n:>9d} {puzzle * 1e3:>7.1f}ms {direct * 1e3:>12.1f}ms {direct / puzzle:>6.1f}x "
+            f"{build * 1e3:>11.1f}ms {cyclic * 1e3:>12.1f}ms {cyclic / puzzle:>6.1f}x "
+            f"{setup:>6.2f}s {pf * 1e3:>9.1f}ms {nf * 1e3:>11.1f}ms"
+        )
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,4 +1,4 @@
-"""Benchmark of napari_volume_puzzle.projection against the libraries it replaces.
+"""Benchmark of napari_volume_puzzle.auto.projection against the libraries it replaces.
 
 Measures, each method in fresh Python processes (so first-call figures include imports and
 numba cache loading, as a user sees them):
@@ -55,9 +55,7 @@ def quality(X: np.ndarray, Y: np.ndarray, y: np.ndarray | None) -> dict[str, flo
     idx = np.random.default_rng(1).choice(len(X), min(len(X), 2000), replace=False)
     out = {"trust10": float(trustworthiness(X[idx], Y[idx], n_neighbors=10))}
     if y is not None:
-        out["knn_acc"] = float(
-            cross_val_score(KNeighborsClassifier(5), Y[idx], y[idx], cv=5).mean()
-        )
+        out["knn_acc"] = float(cross_val_score(KNeighborsClassifier(5), Y[idx], y[idx], cv=5).mean())
     return out
 
 
@@ -72,7 +70,7 @@ if kind.startswith("ours-"):
     method = kind[5:]
     creps = []
     ti = time.perf_counter(); ci = time.process_time()
-    from napari_volume_puzzle.projection import project  # heavy imports happen in project()
+    from napari_volume_puzzle.auto.projection import project  # heavy imports happen in project()
     Y = project(X, method, cache=False, **extra)
     tf = time.perf_counter()
     res["first_call_s"] = tf - ti
@@ -126,13 +124,13 @@ print("RESULT " + json.dumps(res))
 """
 
 
-def fresh(kind: str, X: np.ndarray, tmp: Path, repeats: int = 0, extra: dict | None = None,
-          env: dict | None = None) -> tuple[dict, np.ndarray]:
+def fresh(
+    kind: str, X: np.ndarray, tmp: Path, repeats: int = 0, extra: dict | None = None, env: dict | None = None
+) -> tuple[dict, np.ndarray]:
     """Run one projection in a fresh interpreter; returns (timings, embedding)."""
     xpath, ypath = tmp / "X.npy", tmp / "Y.npy"
     np.save(xpath, X)
-    cmd = [sys.executable, "-c", _WORKER, kind, str(xpath), str(ypath), str(repeats),
-           json.dumps(extra or {})]
+    cmd = [sys.executable, "-c", _WORKER, kind, str(xpath), str(ypath), str(repeats), json.dumps(extra or {})]
     t = time.perf_counter()
     out = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t
@@ -152,8 +150,10 @@ def fmt(res: dict) -> str:
         parts.append(f"import {res['import_s']:.2f} s [cpu {res['import_cpu_s']:.2f}]")
     parts.append(f"first call {res['first_call_s']:.2f} s [cpu {res['first_call_cpu_s']:.2f}]")
     if res.get("repeats_s"):
-        parts.append(f"repeat median {statistics.median(res['repeats_s']):.2f} s "
-                     f"[cpu {statistics.median(res['repeats_cpu_s']):.2f}]")
+        parts.append(
+            f"repeat median {statistics.median(res['repeats_s']):.2f} s "
+            f"[cpu {statistics.median(res['repeats_cpu_s']):.2f}]"
+        )
     parts.append(f"whole fresh process {res['wall_s']:.2f} s [cpu {res['process_cpu_s']:.2f}]")
     return ", ".join(parts)
 
@@ -165,17 +165,23 @@ def fmtq(q: dict) -> str:
 def bench_pca(n: int, repeats: int) -> None:
     from sklearn.decomposition import PCA
 
-    from napari_volume_puzzle.projection import project
+    from napari_volume_puzzle.auto.projection import project
 
     X = np.random.default_rng(0).standard_normal((n, 10)) @ np.random.default_rng(1).standard_normal((10, 10))
     ours, ref = [], []
     for _ in range(repeats):
-        t = time.perf_counter(); Y = project(X, "pca", cache=False); ours.append(time.perf_counter() - t)
-        t = time.perf_counter(); R = PCA(2).fit_transform(X); ref.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        Y = project(X, "pca", cache=False)
+        ours.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        R = PCA(2).fit_transform(X)
+        ref.append(time.perf_counter() - t)
     agree = max(abs(abs(np.corrcoef(Y[:, c], R[:, c])[0, 1]) - 1) for c in range(2))
     mo, mr = statistics.median(ours), statistics.median(ref)
-    print(f"PCA {n} x 10: ours {mo:.3f} s, sklearn PCA {mr:.3f} s, ratio sklearn/ours {mr / mo:.2f}"
-          f" (max |1-|corr|| {agree:.1e})")
+    print(
+        f"PCA {n} x 10: ours {mo:.3f} s, sklearn PCA {mr:.3f} s, ratio sklearn/ours {mr / mo:.2f}"
+        f" (max |1-|corr|| {agree:.1e})"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -189,8 +195,7 @@ def main(argv: list[str] | None = None) -> None:
     repeats = args.repeats or (2 if quick else 3)
     n = 2000 if quick else 10_000
     only = set(args.only.split(","))
-    print(f"bench_projection: n={n}, repeats={repeats}, cpu_count={os.cpu_count()}, "
-          f"load avg {os.getloadavg()[0]:.1f}")
+    print(f"bench_projection: n={n}, repeats={repeats}, cpu_count={os.cpu_count()}, load avg {os.getloadavg()[0]:.1f}")
 
     if "pca" in only:
         bench_pca(100_000 if quick else 1_000_000, repeats)
@@ -207,8 +212,10 @@ def main(argv: list[str] | None = None) -> None:
                 cold, _ = fresh("ours-" + method, X, tmp, 0, env=env)
                 res, Y = fresh("ours-" + method, X, tmp, repeats)
                 q = quality(X, Y, y)
-                print(f"{method} {ds} {n}x10 ours: {fmt(res)}; cold-compile first call "
-                      f"{cold['first_call_s']:.2f} s [cpu {cold['first_call_cpu_s']:.2f}]; {fmtq(q)}")
+                print(
+                    f"{method} {ds} {n}x10 ours: {fmt(res)}; cold-compile first call "
+                    f"{cold['first_call_s']:.2f} s [cpu {cold['first_call_cpu_s']:.2f}]; {fmtq(q)}"
+                )
                 if args.skip_baselines:
                     continue
                 for base in baselines:
@@ -219,8 +226,10 @@ def main(argv: list[str] | None = None) -> None:
                     bc = bres["import_cpu_s"] + bres["first_call_cpu_s"]
                     ratio = bw / res["first_call_s"]
                     cratio = bc / res["first_call_cpu_s"]
-                    print(f"{method} {ds} {n}x10 {base}: {fmt(bres)}; {fmtq(bq)}; "
-                          f"(import + first call) ratio {base}/ours wall {ratio:.1f} cpu {cratio:.1f}")
+                    print(
+                        f"{method} {ds} {n}x10 {base}: {fmt(bres)}; {fmtq(bq)}; "
+                        f"(import + first call) ratio {base}/ours wall {ratio:.1f} cpu {cratio:.1f}"
+                    )
 
         if "subsample" in only:
             ns, sub = (6000, 2000) if quick else (50_000, 10_000)
@@ -230,9 +239,11 @@ def main(argv: list[str] | None = None) -> None:
                     full, Yf = fresh("ours-" + method, X, tmp, 0, extra={"subsample": ns})
                     part, Yp = fresh("ours-" + method, X, tmp, 0, extra={"subsample": sub})
                     qf, qp = quality(X, Yf, y), quality(X, Yp, y)
-                    print(f"subsample {method} {ds} n={ns}: full fit {full['first_call_s']:.2f} s "
-                          f"[cpu {full['first_call_cpu_s']:.2f}] ({fmtq(qf)}); fit {sub} + place "
-                          f"{part['first_call_s']:.2f} s [cpu {part['first_call_cpu_s']:.2f}] ({fmtq(qp)})")
+                    print(
+                        f"subsample {method} {ds} n={ns}: full fit {full['first_call_s']:.2f} s "
+                        f"[cpu {full['first_call_cpu_s']:.2f}] ({fmtq(qf)}); fit {sub} + place "
+                        f"{part['first_call_s']:.2f} s [cpu {part['first_call_cpu_s']:.2f}] ({fmtq(qp)})"
+                    )
 
 
 if __name__ == "__main__":

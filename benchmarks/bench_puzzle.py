@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 import napari_volume_puzzle as vp
-from napari_volume_puzzle.pipeline import best_peak_f1
+from napari_volume_puzzle.data.synthetic import best_peak_f1
 
 
 def best_single_attribute_f1(values: np.ndarray, truth: np.ndarray) -> float:

@@ -114,14 +114,14 @@ def _load_before(rev):
     """Import the ``render`` package of git revision ``rev`` as ``render_before``."""
     root = Path(__file__).resolve().parents[1]
     sub = "src/napari_volume_puzzle/render"
-    names = subprocess.run(["git", "ls-tree", "--name-only", f"{rev}:{sub}"], cwd=root, check=True,
-                           capture_output=True, text=True).stdout.split()
+    names = subprocess.run(
+        ["git", "ls-tree", "--name-only", f"{rev}:{sub}"], cwd=root, check=True, capture_output=True, text=True
+    ).stdout.split()
     tmp = Path(tempfile.mkdtemp(prefix="bench_render_"))
     pkg = tmp / "render_before"
     pkg.mkdir()
     for name in names:
-        blob = subprocess.run(["git", "show", f"{rev}:{sub}/{name}"], cwd=root, check=True,
-                              capture_output=True).stdout
+        blob = subprocess.run(["git", "show", f"{rev}:{sub}/{name}"], cwd=root, check=True, capture_output=True).stdout
         (pkg / name).write_bytes(blob)
     sys.path.insert(0, str(tmp))
     return importlib.import_module("render_before.visual")
@@ -222,9 +222,11 @@ def bench_recolour(ours, nap, shape, counts, repeats):
             nap.render()
 
         t_nap = _median_time(napari_recolour, nrep)
-        print(f"{n:>9d} {1e3 * t_ours:>9.1f} {1e3 * t_nap:>10.1f} {t_nap / t_ours:>7.1f}x {1e3 * t_build:>21.1f}"
-              f"   (ours: set_colors alone {1e3 * t_set:.1f} ms, {1e3 * t_fade:.1f} ms when 90 % fade to"
-              f" alpha 0; frame alone {1e3 * t_frame:.1f} ms)")
+        print(
+            f"{n:>9d} {1e3 * t_ours:>9.1f} {1e3 * t_nap:>10.1f} {t_nap / t_ours:>7.1f}x {1e3 * t_build:>21.1f}"
+            f"   (ours: set_colors alone {1e3 * t_set:.1f} ms, {1e3 * t_fade:.1f} ms when 90 % fade to"
+            f" alpha 0; frame alone {1e3 * t_frame:.1f} ms)"
+        )
 
 
 def bench_frames(ours, nap, shapes, repeats, canvas_px, before=None, volume="blocky"):
@@ -265,11 +267,16 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--skip-recolour", action="store_true")
     ap.add_argument("--skip-frames", action="store_true")
-    ap.add_argument("--volume", choices=("blocky", "spheres"), default="blocky",
-                    help="frame volume: 8^3 blocks of 5000 labels with 30%% background blocks, or "
-                         "balls of radius 5 on a 16-voxel grid (sphere-puzzle-like)")
-    ap.add_argument("--before", metavar="REV", default=None,
-                    help="also time the render package of this git revision (frames only)")
+    ap.add_argument(
+        "--volume",
+        choices=("blocky", "spheres"),
+        default="blocky",
+        help="frame volume: 8^3 blocks of 5000 labels with 30%% background blocks, or "
+        "balls of radius 5 on a 16-voxel grid (sphere-puzzle-like)",
+    )
+    ap.add_argument(
+        "--before", metavar="REV", default=None, help="also time the render package of this git revision (frames only)"
+    )
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 5)
 

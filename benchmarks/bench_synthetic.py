@@ -46,7 +46,7 @@ def loop_paint(shape, dtype, centres, ids, radius) -> np.ndarray:
 
 
 def main() -> None:
-    from napari_volume_puzzle.synthetic import make_fibre_puzzle, make_sphere_puzzle
+    from napari_volume_puzzle.data.synthetic import make_fibre_puzzle, make_sphere_puzzle
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small fast run")
@@ -55,7 +55,7 @@ def main() -> None:
     grid, shape = ((4, 12, 12), 192) if args.quick else (16, 512)
     fshape, nfib = (128, 200) if args.quick else (256, 1500)
 
-    from napari_volume_puzzle.synthetic import _ball_offsets, _paint_balls
+    from napari_volume_puzzle.data.synthetic import _ball_offsets, _paint_balls
 
     t_gen, p = median_time(lambda: make_sphere_puzzle(grid=grid, shape=shape), args.repeats)
     centres = np.array(p.meta["centres"])
@@ -65,9 +65,7 @@ def main() -> None:
     t_ours, ours = median_time(
         lambda: _paint_balls(p.labels.shape, p.labels.dtype, centres, ids, offsets), args.repeats
     )
-    t_base, ref = median_time(
-        lambda: loop_paint(p.labels.shape, p.labels.dtype, centres, ids, r), args.repeats
-    )
+    t_base, ref = median_time(lambda: loop_paint(p.labels.shape, p.labels.dtype, centres, ids, r), args.repeats)
     assert np.array_equal(ref, ours) and np.array_equal(ours, p.labels), "paintings disagree"
     print(f"sphere puzzle {grid} spheres on {shape}^3 (uint32, r={r:.1f}):")
     print(f"  make_sphere_puzzle, whole generator:       {t_gen:8.3f} s")

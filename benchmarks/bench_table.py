@@ -47,7 +47,7 @@ def block_volume(size: int, cell: int, offset: int, seed: int = 0) -> np.ndarray
 
 
 def main() -> None:
-    from napari_volume_puzzle.table import SegmentTable, SegmentTableWarning, label_ids
+    from napari_volume_puzzle.data.table import SegmentTable, SegmentTableWarning, label_ids
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small fast run")
@@ -70,8 +70,8 @@ def main() -> None:
 
     rng = np.random.default_rng(1)
     all_ids = rng.choice(2**62, size=int(n_rows * 1.1), replace=False).astype(np.uint64) + 1
-    table_ids = all_ids[: n_rows]
-    volume_ids = all_ids[int(n_rows * 0.1):]
+    table_ids = all_ids[:n_rows]
+    volume_ids = all_ids[int(n_rows * 0.1) :]
     df = pd.DataFrame(
         {
             "label": table_ids,

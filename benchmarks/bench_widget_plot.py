@@ -1,7 +1,7 @@
 """Dock-widget plots: numpy-rasterised scatter vs drawing each point with QPainter.
 
 The widget's embedding and 2D scatter plots are rasterised by
-``napari_volume_puzzle._napari._plot.scatter_image`` (one fancy-indexed assignment per
+``napari_volume_puzzle._napari.widget._plot.scatter_image`` (one fancy-indexed assignment per
 marker pixel) and shown as one QImage. The baseline is the straightforward alternative:
 a ``QPainter.fillRect`` per point onto a QImage of the same size. Also reported: one
 peak-opacity edit of the automatic tab without the layer update (``AutoResult.recolor``
@@ -58,7 +58,7 @@ def main() -> None:
         os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     from qtpy.QtWidgets import QApplication
 
-    from napari_volume_puzzle._napari._plot import scatter_image
+    from napari_volume_puzzle._napari.widget._plot import scatter_image
     from napari_volume_puzzle.transfer import AutoTransferFunction
 
     app = QApplication.instance() or QApplication([])  # noqa: F841 (keeps Qt alive)

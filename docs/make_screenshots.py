@@ -33,12 +33,12 @@ def widget() -> None:
 
     from napari_volume_puzzle._napari._private import resize_window
     from napari_volume_puzzle._napari.sample_data import sphere_puzzle_sample
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     viewer = napari.Viewer(show=True, title="Volume Puzzle")
     try:
         resize_window(viewer, 1500, 950)
-        (data, kwargs, _), = sphere_puzzle_sample()
+        ((data, kwargs, _),) = sphere_puzzle_sample()
         layer = viewer.add_labels(data, **kwargs)
         w = VolumePuzzleWidget(viewer)
         viewer.window.add_dock_widget(w, name="Volume Puzzle", area="right")
@@ -68,9 +68,8 @@ def levels() -> None:
     from vispy import scene
 
     import napari_volume_puzzle as vp
-    from napari_volume_puzzle.render import LabelVolume
-
     from napari_volume_puzzle.cli import _tile
+    from napari_volume_puzzle.render import LabelVolume
 
     pz = vp.make_fibre_puzzle(shape=128, n_fibres=500, diameter=(2.0, 4.0), seed=1)
     pyr = vp.build_mixture_pyramid(pz.labels, n_levels=4)

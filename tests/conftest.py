@@ -13,14 +13,13 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"  # vendored real volumes (see data/README.md)
 
 
 def _require_display() -> None:
     if not os.environ.get("DISPLAY"):
         pytest.fail(
-            "GL test needs an X display: run the suite through `make test` "
-            "(it starts Xvfb), or set DISPLAY",
+            "GL test needs an X display: run the suite through `make test` (it starts Xvfb), or set DISPLAY",
             pytrace=False,
         )
 
@@ -52,7 +51,6 @@ def dominant_mask(img: np.ndarray, channel: int, margin: int = 40) -> np.ndarray
 
 
 @pytest.fixture
-def shared_data() -> Path:
-    if not SHARED_DATA.is_dir():
-        pytest.fail(f"shared test data not found beside the repository: {SHARED_DATA}")
-    return SHARED_DATA
+def real_data() -> Path:
+    """The folder of vendored real segmentations (``tests/data``)."""
+    return DATA

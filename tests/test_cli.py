@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import napari_volume_puzzle as vp
+from napari_volume_puzzle.auto.pipeline import load_result
 from napari_volume_puzzle.cli import main
-from napari_volume_puzzle.pipeline import best_peak_f1, load_result
+from napari_volume_puzzle.data.synthetic import best_peak_f1
 
 
 def test_solve_writes_a_result_that_solves_the_puzzle(tmp_path, capsys):
@@ -43,14 +44,36 @@ def test_demo_saves_a_screenshot_with_the_word(tmp_path, request):
     import imageio.v3 as iio
 
     out = tmp_path / "demo.png"
-    assert main(["demo", "--grid", "8", "--size", "64", "--word", "T", "--method", "pca",
-                 "--output", str(out), "--width", "900", "--height", "640", "--max-panels", "3"]) == 0
+    assert (
+        main(
+            [
+                "demo",
+                "--grid",
+                "8",
+                "--size",
+                "64",
+                "--word",
+                "T",
+                "--method",
+                "pca",
+                "--output",
+                str(out),
+                "--width",
+                "900",
+                "--height",
+                "640",
+                "--max-panels",
+                "3",
+            ]
+        )
+        == 0
+    )
     img = iio.imread(out)
     assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 600
     res = load_result(out.with_suffix(".json"))
     # every panel shows coloured segments: the picture is not black
     w = img.shape[1] // 3
     for k in range(3):
-        panel = img[40:, k * w:(k + 1) * w, :3]
+        panel = img[40:, k * w : (k + 1) * w, :3]
         assert (panel.max(axis=-1) > 60).mean() > 0.005, f"panel {k} is empty"
     assert res.n_peaks >= 2

@@ -10,10 +10,10 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 from scipy.stats import gaussian_kde
 
-from napari_volume_puzzle import density as D
-from napari_volume_puzzle.density import DensityGrid, kde_grid, select_bandwidth
+from napari_volume_puzzle.auto import density as D
+from napari_volume_puzzle.auto.density import DensityGrid, kde_grid, select_bandwidth
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"  # vendored real volumes (see data/README.md)
 
 
 def exact_kde(points, h, x, y, weights=None):
@@ -177,7 +177,7 @@ def test_botev_matches_amise_optimum_of_separated_clusters():
 def test_botev_fallback_warns_and_uses_scott(monkeypatch, caplog):
     p = mixture(300)
     monkeypatch.setattr(D, "_botev", lambda *args: None)
-    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.density"):
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.auto.density"):
         h = select_bandwidth(p, "botev")
     assert np.array_equal(h, select_bandwidth(p, "scott"))
     assert any("falling back" in r.getMessage() for r in caplog.records)
@@ -271,12 +271,12 @@ def test_real_segment_attributes(name):
 
 def test_kernel_narrower_than_a_cell_warns(caplog):
     p = mixture(200)
-    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.density"):
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.auto.density"):
         g = kde_grid(p, 32, 0.01)
     assert any("narrower than a grid cell" in r.getMessage() for r in caplog.records)
     assert g.values.sum() * np.prod(g.spacing) == pytest.approx(1.0)
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.density"):
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.auto.density"):
         kde_grid(p, 32, "scott")
     assert not caplog.records
 
@@ -284,7 +284,7 @@ def test_kernel_narrower_than_a_cell_warns(caplog):
 def test_botev_fallback_on_tiny_sample(caplog):
     # 10 points carry too little information: no fixed point in (0, 0.1]
     p = np.random.default_rng(0).normal(size=(10, 2))
-    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.density"):
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.auto.density"):
         h = select_bandwidth(p, "botev")
     assert any("falling back" in r.getMessage() for r in caplog.records)
     assert np.array_equal(h, select_bandwidth(p, "scott"))

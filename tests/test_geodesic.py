@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from napari_volume_puzzle.geodesic import (
+from napari_volume_puzzle.auto.geodesic import (
     SigmaResult,
     geodesic_sigma,
     linear_sigma,
@@ -36,7 +36,7 @@ def steepest_labels(values, spacing=(1.0, 1.0), ascend=True):
         for dj in (-1, 0, 1):
             if di == 0 and dj == 0:
                 continue
-            nb = pad[1 + di:1 + di + g0, 1 + dj:1 + dj + g1]
+            nb = pad[1 + di : 1 + di + g0, 1 + dj : 1 + dj + g1]
             slope = (nb - f) / np.hypot(di * dx, dj * dy)
             better = slope > best
             best = np.where(better, slope, best)
@@ -60,8 +60,7 @@ def complex_of(values, spacing=(1.0, 1.0)):
 
 def gaussian_mixture(shape, spacing, centres, widths, weights):
     """Sum of isotropic Gaussians in embedding space sampled at the grid nodes."""
-    i, j = np.meshgrid(np.arange(shape[0]) * spacing[0], np.arange(shape[1]) * spacing[1],
-                       indexing="ij")
+    i, j = np.meshgrid(np.arange(shape[0]) * spacing[0], np.arange(shape[1]) * spacing[1], indexing="ij")
     out = np.zeros(shape)
     for (cx, cy), s, w in zip(centres, widths, weights):
         out += w * np.exp(-((i - cx) ** 2 + (j - cy) ** 2) / (2 * s * s))
@@ -127,8 +126,7 @@ def test_radial_gaussian_matches_analytic_arc_lengths(shape, spacing):
     assert np.all(res.peak == 0)
     # the valley is the corner of the sample's quadrant
     corners = mn * spacing
-    want = np.argmin(np.linalg.norm(corners[None] - np.where(emb > centre, extent, 0.0)[:, None],
-                                    axis=2), axis=1)
+    want = np.argmin(np.linalg.norm(corners[None] - np.where(emb > centre, extent, 0.0)[:, None], axis=2), axis=1)
     assert np.array_equal(res.valley, want)
 
 
@@ -188,7 +186,7 @@ def test_sigma_monotone_along_ascending_streamline():
 
 def test_descending_streamline_goes_down_to_a_minimum():
     values = multi_peak(48, seed=4)
-    mx, mn, asc, desc = complex_of(values)
+    _mx, mn, _asc, desc = complex_of(values)
     path = trace_streamline(values, (20.3, 30.7), mn, desc, direction="descent")
     from scipy.interpolate import RegularGridInterpolator
 
@@ -281,7 +279,7 @@ def test_streamline_stalling_at_removed_maximum_continues_straight_to_survivor()
     ib = int(np.argmin(np.linalg.norm(mx - big, axis=1)))
     # simplification: the small peak's basin is merged into the big one
     merged_asc = np.zeros_like(asc)
-    merged_max = mx[ib:ib + 1]
+    merged_max = mx[ib : ib + 1]
     pts = np.array([[14.0, 14.0], [19.0, 15.0], [13.0, 21.0]])
     res = geodesic_sigma(pts, values, merged_max, mn, merged_asc, desc, per_sample="all")
     assert np.all(res.peak == 0)
@@ -311,8 +309,7 @@ def test_linear_sigma_against_brute_force():
         v = desc[tuple(nearest)]
         dp = np.hypot(*((xc - mx[p]) * spacing))
         if np.any((mn[v] == 0) | (mn[v] == 31)):  # boundary valley: the outside
-            dv = min(xc[0] * spacing[0], (31 - xc[0]) * spacing[0],
-                     xc[1] * spacing[1], (31 - xc[1]) * spacing[1])
+            dv = min(xc[0] * spacing[0], (31 - xc[0]) * spacing[0], xc[1] * spacing[1], (31 - xc[1]) * spacing[1])
         else:
             dv = np.hypot(*((xc - mn[v]) * spacing))
         assert res.peak[k] == p and res.valley[k] == v
@@ -321,8 +318,9 @@ def test_linear_sigma_against_brute_force():
         want = dv / (dp + dv) if dp + dv > 0 else 0.5
         assert res.sigma[k] == pytest.approx(want, rel=1e-12, abs=1e-12)
     # explicit labels override the nearest-node ones
-    forced = linear_sigma(pts, mx, mn, asc, desc, spacing=spacing,
-                          peak=np.zeros(300, np.int64), valley=np.zeros(300, np.int64))
+    forced = linear_sigma(
+        pts, mx, mn, asc, desc, spacing=spacing, peak=np.zeros(300, np.int64), valley=np.zeros(300, np.int64)
+    )
     assert np.all(forced.peak == 0) and np.all(forced.valley == 0)
 
 
@@ -352,8 +350,13 @@ def test_geodesic_is_not_shorter_than_straight_line():
 def test_random_fields_give_valid_results(g0, g1, k, dx, dy, seed, mode):
     rng = np.random.default_rng(seed)
     ext = np.array([(g0 - 1) * dx, (g1 - 1) * dy])
-    values = gaussian_mixture((g0, g1), (dx, dy), rng.uniform(0, 1, (k, 2)) * ext,
-                              rng.uniform(0.05, 0.4, k) * ext.min(), rng.uniform(0.2, 1, k))
+    values = gaussian_mixture(
+        (g0, g1),
+        (dx, dy),
+        rng.uniform(0, 1, (k, 2)) * ext,
+        rng.uniform(0.05, 0.4, k) * ext.min(),
+        rng.uniform(0.2, 1, k),
+    )
     mx, mn, asc, desc = complex_of(values, (dx, dy))
     pts = rng.uniform(0, 1, (50, 2)) * [g0 - 1, g1 - 1]
     res = geodesic_sigma(pts, values, mx, mn, asc, desc, spacing=(dx, dy), per_sample=mode)
@@ -374,8 +377,14 @@ def test_inputs_not_modified_and_dtypes_accepted():
     mx, mn, asc, desc = complex_of(values)
     pts = np.array([[3, 4], [10, 20], [23, 23]], dtype=np.int16)
     copies = [a.copy() for a in (values, mx, mn, asc, desc, pts)]
-    res = geodesic_sigma(pts, values.astype(np.float32), mx.astype(np.uint16), mn.astype(np.int8),
-                         asc.astype(np.uint8), desc.astype(np.int64))
+    res = geodesic_sigma(
+        pts,
+        values.astype(np.float32),
+        mx.astype(np.uint16),
+        mn.astype(np.int8),
+        asc.astype(np.uint8),
+        desc.astype(np.int64),
+    )
     ref = geodesic_sigma(pts.astype(float), values.astype(np.float32), mx, mn, asc, desc)
     np.testing.assert_array_equal(res.sigma, ref.sigma)
     for a, b in zip(copies, (values, mx, mn, asc, desc, pts)):
@@ -449,13 +458,17 @@ def test_bad_input_other_functions():
 
 
 def _kde_complex(persistence):
-    from napari_volume_puzzle.density import kde_grid
-    from napari_volume_puzzle.morse import morse_smale
+    from napari_volume_puzzle.auto.density import kde_grid
+    from napari_volume_puzzle.auto.morse import morse_smale
 
     rng = np.random.default_rng(11)
     centres = np.array([[0.0, 0.0], [6.0, 1.0], [2.0, 7.0], [8.0, 8.0]])
-    pts = np.concatenate([c + rng.normal(scale=s, size=(k, 2))
-                          for c, s, k in zip(centres, (1.0, 0.7, 1.3, 0.5), (2000, 1200, 1500, 400))])
+    pts = np.concatenate(
+        [
+            c + rng.normal(scale=s, size=(k, 2))
+            for c, s, k in zip(centres, (1.0, 0.7, 1.3, 0.5), (2000, 1200, 1500, 400))
+        ]
+    )
     dens = kde_grid(pts, grid_size=64, bandwidth=0.5)
     msc = morse_smale(dens.values, persistence=persistence)
     return dens, msc, dens.to_grid(pts)
@@ -484,23 +497,24 @@ def test_with_project_kde_and_morse_smale_complex():
     assert np.mean(ref.peak == msc.ascending[near[:, 0], near[:, 1]]) > 0.97
     # points of a dense cluster sit high: their sigma exceeds that of sparse outskirts
     rho = dens.evaluate(dens.to_embedding(coords))
-    assert np.median(ref.sigma[rho > np.quantile(rho, 0.75)]) > np.median(
-        ref.sigma[rho < np.quantile(rho, 0.25)]) + 0.1
+    assert np.median(ref.sigma[rho > np.quantile(rho, 0.75)]) > np.median(ref.sigma[rho < np.quantile(rho, 0.25)]) + 0.1
 
 
 def test_with_project_complex_merged_basins():
     dens, msc, coords = _kde_complex(0.3)
     values, spacing = dens.values, dens.spacing
     assert len(msc.all_maxima) > len(msc.maxima)  # simplification removed peaks
-    res = geodesic_sigma(coords, values, msc.maxima, msc.minima, msc.ascending, msc.descending,
-                         spacing=spacing, per_sample="all")
+    res = geodesic_sigma(
+        coords, values, msc.maxima, msc.minima, msc.ascending, msc.descending, spacing=spacing, per_sample="all"
+    )
     assert np.all((res.sigma >= 0) & (res.sigma <= 1))
     assert np.all((res.peak >= 0) & (res.peak < len(msc.maxima)))
     # streamlines that stall at a removed maximum are joined straight to the survivor
     removed = [tuple(m) for m in msc.all_maxima if not np.any(np.all(msc.maxima == m, axis=1))]
     at = np.array(removed, float)
-    r = geodesic_sigma(at, values, msc.maxima, msc.minima, msc.ascending, msc.descending,
-                       spacing=spacing, per_sample="all")
+    r = geodesic_sigma(
+        at, values, msc.maxima, msc.minima, msc.ascending, msc.descending, spacing=spacing, per_sample="all"
+    )
     surv = msc.maxima[msc.ascending[at[:, 0].astype(int), at[:, 1].astype(int)]]
     straight = np.hypot(*((at - surv) * spacing).T)
     np.testing.assert_allclose(r.d_peak, straight, rtol=1e-9)
@@ -511,8 +525,10 @@ def test_import_is_light():
     import subprocess
     import sys
 
-    code = ("import sys, napari_volume_puzzle.geodesic as g; "
-            "bad = [m for m in ('numba', 'napari', 'vispy', 'PyQt5', 'PyQt6', 'qtpy') if m in sys.modules]; "
-            "print(','.join(bad))")
+    code = (
+        "import sys, napari_volume_puzzle.auto.geodesic as g; "
+        "bad = [m for m in ('numba', 'napari', 'vispy', 'PyQt5', 'PyQt6', 'qtpy') if m in sys.modules]; "
+        "print(','.join(bad))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""

@@ -10,14 +10,14 @@ import pytest
 from scipy import ndimage
 from skimage.measure import regionprops_table
 
-from napari_volume_puzzle.measure import (
+from napari_volume_puzzle.data.measure import (
     GEOMETRY_COLUMNS,
     INTENSITY_COLUMNS,
     SegmentMoments,
     measure_segments,
 )
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"  # vendored real volumes (see data/README.md)
 
 # offsets of the 26-neighbourhood and their line direction (d and -d are one direction),
 # written independently of the module

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from napari_volume_puzzle.mixture import (
+from napari_volume_puzzle.render.mixture import (
     MAX_RGB8_ID,
     DenseLabels,
     build_mixture_pyramid,
@@ -22,7 +22,7 @@ from napari_volume_puzzle.mixture import (
     unpack_rgb8,
 )
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"  # vendored real volumes (see data/README.md)
 
 
 # ---------------------------------------------------------------------------
@@ -105,9 +105,7 @@ def blobby(shape, n_labels, rng, background=0.3, smooth=2):
 # ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    "dtype", [np.uint8, np.uint16, np.uint32, np.uint64, np.int8, np.int16, np.int32, np.int64]
-)
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.uint32, np.uint64, np.int8, np.int16, np.int32, np.int64])
 def test_dense_index_matches_np_unique(dtype):
     rng = np.random.default_rng(1)
     hi = min(np.iinfo(dtype).max, 10**6)
@@ -127,7 +125,7 @@ def test_dense_index_matches_np_unique(dtype):
 
 @pytest.mark.parametrize("dtype", [np.uint16, np.uint32, np.uint64])
 def test_dense_index_lut_and_hash_paths_agree_with_np_unique(dtype):
-    from napari_volume_puzzle import mixture
+    from napari_volume_puzzle.render import mixture
 
     rng = np.random.default_rng(11)
     labels = rng.integers(0, 3000, (7, 30, 33)).astype(dtype)  # noisy: runs of length ~1
@@ -141,9 +139,7 @@ def test_dense_index_lut_and_hash_paths_agree_with_np_unique(dtype):
 
 
 def test_dense_index_uint64_above_2_53_exact():
-    big = np.array(
-        [2**53, 2**53 + 1, 2**53 + 3, 2**63 + 5, 2**64 - 1, 2**64 - 2, 7], dtype=np.uint64
-    )
+    big = np.array([2**53, 2**53 + 1, 2**53 + 3, 2**63 + 5, 2**64 - 1, 2**64 - 2, 7], dtype=np.uint64)
     # as floats, 2**53 and 2**53 + 1 (and 2**64 - 1, 2**64 - 2) collide: a float path would fail
     assert float(big[0]) == float(big[1]) and float(big[4]) == float(big[5])
     rng = np.random.default_rng(2)
@@ -183,7 +179,7 @@ def test_dense_index_non_contiguous_input():
     base = rng.integers(0, 9, (10, 12, 14)).astype(np.int32) * 1000
     view = base[::2, 3:, ::-3]
     d = dense_index(view)
-    u, inv = np.unique(view, return_inverse=True)
+    _u, inv = np.unique(view, return_inverse=True)
     assert np.array_equal(d.index, inv.reshape(view.shape))
 
 
@@ -323,11 +319,14 @@ def test_exact_when_at_most_k_labels_meet():
             dense_id = int(pyr.dense.lookup(np.array([lab]))[0])
             # true fraction of this label per block, from a block sum of the indicator
             ind = (labels == lab).astype(np.int64)
-            frac = np.add.reduceat(
-                np.add.reduceat(np.add.reduceat(ind, np.arange(0, 16, f), 0), np.arange(0, 12, f), 1),
-                np.arange(0, 10, f),
-                2,
-            ) / cov
+            frac = (
+                np.add.reduceat(
+                    np.add.reduceat(np.add.reduceat(ind, np.arange(0, 16, f), 0), np.arange(0, 12, f), 1),
+                    np.arange(0, 10, f),
+                    2,
+                )
+                / cov
+            )
             stored = np.where(lv.ids == dense_id, lv.weights, 0).sum(-1) / 255.0
             present = frac > 0
             assert ((lv.ids == dense_id).any(-1) == present).all()
@@ -413,7 +412,9 @@ def test_checkerboard_gives_half_half(shape):
     vol = np.where((zz + yy + xx) % 2 == 0, 3, 8).astype(np.int32)
     pyr = build_mixture_pyramid(vol, k=4, n_levels=3)
     for lv in pyr.levels:
-        assert np.array_equal(pyr.dense.labels(lv.ids[..., :2]).reshape(-1, 2), np.tile([3, 8], (lv.ids[..., 0].size, 1)))
+        assert np.array_equal(
+            pyr.dense.labels(lv.ids[..., :2]).reshape(-1, 2), np.tile([3, 8], (lv.ids[..., 0].size, 1))
+        )
         assert (lv.weights[..., 0] == 128).all() and (lv.weights[..., 1] == 128).all()  # round(127.5)
         assert not lv.ids[..., 2:].any()
     # mode downsampling keeps only one of the two
@@ -456,7 +457,13 @@ def test_default_n_levels_rule():
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [({"k": 0}, "k must"), ({"k": 17}, "k must"), ({"k": 2.0}, "k must"), ({"n_levels": 0}, "n_levels"), ({"n_levels": 9}, "n_levels")],
+    [
+        ({"k": 0}, "k must"),
+        ({"k": 17}, "k must"),
+        ({"k": 2.0}, "k must"),
+        ({"n_levels": 0}, "n_levels"),
+        ({"n_levels": 9}, "n_levels"),
+    ],
 )
 def test_pyramid_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -488,7 +495,10 @@ def test_mode_downsample_matches_brute_force(shape, factor):
         assert out[c] == vals[np.argmax(counts)]  # argmax takes the first = smallest id
     big = (vol.astype(np.uint64) << np.uint64(58)) | np.uint64(3)
     big[vol == 0] = 0
-    assert np.array_equal(mode_downsample(big, factor), (out.astype(np.uint64) << np.uint64(58)) | np.where(out > 0, np.uint64(3), np.uint64(0)))
+    assert np.array_equal(
+        mode_downsample(big, factor),
+        (out.astype(np.uint64) << np.uint64(58)) | np.where(out > 0, np.uint64(3), np.uint64(0)),
+    )
 
 
 def test_stride_downsample_and_factor_validation():
@@ -508,7 +518,7 @@ def test_module_imports_no_gui_packages():
     import sys
 
     code = (
-        "import sys, napari_volume_puzzle.mixture as m, numpy as np\n"
+        "import sys, napari_volume_puzzle.render.mixture as m, numpy as np\n"
         "m.build_mixture_pyramid(np.ones((4, 4, 4), np.uint8))\n"
         "bad = [k for k in ('napari', 'vispy', 'qtpy', 'PyQt5', 'PyQt6', 'umap') if k in sys.modules]\n"
         "assert not bad, bad\n"

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy import ndimage
 
-from napari_volume_puzzle.density import kde_grid
-from napari_volume_puzzle.morse import MorseSmaleComplex, morse_smale, persistence_diagram
+from napari_volume_puzzle.auto.density import kde_grid
+from napari_volume_puzzle.auto.morse import MorseSmaleComplex, morse_smale, persistence_diagram
 
 NB8 = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
@@ -38,9 +38,7 @@ def neighbours(p, shape, boundary_link=False):
     out = [(i + a, j + b) for a, b in NB8 if 0 <= i + a < g0 and 0 <= j + b < g1]
     if boundary_link and (i in (0, g0 - 1) or j in (0, g1 - 1)):
         out += [
-            q
-            for q in np.ndindex(shape)
-            if q != p and (q[0] in (0, g0 - 1) or q[1] in (0, g1 - 1)) and q not in out
+            q for q in np.ndindex(shape) if q != p and (q[0] in (0, g0 - 1) or q[1] in (0, g1 - 1)) and q not in out
         ]
     return out
 
@@ -48,8 +46,7 @@ def neighbours(p, shape, boundary_link=False):
 def ref_extrema(key, boundary_link=False):
     """Nodes with no neighbour of larger key (boundary nodes mutually adjacent if linked)."""
     return sorted(
-        (p for p in np.ndindex(key.shape)
-         if all(key[q] < key[p] for q in neighbours(p, key.shape, boundary_link))),
+        (p for p in np.ndindex(key.shape) if all(key[q] < key[p] for q in neighbours(p, key.shape, boundary_link))),
         key=lambda p: -key[p],
     )
 
@@ -236,6 +233,7 @@ def ref_simplified_labels(v, key, tau, link, boundary_rep):
     """Slow reference of the simplified manifolds: cancel each extremum whose persistence
     is below tau with its death saddle, in order of increasing persistence, joining the
     manifold on the other side of the saddle (BFS components, explicit path following)."""
+
     def extremum_of(p):
         while True:
             q = ref_steepest(v, key, p, boundary_rep)
@@ -247,7 +245,7 @@ def ref_simplified_labels(v, key, tau, link, boundary_rep):
     cancel = []
     for m in ext:
         death, _ = ref_death(key, m, link)
-        if death is None or abs(v[m] - v[death]) >= tau and v[m] != v[death]:
+        if death is None or (abs(v[m] - v[death]) >= tau and v[m] != v[death]):
             continue
         comp, dq = {m}, deque([m])  # component of {key > key[death]} containing m
         while dq:
@@ -281,9 +279,7 @@ def test_manifolds_follow_steepest_paths_and_simplification_matches_reference():
     rng = np.random.default_rng(4)
     v = ndimage.gaussian_filter(rng.random((14, 13)), 1.2)
     key = sos_key(v)
-    brep = min(
-        (p for p in np.ndindex(v.shape) if p[0] in (0, 13) or p[1] in (0, 12)), key=lambda p: key[p]
-    )
+    brep = min((p for p in np.ndindex(v.shape) if p[0] in (0, 13) or p[1] in (0, 12)), key=lambda p: key[p])
     for persistence in (0.0, 0.02, 0.1, 0.5):
         msc = morse_smale(v, persistence)
         tau = persistence * (v.max() - v.min())

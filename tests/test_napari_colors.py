@@ -14,8 +14,7 @@ def _labels_layer(data):
     return Labels(data)
 
 
-@pytest.mark.parametrize("ids", [np.array([1, 2, 5, 300], np.uint16),
-                                 np.array([7, 2**40 + 3, 2**60 + 11], np.uint64)])
+@pytest.mark.parametrize("ids", [np.array([1, 2, 5, 300], np.uint16), np.array([7, 2**40 + 3, 2**60 + 11], np.uint64)])
 def test_every_segment_gets_its_colour(ids):
     from napari_volume_puzzle._napari.colors import apply_segment_colors
 

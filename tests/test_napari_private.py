@@ -27,9 +27,18 @@ def test_labels_vispy_layer_class_is_napari_labels_view():
     assert issubclass(cls, VispyBaseLayer)
     assert layer_to_visual[Labels] is cls
     # the hooks the custom view overrides or relies on
-    for name in ("_on_display_change", "_on_data_change", "_on_colormap_change",
-                 "_on_partial_labels_update", "_on_matrix_change", "_on_blending_change",
-                 "_on_opacity_change", "_on_visible_change", "reset", "close"):
+    for name in (
+        "_on_display_change",
+        "_on_data_change",
+        "_on_colormap_change",
+        "_on_partial_labels_update",
+        "_on_matrix_change",
+        "_on_blending_change",
+        "_on_opacity_change",
+        "_on_visible_change",
+        "reset",
+        "close",
+    ):
         assert callable(getattr(cls, name)), name
     assert callable(VispyBaseLayer._on_matrix_change)
 
@@ -113,6 +122,7 @@ def test_labels_type_string():
 def test_custom_3d_view_swaps_nodes(shown_viewer):
     from dataclasses import dataclass
 
+    from napari._vispy.utils import visual
     from napari.layers import Labels
     from napari.utils.events import Event
     from vispy.scene.visuals import Markers
@@ -122,7 +132,6 @@ def test_custom_3d_view_swaps_nodes(shown_viewer):
         register_layer_visual,
         vispy_layer_of,
     )
-    from napari._vispy.utils import visual
 
     @dataclass
     class State:

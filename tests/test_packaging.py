@@ -12,14 +12,28 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
-HEAVY = ("PyQt6", "PyQt5", "PySide6", "PySide2", "qtpy", "napari", "vispy", "umap", "pynndescent",
-         "magicgui", "openTSNE")
+HEAVY = (
+    "PyQt6",
+    "PyQt5",
+    "PySide6",
+    "PySide2",
+    "qtpy",
+    "napari",
+    "vispy",
+    "umap",
+    "pynndescent",
+    "magicgui",
+    "openTSNE",
+)
 
 
 def _modules_after(code: str) -> set[str]:
     out = subprocess.run(
         [sys.executable, "-c", code + "\nimport sys, json; print(json.dumps(sorted(sys.modules)))"],
-        capture_output=True, text=True, check=True, cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=REPO,
     )
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
 
@@ -34,12 +48,27 @@ def test_import_pulls_no_gui_napari_or_umap():
     assert _heavy(mods) == []
 
 
-@pytest.mark.parametrize("module", ["table", "measure", "synthetic", "density", "morse", "geodesic",
-                                    "projection", "transfer", "pipeline", "mixture"])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "data.table",
+        "data.measure",
+        "data.synthetic",
+        "auto.density",
+        "auto.morse",
+        "auto.geodesic",
+        "auto.projection",
+        "auto.params",
+        "auto.pipeline",
+        "transfer",
+        "render.mixture",
+        "render.reference",
+    ],
+)
 def test_numeric_modules_import_without_gui(module):
-    path = REPO / "src" / "napari_volume_puzzle" / f"{module}.py"
+    path = REPO / "src" / "napari_volume_puzzle" / (module.replace(".", "/") + ".py")
     if not path.exists():
-        pytest.fail(f"{module}.py is missing")
+        pytest.fail(f"{module} is missing")
     mods = _modules_after(f"import napari_volume_puzzle.{module}")
     assert _heavy(mods) == [], f"{module} imports {_heavy(mods)}"
 
@@ -69,7 +98,8 @@ def test_installed_manifest_is_the_top_level_one():
 def test_wheel_contains_the_manifest(tmp_path):
     res = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(REPO)],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert res.returncode == 0, res.stdout + res.stderr
     (wheel,) = tmp_path.glob("napari_volume_puzzle-*.whl")

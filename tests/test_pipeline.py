@@ -7,8 +7,9 @@ import pandas as pd
 import pytest
 
 import napari_volume_puzzle as vp
-from napari_volume_puzzle import pipeline
-from napari_volume_puzzle.pipeline import AutoResult, best_peak_f1, load_result
+from napari_volume_puzzle.auto import pipeline
+from napari_volume_puzzle.auto.pipeline import AutoResult, load_result
+from napari_volume_puzzle.data.synthetic import best_peak_f1
 
 
 def _truth_for(puzzle, segment_ids):
@@ -77,9 +78,13 @@ def test_recolor_recomputes_nothing_else(pca_result, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("recolor must not recompute")
 
-    for mod, name in [("density", "kde_grid"), ("morse", "morse_smale"), ("geodesic", "geodesic_sigma"),
-                      ("projection", "project")]:
-        monkeypatch.setattr(f"napari_volume_puzzle.{mod}.{name}", boom)
+    for mod, name in [
+        ("density", "kde_grid"),
+        ("morse", "morse_smale"),
+        ("geodesic", "geodesic_sigma"),
+        ("projection", "project"),
+    ]:
+        monkeypatch.setattr(f"napari_volume_puzzle.auto.{mod}.{name}", boom)
     r2 = pca_result.recolor(pca_result.transfer.with_peak(0, color="#00ff00", opacity=0.5))
     assert r2.embedding is pca_result.embedding and r2.density is pca_result.density
     assert r2.complex is pca_result.complex and r2.sigma is pca_result.sigma
@@ -94,7 +99,7 @@ def test_recompute_reuses_the_projection(pca_result, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("recompute must not project again")
 
-    monkeypatch.setattr("napari_volume_puzzle.projection.project", boom)
+    monkeypatch.setattr("napari_volume_puzzle.auto.projection.project", boom)
     r_p = pca_result.recompute(persistence=0.2)
     assert r_p.embedding is pca_result.embedding
     assert r_p.density is pca_result.density  # persistence: density reused
@@ -103,7 +108,7 @@ def test_recompute_reuses_the_projection(pca_result, monkeypatch):
     assert r_b.density is not pca_result.density
     np.testing.assert_allclose(r_b.density.bandwidth, 0.5 * pca_result.density.bandwidth[0])
     r_l = pca_result.recompute(interpolation="linear")
-    assert r_l.params["interpolation"] == "linear" and np.all((r_l.sigma >= 0) & (r_l.sigma <= 1))
+    assert r_l.params.interpolation == "linear" and np.all((r_l.sigma >= 0) & (r_l.sigma <= 1))
 
 
 def test_save_and_load_exactly(pca_result, tmp_path):
@@ -124,7 +129,7 @@ def test_save_and_load_exactly(pca_result, tmp_path):
 def test_nan_rows_render_transparent(puzzle):
     f = puzzle.features.copy()
     f.loc[f.index[:5], "attr_0"] = np.nan
-    with pytest.warns(UserWarning):
+    with pytest.warns(UserWarning, match="missing or non-finite"):
         res = vp.auto_transfer_function(f, method="pca")
     ids = f["label"].to_numpy().astype(np.uint64)[:5]
     rows = np.searchsorted(res.segment_ids, ids)
@@ -133,17 +138,25 @@ def test_nan_rows_render_transparent(puzzle):
     np.testing.assert_array_equal(puzzle.features["attr_0"].isna().sum(), 0)  # caller's frame untouched
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    ({"method": "mds"}, "method"), ({"grid_size": 8}, "grid_size"), ({"grid_size": 4096}, "grid_size"),
-    ({"bandwidth": 0.0}, "bandwidth"), ({"bandwidth": -1.0}, "bandwidth"), ({"bandwidth": "wide"}, "bandwidth"),
-    ({"persistence": 1.5}, "persistence"), ({"persistence": -0.1}, "persistence"),
-    ({"interpolation": "cubic"}, "interpolation"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"method": "mds"}, "method"),
+        ({"grid_size": 8}, "grid_size"),
+        ({"grid_size": 4096}, "grid_size"),
+        ({"bandwidth": 0.0}, "bandwidth"),
+        ({"bandwidth": -1.0}, "bandwidth"),
+        ({"bandwidth": "wide"}, "bandwidth"),
+        ({"persistence": 1.5}, "persistence"),
+        ({"persistence": -0.1}, "persistence"),
+        ({"interpolation": "cubic"}, "interpolation"),
+    ],
+)
 def test_bad_arguments_fail_before_any_work(puzzle, kwargs, name, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("nothing may be computed for bad arguments")
 
-    monkeypatch.setattr("napari_volume_puzzle.projection.project", boom)
+    monkeypatch.setattr("napari_volume_puzzle.auto.projection.project", boom)
     with pytest.raises(ValueError, match=name):
         vp.auto_transfer_function(puzzle.features, **kwargs)
 
@@ -153,16 +166,20 @@ def test_too_few_or_constant_segments_are_clear_errors():
     with pytest.raises(ValueError):
         vp.auto_transfer_function(tiny, method="pca")
     const = pd.DataFrame({"label": np.arange(1, 21), "a": np.ones(20), "b": np.full(20, 2.0)})
-    with pytest.raises(ValueError):
-        with pytest.warns(UserWarning):
-            vp.auto_transfer_function(const, method="pca")
+    with pytest.raises(ValueError), pytest.warns(UserWarning, match="constant"):
+        vp.auto_transfer_function(const, method="pca")
 
 
 def test_given_transfer_is_fitted_to_the_peak_count(pca_result):
     tf = pca_result.transfer.with_peak(0, color="#123456")
-    res = pipeline._from_embedding(pca_result.segment_ids, pca_result.used, pca_result.embedding,
-                                   pca_result.attributes, {**pca_result.params, "persistence": 0.0},
-                                   transfer=tf)
+    res = pipeline._from_embedding(
+        pca_result.segment_ids,
+        pca_result.used,
+        pca_result.embedding,
+        pca_result.attributes,
+        pca_result.params.replace(persistence=0.0),
+        transfer=tf,
+    )
     assert res.transfer.n_peaks == res.n_peaks
     np.testing.assert_allclose(res.transfer.peak_colors[0], [0x12 / 255, 0x34 / 255, 0x56 / 255])
 

@@ -1,4 +1,4 @@
-"""Tests of napari_volume_puzzle.projection (PCA / UMAP / t-SNE behind ``project``)."""
+"""Tests of napari_volume_puzzle.auto.projection (PCA / UMAP / t-SNE behind ``project``)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from sklearn.manifold import trustworthiness
 from sklearn.model_selection import cross_val_score
 from sklearn.neighbors import KNeighborsClassifier
 
-from napari_volume_puzzle import _tsne, _umap
-from napari_volume_puzzle.projection import METHODS, clear_cache, project
+from napari_volume_puzzle.auto import _tsne, _umap
+from napari_volume_puzzle.auto.projection import METHODS, clear_cache, project
 
 
 def _zscore(X):
@@ -100,11 +100,11 @@ def test_cache_distinguishes_data_and_params(blobs):
 
 
 def test_cache_is_bounded():
-    from napari_volume_puzzle import projection as P
+    from napari_volume_puzzle.auto import projection as P
 
     clear_cache()
     rng = np.random.default_rng(1)
-    for i in range(P.CACHE_SIZE + 3):
+    for _i in range(P.CACHE_SIZE + 3):
         project(rng.standard_normal((20, 3)), "umap", n_epochs=5)
     assert len(P._cache) == P.CACHE_SIZE
     clear_cache()
@@ -118,7 +118,7 @@ def test_pca_matches_svd_reference_up_to_sign():
     rng = np.random.default_rng(0)
     X = rng.standard_normal((500, 6)) @ rng.standard_normal((6, 6))
     Xc = X - X.mean(axis=0)
-    U, S, Vt = np.linalg.svd(Xc, full_matrices=False)
+    U, S, _Vt = np.linalg.svd(Xc, full_matrices=False)
     ref = U[:, :3] * S[:3]
     Y = project(X, "pca", n_components=3, cache=False)
     for c in range(3):
@@ -274,7 +274,7 @@ def test_tsne_joint_p_symmetric_normalised(blobs):
 def test_import_is_lazy():
     code = (
         "import sys, json\n"
-        "import napari_volume_puzzle.projection\n"
+        "import napari_volume_puzzle.auto.projection\n"
         "heavy = ['umap', 'sklearn.manifold', 'sklearn', 'openTSNE', 'pynndescent', 'numba',\n"
         "         'napari', 'vispy', 'qtpy', 'scipy.sparse']\n"
         "print(json.dumps([m for m in heavy if m in sys.modules]))\n"
@@ -287,7 +287,7 @@ def test_umap_path_does_not_import_umap_learn(blobs):
     X, _ = blobs
     code = (
         "import sys, json, numpy as np\n"
-        "from napari_volume_puzzle.projection import project\n"
+        "from napari_volume_puzzle.auto.projection import project\n"
         f"X = np.array({X[:60].tolist()!r})\n"
         "project(X, 'umap', n_epochs=20)\n"
         "project(X, 'tsne', perplexity=5, n_iter=20)\n"
@@ -339,7 +339,7 @@ def test_bad_input_raises_value_error_naming_argument(args, kwargs, match):
 
 
 def test_default_subsample_threshold_applies(blobs, monkeypatch):
-    from napari_volume_puzzle import projection as P
+    from napari_volume_puzzle.auto import projection as P
 
     X, _ = blobs
     explicit = project(X, "umap", subsample=300, n_epochs=50, cache=False)
@@ -351,7 +351,7 @@ def test_default_subsample_threshold_applies(blobs, monkeypatch):
 
 
 def test_huge_finite_values_are_not_mistaken_for_non_finite():
-    from napari_volume_puzzle.projection import _as_matrix
+    from napari_volume_puzzle.auto.projection import _as_matrix
 
     X = np.array([[1e308, 1.0], [1e308, 2.0], [1e308, 3.5], [-1e308, 0.0]])
     with np.errstate(over="ignore"):

@@ -161,8 +161,10 @@ def test_colour_change_uploads_only_the_table(shown_viewer, monkeypatch):
     "placement",
     [
         dict(scale=(1.0, 2.0, 1.5), translate=(5.0, -20.0, 12.0)),
-        dict(affine=np.array([[1.0, 0, 0, 0], [0, 0.8, -0.6, 10.0], [0, 0.6, 0.8, -5.0], [0, 0, 0, 1]]),
-             scale=(1.0, 1.0, 1.2)),
+        dict(
+            affine=np.array([[1.0, 0, 0, 0], [0, 0.8, -0.6, 10.0], [0, 0.6, 0.8, -5.0], [0, 0, 0, 1]]),
+            scale=(1.0, 1.0, 1.2),
+        ),
     ],
     ids=["scale-translate", "affine-rotation"],
 )
@@ -412,8 +414,9 @@ def test_fallback_when_private_registration_fails(shown_viewer, caplog, monkeypa
 
 
 def test_bad_arguments(shown_viewer):
-    import napari_volume_puzzle as vp
     from napari.layers import Labels
+
+    import napari_volume_puzzle as vp
 
     viewer = shown_viewer
     layer = _add(viewer, _boxes(SPARSE))
@@ -455,7 +458,7 @@ def test_deleting_the_puzzle_layer_restores_the_original(shown_viewer):
 def test_big_volume_builds_the_pyramid_in_the_background(shown_viewer, qtbot, monkeypatch):
     import napari_volume_puzzle as vp
     from napari_volume_puzzle._napari import puzzle_layer
-    from napari_volume_puzzle.mixture import build_mixture_pyramid
+    from napari_volume_puzzle.render.mixture import build_mixture_pyramid
 
     monkeypatch.setattr(puzzle_layer, "BACKGROUND_VOXELS", 1)
     viewer = shown_viewer
@@ -499,7 +502,7 @@ def test_colour_table_against_brute_force_without_a_window():
 
     import napari_volume_puzzle as vp
     from napari_volume_puzzle._napari.puzzle_layer import PuzzleLabels
-    from napari_volume_puzzle.mixture import dense_index
+    from napari_volume_puzzle.render.mixture import dense_index
 
     rng = np.random.default_rng(3)
     pool = np.array([5, 2**53 + 1, 2**53 + 2, 2**63 + 9, 2**64 - 1, 70000], np.uint64)

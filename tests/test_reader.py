@@ -16,7 +16,7 @@ from napari_volume_puzzle._napari.reader import (
     get_table_reader,
     read_table_into_viewer,
 )
-from napari_volume_puzzle.table import SegmentTable, SegmentTableError, SegmentTableWarning
+from napari_volume_puzzle.data.table import SegmentTable, SegmentTableError, SegmentTableWarning
 
 
 def _labels(ids, shape=(4, 5, 6), name=None):
@@ -58,9 +58,7 @@ def test_our_id_conventions_agree_with_napari(convention):
         ids = np.array([40, 7, 13, 2, 99])
         df = pd.DataFrame({"index": ids, "a": rng.normal(size=5), "t": list("abcab")})
     layer = Labels(np.zeros((2, 2), dtype=np.int32), features=df)  # napari's reading of df
-    ours = SegmentTable.from_dataframe(
-        df.rename(columns={"index": "label"}) if convention == "label" else df
-    )
+    ours = SegmentTable.from_dataframe(df.rename(columns={"index": "label"}) if convention == "label" else df)
     assert sorted(ours.ids.tolist()) == sorted(int(i) for i in ids)
     for row, i in enumerate(ours.ids):
         theirs = _napari_row_attributes(layer, int(i))
@@ -176,9 +174,9 @@ def test_viewer_open_attaches_table(tmp_path, monkeypatch, request):
     vol[3:, :3] = big
     other = np.zeros((6, 6, 6), dtype=np.uint16)
     other[1:4] = 2
-    pd.DataFrame(
-        {"label": np.array([big, 5], dtype=np.uint64), "size": [108.0, 108.0], "kind": ["b", "a"]}
-    ).to_parquet(tmp_path / "cells.pq")
+    pd.DataFrame({"label": np.array([big, 5], dtype=np.uint64), "size": [108.0, 108.0], "kind": ["b", "a"]}).to_parquet(
+        tmp_path / "cells.pq"
+    )
     (tmp_path / "empty_match.csv").write_text("label,size\n1000,1.0\n1001,2.0\n")
     viewer = napari.Viewer(show=False)
     try:

@@ -22,7 +22,9 @@ def test_uniform_slab_matches_beer_lambert():
         alpha = 1 - (1 - a) ** depth  # opacity per voxel length, independent of the step
         assert img.shape == (4, 5, 4)
         np.testing.assert_allclose(img[..., 3], alpha, rtol=1e-12)
-        np.testing.assert_allclose(img[..., :3], np.broadcast_to(np.array([0.2, 0.6, 1.0]) * alpha, (4, 5, 3)), rtol=1e-12)
+        np.testing.assert_allclose(
+            img[..., :3], np.broadcast_to(np.array([0.2, 0.6, 1.0]) * alpha, (4, 5, 3)), rtol=1e-12
+        )
 
 
 def test_early_termination_stops_above_threshold():
@@ -100,7 +102,8 @@ def test_matches_scalar_brute_force():
     colors[3, 3] = 1.0
     for step in (0.8, 0.45):
         np.testing.assert_allclose(
-            raycast_reference(index, colors, relative_step_size=step), _scalar_translucent(index, colors, step),
+            raycast_reference(index, colors, relative_step_size=step),
+            _scalar_translucent(index, colors, step),
             atol=1e-12,
         )
 
@@ -166,8 +169,7 @@ def test_opacity_multiplies_the_frame():
     rng = np.random.default_rng(3)
     index = rng.integers(0, 5, size=(7, 4, 4))
     colors = rng.random((5, 4))
-    np.testing.assert_allclose(raycast_reference(index, colors, opacity=0.25),
-                               0.25 * raycast_reference(index, colors))
+    np.testing.assert_allclose(raycast_reference(index, colors, opacity=0.25), 0.25 * raycast_reference(index, colors))
 
 
 def test_background_row_is_ignored_and_input_untouched():

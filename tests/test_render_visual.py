@@ -89,8 +89,9 @@ def _axis_transform(shape, axis, reverse, s, m):
     return MatrixTransform(mat)
 
 
-def render_axis(canvas_factory, index, colors, *, axis=0, reverse=False, s=8, m=4, levels=None,
-                straight_alpha_readback=True, **kw):
+def render_axis(
+    canvas_factory, index, colors, *, axis=0, reverse=False, s=8, m=4, levels=None, straight_alpha_readback=True, **kw
+):
     """Render with rays along ``axis``; return (crop, full image) as float in [0, 1]."""
     from napari_volume_puzzle.render import LabelVolume
 
@@ -101,10 +102,13 @@ def render_axis(canvas_factory, index, colors, *, axis=0, reverse=False, s=8, m=
     vis.transform = _axis_transform(index.shape, axis, reverse, s, m)
     if straight_alpha_readback:
         # read back premultiplied colour and alpha over transparent black
-        vis.set_gl_state("translucent", cull_face=False,
-                         blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha"))
+        vis.set_gl_state(
+            "translucent",
+            cull_face=False,
+            blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha"),
+        )
     img = canvas.render().astype(np.float64) / 255.0
-    crop = img[m:m + h * s, m:m + w * s]
+    crop = img[m : m + h * s, m : m + w * s]
     return crop, img, vis, canvas
 
 
@@ -138,8 +142,9 @@ def brute_mixture(index, factor, k=4):
     for cz in range(shp[0]):
         for cy in range(shp[1]):
             for cx in range(shp[2]):
-                blk = index[cz * factor:(cz + 1) * factor, cy * factor:(cy + 1) * factor,
-                            cx * factor:(cx + 1) * factor]
+                blk = index[
+                    cz * factor : (cz + 1) * factor, cy * factor : (cy + 1) * factor, cx * factor : (cx + 1) * factor
+                ]
                 vals, counts = np.unique(blk, return_counts=True)
                 keep = vals != 0
                 vals, counts = vals[keep], counts[keep]
@@ -156,8 +161,9 @@ def brute_mode(index, factor):
     for cz in range(shp[0]):
         for cy in range(shp[1]):
             for cx in range(shp[2]):
-                blk = index[cz * factor:(cz + 1) * factor, cy * factor:(cy + 1) * factor,
-                            cx * factor:(cx + 1) * factor]
+                blk = index[
+                    cz * factor : (cz + 1) * factor, cy * factor : (cy + 1) * factor, cx * factor : (cx + 1) * factor
+                ]
                 vals, counts = np.unique(blk, return_counts=True)
                 out[cz, cy, cx] = vals[np.argmax(counts)]
     return out
@@ -179,7 +185,7 @@ def test_translucent_matches_reference(canvas_factory, axis, reverse):
     assert exp[..., 3].max() > 0.9 and exp[..., 3].mean() > 0.3  # not a trivial image
     # outside the box nothing is drawn
     outside = np.ones(img.shape[:2], bool)
-    outside[4:4 + crop.shape[0], 4:4 + crop.shape[1]] = False
+    outside[4 : 4 + crop.shape[0], 4 : 4 + crop.shape[1]] = False
     assert img[outside].max() == 0.0
 
 
@@ -233,8 +239,10 @@ def test_transparent_segments_are_skipped_and_reappear(canvas_factory, mode):
         vis.set_colors(shown)
         assert (vis._block_vis > before).any()  # some blocks only hold hidden segments
         lateral = [a for a in range(3) if a != axis]
-        crop = canvas.render().astype(np.float64)[4:4 + index.shape[lateral[0]] * 8,
-                                                   4:4 + index.shape[lateral[1]] * 8] / 255.0
+        crop = (
+            canvas.render().astype(np.float64)[4 : 4 + index.shape[lateral[0]] * 8, 4 : 4 + index.shape[lateral[1]] * 8]
+            / 255.0
+        )
         ref2 = raycast_reference(index, shown, axis=axis, reverse=reverse, mode=mode)
         assert np.abs(ref2 - ref).max() > 0.5  # the new segment changes the image
         assert np.all(np.abs(crop - upsample(ref2, 8)).mean(axis=(0, 1)) <= TOL), (axis, mode)
@@ -320,11 +328,11 @@ def test_single_voxel_segment_tints_coarse_level(canvas_factory):
         crop, *_ = render_axis(canvas_factory, index, colors, levels=levels, s=7, level=lv)
         ref = raycast_reference(index, colors, level=lv, levels=levels)
         assert np.all(np.abs(crop - upsample(ref, 7)).mean(axis=(0, 1)) <= TOL)
-        px = crop[cell.start * 7:cell.stop * 7, cell.start * 7:cell.stop * 7]
+        px = crop[cell.start * 7 : cell.stop * 7, cell.start * 7 : cell.stop * 7]
         # the weighted blue shows over the whole coarse cell, nowhere else
         assert px[..., 2].min() > 0.08 and np.allclose(px[..., 0], 0, atol=1 / 255)
         tint = crop[..., 2] - crop[..., 0]  # grey has blue == red
-        tint[cell.start * 7:cell.stop * 7, cell.start * 7:cell.stop * 7] = 0
+        tint[cell.start * 7 : cell.stop * 7, cell.start * 7 : cell.stop * 7] = 0
         assert np.abs(tint).max() <= 2 / 255
 
 
@@ -336,8 +344,9 @@ def test_automatic_level_prefilters_when_zoomed_out(canvas_factory):
     index = np.broadcast_to(np.where((yy + xx) % 2 == 0, 1, 2).astype(np.uint8), (z, y, x)).copy()
     colors = np.array([[0, 0, 0, 0], [1, 0, 0, 1], [0, 1, 0, 1]], np.float32)
     levels = [brute_mixture(index, 2), brute_mixture(index, 4), brute_mixture(index, 8)]
-    from napari_volume_puzzle.render import LabelVolume
     from vispy.visuals.transforms import STTransform
+
+    from napari_volume_puzzle.render import LabelVolume
 
     canvas = canvas_factory((8, 8))
     vis = LabelVolume(index, colors, levels, parent=canvas.scene)
@@ -379,7 +388,7 @@ def test_automatic_level_under_perspective(view_canvas):
 
 
 def test_mixture_module_levels_are_accepted(canvas_factory):
-    from napari_volume_puzzle.mixture import build_mixture_pyramid
+    from napari_volume_puzzle.render.mixture import build_mixture_pyramid
 
     index = random_volume((15, 16, 16), n=20, seed=4, empty_fraction=0.0)
     colors = random_colors(20, seed=9)
@@ -394,8 +403,9 @@ def test_mixture_module_levels_are_accepted(canvas_factory):
 def test_uint64_ids_and_many_segments(canvas_factory):
     side = 272  # 73 984 segments > 65 535, table of 19 rows of 4096
     rng = np.random.default_rng(0)
-    labels = (np.uint64(2**60) + rng.permutation(side * side).astype(np.uint64) * np.uint64(977)
-              + np.uint64(3)).reshape(1, side, side)
+    labels = (
+        np.uint64(2**60) + rng.permutation(side * side).astype(np.uint64) * np.uint64(977) + np.uint64(3)
+    ).reshape(1, side, side)
     assert labels.min() > 2**53
     uniq, inv = np.unique(labels, return_inverse=True)
     index = (inv.reshape(labels.shape) + 1).astype(np.uint32)
@@ -410,16 +420,18 @@ def test_uint64_ids_and_many_segments(canvas_factory):
         return out
 
     colors = np.vstack([np.zeros((1, 4), np.float32), colour_of(uniq)])
-    from napari_volume_puzzle.render import LabelVolume
     from vispy.visuals.transforms import STTransform
+
+    from napari_volume_puzzle.render import LabelVolume
 
     # one pixel per voxel; the canvas shows the 72 x 72 voxels at the origin
     # (the random permutation puts dense ids from the whole range there)
     canvas = canvas_factory((80, 80))
     vis = LabelVolume(index, colors, parent=canvas.scene)
     vis.transform = STTransform(scale=(1, 1, 1), translate=(8.5, 8.5, 0))
-    vis.set_gl_state("translucent", cull_face=False,
-                     blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha"))
+    vis.set_gl_state(
+        "translucent", cull_face=False, blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha")
+    )
     crop = canvas.render().astype(np.float64)[8:80, 8:80] / 255.0
     window = labels[0, :72, :72]
     dense = index[0, :72, :72]
@@ -436,7 +448,7 @@ def test_uint64_ids_and_many_segments(canvas_factory):
 def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
     index = random_volume((15, 16, 16), n=20, seed=2)
     levels = [brute_mixture(index, 2)]
-    crop, _, vis, canvas = render_axis(canvas_factory, index, random_colors(20, 0), levels=levels, s=7)
+    _crop, _, vis, canvas = render_axis(canvas_factory, index, random_colors(20, 0), levels=levels, s=7)
     parser = canvas.context.shared.parser
     seen = []
     orig = parser.parse
@@ -476,7 +488,7 @@ def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
     expected_vis = np.zeros(n_blocks, bool)
     for b, (bz, by, bx) in enumerate(np.ndindex(*[-(-d // tx.OCCUPANCY_BLOCK) for d in index.shape])):
         e = tx.OCCUPANCY_BLOCK
-        blk = index[bz * e:(bz + 1) * e, by * e:(by + 1) * e, bx * e:(bx + 1) * e]
+        blk = index[bz * e : (bz + 1) * e, by * e : (by + 1) * e, bx * e : (bx + 1) * e]
         expected_vis[b] = np.any(faded[blk[blk != 0], 3] > 0)
     assert not expected_vis.all()  # some block really becomes invisible
     np.testing.assert_array_equal(vis._block_vis.ravel() > 0, expected_vis)
@@ -541,11 +553,11 @@ def test_silhouette_matches_vispy_volume_in_perspective(view_canvas):
         camera = scene.TurntableCamera(fov=45, elevation=25, azimuth=35, distance=40, center=(6, 5, 3))
         canvas, view = view_canvas((96, 96), camera)
         if which == "vispy":
-            scene.visuals.Volume(np.ones(shape, np.float32), parent=view.scene, method="mip",
-                                 clim=(0, 1), interpolation="nearest")
+            scene.visuals.Volume(
+                np.ones(shape, np.float32), parent=view.scene, method="mip", clim=(0, 1), interpolation="nearest"
+            )
         else:
-            LabelVolume(np.ones(shape, np.uint8), np.array([[0, 0, 0, 0], [1, 1, 1, 1]], np.float32),
-                        parent=view.scene)
+            LabelVolume(np.ones(shape, np.uint8), np.array([[0, 0, 0, 0], [1, 1, 1, 1]], np.float32), parent=view.scene)
         masks.append(canvas.render()[..., :3].max(-1) > 0)
     theirs, ours = masks
     assert theirs.sum() > 500
@@ -562,8 +574,9 @@ def test_camera_inside_volume_still_renders(view_canvas):
 
     camera = scene.TurntableCamera(fov=60, elevation=0, azimuth=0, distance=2, center=(20, 20, 20))
     canvas, view = view_canvas((64, 64), camera)
-    LabelVolume(np.ones((41, 41, 41), np.uint8), np.array([[0, 0, 0, 0], [1, 0, 0, 0.05]], np.float32),
-                parent=view.scene)
+    LabelVolume(
+        np.ones((41, 41, 41), np.uint8), np.array([[0, 0, 0, 0], [1, 0, 0, 0.05]], np.float32), parent=view.scene
+    )
     img = canvas.render()
     assert (img[..., 0] > 0).mean() > 0.9
 
@@ -615,7 +628,7 @@ def test_texture_packing_against_brute_force():
     for bz in range(2):
         for by in range(2):
             for bx in range(2):
-                blk = index[bz * 4:bz * 4 + 4, by * 4:by * 4 + 4, bx * 4:bx * 4 + 4]
+                blk = index[bz * 4 : bz * 4 + 4, by * 4 : by * 4 + 4, bx * 4 : bx * 4 + 4]
                 assert occ[bz, by, bx] == (255 if blk.any() else 0)
     # table layout: id d at (d // W, d % W)
     table = rng.random((10000, 4)).astype(np.float32)
@@ -645,9 +658,9 @@ def test_block_segments_and_visibility_against_brute_force():
     colors[[5, 140002], 3] = 0.5  # only these two ids are visible
     vis = tx.block_visibility(bs, colors)
     for b, (bz, by, bx) in enumerate(np.ndindex(*bs.shape)):
-        blk = index[bz * 8:bz * 8 + 8, by * 8:by * 8 + 8, bx * 8:bx * 8 + 8]
+        blk = index[bz * 8 : bz * 8 + 8, by * 8 : by * 8 + 8, bx * 8 : bx * 8 + 8]
         ids = sorted(set(blk.ravel().tolist()) - {0})
-        assert bs.ids[bs.indptr[b]:bs.indptr[b + 1]].tolist() == ids
+        assert bs.ids[bs.indptr[b] : bs.indptr[b + 1]].tolist() == ids
         # single id: the whole (padded) block holds one non-background id
         whole = blk.shape == (8, 8, 8) and len(ids) == 1 and np.all(blk == ids[0])
         assert bs.uniform[bz, by, bx] == (ids[0] if whole else 0)
@@ -674,7 +687,7 @@ def test_block_run_levels_against_brute_force():
     def cube(arr, z, y, x, f):
         zz, yy, xx = z // f * f, y // f * f, x // f * f
         full = zz + f <= shape[0] and yy + f <= shape[1] and xx + f <= shape[2]
-        return arr[zz:zz + f, yy:yy + f, xx:xx + f], full
+        return arr[zz : zz + f, yy : yy + f, xx : xx + f], full
 
     for z, y, x in np.ndindex(shape):
         if not visible[z, y, x]:
@@ -739,8 +752,9 @@ def test_oblique_rays_with_runs_match_plain_sampling(view_canvas, mode):
     camera = scene.TurntableCamera(fov=40, elevation=27, azimuth=33, distance=36, center=(10, 11, 10.5))
     canvas, view = view_canvas((96, 96), camera)
     vis = LabelVolume(index, colors, mode=mode, parent=view.scene)
-    vis.set_gl_state("translucent", cull_face=False,
-                     blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha"))
+    vis.set_gl_state(
+        "translucent", cull_face=False, blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha")
+    )
     assert vis._skip_empty and (vis._block_vis == 0).mean() > 0.2
     runs = canvas.render().astype(np.float64) / 255.0
     vis._skip_empty = False
@@ -756,7 +770,7 @@ def test_colour_driven_runs_switch_on_and_off(canvas_factory):
     rng = np.random.default_rng(12)
     index = rng.integers(1, 31, size=(10, 12, 11)).astype(np.uint16)  # every block mixed
     colors = random_colors(30, seed=4, alpha=(0.1, 0.5))
-    crop, _, vis, canvas = render_axis(canvas_factory, index, colors)
+    _crop, _, vis, canvas = render_axis(canvas_factory, index, colors)
     assert not vis._skip_empty
     faded = colors.copy()
     faded[1:, 3] = 0.0

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from napari_volume_puzzle._napari.sample_data import fibre_puzzle_sample, sphere_puzzle_sample
-from napari_volume_puzzle.synthetic import make_fibre_puzzle, make_sphere_puzzle
+from napari_volume_puzzle.data.synthetic import make_fibre_puzzle, make_sphere_puzzle
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -93,7 +93,7 @@ def test_sample_module_and_synthetic_do_not_import_napari() -> None:
     code = (
         "import sys\n"
         "import napari_volume_puzzle._napari.sample_data\n"
-        "import napari_volume_puzzle.synthetic\n"
+        "import napari_volume_puzzle.data.synthetic\n"
         "bad = [m for m in ('napari', 'vispy', 'qtpy', 'PyQt6', 'umap') if m in sys.modules]\n"
         "assert not bad, bad\n"
     )

@@ -15,7 +15,7 @@ from sklearn.decomposition import PCA
 from sklearn.mixture import GaussianMixture
 from sklearn.neighbors import NearestNeighbors
 
-from napari_volume_puzzle.synthetic import (
+from napari_volume_puzzle.data.synthetic import (
     FONT_5X7,
     Puzzle,
     make_fibre_puzzle,
@@ -40,7 +40,11 @@ def medium() -> Puzzle:
 @pytest.fixture(scope="module")
 def fibres() -> Puzzle:
     return make_fibre_puzzle(
-        shape=(96, 96, 96), n_fibres=150, seed=5, n_plies=3, length=(18.0, 30.0),
+        shape=(96, 96, 96),
+        n_fibres=150,
+        seed=5,
+        n_plies=3,
+        length=(18.0, 30.0),
         diameter=(3.0, 5.0),
     )
 
@@ -143,9 +147,7 @@ def test_sphere_voxels_match_ball(small: Puzzle) -> None:
     r = small.meta["radius"]
     rr = int(math.floor(r))
     lattice = sum(
-        1
-        for dz, dy, dx in itertools.product(range(-rr, rr + 1), repeat=3)
-        if dz * dz + dy * dy + dx * dx <= r * r
+        1 for dz, dy, dx in itertools.product(range(-rr, rr + 1), repeat=3) if dz * dz + dy * dy + dx * dx <= r * r
     )
     _, counts = np.unique(small.labels[small.labels > 0], return_counts=True)
     assert np.all(counts == lattice)
@@ -153,9 +155,7 @@ def test_sphere_voxels_match_ball(small: Puzzle) -> None:
 
 
 def test_sphere_voxels_large_radius() -> None:
-    p = make_sphere_puzzle(
-        grid=(1, 7, 5), shape=(24, 168, 120), radius=10.5, word="I", n_attributes=4, jitter=0.1
-    )
+    p = make_sphere_puzzle(grid=(1, 7, 5), shape=(24, 168, 120), radius=10.5, word="I", n_attributes=4, jitter=0.1)
     _, counts = np.unique(p.labels[p.labels > 0], return_counts=True)
     assert np.all(counts == counts[0])
     assert abs(counts[0] - 4 / 3 * math.pi * 10.5**3) / counts[0] < 0.03
@@ -170,9 +170,7 @@ def test_spheres_separate_and_in_their_cells(small: Puzzle) -> None:
     ids = small.features["label"].to_numpy()
     row_of = {int(v): i for i, v in enumerate(ids)}
     idx = np.array([row_of[int(v)] for v in ids])
-    centroids = np.array(
-        ndimage.center_of_mass(np.ones_like(small.labels), small.labels, ids.astype(np.int64))
-    )
+    centroids = np.array(ndimage.center_of_mass(np.ones_like(small.labels), small.labels, ids.astype(np.int64)))
     np.testing.assert_allclose(centroids, np.array(small.meta["centres"])[idx], atol=1e-9)
     cell = np.array((40, 90, 130)) / np.array((4, 9, 13))
     pos = np.array(small.meta["grid_positions"])
@@ -248,9 +246,7 @@ def test_no_single_attribute_reveals_the_word(medium: Puzzle) -> None:
 
 @pytest.mark.parametrize("n_attributes", [4, 6, 10])
 def test_pca_plane_separates_the_word(n_attributes: int) -> None:
-    p = make_sphere_puzzle(
-        grid=(8, 16, 16), shape=(48, 96, 96), n_attributes=n_attributes, seed=n_attributes
-    )
+    p = make_sphere_puzzle(grid=(8, 16, 16), shape=(48, 96, 96), n_attributes=n_attributes, seed=n_attributes)
     t = p.truth == 1
     y = PCA(2, random_state=0).fit_transform(_zscore(_attributes(p)))
     lab = GaussianMixture(4, random_state=0, n_init=2).fit_predict(y)
@@ -268,8 +264,7 @@ def test_pca_plane_separates_the_word(n_attributes: int) -> None:
 
 
 def test_uint64_big_ids() -> None:
-    p = make_sphere_puzzle(grid=(2, 8, 12), shape=(16, 64, 96), n_attributes=4, word="L",
-                           dtype=np.uint64, seed=2)
+    p = make_sphere_puzzle(grid=(2, 8, 12), shape=(16, 64, 96), n_attributes=4, word="L", dtype=np.uint64, seed=2)
     ids = p.features["label"].to_numpy()
     assert ids.dtype == np.uint64 and p.labels.dtype == np.uint64
     assert np.all(ids > np.uint64(2**53))
@@ -277,8 +272,7 @@ def test_uint64_big_ids() -> None:
     np.testing.assert_array_equal(np.unique(p.labels)[1:], np.sort(ids))
     assert all(int(v) == int(str(v)) for v in ids)
     for dt in (np.int16, np.uint16, np.int64):
-        q = make_sphere_puzzle(grid=(2, 8, 12), shape=(16, 64, 96), n_attributes=4, word="L",
-                               dtype=dt)
+        q = make_sphere_puzzle(grid=(2, 8, 12), shape=(16, 64, 96), n_attributes=4, word="L", dtype=dt)
         assert q.labels.dtype == dt and q.features["label"].dtype == dt
         assert np.all(q.features["label"].to_numpy() > 0)
         assert len(np.unique(q.features["label"])) == 192
@@ -319,8 +313,16 @@ def test_bad_arguments(kwargs: dict, match: str) -> None:
 
 def test_fibre_table_matches_volume(fibres: Puzzle) -> None:
     f, lab = fibres.features, fibres.labels
-    assert list(f.columns) == ["label", "length", "diameter", "orientation_z",
-                               "orientation_y", "orientation_x", "volume", "noise"]
+    assert list(f.columns) == [
+        "label",
+        "length",
+        "diameter",
+        "orientation_z",
+        "orientation_y",
+        "orientation_x",
+        "volume",
+        "noise",
+    ]
     assert len(f) == fibres.meta["n_fibres"] == 150
     ids = f["label"].to_numpy()
     present, counts = np.unique(lab[lab > 0], return_counts=True)
@@ -335,8 +337,9 @@ def test_fibre_table_matches_volume(fibres: Puzzle) -> None:
     assert np.median(f["volume"] / nominal) == pytest.approx(1.0, abs=0.15)
     json.dumps(fibres.meta)
     assert set(np.unique(fibres.truth)) == {0, 1, 2}
-    again = make_fibre_puzzle(shape=(96, 96, 96), n_fibres=150, seed=5, n_plies=3,
-                              length=(18.0, 30.0), diameter=(3.0, 5.0))
+    again = make_fibre_puzzle(
+        shape=(96, 96, 96), n_fibres=150, seed=5, n_plies=3, length=(18.0, 30.0), diameter=(3.0, 5.0)
+    )
     np.testing.assert_array_equal(again.labels, lab)
     pd.testing.assert_frame_equal(again.features, f)
 
@@ -356,7 +359,7 @@ def test_fibre_orientation_families_match_voxels(fibres: Puzzle) -> None:
         pts = coords[s:e]
         row = row_of[int(vals[s])]
         c = pts - pts.mean(0)
-        w, v = np.linalg.eigh(c.T @ c)
+        _w, v = np.linalg.eigh(c.T @ c)
         axis = v[:, -1]
         # the measured principal axis is closest to the fibre's own family direction
         cosines = np.abs(fam_dirs @ axis)
@@ -393,8 +396,9 @@ def test_fibre_bad_arguments() -> None:
 
 
 def test_fibre_uint64_and_shortfall(caplog: pytest.LogCaptureFixture) -> None:
-    p = make_fibre_puzzle(shape=48, n_fibres=400, seed=1, length=(12.0, 20.0),
-                          diameter=(3.0, 4.0), dtype=np.uint64, max_candidates=600)
+    p = make_fibre_puzzle(
+        shape=48, n_fibres=400, seed=1, length=(12.0, 20.0), diameter=(3.0, 4.0), dtype=np.uint64, max_candidates=600
+    )
     ids = p.features["label"].to_numpy()
     assert ids.dtype == np.uint64 and np.all(ids > np.uint64(2**53))
     assert p.meta["n_fibres"] < 400 and len(ids) == p.meta["n_fibres"]
@@ -416,7 +420,7 @@ def test_single_attribute_f1_follows_the_design(caplog: pytest.LogCaptureFixture
 
 
 def test_umap_embedding_separates_the_word() -> None:
-    from napari_volume_puzzle.projection import project
+    from napari_volume_puzzle.auto.projection import project
 
     p = make_sphere_puzzle(grid=(8, 16, 16), shape=(48, 96, 96), n_attributes=8, seed=8)
     t = p.truth == 1

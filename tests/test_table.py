@@ -12,7 +12,7 @@ import scipy.stats
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from napari_volume_puzzle.table import (
+from napari_volume_puzzle.data.table import (
     FeatureMatrix,
     SegmentTable,
     SegmentTableError,
@@ -21,7 +21,7 @@ from napari_volume_puzzle.table import (
     read_table,
 )
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"  # vendored real volumes (see data/README.md)
 BIG = [2**53 + 1, 2**63 + 7, 2**64 - 1, 9_007_199_254_740_993 + 10]
 
 
@@ -63,7 +63,7 @@ def test_label_ids_exact_above_2_53():
     vol = np.random.default_rng(2).choice(vals, size=(4, 5, 6))
     vol.flat[: len(vals)] = vals  # every value present
     got = label_ids(vol)
-    assert got.tolist() == sorted(set(int(v) for v in vals) - {0})
+    assert got.tolist() == sorted({int(v) for v in vals} - {0})
 
 
 def test_label_ids_dask_array():
@@ -175,17 +175,13 @@ def test_other_bad_ids():
     with pytest.raises(SegmentTableError, match="floating point.*above 2\\*\\*53.*rows 1"):
         SegmentTable.from_dataframe(pd.DataFrame({"label": [1.0, 2.0**60]}))
     with pytest.raises(SegmentTableError, match="missing ids at rows 1"):
-        SegmentTable.from_dataframe(
-            pd.DataFrame({"label": pd.array([4, None], dtype="UInt64")})
-        )
+        SegmentTable.from_dataframe(pd.DataFrame({"label": pd.array([4, None], dtype="UInt64")}))
 
 
 def test_integral_float_and_nullable_ids_accepted():
     t = SegmentTable.from_dataframe(pd.DataFrame({"label": [4.0, 2.0], "a": [1, 2]}))
     assert t.ids.tolist() == [2, 4]
-    t = SegmentTable.from_dataframe(
-        pd.DataFrame({"label": pd.array([2**63 + 1, 3], dtype="UInt64"), "a": [1, 2]})
-    )
+    t = SegmentTable.from_dataframe(pd.DataFrame({"label": pd.array([2**63 + 1, 3], dtype="UInt64"), "a": [1, 2]}))
     assert t.ids.tolist() == [3, 2**63 + 1]
 
 
@@ -230,8 +226,8 @@ def test_read_table_sources(tmp_path):
     np.testing.assert_array_equal(a.ids, b.ids)
     np.testing.assert_allclose(a.column("volume"), b.column("volume"))
     assert read_table(a) is a
+    (tmp_path / "t.xlsx").write_text("x")
     with pytest.raises(SegmentTableError, match="unsupported file type '.xlsx'"):
-        (tmp_path / "t.xlsx").write_text("x")
         read_table(tmp_path / "t.xlsx")
     with pytest.raises(SegmentTableError, match="no such file"):
         read_table(tmp_path / "missing.csv")
@@ -539,7 +535,7 @@ def test_nan_policy_drop_and_impute():
 
 
 def test_rows_without_attributes_left_out():
-    df, t = _numeric_table(n=10)
+    _df, t = _numeric_table(n=10)
     vol = np.arange(0, 14, dtype=np.uint16)  # ids 1..13: 11..13 have no row
     with pytest.warns(SegmentTableWarning, match="no row in the table"):
         a = t.align(vol)
@@ -636,7 +632,7 @@ def test_import_is_light():
     import sys
 
     code = (
-        "import sys, napari_volume_puzzle.table, napari_volume_puzzle._napari.reader\n"
+        "import sys, napari_volume_puzzle.data.table, napari_volume_puzzle._napari.reader\n"
         "heavy = {'napari', 'vispy', 'qtpy', 'PyQt6', 'PyQt5', 'sklearn', 'umap', 'numba'}\n"
         "print(sorted({m.split('.')[0] for m in sys.modules} & heavy))\n"
     )

@@ -38,7 +38,7 @@ def test_named_colormaps_hit_their_control_colours():
     for name, hexes in COLORMAPS.items():
         cm = Colormap.make(name)
         pos = np.linspace(0, 1, len(hexes))
-        expected = np.array([[int(h[k:k + 2], 16) / 255 for k in (1, 3, 5)] for h in hexes])
+        expected = np.array([[int(h[k : k + 2], 16) / 255 for k in (1, 3, 5)] for h in hexes])
         np.testing.assert_allclose(cm(pos), expected, atol=1e-12)
 
 
@@ -122,8 +122,9 @@ def test_errors_name_the_problem(frame):
 def test_auto_matches_paper_formula():
     rng = np.random.default_rng(0)
     m, n = 5, 200
-    tf = AutoTransferFunction(rng.uniform(0, 1, (m, 3)), rng.uniform(0, 1, m), (0.9, 0.8, 0.7),
-                              [(0, 0.2), (0.6, 0.5), (1, 1.0)])
+    tf = AutoTransferFunction(
+        rng.uniform(0, 1, (m, 3)), rng.uniform(0, 1, m), (0.9, 0.8, 0.7), [(0, 0.2), (0.6, 0.5), (1, 1.0)]
+    )
     sigma = rng.uniform(0, 1, n)
     peak = rng.integers(0, m, n)
     rgba = tf.evaluate(sigma, peak)
@@ -164,17 +165,22 @@ def test_palette_colours_are_distinct():
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(st.floats(0, 1, allow_nan=False), min_size=2, max_size=6, unique=True),
-       st.integers(1, 12), st.integers(0, 2**31))
+@given(
+    st.lists(st.floats(0, 1, allow_nan=False), min_size=2, max_size=6, unique=True),
+    st.integers(1, 12),
+    st.integers(0, 2**31),
+)
 def test_json_round_trip_is_exact(xs, m, seed):
     rng = np.random.default_rng(seed)
     pts = [(x, float(rng.uniform())) for x in sorted(xs)]
     tfs = [
         AutoTransferFunction(rng.uniform(0, 1, (m, 3)), rng.uniform(0, 1, m), rng.uniform(0, 1, 3), pts),
-        TransferFunction1D("a", [tuple(rng.uniform(0, 1, 3)) for _ in range(3)], pts,
-                           (float(rng.normal()), float(rng.normal() + 10))),
-        TransferFunction2D(("a", "b"), ("magma", "viridis"), (pts, [(0, 1), (1, 0)]), (None, (0.1, 0.7)),
-                           float(rng.uniform())),
+        TransferFunction1D(
+            "a", [tuple(rng.uniform(0, 1, 3)) for _ in range(3)], pts, (float(rng.normal()), float(rng.normal() + 10))
+        ),
+        TransferFunction2D(
+            ("a", "b"), ("magma", "viridis"), (pts, [(0, 1), (1, 0)]), (None, (0.1, 0.7)), float(rng.uniform())
+        ),
     ]
     for tf in tfs:
         back = transfer_function_from_dict(json.loads(tf.to_json()))
@@ -198,10 +204,15 @@ def test_piecewise_linear_constant_outside():
 
 
 def test_boolean_attribute_counts_as_0_1_for_a_dataframe_as_for_a_table():
-    from napari_volume_puzzle.table import SegmentTable
+    from napari_volume_puzzle.data.table import SegmentTable
 
-    df = pd.DataFrame({"label": [1, 2, 3, 4], "flag": pd.array([True, False, None, True], dtype="boolean"),
-                       "plain": [False, True, True, False]})
+    df = pd.DataFrame(
+        {
+            "label": [1, 2, 3, 4],
+            "flag": pd.array([True, False, None, True], dtype="boolean"),
+            "plain": [False, True, True, False],
+        }
+    )
     tf = TransferFunction1D("flag", "gray")
     by_frame = tf.evaluate(df)
     np.testing.assert_array_equal(by_frame[:, 0], [1, 0, 0, 1])

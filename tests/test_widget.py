@@ -27,7 +27,7 @@ def puzzle():
 def setup(shown_viewer, puzzle, qtbot):
     """A viewer with the sample layer and the widget docked; checks the layer is untouched after."""
     from napari_volume_puzzle._napari.sample_data import puzzle_layer_data
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     data, kwargs, _ = puzzle_layer_data(puzzle, "spheres")[0]
     layer = shown_viewer.add_labels(data, **kwargs)
@@ -47,7 +47,7 @@ def layer_rgba(layer, ids) -> np.ndarray:
 
 
 def table_of(layer):
-    from napari_volume_puzzle.table import SegmentTable
+    from napari_volume_puzzle.data.table import SegmentTable
 
     return SegmentTable.from_dataframe(layer.features)
 
@@ -65,7 +65,7 @@ def run_pca(widget, qtbot, **params):
 def test_manifest_names_the_widget():
     import importlib
 
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     manifest = yaml.safe_load((Path(__file__).resolve().parents[1] / "napari.yaml").read_text())
     commands = {c["id"]: c["python_name"] for c in manifest["contributions"]["commands"]}
@@ -101,8 +101,9 @@ def test_run_colours_the_layer_with_the_result(setup, qtbot):
     widget.progress_changed.connect(lambda s, f: stages.append((s, f)))
     result = run_pca(widget, qtbot)
     # the same computation outside the widget
-    expected = vp.auto_transfer_function(table_of(layer), widget.selected_attributes(), method="pca",
-                                         grid_size=64, seed=0)
+    expected = vp.auto_transfer_function(
+        table_of(layer), widget.selected_attributes(), method="pca", grid_size=64, seed=0
+    )
     np.testing.assert_array_equal(result.segment_ids, expected.segment_ids)
     np.testing.assert_allclose(result.rgba, expected.rgba, atol=1e-12)
     np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
@@ -166,7 +167,8 @@ def test_peak_colour_valley_colour_and_alpha_sigma(setup, qtbot):
     peak_rgb[result.peak == 0] = (1, 0, 0)
     rgb = s[:, None] * peak_rgb + (1 - s[:, None]) * np.array([0.0, 0.0, 1.0])
     alpha = result.transfer.peak_opacity[np.maximum(result.peak, 0)] * np.interp(
-        s, [0, 0.25, 0.5, 0.75, 1], [0.2, 0.2, 0.6, 1.0, 1.0])
+        s, [0, 0.25, 0.5, 0.75, 1], [0.2, 0.2, 0.6, 1.0, 1.0]
+    )
     np.testing.assert_allclose(got[ok, :3], rgb[ok], atol=1e-6)
     np.testing.assert_allclose(got[ok, 3], alpha[ok], atol=1e-6)
 
@@ -177,7 +179,7 @@ def test_recompute_on_persistence_change(setup, qtbot):
     with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
         widget.persistence_spin.setValue(0.5)
     new = widget.result
-    assert new.params["persistence"] == 0.5
+    assert new.params.persistence == 0.5
     np.testing.assert_array_equal(new.embedding, result.embedding)  # projection kept
     expected = result.recompute(persistence=0.5)
     assert new.n_peaks == expected.n_peaks <= result.n_peaks
@@ -198,7 +200,7 @@ def test_1d_tab_applies_the_expected_colours(setup):
     np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)
     # the colour really follows the attribute: the largest value gets magma's last colour
     top = int(np.argmax(table.column("attr_2")))
-    np.testing.assert_allclose(layer_rgba(layer, table.ids)[top], [0xfc / 255, 0xfd / 255, 0xbf / 255, 1], atol=1e-6)
+    np.testing.assert_allclose(layer_rgba(layer, table.ids)[top], [0xFC / 255, 0xFD / 255, 0xBF / 255, 1], atol=1e-6)
     assert widget.plot_1d.image is not None
 
 
@@ -225,8 +227,9 @@ def test_2d_tab_applies_the_expected_colours(setup):
     got = layer_rgba(layer, table.ids)
     np.testing.assert_allclose(got[:, :3], rgb, atol=1e-6)
     np.testing.assert_allclose(got[:, 3], alpha, atol=1e-6)
-    tf = TransferFunction2D(("attr_0", "attr_3"), ("green", "blue"),
-                            ([(0, .2), (.5, 1), (1, 1)], [(0, 1), (.5, 1), (1, .4)]), mix=0.25)
+    tf = TransferFunction2D(
+        ("attr_0", "attr_3"), ("green", "blue"), ([(0, 0.2), (0.5, 1), (1, 1)], [(0, 1), (0.5, 1), (1, 0.4)]), mix=0.25
+    )
     np.testing.assert_allclose(got, tf.evaluate(table), atol=1e-6)
     assert widget.plot_2d.image is not None
 
@@ -243,7 +246,7 @@ def test_no_attributes_selected_is_an_error_message(setup, qtbot):
 
 
 def test_tiny_table_and_numerics_errors_are_messages(shown_viewer, qtbot):
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     data = np.zeros((6, 6, 6), np.uint16)
     data[1, 1, 1], data[3, 3, 3], data[4, 4, 4], data[5, 5, 5] = 7, 9, 11, 13
@@ -279,7 +282,7 @@ def test_tiny_table_and_numerics_errors_are_messages(shown_viewer, qtbot):
 
 
 def test_table_warnings_become_notifications(setup, tmp_path, puzzle):
-    _, layer, widget = setup
+    _, _layer, widget = setup
     df = puzzle.features.iloc[:-1].copy()  # one segment without a row
     extra = df.iloc[:1].copy()
     extra["label"] = 10**6  # and a row for a segment that is not in the volume
@@ -295,7 +298,7 @@ def test_table_warnings_become_notifications(setup, tmp_path, puzzle):
 
 
 def test_measure_attributes_in_the_worker(setup, qtbot, puzzle):
-    from napari_volume_puzzle.measure import measure_segments
+    from napari_volume_puzzle.data.measure import measure_segments
 
     viewer, layer, widget = setup
     layer.scale = (2.0, 1.0, 1.0)
@@ -321,7 +324,7 @@ def test_measure_attributes_in_the_worker(setup, qtbot, puzzle):
 
 
 def test_save_and_load_result_round_trip(setup, qtbot, tmp_path):
-    from napari_volume_puzzle.pipeline import load_result
+    from napari_volume_puzzle.auto.pipeline import load_result
 
     _, layer, widget = setup
     result = run_pca(widget, qtbot)
@@ -340,7 +343,7 @@ def test_save_and_load_result_round_trip(setup, qtbot, tmp_path):
     with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
         widget.load_result(str(tmp_path / "r.json"))
     assert widget.result.transfer == saved.transfer
-    assert widget.persistence_spin.value() == pytest.approx(saved.params["persistence"])
+    assert widget.persistence_spin.value() == pytest.approx(saved.params.persistence)
     np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), saved.rgba, atol=1e-6)
     # the auto transfer function alone
     widget.set_peak_opacity(0, 0.0)
@@ -370,7 +373,7 @@ def test_save_and_load_1d_transfer_function(setup, tmp_path):
 def test_custom_renderer_checkbox_falls_back_on_failure(setup, qtbot, monkeypatch):
     import napari_volume_puzzle._napari.puzzle_layer as pl
 
-    viewer, layer, widget = setup
+    _viewer, layer, widget = setup
     result = run_pca(widget, qtbot)
 
     def broken(*args, **kwargs):
@@ -407,18 +410,25 @@ def test_module_import_is_light():
     import subprocess
     import sys
 
-    code = ("import sys, napari_volume_puzzle._napari.widget as w; "
-            "bad = [m for m in ('umap', 'sklearn.manifold', 'openTSNE', 'napari_volume_puzzle.pipeline', "
-            "'napari_volume_puzzle.measure', 'pynndescent') if m in sys.modules]; print(bad)")
+    code = (
+        "import sys, napari_volume_puzzle._napari.widget._main as w; "
+        "bad = [m for m in ('umap', 'sklearn.manifold', 'openTSNE', 'napari_volume_puzzle.auto.pipeline', "
+        "'napari_volume_puzzle.data.measure', 'pynndescent') if m in sys.modules]; print(bad)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 
 
 def test_plot_rasterisers_against_direct_pixels():
-    from napari_volume_puzzle._napari._plot import bar_image, grid_image, scatter_image
+    from napari_volume_puzzle._napari.widget._plot import bar_image, grid_image, scatter_image
 
-    img = scatter_image(np.array([0.0, 1.0, np.nan]), np.array([0.0, 1.0, 0.5]),
-                        np.array([[1, 0, 0, 1], [0, 1, 0, 1], [0, 0, 1, 1]], float), size=10, point=1)
+    img = scatter_image(
+        np.array([0.0, 1.0, np.nan]),
+        np.array([0.0, 1.0, 0.5]),
+        np.array([[1, 0, 0, 1], [0, 1, 0, 1], [0, 0, 1, 1]], float),
+        size=10,
+        point=1,
+    )
     assert tuple(img[9, 0, :3]) == (255, 0, 0)  # (0, 0) is the bottom-left pixel
     assert tuple(img[0, 9, :3]) == (0, 255, 0)  # (1, 1) the top-right one
     assert np.count_nonzero((img[..., :3] != img[5, 5, :3]).any(-1)) == 2  # NaN not drawn
@@ -442,7 +452,7 @@ def test_colour_edits_during_a_recompute_are_kept(setup, qtbot):
     with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
         pass
     new = widget.result
-    assert new.params["persistence"] == 0.01
+    assert new.params.persistence == 0.01
     np.testing.assert_array_equal(new.transfer.peak_colors[0], [1.0, 1.0, 0.0])
     np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), new.rgba, atol=1e-6)
 
@@ -460,12 +470,11 @@ def test_auto_transfer_function_with_other_peak_count(setup, qtbot, tmp_path):
     assert tf.n_peaks == m and tf.peak_opacity[0] == 0.5
     np.testing.assert_array_equal(tf.peak_colors[0], [0, 0, 1])
     np.testing.assert_array_equal(tf.peak_opacity[1:], np.ones(m - 1))
-    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), tf.evaluate(result.sigma, result.peak),
-                               atol=1e-6)
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), tf.evaluate(result.sigma, result.peak), atol=1e-6)
 
 
 def test_closed_widget_stops_following_the_viewer(shown_viewer):
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     widget = VolumePuzzleWidget(shown_viewer)
     widget.close()
@@ -474,14 +483,15 @@ def test_closed_widget_stops_following_the_viewer(shown_viewer):
 
 
 def test_categorical_attributes_and_worker_warnings(shown_viewer, qtbot):
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     rng = np.random.default_rng(1)
     n = 60
     data = np.arange(1, n + 1, dtype=np.uint64).reshape(3, 4, 5) * np.uint64(2**40)
     ids = data.ravel()
-    features = pd.DataFrame({"index": ids, "size": rng.normal(size=n), "empty": np.full(n, np.nan),
-                             "kind": rng.choice(["a", "b", "c"], n)})
+    features = pd.DataFrame(
+        {"index": ids, "size": rng.normal(size=n), "empty": np.full(n, np.nan), "kind": rng.choice(["a", "b", "c"], n)}
+    )
     layer = shown_viewer.add_labels(data, features=features)
     widget = VolumePuzzleWidget(shown_viewer)
     assert widget.selected_attributes() == ["size", "empty", "kind"]
@@ -502,8 +512,8 @@ def test_categorical_attributes_and_worker_warnings(shown_viewer, qtbot):
 
 def test_table_attached_by_the_reader_is_picked_up(shown_viewer, qtbot, puzzle):
     from napari_volume_puzzle._napari.reader import attach_table
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
-    from napari_volume_puzzle.table import SegmentTable
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
+    from napari_volume_puzzle.data.table import SegmentTable
 
     layer = shown_viewer.add_labels(puzzle.labels)  # no features yet
     widget = VolumePuzzleWidget(shown_viewer)
@@ -520,8 +530,8 @@ def test_features_replaced_after_the_reader_win_over_its_stale_table(shown_viewe
     import warnings
 
     from napari_volume_puzzle._napari.reader import attach_table
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
-    from napari_volume_puzzle.table import SegmentTable, SegmentTableWarning
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
+    from napari_volume_puzzle.data.table import SegmentTable, SegmentTableWarning
 
     data = np.zeros((4, 4, 4), np.uint16)
     data[0], data[1], data[2], data[3, 0] = 1, 2, 3, 4
@@ -540,7 +550,7 @@ def test_features_replaced_after_the_reader_win_over_its_stale_table(shown_viewe
 
 
 def test_scatter_draws_opaque_points_on_top_and_blends_alpha():
-    from napari_volume_puzzle._napari._plot import BACKGROUND, scatter_image
+    from napari_volume_puzzle._napari.widget._plot import BACKGROUND, scatter_image
 
     n = 500
     u = np.full(n, 0.5)
@@ -559,13 +569,13 @@ def test_scatter_draws_opaque_points_on_top_and_blends_alpha():
 
 def test_napari_opens_the_widget_from_the_plugin_menu(shown_viewer, puzzle):
     from napari_volume_puzzle._napari.sample_data import puzzle_layer_data
-    from napari_volume_puzzle._napari.widget import VolumePuzzleWidget
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
     from napari_volume_puzzle.transfer import TransferFunction1D
 
     data, kwargs, _ = puzzle_layer_data(puzzle, "spheres")[0]
     layer = shown_viewer.add_labels(data, **kwargs)
     # napari passes a public-only proxy of the viewer to plugin widgets
-    dock, widget = shown_viewer.window.add_plugin_dock_widget("napari-volume-puzzle", "Volume Puzzle")
+    _dock, widget = shown_viewer.window.add_plugin_dock_widget("napari-volume-puzzle", "Volume Puzzle")
     assert isinstance(widget, VolumePuzzleWidget) and widget.viewer is shown_viewer
     assert widget.layer is layer
     widget.tabs.setCurrentIndex(1)

@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 
 class _Steps:
@@ -38,22 +38,40 @@ def _timed(steps: _Steps, what: str, fn, *args, **kwargs):
 
 
 def _demo(args: argparse.Namespace) -> int:
-    import numpy as np
 
     import napari_volume_puzzle as vp
-    from napari_volume_puzzle.pipeline import best_peak_f1
+    from napari_volume_puzzle.data.synthetic import best_peak_f1
 
     steps = _Steps()
-    print(f"Volume Puzzle demo: {args.grid}^3 spheres on a {args.size}^3 volume, "
-          f"{args.attributes} attributes, hidden word {args.word!r}", flush=True)
-    puzzle = _timed(steps, "generate the synthetic puzzle", vp.make_sphere_puzzle, grid=args.grid,
-                    shape=args.size, n_attributes=args.attributes, word=args.word, seed=args.seed)
+    print(
+        f"Volume Puzzle demo: {args.grid}^3 spheres on a {args.size}^3 volume, "
+        f"{args.attributes} attributes, hidden word {args.word!r}",
+        flush=True,
+    )
+    puzzle = _timed(
+        steps,
+        "generate the synthetic puzzle",
+        vp.make_sphere_puzzle,
+        grid=args.grid,
+        shape=args.size,
+        n_attributes=args.attributes,
+        word=args.word,
+        seed=args.seed,
+    )
     n = len(puzzle.features)
-    print(f"    {n} segments, label dtype {puzzle.labels.dtype}, "
-          f"{int((puzzle.truth > 0).sum())} of them spell the word", flush=True)
+    print(
+        f"    {n} segments, label dtype {puzzle.labels.dtype}, {int((puzzle.truth > 0).sum())} of them spell the word",
+        flush=True,
+    )
     table = _timed(steps, "segment table from the attributes", vp.SegmentTable.from_dataframe, puzzle.features)
-    res = _timed(steps, f"automatic transfer function ({args.method})", vp.auto_transfer_function, table,
-                 method=args.method, seed=args.seed)
+    res = _timed(
+        steps,
+        f"automatic transfer function ({args.method})",
+        vp.auto_transfer_function,
+        table,
+        method=args.method,
+        seed=args.seed,
+    )
     for stage, sec in res.timings.items():
         print(f"      {stage:<20s} {sec:8.3f} s", flush=True)
     truth = puzzle.truth_for(res.segment_ids)
@@ -101,18 +119,23 @@ def _montage(puzzle, res, truth, args):
             def paint(ids, rgba):
                 volume.set_colors(ids, rgba)
         else:
+
             def paint(ids, rgba):
                 apply_segment_colors(layer, ids, rgba)
+
         paint(res.segment_ids, res.rgba)
-        panels.append((viewer.screenshot(canvas_only=True, flash=False),
-                       f"automatic TF: {res.n_peaks} peaks"))
+        panels.append((viewer.screenshot(canvas_only=True, flash=False), f"automatic TF: {res.n_peaks} peaks"))
         for p in order:
             alphas = np.where(np.arange(res.n_peaks) == p, 1.0, args.background_opacity)
             shown = res.recolor(peak_opacity=alphas)
             paint(shown.segment_ids, shown.rgba)
             n_word = int(np.sum(word & (res.peak == p)))
-            panels.append((viewer.screenshot(canvas_only=True, flash=False),
-                           f"peak {p}: {counts[p]} segments ({n_word} of the word)"))
+            panels.append(
+                (
+                    viewer.screenshot(canvas_only=True, flash=False),
+                    f"peak {p}: {counts[p]} segments ({n_word} of the word)",
+                )
+            )
     finally:
         viewer.close()
     return _tile(panels)
@@ -148,9 +171,18 @@ def _solve(args: argparse.Namespace) -> int:
     steps = _Steps()
     table = _timed(steps, f"read {args.table}", vp.read_table, args.table)
     attributes = args.attributes.split(",") if args.attributes else None
-    res = _timed(steps, f"automatic transfer function ({args.method})", vp.auto_transfer_function, table,
-                 attributes=attributes, method=args.method, grid_size=args.grid_size,
-                 bandwidth=args.bandwidth, persistence=args.persistence, seed=args.seed)
+    res = _timed(
+        steps,
+        f"automatic transfer function ({args.method})",
+        vp.auto_transfer_function,
+        table,
+        attributes=attributes,
+        method=args.method,
+        grid_size=args.grid_size,
+        bandwidth=args.bandwidth,
+        persistence=args.persistence,
+        seed=args.seed,
+    )
     print(f"    {len(res.segment_ids)} segments, {res.n_peaks} peaks", flush=True)
     _timed(steps, f"save {args.output}", res.save, args.output)
     steps.total()
@@ -165,8 +197,9 @@ def _bandwidth(s: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="volume-puzzle", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="volume-puzzle", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("demo", help="solve the synthetic sphere puzzle and save a 3D screenshot")
@@ -176,15 +209,25 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--word", default="VP", help="the hidden word")
     d.add_argument("--method", default="umap", choices=("umap", "pca", "tsne"))
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--background-opacity", type=float, default=0.0,
-                   help="opacity of the other peaks when one is highlighted")
+    d.add_argument(
+        "--background-opacity", type=float, default=0.0, help="opacity of the other peaks when one is highlighted"
+    )
     d.add_argument("--output", default="out/puzzle.png", help="screenshot file (PNG); '' for none")
     d.add_argument("--width", type=int, default=1000)
     d.add_argument("--height", type=int, default=720)
-    d.add_argument("--angles", type=float, nargs=3, default=(0.0, 0.0, 90.0),
-                   help="napari 3D camera angles (default: looking down z onto the y-x plane)")
-    d.add_argument("--renderer", choices=("custom", "napari"), default="custom",
-                   help="the plugin's label-volume renderer, or napari's own Labels rendering")
+    d.add_argument(
+        "--angles",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 90.0),
+        help="napari 3D camera angles (default: looking down z onto the y-x plane)",
+    )
+    d.add_argument(
+        "--renderer",
+        choices=("custom", "napari"),
+        default="custom",
+        help="the plugin's label-volume renderer, or napari's own Labels rendering",
+    )
     d.add_argument("--max-panels", type=int, default=5, help="all peaks + this many minus one peaks")
     d.set_defaults(func=_demo)
 

@@ -21,39 +21,91 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Union
 
 import numpy as np
 
+from . import _serialize as js
+from . import _validate as v
+
 __all__ = [
     "COLORMAPS",
+    "AutoTransferFunction",
     "Colormap",
     "PiecewiseLinear",
     "TransferFunction1D",
     "TransferFunction2D",
-    "AutoTransferFunction",
     "categorical_palette",
-    "transfer_function_from_dict",
     "load_transfer_function",
+    "transfer_function_from_dict",
 ]
-
-_FORMAT_VERSION = 1
 
 # Named colormaps as evenly spaced control colours (hex), interpolated linearly in RGB.
 # The perceptual maps are sampled at a few points of the published maps (viridis family
 # by van der Walt & Smith, CC0); the interpolation between samples is ours.
 COLORMAPS: dict[str, tuple[str, ...]] = {
-    "viridis": ("#440154", "#482878", "#3e4989", "#31688e", "#26828e", "#1f9e89",
-                "#35b779", "#6ece58", "#b5de2b", "#fde725"),
-    "magma": ("#000004", "#180f3d", "#440f76", "#721f81", "#9e2f7f", "#cd4071",
-              "#f1605d", "#fd9668", "#feca8d", "#fcfdbf"),
-    "inferno": ("#000004", "#1b0c41", "#4a0c6b", "#781c6d", "#a52c60", "#cf4446",
-                "#ed6925", "#fb9b06", "#f7d13d", "#fcffa4"),
-    "plasma": ("#0d0887", "#46039f", "#7201a8", "#9c179e", "#bd3786", "#d8576b",
-               "#ed7953", "#fb9f3a", "#fdca26", "#f0f921"),
-    "cividis": ("#00224e", "#123570", "#3b496c", "#575d6d", "#707173", "#8a8779",
-                "#a69d75", "#c4b56c", "#e4cf5b", "#fee838"),
+    "viridis": (
+        "#440154",
+        "#482878",
+        "#3e4989",
+        "#31688e",
+        "#26828e",
+        "#1f9e89",
+        "#35b779",
+        "#6ece58",
+        "#b5de2b",
+        "#fde725",
+    ),
+    "magma": (
+        "#000004",
+        "#180f3d",
+        "#440f76",
+        "#721f81",
+        "#9e2f7f",
+        "#cd4071",
+        "#f1605d",
+        "#fd9668",
+        "#feca8d",
+        "#fcfdbf",
+    ),
+    "inferno": (
+        "#000004",
+        "#1b0c41",
+        "#4a0c6b",
+        "#781c6d",
+        "#a52c60",
+        "#cf4446",
+        "#ed6925",
+        "#fb9b06",
+        "#f7d13d",
+        "#fcffa4",
+    ),
+    "plasma": (
+        "#0d0887",
+        "#46039f",
+        "#7201a8",
+        "#9c179e",
+        "#bd3786",
+        "#d8576b",
+        "#ed7953",
+        "#fb9f3a",
+        "#fdca26",
+        "#f0f921",
+    ),
+    "cividis": (
+        "#00224e",
+        "#123570",
+        "#3b496c",
+        "#575d6d",
+        "#707173",
+        "#8a8779",
+        "#a69d75",
+        "#c4b56c",
+        "#e4cf5b",
+        "#fee838",
+    ),
     "gray": ("#000000", "#ffffff"),
     "coolwarm": ("#3b4cc0", "#7092f3", "#aac7fd", "#dddddd", "#f7b89c", "#e7745b", "#b40426"),
     "red": ("#000000", "#ff0000"),
@@ -62,17 +114,41 @@ COLORMAPS: dict[str, tuple[str, ...]] = {
 }
 
 _NAMED = {
-    "black": "#000000", "white": "#ffffff", "red": "#ff0000", "green": "#00ff00",
-    "blue": "#0000ff", "yellow": "#ffff00", "cyan": "#00ffff", "magenta": "#ff00ff",
-    "gray": "#808080", "grey": "#808080", "lightgray": "#d9d9d9", "lightgrey": "#d9d9d9",
+    "black": "#000000",
+    "white": "#ffffff",
+    "red": "#ff0000",
+    "green": "#00ff00",
+    "blue": "#0000ff",
+    "yellow": "#ffff00",
+    "cyan": "#00ffff",
+    "magenta": "#ff00ff",
+    "gray": "#808080",
+    "grey": "#808080",
+    "lightgray": "#d9d9d9",
+    "lightgrey": "#d9d9d9",
     "orange": "#ff8000",
 }
 
 # The first colours of the categorical palette (distinct hues at similar lightness,
 # red-green pairs kept apart); later peaks get golden-angle hues.
-_PALETTE = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4",
-            "#f032e6", "#bfef45", "#469990", "#9a6324", "#800000", "#000075",
-            "#808000", "#ffe119", "#dcbeff", "#aaffc3")
+_PALETTE = (
+    "#e6194b",
+    "#3cb44b",
+    "#4363d8",
+    "#f58231",
+    "#911eb4",
+    "#42d4f4",
+    "#f032e6",
+    "#bfef45",
+    "#469990",
+    "#9a6324",
+    "#800000",
+    "#000075",
+    "#808000",
+    "#ffe119",
+    "#dcbeff",
+    "#aaffc3",
+)
 
 DEFAULT_VALLEY_COLOR = (0.85, 0.85, 0.85)
 
@@ -82,10 +158,12 @@ def _to_rgb(color: Any) -> np.ndarray:
     if isinstance(color, str):
         s = _NAMED.get(color.lower(), color)
         if not (s.startswith("#") and len(s) in (7, 9)):
-            raise ValueError(f"unknown colour {color!r}: use a hex string like '#ff8000', "
-                             f"a name in {sorted(_NAMED)}, or an RGB triple")
+            raise ValueError(
+                f"unknown colour {color!r}: use a hex string like '#ff8000', "
+                f"a name in {sorted(_NAMED)}, or an RGB triple"
+            )
         try:
-            return np.array([int(s[k:k + 2], 16) / 255.0 for k in (1, 3, 5)])
+            return np.array([int(s[k : k + 2], 16) / 255.0 for k in (1, 3, 5)])
         except ValueError:
             raise ValueError(f"bad hex colour {color!r}") from None
     arr = np.asarray(color, dtype=np.float64).ravel()
@@ -116,8 +194,7 @@ def _hsv_to_rgb(h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
     i = np.floor(h * 6.0).astype(int) % 6
     f = h * 6.0 - np.floor(h * 6.0)
     p, q, t = v * (1 - s), v * (1 - f * s), v * (1 - (1 - f) * s)
-    table = np.stack([np.stack(c, -1) for c in
-                      ((v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q))])
+    table = np.stack([np.stack(c, -1) for c in ((v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q))])
     return table[i, np.arange(h.size)]
 
 
@@ -137,14 +214,15 @@ class Colormap:
     name: str = "custom"
 
     @classmethod
-    def make(cls, spec: "str | Sequence[Any] | Colormap") -> "Colormap":
+    def make(cls, spec: str | Sequence[Any] | Colormap) -> Colormap:
         """A colormap from a name in :data:`COLORMAPS`, a list of colours, or a Colormap."""
         if isinstance(spec, Colormap):
             return spec
         if isinstance(spec, str):
             if spec not in COLORMAPS:
-                raise ValueError(f"unknown colormap {spec!r}; available: {sorted(COLORMAPS)}, "
-                                 "or pass a list of colours")
+                raise ValueError(
+                    f"unknown colormap {spec!r}; available: {sorted(COLORMAPS)}, or pass a list of colours"
+                )
             return cls(np.array([_to_rgb(c) for c in COLORMAPS[spec]]), spec)
         colors = [_to_rgb(c) for c in spec]
         if not colors:
@@ -166,14 +244,15 @@ class Colormap:
         return {"colors": self.colors.tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Colormap":
+    def from_dict(cls, d: Mapping[str, Any]) -> Colormap:
         if "name" in d:
             return cls.make(d["name"])
-        return cls(np.array(d["colors"], dtype=np.float64), "custom")
+        if "colors" not in d:
+            raise ValueError("a saved colormap needs 'name' or 'colors'")
+        return cls.make(d["colors"])
 
     def __eq__(self, other: object) -> bool:
-        return (isinstance(other, Colormap) and self.name == other.name
-                and np.array_equal(self.colors, other.colors))
+        return isinstance(other, Colormap) and self.name == other.name and np.array_equal(self.colors, other.colors)
 
 
 @dataclass(frozen=True)
@@ -190,7 +269,7 @@ class PiecewiseLinear:
     points: np.ndarray
 
     @classmethod
-    def make(cls, spec: "Sequence[Sequence[float]] | PiecewiseLinear | float") -> "PiecewiseLinear":
+    def make(cls, spec: Sequence[Sequence[float]] | PiecewiseLinear | float) -> PiecewiseLinear:
         if isinstance(spec, PiecewiseLinear):
             return spec
         if np.isscalar(spec):
@@ -219,13 +298,50 @@ class PiecewiseLinear:
 class _JsonMixin:
     """``to_json`` and ``save`` for classes with ``to_dict``."""
 
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict())  # type: ignore[attr-defined]
+    def to_dict(self) -> dict[str, Any]:
+        raise NotImplementedError
 
-    def save(self, path: "str | os.PathLike[str]") -> None:
-        """Write the transfer function as JSON; :func:`load_transfer_function` reads it back."""
-        with open(path, "w", encoding="utf-8") as fh:
-            json.dump(self.to_dict(), fh, indent=1)  # type: ignore[attr-defined]
+    def to_json(self) -> str:
+        """:meth:`to_dict` as a JSON string."""
+        return json.dumps(self.to_dict(), allow_nan=False)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the transfer function as JSON; :func:`load_transfer_function` reads it back.
+
+        The file is written atomically: a failed save leaves any previous file intact.
+        """
+        js.write_document(path, self.to_dict(), indent=1)
+
+
+def _as_optional_range(value: Any, name: str) -> tuple[float, float] | None:
+    return None if value is None else v.as_range(value, name)
+
+
+def _points(value: Any, where: str) -> Any:
+    if not isinstance(value, list):
+        raise js.SchemaError(f"{where} must be a list of (x, alpha) pairs, got {type(value).__name__}")
+    try:
+        return PiecewiseLinear.make(value)
+    except (TypeError, ValueError) as err:
+        raise js.SchemaError(f"{where}: {err}") from None
+
+
+def _colormap(value: Any, where: str) -> Colormap:
+    if not isinstance(value, dict):
+        raise js.SchemaError(f"{where} must be a JSON object, got {type(value).__name__}")
+    try:
+        return Colormap.from_dict(value)
+    except (TypeError, ValueError, KeyError) as err:
+        raise js.SchemaError(f"{where}: {err}") from None
+
+
+def _opt_range(value: Any, where: str) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    try:
+        return v.as_range(value, where)
+    except ValueError as err:
+        raise js.SchemaError(str(err)) from None
 
 
 def _table_column(table: Any, name: str) -> np.ndarray:
@@ -289,10 +405,11 @@ class TransferFunction1D(_JsonMixin):
     range: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.attribute, str):
+            raise ValueError(f"attribute must be a column name (str), got {self.attribute!r}")
         object.__setattr__(self, "colormap", Colormap.make(self.colormap))
         object.__setattr__(self, "opacity", PiecewiseLinear.make(self.opacity))
-        if self.range is not None:
-            object.__setattr__(self, "range", tuple(float(v) for v in self.range))
+        object.__setattr__(self, "range", _as_optional_range(self.range, "range"))
 
     def evaluate(self, table: Any) -> np.ndarray:
         """RGBA per segment, ``(n, 4)`` float32, rows aligned with the table's rows."""
@@ -305,16 +422,27 @@ class TransferFunction1D(_JsonMixin):
         rgba[invalid] = 0.0
         return rgba
 
-    def to_dict(self) -> dict:
-        return {"type": "1d", "version": _FORMAT_VERSION, "attribute": self.attribute,
-                "colormap": self.colormap.to_dict(), "opacity": self.opacity.to_list(),
-                "range": None if self.range is None else list(self.range)}
+    def to_dict(self) -> dict[str, Any]:
+        """The transfer function as a JSON document."""
+        return js.make_document(
+            "transfer-1d",
+            {
+                "attribute": self.attribute,
+                "colormap": self.colormap.to_dict(),
+                "opacity": self.opacity.to_list(),
+                "range": None if self.range is None else list(self.range),
+            },
+        )
 
     @classmethod
-    def from_dict(cls, d: dict) -> "TransferFunction1D":
-        return cls(d["attribute"], Colormap.from_dict(d["colormap"]), PiecewiseLinear.make(d["opacity"]),
-                   None if d.get("range") is None else tuple(d["range"]))
-
+    def from_dict(cls, d: Mapping[str, Any], where: str = "transfer function") -> TransferFunction1D:
+        d = js.check_document(d, ["transfer-1d"])
+        return cls(
+            js.get(d, "attribute", "str", where=where),
+            _colormap(js.get(d, "colormap", "dict", where=where), f"{where}['colormap']"),
+            _points(js.get(d, "opacity", "list", where=where), f"{where}['opacity']"),
+            _opt_range(d.get("range"), f"{where}['range']"),
+        )
 
 
 @dataclass(frozen=True)
@@ -338,23 +466,27 @@ class TransferFunction2D(_JsonMixin):
     """
 
     attributes: tuple[str, str]
-    colormaps: tuple[Colormap, Colormap] = field(
-        default_factory=lambda: (Colormap.make("blue"), Colormap.make("red")))
+    colormaps: tuple[Colormap, Colormap] = field(default_factory=lambda: (Colormap.make("blue"), Colormap.make("red")))
     opacities: tuple[PiecewiseLinear, PiecewiseLinear] = field(
-        default_factory=lambda: (PiecewiseLinear.make(1.0), PiecewiseLinear.make(1.0)))
+        default_factory=lambda: (PiecewiseLinear.make(1.0), PiecewiseLinear.make(1.0))
+    )
     ranges: tuple[tuple[float, float] | None, tuple[float, float] | None] = (None, None)
     mix: float = 0.5
 
     def __post_init__(self) -> None:
-        if len(self.attributes) != 2:
+        attrs = tuple(self.attributes) if not isinstance(self.attributes, str) else (self.attributes,)
+        if len(attrs) != 2 or not all(isinstance(a, str) for a in attrs):
             raise ValueError(f"attributes must be two column names, got {self.attributes!r}")
-        object.__setattr__(self, "attributes", tuple(self.attributes))
+        for name, value in (("colormaps", self.colormaps), ("opacities", self.opacities), ("ranges", self.ranges)):
+            if isinstance(value, str) or len(value) != 2:
+                raise ValueError(f"{name} must have two entries (one per attribute), got {value!r}")
+        object.__setattr__(self, "attributes", attrs)
         object.__setattr__(self, "colormaps", tuple(Colormap.make(c) for c in self.colormaps))
         object.__setattr__(self, "opacities", tuple(PiecewiseLinear.make(o) for o in self.opacities))
-        object.__setattr__(self, "ranges", tuple(None if r is None else tuple(float(v) for v in r)
-                                                 for r in self.ranges))
-        if not (0.0 <= float(self.mix) <= 1.0):
-            raise ValueError(f"mix must be in [0, 1], got {self.mix}")
+        object.__setattr__(
+            self, "ranges", tuple(_as_optional_range(r, f"ranges[{i}]") for i, r in enumerate(self.ranges))
+        )
+        object.__setattr__(self, "mix", v.as_float(self.mix, "mix", 0.0, 1.0))
 
     def evaluate(self, table: Any) -> np.ndarray:
         """RGBA per segment, ``(n, 4)`` float32, rows aligned with the table's rows."""
@@ -369,18 +501,31 @@ class TransferFunction2D(_JsonMixin):
         rgba[invalid] = 0.0
         return rgba
 
-    def to_dict(self) -> dict:
-        return {"type": "2d", "version": _FORMAT_VERSION, "attributes": list(self.attributes),
+    def to_dict(self) -> dict[str, Any]:
+        """The transfer function as a JSON document."""
+        return js.make_document(
+            "transfer-2d",
+            {
+                "attributes": list(self.attributes),
                 "colormaps": [c.to_dict() for c in self.colormaps],
                 "opacities": [o.to_list() for o in self.opacities],
-                "ranges": [None if r is None else list(r) for r in self.ranges], "mix": self.mix}
+                "ranges": [None if r is None else list(r) for r in self.ranges],
+                "mix": self.mix,
+            },
+        )
 
     @classmethod
-    def from_dict(cls, d: dict) -> "TransferFunction2D":
-        return cls(tuple(d["attributes"]), tuple(Colormap.from_dict(c) for c in d["colormaps"]),
-                   tuple(PiecewiseLinear.make(o) for o in d["opacities"]),
-                   tuple(None if r is None else tuple(r) for r in d["ranges"]), d["mix"])
-
+    def from_dict(cls, d: Mapping[str, Any], where: str = "transfer function") -> TransferFunction2D:
+        d = js.check_document(d, ["transfer-2d"])
+        attrs = js.get_list(d, "attributes", _str_item, where=where, length=2)
+        cmaps = js.get_list(d, "colormaps", _colormap, where=where, length=2)
+        opac = js.get_list(d, "opacities", _points, where=where, length=2)
+        ranges = js.get_list(d, "ranges", _opt_range, where=where, length=2)
+        try:
+            mix = v.as_float(js.get(d, "mix", "number", where=where), f"{where}['mix']", 0.0, 1.0)
+        except ValueError as err:
+            raise js.SchemaError(str(err)) from None
+        return cls((attrs[0], attrs[1]), (cmaps[0], cmaps[1]), (opac[0], opac[1]), (ranges[0], ranges[1]), mix)
 
 
 @dataclass(frozen=True)
@@ -421,7 +566,7 @@ class AutoTransferFunction(_JsonMixin):
         object.__setattr__(self, "sigma_opacity", PiecewiseLinear.make(self.sigma_opacity))
 
     @classmethod
-    def default(cls, n_peaks: int, **kw: Any) -> "AutoTransferFunction":
+    def default(cls, n_peaks: int, **kw: Any) -> AutoTransferFunction:
         """Distinct colours and full opacity for ``n_peaks`` peaks."""
         return cls(categorical_palette(n_peaks), np.ones(n_peaks), **kw)
 
@@ -429,13 +574,17 @@ class AutoTransferFunction(_JsonMixin):
     def n_peaks(self) -> int:
         return len(self.peak_colors)
 
-    def replace(self, **changes: Any) -> "AutoTransferFunction":
-        d = {"peak_colors": self.peak_colors, "peak_opacity": self.peak_opacity,
-             "valley_color": self.valley_color, "sigma_opacity": self.sigma_opacity}
+    def replace(self, **changes: Any) -> AutoTransferFunction:
+        d = {
+            "peak_colors": self.peak_colors,
+            "peak_opacity": self.peak_opacity,
+            "valley_color": self.valley_color,
+            "sigma_opacity": self.sigma_opacity,
+        }
         d.update(changes)
         return AutoTransferFunction(**d)
 
-    def with_peak(self, peak: int, color: Any = None, opacity: float | None = None) -> "AutoTransferFunction":
+    def with_peak(self, peak: int, color: Any = None, opacity: float | None = None) -> AutoTransferFunction:
         """A copy with one peak's colour and/or opacity changed."""
         if not 0 <= peak < self.n_peaks:
             raise ValueError(f"peak must be in [0, {self.n_peaks}), got {peak}")
@@ -477,40 +626,86 @@ class AutoTransferFunction(_JsonMixin):
         rgba[~valid] = 0.0
         return rgba
 
-    def to_dict(self) -> dict:
-        return {"type": "auto", "version": _FORMAT_VERSION, "peak_colors": self.peak_colors.tolist(),
-                "peak_opacity": self.peak_opacity.tolist(), "valley_color": self.valley_color.tolist(),
-                "sigma_opacity": self.sigma_opacity.to_list()}
+    def to_dict(self) -> dict[str, Any]:
+        """The transfer function as a JSON document."""
+        return js.make_document(
+            "transfer-auto",
+            {
+                "peak_colors": self.peak_colors.tolist(),
+                "peak_opacity": self.peak_opacity.tolist(),
+                "valley_color": self.valley_color.tolist(),
+                "sigma_opacity": self.sigma_opacity.to_list(),
+            },
+        )
 
     @classmethod
-    def from_dict(cls, d: dict) -> "AutoTransferFunction":
-        return cls(np.array(d["peak_colors"], dtype=np.float64).reshape(-1, 3),
-                   np.array(d["peak_opacity"], dtype=np.float64), np.array(d["valley_color"]),
-                   PiecewiseLinear.make(d["sigma_opacity"]))
+    def from_dict(cls, d: Mapping[str, Any], where: str = "transfer function") -> AutoTransferFunction:
+        d = js.check_document(d, ["transfer-auto"])
+        colors = js.get(d, "peak_colors", "list", where=where)
+        opacity = js.get(d, "peak_opacity", "list", where=where)
+        try:
+            return cls(
+                np.array(colors, dtype=np.float64).reshape(-1, 3),
+                np.array(opacity, dtype=np.float64),
+                np.array(js.get(d, "valley_color", "list", where=where), dtype=np.float64),
+                _points(js.get(d, "sigma_opacity", "list", where=where), f"{where}['sigma_opacity']"),
+            )
+        except (TypeError, ValueError) as err:
+            if isinstance(err, js.SchemaError):
+                raise
+            raise js.SchemaError(f"{where}: {err}") from None
 
     def __eq__(self, other: object) -> bool:
-        return (isinstance(other, AutoTransferFunction)
-                and np.array_equal(self.peak_colors, other.peak_colors)
-                and np.array_equal(self.peak_opacity, other.peak_opacity)
-                and np.array_equal(self.valley_color, other.valley_color)
-                and self.sigma_opacity == other.sigma_opacity)
+        return (
+            isinstance(other, AutoTransferFunction)
+            and np.array_equal(self.peak_colors, other.peak_colors)
+            and np.array_equal(self.peak_opacity, other.peak_opacity)
+            and np.array_equal(self.valley_color, other.valley_color)
+            and self.sigma_opacity == other.sigma_opacity
+        )
 
 
-
-_KINDS = {"1d": TransferFunction1D, "2d": TransferFunction2D, "auto": AutoTransferFunction}
-
-
-def transfer_function_from_dict(d: dict) -> "TransferFunction1D | TransferFunction2D | AutoTransferFunction":
-    """Rebuild a transfer function saved with ``to_dict``/``to_json``."""
-    kind = d.get("type") if isinstance(d, dict) else None
-    if kind not in _KINDS:
-        raise ValueError(f"not a saved transfer function (type {kind!r}; expected one of {sorted(_KINDS)})")
-    if d.get("version", _FORMAT_VERSION) > _FORMAT_VERSION:
-        raise ValueError(f"transfer function saved by a newer version (format {d['version']})")
-    return _KINDS[kind].from_dict(d)
+def _str_item(value: Any, where: str) -> str:
+    if not isinstance(value, str):
+        raise js.SchemaError(f"{where} must be a column name (str), got {value!r}")
+    return value
 
 
-def load_transfer_function(path: "str | os.PathLike[str]"):
-    """Load a transfer function saved with ``.save(path)``."""
-    with open(path, encoding="utf-8") as fh:
-        return transfer_function_from_dict(json.load(fh))
+TransferFunction = Union["TransferFunction1D", "TransferFunction2D", "AutoTransferFunction"]
+
+_KINDS: dict[str, Any] = {
+    "transfer-1d": TransferFunction1D,
+    "transfer-2d": TransferFunction2D,
+    "transfer-auto": AutoTransferFunction,
+}
+
+
+def transfer_function_from_dict(d: Mapping[str, Any], where: str = "transfer function") -> TransferFunction:
+    """Rebuild a transfer function saved with ``to_dict`` / ``to_json``.
+
+    Raises
+    ------
+    ValueError
+        If ``d`` is not a saved transfer function, or a key is missing or malformed (named).
+    """
+    doc = js.check_document(d, list(_KINDS))
+    return _KINDS[doc["type"]].from_dict(doc, where)
+
+
+def load_transfer_function(path: str | os.PathLike[str]) -> TransferFunction:
+    """Load a transfer function saved with ``.save(path)``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> tf = TransferFunction1D("volume", "magma", opacity=[(0, 0.1), (1, 1)])
+    >>> path = os.path.join(tempfile.mkdtemp(), "tf.json")
+    >>> tf.save(path)
+    >>> load_transfer_function(path) == tf
+    True
+    """
+    doc = js.read_document(path, list(_KINDS))
+    try:
+        return transfer_function_from_dict(doc)
+    except js.SchemaError as err:
+        raise js.SchemaError(f"{os.fspath(path)}: {err}") from None

@@ -8,17 +8,17 @@ renames one fails there, loudly, rather than somewhere deep in the GUI.
 from __future__ import annotations
 
 __all__ = [
-    "resize_window",
-    "PrivateAPIError",
-    "labels_vispy_layer_class",
-    "register_layer_visual",
-    "vispy_layer_of",
-    "scene_canvas_of",
-    "layer_ndisplay",
     "LabelsTypeString",
+    "PrivateAPIError",
     "custom_3d_labels_vispy_layer",
-    "unwrap_viewer",
     "label_feature_row",
+    "labels_vispy_layer_class",
+    "layer_ndisplay",
+    "register_layer_visual",
+    "resize_window",
+    "scene_canvas_of",
+    "unwrap_viewer",
+    "vispy_layer_of",
 ]
 
 
@@ -116,8 +116,14 @@ def custom_3d_labels_vispy_layer() -> type:
     if _CUSTOM_3D_CLASS is not None:
         return _CUSTOM_3D_CLASS
     base = labels_vispy_layer_class()
-    for name in ("_on_display_change", "_on_data_change", "_on_colormap_change",
-                 "_on_partial_labels_update", "_on_matrix_change", "reset"):
+    for name in (
+        "_on_display_change",
+        "_on_data_change",
+        "_on_colormap_change",
+        "_on_partial_labels_update",
+        "_on_matrix_change",
+        "reset",
+    ):
         if not callable(getattr(base, name, None)):
             raise PrivateAPIError(f"VispyLabelsLayer.{name} is gone")
 

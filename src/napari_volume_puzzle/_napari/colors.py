@@ -12,11 +12,12 @@ known cheaply (lazy arrays) go through ``DirectLabelColormap``.
 
 from __future__ import annotations
 
+import contextlib
 import weakref
 
 import numpy as np
 
-__all__ = ["apply_segment_colors", "CYCLIC_MAX_ID"]
+__all__ = ["CYCLIC_MAX_ID", "apply_segment_colors"]
 
 CYCLIC_MAX_ID = 2**16 - 1  # napari: at most 2**16 colours in a CyclicLabelColormap
 
@@ -24,7 +25,7 @@ CYCLIC_MAX_ID = 2**16 - 1  # napari: at most 2**16 colours in a CyclicLabelColor
 # layer -> (id of its data array, largest label; beyond the budget if any is negative): one scan per data array, not per colour edit
 # (a label painted later above that maximum may wrap onto a listed colour until the data
 # array is replaced)
-_MAX_CACHE: "weakref.WeakKeyDictionary[object, tuple[int, int]]" = weakref.WeakKeyDictionary()
+_MAX_CACHE: weakref.WeakKeyDictionary[object, tuple[int, int]] = weakref.WeakKeyDictionary()
 
 
 def _data_max_label(layer) -> int | None:
@@ -51,10 +52,8 @@ def _data_max_label(layer) -> int | None:
     lo, top = (int(data.min()), int(data.max())) if data.size else (0, 0)
     if lo < 0:  # negative labels: the cyclic map would wrap them onto listed entries
         top = CYCLIC_MAX_ID + 1
-    try:
+    with contextlib.suppress(TypeError):  # a layer that cannot be weakly referenced
         _MAX_CACHE[layer] = (id(data), top)
-    except TypeError:
-        pass
     return top
 
 
@@ -77,8 +76,14 @@ def apply_segment_colors(layer, segment_ids: np.ndarray, rgba: np.ndarray) -> No
     if ids.ndim != 1 or rgba.shape != (ids.size, 4):
         raise ValueError(f"segment_ids (n,) and rgba (n, 4) expected, got {ids.shape} and {rgba.shape}")
     data_max = _data_max_label(layer)
-    if (ids.size and ids.dtype.kind in "iu" and int(ids.min()) >= 1 and int(ids.max()) <= CYCLIC_MAX_ID
-            and data_max is not None and data_max <= CYCLIC_MAX_ID):
+    if (
+        ids.size
+        and ids.dtype.kind in "iu"
+        and int(ids.min()) >= 1
+        and int(ids.max()) <= CYCLIC_MAX_ID
+        and data_max is not None
+        and data_max <= CYCLIC_MAX_ID
+    ):
         n = max(int(ids.max()), data_max, 1)
         colors = np.zeros((n + 1, 4), np.float32)
         colors[ids.astype(np.int64)] = rgba

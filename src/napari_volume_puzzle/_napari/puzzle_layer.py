@@ -18,8 +18,8 @@ A colour change in 3D uploads only the ``(n + 1, 4)`` colour table. Replacing th
 layer's data (``layer.data = ...``), painting (``events.paint``, at the end of each
 stroke), undo / redo, or :meth:`PuzzleVolume.rebuild` (after in-place edits napari did
 not see) marks the dense index and mixture pyramid stale; they are rebuilt when next
-drawn in 3D (one :func:`~napari_volume_puzzle.mixture.dense_index` plus one
-:func:`~napari_volume_puzzle.mixture.build_mixture_pyramid` of the whole volume and a
+drawn in 3D (one :func:`~napari_volume_puzzle.render.mixture.dense_index` plus one
+:func:`~napari_volume_puzzle.render.mixture.build_mixture_pyramid` of the whole volume and a
 re-upload of all geometry textures; the colour table is re-mapped from the last
 ``set_colors`` call). Clipping planes and napari's labels rendering modes do not apply
 to the custom node.
@@ -35,18 +35,19 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from napari.layers import Labels
 from napari.utils.events import Event
 
-from ..mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
+from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
 from . import _private
 from .colors import apply_segment_colors
 
-__all__ = ["add_puzzle_volume", "PuzzleVolume", "PuzzleLabels", "MODES"]
+__all__ = ["MODES", "PuzzleLabels", "PuzzleVolume", "add_puzzle_volume"]
 
 logger = logging.getLogger(__name__)
 
@@ -185,8 +186,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
 
     Parameters are those of :class:`napari.layers.Labels`, plus the puzzle state
     (keyword only): ``puzzle_mode``, ``puzzle_level``, ``build_pyramid`` and optionally
-    ``puzzle_pyramid`` (a prebuilt :class:`~napari_volume_puzzle.mixture.MixturePyramid`
-    or :class:`~napari_volume_puzzle.mixture.DenseLabels` of exactly ``data``).
+    ``puzzle_pyramid`` (a prebuilt :class:`~napari_volume_puzzle.render.mixture.MixturePyramid`
+    or :class:`~napari_volume_puzzle.render.mixture.DenseLabels` of exactly ``data``).
 
     Events
     ------
@@ -221,8 +222,10 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         if puzzle_pyramid is not None:
             given = puzzle_pyramid.dense if isinstance(puzzle_pyramid, MixturePyramid) else puzzle_pyramid
             if not isinstance(given, DenseLabels) or given.index.shape != tuple(np.shape(self.data)):
-                raise ValueError("puzzle_pyramid must be a MixturePyramid or DenseLabels of data "
-                                 f"(shape {tuple(np.shape(self.data))})")
+                raise ValueError(
+                    "puzzle_pyramid must be a MixturePyramid or DenseLabels of data "
+                    f"(shape {tuple(np.shape(self.data))})"
+                )
         if isinstance(puzzle_pyramid, MixturePyramid):
             self._pz_adopt(puzzle_pyramid.dense, list(puzzle_pyramid.levels))
         elif isinstance(puzzle_pyramid, DenseLabels):
@@ -291,8 +294,11 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
 
     def _pz_adopt(self, dense: DenseLabels, levels: list | None) -> None:
         """Use ``dense`` (and ``levels``; None: build the pyramid, in the background if big)."""
-        background = levels is None and dense.index.size >= BACKGROUND_VOXELS and _start_worker(
-            self._pz_pyramid_levels, dense, done=lambda result: self._pz_pyramid_done(dense, result))
+        background = (
+            levels is None
+            and dense.index.size >= BACKGROUND_VOXELS
+            and _start_worker(self._pz_pyramid_levels, dense, done=lambda result: self._pz_pyramid_done(dense, result))
+        )
         if levels is None and not background:
             levels = self._pz_pyramid_levels(dense)
         self._pz_dense = dense
@@ -346,8 +352,12 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
                 reason = f"{dense.n} segments (the custom visual holds at most 2**24 - 1)"
         if reason is not None:
             if self._pz_disabled != reason:
-                logger.warning("puzzle volume %r: custom visual not used: %s; napari's labels "
-                               "rendering shows the segment colours instead", self.name, reason)
+                logger.warning(
+                    "puzzle volume %r: custom visual not used: %s; napari's labels "
+                    "rendering shows the segment colours instead",
+                    self.name,
+                    reason,
+                )
             self._pz_disabled = reason
             self._pz_stale = False
             self._pz_dense = None
@@ -416,8 +426,18 @@ class PuzzleVolume:
         Why the custom visual is not used (colours then go to ``source_layer``).
     """
 
-    def __init__(self, viewer: Any, source: Labels, layer: Labels, *, fallback_reason: str | None = None,
-                 ids: np.ndarray | None, rgba: np.ndarray | None, mode: str, level: int | None) -> None:
+    def __init__(
+        self,
+        viewer: Any,
+        source: Labels,
+        layer: Labels,
+        *,
+        fallback_reason: str | None = None,
+        ids: np.ndarray | None,
+        rgba: np.ndarray | None,
+        mode: str,
+        level: int | None,
+    ) -> None:
         self._viewer = viewer
         self.source_layer = source
         self._layer = layer
@@ -527,7 +547,7 @@ class PuzzleVolume:
             if source in self._viewer.layers:
                 try:
                     self._viewer.layers.selection.active = source
-                except Exception:  # noqa: BLE001 - napari's status update fails while a viewer closes
+                except Exception:
                     logger.debug("could not reselect the source layer", exc_info=True)
         elif self._source_colormap is not None:
             source.colormap = self._source_colormap
@@ -593,7 +613,7 @@ def add_puzzle_volume(
     colors : optional
         Initial segment colours: ``(segment_ids, rgba)``, a mapping ``{label id:
         rgba}``, or an object with ``segment_ids`` and ``rgba`` attributes (e.g. an
-        :class:`~napari_volume_puzzle.pipeline.AutoResult`). Default: the layer's
+        :class:`~napari_volume_puzzle.auto.pipeline.AutoResult`). Default: the layer's
         current colormap.
     mode : {"translucent", "first_hit"}
         3D rendering mode.
@@ -652,10 +672,14 @@ def add_puzzle_volume(
     parsed = _colors_argument(colors, labels_layer, dense)
     ids, rgba = parsed if parsed is not None else (None, None)
     if probe is not None:
-        logger.warning("add_puzzle_volume: custom visual not used for %r: %s; colours go to the "
-                       "Labels layer's colormap instead", labels_layer.name, probe)
-        return PuzzleVolume(viewer, labels_layer, labels_layer, fallback_reason=probe,
-                            ids=ids, rgba=rgba, mode=mode, level=level)
+        logger.warning(
+            "add_puzzle_volume: custom visual not used for %r: %s; colours go to the Labels layer's colormap instead",
+            labels_layer.name,
+            probe,
+        )
+        return PuzzleVolume(
+            viewer, labels_layer, labels_layer, fallback_reason=probe, ids=ids, rgba=rgba, mode=mode, level=level
+        )
 
     puzzle = PuzzleLabels(
         labels_layer.data,

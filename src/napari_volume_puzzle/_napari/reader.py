@@ -1,11 +1,11 @@
 """npe2 reader: open a segment attribute table onto a Labels layer of the viewer.
 
 Opening ``cells.csv`` / ``cells.parquet`` / ``cells.pq`` with this plugin reads it as a
-:class:`~napari_volume_puzzle.table.SegmentTable`, finds the Labels layer of the current
+:class:`~napari_volume_puzzle.data.table.SegmentTable`, finds the Labels layer of the current
 viewer it belongs to (the one whose segment ids overlap the table's most; ties go to the
 active layer, then to another selected one, then to the topmost), aligns the table to
 that layer's ids and stores it as ``layer.features`` in napari's convention (an ``index``
-column holding the label ids; see :mod:`napari_volume_puzzle.table`). The aligned
+column holding the label ids; see :mod:`napari_volume_puzzle.data.table`). The aligned
 :class:`SegmentTable` itself (with categorical dtypes and ``has_attributes``) is kept in
 ``layer.metadata["segment_table"]``.
 
@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..table import SegmentTable, SegmentTableError, label_ids, read_table
+from ..data.table import SegmentTable, SegmentTableError, label_ids, read_table
 
 __all__ = [
     "METADATA_KEY",
@@ -95,9 +95,7 @@ def attach_table(
         skipped as a candidate.)
     """
     if not isinstance(table, SegmentTable):
-        raise TableReaderError(
-            f"table must be a SegmentTable, got {type(table).__name__}"
-        )
+        raise TableReaderError(f"table must be a SegmentTable, got {type(table).__name__}")
     if _is_labels(layer_or_layers) or not isinstance(layer_or_layers, Iterable):
         candidates = [layer_or_layers]
     else:
@@ -105,8 +103,7 @@ def attach_table(
     labels = [lyr for lyr in candidates if _is_labels(lyr)]
     if not labels:
         raise TableReaderError(
-            "no Labels layer to attach the segment table to: open or add the label "
-            "volume first, then open the table"
+            "no Labels layer to attach the segment table to: open or add the label volume first, then open the table"
         )
     ids_of: list[np.ndarray] = []
     unreadable: dict[int, str] = {}
@@ -117,13 +114,11 @@ def attach_table(
             logger.info("Labels layer %r is not a candidate for the table: %s", lyr.name, exc)
             unreadable[k] = str(exc)
             ids_of.append(np.zeros(0, dtype=np.uint64))
-    overlaps = np.array(
-        [np.count_nonzero(np.isin(table.ids, ids, assume_unique=True)) for ids in ids_of]
-    )
+    overlaps = np.array([np.count_nonzero(np.isin(table.ids, ids, assume_unique=True)) for ids in ids_of])
     best = int(overlaps.max())
     if best == 0:
         detail = "; ".join(
-            f"{lyr.name!r}: " + (unreadable[k] if k in unreadable else f"{ids.size} ids")
+            f"{lyr.name!r}: " + (unreadable.get(k, f"{ids.size} ids"))
             for k, (lyr, ids) in enumerate(zip(labels, ids_of, strict=True))
         )
         raise TableReaderError(
@@ -146,7 +141,10 @@ def attach_table(
     layer.metadata[METADATA_KEY] = aligned
     logger.info(
         "attached %d-row table to Labels layer %r (%d of its %d ids matched)",
-        len(table), layer.name, best, ids_of[chosen].size,
+        len(table),
+        layer.name,
+        best,
+        ids_of[chosen].size,
     )
     return layer
 
@@ -174,8 +172,7 @@ def read_table_into_viewer(path: str | os.PathLike | list[str]) -> list[tuple[No
     viewer = napari.current_viewer()
     if viewer is None:
         raise TableReaderError(
-            "no napari viewer is open: a segment table is attached to a Labels layer of "
-            "the current viewer"
+            "no napari viewer is open: a segment table is attached to a Labels layer of the current viewer"
         )
     for p in paths:
         table = read_table(p)

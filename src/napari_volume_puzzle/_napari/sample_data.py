@@ -17,11 +17,11 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["sphere_puzzle_sample", "fibre_puzzle_sample", "puzzle_layer_data"]
+__all__ = ["fibre_puzzle_sample", "puzzle_layer_data", "sphere_puzzle_sample"]
 
 
 def puzzle_layer_data(puzzle: Any, name: str) -> list[tuple[Any, dict[str, Any], str]]:
-    """napari LayerData for a :class:`~napari_volume_puzzle.synthetic.Puzzle`.
+    """napari LayerData for a :class:`~napari_volume_puzzle.data.synthetic.Puzzle`.
 
     Parameters
     ----------
@@ -43,7 +43,7 @@ def puzzle_layer_data(puzzle: Any, name: str) -> list[tuple[Any, dict[str, Any],
 
 def sphere_puzzle_sample() -> list[tuple[Any, dict[str, Any], str]]:
     """The sphere puzzle: 16^3 spheres on 256^3, six attributes, the hidden word "VP"."""
-    from napari_volume_puzzle.synthetic import make_sphere_puzzle
+    from napari_volume_puzzle.data.synthetic import make_sphere_puzzle
 
     puzzle = make_sphere_puzzle(grid=16, shape=256, n_attributes=6, word="VP", seed=0)
     return puzzle_layer_data(puzzle, "sphere puzzle")
@@ -51,7 +51,7 @@ def sphere_puzzle_sample() -> list[tuple[Any, dict[str, Any], str]]:
 
 def fibre_puzzle_sample() -> list[tuple[Any, dict[str, Any], str]]:
     """The fibre puzzle: 1500 fibres on 256^3 in six plies of three orientation families."""
-    from napari_volume_puzzle.synthetic import make_fibre_puzzle
+    from napari_volume_puzzle.data.synthetic import make_fibre_puzzle
 
     puzzle = make_fibre_puzzle(shape=256, n_fibres=1500, seed=0)
     return puzzle_layer_data(puzzle, "fibre puzzle")

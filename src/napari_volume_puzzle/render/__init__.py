@@ -1,29 +1,16 @@
-"""vispy rendering of label volumes (never imports napari).
+"""GPU preparation and the vispy label-volume visual (never imports napari).
 
-``LabelVolumeVisual`` / ``LabelVolume`` (a scene node) ray cast a dense index volume
-with a per-segment colour table and optional label-mixture levels; importing them
-imports vispy.  :mod:`.reference` is a numpy-only CPU reference ray caster.
+* :mod:`.mixture` (numpy + numba, no GL): the dense index of a label volume and its
+  label-mixture mip pyramid;
+* ``_textures``: packing of ids, colours and blocks into textures, with their checks;
+* :mod:`.visual`: ``LabelVolumeVisual`` / ``LabelVolume`` (a scene node) ray cast the dense
+  index with a per-segment colour table; importing it imports vispy;
+* :mod:`.reference`: a numpy-only CPU reference ray caster the GL image is tested against;
+* ``shaders/``: the GLSL sources, assembled by :mod:`.visual`.
+
+Names load lazily: ``import napari_volume_puzzle.render`` imports neither vispy nor numba.
 """
 
-from __future__ import annotations
+import lazy_loader as _lazy
 
-import importlib
-from typing import Any
-
-_LAZY = {
-    "LabelVolumeVisual": "visual",
-    "LabelVolume": "visual",
-    "raycast_reference": "reference",
-}
-
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    try:
-        module = _LAZY[name]
-    except KeyError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
+__getattr__, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)

@@ -14,8 +14,9 @@ Everything the GPU sees is prepared here, so it can be tested without a context:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -226,7 +227,9 @@ def _level_parts(level: Any, i: int) -> tuple[np.ndarray, np.ndarray, int]:
     return np.asarray(ids), np.asarray(weights), factor
 
 
-def check_levels(levels: Any, index_shape: tuple[int, int, int], n_ids: int) -> list[tuple[np.ndarray, np.ndarray, int]]:
+def check_levels(
+    levels: Any, index_shape: tuple[int, int, int], n_ids: int
+) -> list[tuple[np.ndarray, np.ndarray, int]]:
     """Validate mixture levels against the index volume.
 
     Parameters
@@ -367,7 +370,7 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
     chunks = []
     slab = np.zeros((block, by * block, bx * block), np.uint32)
     for k in range(bz):  # one slab of blocks per iteration (bz <= 256 slabs)
-        part = index[k * block:(k + 1) * block]
+        part = index[k * block : (k + 1) * block]
         slab[:] = 0
         slab[: part.shape[0], :y, :x] = part
         rows = slab.reshape(block, by, block, bx, block).transpose(1, 3, 0, 2, 4).reshape(nper, block**3)
@@ -375,7 +378,7 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
         hi = rows.max(axis=1)
         single = lo == hi
         uni = np.where(single, lo, 0).astype(np.uint32)
-        uniform[k * nper:(k + 1) * nper] = uni
+        uniform[k * nper : (k + 1) * nper] = uni
         mixed = np.flatnonzero(~single)
         # per block: its distinct non-zero values, in block order
         cnt = (uni != 0).astype(np.int64)
@@ -396,12 +399,17 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
         allo = np.concatenate([owner, singles])
         order = np.argsort(allo, kind="stable")
         chunks.append(allv[order])
-        counts[k * nper:(k + 1) * nper] = cnt
+        counts[k * nper : (k + 1) * nper] = cnt
     indptr = np.zeros(counts.size + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
     ids = np.concatenate(chunks) if chunks else np.empty(0, np.uint32)
-    return BlockSegments(shape=(bz, by, bx), indptr=indptr, ids=ids.astype(np.uint32, copy=False),
-                         uniform=uniform.reshape(bz, by, bx), block=int(block))
+    return BlockSegments(
+        shape=(bz, by, bx),
+        indptr=indptr,
+        ids=ids.astype(np.uint32, copy=False),
+        uniform=uniform.reshape(bz, by, bx),
+        block=int(block),
+    )
 
 
 def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
@@ -430,7 +438,6 @@ def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
     if blocks.ids.size:
         out[nonempty] = np.maximum.reduceat(vis[blocks.ids], starts[nonempty])
     return (out * np.uint8(255)).reshape(blocks.shape)
-
 
 
 #: largest run level of :func:`block_run_levels`: cubes of up to ``2**MAX_RUN_LEVEL`` blocks
@@ -506,8 +513,9 @@ def uniform_run_levels(uniform: np.ndarray, max_level: int = MAX_RUN_LEVEL) -> n
     return _pyramid_levels(np.asarray(uniform), max_level, _same_single_id)
 
 
-def block_run_levels(visible: np.ndarray, uniform: np.ndarray, uniform_levels: np.ndarray,
-                     max_level: int = MAX_RUN_LEVEL) -> np.ndarray:
+def block_run_levels(
+    visible: np.ndarray, uniform: np.ndarray, uniform_levels: np.ndarray, max_level: int = MAX_RUN_LEVEL
+) -> np.ndarray:
     """Per block: how far a ray may take all its samples as one run of equal colour.
 
     A block is a run when it has no visible segment (its samples are transparent)
@@ -539,7 +547,6 @@ def block_run_levels(visible: np.ndarray, uniform: np.ndarray, uniform_levels: n
     out[single] = uniform_levels[single]
     out[inv] = inv_levels[inv]
     return out
-
 
 
 #: longest invisible column run (in blocks) stored per direction (4 bits)

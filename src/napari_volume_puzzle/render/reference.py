@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["raycast_reference", "OPAQUE", "AMBIENT", "DIFFUSE"]
+__all__ = ["AMBIENT", "DIFFUSE", "OPAQUE", "raycast_reference"]
 
 #: accumulated alpha above which a ray stops
 OPAQUE: float = 0.99

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import logging
 from importlib import resources
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from vispy.gloo import IndexBuffer, Texture2D, Texture3D, VertexBuffer
@@ -33,7 +33,7 @@ from vispy.visuals import Visual
 
 from . import _textures as tx
 
-__all__ = ["LabelVolumeVisual", "LabelVolume", "MODES"]
+__all__ = ["MODES", "LabelVolume", "LabelVolumeVisual"]
 
 logger = logging.getLogger(__name__)
 
@@ -50,7 +50,7 @@ SKIP_OFF_INVISIBLE_FRACTION: float = 0.01
 
 
 def _shader_source(name: str) -> str:
-    return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
+    return resources.files(__package__).joinpath("shaders", name).read_text(encoding="utf-8")
 
 
 def _strip_header(code: str) -> str:
@@ -108,7 +108,7 @@ def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
     indent = " " * 8
     composite = "\n".join(indent + line if line else line for line in composite.splitlines())
     loops = []
-    for lv in range(0, n_levels + 1):
+    for lv in range(n_levels + 1):
         factor = 2**lv
         if lv == 0:
             sample = "sample_level0(p)"
@@ -217,7 +217,7 @@ class LabelVolumeVisual(Visual):
     Clipping planes are not supported.
     """
 
-    _shaders = {"vertex": _shader_source("label_volume.vert")}
+    _shaders: ClassVar[dict[str, str]] = {"vertex": _shader_source("label_volume.vert")}
 
     def __init__(
         self,
@@ -254,25 +254,37 @@ class LabelVolumeVisual(Visual):
         self._table_len = 0
         self._vertices = VertexBuffer()
         # textures are created on first data; placeholders keep samplers bound
-        self._index_tex = Texture3D(np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest",
-                                    wrapping="clamp_to_edge", internalformat="rgb8")
-        self._block_tex = Texture3D(np.zeros((1, 1, 1, 4), np.uint8), interpolation="nearest",
-                                    wrapping="clamp_to_edge", internalformat="rgba8")
-        self._column_tex = Texture3D(np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest",
-                                     wrapping="clamp_to_edge", internalformat="rgb8")
+        self._index_tex = Texture3D(
+            np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest", wrapping="clamp_to_edge", internalformat="rgb8"
+        )
+        self._block_tex = Texture3D(
+            np.zeros((1, 1, 1, 4), np.uint8), interpolation="nearest", wrapping="clamp_to_edge", internalformat="rgba8"
+        )
+        self._column_tex = Texture3D(
+            np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest", wrapping="clamp_to_edge", internalformat="rgb8"
+        )
         self._blocks: tx.BlockSegments | None = None
         self._block_rgba: np.ndarray | None = None  # (bz, by, bx, 4): single id bytes, visibility
         self._block_vis: np.ndarray | None = None
         self._uniform_levels: np.ndarray | None = None
         self._table: np.ndarray | None = None
-        self._table_tex = Texture2D(np.zeros((1, 1, 4), np.float32), interpolation="nearest",
-                                    wrapping="clamp_to_edge", internalformat="rgba32f")
+        self._table_tex = Texture2D(
+            np.zeros((1, 1, 4), np.float32), interpolation="nearest", wrapping="clamp_to_edge", internalformat="rgba32f"
+        )
         self._level_tex: list[tuple[Texture3D, Texture3D]] = []
         for _ in range(max_gpu_levels):
-            ids = Texture3D(np.zeros((1, 1, 4, 3), np.uint8), interpolation="nearest",
-                            wrapping="clamp_to_edge", internalformat="rgb8")
-            wts = Texture3D(np.zeros((1, 1, 1, 4), np.uint8), interpolation="nearest",
-                            wrapping="clamp_to_edge", internalformat="rgba8")
+            ids = Texture3D(
+                np.zeros((1, 1, 4, 3), np.uint8),
+                interpolation="nearest",
+                wrapping="clamp_to_edge",
+                internalformat="rgb8",
+            )
+            wts = Texture3D(
+                np.zeros((1, 1, 1, 4), np.uint8),
+                interpolation="nearest",
+                wrapping="clamp_to_edge",
+                internalformat="rgba8",
+            )
             self._level_tex.append((ids, wts))
 
         Visual.__init__(self, vcode=self._shaders["vertex"], fcode=_fragment_source(max_gpu_levels))

@@ -81,6 +81,8 @@ __all__ = ["DensityGrid", "kde_grid", "select_bandwidth"]
 log = logging.getLogger(__name__)
 
 BANDWIDTH_RULES = ("scott", "silverman", "botev")  # names accepted as ``bandwidth``
+#: least and largest grid size (nodes per axis)
+GRID_SIZE_RANGE: tuple[int, int] = (16, 2048)
 _TRUNCATE = 9.0  # kernel truncation, in bandwidths
 _FLOOR = 1e-12  # relative round-off floor
 _BOTEV_BINS = 256
@@ -189,9 +191,7 @@ def _as_points(points: object, name: str, min_n: int = 2) -> np.ndarray:
     except Exception as exc:  # pragma: no cover - exotic inputs
         raise ValueError(f"{name} must be an array of shape (n, 2): {exc}") from None
     if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating)
-        or np.issubdtype(arr.dtype, np.integer)
-        or arr.dtype == bool
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool
     ):
         raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
     if arr.ndim != 2 or arr.shape[1] != 2:
@@ -210,9 +210,7 @@ def _as_weights(weights: object, n: int) -> np.ndarray | None:
     if weights is None:
         return None
     w = np.asarray(weights)
-    if w.dtype == object or not (
-        np.issubdtype(w.dtype, np.floating) or np.issubdtype(w.dtype, np.integer)
-    ):
+    if w.dtype == object or not (np.issubdtype(w.dtype, np.floating) or np.issubdtype(w.dtype, np.integer)):
         raise ValueError(f"weights must be a real numeric array, got dtype {w.dtype}")
     if w.shape != (n,):
         raise ValueError(f"weights must have shape ({n},) to match points, got {w.shape}")
@@ -325,9 +323,7 @@ def _select_bandwidth(p: np.ndarray, rule: object, w: np.ndarray | None) -> np.n
         try:
             h = np.asarray(rule, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(
-                f"bandwidth must be a rule name or positive number(s), got {rule!r}"
-            ) from None
+            raise ValueError(f"bandwidth must be a rule name or positive number(s), got {rule!r}") from None
         if h.shape == ():
             h = np.array([float(h), float(h)])
         if h.shape != (2,):
@@ -524,8 +520,8 @@ def kde_grid(
     if isinstance(grid_size, bool) or not isinstance(grid_size, (int, np.integer)):
         raise ValueError(f"grid_size must be an integer, got {grid_size!r}")
     g = int(grid_size)
-    if not 16 <= g <= 2048:
-        raise ValueError(f"grid_size must be in [16, 2048], got {g}")
+    if not GRID_SIZE_RANGE[0] <= g <= GRID_SIZE_RANGE[1]:
+        raise ValueError(f"grid_size must be in [{GRID_SIZE_RANGE[0]}, {GRID_SIZE_RANGE[1]}], got {g}")
     if isinstance(margin, bool) or not isinstance(margin, Real) or not math.isfinite(margin):
         raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
     if margin < 0:
@@ -545,14 +541,14 @@ def kde_grid(
     if rho > 1.0:
         log.warning(
             "kde_grid: bandwidth %s is narrower than a grid cell %s; the grid cannot "
-            "resolve the kernels (increase grid_size)", h.tolist(), d.tolist()
+            "resolve the kernels (increase grid_size)",
+            h.tolist(),
+            d.tolist(),
         )
     order = _taylor_order(rho)
-    from napari_volume_puzzle._density_kernels import taylor_binning
+    from ._density_kernels import taylor_binning
 
-    moments = taylor_binning(
-        p, np.empty(0) if w is None else w, lo[0], lo[1], d[0], d[1], h[0], h[1], g, order
-    )
+    moments = taylor_binning(p, np.empty(0) if w is None else w, lo[0], lo[1], d[0], d[1], h[0], h[1], g, order)
     dens = _hermite_convolve(np.ascontiguousarray(np.moveaxis(moments, 2, 0)), order, d / h)
     np.maximum(dens, 0.0, out=dens)
     top = dens.max()

@@ -11,14 +11,14 @@ Methods
     many rows and few attributes). Sign convention: each component's largest-magnitude loading
     is positive.
 ``"umap"``
-    A lean UMAP of our own (:mod:`napari_volume_puzzle._umap`): exact kNN, fuzzy simplicial
+    A lean UMAP of our own (:mod:`napari_volume_puzzle.auto._umap`): exact kNN, fuzzy simplicial
     set, spectral/PCA initialisation, single-threaded numba SGD compiled with ``cache=True``.
     Parameters (keyword ``**params``): ``n_neighbors=15``, ``min_dist=0.1``, ``spread=1.0``,
     ``n_epochs=None`` (500 up to 2 000 rows, 200 beyond), ``learning_rate=1.0``, ``negative_sample_rate=5``,
     ``repulsion_strength=1.0``, ``init="auto"`` (``"spectral"``, ``"pca"``, ``"random"``),
     ``refine=True`` (SGD refinement of subsample-placed points).
 ``"tsne"``
-    A t-SNE of our own (:mod:`napari_volume_puzzle._tsne`): exact kNN affinities at the given
+    A t-SNE of our own (:mod:`napari_volume_puzzle.auto._tsne`): exact kNN affinities at the given
     perplexity, repulsion by FFT convolution on a grid. Parameters: ``perplexity=30``,
     ``n_iter=750``, ``early_exaggeration=12``, ``exaggeration_iter=250``,
     ``learning_rate=None`` (``n / 12``, at least 50).
@@ -64,7 +64,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["METHODS", "SUBSAMPLE_DEFAULTS", "CACHE_SIZE", "project", "clear_cache"]
+__all__ = ["CACHE_SIZE", "METHODS", "SUBSAMPLE_DEFAULTS", "clear_cache", "project"]
 
 METHODS: tuple[str, ...] = ("pca", "umap", "tsne")
 
@@ -126,9 +126,7 @@ def _as_matrix(X: Any) -> np.ndarray:
     if arr.ndim != 2:
         raise ValueError(f"X must be 2D (n_segments, n_attributes), got ndim={arr.ndim}")
     if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating)
-        or np.issubdtype(arr.dtype, np.integer)
-        or arr.dtype == np.bool_
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer) or arr.dtype == np.bool_
     ):
         raise ValueError(f"X must be real numeric, got dtype {arr.dtype}")
     if arr.shape[1] < 2:
@@ -154,9 +152,7 @@ def _check_params(method: str, params: dict[str, Any], n: int, p: int) -> dict[s
     unknown = sorted(set(params) - set(defaults))
     if unknown:
         allowed = ", ".join(sorted(defaults)) or "none"
-        raise ValueError(
-            f"unknown parameter(s) {unknown} for method={method!r}; allowed: {allowed}"
-        )
+        raise ValueError(f"unknown parameter(s) {unknown} for method={method!r}; allowed: {allowed}")
     out = dict(defaults)
     out.update(params)
     if method == "umap":
@@ -173,9 +169,7 @@ def _check_params(method: str, params: dict[str, Any], n: int, p: int) -> dict[s
             if out[name] <= 0:
                 raise ValueError(f"{name} must be > 0, got {out[name]!r}")
         if out["min_dist"] > out["spread"]:
-            raise ValueError(
-                f"min_dist ({out['min_dist']}) must not exceed spread ({out['spread']})"
-            )
+            raise ValueError(f"min_dist ({out['min_dist']}) must not exceed spread ({out['spread']})")
         ne = out["n_epochs"]
         if ne is not None and (not _is_int(ne) or ne < 1):
             raise ValueError(f"n_epochs must be a positive integer or None, got {ne!r}")
@@ -183,9 +177,7 @@ def _check_params(method: str, params: dict[str, Any], n: int, p: int) -> dict[s
         if not _is_int(nsr) or nsr < 1:
             raise ValueError(f"negative_sample_rate must be an integer >= 1, got {nsr!r}")
         if out["init"] not in ("auto", "spectral", "pca", "random"):
-            raise ValueError(
-                f"init must be 'auto', 'spectral', 'pca' or 'random', got {out['init']!r}"
-            )
+            raise ValueError(f"init must be 'auto', 'spectral', 'pca' or 'random', got {out['init']!r}")
         out["refine"] = bool(out["refine"])
         out["n_neighbors"] = int(k)
         out["negative_sample_rate"] = int(nsr)
@@ -206,9 +198,7 @@ def _check_params(method: str, params: dict[str, Any], n: int, p: int) -> dict[s
             raise ValueError(f"early_exaggeration must be a finite number >= 1, got {ee!r}")
         out["early_exaggeration"] = float(ee)
         lr = out["learning_rate"]
-        if lr is not None and (
-            not isinstance(lr, (int, float, np.number)) or not np.isfinite(lr) or lr <= 0
-        ):
+        if lr is not None and (not isinstance(lr, (int, float, np.number)) or not np.isfinite(lr) or lr <= 0):
             raise ValueError(f"learning_rate must be a positive number or None, got {lr!r}")
     return out
 
@@ -222,11 +212,20 @@ def _min_rows(method: str, params: dict[str, Any]) -> int:
     return int(np.floor(3 * params["perplexity"])) + 2
 
 
-def _cache_key(X: np.ndarray, method: str, seed: int, n_components: int,
-               subsample: int | None, params: dict[str, Any]) -> tuple:
+def _cache_key(
+    X: np.ndarray, method: str, seed: int, n_components: int, subsample: int | None, params: dict[str, Any]
+) -> tuple:
     h = hashlib.blake2b(X.view(np.uint8).reshape(-1), digest_size=20).hexdigest()
-    return (h, X.shape, X.dtype.str, method, seed, n_components, subsample,
-            tuple(sorted((k, repr(v)) for k, v in params.items())))
+    return (
+        h,
+        X.shape,
+        X.dtype.str,
+        method,
+        seed,
+        n_components,
+        subsample,
+        tuple(sorted((k, repr(v)) for k, v in params.items())),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -254,9 +253,10 @@ def _pca(X: np.ndarray, n_components: int, fit_rows: np.ndarray | None) -> np.nd
     return (V.T @ X.T).T - mean @ V
 
 
-def _umap(X: np.ndarray, seed: int, fit_rows: np.ndarray | None, n_jobs: int | None,
-          params: dict[str, Any]) -> np.ndarray:
-    from napari_volume_puzzle import _umap as U
+def _umap(
+    X: np.ndarray, seed: int, fit_rows: np.ndarray | None, n_jobs: int | None, params: dict[str, Any]
+) -> np.ndarray:
+    from . import _umap as U
 
     refine = params.pop("refine")
     if fit_rows is None:
@@ -273,9 +273,10 @@ def _umap(X: np.ndarray, seed: int, fit_rows: np.ndarray | None, n_jobs: int | N
     return Y
 
 
-def _tsne(X: np.ndarray, seed: int, fit_rows: np.ndarray | None, n_jobs: int | None,
-          params: dict[str, Any]) -> np.ndarray:
-    from napari_volume_puzzle import _tsne as T
+def _tsne(
+    X: np.ndarray, seed: int, fit_rows: np.ndarray | None, n_jobs: int | None, params: dict[str, Any]
+) -> np.ndarray:
+    from . import _tsne as T
 
     if fit_rows is None:
         return T.fit(X, seed=seed, n_jobs=n_jobs, **params)
@@ -361,9 +362,7 @@ def project(
     full = _check_params(method, params, n, p)
     need = _min_rows(method, full)
     if n < need:
-        raise ValueError(
-            f"X has {n} rows; method={method!r} with these parameters needs at least {need}"
-        )
+        raise ValueError(f"X has {n} rows; method={method!r} with these parameters needs at least {need}")
     if subsample is None:
         sub = SUBSAMPLE_DEFAULTS[method]
     else:
@@ -371,9 +370,7 @@ def project(
             raise ValueError(f"subsample must be an integer or None, got {subsample!r}")
         sub = int(subsample)
         if sub < need:
-            raise ValueError(
-                f"subsample={sub} is below the {need} rows method={method!r} needs"
-            )
+            raise ValueError(f"subsample={sub} is below the {need} rows method={method!r} needs")
     if sub is not None and sub >= n:
         sub = None
 

@@ -45,7 +45,7 @@ import pandas as pd
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Puzzle", "make_sphere_puzzle", "make_fibre_puzzle", "FONT_5X7", "render_word"]
+__all__ = ["FONT_5X7", "Puzzle", "best_peak_f1", "make_fibre_puzzle", "make_sphere_puzzle", "render_word"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,8 +140,7 @@ _GLYPHS: dict[str, tuple[str, ...]] = {
 
 #: glyph bitmaps, ``(7, 5)`` bool arrays (row 0 at the top), for A-Z, 0-9, space, '-', '.'
 FONT_5X7: dict[str, np.ndarray] = {
-    ch: np.array([[c == "#" for c in row] for row in rows], dtype=bool)
-    for ch, rows in _GLYPHS.items()
+    ch: np.array([[c == "#" for c in row] for row in rows], dtype=bool) for ch, rows in _GLYPHS.items()
 }
 
 _GLYPH_H, _GLYPH_W, _GLYPH_GAP = 7, 5, 1
@@ -168,10 +167,7 @@ def render_word(word: str) -> np.ndarray:
     up = word.upper()
     bad = sorted({c for c in up if c not in FONT_5X7})
     if bad:
-        raise ValueError(
-            f"word {word!r} has characters without a glyph: {bad}; "
-            "use A-Z, 0-9, space, '-' or '.'"
-        )
+        raise ValueError(f"word {word!r} has characters without a glyph: {bad}; use A-Z, 0-9, space, '-' or '.'")
     width = len(up) * (_GLYPH_W + _GLYPH_GAP) - _GLYPH_GAP
     out = np.zeros((_GLYPH_H, width), dtype=bool)
     for i, ch in enumerate(up):
@@ -193,9 +189,7 @@ def _as_triple(value: Any, name: str) -> tuple[int, int, int]:
         try:
             seq = tuple(value)
         except TypeError:
-            raise ValueError(
-                f"{name} must be a positive int or a 3-tuple of ints, got {value!r}"
-            ) from None
+            raise ValueError(f"{name} must be a positive int or a 3-tuple of ints, got {value!r}") from None
         if len(seq) != 3 or not all(
             isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in seq
         ):
@@ -300,10 +294,7 @@ def _word_layout(word: str, gy: int, gx: int) -> tuple[np.ndarray, int, tuple[in
     if scale < 1:
         scale = 1 if (h <= gy and w <= gx) else 0
     if scale < 1:
-        raise ValueError(
-            f"word {word!r} needs a grid of at least {h} (y) x {w} (x) cells, "
-            f"grid has {gy} x {gx}"
-        )
+        raise ValueError(f"word {word!r} needs a grid of at least {h} (y) x {w} (x) cells, grid has {gy} x {gx}")
     big = np.kron(bitmap, np.ones((scale, scale), dtype=bool))
     oy = (gy - big.shape[0]) // 2
     ox = (gx - big.shape[1]) // 2
@@ -405,9 +396,7 @@ def make_sphere_puzzle(
     g3 = np.array([gz, gy, gx])
     spacing = np.array(shp, dtype=float) / g3
     if spacing.min() < 3:
-        raise ValueError(
-            f"shape {shp} is too small for grid {(gz, gy, gx)}: need >= 3 voxels per cell"
-        )
+        raise ValueError(f"shape {shp} is too small for grid {(gz, gy, gx)}: need >= 3 voxels per cell")
     r = 0.3 * float(spacing.min()) if radius is None else _check_float(radius, "radius")
     if r < 1.0:
         raise ValueError(f"radius must be >= 1 voxel, got {r}")
@@ -445,7 +434,8 @@ def make_sphere_puzzle(
         # single threshold reaches F1 = 2w / (2w + 2/3 (1 - w)), 0.5 at w = 1/4
         logger.warning(
             "the word covers %.0f %% of the spheres: single attributes start to reveal it; "
-            "use a larger grid or a shorter word", 100 * share,
+            "use a larger grid or a shorter word",
+            100 * share,
         )
 
     # attributes
@@ -745,9 +735,7 @@ def make_fibre_puzzle(
     size = np.array(shp, dtype=float)
     fits = np.all(2 * ext <= size[None, :] - 1, axis=1)
     if not fits.any():
-        raise ValueError(
-            f"fibres of length {length} and diameter {diameter} do not fit shape {shp}"
-        )
+        raise ValueError(f"fibres of length {length} and diameter {diameter} do not fit shape {shp}")
     lo = ext.copy()
     hi = size[None, :] - 1 - ext
     lo[:, axis] = np.maximum(lo[:, axis], ply * thickness)
@@ -808,11 +796,37 @@ def make_fibre_puzzle(
         "angle_spread_deg": spread,
         "gap": g,
         "families": [
-            {"family": i, "angle_deg": angles[i], "direction_zyx": fam_dirs[i].tolist()}
-            for i in range(len(angles))
+            {"family": i, "angle_deg": angles[i], "direction_zyx": fam_dirs[i].tolist()} for i in range(len(angles))
         ],
         "ply_family": [k % len(angles) for k in range(n_pl)],
         "centres": centres[sel].tolist(),
         "directions": d.tolist(),
     }
     return Puzzle(labels=labels, features=features, truth=truth, meta=meta)
+
+
+def best_peak_f1(peak: np.ndarray, truth: np.ndarray, group: int = 1) -> tuple[float, int]:
+    """Best F1 of "segment reaches peak p" against ``truth == group``, over peaks p.
+
+    Parameters
+    ----------
+    peak : (n,) int
+        Peak index per segment (-1 = none).
+    truth : (n,) int
+        Ground-truth group per segment.
+
+    Returns
+    -------
+    (f1, p) : the best F1 and the peak that reaches it.
+    """
+    peak = np.asarray(peak)
+    pos = np.asarray(truth) == group
+    valid = peak >= 0
+    m = int(peak[valid].max(initial=-1)) + 1
+    if m == 0 or not pos.any():
+        return 0.0, -1
+    tp = np.bincount(peak[valid & pos], minlength=m)
+    size = np.bincount(peak[valid], minlength=m)
+    f1 = 2 * tp / (size + pos.sum())
+    p = int(np.argmax(f1))
+    return float(f1[p]), p

@@ -23,7 +23,7 @@ Conventions
 * ``maxima`` / ``minima`` (m, 2) / (k, 2) are integer node indices;
   ``ascending`` / ``descending`` (G0, G1) give, per node, the index into
   ``maxima`` / ``minima`` of the manifold the node belongs to (the
-  ``MorseSmaleComplex`` fields of :mod:`napari_volume_puzzle.morse`).
+  ``MorseSmaleComplex`` fields of :mod:`napari_volume_puzzle.auto.morse`).
 
 Integration
 -----------
@@ -197,8 +197,7 @@ def _check_labels(labels: Any, name: str, shape: tuple[int, int], count: int, wh
     if not np.issubdtype(arr.dtype, np.integer):
         raise ValueError(f"{name} must have an integer dtype, got {arr.dtype}")
     if arr.size and (arr.min() < 0 or arr.max() >= count):
-        raise ValueError(f"{name} must hold indices into {what} in [0, {count}), "
-                         f"got range [{arr.min()}, {arr.max()}]")
+        raise ValueError(f"{name} must hold indices into {what} in [0, {count}), got range [{arr.min()}, {arr.max()}]")
     return np.ascontiguousarray(arr, dtype=np.int64)
 
 
@@ -216,8 +215,9 @@ def _check_coords(coords: Any, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def _check_step(step: Any, max_steps: Any, grad_tol: Any, shape: tuple[int, int],
-                max_step: Any = None) -> tuple[float, int, float, float]:
+def _check_step(
+    step: Any, max_steps: Any, grad_tol: Any, shape: tuple[int, int], max_step: Any = None
+) -> tuple[float, int, float, float]:
     try:
         h = float(step)
     except (TypeError, ValueError):
@@ -273,12 +273,10 @@ class _Flow:
         return (self.coef, self.asc, self.maxima, self.desc, self.minima)
 
     def step_args(self) -> tuple:
-        return (self.step, self.max_step, self.max_steps, self.dx, self.dy, self.gmin2,
-                self.step * _MIN_STEP_FRACTION)
+        return (self.step, self.max_step, self.max_steps, self.dx, self.dy, self.gmin2, self.step * _MIN_STEP_FRACTION)
 
 
-def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
-               grad_tol, max_step) -> _Flow:
+def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step) -> _Flow:
     f = _check_values(values)
     shape = f.shape
     dx, dy = _check_spacing(spacing)
@@ -290,7 +288,7 @@ def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max
     gi = fi / dx  # embedding gradient
     gj = fj / dy
     gmax = float(np.sqrt(np.max(gi * gi + gj * gj)))
-    from napari_volume_puzzle._geodesic_kernels import cell_coefficients
+    from ._geodesic_kernels import cell_coefficients
 
     return _Flow(
         f=f,
@@ -310,8 +308,7 @@ def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max
 
 def _on_boundary(nodes: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(m,) bool: which of the (m, 2) node indices lie on the grid boundary."""
-    return ((nodes[:, 0] == 0) | (nodes[:, 0] == shape[0] - 1)
-            | (nodes[:, 1] == 0) | (nodes[:, 1] == shape[1] - 1))
+    return (nodes[:, 0] == 0) | (nodes[:, 0] == shape[0] - 1) | (nodes[:, 1] == 0) | (nodes[:, 1] == shape[1] - 1)
 
 
 def _nearest_node(q: np.ndarray) -> np.ndarray:
@@ -330,7 +327,7 @@ def _sigma_from(d_peak: np.ndarray, d_valley: np.ndarray) -> np.ndarray:
 
 
 def _trace_points(flow: _Flow, pts: np.ndarray) -> tuple[np.ndarray, ...]:
-    from napari_volume_puzzle import _geodesic_kernels as K
+    from . import _geodesic_kernels as K
 
     n = pts.shape[0]
     d_p = np.empty(n)
@@ -338,8 +335,9 @@ def _trace_points(flow: _Flow, pts: np.ndarray) -> tuple[np.ndarray, ...]:
     p = np.empty(n, dtype=np.int64)
     v = np.empty(n, dtype=np.int64)
     if n:
-        K.trace_points(*flow.kernel_args(), np.ascontiguousarray(pts, dtype=np.float64),
-                       *flow.step_args(), d_p, d_v, p, v)
+        K.trace_points(
+            *flow.kernel_args(), np.ascontiguousarray(pts, dtype=np.float64), *flow.step_args(), d_p, d_v, p, v
+        )
     return d_p, d_v, p, v
 
 
@@ -348,7 +346,7 @@ def _trace_nodes(flow: _Flow, nodes: np.ndarray | None) -> tuple[np.ndarray, ...
 
     Untraced nodes get NaN distances and label -1.
     """
-    from napari_volume_puzzle import _geodesic_kernels as K
+    from . import _geodesic_kernels as K
 
     size = flow.f.size
     if nodes is None:
@@ -381,7 +379,8 @@ def _auto_integrate(corners, peak, valley, d_peak, d_valley, threshold: float) -
         mixed |= (peak[c] != peak[c00]) | (valley[c] != valley[c00])
     sig = [_sigma_from(d_peak[c], d_valley[c]) for c in corners]
     spread = np.maximum(np.maximum(sig[0], sig[1]), np.maximum(sig[2], sig[3])) - np.minimum(
-        np.minimum(sig[0], sig[1]), np.minimum(sig[2], sig[3]))
+        np.minimum(sig[0], sig[1]), np.minimum(sig[2], sig[3])
+    )
     return mixed | (spread > threshold)
 
 
@@ -440,14 +439,14 @@ def sigma_field(
     ValueError
         On malformed input; the message names the argument.
     """
-    flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
-                      grad_tol, max_step)
+    flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step)
     d_p, d_v, p, v = _trace_nodes(flow, None)
     shape = flow.shape
     d_p = d_p.reshape(shape)
     d_v = d_v.reshape(shape)
-    return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p.reshape(shape), valley=v.reshape(shape),
-                       d_peak=d_p, d_valley=d_v)
+    return SigmaResult(
+        sigma=_sigma_from(d_p, d_v), peak=p.reshape(shape), valley=v.reshape(shape), d_peak=d_p, d_valley=d_v
+    )
 
 
 def _check_field(field: Any, shape: tuple[int, int]) -> SigmaResult:
@@ -528,8 +527,7 @@ def geodesic_sigma(
         raise ValueError(f"auto_threshold must be a number in [0, 1], got {auto_threshold!r}") from None
     if not 0.0 <= thr <= 1.0:
         raise ValueError(f"auto_threshold must be a number in [0, 1], got {auto_threshold!r}")
-    flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps,
-                      grad_tol, max_step)
+    flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step)
     shape = flow.shape
     pts = _check_coords(coords, shape)
     n = pts.shape[0]
@@ -560,8 +558,7 @@ def geodesic_sigma(
         if per_sample == "auto" and nodes.size >= n:
             # fewer samples than nodes around them: integrating them all is cheaper
             d_p, d_v, p, v = _trace_points(flow, pts)
-            return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p,
-                               d_valley=d_v)
+            return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p, d_valley=d_v)
         nd_p, nd_v, np_, nv_ = _trace_nodes(flow, nodes)
 
     d_p = np.zeros(n)
@@ -582,8 +579,13 @@ def geodesic_sigma(
             d_v[idx] = s_v
             p[idx] = s_pk
             v[idx] = s_vl
-    return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=np.ascontiguousarray(p),
-                       valley=np.ascontiguousarray(v), d_peak=d_p, d_valley=d_v)
+    return SigmaResult(
+        sigma=_sigma_from(d_p, d_v),
+        peak=np.ascontiguousarray(p),
+        valley=np.ascontiguousarray(v),
+        d_peak=d_p,
+        d_valley=d_v,
+    )
 
 
 def linear_sigma(
@@ -644,15 +646,15 @@ def linear_sigma(
     ni = _nearest_node(pts[:, 0])
     nj = _nearest_node(pts[:, 1])
     labels = []
-    for given, name, lab_grid, count in ((peak, "peak", asc, mx.shape[0]),
-                                         (valley, "valley", desc, mn.shape[0])):
+    for given, name, lab_grid, count in ((peak, "peak", asc, mx.shape[0]), (valley, "valley", desc, mn.shape[0])):
         if given is None:
             labels.append(lab_grid[ni, nj])
             continue
         arr = np.asarray(given)
         if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.integer):
-            raise ValueError(f"{name} must be an (n,) integer array with n = {n}, "
-                             f"got shape {arr.shape} dtype {arr.dtype}")
+            raise ValueError(
+                f"{name} must be an (n,) integer array with n = {n}, got shape {arr.shape} dtype {arr.dtype}"
+            )
         if n and (arr.min() < 0 or arr.max() >= count):
             raise ValueError(f"{name} must hold indices in [0, {count})")
         labels.append(arr.astype(np.int64))
@@ -662,8 +664,9 @@ def linear_sigma(
     d_v = np.sqrt(np.sum(((pts - mn[v]) * scale) ** 2, axis=1))
     outer = _on_boundary(mn, shape)[v]
     if np.any(outer):
-        to_border = np.minimum(np.minimum(pts[:, 0], shape[0] - 1 - pts[:, 0]) * dx,
-                               np.minimum(pts[:, 1], shape[1] - 1 - pts[:, 1]) * dy)
+        to_border = np.minimum(
+            np.minimum(pts[:, 0], shape[0] - 1 - pts[:, 0]) * dx, np.minimum(pts[:, 1], shape[1] - 1 - pts[:, 1]) * dy
+        )
         d_v = np.where(outer, to_border, d_v)
     return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p, d_valley=d_v)
 
@@ -705,7 +708,7 @@ def trace_streamline(
         segment (no such row when a descent ends on the grid boundary in the
         manifold of a boundary minimum, see the module docstring).
     """
-    from napari_volume_puzzle import _geodesic_kernels as K
+    from . import _geodesic_kernels as K
 
     if direction not in ("ascent", "descent"):
         raise ValueError(f"direction must be 'ascent' or 'descent', got {direction!r}")
@@ -728,7 +731,22 @@ def trace_streamline(
     path = np.empty((n_steps + 2, 2))
     sgn = 1.0 if direction == "ascent" else -1.0
     coef = K.cell_coefficients(gi / dx, gj / dy)
-    _, _, npath = K.trace(coef, lab, tg,
-                          float(pt[0]), float(pt[1]), sgn, h, h_max, n_steps, dx, dy, gmin2,
-                          h * _MIN_STEP_FRACTION, sgn < 0, path, True)
+    _, _, npath = K.trace(
+        coef,
+        lab,
+        tg,
+        float(pt[0]),
+        float(pt[1]),
+        sgn,
+        h,
+        h_max,
+        n_steps,
+        dx,
+        dy,
+        gmin2,
+        h * _MIN_STEP_FRACTION,
+        sgn < 0,
+        path,
+        True,
+    )
     return path[:npath].copy()

@@ -394,9 +394,7 @@ class DenseLabels:
             raise ValueError(f"ids must be a 1D uint64 array, got {ids.dtype} {ids.shape}")
         n = ids.shape[0]
         if index.dtype != _index_dtype(n):
-            raise ValueError(
-                f"index dtype must be {_index_dtype(n)} for {n} ids, got {index.dtype}"
-            )
+            raise ValueError(f"index dtype must be {_index_dtype(n)} for {n} ids, got {index.dtype}")
         if n and (ids[0] == 0 or np.any(ids[1:] <= ids[:-1])):
             raise ValueError("ids must be sorted, unique and non-zero")
         if index.size and int(index.max()) > n:

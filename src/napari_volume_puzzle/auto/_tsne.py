@@ -1,6 +1,6 @@
 """A compact t-SNE (t-distributed stochastic neighbour embedding) for small feature counts.
 
-Private module behind :func:`napari_volume_puzzle.projection.project` (``method="tsne"``).
+Private module behind :func:`napari_volume_puzzle.auto.projection.project` (``method="tsne"``).
 After van der Maaten & Hinton (2008) with the usual accelerations:
 
 * input affinities only between each point and its ``3 * perplexity`` exact nearest
@@ -39,7 +39,7 @@ _BISECT_ITER = 64
 
 def _knn_no_self(X: np.ndarray, k: int, n_jobs: int | None) -> tuple[np.ndarray, np.ndarray]:
     """k nearest neighbours of each row of X, the row itself excluded; (n, k) each."""
-    from napari_volume_puzzle._umap import exact_knn
+    from ._umap import exact_knn
 
     n = X.shape[0]
     dist, ind = exact_knn(X, k + 1, n_jobs=n_jobs)
@@ -77,7 +77,7 @@ def conditional_p(dist: np.ndarray, perplexity: float) -> np.ndarray:
         e = np.exp(-d2 * beta[:, None])
         s = e.sum(axis=1)
         H = np.log(s) + beta * (d2 * e).sum(axis=1) / s
-        too_flat = H > target  # entropy too high -> sharpen (raise beta)
+        too_flat = target < H  # entropy too high -> sharpen (raise beta)
         lo = np.where(too_flat, beta, lo)
         hi = np.where(too_flat, hi, beta)
         beta = np.where(np.isfinite(hi), 0.5 * (lo + hi), np.minimum(2.0 * beta, 1e300))
@@ -221,8 +221,9 @@ def _grid_geometry(span: float, spacing: float, max_cells: int) -> tuple[float, 
     return h, G, N
 
 
-def repulsion(Y: np.ndarray, *, workers: int | None = None,
-              spacing: float = GRID_SPACING, max_cells: int = MAX_CELLS) -> tuple[np.ndarray, float]:
+def repulsion(
+    Y: np.ndarray, *, workers: int | None = None, spacing: float = GRID_SPACING, max_cells: int = MAX_CELLS
+) -> tuple[np.ndarray, float]:
     """Unnormalised repulsive forces and the normalisation Z by grid interpolation + FFT.
 
     Charges are spread bilinearly onto a grid, convolved (FFT, float32) with
@@ -284,7 +285,7 @@ def fit(
     ``seed`` only breaks ties in the PCA initialisation (a 1e-8-relative jitter), so results
     are reproducible and nearly seed-independent, as with PCA-initialised t-SNE generally.
     """
-    from napari_volume_puzzle._umap import pca_coords
+    from ._umap import pca_coords
 
     n = X.shape[0]
     P = joint_p(X, perplexity, n_jobs)
@@ -334,7 +335,7 @@ def place(
     of perplexity ``k / 3`` (at least 1.5). ``perplexity`` (of the fit) is accepted for
     symmetry and unused. Returns (m, 2) float64.
     """
-    from napari_volume_puzzle._umap import exact_knn
+    from ._umap import exact_knn
 
     k = int(min(PLACE_NEIGHBORS, X_fit.shape[0]))
     dist, ind = exact_knn(X_fit, k, query=X_new, n_jobs=n_jobs)

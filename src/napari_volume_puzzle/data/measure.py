@@ -61,6 +61,7 @@ as if the volume ended there (surface is counted on that face).
 
 from __future__ import annotations
 
+import itertools
 import logging
 import os
 from collections.abc import Sequence
@@ -71,7 +72,7 @@ import numba
 import numpy as np
 import pandas as pd
 
-__all__ = ["SegmentMoments", "measure_segments", "GEOMETRY_COLUMNS", "INTENSITY_COLUMNS"]
+__all__ = ["GEOMETRY_COLUMNS", "INTENSITY_COLUMNS", "SegmentMoments", "measure_segments"]
 
 logger = logging.getLogger(__name__)
 
@@ -116,7 +117,7 @@ def _direction_index() -> np.ndarray:
     index = np.empty(len(_OFFSETS), dtype=np.int64)
     for i, o in enumerate(_OFFSETS):
         d = o if tuple(o) > (0, 0, 0) else -o
-        index[i] = int(np.flatnonzero((_DIRECTIONS == d).all(axis=1))[0])
+        index[i] = int(np.flatnonzero((d == _DIRECTIONS).all(axis=1))[0])
     return index
 
 
@@ -844,7 +845,7 @@ def measure_segments(
     labels : numpy.ndarray, shape (nz, ny, nx) or (ny, nx)
         Segment ids, any integer dtype up to uint64 (exact for ids above 2^53; ids need
         not be consecutive; negative ids are measured as ordinary segments here, but
-        :class:`~napari_volume_puzzle.table.SegmentTable` and the renderer reject them,
+        :class:`~napari_volume_puzzle.data.table.SegmentTable` and the renderer reject them,
         so relabel them before the automatic transfer function); 0 is background. A 2D
         array is one z slice (a slab one voxel thick). bool is read as 0/1.
     image : numpy.ndarray, same shape as ``labels``, optional
@@ -940,7 +941,7 @@ def _slab_bounds(nz: int) -> list[tuple[int, int]]:
     """Fixed z partition (from the shape only, so results never depend on threads)."""
     n_slabs = min(_MAX_SLABS, max(1, nz // _MIN_SLAB))
     edges = np.linspace(0, nz, n_slabs + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges)]
 
 
 def _measure_slabs(

@@ -1,4 +1,4 @@
-"""Numba kernels for :mod:`napari_volume_puzzle.morse` (imported lazily).
+"""Numba kernels for :mod:`napari_volume_puzzle.auto.morse` (imported lazily).
 
 Nodes are flat indices into a C-ordered ``(g0, g1)`` grid. ``rank`` is the position of
 each node in the total order "(value, flat index) lexicographically" (simulation of
@@ -18,9 +18,7 @@ _DIST = np.array([math.sqrt(2.0), 1.0, math.sqrt(2.0), 1.0, 1.0, math.sqrt(2.0),
 
 
 @numba.njit(cache=True, nogil=True)
-def steepest(
-    v: np.ndarray, rank: np.ndarray, g0: int, g1: int, ascend: bool, brep: int
-) -> np.ndarray:
+def steepest(v: np.ndarray, rank: np.ndarray, g0: int, g1: int, ascend: bool, brep: int) -> np.ndarray:
     """Steepest 8-neighbour pointer of every node (itself at an extremum).
 
     Ascending: among the neighbours of higher rank, the one maximising
@@ -58,9 +56,9 @@ def steepest(
                 slope = (vp - v[q]) / _DIST[k]
                 if slope > best_slope or (slope == best_slope and rq < best_rank):
                     best, best_slope, best_rank = q, slope, rq
-        if best == p and brep >= 0 and p != brep:
-            if i == 0 or j == 0 or i == g0 - 1 or j == g1 - 1:
-                best = brep
+        on_border = i == 0 or j == 0 or i == g0 - 1 or j == g1 - 1
+        if best == p and brep >= 0 and p != brep and on_border:
+            best = brep
         ptr[p] = best
     return ptr
 
@@ -184,9 +182,7 @@ def merge_tree(
 
 
 @numba.njit(cache=True, nogil=True)
-def simplify(
-    removed: np.ndarray, other_node: np.ndarray, absorber: np.ndarray, root: np.ndarray, n: int
-) -> np.ndarray:
+def simplify(removed: np.ndarray, other_node: np.ndarray, absorber: np.ndarray, root: np.ndarray, n: int) -> np.ndarray:
     """Cancel extrema with their saddles in the given order (increasing persistence).
 
     Each removed extremum's group joins the current group of the gradient extremum on the

@@ -148,9 +148,7 @@ def _check_values(values: object) -> np.ndarray:
     except Exception as exc:  # pragma: no cover - exotic inputs
         raise ValueError(f"values must be a 2D numeric array: {exc}") from None
     if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating)
-        or np.issubdtype(arr.dtype, np.integer)
-        or arr.dtype == bool
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool
     ):
         raise ValueError(f"values must be a real numeric array, got dtype {arr.dtype}")
     if arr.ndim != 2:
@@ -207,7 +205,7 @@ def morse_smale(values: np.ndarray, persistence: float = 0.05) -> MorseSmaleComp
     if not (math.isfinite(persistence) and 0.0 <= persistence <= 1.0):
         raise ValueError(f"persistence must be in [0, 1], got {persistence}")
 
-    from napari_volume_puzzle import _morse_kernels as K
+    from . import _morse_kernels as K
 
     g0, g1 = v.shape
     n = g0 * g1
@@ -247,17 +245,11 @@ def morse_smale(values: np.ndarray, persistence: float = 0.05) -> MorseSmaleComp
         label[kept] = np.arange(kept.size)
         dying = ext[survive & alive]  # extrema whose saddle survives
         sad = death[dying]
-        pair = np.column_stack(
-            (label[final[root[die_node[dying]]]], label[final[root[other_node[dying]]]])
-        )
+        pair = np.column_stack((label[final[root[die_node[dying]]]], label[final[root[other_node[dying]]]]))
         return ext, pers, survive, final, label, kept, sad, pair
 
-    mx, mx_pers, mx_surv, mx_final, mx_label, mx_kept, sad_up, pair_up = side(
-        tree_up, root_up, desc_order, 1.0
-    )
-    mn, mn_pers, mn_surv, mn_final, mn_label, mn_kept, sad_dn, pair_dn = side(
-        tree_dn, root_dn, order, -1.0
-    )
+    mx, mx_pers, mx_surv, mx_final, mx_label, mx_kept, sad_up, pair_up = side(tree_up, root_up, desc_order, 1.0)
+    mn, mn_pers, mn_surv, mn_final, mn_label, mn_kept, sad_dn, pair_dn = side(tree_dn, root_dn, order, -1.0)
 
     ascending = mx_label[mx_final[root_up]].astype(np.int32).reshape(g0, g1)
     descending = mn_label[mn_final[root_dn]].astype(np.int32).reshape(g0, g1)
@@ -274,7 +266,14 @@ def morse_smale(values: np.ndarray, persistence: float = 0.05) -> MorseSmaleComp
     if log.isEnabledFor(logging.DEBUG):
         log.debug(
             "morse_smale %dx%d: %d/%d maxima, %d/%d minima, %d saddles kept (threshold %g)",
-            g0, g1, mx_kept.size, mx.size, mn_kept.size, mn.size, sad.size, threshold,
+            g0,
+            g1,
+            mx_kept.size,
+            mx.size,
+            mn_kept.size,
+            mn.size,
+            sad.size,
+            threshold,
         )
     return MorseSmaleComplex(
         maxima=ij(mx_kept),

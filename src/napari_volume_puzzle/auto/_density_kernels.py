@@ -1,4 +1,4 @@
-"""Numba kernels for :mod:`napari_volume_puzzle.density` (imported lazily)."""
+"""Numba kernels for :mod:`napari_volume_puzzle.auto.density` (imported lazily)."""
 
 from __future__ import annotations
 

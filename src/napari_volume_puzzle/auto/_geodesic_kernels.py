@@ -1,4 +1,4 @@
-"""Numba kernels behind :mod:`napari_volume_puzzle.geodesic`.
+"""Numba kernels behind :mod:`napari_volume_puzzle.auto.geodesic`.
 
 Private module, imported lazily by ``geodesic`` so that importing the public
 API does not import numba. All positions are fractional grid coordinates
@@ -78,13 +78,9 @@ def _direction(c, qi, qj, sgn, dx, dy, gmin2):
     i0, j0, ti, tj = _cell(c, ci, cj)
     vi = sgn * (c[i0, j0, 0] + ti * c[i0, j0, 1] + tj * (c[i0, j0, 2] + ti * c[i0, j0, 3]))
     vj = sgn * (c[i0, j0, 4] + ti * c[i0, j0, 5] + tj * (c[i0, j0, 6] + ti * c[i0, j0, 7]))
-    if qi == 0.0 and vi < 0.0:
+    if (qi == 0.0 and vi < 0.0) or (qi == hi_i and vi > 0.0):
         vi = 0.0
-    elif qi == hi_i and vi > 0.0:
-        vi = 0.0
-    if qj == 0.0 and vj < 0.0:
-        vj = 0.0
-    elif qj == hi_j and vj > 0.0:
+    if (qj == 0.0 and vj < 0.0) or (qj == hi_j and vj > 0.0):
         vj = 0.0
     gi = vi * dx
     gj = vj * dy
@@ -95,8 +91,7 @@ def _direction(c, qi, qj, sgn, dx, dy, gmin2):
 
 
 @njit(cache=True, fastmath=True)
-def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy,
-          gmin2, min_h, border_ends, path, record):
+def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy, gmin2, min_h, border_ends, path, record):
     """Integrate one streamline with unit-speed RK4 and return its length.
 
     Parameters
@@ -164,8 +159,11 @@ def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy,
         lab = labels[_nearest(qi, n0), _nearest(qj, n1)]
         ti = targets[lab, 0]
         tj = targets[lab, 1]
-        if border_ends and (qi == 0.0 or qi == hi_i or qj == 0.0 or qj == hi_j) and (
-                ti == 0 or ti == n0 - 1 or tj == 0 or tj == n1 - 1):
+        if (
+            border_ends
+            and (qi == 0.0 or qi == hi_i or qj == 0.0 or qj == hi_j)
+            and (ti == 0 or ti == n0 - 1 or tj == 0 or tj == n1 - 1)
+        ):
             outside = True
             break
         ei = qi - ti
@@ -175,12 +173,9 @@ def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy,
         k1i, k1j, ok = _direction(c, qi, qj, sgn, dx, dy, gmin2)
         if not ok:
             break
-        k2i, k2j, ok = _direction(c, qi + 0.5 * h * k1i, qj + 0.5 * h * k1j,
-                                  sgn, dx, dy, gmin2)
-        k3i, k3j, ok = _direction(c, qi + 0.5 * h * k2i, qj + 0.5 * h * k2j,
-                                  sgn, dx, dy, gmin2)
-        k4i, k4j, ok = _direction(c, qi + h * k3i, qj + h * k3j,
-                                  sgn, dx, dy, gmin2)
+        k2i, k2j, ok = _direction(c, qi + 0.5 * h * k1i, qj + 0.5 * h * k1j, sgn, dx, dy, gmin2)
+        k3i, k3j, ok = _direction(c, qi + 0.5 * h * k2i, qj + 0.5 * h * k2j, sgn, dx, dy, gmin2)
+        k4i, k4j, ok = _direction(c, qi + h * k3i, qj + h * k3j, sgn, dx, dy, gmin2)
         # the stages must agree in direction: otherwise the step jumps over
         # an extremum or across a ridge / valley line
         turn = min(k1i * k2i + k1j * k2j, k1i * k3i + k1j * k3j, k1i * k4i + k1j * k4j)
@@ -218,11 +213,15 @@ def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy,
         if clamped:
             ds = math.sqrt(((ni - qi) * dx) ** 2 + ((nj - qj) * dy) ** 2)
         else:
-            ds = h / 6.0 * (
-                math.sqrt((k1i * dx) ** 2 + (k1j * dy) ** 2)
-                + 2.0 * math.sqrt((k2i * dx) ** 2 + (k2j * dy) ** 2)
-                + 2.0 * math.sqrt((k3i * dx) ** 2 + (k3j * dy) ** 2)
-                + math.sqrt((k4i * dx) ** 2 + (k4j * dy) ** 2)
+            ds = (
+                h
+                / 6.0
+                * (
+                    math.sqrt((k1i * dx) ** 2 + (k1j * dy) ** 2)
+                    + 2.0 * math.sqrt((k2i * dx) ** 2 + (k2j * dy) ** 2)
+                    + 2.0 * math.sqrt((k3i * dx) ** 2 + (k3j * dy) ** 2)
+                    + math.sqrt((k4i * dx) ** 2 + (k4j * dy) ** 2)
+                )
             )
         s += ds
         qi = ni
@@ -267,8 +266,9 @@ def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy,
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def trace_points(c, asc, maxima, desc, minima, pts, h0, h_max, max_steps, dx, dy,
-                 gmin2, min_h, d_peak, d_valley, peak, valley):
+def trace_points(
+    c, asc, maxima, desc, minima, pts, h0, h_max, max_steps, dx, dy, gmin2, min_h, d_peak, d_valley, peak, valley
+):
     """Trace ascent and descent from every row of ``pts`` (n, 2) in parallel.
 
     Writes ``d_peak``, ``d_valley`` (n,) float64 and ``peak``, ``valley``
@@ -278,10 +278,8 @@ def trace_points(c, asc, maxima, desc, minima, pts, h0, h_max, max_steps, dx, dy
     for k in prange(pts.shape[0]):
         qi = pts[k, 0]
         qj = pts[k, 1]
-        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy,
-                         gmin2, min_h, False, dummy, False)
-        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy,
-                         gmin2, min_h, True, dummy, False)
+        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, False, dummy, False)
+        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, True, dummy, False)
         d_peak[k] = dp
         d_valley[k] = dv
         peak[k] = p
@@ -289,8 +287,9 @@ def trace_points(c, asc, maxima, desc, minima, pts, h0, h_max, max_steps, dx, dy
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def trace_nodes(c, asc, maxima, desc, minima, nodes, h0, h_max, max_steps, dx, dy,
-                gmin2, min_h, d_peak, d_valley, peak, valley):
+def trace_nodes(
+    c, asc, maxima, desc, minima, nodes, h0, h_max, max_steps, dx, dy, gmin2, min_h, d_peak, d_valley, peak, valley
+):
     """Trace from the grid nodes with flat indices ``nodes`` (r,) int64.
 
     Writes into the flat (G0 * G1,) output arrays at those indices.
@@ -301,10 +300,8 @@ def trace_nodes(c, asc, maxima, desc, minima, nodes, h0, h_max, max_steps, dx, d
         k = nodes[r]
         qi = float(k // n1)
         qj = float(k % n1)
-        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy,
-                         gmin2, min_h, False, dummy, False)
-        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy,
-                         gmin2, min_h, True, dummy, False)
+        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, False, dummy, False)
+        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, True, dummy, False)
         d_peak[k] = dp
         d_valley[k] = dv
         peak[k] = p

@@ -55,9 +55,9 @@ logger = logging.getLogger(__name__)
 
 _UINT64_MAX_STR = str(np.iinfo(np.uint64).max)
 _FLOAT_EXACT_MAX = 2**53
-_STANDARDIZE = ("zscore", "robust", None)
-_NAN_POLICIES = ("drop", "impute")
-_CATEGORICAL = ("onehot", "ordinal", "exclude")
+STANDARDIZE = ("zscore", "robust", None)
+NAN_POLICIES = ("drop", "impute")
+CATEGORICAL = ("onehot", "ordinal", "exclude")
 #: IQR of a normal distribution in units of its standard deviation.
 _IQR_TO_STD = 1.3489795003921634
 
@@ -108,14 +108,10 @@ def _ids_from_strings(values: np.ndarray, what: str) -> np.ndarray:
     digits = s.str.lstrip("+").str.replace(r"\.0*$", "", regex=True).str.lstrip("0")
     digits = digits.where(digits.str.len() > 0, "0")
     lengths = digits.str.len()
-    too_big = (lengths > len(_UINT64_MAX_STR)) | (
-        (lengths == len(_UINT64_MAX_STR)) & (digits > _UINT64_MAX_STR)
-    )
+    too_big = (lengths > len(_UINT64_MAX_STR)) | ((lengths == len(_UINT64_MAX_STR)) & (digits > _UINT64_MAX_STR))
     if too_big.any():
         rows = np.flatnonzero(too_big.to_numpy())
-        raise SegmentTableError(
-            f"{what} has ids above 2**64 - 1 at rows {_preview(rows)}"
-        )
+        raise SegmentTableError(f"{what} has ids above 2**64 - 1 at rows {_preview(rows)}")
     return digits.to_numpy(dtype=str).astype(np.uint64)
 
 
@@ -198,13 +194,11 @@ def _volume_array(labels: Any, name: str) -> Any:
     else:
         try:
             arr = np.asarray(labels)
-        except Exception as exc:  # noqa: BLE001 - any conversion failure
+        except Exception as exc:
             raise SegmentTableError(f"{name} is not an array: {exc}") from exc
     kind = np.dtype(arr.dtype).kind
     if kind not in "iu":
-        raise SegmentTableError(
-            f"{name} must have an integer dtype (label ids), got {arr.dtype}"
-        )
+        raise SegmentTableError(f"{name} must have an integer dtype (label ids), got {arr.dtype}")
     return arr
 
 
@@ -258,8 +252,7 @@ def _label_ids(labels: Any, name: str) -> np.ndarray:
     if uniq.dtype.kind == "i" and uniq.size and uniq.min() < 0:
         neg = np.sort(uniq[uniq < 0])
         raise SegmentTableError(
-            f"{name} holds negative values ({_preview(neg)}); segment ids must be "
-            "non-negative (0 = background)"
+            f"{name} holds negative values ({_preview(neg)}); segment ids must be non-negative (0 = background)"
         )
     uniq = np.sort(uniq.astype(np.uint64))
     if uniq.size and uniq[0] == 0:
@@ -380,34 +373,26 @@ class SegmentTable:
         if frame is None:
             frame = pd.DataFrame(index=pd.RangeIndex(n))
         if not isinstance(frame, pd.DataFrame):
-            raise SegmentTableError(
-                f"frame must be a pandas DataFrame, got {type(frame).__name__}"
-            )
+            raise SegmentTableError(f"frame must be a pandas DataFrame, got {type(frame).__name__}")
         if len(frame) != n:
-            raise SegmentTableError(
-                f"frame has {len(frame)} rows but ids has {n} entries"
-            )
+            raise SegmentTableError(f"frame has {len(frame)} rows but ids has {n} entries")
         if has_attributes is None:
             has = np.ones(n, dtype=bool)
         else:
             has = np.asarray(has_attributes)
             if has.shape != (n,) or has.dtype != bool:
                 raise SegmentTableError(
-                    f"has_attributes must be a boolean array of shape ({n},), "
-                    f"got {has.dtype} {has.shape}"
+                    f"has_attributes must be a boolean array of shape ({n},), got {has.dtype} {has.shape}"
                 )
         if (ids_u == 0).any():
-            raise SegmentTableError(
-                "ids contains 0, the background; drop that row or use from_dataframe"
-            )
+            raise SegmentTableError("ids contains 0, the background; drop that row or use from_dataframe")
         order = np.argsort(ids_u, kind="stable")
         sorted_ids = ids_u[order]
         dup_mask = sorted_ids[1:] == sorted_ids[:-1]
         if dup_mask.any():
             dups = np.unique(sorted_ids[1:][dup_mask])
             raise SegmentTableError(
-                f"duplicate segment ids ({dups.size}): {_preview(dups)}; "
-                "each segment must have exactly one row"
+                f"duplicate segment ids ({dups.size}): {_preview(dups)}; each segment must have exactly one row"
             )
         names = [str(c) for c in frame.columns]
         name_counts = pd.Series(names, dtype=object).value_counts()
@@ -461,9 +446,7 @@ class SegmentTable:
     # ---------------------------------------------------------------- constructors
 
     @classmethod
-    def from_dataframe(
-        cls, df: pd.DataFrame, *, label_column: str | None = None
-    ) -> SegmentTable:
+    def from_dataframe(cls, df: pd.DataFrame, *, label_column: str | None = None) -> SegmentTable:
         """Build a table from a DataFrame (e.g. napari's ``layer.features``).
 
         Parameters
@@ -487,15 +470,12 @@ class SegmentTable:
         if isinstance(df, dict):
             df = pd.DataFrame(df)
         if not isinstance(df, pd.DataFrame):
-            raise SegmentTableError(
-                f"df must be a pandas DataFrame, got {type(df).__name__}"
-            )
+            raise SegmentTableError(f"df must be a pandas DataFrame, got {type(df).__name__}")
         columns = [str(c) for c in df.columns]
         if label_column is not None:
             if label_column not in columns:
                 raise SegmentTableError(
-                    f"label_column {label_column!r} is not a column of the table; "
-                    f"available columns: {columns}"
+                    f"label_column {label_column!r} is not a column of the table; available columns: {columns}"
                 )
             id_col: str | None = label_column
         elif "label" in columns:
@@ -510,9 +490,7 @@ class SegmentTable:
             attrs = df.drop(columns=df.columns[pos])
             source = f"column {id_col!r}"
         elif df.index.name == "label":
-            ids = _to_uint64_ids(
-                pd.Series(df.index.to_numpy(), dtype=df.index.dtype), "index 'label'"
-            )
+            ids = _to_uint64_ids(pd.Series(df.index.to_numpy(), dtype=df.index.dtype), "index 'label'")
             attrs = df
             source = "the DataFrame index 'label'"
         else:
@@ -529,9 +507,7 @@ class SegmentTable:
         return cls(ids, attrs)
 
     @classmethod
-    def from_csv(
-        cls, path: str | os.PathLike, *, label_column: str | None = None, **kw: Any
-    ) -> SegmentTable:
+    def from_csv(cls, path: str | os.PathLike, *, label_column: str | None = None, **kw: Any) -> SegmentTable:
         """Read a CSV file; the id column is parsed as text, then exactly as integers.
 
         Parameters
@@ -559,7 +535,7 @@ class SegmentTable:
             if dtype is None:
                 dtype = {}
             elif not isinstance(dtype, dict):
-                dtype = {c: dtype for c in columns}
+                dtype = dict.fromkeys(columns, dtype)
             else:
                 dtype = dict(dtype)
             dtype[id_col] = str  # exact: never parsed as float
@@ -577,9 +553,7 @@ class SegmentTable:
         return cls.from_dataframe(df, label_column=label_column)
 
     @classmethod
-    def from_parquet(
-        cls, path: str | os.PathLike, *, label_column: str | None = None, **kw: Any
-    ) -> SegmentTable:
+    def from_parquet(cls, path: str | os.PathLike, *, label_column: str | None = None, **kw: Any) -> SegmentTable:
         """Read a Parquet file (uint64 ids stay exact).
 
         Parameters
@@ -614,9 +588,7 @@ class SegmentTable:
 
     def _check_column(self, name: Any, argument: str) -> str:
         if not isinstance(name, str) or name not in self.frame.columns:
-            raise SegmentTableError(
-                f"{argument}: unknown column {name!r}; available columns: {self.columns}"
-            )
+            raise SegmentTableError(f"{argument}: unknown column {name!r}; available columns: {self.columns}")
         return name
 
     def column(self, name: str) -> np.ndarray:
@@ -640,8 +612,7 @@ class SegmentTable:
         self._check_column(name, "name")
         if name not in self.numeric_columns:
             raise SegmentTableError(
-                f"column {name!r} is categorical, not numeric; numeric columns: "
-                f"{self.numeric_columns}"
+                f"column {name!r} is categorical, not numeric; numeric columns: {self.numeric_columns}"
             )
         return _series_as_float(self.frame[name])
 
@@ -701,10 +672,7 @@ class SegmentTable:
         in_volume[pos_c[found]] = True
         if not in_volume.all():
             gone = self.ids[~in_volume]
-            _warn(
-                f"{gone.size} segment id(s) of the table are not in the volume and were "
-                f"dropped: {_preview(gone)}"
-            )
+            _warn(f"{gone.size} segment id(s) of the table are not in the volume and were dropped: {_preview(gone)}")
         if not found.all():
             absent = vol[~found]
             _warn(
@@ -721,9 +689,7 @@ class SegmentTable:
             index=pd.RangeIndex(vol.size),
         )
         has = found & self.has_attributes[pos_c] if n else found
-        return self._from_parts(
-            vol, frame, has, self.numeric_columns, self.categorical_columns
-        )
+        return self._from_parts(vol, frame, has, self.numeric_columns, self.categorical_columns)
 
     # ------------------------------------------------------------- feature matrix
 
@@ -778,23 +744,14 @@ class SegmentTable:
             Bad argument value, unknown / non-numeric column, empty selection, fewer than
             3 segments, or no usable column.
         """
-        if standardize not in _STANDARDIZE:
-            raise SegmentTableError(
-                f"standardize must be one of {_STANDARDIZE}, got {standardize!r}"
-            )
-        if nan_policy not in _NAN_POLICIES:
-            raise SegmentTableError(
-                f"nan_policy must be one of {_NAN_POLICIES}, got {nan_policy!r}"
-            )
-        if categorical not in _CATEGORICAL:
-            raise SegmentTableError(
-                f"categorical must be one of {_CATEGORICAL}, got {categorical!r}"
-            )
+        if standardize not in STANDARDIZE:
+            raise SegmentTableError(f"standardize must be one of {STANDARDIZE}, got {standardize!r}")
+        if nan_policy not in NAN_POLICIES:
+            raise SegmentTableError(f"nan_policy must be one of {NAN_POLICIES}, got {nan_policy!r}")
+        if categorical not in CATEGORICAL:
+            raise SegmentTableError(f"categorical must be one of {CATEGORICAL}, got {categorical!r}")
         if columns is None:
-            selected = [
-                c for c in self.columns
-                if c in self.numeric_columns or categorical != "exclude"
-            ]
+            selected = [c for c in self.columns if c in self.numeric_columns or categorical != "exclude"]
             if not selected:
                 raise SegmentTableError(
                     "the table has no usable columns "
@@ -820,8 +777,7 @@ class SegmentTable:
         rows = np.flatnonzero(self.has_attributes).astype(np.int64)
         if rows.size < 3:
             raise SegmentTableError(
-                f"a feature matrix needs at least 3 segments with attributes, the table "
-                f"has {rows.size}"
+                f"a feature matrix needs at least 3 segments with attributes, the table has {rows.size}"
             )
 
         # raw columns over the attribute rows: ('num', float values) or ('cat', codes)
@@ -851,9 +807,7 @@ class SegmentTable:
             raw = [raw[j] for j in kept]
             masks = [masks[j] for j in kept]
         if not raw:
-            raise SegmentTableError(
-                "no usable columns: every selected column is entirely missing"
-            )
+            raise SegmentTableError("no usable columns: every selected column is entirely missing")
 
         bad_rows = np.logical_or.reduce(masks) if len(masks) > 1 else masks[0].copy()
         if bad_rows.any():
@@ -927,10 +881,7 @@ class SegmentTable:
                 q25, centre, q75 = np.percentile(v, [25.0, 50.0, 75.0])
                 scale = (q75 - q25) / _IQR_TO_STD
                 if scale == 0:
-                    _warn(
-                        f"column {c!r} has zero interquartile range; scaled by its "
-                        "standard deviation instead"
-                    )
+                    _warn(f"column {c!r} has zero interquartile range; scaled by its standard deviation instead")
                     scale = v.std()
             if not (np.isfinite(scale) and scale > 0 and np.isfinite(centre)):
                 # spread too small (or too large) for float64 arithmetic
@@ -944,10 +895,7 @@ class SegmentTable:
                 f"feature matrix: {_preview(constant)}"
             )
         if not fills:
-            raise SegmentTableError(
-                "no usable columns: every selected column is constant over the "
-                f"{m_rows} segments"
-            )
+            raise SegmentTableError(f"no usable columns: every selected column is constant over the {m_rows} segments")
 
         # fill C-ordered X in row blocks that stay in cache (strided column writes)
         X = np.empty((m_rows, len(names)), dtype=np.float64)
@@ -995,9 +943,7 @@ def read_table(
     """
     if isinstance(source, SegmentTable):
         if kw:
-            raise SegmentTableError(
-                f"source is already a SegmentTable; unexpected options {sorted(kw)}"
-            )
+            raise SegmentTableError(f"source is already a SegmentTable; unexpected options {sorted(kw)}")
         table = source
     elif isinstance(source, pd.DataFrame | dict):
         table = SegmentTable.from_dataframe(source, **kw)
@@ -1015,13 +961,11 @@ def read_table(
             table = SegmentTable.from_parquet(path, **kw)
         else:
             raise SegmentTableError(
-                f"source: unsupported file type {suffix!r} for {path.name!r}; "
-                "use .csv, .tsv, .parquet or .pq"
+                f"source: unsupported file type {suffix!r} for {path.name!r}; use .csv, .tsv, .parquet or .pq"
             )
     else:
         raise SegmentTableError(
-            "source must be a DataFrame or a path to a CSV / Parquet file, got "
-            f"{type(source).__name__}"
+            f"source must be a DataFrame or a path to a CSV / Parquet file, got {type(source).__name__}"
         )
     if labels is not None:
         table = table.align(labels)

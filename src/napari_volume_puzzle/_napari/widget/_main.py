@@ -3,7 +3,7 @@
 Three ways to colour the segments of a napari Labels layer, one tab each:
 
 * **Automatic** - the density-based transfer function of the paper
-  (:func:`~napari_volume_puzzle.pipeline.auto_transfer_function`), computed in a background
+  (:func:`~napari_volume_puzzle.auto.pipeline.auto_transfer_function`), computed in a background
   thread; the result view shows the 2D density with its peaks and valleys and the
   embedding coloured by each segment's RGBA. Peak colours and opacities, the valley colour
   and alpha(sigma) are edited with cheap :meth:`AutoResult.recolor` calls; bandwidth,
@@ -24,9 +24,11 @@ traceback dialog. Heavy modules (numerics, numba, umap) are imported only when u
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import warnings
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from napari.utils.notifications import show_error, show_info, show_warning
@@ -55,9 +57,10 @@ from qtpy.QtWidgets import (
     QWidget,
 )
 
+from ..reader import METADATA_KEY
 from ._plot import Line, Marker, PlotCanvas, bar_image, grid_image, scatter_image, to_unit
 
-__all__ = ["VolumePuzzleWidget", "SIGMA_POINTS", "RAMP_POINTS"]
+__all__ = ["RAMP_POINTS", "SIGMA_POINTS", "VolumePuzzleWidget"]
 
 logger = logging.getLogger(__name__)
 
@@ -65,7 +68,6 @@ logger = logging.getLogger(__name__)
 SIGMA_POINTS: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: attribute positions (0 = range start, 1 = range end) of the 1D / 2D opacity control points
 RAMP_POINTS: tuple[float, ...] = (0.0, 0.5, 1.0)
-METADATA_KEY = "segment_table"
 _HIST_BINS = 64
 
 
@@ -102,7 +104,7 @@ def _matches_features(table: Any, features: Any) -> bool:
 def _fit_peaks(tf: Any, n_peaks: int) -> Any:
     """An AutoTransferFunction with exactly ``n_peaks`` peaks: cut, or padded with new
     distinct colours at full opacity."""
-    from ..transfer import categorical_palette
+    from ...transfer import categorical_palette
 
     k = min(tf.n_peaks, n_peaks)
     colors = np.vstack([tf.peak_colors[:k], categorical_palette(n_peaks)[k:]])
@@ -134,12 +136,12 @@ class VolumePuzzleWidget(QWidget):
 
     def __init__(self, napari_viewer: Any, parent: QWidget | None = None) -> None:
         super().__init__(parent)
-        from ..transfer import COLORMAPS
+        from ...transfer import COLORMAPS
 
         # napari hands plugin widgets a public-only proxy of the viewer that re-wraps every
         # layer it returns; the widget needs the layers themselves (identity, colours) and
         # the custom renderer the real viewer, so use the object behind the proxy
-        from ._private import unwrap_viewer
+        from .._private import unwrap_viewer
 
         self.viewer = unwrap_viewer(napari_viewer)
         self._layer: Any = None
@@ -205,14 +207,12 @@ class VolumePuzzleWidget(QWidget):
             emitter.connect(self._refresh_layers)
         self._refresh_layers()
 
-    def closeEvent(self, event: Any) -> None:  # noqa: N802 (Qt API)
+    def closeEvent(self, event: Any) -> None:
         """Stop following the viewer's layers and take the custom renderer out."""
         layers = self.viewer.layers
         for emitter in (layers.events.inserted, layers.events.removed, layers.events.reordered):
-            try:
+            with contextlib.suppress(TypeError, ValueError, RuntimeError):
                 emitter.disconnect(self._refresh_layers)
-            except (TypeError, ValueError, RuntimeError):
-                pass
         self._recompute_timer.stop()
         self._drop_puzzle()
         self._follow_features(self._layer, False)
@@ -231,8 +231,9 @@ class VolumePuzzleWidget(QWidget):
         self.measure_button = QPushButton("Measure attributes")
         self.measure_button.clicked.connect(self.measure)
         self.load_table_button = QPushButton("Load table...")
-        self.load_table_button.clicked.connect(lambda: self._ask_path(self.load_table, save=False,
-                                                                      filter="Tables (*.csv *.tsv *.parquet *.pq)"))
+        self.load_table_button.clicked.connect(
+            lambda: self._ask_path(self.load_table, save=False, filter="Tables (*.csv *.tsv *.parquet *.pq)")
+        )
         row.addWidget(self.measure_button)
         row.addWidget(self.load_table_button)
         form.addRow(row)
@@ -250,8 +251,10 @@ class VolumePuzzleWidget(QWidget):
         row.addWidget(none_button)
         form.addRow(row)
         self.renderer_check = QCheckBox("custom 3D renderer")
-        self.renderer_check.setToolTip("Show the layer with the plugin's label-volume ray caster "
-                                       "(falls back to napari's Labels rendering on failure)")
+        self.renderer_check.setToolTip(
+            "Show the layer with the plugin's label-volume ray caster "
+            "(falls back to napari's Labels rendering on failure)"
+        )
         self.renderer_check.toggled.connect(self._on_renderer_toggled)
         form.addRow(self.renderer_check)
         return box
@@ -275,8 +278,7 @@ class VolumePuzzleWidget(QWidget):
         self.bandwidth_value.setRange(1e-4, 1e6)
         self.bandwidth_value.setValue(0.5)
         self.bandwidth_value.setEnabled(False)
-        self.bandwidth_combo.currentTextChanged.connect(
-            lambda t: self.bandwidth_value.setEnabled(t == "value"))
+        self.bandwidth_combo.currentTextChanged.connect(lambda t: self.bandwidth_value.setEnabled(t == "value"))
         row.addWidget(self.bandwidth_combo)
         row.addWidget(self.bandwidth_value)
         form.addRow("Bandwidth", row)
@@ -394,8 +396,7 @@ class VolumePuzzleWidget(QWidget):
         self.cmap2d_combos = [self._colormap_combo("blue"), self._colormap_combo("red")]
         self.ramp2d_sliders: list[list[QSlider]] = []
         for axis, name in enumerate(("x", "y")):
-            self.attr2d_combos[axis].currentIndexChanged.connect(
-                lambda _i, a=axis: self._on_attr2d_changed(a))
+            self.attr2d_combos[axis].currentIndexChanged.connect(lambda _i, a=axis: self._on_attr2d_changed(a))
             self.cmap2d_combos[axis].currentIndexChanged.connect(self._on_2d_edit)
             form.addRow(f"Attribute {name}", self.attr2d_combos[axis])
             form.addRow(f"Colormap {name}", self.cmap2d_combos[axis])
@@ -435,7 +436,7 @@ class VolumePuzzleWidget(QWidget):
 
     def _with_table_warnings(self, fn: Callable, *args: Any, **kw: Any) -> Any:
         """Run ``fn``; SegmentTableWarnings it emits become warning notifications."""
-        from ..table import SegmentTableWarning
+        from ...data.table import SegmentTableWarning
 
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", SegmentTableWarning)
@@ -445,7 +446,7 @@ class VolumePuzzleWidget(QWidget):
 
     def _show_warnings(self, caught: list) -> None:
         """SegmentTableWarnings become notifications; other warnings are re-issued."""
-        from ..table import SegmentTableWarning
+        from ...data.table import SegmentTableWarning
 
         for w in caught:
             if issubclass(w.category, SegmentTableWarning):
@@ -506,12 +507,12 @@ class VolumePuzzleWidget(QWidget):
 
     @property
     def table(self) -> Any:
-        """The :class:`~napari_volume_puzzle.table.SegmentTable` in use (or None)."""
+        """The :class:`~napari_volume_puzzle.data.table.SegmentTable` in use (or None)."""
         return self._table
 
     @property
     def result(self) -> Any:
-        """The current :class:`~napari_volume_puzzle.pipeline.AutoResult` (or None)."""
+        """The current :class:`~napari_volume_puzzle.auto.pipeline.AutoResult` (or None)."""
         return self._result
 
     def _on_layer_choice(self, index: int) -> None:
@@ -577,7 +578,7 @@ class VolumePuzzleWidget(QWidget):
         self._set_table(table, source)
 
     def _table_from_layer(self, layer: Any) -> tuple[Any, str]:
-        from ..table import SegmentTable
+        from ...data.table import SegmentTable
 
         meta = getattr(layer, "metadata", {}) or {}
         stored = meta.get(METADATA_KEY)
@@ -602,11 +603,16 @@ class VolumePuzzleWidget(QWidget):
             item.setCheckState(Qt.Checked)
             self.attribute_list.addItem(item)
         if table is None:
-            self.table_label.setText("no attribute table: measure the segments or load a table"
-                                     if self._layer is not None else "no Labels layer")
+            self.table_label.setText(
+                "no attribute table: measure the segments or load a table"
+                if self._layer is not None
+                else "no Labels layer"
+            )
         else:
-            self.table_label.setText(f"{len(table)} segments, {len(names_numeric)} numeric and "
-                                     f"{len(names_cat)} categorical attributes ({source})")
+            self.table_label.setText(
+                f"{len(table)} segments, {len(names_numeric)} numeric and "
+                f"{len(names_cat)} categorical attributes ({source})"
+            )
         for combo, default in ((self.attr1d_combo, 0), (self.attr2d_combos[0], 0), (self.attr2d_combos[1], 1)):
             combo.blockSignals(True)
             combo.clear()
@@ -645,7 +651,7 @@ class VolumePuzzleWidget(QWidget):
         if self._layer is None:
             self._notify("error", "Load table: no Labels layer selected")
             return
-        from ..table import read_table
+        from ...data.table import read_table
 
         layer = self._layer
         data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data
@@ -673,26 +679,29 @@ class VolumePuzzleWidget(QWidget):
         if img_layer is not None:
             image = img_layer.data[0] if getattr(img_layer, "multiscale", False) else img_layer.data
             if tuple(image.shape) != tuple(data.shape):
-                self._notify("error", f"Measure attributes: intensity image {img_layer.name!r} has shape "
-                                      f"{image.shape}, the labels {data.shape}")
+                self._notify(
+                    "error",
+                    f"Measure attributes: intensity image {img_layer.name!r} has shape "
+                    f"{image.shape}, the labels {data.shape}",
+                )
                 return
-        spacing = tuple(float(s) for s in layer.scale[-data.ndim:])
+        spacing = tuple(float(s) for s in layer.scale[-data.ndim :])
 
         def job() -> Any:
-            from ..measure import measure_segments
+            from ...data.measure import measure_segments
 
             self.progress_changed.emit("measure", 0.1)
             # a lazy (e.g. dask) array is read here, in the worker, not in the GUI thread
-            return measure_segments(np.asarray(data), image=None if image is None else np.asarray(image),
-                                    spacing=spacing)
+            return measure_segments(
+                np.asarray(data), image=None if image is None else np.asarray(image), spacing=spacing
+            )
 
         def done(df: Any) -> None:
-            from ..table import SegmentTable
+            from ...data.table import SegmentTable
 
             if self._layer is not layer:
                 return
-            table = self._guard("Measure attributes", self._with_table_warnings,
-                                SegmentTable.from_dataframe, df)
+            table = self._guard("Measure attributes", self._with_table_warnings, SegmentTable.from_dataframe, df)
             if table is None:
                 return
             self._own_tables[id(layer)] = (layer, table)
@@ -769,11 +778,18 @@ class VolumePuzzleWidget(QWidget):
         rule = self.bandwidth_combo.currentText()
         return float(self.bandwidth_value.value()) if rule == "value" else rule
 
-    def auto_parameters(self) -> dict:
-        """The automatic tab's parameters as keyword arguments of ``auto_transfer_function``."""
-        return {"method": self.method_combo.currentText(), "grid_size": int(self.grid_spin.value()),
-                "bandwidth": self._bandwidth(), "persistence": float(self.persistence_spin.value()),
-                "interpolation": self.interpolation_combo.currentText(), "seed": int(self.seed_spin.value())}
+    def auto_parameters(self) -> Any:
+        """The automatic tab's parameters, an :class:`~napari_volume_puzzle.auto.params.AutoParams`."""
+        from ...auto.params import AutoParams
+
+        return AutoParams(
+            method=self.method_combo.currentText(),
+            grid_size=int(self.grid_spin.value()),
+            bandwidth=self._bandwidth(),
+            persistence=float(self.persistence_spin.value()),
+            interpolation=self.interpolation_combo.currentText(),
+            seed=int(self.seed_spin.value()),
+        )
 
     def run(self) -> None:
         """Compute the automatic transfer function in a background worker."""
@@ -790,18 +806,21 @@ class VolumePuzzleWidget(QWidget):
             self._notify("error", "Run: no attributes selected")
             return
         if len(self._table) < 3:
-            self._notify("error", f"Run: the table has {len(self._table)} segment(s); "
-                                  "the automatic transfer function needs at least 3")
+            self._notify(
+                "error",
+                f"Run: the table has {len(self._table)} segment(s); the automatic transfer function needs at least 3",
+            )
             return
         params = self.auto_parameters()
         table, layer = self._table, self._layer
         transfer = None
 
         def job() -> Any:
-            from ..pipeline import auto_transfer_function
+            from ...auto.pipeline import auto_transfer_function
 
-            return auto_transfer_function(table, attributes, progress=self._emit_progress,
-                                          transfer=transfer, **params)
+            return auto_transfer_function(
+                table, attributes, params=params, progress=self._emit_progress, transfer=transfer
+            )
 
         self._start(job, lambda r: self._on_result(r, layer), "Run")
 
@@ -817,8 +836,11 @@ class VolumePuzzleWidget(QWidget):
             self._pending_recompute = True
             return
         p = self.auto_parameters()
-        changes = {k: p[k] for k in ("bandwidth", "grid_size", "persistence", "interpolation")
-                   if p[k] != result.params.get(k)}
+        changes = {
+            k: getattr(p, k)
+            for k in ("bandwidth", "grid_size", "persistence", "interpolation")
+            if getattr(p, k) != getattr(result.params, k)
+        }
         if not changes:
             return
         layer = self._result_layer
@@ -916,15 +938,17 @@ class VolumePuzzleWidget(QWidget):
         tf = r.transfer
         maxima = np.asarray(r.complex.maxima).reshape(-1, 2)
         minima = np.asarray(r.complex.minima).reshape(-1, 2)
-        markers = [Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), tuple(tf.peak_colors[k]), "^", str(k))
-                   for k, (i, j) in enumerate(maxima.tolist())]
-        markers += [Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), (0.8, 0.8, 0.8), "x")
-                    for i, j in minima.tolist()]
+        markers = [
+            Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), tuple(tf.peak_colors[k]), "^", str(k))
+            for k, (i, j) in enumerate(maxima.tolist())
+        ]
+        markers += [Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), (0.8, 0.8, 0.8), "x") for i, j in minima.tolist()]
         self.density_plot.set_content(grid_image(d.values), markers, title="density")
         u = to_unit(r.embedding[:, 0], x0, x1)
         v = to_unit(r.embedding[:, 1], y0, y1)
-        self.embedding_plot.set_content(scatter_image(u, v, r.rgba, size=256, point=3),
-                                        [m for m in markers if m.shape == "^"], title="embedding")
+        self.embedding_plot.set_content(
+            scatter_image(u, v, r.rgba, size=256, point=3), [m for m in markers if m.shape == "^"], title="embedding"
+        )
 
     # ------------------------------------------------------------- cheap edits
     def _recolor(self, **changes: Any) -> None:
@@ -994,8 +1018,7 @@ class VolumePuzzleWidget(QWidget):
             self.set_valley_color(rgb)
 
     # ------------------------------------------------------------- save / load
-    def _ask_path(self, action: Callable[[str], None], *, save: bool,
-                  filter: str = "JSON (*.json)") -> None:
+    def _ask_path(self, action: Callable[[str], None], *, save: bool, filter: str = "JSON (*.json)") -> None:
         if save:
             path, _ = QFileDialog.getSaveFileName(self, "Save", "", filter)
         else:
@@ -1022,7 +1045,7 @@ class VolumePuzzleWidget(QWidget):
         if self._layer is None:
             self._notify("error", "Load result: no Labels layer selected")
             return
-        from ..pipeline import load_result
+        from ...auto.pipeline import load_result
 
         result = self._guard("Load result", load_result, path)
         if result is None:
@@ -1033,26 +1056,32 @@ class VolumePuzzleWidget(QWidget):
         self._on_result(result, self._layer)
         self._status(f"result loaded from {path}")
 
-    def _set_auto_parameters(self, p: dict) -> None:
-        widgets = [self.method_combo, self.grid_spin, self.bandwidth_combo, self.bandwidth_value,
-                   self.persistence_spin, self.interpolation_combo, self.seed_spin]
+    def _set_auto_parameters(self, p: Any) -> None:
+        widgets = [
+            self.method_combo,
+            self.grid_spin,
+            self.bandwidth_combo,
+            self.bandwidth_value,
+            self.persistence_spin,
+            self.interpolation_combo,
+            self.seed_spin,
+        ]
         for w in widgets:
             w.blockSignals(True)
         try:
-            if p.get("method") in ("umap", "pca", "tsne"):
-                self.method_combo.setCurrentText(p["method"])
-            self.grid_spin.setValue(int(p.get("grid_size", self.grid_spin.value())))
-            bw = p.get("bandwidth", "scott")
+            if self.method_combo.findText(p.method) >= 0:
+                self.method_combo.setCurrentText(p.method)
+            self.grid_spin.setValue(p.grid_size)
+            bw = p.bandwidth
             if isinstance(bw, str):
                 self.bandwidth_combo.setCurrentText(bw)
             else:
                 self.bandwidth_combo.setCurrentText("value")
                 self.bandwidth_value.setValue(float(np.ravel(bw)[0]))
             self.bandwidth_value.setEnabled(self.bandwidth_combo.currentText() == "value")
-            self.persistence_spin.setValue(float(p.get("persistence", self.persistence_spin.value())))
-            if p.get("interpolation") in ("geodesic", "linear"):
-                self.interpolation_combo.setCurrentText(p["interpolation"])
-            self.seed_spin.setValue(int(p.get("seed", 0)))
+            self.persistence_spin.setValue(p.persistence)
+            self.interpolation_combo.setCurrentText(p.interpolation)
+            self.seed_spin.setValue(p.seed)
         finally:
             for w in widgets:
                 w.blockSignals(False)
@@ -1079,7 +1108,7 @@ class VolumePuzzleWidget(QWidget):
 
     def load_transfer_function(self, path: str) -> None:
         """Load a transfer function; its kind selects the tab it goes to."""
-        from ..transfer import AutoTransferFunction, TransferFunction1D, load_transfer_function
+        from ...transfer import AutoTransferFunction, TransferFunction1D, load_transfer_function
 
         tf = self._guard("Load transfer function", load_transfer_function, path)
         if tf is None:
@@ -1089,8 +1118,11 @@ class VolumePuzzleWidget(QWidget):
                 self._notify("error", "Load transfer function: run the automatic transfer function first")
                 return
             if tf.n_peaks != self._result.n_peaks:
-                self._notify("warning", f"Load transfer function: it has {tf.n_peaks} peaks, the result "
-                                        f"{self._result.n_peaks}; extra peaks dropped / missing ones default")
+                self._notify(
+                    "warning",
+                    f"Load transfer function: it has {tf.n_peaks} peaks, the result "
+                    f"{self._result.n_peaks}; extra peaks dropped / missing ones default",
+                )
                 tf = _fit_peaks(tf, self._result.n_peaks)
             self.tabs.setCurrentIndex(0)
             self._recolor(transfer=tf)
@@ -1105,8 +1137,11 @@ class VolumePuzzleWidget(QWidget):
         return [] if self._table is None else list(self._table.numeric_columns)
 
     def _colormap_of(self, combo: QComboBox, custom: Any = None) -> Any:
-        if custom is not None and combo.currentIndex() == combo.count() - 1 and \
-                combo.currentText().startswith("custom"):
+        if (
+            custom is not None
+            and combo.currentIndex() == combo.count() - 1
+            and combo.currentText().startswith("custom")
+        ):
             return custom
         return combo.currentText()
 
@@ -1115,24 +1150,32 @@ class VolumePuzzleWidget(QWidget):
 
     def transfer_1d(self) -> Any:
         """The 1D tab's :class:`~napari_volume_puzzle.transfer.TransferFunction1D` (None without attributes)."""
-        from ..transfer import TransferFunction1D
+        from ...transfer import TransferFunction1D
 
         attr = self.attr1d_combo.currentText()
         if not attr:
             return None
-        return TransferFunction1D(attr, self._colormap_of(self.cmap1d_combo, self._cmap_1d_custom),
-                                  self._ramp_points(self.ramp1d_sliders), self._range_1d)
+        return TransferFunction1D(
+            attr,
+            self._colormap_of(self.cmap1d_combo, self._cmap_1d_custom),
+            self._ramp_points(self.ramp1d_sliders),
+            self._range_1d,
+        )
 
     def transfer_2d(self) -> Any:
         """The 2D tab's :class:`~napari_volume_puzzle.transfer.TransferFunction2D` (None without attributes)."""
-        from ..transfer import TransferFunction2D
+        from ...transfer import TransferFunction2D
 
         ax, ay = (c.currentText() for c in self.attr2d_combos)
         if not ax or not ay:
             return None
-        return TransferFunction2D((ax, ay), tuple(c.currentText() for c in self.cmap2d_combos),
-                                  tuple(self._ramp_points(s) for s in self.ramp2d_sliders),
-                                  tuple(self._ranges_2d), self.mix_slider.value() / 100.0)
+        return TransferFunction2D(
+            (ax, ay),
+            tuple(c.currentText() for c in self.cmap2d_combos),
+            tuple(self._ramp_points(s) for s in self.ramp2d_sliders),
+            tuple(self._ranges_2d),
+            self.mix_slider.value() / 100.0,
+        )
 
     def _on_attr1d_changed(self, *args: Any) -> None:
         self._range_1d = None
@@ -1193,8 +1236,11 @@ class VolumePuzzleWidget(QWidget):
         rgba = np.column_stack([tf.colormap(t), tf.opacity(t)])
         heights = np.sqrt(counts / max(counts.max(), 1))  # sqrt: small bins stay visible
         curve = np.column_stack([np.linspace(0, 1, 101), tf.opacity(np.linspace(0, 1, 101))])
-        self.plot_1d.set_content(bar_image(heights, rgba), lines=[Line(curve, (1.0, 1.0, 1.0))],
-                                 title=f"{tf.attribute}  [{lo:.4g}, {hi:.4g}]")
+        self.plot_1d.set_content(
+            bar_image(heights, rgba),
+            lines=[Line(curve, (1.0, 1.0, 1.0))],
+            title=f"{tf.attribute}  [{lo:.4g}, {hi:.4g}]",
+        )
 
     def _update_2d_plot(self) -> None:
         if not hasattr(self, "plot_2d"):
@@ -1215,16 +1261,18 @@ class VolumePuzzleWidget(QWidget):
                 rng = (float(f.min()), float(f.max())) if f.size else (0.0, 1.0)
             return to_unit(vals, *rng)
 
-        self.plot_2d.set_content(scatter_image(unit(a, tf.ranges[0]), unit(b, tf.ranges[1]), rgba,
-                                               size=256, point=3),
-                                 title=f"{tf.attributes[0]} vs {tf.attributes[1]}")
+        self.plot_2d.set_content(
+            scatter_image(unit(a, tf.ranges[0]), unit(b, tf.ranges[1]), rgba, size=256, point=3),
+            title=f"{tf.attributes[0]} vs {tf.attributes[1]}",
+        )
 
     def _set_1d_controls(self, tf: Any) -> None:
-        from ..transfer import COLORMAPS
+        from ...transfer import COLORMAPS
 
         if tf.attribute not in self._numeric():
-            self._notify("error", f"Load transfer function: attribute {tf.attribute!r} is not a numeric "
-                                  "attribute of the table")
+            self._notify(
+                "error", f"Load transfer function: attribute {tf.attribute!r} is not a numeric attribute of the table"
+            )
             return
         widgets = [self.attr1d_combo, self.cmap1d_combo] + self.ramp1d_sliders
         for w in widgets:
@@ -1247,8 +1295,7 @@ class VolumePuzzleWidget(QWidget):
         finally:
             for w in widgets:
                 w.blockSignals(False)
-        if len(tf.opacity.points) != len(RAMP_POINTS) or \
-                not np.allclose(tf.opacity.points[:, 0], RAMP_POINTS):
+        if len(tf.opacity.points) != len(RAMP_POINTS) or not np.allclose(tf.opacity.points[:, 0], RAMP_POINTS):
             self._notify("warning", f"opacity resampled at {RAMP_POINTS} of the range")
         if self.tabs.currentIndex() != 1:
             self.tabs.setCurrentIndex(1)  # applies
@@ -1259,14 +1306,16 @@ class VolumePuzzleWidget(QWidget):
     def _set_2d_controls(self, tf: Any) -> None:
         missing = [a for a in tf.attributes if a not in self._numeric()]
         if missing:
-            self._notify("error", f"Load transfer function: attribute(s) {missing} are not numeric "
-                                  "attributes of the table")
+            self._notify(
+                "error", f"Load transfer function: attribute(s) {missing} are not numeric attributes of the table"
+            )
             return
         bad = [c.name for c in tf.colormaps if c.name not in self._colormap_names]
         if bad:
             self._notify("warning", "Load transfer function: custom 2D colormaps are shown as 'gray'")
-        widgets = self.attr2d_combos + self.cmap2d_combos + [self.mix_slider] + \
-            [s for ss in self.ramp2d_sliders for s in ss]
+        widgets = (
+            self.attr2d_combos + self.cmap2d_combos + [self.mix_slider] + [s for ss in self.ramp2d_sliders for s in ss]
+        )
         for w in widgets:
             w.blockSignals(True)
         try:
@@ -1299,11 +1348,11 @@ class VolumePuzzleWidget(QWidget):
                 self._puzzle.set_colors(segment_ids, rgba)
                 self.colors_applied.emit()
                 return
-            except Exception as exc:  # noqa: BLE001 - any renderer failure falls back
+            except Exception as exc:
                 logger.debug("custom renderer failed", exc_info=True)
                 self._notify("warning", f"custom 3D renderer failed ({exc}); using napari's Labels rendering")
                 self._drop_puzzle(uncheck=True)
-        from .colors import apply_segment_colors
+        from ..colors import apply_segment_colors
 
         try:
             apply_segment_colors(layer, segment_ids, rgba)
@@ -1323,10 +1372,10 @@ class VolumePuzzleWidget(QWidget):
             self._uncheck_renderer()
             return
         try:
-            from .puzzle_layer import add_puzzle_volume
+            from ..puzzle_layer import add_puzzle_volume
 
             handle = add_puzzle_volume(self.viewer, self._layer, colors=self._colors)
-        except Exception as exc:  # noqa: BLE001 - unavailable or broken: fall back
+        except Exception as exc:
             logger.debug("custom renderer unavailable", exc_info=True)
             self._notify("warning", f"custom 3D renderer unavailable ({exc}); using napari's Labels rendering")
             self._uncheck_renderer()
@@ -1336,7 +1385,7 @@ class VolumePuzzleWidget(QWidget):
             self._notify("warning", f"custom 3D renderer not used: {reason}")
             try:
                 handle.remove()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 logger.debug("removing the fallback handle failed", exc_info=True)
             self._uncheck_renderer()
             if self._colors is not None:
@@ -1354,7 +1403,7 @@ class VolumePuzzleWidget(QWidget):
         if handle is not None:
             try:
                 handle.remove()
-            except Exception:  # noqa: BLE001 - the layer may already be gone
+            except Exception:
                 logger.debug("removing the puzzle volume failed", exc_info=True)
         if uncheck or handle is not None:
             self._uncheck_renderer()

@@ -10,15 +10,15 @@ Plot coordinates: ``(u, v)`` in [0, 1], ``u`` to the right and ``v`` upwards.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 from qtpy.QtCore import QPointF, QRectF, QSize, Qt
 from qtpy.QtGui import QColor, QImage, QPainter, QPen, QPolygonF
 from qtpy.QtWidgets import QSizePolicy, QWidget
 
-__all__ = ["PlotCanvas", "Marker", "Line", "scatter_image", "grid_image", "bar_image", "to_unit"]
+__all__ = ["Line", "Marker", "PlotCanvas", "bar_image", "grid_image", "scatter_image", "to_unit"]
 
 BACKGROUND = (24, 24, 28)
 
@@ -52,8 +52,15 @@ def to_unit(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return (values - float(lo)) / span
 
 
-def scatter_image(u: np.ndarray, v: np.ndarray, rgba: np.ndarray, size: int = 256, point: int = 2,
-                  min_alpha: float = 0.15, background: Sequence[int] = BACKGROUND) -> np.ndarray:
+def scatter_image(
+    u: np.ndarray,
+    v: np.ndarray,
+    rgba: np.ndarray,
+    size: int = 256,
+    point: int = 2,
+    min_alpha: float = 0.15,
+    background: Sequence[int] = BACKGROUND,
+) -> np.ndarray:
     """Rasterise a scatter plot.
 
     Parameters
@@ -132,8 +139,9 @@ def grid_image(values: np.ndarray, colors: np.ndarray | None = None) -> np.ndarr
     return np.ascontiguousarray(img)
 
 
-def bar_image(heights: np.ndarray, rgba: np.ndarray, height: int = 160, bar: int = 4,
-              background: Sequence[int] = BACKGROUND) -> np.ndarray:
+def bar_image(
+    heights: np.ndarray, rgba: np.ndarray, height: int = 160, bar: int = 4, background: Sequence[int] = BACKGROUND
+) -> np.ndarray:
     """A histogram: bar ``k`` of relative height ``heights[k]`` in [0, 1] and colour ``rgba[k]``.
 
     Parameters
@@ -179,7 +187,7 @@ class PlotCanvas(QWidget):
         self.setMinimumSize(120, 120)
         self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Expanding)
 
-    def sizeHint(self) -> QSize:  # noqa: N802 (Qt API)
+    def sizeHint(self) -> QSize:
         return QSize(self._side, self._side)
 
     @property
@@ -191,8 +199,9 @@ class PlotCanvas(QWidget):
     def markers(self) -> list:
         return list(self._content.markers)
 
-    def set_content(self, image: np.ndarray | None, markers: Sequence[Marker] = (),
-                    lines: Sequence[Line] = (), title: str = "") -> None:
+    def set_content(
+        self, image: np.ndarray | None, markers: Sequence[Marker] = (), lines: Sequence[Line] = (), title: str = ""
+    ) -> None:
         """Replace what is shown: an ``(h, w, 4)`` uint8 image, markers, lines, a title."""
         if image is not None:
             image = np.ascontiguousarray(image, dtype=np.uint8)
@@ -209,7 +218,7 @@ class PlotCanvas(QWidget):
     def clear(self) -> None:
         self.set_content(None)
 
-    def paintEvent(self, event) -> None:  # noqa: N802 (Qt API)
+    def paintEvent(self, event) -> None:
         p = QPainter(self)
         try:
             r = QRectF(self.rect())
@@ -240,8 +249,15 @@ class PlotCanvas(QWidget):
                     p.drawLine(c + QPointF(-s, s), c + QPointF(s, -s))
                 else:
                     sgn = -1.0 if m.shape == "^" else 1.0
-                    p.drawPolygon(QPolygonF([c + QPointF(0, sgn * s * 1.2), c + QPointF(-s, -sgn * s * 0.8),
-                                             c + QPointF(s, -sgn * s * 0.8)]))
+                    p.drawPolygon(
+                        QPolygonF(
+                            [
+                                c + QPointF(0, sgn * s * 1.2),
+                                c + QPointF(-s, -sgn * s * 0.8),
+                                c + QPointF(s, -sgn * s * 0.8),
+                            ]
+                        )
+                    )
                 if m.text:
                     p.setPen(QColor(255, 255, 255))
                     p.drawText(c + QPointF(s + 2, -s), m.text)

@@ -1,6 +1,6 @@
 """A lean UMAP (uniform manifold approximation and projection) for small feature counts.
 
-Private module behind :func:`napari_volume_puzzle.projection.project` (``method="umap"``).
+Private module behind :func:`napari_volume_puzzle.auto.projection.project` (``method="umap"``).
 It follows McInnes, Healy & Melville (2018), *UMAP: Uniform Manifold Approximation and
 Projection for Dimension Reduction*, arXiv:1802.03426:
 
@@ -70,14 +70,13 @@ def exact_knn(
     from scipy.spatial import cKDTree
 
     tree = cKDTree(X)
-    dist, ind = tree.query(X if query is None else query, k=[*range(1, k + 1)],
-                           workers=1 if n_jobs is None else int(n_jobs))
+    dist, ind = tree.query(
+        X if query is None else query, k=[*range(1, k + 1)], workers=1 if n_jobs is None else int(n_jobs)
+    )
     return np.ascontiguousarray(dist, dtype=np.float64), np.ascontiguousarray(ind, dtype=np.int64)
 
 
-def smooth_knn(
-    dist: np.ndarray, valid: np.ndarray, *, target: float | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+def smooth_knn(dist: np.ndarray, valid: np.ndarray, *, target: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per-point connectivity offset ``rho`` and bandwidth ``sigma`` (vectorised bisection).
 
     For each row ``i`` find ``sigma_i`` with
@@ -395,8 +394,19 @@ def fit(
     a, b = curve_ab(float(min_dist), float(spread))
     head, tail, eps = _edges(graph, n_epochs)
     _sgd_epochs(
-        Y, Y, head, tail, eps, int(n_epochs), a, b, float(repulsion_strength),
-        float(learning_rate), float(negative_sample_rate), int(seed % (2**32)), True,
+        Y,
+        Y,
+        head,
+        tail,
+        eps,
+        int(n_epochs),
+        a,
+        b,
+        float(repulsion_strength),
+        float(learning_rate),
+        float(negative_sample_rate),
+        int(seed % (2**32)),
+        True,
     )
     return Y
 
@@ -451,8 +461,18 @@ def place(
     a, b = curve_ab(float(min_dist), float(spread))
     Y_ref = np.ascontiguousarray(Y_fit.copy())
     _sgd_epochs(
-        Y_new, Y_ref, head[keep], tail[keep], eps, int(n_ref), a, b,
-        float(repulsion_strength), float(learning_rate) / 4.0, float(negative_sample_rate),
-        int((seed + 1) % (2**32)), False,
+        Y_new,
+        Y_ref,
+        head[keep],
+        tail[keep],
+        eps,
+        int(n_ref),
+        a,
+        b,
+        float(repulsion_strength),
+        float(learning_rate) / 4.0,
+        float(negative_sample_rate),
+        int((seed + 1) % (2**32)),
+        False,
     )
     return Y_new

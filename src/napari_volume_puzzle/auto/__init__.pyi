@@ -1,0 +1,33 @@
+from . import density, geodesic, morse, params, pipeline, projection
+from .density import DensityGrid, kde_grid, select_bandwidth
+from .geodesic import SigmaResult, geodesic_sigma, linear_sigma, sigma_field, trace_streamline
+from .morse import MorseSmaleComplex, morse_smale, persistence_diagram
+from .params import AutoParams
+from .pipeline import AutoResult, auto_transfer_function, load_result
+from .projection import METHODS, project
+
+__all__ = [
+    "METHODS",
+    "AutoParams",
+    "AutoResult",
+    "DensityGrid",
+    "MorseSmaleComplex",
+    "SigmaResult",
+    "auto_transfer_function",
+    "density",
+    "geodesic",
+    "geodesic_sigma",
+    "kde_grid",
+    "linear_sigma",
+    "load_result",
+    "morse",
+    "morse_smale",
+    "params",
+    "persistence_diagram",
+    "pipeline",
+    "project",
+    "projection",
+    "select_bandwidth",
+    "sigma_field",
+    "trace_streamline",
+]

@@ -1,0 +1,485 @@
+"""The automatic transfer function in one call (paper section 3.2).
+
+``attributes -> projection (n, 2) -> Gaussian KDE on a G x G grid -> Morse-Smale complex
+-> geodesic (RK4 streamline) interpolation factor sigma -> RGBA``.
+
+The stages are cached on the result: :meth:`AutoResult.recolor` re-evaluates only the
+RGBA (colours, opacities, alpha(sigma)); :meth:`AutoResult.recompute` with a new bandwidth,
+grid size or persistence recomputes from the density (or from the complex) on, never the
+projection. Results save to JSON and load back exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .. import _serialize as js
+from ..transfer import AutoTransferFunction, categorical_palette
+from .params import AutoParams
+
+log = logging.getLogger(__name__)
+
+__all__ = ["AutoResult", "auto_transfer_function", "load_result"]
+
+ProgressCallback = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class AutoResult:
+    """Everything the automatic transfer function computed, aligned with ``segment_ids``.
+
+    Attributes
+    ----------
+    segment_ids : (n,) uint64
+        All segments of the table, in table order.
+    used : (n,) bool
+        Segments that entered the projection (attributes present and finite).
+    embedding : (n, 2) float64
+        2D projection; NaN for unused segments.
+    density : DensityGrid
+        KDE of the embedding on a G x G grid (``density.values[i, j]`` at ``(x[i], y[j])``).
+    complex : MorseSmaleComplex
+        Peaks (maxima), valleys (minima), saddles and manifolds of the density.
+    peak, valley : (n,) int64
+        Index of the maximum / minimum each segment's streamline reaches; -1 if unused.
+    sigma : (n,) float64
+        ``d_valley / (d_peak + d_valley)`` in [0, 1]; NaN if unused.
+    d_peak, d_valley : (n,) float64
+        Arc lengths (embedding units) to the peak and the valley.
+    transfer : AutoTransferFunction
+        Colours and opacities of the peaks, valley colour and alpha(sigma).
+    rgba : (n, 4) float32
+        ``transfer`` evaluated per segment; transparent where unused.
+    attributes : list of str
+        Columns (after encoding) that entered the projection.
+    params : AutoParams
+        The parameters of the run (method, grid_size, bandwidth, persistence, ...).
+    timings : dict
+        Seconds per stage of the run that made this result.
+    """
+
+    segment_ids: np.ndarray
+    used: np.ndarray
+    embedding: np.ndarray
+    density: Any
+    complex: Any
+    peak: np.ndarray
+    valley: np.ndarray
+    sigma: np.ndarray
+    d_peak: np.ndarray
+    d_valley: np.ndarray
+    transfer: AutoTransferFunction
+    rgba: np.ndarray
+    attributes: list[str]
+    params: AutoParams
+    timings: dict[str, float] = field(default_factory=dict, compare=False)
+
+    @property
+    def n_peaks(self) -> int:
+        return len(self.complex.maxima)
+
+    # ------------------------------------------------------------------ cheap edits
+    def recolor(self, transfer: AutoTransferFunction | None = None, **changes: Any) -> AutoResult:
+        """Re-evaluate the RGBA with a new transfer function (or changed fields of it).
+
+        ``changes`` are fields of :class:`AutoTransferFunction` (``peak_colors``,
+        ``peak_opacity``, ``valley_color``, ``sigma_opacity``). Nothing else is recomputed.
+        """
+        tf = transfer if transfer is not None else self.transfer
+        if changes:
+            tf = tf.replace(**changes)
+        if tf.n_peaks != self.n_peaks:
+            raise ValueError(f"transfer function has {tf.n_peaks} peaks, the complex has {self.n_peaks}")
+        return dataclasses.replace(self, transfer=tf, rgba=tf.evaluate(self.sigma, self.peak))
+
+    def recompute(
+        self,
+        *,
+        bandwidth: Any = None,
+        grid_size: int | None = None,
+        persistence: float | None = None,
+        interpolation: str | None = None,
+        progress: ProgressCallback | None = None,
+    ) -> AutoResult:
+        """Recompute from the density on (bandwidth, grid size) or from the complex on
+        (persistence, interpolation), reusing the projection."""
+        changes = {
+            key: value
+            for key, value in (
+                ("bandwidth", bandwidth),
+                ("grid_size", grid_size),
+                ("persistence", persistence),
+                ("interpolation", interpolation),
+            )
+            if value is not None
+        }
+        p = self.params.replace(**changes)
+        density = self.density if (bandwidth is None and grid_size is None) else None
+        return _from_embedding(
+            self.segment_ids,
+            self.used,
+            self.embedding,
+            self.attributes,
+            p,
+            transfer=self.transfer,
+            density=density,
+            progress=progress,
+        )
+
+    # ------------------------------------------------------------------ persistence
+    def to_dict(self) -> dict[str, Any]:
+        """The whole result as a JSON document (plain JSON values)."""
+        enc = js.encode_array
+        return js.make_document(
+            "auto-result",
+            {
+                "segment_ids": [int(i) for i in self.segment_ids.tolist()],
+                "used": enc(self.used),
+                "embedding": enc(self.embedding),
+                "density": _enc_dataclass(self.density),
+                "complex": _enc_dataclass(self.complex),
+                "peak": enc(self.peak),
+                "valley": enc(self.valley),
+                "sigma": enc(self.sigma),
+                "d_peak": enc(self.d_peak),
+                "d_valley": enc(self.d_valley),
+                "transfer": self.transfer.to_dict(),
+                "rgba": enc(self.rgba),
+                "attributes": list(self.attributes),
+                "params": self.params.to_dict(),
+            },
+        )
+
+    def to_json(self) -> str:
+        """:meth:`to_dict` as a JSON string."""
+        return json.dumps(self.to_dict(), allow_nan=False)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the whole result as JSON (exact: floats keep full precision).
+
+        The file is written atomically: a failed save leaves any previous file intact.
+        :func:`load_result` reads it back.
+        """
+        js.write_document(path, self.to_dict())
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], where: str = "result") -> AutoResult:
+        """Rebuild a result from :meth:`to_dict`.
+
+        Raises
+        ------
+        ValueError
+            If a key is missing or malformed, or the arrays disagree in length (the message
+            names the key).
+        """
+        from .density import DensityGrid
+        from .morse import MorseSmaleComplex
+
+        d = js.check_document(d, ["auto-result"])
+        ids = js.get(d, "segment_ids", "list", where=where)
+        try:
+            segment_ids = np.array(ids, dtype=np.uint64)
+        except (TypeError, ValueError, OverflowError):
+            raise js.SchemaError(f"{where}['segment_ids'] must be non-negative integers") from None
+        if segment_ids.ndim != 1:
+            raise js.SchemaError(f"{where}['segment_ids'] must be a flat list of integers")
+        n = len(segment_ids)
+        arrays = {}
+        for key, shape in (
+            ("used", (n,)),
+            ("embedding", (n, 2)),
+            ("peak", (n,)),
+            ("valley", (n,)),
+            ("sigma", (n,)),
+            ("d_peak", (n,)),
+            ("d_valley", (n,)),
+            ("rgba", (n, 4)),
+        ):
+            arr = js.get(d, key, "array", where=where)
+            if arr.shape != shape:
+                raise js.SchemaError(
+                    f"{where}[{key!r}] has shape {arr.shape}, expected {shape} (one row per segment id)"
+                )
+            arrays[key] = arr
+        from ..transfer import transfer_function_from_dict
+
+        transfer = transfer_function_from_dict(js.get(d, "transfer", "dict", where=where))
+        if not isinstance(transfer, AutoTransferFunction):
+            raise js.SchemaError(f"{where}['transfer'] must be an automatic transfer function")
+        attributes = js.get(d, "attributes", "list", where=where)
+        if not all(isinstance(a, str) for a in attributes):
+            raise js.SchemaError(f"{where}['attributes'] must be a list of column names")
+        return cls(
+            segment_ids=segment_ids,
+            density=_dec_dataclass(DensityGrid, js.get(d, "density", "dict", where=where), f"{where}['density']"),
+            complex=_dec_dataclass(MorseSmaleComplex, js.get(d, "complex", "dict", where=where), f"{where}['complex']"),
+            transfer=transfer,
+            attributes=list(attributes),
+            params=AutoParams.from_dict(js.get(d, "params", "dict", where=where), f"{where}['params']"),
+            **arrays,
+        )
+
+
+def load_result(path: str | os.PathLike[str]) -> AutoResult:
+    """Load an :class:`AutoResult` written by :meth:`AutoResult.save`.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a saved result, is truncated, or a key is missing or malformed
+        (the message names the file and the key).
+    """
+    doc = js.read_document(path, ["auto-result"])
+    try:
+        return AutoResult.from_dict(doc)
+    except js.SchemaError as err:
+        raise js.SchemaError(f"{os.fspath(path)}: {err}") from None
+
+
+# ---------------------------------------------------------------------- JSON helpers
+def _enc_dataclass(obj: Any) -> dict[str, Any]:
+    out = {}
+    for f in dataclasses.fields(obj):
+        val = getattr(obj, f.name)
+        out[f.name] = (
+            js.encode_array(val) if isinstance(val, np.ndarray) else {"__value__": js.to_jsonable(val, f.name)}
+        )
+    return out
+
+
+def _dec_dataclass(cls: type, d: Mapping[str, Any], where: str) -> Any:
+    names = {f.name for f in dataclasses.fields(cls)}
+    missing = sorted(names - set(d))
+    if missing:
+        raise js.SchemaError(f"{where} lacks the key(s) {missing}")
+    kwargs = {}
+    for k in names:
+        item = d[k]
+        if isinstance(item, dict) and "__ndarray__" in item:
+            kwargs[k] = js.decode_array(item, f"{where}[{k!r}]")
+        elif isinstance(item, dict) and "__value__" in item:
+            value = item["__value__"]
+            kwargs[k] = tuple(value) if isinstance(value, list) else value
+        else:
+            raise js.SchemaError(f"{where}[{k!r}] must be an encoded array or value")
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as err:
+        raise js.SchemaError(f"{where}: {err}") from None
+
+
+# ---------------------------------------------------------------------- the pipeline
+def _as_table(table: Any) -> Any:
+    from ..data.table import SegmentTable
+
+    if isinstance(table, SegmentTable):
+        return table
+    import pandas as pd
+
+    if isinstance(table, pd.DataFrame):
+        return SegmentTable.from_dataframe(table)
+    raise TypeError(f"table must be a SegmentTable or a pandas DataFrame, got {type(table).__name__}")
+
+
+def auto_transfer_function(
+    table: Any,
+    attributes: Sequence[str] | None = None,
+    method: str = "umap",
+    grid_size: int = 128,
+    bandwidth: str | float | Sequence[float] = "scott",
+    persistence: float = 0.05,
+    interpolation: str = "geodesic",
+    seed: int = 0,
+    *,
+    standardize: str | None = "zscore",
+    nan_policy: str = "drop",
+    categorical: str = "onehot",
+    projection_params: Mapping[str, Any] | None = None,
+    params: AutoParams | None = None,
+    transfer: AutoTransferFunction | None = None,
+    progress: ProgressCallback | None = None,
+) -> AutoResult:
+    """Compute the density-based automatic transfer function of a segment table.
+
+    Parameters
+    ----------
+    table : SegmentTable or pandas.DataFrame
+        One row per segment (a DataFrame needs a ``label`` column, napari's conventions).
+    attributes : sequence of str, optional
+        Columns to project; default all numeric and categorical columns.
+    method : {"umap", "pca", "tsne", "umap-learn"}
+        Projection to 2D (on standardised attributes).
+    grid_size : int
+        Density grid is ``grid_size x grid_size`` nodes, in [16, 2048].
+    bandwidth : {"scott", "silverman", "botev"} or float or (float, float)
+        KDE bandwidth rule, or kernel standard deviation(s) in embedding units.
+    persistence : float
+        Maxima (and minima) whose persistence is below ``persistence * (max - min)`` of the
+        density grid (:func:`~napari_volume_puzzle.auto.morse.morse_smale`)
+        are merged into their neighbours; in [0, 1].
+    interpolation : {"geodesic", "linear"}
+        Arc lengths along RK4 gradient streamlines (the paper's), or straight lines.
+    seed : int
+        Seed of the projection (the rest is deterministic).
+    standardize, nan_policy, categorical
+        Passed to :meth:`SegmentTable.feature_matrix`.
+    projection_params : dict, optional
+        Extra parameters of the projection (e.g. ``n_neighbors`` for UMAP).
+    params : AutoParams, optional
+        All of the parameters above in one object (e.g. ``result.params`` of an earlier
+        run); then the individual parameter arguments must keep their defaults.
+    transfer : AutoTransferFunction, optional
+        Colours and opacities; default distinct colours per peak, alpha(sigma) = sigma.
+    progress : callable(stage, fraction), optional
+        Called as the stages complete (for a GUI progress bar).
+
+    Returns
+    -------
+    AutoResult
+
+    Raises
+    ------
+    ValueError
+        For a bad argument (named in the message) before anything is computed.
+
+    Examples
+    --------
+    >>> import napari_volume_puzzle as vp
+    >>> puzzle = vp.make_sphere_puzzle(grid=12, shape=96, seed=0)
+    >>> res = vp.auto_transfer_function(puzzle.features, method="pca", seed=0)
+    >>> res.n_peaks >= 1 and res.sigma.shape == res.segment_ids.shape
+    True
+    >>> res.params.method
+    'pca'
+    """
+    given = AutoParams(
+        method=method,
+        grid_size=grid_size,
+        bandwidth=bandwidth,
+        persistence=persistence,
+        interpolation=interpolation,
+        seed=seed,
+        standardize=standardize,
+        nan_policy=nan_policy,
+        categorical=categorical,
+        projection_params=projection_params or {},
+    )
+    if params is None:
+        params = given
+    elif not isinstance(params, AutoParams):
+        raise TypeError(f"params must be an AutoParams, got {type(params).__name__}")
+    elif given != AutoParams():
+        changed = sorted(k for k, val in given.to_dict().items() if AutoParams().to_dict()[k] != val)
+        raise TypeError(f"pass either params or individual parameters, not both (got params and {changed})")
+    from .projection import project
+
+    t0 = time.perf_counter()
+    tab = _as_table(table)
+    fm = tab.feature_matrix(
+        attributes, standardize=params.standardize, nan_policy=params.nan_policy, categorical=params.categorical
+    )
+    t1 = time.perf_counter()
+    if progress:
+        progress("attributes", 0.05)
+    emb_used = project(fm.X, params.method, seed=params.seed, **params.projection_params)
+    t2 = time.perf_counter()
+    if progress:
+        progress("projection", 0.6)
+    n = len(tab.ids)
+    used = np.zeros(n, bool)
+    used[fm.rows] = True
+    embedding = np.full((n, 2), np.nan)
+    embedding[fm.rows] = emb_used
+    result = _from_embedding(
+        np.asarray(tab.ids, dtype=np.uint64),
+        used,
+        embedding,
+        list(fm.names),
+        params,
+        transfer=transfer,
+        progress=progress,
+    )
+    result.timings.update({"attributes": t1 - t0, "projection": t2 - t1})
+    return result
+
+
+def _from_embedding(
+    ids: np.ndarray,
+    used: np.ndarray,
+    embedding: np.ndarray,
+    attributes: list[str],
+    params: AutoParams,
+    *,
+    transfer: AutoTransferFunction | None,
+    density: Any = None,
+    progress: ProgressCallback | None = None,
+) -> AutoResult:
+    from .density import kde_grid
+    from .geodesic import geodesic_sigma, linear_sigma
+    from .morse import morse_smale
+
+    timings: dict[str, float] = {}
+    pts = embedding[used]
+    t0 = time.perf_counter()
+    if density is None:
+        density = kde_grid(pts, grid_size=params.grid_size, bandwidth=params.bandwidth)
+    t1 = time.perf_counter()
+    if progress:
+        progress("density", 0.7)
+    msc = morse_smale(density.values, persistence=params.persistence)
+    t2 = time.perf_counter()
+    if progress:
+        progress("morse-smale", 0.8)
+    coords = density.to_grid(pts)
+    if params.interpolation == "geodesic":
+        sig = geodesic_sigma(
+            coords, density.values, msc.maxima, msc.minima, msc.ascending, msc.descending, spacing=density.spacing
+        )
+    else:
+        sig = linear_sigma(coords, msc.maxima, msc.minima, msc.ascending, msc.descending, spacing=density.spacing)
+    t3 = time.perf_counter()
+    if progress:
+        progress("interpolation", 0.95)
+
+    n = len(ids)
+    peak = np.full(n, -1, np.int64)
+    valley = np.full(n, -1, np.int64)
+    sigma = np.full(n, np.nan)
+    d_peak = np.full(n, np.nan)
+    d_valley = np.full(n, np.nan)
+    peak[used], valley[used], sigma[used] = sig.peak, sig.valley, sig.sigma
+    d_peak[used], d_valley[used] = sig.d_peak, sig.d_valley
+
+    m = len(msc.maxima)
+    tf = _fit_transfer(transfer, m)
+    rgba = tf.evaluate(sigma, peak)
+    timings.update(
+        {"density": t1 - t0, "morse_smale": t2 - t1, "interpolation": t3 - t2, "colour": time.perf_counter() - t3}
+    )
+    if progress:
+        progress("done", 1.0)
+    log.debug("automatic transfer function: %d segments, %d peaks, %s", n, m, timings)
+    return AutoResult(
+        ids, used, embedding, density, msc, peak, valley, sigma, d_peak, d_valley, tf, rgba, attributes, params, timings
+    )
+
+
+def _fit_transfer(transfer: AutoTransferFunction | None, n_peaks: int) -> AutoTransferFunction:
+    """The given transfer function, padded (distinct colours, opaque) or cut to ``n_peaks``."""
+    if transfer is None:
+        return AutoTransferFunction.default(n_peaks)
+    if transfer.n_peaks == n_peaks:
+        return transfer
+    k = min(transfer.n_peaks, n_peaks)
+    colors = np.vstack([transfer.peak_colors[:k], categorical_palette(n_peaks)[k:]])
+    alphas = np.concatenate([transfer.peak_opacity[:k], np.ones(n_peaks - k)])
+    return transfer.replace(peak_colors=colors, peak_opacity=alphas)
