@@ -35,6 +35,65 @@ def test_bad_input_is_a_message_not_a_traceback(tmp_path, capsys):
     assert not (tmp_path / "x.json").exists()
 
 
+@pytest.mark.parametrize("where", ["missing folder", "a folder", "read-only file"])
+def test_unusable_output_fails_before_any_work(tmp_path, capsys, monkeypatch, where):
+    csv = tmp_path / "cells.csv"
+    csv.write_text("label,a,b\n1,0.0,1.0\n2,1.0,0.0\n3,2.0,2.0\n")
+    if where == "missing folder":
+        out = tmp_path / "no" / "such" / "res.json"
+    elif where == "a folder":
+        out = tmp_path
+    else:
+        out = tmp_path / "res.json"
+        out.write_text("keep me")
+        monkeypatch.setattr("os.access", lambda path, mode: str(path) != str(out))
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the output must be checked before any work starts")
+
+    monkeypatch.setattr(vp, "read_table", no_work)
+    assert main(["solve", str(csv), "--method", "pca", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("volume-puzzle: error: --output") and "Traceback" not in err
+    if where == "read-only file":
+        assert out.read_text() == "keep me"
+
+
+def test_internal_error_exits_1_with_a_traceback(tmp_path, capsys, monkeypatch):
+    csv = tmp_path / "cells.csv"
+    csv.write_text("label,a,b\n1,0.0,1.0\n")
+
+    def bug(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(vp, "read_table", bug)
+    assert main(["solve", str(csv), "-o", str(tmp_path / "r.json")]) == 1
+    err = capsys.readouterr().err
+    assert "ZeroDivisionError" in err and "internal error" in err
+
+
+def test_python_dash_m_runs_the_command(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "napari_volume_puzzle",
+            "solve",
+            str(tmp_path / "missing.csv"),
+            "-o",
+            str(tmp_path / "r.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith("volume-puzzle: error:") and "missing.csv" in proc.stderr
+
+
 @pytest.mark.gl
 def test_demo_saves_a_screenshot_with_the_word(tmp_path, request):
     from conftest import _require_display

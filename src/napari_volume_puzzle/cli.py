@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -28,6 +29,31 @@ class _Steps:
 
     def total(self) -> None:
         print(f"  {'total':<58s} {time.perf_counter() - self.t0:8.2f} s", flush=True)
+
+
+class UsageError(ValueError):
+    """Bad input given on the command line (exit code 2)."""
+
+
+def check_output(path: str | Path, what: str = "output") -> Path:
+    """Fail early (before any work) when ``path`` cannot be written.
+
+    Raises
+    ------
+    UsageError
+        If the folder does not exist or is not writable, or ``path`` is a folder.
+    """
+    out = Path(path)
+    folder = out.parent
+    if out.is_dir():
+        raise UsageError(f"{what} {out} is a folder; give a file name")
+    if not folder.is_dir():
+        raise UsageError(f"{what} folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{what} folder {folder} is not writable")
+    if out.exists() and not os.access(out, os.W_OK):
+        raise UsageError(f"{what} {out} exists and is read-only")
+    return out
 
 
 def _timed(steps: _Steps, what: str, fn, *args, **kwargs):
@@ -168,6 +194,7 @@ def _write_png(path: Path, image) -> None:
 def _solve(args: argparse.Namespace) -> int:
     import napari_volume_puzzle as vp
 
+    check_output(args.output, "--output")
     steps = _Steps()
     table = _timed(steps, f"read {args.table}", vp.read_table, args.table)
     attributes = args.attributes.split(",") if args.attributes else None
@@ -245,12 +272,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; exit code 0 on success, 2 for bad input, 1 for an internal error."""
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:  # bad input: a clear message, no traceback
+    except (ValueError, OSError) as exc:  # bad input or an unusable file: a clear message, no traceback
         print(f"volume-puzzle: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("volume-puzzle: interrupted", file=sys.stderr)
+        return 130
+    except Exception:  # a bug of ours: say so, with the traceback to report
+        import traceback
+
+        traceback.print_exc()
+        print("volume-puzzle: internal error (the traceback above belongs in a bug report)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
