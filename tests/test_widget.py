@@ -582,3 +582,23 @@ def test_napari_opens_the_widget_from_the_plugin_menu(shown_viewer, puzzle):
     table = table_of(layer)
     expected = TransferFunction1D(widget.attr1d_combo.currentText()).evaluate(table)
     np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)
+
+
+def test_parameter_form_offers_exactly_what_the_pipeline_accepts(qapp):
+    """The magicgui form takes its choices and bounds from the constants the numerics check."""
+    from napari_volume_puzzle._napari.widget._forms import BANDWIDTH_VALUE, AutoParamsForm
+    from napari_volume_puzzle.auto.density import BANDWIDTH_RULES, GRID_SIZE_RANGE
+    from napari_volume_puzzle.auto.params import INTERPOLATIONS, AutoParams
+    from napari_volume_puzzle.auto.projection import METHODS
+
+    form = AutoParamsForm()
+    assert tuple(form.method.choices) == METHODS
+    assert tuple(form.bandwidth.choices) == (*BANDWIDTH_RULES, BANDWIDTH_VALUE)
+    assert tuple(form.interpolation.choices) == INTERPOLATIONS
+    assert (form.grid_size.min, form.grid_size.max) == GRID_SIZE_RANGE
+    assert form.params() == AutoParams()  # the form's defaults are the pipeline's
+    p = AutoParams(method="pca", grid_size=64, bandwidth=0.25, persistence=0.2, interpolation="linear", seed=7)
+    form.set_params(p)
+    assert form.params() == p and form.bandwidth_value.enabled
+    form.set_params(p.replace(bandwidth="silverman"))
+    assert form.params().bandwidth == "silverman" and not form.bandwidth_value.enabled

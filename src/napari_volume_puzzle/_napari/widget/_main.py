@@ -38,7 +38,6 @@ from qtpy.QtWidgets import (
     QCheckBox,
     QColorDialog,
     QComboBox,
-    QDoubleSpinBox,
     QFileDialog,
     QFormLayout,
     QGridLayout,
@@ -51,13 +50,13 @@ from qtpy.QtWidgets import (
     QPushButton,
     QScrollArea,
     QSlider,
-    QSpinBox,
     QTabWidget,
     QVBoxLayout,
     QWidget,
 )
 
 from ..reader import METADATA_KEY
+from ._forms import AutoParamsForm
 from ._plot import Line, Marker, PlotCanvas, bar_image, grid_image, scatter_image, to_unit
 
 __all__ = ["RAMP_POINTS", "SIGMA_POINTS", "VolumePuzzleWidget"]
@@ -262,39 +261,17 @@ class VolumePuzzleWidget(QWidget):
     def _build_auto_tab(self) -> QWidget:
         page = QWidget()
         lay = QVBoxLayout(page)
-        form = QFormLayout()
-        self.method_combo = QComboBox()
-        self.method_combo.addItems(["umap", "pca", "tsne"])
-        form.addRow("Projection", self.method_combo)
-        self.grid_spin = QSpinBox()
-        self.grid_spin.setRange(16, 2048)
-        self.grid_spin.setValue(128)
-        form.addRow("Grid size", self.grid_spin)
-        row = QHBoxLayout()
-        self.bandwidth_combo = QComboBox()
-        self.bandwidth_combo.addItems(["scott", "silverman", "botev", "value"])
-        self.bandwidth_value = QDoubleSpinBox()
-        self.bandwidth_value.setDecimals(4)
-        self.bandwidth_value.setRange(1e-4, 1e6)
-        self.bandwidth_value.setValue(0.5)
-        self.bandwidth_value.setEnabled(False)
-        self.bandwidth_combo.currentTextChanged.connect(lambda t: self.bandwidth_value.setEnabled(t == "value"))
-        row.addWidget(self.bandwidth_combo)
-        row.addWidget(self.bandwidth_value)
-        form.addRow("Bandwidth", row)
-        self.persistence_spin = QDoubleSpinBox()
-        self.persistence_spin.setDecimals(3)
-        self.persistence_spin.setRange(0.0, 1.0)
-        self.persistence_spin.setSingleStep(0.01)
-        self.persistence_spin.setValue(0.05)
-        form.addRow("Persistence", self.persistence_spin)
-        self.interpolation_combo = QComboBox()
-        self.interpolation_combo.addItems(["geodesic", "linear"])
-        form.addRow("Interpolation", self.interpolation_combo)
-        self.seed_spin = QSpinBox()
-        self.seed_spin.setRange(0, 2**31 - 1)
-        form.addRow("Seed", self.seed_spin)
-        lay.addLayout(form)
+        self.auto_form = AutoParamsForm()
+        f = self.auto_form
+        # the Qt widgets of the magicgui form, under the names the rest of the widget uses
+        self.method_combo = f.method.native
+        self.grid_spin = f.grid_size.native
+        self.bandwidth_combo = f.bandwidth.native
+        self.bandwidth_value = f.bandwidth_value.native
+        self.persistence_spin = f.persistence.native
+        self.interpolation_combo = f.interpolation.native
+        self.seed_spin = f.seed.native
+        lay.addWidget(f.container.native)
         for w in (self.grid_spin, self.persistence_spin, self.bandwidth_value):
             w.valueChanged.connect(self._schedule_recompute)
         for w in (self.bandwidth_combo, self.interpolation_combo):
@@ -774,22 +751,9 @@ class VolumePuzzleWidget(QWidget):
         self.progress_changed.emit(str(stage), float(fraction))
 
     # ================================================================== automatic
-    def _bandwidth(self) -> Any:
-        rule = self.bandwidth_combo.currentText()
-        return float(self.bandwidth_value.value()) if rule == "value" else rule
-
     def auto_parameters(self) -> Any:
         """The automatic tab's parameters, an :class:`~napari_volume_puzzle.auto.params.AutoParams`."""
-        from ...auto.params import AutoParams
-
-        return AutoParams(
-            method=self.method_combo.currentText(),
-            grid_size=int(self.grid_spin.value()),
-            bandwidth=self._bandwidth(),
-            persistence=float(self.persistence_spin.value()),
-            interpolation=self.interpolation_combo.currentText(),
-            seed=int(self.seed_spin.value()),
-        )
+        return self.auto_form.params()
 
     def run(self) -> None:
         """Compute the automatic transfer function in a background worker."""
@@ -1057,34 +1021,7 @@ class VolumePuzzleWidget(QWidget):
         self._status(f"result loaded from {path}")
 
     def _set_auto_parameters(self, p: Any) -> None:
-        widgets = [
-            self.method_combo,
-            self.grid_spin,
-            self.bandwidth_combo,
-            self.bandwidth_value,
-            self.persistence_spin,
-            self.interpolation_combo,
-            self.seed_spin,
-        ]
-        for w in widgets:
-            w.blockSignals(True)
-        try:
-            if self.method_combo.findText(p.method) >= 0:
-                self.method_combo.setCurrentText(p.method)
-            self.grid_spin.setValue(p.grid_size)
-            bw = p.bandwidth
-            if isinstance(bw, str):
-                self.bandwidth_combo.setCurrentText(bw)
-            else:
-                self.bandwidth_combo.setCurrentText("value")
-                self.bandwidth_value.setValue(float(np.ravel(bw)[0]))
-            self.bandwidth_value.setEnabled(self.bandwidth_combo.currentText() == "value")
-            self.persistence_spin.setValue(p.persistence)
-            self.interpolation_combo.setCurrentText(p.interpolation)
-            self.seed_spin.setValue(p.seed)
-        finally:
-            for w in widgets:
-                w.blockSignals(False)
+        self.auto_form.set_params(p)
 
     def current_transfer_function(self) -> Any:
         """The transfer function of the current tab (None if there is none)."""
