@@ -272,8 +272,11 @@ class PiecewiseLinear:
     def make(cls, spec: Sequence[Sequence[float]] | PiecewiseLinear | float) -> PiecewiseLinear:
         if isinstance(spec, PiecewiseLinear):
             return spec
+        if isinstance(spec, str):
+            raise ValueError(f"opacity must be a number or (x, alpha) points, got {spec!r}")
         if np.isscalar(spec):
-            spec = [(0.0, float(spec)), (1.0, float(spec))]
+            a = v.as_float(spec, "opacity", 0.0, 1.0)
+            spec = [(0.0, a), (1.0, a)]
         pts = np.asarray(spec, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 1:
             raise ValueError(f"opacity points must be a list of (x, alpha) pairs, got shape {pts.shape}")
@@ -361,7 +364,7 @@ def _table_column(table: Any, name: str) -> np.ndarray:
     raise TypeError("table must be a SegmentTable or a pandas DataFrame")
 
 
-def _normalise(values: np.ndarray, value_range: tuple[float, float] | None) -> tuple[np.ndarray, tuple[float, float]]:
+def _normalise(values: np.ndarray, value_range: RangeLike) -> tuple[np.ndarray, tuple[float, float]]:
     finite = values[np.isfinite(values)]
     if value_range is None:
         if finite.size == 0:
@@ -375,6 +378,14 @@ def _normalise(values: np.ndarray, value_range: tuple[float, float] | None) -> t
     span = hi - lo
     t = (values - lo) / span if span > 0 else np.zeros_like(values)
     return t, (lo, hi)
+
+
+#: what a colormap argument accepts: a name in :data:`COLORMAPS`, a list of colours, or a Colormap
+ColormapLike = str | Sequence[Any] | Colormap
+#: what an opacity argument accepts: one opacity, (x, alpha) control points, or a PiecewiseLinear
+OpacityLike = float | Sequence[Sequence[float]] | PiecewiseLinear
+#: what a value range accepts: (lo, hi), or None for the finite min and max of the values
+RangeLike = Sequence[float] | None
 
 
 def _has_attributes(table: Any, n: int) -> np.ndarray:
@@ -400,9 +411,9 @@ class TransferFunction1D(_JsonMixin):
     """
 
     attribute: str
-    colormap: Colormap = field(default_factory=lambda: Colormap.make("viridis"))
-    opacity: PiecewiseLinear = field(default_factory=lambda: PiecewiseLinear.make(1.0))
-    range: tuple[float, float] | None = None
+    colormap: ColormapLike = field(default_factory=lambda: Colormap.make("viridis"))
+    opacity: OpacityLike = field(default_factory=lambda: PiecewiseLinear.make(1.0))
+    range: RangeLike = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.attribute, str):
@@ -416,8 +427,8 @@ class TransferFunction1D(_JsonMixin):
         values = _table_column(table, self.attribute)
         t, _ = _normalise(values, self.range)
         rgba = np.empty((values.size, 4), np.float32)
-        rgba[:, :3] = self.colormap(t)
-        rgba[:, 3] = self.opacity(t)
+        rgba[:, :3] = Colormap.make(self.colormap)(t)
+        rgba[:, 3] = PiecewiseLinear.make(self.opacity)(t)
         invalid = ~np.isfinite(values) | ~_has_attributes(table, values.size)
         rgba[invalid] = 0.0
         return rgba
@@ -428,8 +439,8 @@ class TransferFunction1D(_JsonMixin):
             "transfer-1d",
             {
                 "attribute": self.attribute,
-                "colormap": self.colormap.to_dict(),
-                "opacity": self.opacity.to_list(),
+                "colormap": Colormap.make(self.colormap).to_dict(),
+                "opacity": PiecewiseLinear.make(self.opacity).to_list(),
                 "range": None if self.range is None else list(self.range),
             },
         )
@@ -465,12 +476,12 @@ class TransferFunction2D(_JsonMixin):
     mix : float in [0, 1]
     """
 
-    attributes: tuple[str, str]
-    colormaps: tuple[Colormap, Colormap] = field(default_factory=lambda: (Colormap.make("blue"), Colormap.make("red")))
-    opacities: tuple[PiecewiseLinear, PiecewiseLinear] = field(
+    attributes: Sequence[str]
+    colormaps: Sequence[ColormapLike] = field(default_factory=lambda: (Colormap.make("blue"), Colormap.make("red")))
+    opacities: Sequence[OpacityLike] = field(
         default_factory=lambda: (PiecewiseLinear.make(1.0), PiecewiseLinear.make(1.0))
     )
-    ranges: tuple[tuple[float, float] | None, tuple[float, float] | None] = (None, None)
+    ranges: Sequence[RangeLike] = (None, None)
     mix: float = 0.5
 
     def __post_init__(self) -> None:
@@ -495,8 +506,10 @@ class TransferFunction2D(_JsonMixin):
         u, _ = _normalise(a, self.ranges[0])
         v, _ = _normalise(b, self.ranges[1])
         rgba = np.empty((a.size, 4), np.float32)
-        rgba[:, :3] = (1.0 - self.mix) * self.colormaps[0](u) + self.mix * self.colormaps[1](v)
-        rgba[:, 3] = self.opacities[0](u) * self.opacities[1](v)
+        cx, cy = (Colormap.make(c) for c in self.colormaps)
+        ox, oy = (PiecewiseLinear.make(o) for o in self.opacities)
+        rgba[:, :3] = (1.0 - self.mix) * cx(u) + self.mix * cy(v)
+        rgba[:, 3] = ox(u) * oy(v)
         invalid = ~np.isfinite(a) | ~np.isfinite(b) | ~_has_attributes(table, a.size)
         rgba[invalid] = 0.0
         return rgba
@@ -507,8 +520,8 @@ class TransferFunction2D(_JsonMixin):
             "transfer-2d",
             {
                 "attributes": list(self.attributes),
-                "colormaps": [c.to_dict() for c in self.colormaps],
-                "opacities": [o.to_list() for o in self.opacities],
+                "colormaps": [Colormap.make(c).to_dict() for c in self.colormaps],
+                "opacities": [PiecewiseLinear.make(o).to_list() for o in self.opacities],
                 "ranges": [None if r is None else list(r) for r in self.ranges],
                 "mix": self.mix,
             },
@@ -575,7 +588,8 @@ class AutoTransferFunction(_JsonMixin):
         return len(self.peak_colors)
 
     def replace(self, **changes: Any) -> AutoTransferFunction:
-        d = {
+        """A copy with some fields changed (and checked again)."""
+        d: dict[str, Any] = {
             "peak_colors": self.peak_colors,
             "peak_opacity": self.peak_opacity,
             "valley_color": self.valley_color,

@@ -31,7 +31,7 @@ _MAX_CACHE: weakref.WeakKeyDictionary[object, tuple[int, int]] = weakref.WeakKey
 def _data_max_label(layer) -> int | None:
     """Largest label value the layer's data can hold, or None when unknown without reading a lazy array."""
     data = getattr(layer, "data", None)
-    if getattr(layer, "multiscale", False):
+    if getattr(layer, "multiscale", False) and data is not None:
         data = data[0]
     dtype = getattr(data, "dtype", None)
     if dtype is None or np.dtype(dtype).kind not in "iub":

@@ -21,7 +21,7 @@ ValueError: grid_size must be in [16, 2048], got 8
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -95,7 +95,7 @@ class AutoParams:
 
     method: str = "umap"
     grid_size: int = 128
-    bandwidth: str | float | tuple[float, float] = "scott"
+    bandwidth: str | float | Sequence[float] = "scott"
     persistence: float = 0.05
     interpolation: str = "geodesic"
     seed: int = 0
@@ -159,7 +159,7 @@ class AutoParams:
             raise js.SchemaError(f"{where}: {err}") from None
 
 
-class _FrozenDict(dict):  # type: ignore[type-arg]
+class _FrozenDict(dict):
     """A dict that refuses changes and hashes by content (for frozen dataclasses)."""
 
     def _readonly(self, *args: Any, **kwargs: Any) -> None:

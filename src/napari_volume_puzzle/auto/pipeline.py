@@ -261,7 +261,7 @@ def _dec_dataclass(cls: type, d: Mapping[str, Any], where: str) -> Any:
     missing = sorted(names - set(d))
     if missing:
         raise js.SchemaError(f"{where} lacks the key(s) {missing}")
-    kwargs = {}
+    kwargs: dict[str, Any] = {}
     for k in names:
         item = d[k]
         if isinstance(item, dict) and "__ndarray__" in item:

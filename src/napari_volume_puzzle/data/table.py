@@ -140,7 +140,7 @@ def _to_uint64_ids(values: Any, what: str) -> np.ndarray:
             if missing.any():
                 rows = np.flatnonzero(missing)
                 raise SegmentTableError(f"{what} has missing ids at rows {_preview(rows)}")
-            arr = series.to_numpy(dtype=dtype.numpy_dtype)
+            arr = series.to_numpy(dtype=dtype.numpy_dtype)  # type: ignore[attr-defined]  # nullable integer dtypes
         else:
             arr = series.to_numpy()
         if arr.dtype.kind == "i":
@@ -941,6 +941,7 @@ def read_table(
     -------
     SegmentTable
     """
+    table: SegmentTable
     if isinstance(source, SegmentTable):
         if kw:
             raise SegmentTableError(f"source is already a SegmentTable; unexpected options {sorted(kw)}")

@@ -70,7 +70,7 @@ RAMP_POINTS: tuple[float, ...] = (0.0, 0.5, 1.0)
 _HIST_BINS = 64
 
 
-def _slider(value: int = 100, orientation: Any = Qt.Horizontal) -> QSlider:
+def _slider(value: int = 100, orientation: Any = Qt.Orientation.Horizontal) -> QSlider:
     s = QSlider(orientation)
     s.setRange(0, 100)
     s.setValue(value)
@@ -170,7 +170,7 @@ class VolumePuzzleWidget(QWidget):
         # everything in a scroll area: the dock may be shorter than the widget
         scroll = QScrollArea()
         scroll.setWidgetResizable(True)
-        scroll.setFrameShape(QScrollArea.NoFrame)
+        scroll.setFrameShape(QScrollArea.Shape.NoFrame)
         content = QWidget()
         scroll.setWidget(content)
         root = QVBoxLayout(self)
@@ -309,12 +309,12 @@ class VolumePuzzleWidget(QWidget):
         grid = QGridLayout(sig)
         self.sigma_sliders: list[QSlider] = []
         for k, s in enumerate(SIGMA_POINTS):
-            sl = _slider(int(round(100 * s)), Qt.Vertical)
+            sl = _slider(int(round(100 * s)), Qt.Orientation.Vertical)
             sl.setMinimumHeight(50)
             sl.valueChanged.connect(self._on_sigma_opacity)
             self.sigma_sliders.append(sl)
-            grid.addWidget(sl, 0, k, Qt.AlignHCenter)
-            grid.addWidget(QLabel(f"{s:g}"), 1, k, Qt.AlignHCenter)
+            grid.addWidget(sl, 0, k, Qt.AlignmentFlag.AlignHCenter)
+            grid.addWidget(QLabel(f"{s:g}"), 1, k, Qt.AlignmentFlag.AlignHCenter)
         lay.addWidget(sig)
 
         row = QHBoxLayout()
@@ -575,9 +575,9 @@ class VolumePuzzleWidget(QWidget):
         names_cat = [] if table is None else list(table.categorical_columns)
         for name, kind in [(n, "") for n in names_numeric] + [(n, " (categorical)") for n in names_cat]:
             item = QListWidgetItem(name + kind)
-            item.setData(Qt.UserRole, name)
-            item.setFlags(item.flags() | Qt.ItemIsUserCheckable)
-            item.setCheckState(Qt.Checked)
+            item.setData(Qt.ItemDataRole.UserRole, name)
+            item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
+            item.setCheckState(Qt.CheckState.Checked)
             self.attribute_list.addItem(item)
         if table is None:
             self.table_label.setText(
@@ -602,25 +602,28 @@ class VolumePuzzleWidget(QWidget):
         self._update_1d_plot()
         self._update_2d_plot()
 
+    def _attribute_items(self) -> list[Any]:
+        items = (self.attribute_list.item(i) for i in range(self.attribute_list.count()))
+        return [item for item in items if item is not None]
+
     def selected_attributes(self) -> list[str]:
         """Names of the checked attributes, in table order."""
-        out = []
-        for i in range(self.attribute_list.count()):
-            item = self.attribute_list.item(i)
-            if item.checkState() == Qt.Checked:
-                out.append(item.data(Qt.UserRole))
-        return out
+        return [
+            item.data(Qt.ItemDataRole.UserRole)
+            for item in self._attribute_items()
+            if item.checkState() == Qt.CheckState.Checked
+        ]
 
     def set_attributes(self, names: list[str]) -> None:
         """Check exactly the attributes in ``names``."""
         wanted = set(names)
-        for i in range(self.attribute_list.count()):
-            item = self.attribute_list.item(i)
-            item.setCheckState(Qt.Checked if item.data(Qt.UserRole) in wanted else Qt.Unchecked)
+        for item in self._attribute_items():
+            on = item.data(Qt.ItemDataRole.UserRole) in wanted
+            item.setCheckState(Qt.CheckState.Checked if on else Qt.CheckState.Unchecked)
 
     def _check_all(self, on: bool) -> None:
-        for i in range(self.attribute_list.count()):
-            self.attribute_list.item(i).setCheckState(Qt.Checked if on else Qt.Unchecked)
+        for item in self._attribute_items():
+            item.setCheckState(Qt.CheckState.Checked if on else Qt.CheckState.Unchecked)
 
     # ================================================================== tables
     def load_table(self, path: str) -> None:
@@ -846,7 +849,7 @@ class VolumePuzzleWidget(QWidget):
     def _rebuild_peak_editor(self) -> None:
         while self._peak_grid.count():
             item = self._peak_grid.takeAt(0)
-            w = item.widget()
+            w = None if item is None else item.widget()
             if w is not None:
                 w.deleteLater()
         self.peak_color_buttons, self.peak_opacity_sliders = [], []

@@ -185,7 +185,7 @@ class PlotCanvas(QWidget):
         self._content = _Content()
         self._qimage: QImage | None = None
         self.setMinimumSize(120, 120)
-        self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Expanding)
+        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
 
     def sizeHint(self) -> QSize:
         return QSize(self._side, self._side)
@@ -209,7 +209,7 @@ class PlotCanvas(QWidget):
                 raise ValueError(f"image must be (h, w, 4) uint8, got {image.shape}")
             h, w = image.shape[:2]
             # QImage does not own the buffer: keep the array alive in _content
-            self._qimage = QImage(image.data, w, h, 4 * w, QImage.Format_RGBA8888)
+            self._qimage = QImage(image.data, w, h, 4 * w, QImage.Format.Format_RGBA8888)  # type: ignore[call-overload]
         else:
             self._qimage = None
         self._content = _Content(image, list(markers), list(lines), title)
@@ -224,9 +224,9 @@ class PlotCanvas(QWidget):
             r = QRectF(self.rect())
             p.fillRect(r, QColor(*BACKGROUND))
             if self._qimage is not None:
-                p.setRenderHint(QPainter.SmoothPixmapTransform, False)
+                p.setRenderHint(QPainter.RenderHint.SmoothPixmapTransform, False)
                 p.drawImage(r, self._qimage)
-            p.setRenderHint(QPainter.Antialiasing, True)
+            p.setRenderHint(QPainter.RenderHint.Antialiasing, True)
             w, h = r.width(), r.height()
 
             def xy(u: float, v: float) -> QPointF:
@@ -263,6 +263,8 @@ class PlotCanvas(QWidget):
                     p.drawText(c + QPointF(s + 2, -s), m.text)
             if self._content.title:
                 p.setPen(QColor(220, 220, 220))
-                p.drawText(QRectF(4, 2, w - 8, 16), Qt.AlignLeft | Qt.AlignTop, self._content.title)
+                p.drawText(
+                    QRectF(4, 2, w - 8, 16), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, self._content.title
+                )
         finally:
             p.end()
