@@ -88,6 +88,8 @@ from typing import Any
 
 import numpy as np
 
+from .._numba import parallel_section
+
 __all__ = [
     "SigmaResult",
     "geodesic_sigma",
@@ -335,9 +337,10 @@ def _trace_points(flow: _Flow, pts: np.ndarray) -> tuple[np.ndarray, ...]:
     p = np.empty(n, dtype=np.int64)
     v = np.empty(n, dtype=np.int64)
     if n:
-        K.trace_points(
-            *flow.kernel_args(), np.ascontiguousarray(pts, dtype=np.float64), *flow.step_args(), d_p, d_v, p, v
-        )
+        with parallel_section():
+            K.trace_points(
+                *flow.kernel_args(), np.ascontiguousarray(pts, dtype=np.float64), *flow.step_args(), d_p, d_v, p, v
+            )
     return d_p, d_v, p, v
 
 
@@ -362,7 +365,8 @@ def _trace_nodes(flow: _Flow, nodes: np.ndarray | None) -> tuple[np.ndarray, ...
         p = np.full(size, -1, dtype=np.int64)
         v = np.full(size, -1, dtype=np.int64)
     if nodes.size:
-        K.trace_nodes(*flow.kernel_args(), nodes, *flow.step_args(), d_p, d_v, p, v)
+        with parallel_section():
+            K.trace_nodes(*flow.kernel_args(), nodes, *flow.step_args(), d_p, d_v, p, v)
     return d_p, d_v, p, v
 
 
