@@ -321,6 +321,47 @@ def test_paint_and_data_replacement_rebuild(shown_viewer):
     assert dominant_mask(img, 1).sum() > 200 and dominant_mask(img, 0).sum() == 0
 
 
+def test_painting_the_users_layer_is_followed(shown_viewer, qtbot):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(np.array([SPARSE[0], 99]), np.array([RED, GREEN])))
+    assert dominant_mask(canvas_pixels(viewer), 1).sum() == 0
+    idx = np.nonzero(data == SPARSE[2])
+    layer.data_setitem(idx, 99)  # on the hidden source layer, not the puzzle layer
+    qtbot.wait(50)  # the rebuild is scheduled for after the write
+    img = canvas_pixels(viewer)
+    assert 99 in pv.dense.ids and SPARSE[2] not in pv.dense.ids
+    assert dominant_mask(img, 1).sum() > 200
+    # napari emits nothing when a hidden layer undoes: rebuild() is the documented way
+    layer.undo()
+    pv.rebuild()
+    img = canvas_pixels(viewer)
+    assert 99 not in pv.dense.ids and dominant_mask(img, 1).sum() == 0
+
+
+def test_a_second_view_of_one_layer_is_the_first(shown_viewer):
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data)
+    n_layers = len(viewer.layers)
+    pv = vp.add_puzzle_volume(viewer, layer)
+    again = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE[:1], np.array([RED])), mode="first_hit")
+    assert again is pv and again.mode == "first_hit"
+    assert len(viewer.layers) == n_layers + 1
+    pv.remove()
+    again.remove()
+    assert layer.visible and len(viewer.layers) == n_layers
+    third = vp.add_puzzle_volume(viewer, layer)  # after remove(): a new view
+    assert third is not pv and not layer.visible
+    third.remove()
+    assert layer.visible
+
+
 def test_shares_data_never_modifies_and_remove_restores(shown_viewer):
     import napari_volume_puzzle as vp
 

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import logging
 import time
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -454,6 +455,11 @@ class PuzzleVolume:
             viewer.dims.events.ndisplay.connect(self._on_ndisplay)
             viewer.layers.events.removed.connect(self._on_layer_removed)
             source.events.data.connect(self._on_source_data)
+            # edits of the user's layer (paint, fill, data_setitem): napari emits `paint`
+            # before an unblocked write and after a stroke's writes; rebuild once the
+            # write is done (the next event-loop turn), and at once for a stroke's end
+            source.events.paint.connect(self._on_source_paint)
+            source.events.labels_update.connect(self._on_source_written)
             layer._pz_set_colors(ids, rgba, colormap_2d=self._in_2d())
             self._cmap_stale = not self._in_2d()
         elif ids is not None:
@@ -540,6 +546,8 @@ class PuzzleVolume:
             self._viewer.dims.events.ndisplay.disconnect(self._on_ndisplay)
             self._viewer.layers.events.removed.disconnect(self._on_layer_removed)
             source.events.data.disconnect(self._on_source_data)
+            source.events.paint.disconnect(self._on_source_paint)
+            source.events.labels_update.disconnect(self._on_source_written)
             if self._layer in self._viewer.layers:
                 self._viewer.layers.remove(self._layer)
             source.visible = self._source_visible
@@ -572,6 +580,24 @@ class PuzzleVolume:
     def _on_source_data(self, event: Any = None) -> None:
         if self.source_layer.data is not self._layer.data:
             self._layer.data = self.source_layer.data
+
+    def _on_source_paint(self, event: Any = None) -> None:
+        if self._removed or not isinstance(self._layer, PuzzleLabels):
+            return
+        self._layer._pz_mark_stale()
+        from qtpy.QtCore import QTimer
+
+        QTimer.singleShot(0, self._on_source_written)  # after the write that follows the event
+
+    def _on_source_written(self, event: Any = None) -> None:
+        if self._removed or not isinstance(self._layer, PuzzleLabels):
+            return
+        self._layer._pz_invalidate()
+        self._layer.refresh()  # the 2D slice shows the shared array too
+
+
+#: the live view of each user layer (weak: a deleted layer drops its entry)
+_VIEWS: weakref.WeakKeyDictionary[Labels, PuzzleVolume] = weakref.WeakKeyDictionary()
 
 
 def _copy_layer_kwargs(layer: Labels) -> dict[str, Any]:
@@ -636,7 +662,12 @@ def add_puzzle_volume(
     Notes
     -----
     The puzzle layer is inserted directly above ``labels_layer``, which is hidden
-    (its other state is untouched); ``remove()`` reverses both. The dense index and
+    (its other state is untouched); ``remove()`` reverses both. A layer has at most one
+    view: calling this again for the same layer returns the existing handle (with the
+    new colours, mode and level applied). Edits of ``labels_layer`` (painting, fill,
+    ``data_setitem``, a new ``data``) are followed; napari emits no event when the hidden
+    layer undoes or redoes, so call :meth:`PuzzleVolume.rebuild` after ``labels_layer.undo()``
+    in a script (undo in the GUI acts on the puzzle layer, which follows it). The dense index and
     pyramid are built once here, synchronously (timings are logged at INFO).
     """
     if not isinstance(labels_layer, Labels):
@@ -646,6 +677,16 @@ def add_puzzle_volume(
         raise ValueError("labels_layer must be a layer of viewer (add it with viewer.add_labels first)")
     if isinstance(labels_layer, PuzzleLabels):
         raise ValueError("labels_layer is already a puzzle volume")
+    existing = _VIEWS.get(labels_layer)
+    if existing is not None and not existing._removed and existing._viewer is viewer:
+        # one view per layer: a second call returns it (so one remove() restores the layer)
+        if colors is not None:
+            parsed = _colors_argument(colors, labels_layer, existing.dense)
+            if parsed is not None:
+                existing.set_colors(*parsed)
+        existing.mode = mode
+        existing.level = level
+        return existing
     mode = _check_mode(mode)
     level = _check_level(level)
 
@@ -677,9 +718,11 @@ def add_puzzle_volume(
             labels_layer.name,
             probe,
         )
-        return PuzzleVolume(
+        handle = PuzzleVolume(
             viewer, labels_layer, labels_layer, fallback_reason=probe, ids=ids, rgba=rgba, mode=mode, level=level
         )
+        _VIEWS[labels_layer] = handle
+        return handle
 
     puzzle = PuzzleLabels(
         labels_layer.data,
@@ -690,6 +733,7 @@ def add_puzzle_volume(
         **_copy_layer_kwargs(labels_layer),
     )
     handle = PuzzleVolume(viewer, labels_layer, puzzle, ids=ids, rgba=rgba, mode=mode, level=level)
+    _VIEWS[labels_layer] = handle
     layers.insert(list(layers).index(labels_layer) + 1, puzzle)
     layers.selection.active = puzzle
     return handle
