@@ -23,7 +23,6 @@ and ``_compute_bounds`` reports ``0 .. shape`` like ``VolumeVisual`` does.
 from __future__ import annotations
 
 import logging
-from importlib import resources
 from typing import Any, ClassVar
 
 import numpy as np
@@ -32,6 +31,7 @@ from vispy.scene.visuals import create_visual_node
 from vispy.visuals import Visual
 
 from . import _textures as tx
+from ._shaders import expand, load
 
 __all__ = ["MODES", "LabelVolume", "LabelVolumeVisual"]
 
@@ -49,46 +49,10 @@ SKIP_MIN_EMPTY_FRACTION: float = 0.05
 SKIP_OFF_INVISIBLE_FRACTION: float = 0.01
 
 
-def _shader_source(name: str) -> str:
-    return resources.files(__package__).joinpath("shaders", name).read_text(encoding="utf-8")
-
-
-def _strip_header(code: str) -> str:
-    """Drop the leading comment block of a GLSL snippet file."""
-    lines = code.splitlines()
-    while lines and lines[0].lstrip().startswith("//"):
-        lines.pop(0)
-    return "\n".join(lines)
-
-
-def _fragment_source(max_levels: int) -> str:
-    """Fragment shader template with the samplers of ``max_levels`` coarse levels."""
-    code = _shader_source("label_volume.frag")
-    uniforms = []
-    for lv in range(1, max_levels + 1):
-        uniforms.append(
-            f"uniform sampler3D u_ids_{lv};     // level {lv}: RGB8 slot ids\n"
-            f"uniform sampler3D u_wts_{lv};     // level {lv}: RGBA8 slot weights\n"
-            f"uniform vec3 u_lshape_{lv};       // level {lv}: (x, y, z) coarse voxels\n"
-            f"uniform float u_groups_{lv};      // level {lv}: slots / 4"
-        )
-    lines = []
-    for line in code.splitlines():
-        lines.extend(uniforms if line.strip() == "//@LEVEL_UNIFORMS" else [line])
-    return "\n".join(lines) + "\n"
-
-
-def _mode_snippets() -> dict[str, str]:
-    """``{"translucent composite": code, ...}`` from label_volume_modes.glsl."""
-    parts: dict[str, list[str]] = {}
-    current = None
-    for line in _shader_source("label_volume_modes.glsl").splitlines():
-        if line.startswith("//== "):
-            current = line[5:].strip()
-            parts[current] = []
-        elif current is not None:
-            parts[current].append(line)
-    return {k: "\n".join(v).strip() for k, v in parts.items()}
+def _level_uniforms(max_levels: int) -> str:
+    """Declarations of the samplers and shapes of coarse levels ``1..max_levels``."""
+    template = load("label_volume_level_uniforms.glsl")
+    return "".join(expand(template, level=lv) for lv in range(1, max_levels + 1))
 
 
 def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
@@ -99,36 +63,57 @@ def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
     ``skip_empty=False`` leaves out the block tests (for volumes whose blocks are
     all visible and mixed, where they would only cost two fetches per sample);
     with them, level 0 marches in block-wise runs (label_volume_march0.glsl) and
-    the coarse levels skip invisible blocks.
+    the coarse levels skip invisible blocks (label_volume_skip.glsl).
     """
-    march = _strip_header(_shader_source("label_volume_march.glsl"))
-    march0 = _strip_header(_shader_source("label_volume_march0.glsl"))
-    skip = _strip_header(_shader_source("label_volume_skip.glsl"))
-    composite = _mode_snippets()[f"{mode} composite"]
-    indent = " " * 8
-    composite = "\n".join(indent + line if line else line for line in composite.splitlines())
+    composite = expand(load(f"label_volume_composite_{mode}.glsl"))
+    skip = expand(load("label_volume_skip.glsl"))
+    march = load("label_volume_march.glsl")
     loops = []
     for lv in range(n_levels + 1):
         factor = 2**lv
+        if lv == 0 and skip_empty:
+            loops.append(expand(load("label_volume_march0.glsl"), composite=composite))
+            continue
         if lv == 0:
             sample = "sample_level0(p)"
         else:
             sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
-        if lv == 0 and skip_empty:
-            body = march0
-        else:
-            body = march.replace("LEVEL", str(lv)).replace("FACTOR", str(factor)).replace("SAMPLE", sample)
-        out = []
-        for line in body.splitlines():
-            if line.strip() == "//@SKIP":
-                if skip_empty and 1 < factor <= tx.OCCUPANCY_BLOCK:
-                    out.append(skip)
-            elif line.strip() == "//@COMPOSITE":
-                out.append(composite)
-            else:
-                out.append(line)
-        loops.append("\n".join(out))
-    return "\n".join(loops)
+        nested = skip_empty and 1 < factor <= tx.OCCUPANCY_BLOCK  # the level's voxels nest inside blocks
+        loops.append(
+            expand(march, level=lv, factor=factor, sample=sample, skip=skip if nested else "", composite=composite)
+        )
+    return "".join(loops)
+
+
+def _fragment_source(mode: str, n_levels: int, skip_empty: bool, max_levels: int) -> str:
+    """The fragment shader of one variant, as handed to vispy.
+
+    Parameters
+    ----------
+    mode : {"translucent", "first_hit"}
+        Compositing and output.
+    n_levels : int
+        Coarse levels that get a marching loop (``0 <= n_levels <= max_levels``).
+    skip_empty : bool
+        Compile in block-wise runs at level 0 and skipping at coarse levels.
+    max_levels : int
+        Coarse levels whose samplers are declared (``max_gpu_levels``).
+
+    Returns
+    -------
+    str
+        GLSL whose only template variable left is vispy's ``$to_camera``.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if not 0 <= n_levels <= max_levels:
+        raise ValueError(f"n_levels must be in 0..{max_levels}, got {n_levels}")
+    return expand(
+        load("label_volume.frag"),
+        level_uniforms=_level_uniforms(max_levels),
+        level_march=_march_source(n_levels, mode, skip_empty),
+        finish=expand(load(f"label_volume_finish_{mode}.glsl")),
+    )
 
 
 def _box_vertices(shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -217,7 +202,7 @@ class LabelVolumeVisual(Visual):
     Clipping planes are not supported.
     """
 
-    _shaders: ClassVar[dict[str, str]] = {"vertex": _shader_source("label_volume.vert")}
+    _shaders: ClassVar[dict[str, str]] = {"vertex": expand(load("label_volume.vert"))}
 
     def __init__(
         self,
@@ -247,7 +232,8 @@ class LabelVolumeVisual(Visual):
         self._relative_step_size = 0.8
         self._threshold = 0.0
         self._n_levels = 0
-        self._shader_key: tuple[str, int, bool] | None = None
+        # (mode, n_levels, skip_empty) the fragment shader is specialised for
+        self._shader_key: tuple[str, int, bool] = ("translucent", 0, True)
         self._skip_empty = True
         self._geometric_runs = True
 
@@ -287,7 +273,7 @@ class LabelVolumeVisual(Visual):
             )
             self._level_tex.append((ids, wts))
 
-        Visual.__init__(self, vcode=self._shaders["vertex"], fcode=_fragment_source(max_gpu_levels))
+        Visual.__init__(self, vcode=self._shaders["vertex"], fcode=_fragment_source(*self._shader_key, max_gpu_levels))
         self._index_buffer = IndexBuffer()
         prog = self.shared_program
         prog["a_position"] = self._vertices
@@ -449,13 +435,14 @@ class LabelVolumeVisual(Visual):
         self._update_shader()
 
     def _update_shader(self) -> None:
-        """Set the marching loops and output for the current mode and level count."""
+        """Specialise the fragment shader for the current mode, level count and skipping."""
         key = (self._mode, self._n_levels, self._skip_empty)
         if key == self._shader_key:
             return
         self._shader_key = key
-        self.shared_program.frag["level_march"] = _march_source(self._n_levels, self._mode, self._skip_empty)
-        self.shared_program.frag["finish"] = _mode_snippets()[f"{self._mode} finish"]
+        # replaces the code of every program (this visual's views too); vispy keeps
+        # the $to_camera function assigned to each and recompiles on the next draw
+        self.shared_program.frag = _fragment_source(*key, self._max_gpu_levels)
         self.update()
 
     @property

@@ -15,11 +15,17 @@
 //   table colours: the transfer function is applied before filtering, and
 //   background (the missing weight) contributes nothing.
 //
-// The marker line LEVEL_UNIFORMS below is replaced by Python with the
-// samplers of max_gpu_levels coarse levels (GLSL 1.20 cannot index sampler
-// arrays with a variable); the template variable level_march becomes one
-// marching loop per level actually uploaded (label_volume_march.glsl), and
-// finish the mode's output (label_volume_modes.glsl).
+// Assembly (render/_shaders.py): this leading comment block is dropped on
+// load; {{name}} is a placeholder, one alone on its line a block (replaced by
+// lines indented like it).  Placeholders of this file:
+//   {{level_uniforms}}  samplers and shapes of max_gpu_levels coarse levels:
+//                       label_volume_level_uniforms.glsl once per level (GLSL
+//                       1.20 cannot index sampler arrays with a variable)
+//   {{level_march}}     one marching loop per level actually uploaded
+//                       (label_volume_march0.glsl, label_volume_march.glsl)
+//   {{finish}}          the mode's output (label_volume_finish_<mode>.glsl)
+// $to_camera is vispy's own template variable: vispy fills it with the view's
+// transform function when it compiles the program.
 
 uniform sampler3D u_index;        // RGB8 dense ids, nearest
 uniform vec3 u_shape;             // (X, Y, Z) level-0 voxels
@@ -37,7 +43,7 @@ uniform float u_threshold;        // first hit: sample alpha must exceed this
 uniform float u_forced_level;     // < 0: automatic level from the screen footprint
 uniform float u_n_levels;         // number of usable coarse levels
 
-//@LEVEL_UNIFORMS
+{{level_uniforms}}
 
 varying vec3 v_position;
 varying vec4 v_nearpos;
@@ -237,10 +243,10 @@ void main() {
     // the previous one stopped.  Keeping the level fixed inside a loop keeps
     // the other levels' texture fetches out of it (software rasterisers run
     // both sides of a data-dependent branch).
-    $level_march
+    {{level_march}}
 
-    // mode-specific output (a snippet set from Python)
-    $finish
+    // mode-specific output
+    {{finish}}
 
     vec4 cam = $to_camera(vec4(depth_point, 1.0));
     gl_FragDepth = clamp((cam.z / cam.w + 1.0) * 0.5, 0.0, 1.0);

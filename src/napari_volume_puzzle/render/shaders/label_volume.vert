@@ -7,6 +7,10 @@
 // expressed back in data coordinates.  Interpolated across the face and
 // divided by w in the fragment stage, they give the exact view ray of every
 // pixel, for orthographic and perspective projections alike.
+//
+// No {{name}} placeholders (see render/_shaders.py); $to_camera, $from_camera
+// and $transform are vispy's own template variables, filled by vispy with the
+// view's transform functions when it compiles the program.
 
 attribute vec3 a_position;
 

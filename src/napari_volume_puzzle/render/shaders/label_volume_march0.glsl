@@ -1,6 +1,7 @@
-// Label volume ray caster: the level-0 marching loop, inlined into
-// label_volume.frag by Python (see visual._march_source).  Placeholders: a line
-// //@COMPOSITE replaced by the mode's compositing step.
+// Label volume ray caster: the level-0 marching loop with block-wise runs,
+// inserted at {{level_march}} of label_volume.frag (see visual._march_source).
+// Placeholder (syntax: render/_shaders.py): {{composite}}, block: the mode's
+// compositing step (label_volume_composite_<mode>.glsl).
 //
 // Block-wise runs: the ray visits the occupancy block of each sample.  When
 // the block has no visible segment (empty, or all its segments have alpha 0
@@ -8,36 +9,37 @@
 // sample of the ray inside it has the same colour, and so has every sample in
 // the largest aligned cube of 2^s blocks of the same kind around it (s from
 // the block texture); the loop takes them as one run of `m` equal samples
-// (composited exactly as m single samples, see the modes' snippets) and
+// (composited exactly as m single samples, see the composite snippets) and
 // jumps to the first lattice sample beyond the cube.  Otherwise it takes one
 // sample.  Both cases share one code path (no data-dependent branch around
 // the fetches: llvmpipe would run both sides).
-    // ---- level 0 ----
-    float end_0 = level_end(0.0, fp_a, fp_b, nsteps);
-    for (int it = 0; it < MAX_ITER; it++) {
-        if (done || i >= end_0)
-            break;
-        float t = (i + 0.5) * h0;
-        vec3 p = entry + ray * t;
-        vec3 vox = clamp(floor(p + 0.5), vec3(0.0), u_shape - 1.0);
-        vec3 blk = clamp(floor(vox / u_block), vec3(0.0), u_occ_shape - 1.0);
-        vec3 btc = (blk + 0.5) / u_occ_shape;
-        vec4 binfo = texture3D(u_blocks, btc);
-        float run = float(binfo.a < 0.999);
-        float uid = decode_id(binfo.rgb);
-        float id = uid > 0.5 ? uid : decode_id(texture3D(u_index, (vox + 0.5) / u_shape).rgb);
-        // samples i .. i_out - 1 have their midpoints inside the run's cube
-        // (or, when invisible, inside its column of invisible blocks if that is longer)
-        float t_out = t + max(cube_exit(p, vox, ray, inv_ray, run_size(binfo.a)),
-                              column_exit(p, blk, ray, inv_ray, dom_axis, texture3D(u_columns, btc).rgb));
-        float i_out = max(ceil(t_out / h0 - 0.5), i + 1.0);
-        float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
-        // (in an invisible block every id has alpha 0)
-        vec4 smp = id < 0.5 ? vec4(0.0) : table_color(id);
-        float smp_n = m;                // equal samples in this run
-        float smp_len = m * h0;         // run length, level-0 voxels
-        float smp_level = 0.0;
-        // mode-specific compositing (translucent or first hit)
-//@COMPOSITE
-        i += m;
-    }
+
+// ---- level 0 ----
+float end_0 = level_end(0.0, fp_a, fp_b, nsteps);
+for (int it = 0; it < MAX_ITER; it++) {
+    if (done || i >= end_0)
+        break;
+    float t = (i + 0.5) * h0;
+    vec3 p = entry + ray * t;
+    vec3 vox = clamp(floor(p + 0.5), vec3(0.0), u_shape - 1.0);
+    vec3 blk = clamp(floor(vox / u_block), vec3(0.0), u_occ_shape - 1.0);
+    vec3 btc = (blk + 0.5) / u_occ_shape;
+    vec4 binfo = texture3D(u_blocks, btc);
+    float run = float(binfo.a < 0.999);
+    float uid = decode_id(binfo.rgb);
+    float id = uid > 0.5 ? uid : decode_id(texture3D(u_index, (vox + 0.5) / u_shape).rgb);
+    // samples i .. i_out - 1 have their midpoints inside the run's cube
+    // (or, when invisible, inside its column of invisible blocks if that is longer)
+    float t_out = t + max(cube_exit(p, vox, ray, inv_ray, run_size(binfo.a)),
+                          column_exit(p, blk, ray, inv_ray, dom_axis, texture3D(u_columns, btc).rgb));
+    float i_out = max(ceil(t_out / h0 - 0.5), i + 1.0);
+    float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
+    // (in an invisible block every id has alpha 0)
+    vec4 smp = id < 0.5 ? vec4(0.0) : table_color(id);
+    float smp_n = m;                // equal samples in this run
+    float smp_len = m * h0;         // run length, level-0 voxels
+    float smp_level = 0.0;
+    // mode-specific compositing (translucent or first hit)
+    {{composite}}
+    i += m;
+}
