@@ -52,6 +52,28 @@ def test_unlisted_labels_above_the_listed_ones_stay_transparent(dtype):
     np.testing.assert_array_equal(layer.data, data)
 
 
+@pytest.mark.parametrize("painted", [31, 32, 60, 61, 62, 70_000])
+def test_a_label_painted_above_the_maximum_stays_unlisted(painted):
+    """Painting a new label above the data's maximum after the colours were set: it must not
+    take a listed label's colour (napari's cyclic map wraps), and setting colours again works."""
+    from napari_volume_puzzle._napari.colors import apply_segment_colors
+
+    data = np.zeros((2, 4, 6), np.uint32)
+    data[0, :, :3], data[0, :, 3:], data[1] = 1, 2, 30
+    layer = _labels_layer(data)
+    ids = np.array([1, 2, 30], np.uint32)
+    rgba = np.array([[1, 0, 0, 1], [0, 1, 0, 1], [0, 0, 1, 1]], np.float32)
+    apply_segment_colors(layer, ids, rgba)
+    idx = np.nonzero(data == 2)
+    layer.data_setitem(idx, painted)
+    assert layer.colormap.map(np.array([painted], np.uint32))[0, 3] == 0
+    np.testing.assert_allclose(layer.colormap.map(ids), rgba)
+    apply_segment_colors(layer, ids[:2], rgba[:2])  # set again: still right
+    assert layer.colormap.map(np.array([painted], np.uint32))[0, 3] == 0
+    assert layer.colormap.map(np.array([30], np.uint32))[0, 3] == 0
+    np.testing.assert_allclose(layer.colormap.map(ids[:2]), rgba[:2])
+
+
 def test_negative_labels_do_not_wrap_onto_listed_colours():
     from napari_volume_puzzle._napari.colors import apply_segment_colors
 

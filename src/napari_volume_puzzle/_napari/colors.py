@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import weakref
+from typing import Any
 
 import numpy as np
 
@@ -22,10 +23,14 @@ __all__ = ["CYCLIC_MAX_ID", "apply_segment_colors"]
 CYCLIC_MAX_ID = 2**16 - 1  # napari: at most 2**16 colours in a CyclicLabelColormap
 
 
-# layer -> (id of its data array, largest label; beyond the budget if any is negative): one scan per data array, not per colour edit
-# (a label painted later above that maximum may wrap onto a listed colour until the data
-# array is replaced)
+# layer -> (id of its data array, largest label; beyond the budget if any is negative): one
+# scan per data array, not per colour edit. Painting can raise the maximum: each paint event
+# raises the cached value to the painted labels' maximum and, when that passes the colour
+# array, the last colours are applied again (so an unlisted label never wraps onto a listed
+# colour).
 _MAX_CACHE: weakref.WeakKeyDictionary[object, tuple[int, int]] = weakref.WeakKeyDictionary()
+# layer -> (segment ids, rgba, largest label the colour array covers) of the last apply
+_APPLIED: weakref.WeakKeyDictionary[object, tuple[np.ndarray, np.ndarray, int | None]] = weakref.WeakKeyDictionary()
 
 
 def _data_max_label(layer) -> int | None:
@@ -89,7 +94,49 @@ def apply_segment_colors(layer, segment_ids: np.ndarray, rgba: np.ndarray) -> No
         colors[ids.astype(np.int64)] = rgba
         # a fully transparent entry must stay transparent: napari treats entry 0 as background
         layer.colormap = CyclicLabelColormap(colors=colors, background_value=0)
+        _remember(layer, ids, rgba, n)
         return
     color_dict = {None: np.zeros(4, np.float32), 0: np.zeros(4, np.float32)}
     color_dict.update({int(i): c for i, c in zip(ids.tolist(), rgba)})
     layer.colormap = DirectLabelColormap(color_dict=color_dict, background_value=0)
+    _remember(layer, ids, rgba, None)
+
+
+def _remember(layer: Any, ids: np.ndarray, rgba: np.ndarray, covered: int | None) -> None:
+    """Keep the colours of ``layer`` and follow its paint events (once per layer)."""
+    try:
+        first = layer not in _APPLIED
+        _APPLIED[layer] = (ids.copy(), rgba.copy(), covered)
+    except TypeError:  # not weak-referenceable: nothing to follow
+        return
+    events = getattr(layer, "events", None)
+    if first and events is not None and hasattr(events, "paint"):
+        ref = weakref.ref(layer)
+        events.paint.connect(lambda event: _on_paint(ref, event))
+
+
+def _painted_max(event: Any) -> int | None:
+    """Largest label value written by a napari paint event (its history atoms), or None."""
+    top = None
+    for atom in getattr(event, "value", None) or ():
+        new = atom[2] if isinstance(atom, tuple) and len(atom) == 3 else getattr(atom, "new_value", None)
+        arr = np.asarray(new)
+        if arr.size and arr.dtype.kind in "iub":
+            m = int(arr.max())
+            top = m if top is None else max(top, m)
+    return top
+
+
+def _on_paint(ref: weakref.ref, event: Any) -> None:
+    layer = ref()
+    if layer is None or layer not in _APPLIED:
+        return
+    painted = _painted_max(event)
+    if painted is None:
+        return
+    cached = _MAX_CACHE.get(layer)
+    if cached is not None and painted > cached[1]:
+        _MAX_CACHE[layer] = (cached[0], painted)
+    ids, rgba, covered = _APPLIED[layer]
+    if covered is not None and painted > covered:
+        apply_segment_colors(layer, ids, rgba)  # a larger colour array, or the direct map
