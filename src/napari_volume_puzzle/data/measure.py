@@ -914,6 +914,24 @@ def measure_segments(
     Python loop over segments; the inputs are never modified. Ids below
     ``max(65536, voxels / 256)`` index the accumulators directly; larger (or negative)
     ids take one extra scan to collect the sorted ids first.
+
+    Examples
+    --------
+    A box of 2 x 3 x 4 voxels of size ``(2, 1, 0.5)`` is a 4 x 3 x 2 cuboid; a cuboid's
+    second moment along a side of length ``L`` is ``L^2 / 12``, so ``length`` is
+    ``2 sqrt(5 * 4^2 / 12) = 4 sqrt(5/3)``:
+
+    >>> labels = np.zeros((6, 8, 10), np.uint16)
+    >>> labels[1:3, 2:5, 3:7] = 5
+    >>> df = measure_segments(labels, spacing=(2.0, 1.0, 0.5))
+    >>> df["label"].tolist(), df["voxel_count"].tolist(), df["volume"].tolist()
+    ([5], [24], [24.0])
+    >>> df.loc[0, ["centroid_z", "centroid_y", "centroid_x"]].tolist()  # (1.5 * 2, 3 * 1, 4.5 * 0.5)
+    [3.0, 3.0, 2.25]
+    >>> df.loc[0, ["extent_z", "extent_y", "extent_x"]].tolist()
+    [4.0, 3.0, 2.0]
+    >>> round(float(df.loc[0, "length"]), 6), round(4 * (5 / 3) ** 0.5, 6)
+    (5.163978, 5.163978)
     """
     labels = _check_labels(labels)
     sp = _check_spacing(spacing, labels.ndim)

@@ -65,6 +65,17 @@ class Puzzle:
         orientation family, 0 = the first family).
     meta : dict
         JSON-friendly description of the generator parameters and the hidden pattern.
+
+    Examples
+    --------
+    >>> puzzle = make_sphere_puzzle(grid=(4, 8, 12), shape=(32, 64, 96), seed=0)
+    >>> ids = puzzle.features["label"].to_numpy()
+    >>> bool((puzzle.truth_for(ids[::-1]) == puzzle.truth[::-1]).all())  # any order of ids
+    True
+    >>> puzzle.truth_for([0])
+    Traceback (most recent call last):
+    ...
+    ValueError: segment_ids holds ids that are not segments of this puzzle
     """
 
     labels: np.ndarray
@@ -378,6 +389,26 @@ def make_sphere_puzzle(
     ValueError
         For a bad argument (named in the message), a word that does not fit the grid, a
         radius that does not fit the cells, or a dtype too small for ``K`` ids.
+
+    Examples
+    --------
+    >>> puzzle = make_sphere_puzzle(grid=(4, 8, 12), shape=(32, 64, 96), seed=0)
+    >>> puzzle.features.shape  # 4 * 8 * 12 spheres; the label column and 6 attributes
+    (384, 7)
+
+    Cells of 8 voxels give the radius ``0.3 * 8 = 2.4``; the offsets with ``|d|^2 <= 5.76``
+    are ``1 + 6 + 12 + 8 + 6 + 24 = 57`` voxels (``|d|^2`` = 0, 1, 2, 3, 4, 5):
+
+    >>> puzzle.meta["radius"], puzzle.meta["voxels_per_sphere"]
+    (2.4, 57)
+    >>> ids, counts = np.unique(puzzle.labels[puzzle.labels > 0], return_counts=True)
+    >>> bool(np.array_equal(ids, np.sort(puzzle.features["label"]))), set(counts.tolist())
+    (True, {57})
+
+    The word "VP" (11 x 7 cells at scale 1) marks its 28 cells in the z layers 1 and 2:
+
+    >>> int(render_word("VP").sum()), puzzle.meta["word_z_layers"], int(puzzle.truth.sum())
+    (28, [1, 3], 56)
     """
     gz, gy, gx = _as_triple(grid, "grid")
     shp = _as_triple(shape, "shape")
@@ -683,6 +714,23 @@ def make_fibre_puzzle(
         attribute unrelated to anything); ``truth`` = orientation family (0-based);
         ``meta`` holds the parameters, ``families`` (angle and unit direction of each) and
         ``centres``/``directions`` per row.
+
+    Examples
+    --------
+    Two plies, the first along x (0 degrees), the second along z (90 degrees):
+
+    >>> puzzle = make_fibre_puzzle(
+    ...     shape=48, n_fibres=12, seed=0, n_plies=2, ply_angles=(0.0, 90.0),
+    ...     length=(16.0, 24.0), diameter=(3.0, 4.0), dtype=np.uint8, consecutive_ids=True,
+    ... )
+    >>> puzzle.meta["n_fibres"], puzzle.features["label"].tolist() == list(range(1, 13))
+    (12, True)
+    >>> voxels = np.bincount(puzzle.labels.ravel(), minlength=13)[1:]  # counted in the volume
+    >>> bool(np.array_equal(voxels, puzzle.features["volume"]))
+    True
+    >>> along_x = puzzle.features["orientation_x"].to_numpy() > 0.9
+    >>> bool(np.array_equal(along_x, puzzle.truth == 0))
+    True
     """
     shp = _as_triple(shape, "shape")
     n_want = _check_int(n_fibres, "n_fibres", low=1)

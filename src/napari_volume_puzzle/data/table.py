@@ -219,6 +219,14 @@ def label_ids(labels: np.ndarray) -> np.ndarray:
     ------
     SegmentTableError
         If ``labels`` is not integer or holds negative values.
+
+    Examples
+    --------
+    >>> vol = np.array([[0, 7, 7], [2**63, 0, 3]], dtype=np.uint64)
+    >>> label_ids(vol).tolist()  # 2**63 stays exact (never passed through float64)
+    [3, 7, 9223372036854775808]
+    >>> label_ids([5, 0, 5, 2]).tolist()  # an id array: duplicates and 0 dropped
+    [2, 5]
     """
     return _label_ids(labels, "labels")
 
@@ -354,6 +362,26 @@ class SegmentTable:
     -----
     Build tables with :meth:`from_dataframe`, :meth:`from_csv`, :meth:`from_parquet` or
     :func:`read_table`; the constructor is for already separated ids and attributes.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> df = pd.DataFrame(
+    ...     {"label": [30, 0, 2**60 + 1, 4], "size": [3.0, 9.0, 1.0, 2.0], "kind": ["a", "x", "b", "a"]}
+    ... )
+    >>> table = SegmentTable.from_dataframe(df)  # the row of label 0 (background) is dropped
+    >>> table
+    SegmentTable(3 segments; numeric=['size'], categorical=['kind'])
+    >>> table.ids.tolist()  # sorted, exact uint64
+    [4, 30, 1152921504606846977]
+    >>> table.column("size").tolist()  # rows follow the ids
+    [2.0, 3.0, 1.0]
+    >>> table.to_features().columns.tolist()  # napari's Labels.features convention
+    ['index', 'size', 'kind']
+    >>> SegmentTable([3, 3])
+    Traceback (most recent call last):
+    ...
+    napari_volume_puzzle.data.table.SegmentTableError: duplicate segment ids (1): 3; each segment must have exactly one row
     """
 
     ids: np.ndarray
@@ -522,6 +550,19 @@ class SegmentTable:
         -----
         An unnamed first column (the index ``DataFrame.to_csv()`` writes by default) is
         ignored, as napari ignores a DataFrame's index.
+
+        Examples
+        --------
+        >>> import os, tempfile
+        >>> import pandas as pd
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     path = os.path.join(tmp, "segments.csv")
+        ...     pd.DataFrame({"label": [2**53 + 1, 5], "size": [1.5, 2.5]}).to_csv(path, index=False)
+        ...     table = SegmentTable.from_csv(path)
+        >>> table.ids.tolist()  # 2**53 + 1 would become 2**53 through float64
+        [5, 9007199254740993]
+        >>> table.column("size").tolist()
+        [2.5, 1.5]
         """
         header_kw = {k: v for k, v in kw.items() if k not in ("dtype", "nrows")}
         header = pd.read_csv(path, nrows=0, **header_kw)
@@ -658,6 +699,22 @@ class SegmentTable:
             dropped (SegmentTableWarning naming them). Ids in the volume but not in the
             table get rows with missing attributes and ``has_attributes`` False
             (SegmentTableWarning naming them).
+
+        Examples
+        --------
+        >>> import warnings
+        >>> import pandas as pd
+        >>> table = SegmentTable([4, 30], pd.DataFrame({"size": [2.0, 3.0]}))
+        >>> vol = np.zeros((2, 4, 4), np.uint16)
+        >>> vol[0, :2, :2] = 4
+        >>> vol[1, 2:, 2:] = 7
+        >>> with warnings.catch_warnings():
+        ...     warnings.simplefilter("ignore", SegmentTableWarning)  # it names 30 (dropped) and 7 (no row)
+        ...     aligned = table.align(vol)
+        >>> aligned.ids.tolist(), aligned.has_attributes.tolist()
+        ([4, 7], [True, False])
+        >>> aligned.column("size").tolist()
+        [2.0, nan]
         """
         vol = _label_ids(labels_or_ids, "labels_or_ids")
         n = len(self)
@@ -743,6 +800,22 @@ class SegmentTable:
         SegmentTableError
             Bad argument value, unknown / non-numeric column, empty selection, fewer than
             3 segments, or no usable column.
+
+        Examples
+        --------
+        ``size`` (1, 2, 3 over ids 9, 4, 30) z-scored is ``(x - 2) / sqrt(2/3)``; ``kind``
+        one-hot, with frequencies ``p = (2/3, 1/3)``, is centred and scaled by
+        ``1 / sqrt(1 - 5/9) = 1.5``:
+
+        >>> import pandas as pd
+        >>> df = pd.DataFrame({"label": [4, 30, 9], "size": [2.0, 3.0, 1.0], "kind": ["a", "a", "b"]})
+        >>> fm = SegmentTable.from_dataframe(df).feature_matrix()
+        >>> fm.names, fm.ids.tolist()
+        (['size', 'kind=a', 'kind=b'], [4, 9, 30])
+        >>> fm.X.round(4)
+        array([[ 0.    ,  0.5   , -0.5   ],
+               [-1.2247, -1.    ,  1.    ],
+               [ 1.2247,  0.5   , -0.5   ]])
         """
         if standardize not in STANDARDIZE:
             raise SegmentTableError(f"standardize must be one of {STANDARDIZE}, got {standardize!r}")
@@ -940,6 +1013,19 @@ def read_table(
     Returns
     -------
     SegmentTable
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import pandas as pd
+    >>> vol = np.zeros((2, 2, 2), np.uint8)
+    >>> vol[0], vol[1, 0] = 5, 2
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = os.path.join(tmp, "segments.tsv")  # .tsv: tab separated
+    ...     pd.DataFrame({"label": [5, 2], "size": [4.0, 2.0]}).to_csv(path, sep="\\t", index=False)
+    ...     table = read_table(path, labels=vol)
+    >>> table.ids.tolist(), table.column("size").tolist()
+    ([2, 5], [2.0, 4.0])
     """
     if isinstance(source, SegmentTable):
         if kw:
