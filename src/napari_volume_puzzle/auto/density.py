@@ -515,6 +515,20 @@ def kde_grid(
     ------
     ValueError
         For bad arguments (the message names the argument) or degenerate data.
+
+    Examples
+    --------
+    Two points 4 apart with unit kernels: the density at a point is
+    ``(1 + exp(-8)) / (4 pi)``, half way between them ``2 exp(-2) / (4 pi)``:
+
+    >>> d = kde_grid([[0.0, 0.0], [4.0, 0.0]], grid_size=65, bandwidth=1.0, margin=6.0)
+    >>> d.values.shape, d.extent, d.spacing  # the points' box widened by 6 bandwidths
+    ((65, 65), (-6.0, 10.0, -6.0, 6.0), (0.25, 0.1875))
+    >>> exact = np.array([1 + np.exp(-8), 2 * np.exp(-2)]) / (4 * np.pi)
+    >>> d.evaluate([[0.0, 0.0], [2.0, 0.0]]).round(5).tolist(), exact.round(5).tolist()
+    ([0.0796, 0.02154], [0.0796, 0.02154])
+    >>> round(float(d.values.sum() * d.spacing[0] * d.spacing[1]), 12)
+    1.0
     """
     p = _as_points(points, "points")
     if isinstance(grid_size, bool) or not isinstance(grid_size, (int, np.integer)):

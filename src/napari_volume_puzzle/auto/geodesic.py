@@ -518,6 +518,27 @@ def geodesic_sigma(
     ------
     ValueError
         On malformed input; the message names the argument.
+
+    Examples
+    --------
+    One round bump on a 33 x 33 grid of spacing 0.5; its border drains to one outer
+    minimum:
+
+    >>> from napari_volume_puzzle.auto.morse import morse_smale
+    >>> i, j = np.mgrid[0:33, 0:33]
+    >>> f = np.exp(-((i - 16.0) ** 2 + (j - 16.0) ** 2) / 200)
+    >>> c = morse_smale(f)
+    >>> c.maxima.tolist(), c.minima.tolist()
+    ([[16, 16]], [[0, 0]])
+
+    The streamlines are straight rays: from node (16, 26) 10 cells in to the peak and 6
+    cells out to the border; from (24, 24) ``8 sqrt(2)`` cells either way:
+
+    >>> s = geodesic_sigma([[16.0, 26.0], [24.0, 24.0]], f, c.maxima, c.minima, c.ascending, c.descending, spacing=0.5)
+    >>> s.d_peak.round(6).tolist(), s.d_valley.round(6).tolist(), round(4 * 2**0.5, 6)
+    ([5.0, 5.656854], [3.0, 5.656854], 5.656854)
+    >>> s.sigma.round(6).tolist()  # 3 / (5 + 3), and half way
+    [0.375, 0.5]
     """
     if per_sample not in _PER_SAMPLE:
         raise ValueError(f"per_sample must be one of {_PER_SAMPLE}, got {per_sample!r}")

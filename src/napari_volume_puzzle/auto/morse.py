@@ -197,6 +197,28 @@ def morse_smale(values: np.ndarray, persistence: float = 0.05) -> MorseSmaleComp
     ValueError
         If ``values`` is not a finite 2D real array of at least 2 x 2, or
         ``persistence`` is not a number in [0, 1].
+
+    Examples
+    --------
+    Two Gaussian bumps, of heights 1 and 0.5, joined by a saddle on the diagonal between
+    them:
+
+    >>> i, j = np.mgrid[0:48, 0:48]
+    >>> f = np.exp(-((i - 16) ** 2 + (j - 16) ** 2) / 50) + 0.5 * np.exp(-((i - 32) ** 2 + (j - 32) ** 2) / 50)
+    >>> c = morse_smale(f, persistence=0.0)
+    >>> c.maxima.tolist(), c.saddles.tolist(), c.minima.tolist()  # the border: one outer minimum
+    ([[16, 16], [32, 32]], [[25, 25]], [[0, 47]])
+    >>> len(c.maxima) - len(c.saddles) + len(c.minima)  # Euler characteristic of the sphere
+    2
+
+    The lower bump dies where it meets the higher one: its persistence is its height less
+    the lowest value on the ridge (the diagonal) between the two:
+
+    >>> ridge = f[np.arange(16, 33), np.arange(16, 33)]
+    >>> round(float(c.maxima_persistence[1]), 6), round(float(f[32, 32] - ridge.min()), 6)
+    (0.390443, 0.390443)
+    >>> morse_smale(f, persistence=0.5).maxima.tolist()  # 0.39 is below 0.5 * (max - min)
+    [[16, 16]]
     """
     v = _check_values(values)
     if isinstance(persistence, bool) or not isinstance(persistence, Real):

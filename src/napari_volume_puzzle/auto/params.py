@@ -91,6 +91,19 @@ class AutoParams:
         Extra parameters of the projection (``n_neighbors`` for UMAP, ``perplexity`` for
         t-SNE, ...); checked by :func:`~napari_volume_puzzle.auto.projection.project`.
         Stored as a read-only dict of JSON values.
+
+    Examples
+    --------
+    >>> p = AutoParams(bandwidth=[0.5, 0.25], projection_params={"n_neighbors": 10})
+    >>> p.bandwidth  # checked and normalised once, at construction
+    (0.5, 0.25)
+    >>> q = AutoParams(bandwidth=(0.5, 0.25), projection_params={"n_neighbors": 10})
+    >>> p == q, hash(p) == hash(q)
+    (True, True)
+    >>> p.projection_params["n_neighbors"] = 5
+    Traceback (most recent call last):
+    ...
+    TypeError: AutoParams.projection_params is read-only: use AutoParams.replace
     """
 
     method: str = "umap"

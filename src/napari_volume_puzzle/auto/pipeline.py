@@ -65,6 +65,23 @@ class AutoResult:
         The parameters of the run (method, grid_size, bandwidth, persistence, ...).
     timings : dict
         Seconds per stage of the run that made this result.
+
+    Examples
+    --------
+    Three clusters of 100 segments each, 10 apart with unit spread, in two attributes:
+
+    >>> import numpy as np, pandas as pd
+    >>> rng = np.random.default_rng(0)
+    >>> xy = np.repeat([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]], 100, axis=0) + rng.normal(size=(300, 2))
+    >>> table = pd.DataFrame({"label": np.arange(1, 301), "a": xy[:, 0], "b": xy[:, 1]})
+    >>> res = auto_transfer_function(table, method="pca", grid_size=64)
+    >>> res.n_peaks, res.attributes, res.rgba.shape
+    (3, ['a', 'b'], (300, 4))
+    >>> peaks = res.peak.reshape(3, 100)  # one row per cluster
+    >>> bool((peaks == peaks[:, :1]).all()), sorted(peaks[:, 0].tolist())  # one peak each
+    (True, [0, 1, 2])
+    >>> bool(np.all(res.sigma == res.d_valley / (res.d_peak + res.d_valley)))
+    True
     """
 
     segment_ids: np.ndarray
@@ -93,6 +110,25 @@ class AutoResult:
 
         ``changes`` are fields of :class:`AutoTransferFunction` (``peak_colors``,
         ``peak_opacity``, ``valley_color``, ``sigma_opacity``). Nothing else is recomputed.
+
+        Examples
+        --------
+        >>> import numpy as np, pandas as pd
+        >>> rng = np.random.default_rng(0)
+        >>> xy = np.repeat([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]], 100, axis=0) + rng.normal(size=(300, 2))
+        >>> table = pd.DataFrame({"label": np.arange(1, 301), "a": xy[:, 0], "b": xy[:, 1]})
+        >>> res = auto_transfer_function(table, method="pca", grid_size=64)
+        >>> flat = res.recolor(sigma_opacity=[(0.0, 0.5), (1.0, 0.5)])  # alpha(sigma) = 0.5
+        >>> np.unique(flat.rgba[:, 3]).tolist(), flat.embedding is res.embedding
+        ([0.5], True)
+
+        Peak 0 in red (no green): its segments' green is the valley grey's 0.85 times
+        ``1 - sigma``:
+
+        >>> red = res.recolor(res.transfer.with_peak(0, color="red"))
+        >>> on = res.peak == 0
+        >>> np.allclose(red.rgba[on, 1], (1 - res.sigma[on]) * 0.85)
+        True
         """
         tf = transfer if transfer is not None else self.transfer
         if changes:
@@ -111,7 +147,21 @@ class AutoResult:
         progress: ProgressCallback | None = None,
     ) -> AutoResult:
         """Recompute from the density on (bandwidth, grid size) or from the complex on
-        (persistence, interpolation), reusing the projection."""
+        (persistence, interpolation), reusing the projection.
+
+        Examples
+        --------
+        >>> import numpy as np, pandas as pd
+        >>> rng = np.random.default_rng(0)
+        >>> xy = np.repeat([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]], 100, axis=0) + rng.normal(size=(300, 2))
+        >>> table = pd.DataFrame({"label": np.arange(1, 301), "a": xy[:, 0], "b": xy[:, 1]})
+        >>> res = auto_transfer_function(table, method="pca", grid_size=64)
+        >>> one = res.recompute(persistence=1.0)  # only the global maximum survives
+        >>> one.n_peaks, one.params.persistence, np.array_equal(one.embedding, res.embedding)
+        (1, 1.0, True)
+        >>> res.recompute(grid_size=32).density.values.shape
+        (32, 32)
+        """
         changes = {
             key: value
             for key, value in (
@@ -168,6 +218,23 @@ class AutoResult:
 
         The file is written atomically: a failed save leaves any previous file intact.
         :func:`load_result` reads it back.
+
+        Examples
+        --------
+        >>> import numpy as np, pandas as pd
+        >>> rng = np.random.default_rng(0)
+        >>> xy = np.repeat([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]], 100, axis=0) + rng.normal(size=(300, 2))
+        >>> table = pd.DataFrame({"label": np.arange(1, 301), "a": xy[:, 0], "b": xy[:, 1]})
+        >>> res = auto_transfer_function(table, method="pca", grid_size=64)
+        >>> import os, tempfile
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     path = os.path.join(tmp, "result.json")
+        ...     res.save(path)
+        ...     back = load_result(path)
+        >>> np.array_equal(back.sigma, res.sigma), np.array_equal(back.rgba, res.rgba)
+        (True, True)
+        >>> back.params == res.params, back.transfer == res.transfer
+        (True, True)
         """
         js.write_document(path, self.to_dict())
 
@@ -237,6 +304,30 @@ def load_result(path: str | os.PathLike[str]) -> AutoResult:
     ValueError
         If the file is not a saved result, is truncated, or a key is missing or malformed
         (the message names the file and the key).
+
+    Examples
+    --------
+    >>> import numpy as np, pandas as pd
+    >>> rng = np.random.default_rng(0)
+    >>> xy = np.repeat([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]], 100, axis=0) + rng.normal(size=(300, 2))
+    >>> table = pd.DataFrame({"label": np.arange(1, 301), "a": xy[:, 0], "b": xy[:, 1]})
+    >>> res = auto_transfer_function(table, method="pca", grid_size=64)
+    >>> import os, tempfile
+    >>> from napari_volume_puzzle.transfer import TransferFunction1D
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     res.save(os.path.join(tmp, "result.json"))
+    ...     back = load_result(os.path.join(tmp, "result.json"))
+    >>> np.array_equal(back.embedding, res.embedding), back.n_peaks
+    (True, 3)
+
+    Another kind of document is refused, naming the file:
+
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     TransferFunction1D("a").save(os.path.join(tmp, "tf.json"))
+    ...     load_result(os.path.join(tmp, "tf.json"))
+    Traceback (most recent call last):
+    ...
+    napari_volume_puzzle._serialize.SchemaError: ...tf.json: not a saved Volume Puzzle result (its type is 'transfer-1d'; ...)
     """
     doc = js.read_document(path, ["auto-result"])
     try:
@@ -360,6 +451,13 @@ def auto_transfer_function(
     True
     >>> res.params.method
     'pca'
+
+    With the default transfer function (opaque peaks, ``alpha(sigma) = sigma``) the opacity
+    of each segment is its sigma:
+
+    >>> import numpy as np
+    >>> bool(np.allclose(res.rgba[res.used, 3], res.sigma[res.used]))
+    True
     """
     given = AutoParams(
         method=method,

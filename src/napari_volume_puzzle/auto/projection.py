@@ -341,6 +341,19 @@ def project(
         For an unknown ``method``, bad ``X`` (not 2D, fewer than 2 columns, non-finite,
         non-numeric, too few rows for the method), unsupported ``n_components``, negative
         ``seed``, ``subsample`` below the method's minimum, or bad/unknown ``params``.
+
+    Examples
+    --------
+    Points on the line through the origin along ``(1, 2)``: the first principal axis is
+    ``(1, 2) / sqrt(5)``, so the scores are ``sqrt(5) * t`` and nothing is left for the
+    second axis:
+
+    >>> t = np.linspace(-1.0, 1.0, 5)
+    >>> Y = project(np.column_stack([t, 2 * t]), "pca")
+    >>> Y.shape
+    (5, 2)
+    >>> np.allclose(Y[:, 0], np.sqrt(5) * t), np.allclose(Y[:, 1], 0.0)
+    (True, True)
     """
     if not isinstance(method, str) or method.lower() not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
