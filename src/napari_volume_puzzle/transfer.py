@@ -397,6 +397,24 @@ class TransferFunction1D(_JsonMixin):
         (0 = ``range[0]``, 1 = ``range[1]``); default fully opaque.
     range : (lo, hi), optional
         Attribute values mapped to 0 and 1; default the finite min and max.
+
+    Examples
+    --------
+    Over the range 0 .. 10 the "gray" colormap gives ``(t, t, t)`` and the opacity ramp
+    ``t``, with ``t = value / 10``; a missing value is transparent:
+
+    >>> import pandas as pd
+    >>> df = pd.DataFrame({"volume": [0.0, 5.0, 10.0, np.nan]})
+    >>> tf = TransferFunction1D("volume", "gray", opacity=[(0, 0), (1, 1)])
+    >>> tf.evaluate(df)
+    array([[0. , 0. , 0. , 0. ],
+           [0.5, 0.5, 0.5, 0.5],
+           [1. , 1. , 1. , 1. ],
+           [0. , 0. , 0. , 0. ]], dtype=float32)
+    >>> TransferFunction1D("volume", "gray", range=(0, 20)).evaluate(df)[:, 0].tolist()
+    [0.0, 0.25, 0.5, 0.0]
+    >>> TransferFunction1D.from_dict(tf.to_dict()) == tf  # JSON round trip
+    True
     """
 
     attribute: str
@@ -463,6 +481,19 @@ class TransferFunction2D(_JsonMixin):
     opacities : (points, points)
     ranges : ((lo, hi) | None, (lo, hi) | None)
     mix : float in [0, 1]
+
+    Examples
+    --------
+    ``u = (0, 0.5, 1)`` and ``v = (0, 1, 0.5)``; "red" gives ``(u, 0, 0)`` and "blue"
+    ``(0, 0, v)``, mixed half and half; the opacity is ``u * 1``:
+
+    >>> import pandas as pd
+    >>> df = pd.DataFrame({"a": [0.0, 1.0, 2.0], "b": [10.0, 30.0, 20.0]})
+    >>> tf = TransferFunction2D(("a", "b"), ("red", "blue"), opacities=([(0, 0), (1, 1)], 1.0))
+    >>> tf.evaluate(df)
+    array([[0.  , 0.  , 0.  , 0.  ],
+           [0.25, 0.  , 0.5 , 0.5 ],
+           [0.5 , 0.  , 0.25, 1.  ]], dtype=float32)
     """
 
     attributes: tuple[str, str]
@@ -546,6 +577,18 @@ class AutoTransferFunction(_JsonMixin):
         One colour for all valleys; default a neutral light grey.
     sigma_opacity : (k, 2) control points
         The 1D opacity ``alpha(sigma)``, piecewise linear on [0, 1].
+
+    Examples
+    --------
+    A red and a half-opaque blue peak over white valleys, ``alpha(sigma) = sigma``:
+
+    >>> tf = AutoTransferFunction(["red", "blue"], [1.0, 0.5], valley_color="white")
+    >>> sigma = np.array([1.0, 0.5, 0.25, np.nan])
+    >>> tf.evaluate(sigma, np.array([0, 1, 0, 0]))
+    array([[1.  , 0.  , 0.  , 1.  ],
+           [0.5 , 0.5 , 1.  , 0.25],
+           [1.  , 0.75, 0.75, 0.25],
+           [0.  , 0.  , 0.  , 0.  ]], dtype=float32)
     """
 
     peak_colors: np.ndarray
@@ -699,10 +742,12 @@ def load_transfer_function(path: str | os.PathLike[str]) -> TransferFunction:
     --------
     >>> import os, tempfile
     >>> tf = TransferFunction1D("volume", "magma", opacity=[(0, 0.1), (1, 1)])
-    >>> path = os.path.join(tempfile.mkdtemp(), "tf.json")
-    >>> tf.save(path)
-    >>> load_transfer_function(path) == tf
-    True
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = os.path.join(tmp, "tf.json")
+    ...     tf.save(path)
+    ...     back = load_transfer_function(path)
+    >>> back == tf, type(back).__name__
+    (True, 'TransferFunction1D')
     """
     doc = js.read_document(path, list(_KINDS))
     try:
