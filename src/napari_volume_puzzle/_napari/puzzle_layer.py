@@ -424,6 +424,28 @@ class PuzzleVolume:
         The user's layer (hidden while the puzzle layer shows; untouched otherwise).
     fallback_reason : str or None
         Why the custom visual is not used (colours then go to ``source_layer``).
+
+    Examples
+    --------
+    On a viewer model (no window, so no display is needed):
+
+    >>> from napari.components import ViewerModel
+    >>> from napari_volume_puzzle import add_puzzle_volume
+    >>> vol = np.zeros((8, 8, 8), np.uint64)
+    >>> vol[1:4, 1:4, 1:4], vol[5:7, 5:7, 5:7] = 7, 2**63
+    >>> viewer = ViewerModel(ndisplay=3)
+    >>> pv = add_puzzle_volume(viewer, viewer.add_labels(vol, name="cells"))
+    >>> pv.set_colors(np.array([2**63], np.uint64), np.array([[0.0, 1.0, 0.0, 1.0]]))
+    >>> pv.layer.puzzle_table  # the colour table: background, then the ids in order
+    array([[0., 0., 0., 0.],
+           [0., 0., 0., 0.],
+           [0., 1., 0., 1.]], dtype=float32)
+    >>> pv.mode = "first_hit"
+    >>> pv.layer.puzzle_mode
+    'first_hit'
+    >>> pv.remove()
+    >>> [layer.name for layer in viewer.layers], pv.source_layer.visible
+    (['cells'], True)
     """
 
     def __init__(
@@ -638,6 +660,30 @@ def add_puzzle_volume(
     The puzzle layer is inserted directly above ``labels_layer``, which is hidden
     (its other state is untouched); ``remove()`` reverses both. The dense index and
     pyramid are built once here, synchronously (timings are logged at INFO).
+
+    Examples
+    --------
+    On a viewer model (no window, so no display is needed):
+
+    >>> from napari.components import ViewerModel
+    >>> vol = np.zeros((8, 8, 8), np.uint32)
+    >>> vol[1:4, 1:4, 1:4], vol[5:7, 5:7, 5:7] = 7, 2**31
+    >>> viewer = ViewerModel(ndisplay=3)
+    >>> layer = viewer.add_labels(vol, name="cells")
+    >>> pv = add_puzzle_volume(viewer, layer, colors={7: (1, 0, 0, 1), 2**31: (0, 0, 1, 0.5)})
+    >>> [lay.name for lay in viewer.layers], layer.visible, pv.fallback_reason
+    (['cells', 'cells (puzzle)'], False, None)
+    >>> pv.dense.n, pv.layer.data is vol  # two segments; the data array is shared
+    (2, True)
+    >>> pv.remove()
+    >>> [lay.name for lay in viewer.layers], layer.visible
+    (['cells'], True)
+
+    In a napari window (skipped here: a window needs a display):
+
+    >>> import napari
+    >>> viewer = napari.Viewer(ndisplay=3)  # doctest: +SKIP
+    >>> pv = add_puzzle_volume(viewer, viewer.add_labels(vol), colors={7: "red"})  # doctest: +SKIP
     """
     if not isinstance(labels_layer, Labels):
         raise ValueError(f"labels_layer must be a napari Labels layer, got {type(labels_layer).__name__}")
