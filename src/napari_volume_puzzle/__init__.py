@@ -24,6 +24,15 @@ Examples
 >>> res = vp.auto_transfer_function(table, method="pca", seed=0)
 >>> res.rgba.shape == (len(table), 4)
 True
+
+The spheres of the hidden word (28 cells of "VP" in the 5x7 font, times 6 z layers) are
+exactly the segments whose streamlines reach one of the peaks:
+
+>>> import numpy as np
+>>> hidden = puzzle.truth_for(res.segment_ids) == 1
+>>> word_peak = res.peak[hidden][0]
+>>> bool(np.array_equal(res.peak == word_peak, hidden)), int(hidden.sum())
+(True, 168)
 """
 
 from __future__ import annotations
