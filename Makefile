@@ -18,8 +18,8 @@ test: bootstrap lint pytest docs
 
 lint: bootstrap
 	@echo "lint: ruff check, ruff format --check, mypy"
-	@$(VENV)/bin/ruff check src tests benchmarks docs
-	@$(VENV)/bin/ruff format --check src tests benchmarks docs
+	@$(VENV)/bin/ruff check src tests benchmarks docs conftest.py
+	@$(VENV)/bin/ruff format --check src tests benchmarks docs conftest.py
 	@$(VENV)/bin/mypy
 
 pytest: bootstrap

@@ -1,5 +1,7 @@
 """pytest configuration of the docstring examples (``--doctest-modules``, see pyproject.toml).
 
+It sits at the top of the repository, not in the package, so that it is not installed.
+
 Each example runs under numpy's default print options, so the arrays it shows print the
 same whatever ran before it.
 """
@@ -13,7 +15,14 @@ import pytest
 
 # modules that need Qt widgets or a GL backend at import: their docstrings are not
 # collected, so the examples run without a display
-collect_ignore = ["_napari/widget", "render/visual.py"]
+collect_ignore = [
+    "src/napari_volume_puzzle/_napari/widget",
+    "src/napari_volume_puzzle/render/visual.py",
+    "src/napari_volume_puzzle/__main__.py",
+    "benchmarks",
+    "docs",
+    "build",
+]
 
 
 @pytest.fixture(autouse=True)
