@@ -16,13 +16,14 @@ Timings are medians of ``--repeats`` runs. Usage::
 
     python benchmarks/bench_geodesic.py            # G = 128, n = 1e4, 1e5, 1e6
     python benchmarks/bench_geodesic.py --quick    # G = 128, n = 1e3, 1e4
+
+Figures go to ``benchmarks/results/bench_geodesic.json`` (``--json PATH``, ``--no-json``).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -30,20 +31,9 @@ import time
 
 import numpy as np
 
+from _bench import Results, add_json_arguments, median_time
 from napari_volume_puzzle.auto.density import kde_grid
 from napari_volume_puzzle.auto.geodesic import _auto_integrate, geodesic_sigma, sigma_field
-
-
-def median_time(fn, repeats: int) -> tuple[float, float, object]:
-    """Median wall-clock seconds, median process CPU seconds, last result."""
-    walls, cpus = [], []
-    out = None
-    for _ in range(repeats):
-        c0, t0 = time.process_time(), time.perf_counter()
-        out = fn()
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-    return statistics.median(walls), statistics.median(cpus), out
 
 
 def cluster_points(n: int, seed: int = 0) -> np.ndarray:
@@ -215,14 +205,18 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="small fast run (n = 1e3, 1e4)")
     ap.add_argument("--grid", type=int, default=128, help="grid nodes per axis (default 128)")
     ap.add_argument("--repeats", type=int, default=None, help="repeats per timing (median)")
+    add_json_arguments(ap)
     args = ap.parse_args()
     sizes = [1_000, 10_000] if args.quick else [10_000, 100_000, 1_000_000]
     repeats = args.repeats or (3 if args.quick else 5)
+    res = Results("bench_geodesic", {"quick": args.quick, "grid": args.grid, "sizes": sizes, "repeats": repeats})
 
     import numba
 
     print(f"grid {args.grid}^2, numba threads {numba.get_num_threads()}, repeats {repeats}")
     imp, comp = cold_compile_seconds()
+    res.add("cold start: import", imp, note="fresh process, empty numba cache")
+    res.add("cold start: first calls (compile)", comp, note="fresh process, empty numba cache")
     print(f"cold start (empty numba cache): import {imp:.2f} s, first calls (compile) {comp:.2f} s")
 
     pts = cluster_points(max(sizes), seed=0)
@@ -237,10 +231,23 @@ def main() -> None:
 
     t0 = time.perf_counter()
     sigma_field(values, mx, mn, asc, desc, spacing=spacing)
-    print(f"sigma_field first call in this process (cache load): {time.perf_counter() - t0:.3f} s")
-    t_field, c_field, fld = median_time(lambda: sigma_field(values, mx, mn, asc, desc, spacing=spacing), repeats)
-    t_naive, c_naive, naive = median_time(lambda: naive_field(values, mx, mn, asc, desc, spacing), 1)
+    t_load = time.perf_counter() - t0
+    res.add("sigma_field first call (cache load)", t_load)
+    print(f"sigma_field first call in this process (cache load): {t_load:.3f} s")
+    field = median_time(lambda: sigma_field(values, mx, mn, asc, desc, spacing=spacing), repeats)
+    base = median_time(lambda: naive_field(values, mx, mn, asc, desc, spacing), 1)
+    t_field, c_field, fld = field.wall, field.cpu, field.result
+    t_naive, c_naive, naive = base.wall, base.cpu, base.result
     dn = np.abs(fld.sigma - naive)
+    res.add(
+        f"sigma_field {args.grid}^2 (warm)",
+        field,
+        baseline="naive numpy lock-step RK4",
+        baseline_value=base,
+        median_abs_diff=float(np.median(dn)),
+        p99_abs_diff=float(np.quantile(dn, 0.99)),
+        manifolds=source,
+    )
     print(
         f"per-node field {args.grid}^2: {t_field * 1e3:.1f} ms (cpu {c_field * 1e3:.1f} ms)   "
         f"naive numpy lock-step RK4 baseline {t_naive * 1e3:.1f} ms (cpu {c_naive * 1e3:.1f} ms)"
@@ -258,13 +265,13 @@ def main() -> None:
     g0, g1 = values.shape
     for n in sizes:
         c = coords[:n]
-        t_auto, c_auto, auto = median_time(
-            lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing), repeats
-        )
-        t_all, c_all, ref = median_time(
+        ta = median_time(lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing), repeats)
+        tl = median_time(
             lambda: geodesic_sigma(c, values, mx, mn, asc, desc, spacing=spacing, per_sample="all"),
             repeats if n <= 100_000 else 1,
         )
+        t_auto, c_auto, auto = ta.wall, ta.cpu, ta.result
+        t_all, c_all, ref = tl.wall, tl.cpu, tl.result
         # samples auto integrates itself (when it interpolates at all: n > nodes needed)
         cc = np.column_stack((np.clip(c[:, 0], 0, g0 - 1), np.clip(c[:, 1], 0, g1 - 1)))
         i0 = np.minimum(cc[:, 0].astype(np.int64), g0 - 2)
@@ -277,11 +284,22 @@ def main() -> None:
         )
         traced = 100.0 if need >= n else 100 * integrate.mean()
         diff = np.abs(auto.sigma - ref.sigma)
+        res.add(
+            f"geodesic_sigma per_sample=auto, n={n}",
+            ta,
+            baseline='per_sample="all"',
+            baseline_value=tl,
+            traced_percent=traced,
+            max_abs_diff=float(diff.max()),
+            p99_abs_diff=float(np.quantile(diff, 0.99)),
+            nodes_traced=need,
+        )
         print(
             f"{n:>9} {t_auto * 1e3:>8.1f} ({c_auto * 1e3:>6.1f}) {t_all * 1e3:>8.1f} "
             f"({c_all * 1e3:>6.1f}) {t_all / t_auto:>9.1f} {traced:>9.2f} {diff.max():>10.4f} "
             f"{np.quantile(diff, 0.99):>10.4f}   nodes traced {need}"
         )
+    res.write(args)
 
 
 if __name__ == "__main__":

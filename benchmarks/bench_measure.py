@@ -9,17 +9,20 @@ Usage::
 
     python benchmarks/bench_measure.py            # 512^3, ~4K segments
     python benchmarks/bench_measure.py --quick    # 128^3, 512 segments
+
+Figures go to ``benchmarks/results/bench_measure.json`` (``--json PATH``, ``--no-json``).
 """
 
 from __future__ import annotations
 
 import argparse
 import resource
-import statistics
 import time
 import tracemalloc
 
 import numpy as np
+
+from _bench import Results, add_json_arguments, median_time
 
 REGIONPROPS = (
     "label",
@@ -71,8 +74,14 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="small fast run (128^3)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--skip-regionprops", action="store_true")
+    add_json_arguments(parser)
     args = parser.parse_args()
     size, cell = (128, 16) if args.quick else (512, 32)
+    res = Results(
+        "bench_measure",
+        {"quick": args.quick, "size": size, "cell": cell, "repeats": args.repeats},
+        extra_packages=("scikit-image",),
+    )
 
     t0 = time.perf_counter()
     labels, image = make_balls(size, cell)
@@ -89,31 +98,25 @@ def main() -> None:
     # first call on a tiny volume of the same dtypes: numba compile (or cache load)
     tiny = labels[:cell, :cell, :cell].copy()
     measure_segments(tiny, image[:cell, :cell, :cell].copy())
-    print(f"import + first call (numba compile or cache load): {time.perf_counter() - t0:.2f} s")
+    t_first = time.perf_counter() - t0
+    res.add("import + first call (numba compile or cache load)", t_first)
+    print(f"import + first call (numba compile or cache load): {t_first:.2f} s")
 
     from napari_volume_puzzle.data.measure import _available_cpus
 
-    def timed(n_threads: int) -> tuple[float, list[float], float, object]:
-        times, cpu = [], []
-        for _ in range(args.repeats):
-            t0, c0 = time.perf_counter(), time.process_time()
-            table = measure_segments(labels, image, n_threads=n_threads)
-            times.append(time.perf_counter() - t0)
-            cpu.append(time.process_time() - c0)
-        return statistics.median(times), times, statistics.median(cpu), table
-
     n_cpu = _available_cpus()
-    results, cpu_1 = {}, 0.0
+    timings = {}
     for n_threads in sorted({1, n_cpu}):
-        t_med, times, c_med, table = timed(n_threads)
-        results[n_threads] = t_med
-        if n_threads == 1:
-            cpu_1 = c_med
+        tm = median_time(lambda n=n_threads: measure_segments(labels, image, n_threads=n), args.repeats)
+        timings[n_threads] = tm
+        table = tm.result
         print(
             f"measure_segments, {n_threads} thread(s) (with image, all {table.shape[1]} columns incl. "
-            f"surface area): median {t_med:.3f} s wall, {c_med:.3f} s CPU, of {args.repeats} "
-            f"({', '.join(f'{t:.3f}' for t in times)})"
+            f"surface area): median {tm.wall:.3f} s wall, {tm.cpu:.3f} s CPU, of {args.repeats} "
+            f"({', '.join(f'{t:.3f}' for t in tm.walls)})"
         )
+    results = {k: tm.wall for k, tm in timings.items()}
+    cpu_1 = timings[1].cpu
     t_ours = results[n_cpu]
     tracemalloc.start()
     measure_segments(labels, image, n_threads=n_cpu)
@@ -124,14 +127,31 @@ def main() -> None:
         f"(labels {labels.nbytes / 2**20:.0f} MiB, image {image.nbytes / 2**20:.0f} MiB)"
     )
     print(f"peak RSS: {peak_rss_mib():.0f} MiB (after data generation {rss0:.0f} MiB)")
+    res.add("measure_segments peak traced allocation", peak / 2**20, "MiB", labels_mib=labels.nbytes / 2**20)
+    res.add("peak RSS", peak_rss_mib(), "MiB")
 
     if args.skip_regionprops:
+        for n_threads, tm in timings.items():
+            res.add(f"measure_segments {n_seg} segments, {n_threads} thread(s)", tm)
+        res.write(args)
         return
     from skimage.measure import regionprops_table
 
-    t0, c0 = time.perf_counter(), time.process_time()
-    ref = regionprops_table(labels, intensity_image=image, properties=REGIONPROPS)
-    t_ref, c_ref = time.perf_counter() - t0, time.process_time() - c0
+    rp = median_time(lambda: regionprops_table(labels, intensity_image=image, properties=REGIONPROPS), 1)
+    ref, t_ref, c_ref = rp.result, rp.wall, rp.cpu
+    for n_threads, tm in timings.items():
+        res.add(
+            f"measure_segments {n_seg} segments, {n_threads} thread(s)",
+            tm,
+            baseline="skimage regionprops_table (once)",
+            baseline_value=rp,
+        )
+    res.add(
+        "measure_segments CPU seconds, 1 thread",
+        cpu_1,
+        baseline="skimage regionprops_table CPU seconds",
+        baseline_value=c_ref,
+    )
     print(f"skimage regionprops_table ({', '.join(REGIONPROPS)}): {t_ref:.2f} s wall, {c_ref:.2f} s CPU (once)")
     print(
         f"speed-up (wall): {t_ref / t_ours:.1f}x with {n_cpu} thread(s), {t_ref / results[1]:.1f}x with 1 thread; "
@@ -149,6 +169,8 @@ def main() -> None:
     # skimage: voxel centres; ours adds s^2/12 per axis: major^2 = length^2 - 5/3
     ok &= np.allclose(ref["axis_major_length"], np.sqrt(table["length"] ** 2 - 5.0 / 3.0), rtol=1e-6)
     print(f"agreement with regionprops: {'OK' if ok else 'MISMATCH'}")
+    res.params["agreement_with_regionprops"] = bool(ok)
+    res.write(args)
 
 
 if __name__ == "__main__":

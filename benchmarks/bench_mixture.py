@@ -16,6 +16,8 @@ Usage::
 
     python benchmarks/bench_mixture.py            # 512^3, ~4K segments
     python benchmarks/bench_mixture.py --quick    # 128^3, seconds
+
+Figures go to ``benchmarks/results/bench_mixture.json`` (``--json PATH``, ``--no-json``).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from _bench import Results, Timing, add_json_arguments, median_time
 from napari_volume_puzzle.render.mixture import (
     build_mixture_pyramid,
     dense_index,
@@ -106,29 +109,13 @@ def make_volume(size: int, grid: int, kind: str, seed: int = 0) -> np.ndarray:
 # ---------------------------------------------------------------------------
 
 
-_CPU: list[float] = []
+def cpu(t: Timing) -> str:
+    """The median process CPU time (all threads): on a loaded machine the steadier figure."""
+    return f"[cpu {t.cpu:.3f} s]"
 
 
-def timeit(fn, repeats: int) -> tuple[float, object]:
-    """Median wall time of ``repeats`` calls; the median process CPU time (all
-    threads) goes to ``_CPU[-1]`` - on a loaded machine it is the steadier figure."""
-    times, cpus = [], []
-    result = None
-    for _ in range(repeats):
-        c0, t0 = time.process_time(), time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-    _CPU.append(float(np.median(cpus)))
-    return float(np.median(times)), result
-
-
-def cpu() -> str:
-    return f"[cpu {_CPU[-1]:.3f} s]"
-
-
-def k_stats(name: str, labels: np.ndarray, n_levels: int | None = None) -> None:
-    """Fraction of coarse voxels with > K labels, mean truncated weight, per level."""
+def k_stats(name: str, labels: np.ndarray, res: Results, k_used: int, n_levels: int | None = None) -> None:
+    """Fraction of coarse voxels with > K labels, mean truncated weight, per level (``k_used`` recorded)."""
     pyr = build_mixture_pyramid(labels, n_levels=n_levels, k=16)
     for lv in pyr.levels:
         occupied = (lv.ids != 0).sum(-1)
@@ -140,17 +127,29 @@ def k_stats(name: str, labels: np.ndarray, n_levels: int | None = None) -> None:
             frac_more = float((occupied > k).sum()) / nvox
             lost = float(w[..., k:].sum(-1)[nonempty].mean()) / 255 if nonempty.any() else 0.0
             cells.append(f"K={k}: >K {100 * frac_more:6.2f}% lost {100 * lost:5.2f}%")
+            if k == k_used:
+                res.add(f"{name} f={lv.factor}: voxels with > {k} labels", 100 * frac_more, "%")
+                res.add(f"{name} f={lv.factor}: truncated weight, K={k}", 100 * lost, "%")
         print(f"  {name:24s} f={lv.factor:<3d} {nvox:>9d} vox | " + " | ".join(cells))
 
 
-def survivors(name: str, labels: np.ndarray, k: int) -> None:
+def survivors(name: str, labels: np.ndarray, k: int, res: Results) -> None:
     d = dense_index(labels)
     pyr = build_mixture_pyramid(d, k=k)
     parts = []
     for lv in pyr.levels:
         mix = np.unique(lv.ids)
         mode = np.unique(mode_downsample(d.index, lv.factor))
-        parts.append(f"f={lv.factor}: mix {int((mix != 0).sum())} mode {int((mode != 0).sum())}")
+        n_mix, n_mode = int((mix != 0).sum()), int((mode != 0).sum())
+        parts.append(f"f={lv.factor}: mix {n_mix} mode {n_mode}")
+        res.add(
+            f"{name} f={lv.factor}: segments visible (mixture K={k})",
+            n_mix,
+            "segments",
+            baseline="mode downsampling",
+            baseline_value=n_mode,
+            of=d.n,
+        )
     print(f"  {name:24s} of {d.n} segments visible | " + " | ".join(parts))
 
 
@@ -219,12 +218,17 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--repeats", type=int, default=None)
     p.add_argument("--no-unique-baseline", action="store_true", help="skip np.unique at full size")
     p.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
+    add_json_arguments(p)
     args = p.parse_args(argv)
     size = args.size or (128 if args.quick else 512)
     if args.memory_child:
         memory_child(size, args.grid, args.kind, args.k)
         return
     repeats = args.repeats or (1 if args.quick else 3)
+    res = Results(
+        "bench_mixture",
+        {"quick": args.quick, "size": size, "grid": args.grid, "kind": args.kind, "k": args.k, "repeats": repeats},
+    )
 
     print(f"# bench_mixture: {size}^3 {args.kind}, {args.grid**3} cells, K={args.k}, repeats={repeats}")
     print(f"# {os.cpu_count()} CPUs, numba threads {numba.get_num_threads()}, load average {os.getloadavg()[0]:.1f}")
@@ -235,44 +239,69 @@ def main(argv: list[str] | None = None) -> None:
 
     # --- dense index -------------------------------------------------------
     dense_index(labels[:4, :4, :4].copy())  # compile / load cache (C-contiguous specialisation)
-    t_dense, dense = timeit(lambda: dense_index(labels), repeats)
+    t = median_time(lambda: dense_index(labels), repeats)
+    t_dense, dense = t.wall, t.result
     print(
-        f"dense_index (sparse uint32 ids, hash path): {t_dense:.3f} s {cpu()}  ({dense.n} segments, index {dense.index.dtype})"
+        f"dense_index (sparse uint32 ids, hash path): {t_dense:.3f} s {cpu(t)}  ({dense.n} segments, index {dense.index.dtype})"
     )
     if not args.no_unique_baseline:
-        t_uniq, (u, inv) = timeit(lambda: np.unique(labels, return_inverse=True), 1)
+        tu = median_time(lambda: np.unique(labels, return_inverse=True), 1)
+        t_uniq, (u, inv) = tu.wall, tu.result
         assert np.array_equal(u[u != 0].astype(np.uint64), dense.ids)
-        print(f"np.unique(return_inverse) baseline: {t_uniq:.3f} s {cpu()}  -> speed-up x{t_uniq / t_dense:.1f}")
-        del u, inv
+        print(f"np.unique(return_inverse) baseline: {t_uniq:.3f} s {cpu(tu)}  -> speed-up x{t_uniq / t_dense:.1f}")
+        res.add(
+            f"dense_index uint32 sparse ids, {size}^3",
+            t,
+            baseline="np.unique(return_inverse=True)",
+            baseline_value=tu,
+            segments=dense.n,
+        )
+        del u, inv, tu
+    else:
+        res.add(f"dense_index uint32 sparse ids, {size}^3", t, segments=dense.n)
     big = (labels.astype(np.uint64) << np.uint64(30)) | np.uint64(1 << 62)
     big[labels == 0] = 0
     dense_index(big[:4, :4, :4].copy())
-    t_big, dbig = timeit(partial(dense_index, big), 1)
+    tb = median_time(partial(dense_index, big), 1)
+    t_big, dbig = tb.wall, tb.result
     assert np.array_equal(dbig.index, dense.index)
-    print(f"dense_index uint64 ids > 2^62 (hash path): {t_big:.3f} s {cpu()} (same index: ok)")
-    del big, dbig
+    print(f"dense_index uint64 ids > 2^62 (hash path): {t_big:.3f} s {cpu(tb)} (same index: ok)")
+    res.add(f"dense_index uint64 ids > 2^62, {size}^3", tb)
+    del big, dbig, tb
     small = (labels // np.uint32(104729)).astype(np.uint16)  # ids 1..n: look-up-table path
     dense_index(small[:4, :4, :4].copy())
-    t_small, dsmall = timeit(partial(dense_index, small), repeats)
+    ts = median_time(partial(dense_index, small), repeats)
+    t_small, dsmall = ts.wall, ts.result
     assert np.array_equal(dsmall.index, dense.index)
-    print(f"dense_index uint16 ids 1..n (table path): {t_small:.3f} s {cpu()} (same index: ok)")
-    del small, dsmall
+    print(f"dense_index uint16 ids 1..n (table path): {t_small:.3f} s {cpu(ts)} (same index: ok)")
+    res.add(f"dense_index uint16 ids 1..n, {size}^3", ts)
+    del small, dsmall, ts
 
     # --- pyramid -------------------------------------------------------------
     build_mixture_pyramid(dense_index(labels[:40, :40, :40]), k=args.k)  # compile / load cache
-    t_pyr, pyr = timeit(lambda: build_mixture_pyramid(dense, k=args.k), repeats)
-    print(f"build_mixture_pyramid (warm, {pyr.n_levels} levels): {t_pyr:.3f} s {cpu()}")
+    tp = median_time(lambda: build_mixture_pyramid(dense, k=args.k), repeats)
+    t_pyr, pyr = tp.wall, tp.result
+    print(f"build_mixture_pyramid (warm, {pyr.n_levels} levels): {t_pyr:.3f} s {cpu(tp)}")
     print(f"  level 0: {dense.index.shape} {dense.index.nbytes / 2**20:.1f} MiB")
     for i, lv in enumerate(pyr.levels, start=1):
         print(f"  level {i}: {lv.shape} x{lv.ids.shape[-1]} {lv.nbytes / 2**20:.2f} MiB")
     out_bytes = pyr.nbytes - dense.index.nbytes
     print(f"  coarse levels total: {out_bytes / 2**20:.1f} MiB = {out_bytes / dense.index.nbytes:.2f} x level 0")
-    t_mode, _ = timeit(lambda: mode_downsample(dense.index, 2), repeats)
-    print(f"mode_downsample factor 2 (baseline): {t_mode:.3f} s {cpu()}")
-    t_mode_all, _ = timeit(lambda: [mode_downsample(dense.index, lv.factor) for lv in pyr.levels], repeats)
+    tm = median_time(lambda: mode_downsample(dense.index, 2), repeats)
+    print(f"mode_downsample factor 2 (baseline): {tm.wall:.3f} s {cpu(tm)}")
+    tma = median_time(lambda: [mode_downsample(dense.index, lv.factor) for lv in pyr.levels], repeats)
+    t_mode_all = tma.wall
     print(
-        f"mode_downsample all levels (baseline): {t_mode_all:.3f} s {cpu()}  -> pyramid / mode = {t_pyr / t_mode_all:.2f}"
+        f"mode_downsample all levels (baseline): {t_mode_all:.3f} s {cpu(tma)}  -> pyramid / mode = {t_pyr / t_mode_all:.2f}"
     )
+    res.add(
+        f"build_mixture_pyramid K={args.k}, {pyr.n_levels} levels (warm)",
+        tp,
+        baseline="mode_downsample, all levels",
+        baseline_value=tma,
+        coarse_levels_over_level0=out_bytes / dense.index.nbytes,
+    )
+    res.add("mode_downsample factor 2", tm)
 
     mem = peak_memory(size, args.grid, args.kind, args.k)
     ib = mem["index_bytes"]
@@ -282,23 +311,35 @@ def main(argv: list[str] | None = None) -> None:
         f"build_mixture_pyramid {mem['pyramid_extra'] / 2**20:.1f} MiB = {mem['pyramid_extra'] / ib:.2f} x level 0 "
         f"(its output {mem['out_bytes'] / 2**20:.1f} MiB; target <= 2.00)"
     )
+    res.add(
+        "dense_index peak extra memory", mem["dense_extra"] / ib, "x level 0", watermark_reset=mem["watermark_reset"]
+    )
+    res.add(
+        "build_mixture_pyramid peak extra memory",
+        mem["pyramid_extra"] / ib,
+        "x level 0",
+        baseline="target",
+        baseline_value=2.0,
+        watermark_reset=mem["watermark_reset"],
+    )
 
     # --- K statistics --------------------------------------------------------
     print("fraction of non-empty coarse voxels with > K labels, and mean truncated weight:")
     for name in ("plantseg_1135_mini", "gala_fibsem_train"):
         path = DATA / f"{name}.npz"
         if path.exists():
-            k_stats(name, np.load(path)["labels"])
+            k_stats(name, np.load(path)["labels"], res, args.k)
     k_size = 128 if args.quick else 256
     for kind in ("spheres", "voronoi"):
-        k_stats(f"{kind} {k_size}^3 g{args.grid}", make_volume(k_size, args.grid, kind, seed=1))
+        k_stats(f"{kind} {k_size}^3 g{args.grid}", make_volume(k_size, args.grid, kind, seed=1), res, args.k)
     print(f"segments still visible per level, mixture (K={args.k}) vs mode downsampling:")
     for name in ("plantseg_1135_mini", "gala_fibsem_train"):
         path = DATA / f"{name}.npz"
         if path.exists():
-            survivors(name, np.load(path)["labels"], args.k)
-    survivors(f"spheres {k_size}^3 g{args.grid}", make_volume(k_size, args.grid, "spheres", seed=1), args.k)
+            survivors(name, np.load(path)["labels"], args.k, res)
+    survivors(f"spheres {k_size}^3 g{args.grid}", make_volume(k_size, args.grid, "spheres", seed=1), args.k, res)
     print(f"max RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10:.0f} MiB")
+    res.write(args)
 
 
 if __name__ == "__main__":

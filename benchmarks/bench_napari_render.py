@@ -20,7 +20,8 @@ Ratios are baseline time / puzzle time. Also printed: ``add_puzzle_volume`` set-
 (``viewer.screenshot()`` with nothing changed) for each renderer.
 
 Full run: 128^3 at 1e4 and 1e5 segments, 800 x 800 window. ``--quick``: 64^3 at 1e3
-and 1e4 segments, 500 x 500 window, fewer repeats.
+and 1e4 segments, 500 x 500 window, fewer repeats. Figures go to
+``benchmarks/results/bench_napari_render.json`` (``--json PATH``, ``--no-json``).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ import logging
 import time
 
 import numpy as np
+
+from _bench import Results, add_json_arguments, gl_info, median_time
 
 
 def _labels(shape: tuple[int, int, int], n: int, seed: int) -> np.ndarray:
@@ -48,12 +51,8 @@ def _labels(shape: tuple[int, int, int], n: int, seed: int) -> np.ndarray:
 
 
 def _median(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+    """Median wall seconds of ``repeats`` calls."""
+    return median_time(fn, repeats).wall
 
 
 def _palettes(ids: np.ndarray, k: int, seed: int) -> list[np.ndarray]:
@@ -66,7 +65,7 @@ def _palettes(ids: np.ndarray, k: int, seed: int) -> list[np.ndarray]:
     return out
 
 
-def run(quick: bool) -> None:
+def run(quick: bool, res: Results) -> None:
     import napari
     from napari.utils.colormaps import DirectLabelColormap
 
@@ -78,10 +77,13 @@ def run(quick: bool) -> None:
     counts = (1_000, 10_000) if quick else (10_000, 100_000)
     size = 500 if quick else 800
     repeats = 3 if quick else 5
+    res.params.update(quick=quick, shape=shape, segments=counts, window=size, repeats=repeats)
 
     viewer = napari.Viewer(show=True)
     resize_window(viewer, size, size)
     viewer.dims.ndisplay = 3
+    viewer.screenshot(canvas_only=True, flash=False)
+    res.machine.update(gl_info())
     rows = []
     try:
         for n in counts:
@@ -144,14 +146,32 @@ def run(quick: bool) -> None:
             f"{build * 1e3:>11.1f}ms {cyclic * 1e3:>12.1f}ms {cyclic / puzzle:>6.1f}x "
             f"{setup:>6.2f}s {pf * 1e3:>9.1f}ms {nf * 1e3:>11.1f}ms"
         )
+        res.add(
+            f"recolour + screenshot, {n} segments: puzzle",
+            puzzle,
+            baseline="napari DirectLabelColormap",
+            baseline_value=direct,
+            direct_build_s=build,
+        )
+        res.add(
+            f"recolour + screenshot, {n} segments: puzzle vs napari-cyclic",
+            puzzle,
+            baseline="napari CyclicLabelColormap (apply_segment_colors)",
+            baseline_value=cyclic,
+        )
+        res.add(f"add_puzzle_volume setup, {n} segments", setup)
+        res.add(f"plain frame, {n} segments: puzzle", pf, baseline="napari Labels frame", baseline_value=nf)
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small volume, few repeats")
+    add_json_arguments(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-    run(args.quick)
+    res = Results("bench_napari_render", extra_packages=("napari", "vispy"))
+    run(args.quick, res)
+    res.write(args)
 
 
 if __name__ == "__main__":

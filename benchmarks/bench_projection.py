@@ -14,7 +14,8 @@ numba cache loading, as a user sees them):
 
 Two data sets: ``blobs`` (8 Gaussian clusters in 10D) and ``roll`` (a noisy swiss roll
 linearly embedded in 10D), both z-scored. Run ``python benchmarks/bench_projection.py
-[--quick] [--skip-baselines] [--repeats R]``; figures go to stdout.
+[--quick] [--skip-baselines] [--repeats R]``; figures go to stdout and to
+``benchmarks/results/bench_projection.json`` (``--json PATH``, ``--no-json``).
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from _bench import Results, add_json_arguments, median_time
+
+HERE = str(Path(__file__).resolve().parent)
 
 
 def make_data(name: str, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray | None]:
@@ -62,61 +67,54 @@ def quality(X: np.ndarray, Y: np.ndarray, y: np.ndarray | None) -> dict[str, flo
 _WORKER = r"""
 import json, sys, time
 t0 = time.perf_counter()
-import numpy as np
 kind, xpath, ypath, repeats, extra = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), json.loads(sys.argv[5])
+sys.path.insert(0, sys.argv[6])
+from _bench import median_time
+import numpy as np
 X = np.load(xpath)
 res = {}
+
+
+def timed(prefix, fn, reps=1):
+    t = median_time(fn, reps)
+    res[prefix + "_s"], res[prefix + "_cpu_s"] = t.wall, t.cpu
+    return t
+
+
+def repeated(fn):
+    t = median_time(fn, repeats) if repeats else None
+    res["repeats_s"] = list(t.walls) if t else []
+    res["repeats_cpu_s"] = list(t.cpus) if t else []
+
+
 if kind.startswith("ours-"):
     method = kind[5:]
-    creps = []
-    ti = time.perf_counter(); ci = time.process_time()
-    from napari_volume_puzzle.auto.projection import project  # heavy imports happen in project()
-    Y = project(X, method, cache=False, **extra)
-    tf = time.perf_counter()
-    res["first_call_s"] = tf - ti
-    res["first_call_cpu_s"] = time.process_time() - ci
-    reps = []
-    for _ in range(repeats):
-        c = time.process_time(); t = time.perf_counter()
-        project(X, method, cache=False, **extra)
-        reps.append(time.perf_counter() - t); creps.append(time.process_time() - c)
-    res["repeats_s"] = reps
-    res["repeats_cpu_s"] = creps
+
+    def first():
+        from napari_volume_puzzle.auto.projection import project  # heavy imports happen in project()
+
+        return project(X, method, cache=False, **extra)
+
+    Y = timed("first_call", first).result
+    from napari_volume_puzzle.auto.projection import project
+
+    repeated(lambda: project(X, method, cache=False, **extra))
 elif kind == "umap-learn":
-    ti = time.perf_counter(); ci = time.process_time()
+    timed("import", lambda: __import__("umap"))
     import umap
-    res["import_s"] = time.perf_counter() - ti
-    res["import_cpu_s"] = time.process_time() - ci
-    t = time.perf_counter(); c = time.process_time()
-    Y = umap.UMAP(random_state=0).fit_transform(X)
-    res["first_call_s"] = time.perf_counter() - t
-    res["first_call_cpu_s"] = time.process_time() - c
-    reps = []
-    creps = []
-    for _ in range(repeats):
-        t = time.perf_counter(); c = time.process_time()
-        umap.UMAP(random_state=0).fit_transform(X)
-        reps.append(time.perf_counter() - t); creps.append(time.process_time() - c)
-    res["repeats_s"] = reps
-    res["repeats_cpu_s"] = creps
+
+    Y = timed("first_call", lambda: umap.UMAP(random_state=0).fit_transform(X)).result
+    repeated(lambda: umap.UMAP(random_state=0).fit_transform(X))
 elif kind == "sklearn-tsne":
-    ti = time.perf_counter(); ci = time.process_time()
+    timed("import", lambda: __import__("sklearn.manifold"))
     from sklearn.manifold import TSNE
-    res["import_s"] = time.perf_counter() - ti
-    res["import_cpu_s"] = time.process_time() - ci
-    t = time.perf_counter(); c = time.process_time()
-    Y = TSNE(random_state=0).fit_transform(X)
-    res["first_call_s"] = time.perf_counter() - t
-    res["first_call_cpu_s"] = time.process_time() - c
+
+    Y = timed("first_call", lambda: TSNE(random_state=0).fit_transform(X)).result
 elif kind == "opentsne":
-    ti = time.perf_counter(); ci = time.process_time()
+    timed("import", lambda: __import__("openTSNE"))
     from openTSNE import TSNE
-    res["import_s"] = time.perf_counter() - ti
-    res["import_cpu_s"] = time.process_time() - ci
-    t = time.perf_counter(); c = time.process_time()
-    Y = np.asarray(TSNE(n_jobs=2, random_state=0).fit(X))
-    res["first_call_s"] = time.perf_counter() - t
-    res["first_call_cpu_s"] = time.process_time() - c
+
+    Y = timed("first_call", lambda: np.asarray(TSNE(n_jobs=2, random_state=0).fit(X))).result
 res["process_total_s"] = time.perf_counter() - t0
 res["process_cpu_s"] = time.process_time()
 np.save(ypath, np.asarray(Y, dtype=np.float64))
@@ -130,7 +128,7 @@ def fresh(
     """Run one projection in a fresh interpreter; returns (timings, embedding)."""
     xpath, ypath = tmp / "X.npy", tmp / "Y.npy"
     np.save(xpath, X)
-    cmd = [sys.executable, "-c", _WORKER, kind, str(xpath), str(ypath), str(repeats), json.dumps(extra or {})]
+    cmd = [sys.executable, "-c", _WORKER, kind, str(xpath), str(ypath), str(repeats), json.dumps(extra or {}), HERE]
     t = time.perf_counter()
     out = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t
@@ -162,22 +160,18 @@ def fmtq(q: dict) -> str:
     return ", ".join(f"{k} {v:.4f}" for k, v in q.items())
 
 
-def bench_pca(n: int, repeats: int) -> None:
+def bench_pca(n: int, repeats: int, out: Results) -> None:
     from sklearn.decomposition import PCA
 
     from napari_volume_puzzle.auto.projection import project
 
     X = np.random.default_rng(0).standard_normal((n, 10)) @ np.random.default_rng(1).standard_normal((10, 10))
-    ours, ref = [], []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        Y = project(X, "pca", cache=False)
-        ours.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        R = PCA(2).fit_transform(X)
-        ref.append(time.perf_counter() - t)
+    ours = median_time(lambda: project(X, "pca", cache=False), repeats)
+    ref = median_time(lambda: PCA(2).fit_transform(X), repeats)
+    Y, R = ours.result, ref.result
     agree = max(abs(abs(np.corrcoef(Y[:, c], R[:, c])[0, 1]) - 1) for c in range(2))
-    mo, mr = statistics.median(ours), statistics.median(ref)
+    mo, mr = ours.wall, ref.wall
+    out.add(f"PCA {n} x 10", ours, baseline="sklearn PCA", baseline_value=ref, max_one_minus_abs_corr=agree)
     print(
         f"PCA {n} x 10: ours {mo:.3f} s, sklearn PCA {mr:.3f} s, ratio sklearn/ours {mr / mo:.2f}"
         f" (max |1-|corr|| {agree:.1e})"
@@ -190,15 +184,21 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--skip-baselines", action="store_true", help="skip umap-learn / sklearn / openTSNE")
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--only", default="pca,umap,tsne,subsample", help="comma-separated sections")
+    add_json_arguments(ap)
     args = ap.parse_args(argv)
     quick = args.quick
     repeats = args.repeats or (2 if quick else 3)
     n = 2000 if quick else 10_000
     only = set(args.only.split(","))
     print(f"bench_projection: n={n}, repeats={repeats}, cpu_count={os.cpu_count()}, load avg {os.getloadavg()[0]:.1f}")
+    out = Results(
+        "bench_projection",
+        {"quick": quick, "n": n, "repeats": repeats, "sections": sorted(only), "skip_baselines": args.skip_baselines},
+        extra_packages=("scikit-learn", "umap-learn", "openTSNE"),
+    )
 
     if "pca" in only:
-        bench_pca(100_000 if quick else 1_000_000, repeats)
+        bench_pca(100_000 if quick else 1_000_000, repeats, out)
 
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
@@ -212,6 +212,19 @@ def main(argv: list[str] | None = None) -> None:
                 cold, _ = fresh("ours-" + method, X, tmp, 0, env=env)
                 res, Y = fresh("ours-" + method, X, tmp, repeats)
                 q = quality(X, Y, y)
+                ours_rep = statistics.median(res["repeats_s"]) if res["repeats_s"] else None
+                tag = f"{method} {ds} {n}x10"
+                out.add(f"{tag} ours: first call (fresh process)", res["first_call_s"], cpu=res["first_call_cpu_s"])
+                if ours_rep is not None:
+                    out.add(
+                        f"{tag} ours: repeat median",
+                        ours_rep,
+                        cpu=statistics.median(res["repeats_cpu_s"]),
+                        repeats=len(res["repeats_s"]),
+                    )
+                out.add(f"{tag} ours: cold-compile first call", cold["first_call_s"], cpu=cold["first_call_cpu_s"])
+                for k, v in q.items():
+                    out.add(f"{tag} ours: {k}", v, k)
                 print(
                     f"{method} {ds} {n}x10 ours: {fmt(res)}; cold-compile first call "
                     f"{cold['first_call_s']:.2f} s [cpu {cold['first_call_cpu_s']:.2f}]; {fmtq(q)}"
@@ -226,6 +239,16 @@ def main(argv: list[str] | None = None) -> None:
                     bc = bres["import_cpu_s"] + bres["first_call_cpu_s"]
                     ratio = bw / res["first_call_s"]
                     cratio = bc / res["first_call_cpu_s"]
+                    out.add(
+                        f"{tag} ours: first call (fresh process, incl. imports)",
+                        res["first_call_s"],
+                        cpu=res["first_call_cpu_s"],
+                        baseline=f"{base} import + first call",
+                        baseline_value=bw,
+                        baseline_cpu=bc,
+                    )
+                    for k, v in q.items():
+                        out.add(f"{tag} ours: {k} vs {base}", v, k, baseline=base, baseline_value=bq[k])
                     print(
                         f"{method} {ds} {n}x10 {base}: {fmt(bres)}; {fmtq(bq)}; "
                         f"(import + first call) ratio {base}/ours wall {ratio:.1f} cpu {cratio:.1f}"
@@ -239,11 +262,23 @@ def main(argv: list[str] | None = None) -> None:
                     full, Yf = fresh("ours-" + method, X, tmp, 0, extra={"subsample": ns})
                     part, Yp = fresh("ours-" + method, X, tmp, 0, extra={"subsample": sub})
                     qf, qp = quality(X, Yf, y), quality(X, Yp, y)
+                    tag = f"subsample {method} {ds} n={ns}"
+                    out.add(
+                        f"{tag}: fit {sub} + place",
+                        part["first_call_s"],
+                        cpu=part["first_call_cpu_s"],
+                        baseline="full fit",
+                        baseline_value=full["first_call_s"],
+                        baseline_cpu=full["first_call_cpu_s"],
+                    )
+                    for k in qf:
+                        out.add(f"{tag}: {k}, fit {sub} + place", qp[k], k, baseline="full fit", baseline_value=qf[k])
                     print(
                         f"subsample {method} {ds} n={ns}: full fit {full['first_call_s']:.2f} s "
                         f"[cpu {full['first_call_cpu_s']:.2f}] ({fmtq(qf)}); fit {sub} + place "
                         f"{part['first_call_s']:.2f} s [cpu {part['first_call_cpu_s']:.2f}] ({fmtq(qp)})"
                     )
+    out.write(args)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,8 @@ Prints two tables (median of a few repeats, same process, same GL driver):
 
 Full run: recolour at 1e4, 1e5, 1e6 segments on 128^3; frames at 256^3 and 512^3 on
 800 x 800 pixels.  ``--quick``: 64^3 / 1e3 and 1e4 segments; frames at 128^3 on
-400 x 400 pixels.
+400 x 400 pixels. Figures go to ``benchmarks/results/bench_render.json`` (``--json PATH``,
+``--no-json``).
 """
 
 from __future__ import annotations
@@ -38,14 +39,12 @@ from pathlib import Path
 
 import numpy as np
 
+from _bench import Results, add_json_arguments, gl_info, median_time
+
 
 def _median_time(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+    """Median wall seconds of ``repeats`` calls."""
+    return median_time(fn, repeats).wall
 
 
 def _labels_with_n_segments(shape, n, seed):
@@ -191,7 +190,7 @@ class Napari:
         return self.render().shape[:2]
 
 
-def bench_recolour(ours, nap, shape, counts, repeats):
+def bench_recolour(ours, nap, shape, counts, repeats, res):
     print(f"\n== recolour latency, labels {shape} (median of {repeats}) ==")
     print("ours = set_colors + frame; napari = colormap assignment + screenshot; ratio = napari / ours")
     print(f"{'segments':>9} {'ours ms':>9} {'napari ms':>10} {'ratio':>8} {'napari cmap build ms':>21}")
@@ -227,9 +226,19 @@ def bench_recolour(ours, nap, shape, counts, repeats):
             f"   (ours: set_colors alone {1e3 * t_set:.1f} ms, {1e3 * t_fade:.1f} ms when 90 % fade to"
             f" alpha 0; frame alone {1e3 * t_frame:.1f} ms)"
         )
+        res.add(
+            f"recolour {shape[0]}^3, {n} segments: set_colors + frame",
+            t_ours,
+            baseline="napari DirectLabelColormap assignment + screenshot",
+            baseline_value=t_nap,
+            napari_cmap_build_s=t_build,
+        )
+        res.add(f"recolour {shape[0]}^3, {n} segments: set_colors alone", t_set)
+        res.add(f"recolour {shape[0]}^3, {n} segments: set_colors, 90 % fade to alpha 0", t_fade)
+        res.add(f"recolour {shape[0]}^3, {n} segments: frame alone", t_frame)
 
 
-def bench_frames(ours, nap, shapes, repeats, canvas_px, before=None, volume="blocky"):
+def bench_frames(ours, nap, shapes, repeats, canvas_px, res, before=None, volume="blocky"):
     print(f"\n== frame time, {canvas_px} canvas, rays along axis 0 (median of {repeats}) ==")
     print(f"{'volume':>9} {'variant':>36} {'ms':>9} {'vs napari':>10}")
     versions = [("ours", None)] + ([("before", before)] if before is not None else [])
@@ -255,6 +264,12 @@ def bench_frames(ours, nap, shapes, repeats, canvas_px, before=None, volume="blo
                 t = _median_time(ours.render, repeats)
                 label = f"{who} {name}"
                 print(f"{side:>6}^3 {label:>36} {1e3 * t:>9.1f} {t / t_nap:>9.2f}x")
+                res.add(
+                    f"frame {volume} {side}^3: {label}",
+                    t,
+                    baseline="napari 3D labels (default)",
+                    baseline_value=t_nap,
+                )
         ours.vis.parent = None
         ours.vis = None
         del labels
@@ -277,6 +292,7 @@ def main(argv=None) -> None:
     ap.add_argument(
         "--before", metavar="REV", default=None, help="also time the render package of this git revision (frames only)"
     )
+    add_json_arguments(ap)
     args = ap.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 5)
 
@@ -290,17 +306,25 @@ def main(argv=None) -> None:
     size = (int(got[1]), int(got[0]))
     print(f"asked for a {frame_px} canvas; napari's is {size} (width, height); ours uses the same")
     ours = Ours(size)
+    ours.canvas.render()
+    res = Results(
+        "bench_render",
+        {"quick": args.quick, "repeats": repeats, "canvas": size, "volume": args.volume, "before": args.before},
+        extra_packages=("napari", "vispy"),
+    )
+    res.machine.update(gl_info())
     if not args.skip_recolour:
         if args.quick:
-            bench_recolour(ours, nap, (64, 64, 64), [10**3, 10**4], repeats)
+            bench_recolour(ours, nap, (64, 64, 64), [10**3, 10**4], repeats, res)
         else:
-            bench_recolour(ours, nap, (128, 128, 128), [10**4, 10**5, 10**6], repeats)
+            bench_recolour(ours, nap, (128, 128, 128), [10**4, 10**5, 10**6], repeats, res)
     if not args.skip_frames:
         shapes = [128] if args.quick else [256, 512]
         before = _load_before(args.before) if args.before else None
-        bench_frames(ours, nap, shapes, repeats, size, before, args.volume)
+        bench_frames(ours, nap, shapes, repeats, size, res, before, args.volume)
     nap.viewer.close()
     ours.canvas.close()
+    res.write(args)
 
 
 if __name__ == "__main__":

@@ -11,26 +11,19 @@ Prints the median of a few repeats per size and the ratio baseline / ours.
 
 Usage::
 
-    python benchmarks/bench_widget_plot.py [--quick]
+    python benchmarks/bench_widget_plot.py [--quick] [--json PATH | --no-json]
+
+Figures go to ``benchmarks/results/bench_widget_plot.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
 
 import numpy as np
 
-
-def _median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+from _bench import Results, add_json_arguments, median_time
 
 
 def _qpainter_scatter(u, v, rgba, size, point):
@@ -53,6 +46,7 @@ def _qpainter_scatter(u, v, rgba, size, point):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes, fewer repeats")
+    add_json_arguments(ap)
     args = ap.parse_args()
     if not os.environ.get("DISPLAY"):
         os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
@@ -66,14 +60,20 @@ def main() -> None:
     repeats = 3 if args.quick else 5
     size, point = 256, 3
     rng = np.random.default_rng(0)
+    res = Results(
+        "bench_widget_plot",
+        {"quick": args.quick, "sizes": sizes, "repeats": repeats, "image_px": size, "marker_px": point},
+        extra_packages=("qtpy", "PyQt6", "PyQt5"),
+    )
     print(f"scatter {size}x{size} px, {point}x{point} px markers; median of {repeats}")
     print(f"{'points':>10} {'numpy (ms)':>12} {'QPainter (ms)':>14} {'ratio':>7} {'edit (ms)':>10}")
     for n in sizes:
         u, v = rng.random(n), rng.random(n)
         rgba = rng.random((n, 4))
-        ours = _median_time(lambda: scatter_image(u, v, rgba, size=size, point=point), repeats)
+        t_ours = median_time(lambda: scatter_image(u, v, rgba, size=size, point=point), repeats)
         base_repeats = repeats if n <= 100_000 else 1
-        base = _median_time(lambda: _qpainter_scatter(u, v, rgba, size, point), base_repeats)
+        t_base = median_time(lambda: _qpainter_scatter(u, v, rgba, size, point), base_repeats)
+        ours, base = t_ours.wall, t_base.wall
         # one peak-opacity edit: recolour n segments (8 peaks) and re-rasterise
         peak = rng.integers(0, 8, n)
         sigma = rng.random(n)
@@ -83,8 +83,12 @@ def main() -> None:
             t2 = tf.with_peak(3, opacity=0.4)
             scatter_image(u, v, t2.evaluate(sigma, peak), size=size, point=point)
 
-        t_edit = _median_time(edit, repeats)
+        edit_t = median_time(edit, repeats)
+        t_edit = edit_t.wall
+        res.add(f"scatter_image, {n} points", t_ours, baseline="QPainter.fillRect per point", baseline_value=t_base)
+        res.add(f"peak-opacity edit (recolor + scatter), {n} points", edit_t)
         print(f"{n:>10} {ours * 1e3:>12.1f} {base * 1e3:>14.1f} {base / ours:>7.1f} {t_edit * 1e3:>10.1f}")
+    res.write(args)
 
 
 if __name__ == "__main__":
