@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from sklearn.datasets import make_blobs
+from sklearn.datasets import load_digits, make_blobs, make_s_curve
 from sklearn.manifold import trustworthiness
 from sklearn.model_selection import cross_val_score
 from sklearn.neighbors import KNeighborsClassifier
@@ -266,6 +266,61 @@ def test_tsne_joint_p_symmetric_normalised(blobs):
     np.testing.assert_allclose(P.sum(), 1.0)
     assert abs(P - P.T).max() < 1e-15
     assert P.diagonal().max() == 0
+
+
+# ------------------------------------------------------------------------------ umap-learn
+
+
+def _trust_datasets():
+    """Three small data sets (<= 2000 rows each), z-scored: clusters, a manifold, real digits."""
+    Xb, _ = make_blobs(1000, 10, centers=6, cluster_std=2.0, random_state=0)
+    S, _ = make_s_curve(1000, noise=0.05, random_state=0)
+    rng = np.random.default_rng(0)
+    Xs = S @ rng.standard_normal((3, 10)) + 0.05 * rng.standard_normal((1000, 10))
+    Xd = load_digits().data  # 1797 x 64 handwritten digits, shipped with scikit-learn
+    Xd = Xd[:, Xd.std(axis=0) > 0]  # a few border pixels are always 0
+    return {"blobs": _zscore(Xb), "s-curve": _zscore(Xs), "digits": _zscore(Xd)}
+
+
+def test_umap_learn_method_uses_umap_learn_with_our_parameter_names():
+    """``method="umap-learn"`` is umap-learn's UMAP, called with the mapped parameters."""
+    import umap
+
+    X = _zscore(make_blobs(200, 5, centers=3, random_state=1)[0])
+    kw = dict(n_neighbors=10, min_dist=0.3, n_epochs=50, learning_rate=0.5, repulsion_strength=2.0)
+    ours_api = project(X, "umap-learn", seed=3, cache=False, **kw)
+    extra = {"compatibility_layout": True} if "compatibility_layout" in umap.UMAP().get_params() else {}
+    direct = umap.UMAP(random_state=3, transform_seed=3, n_jobs=1, init="spectral", **kw, **extra).fit_transform(X)
+    assert np.array_equal(ours_api, np.asarray(direct, dtype=np.float64))
+    with pytest.raises(ValueError, match="refine"):
+        project(X, "umap-learn", refine=False)
+
+
+def test_umap_learn_subsample_places_the_rest_with_transform():
+    X = _zscore(make_blobs(400, 6, centers=4, cluster_std=0.5, random_state=2)[0])
+    y = make_blobs(400, 6, centers=4, cluster_std=0.5, random_state=2)[1]
+    Y = project(X, "umap-learn", subsample=200, n_epochs=100, cache=False)
+    assert Y.shape == (400, 2) and np.isfinite(Y).all()
+    assert _knn_accuracy(Y, y) > 0.95  # placed points land in their cluster
+
+
+@pytest.mark.slow
+def test_our_umap_is_as_trustworthy_as_umap_learn():
+    """Our UMAP's trustworthiness (k=10) is at least umap-learn's minus 0.01 on three data sets.
+
+    Cost: under a minute on two cores once umap-learn is compiled; the first umap-learn
+    fit in a process compiles its uncached numba functions, and the very first import of
+    umap on a new machine (empty numba cache) can take ~80 s more.
+    """
+    scores = {}
+    for name, X in _trust_datasets().items():
+        ours = trustworthiness(X, project(X, "umap", seed=0, cache=False), n_neighbors=10)
+        ref = trustworthiness(X, project(X, "umap-learn", seed=0, cache=False), n_neighbors=10)
+        scores[name] = (ours, ref)
+    for name, (ours, ref) in scores.items():
+        assert ours >= ref - 0.01, f"{name}: ours {ours:.4f} < umap-learn {ref:.4f} - 0.01 ({scores})"
+    # the comparison means something: both embeddings are good ones
+    assert min(r for _, r in scores.values()) > 0.85
 
 
 # ------------------------------------------------------------------------------ imports

@@ -17,6 +17,15 @@ Methods
     ``n_epochs=None`` (500 up to 2 000 rows, 200 beyond), ``learning_rate=1.0``, ``negative_sample_rate=5``,
     ``repulsion_strength=1.0``, ``init="auto"`` (``"spectral"``, ``"pca"``, ``"random"``),
     ``refine=True`` (SGD refinement of subsample-placed points).
+``"umap-learn"``
+    The reference UMAP, umap-learn's ``umap.UMAP`` (imported only when this method is
+    asked for), with the parameters of ``"umap"`` passed under the same names
+    (``n_neighbors``, ``min_dist``, ``spread``, ``n_epochs`` (None: umap-learn's own rule),
+    ``learning_rate``, ``negative_sample_rate``, ``repulsion_strength``, ``init``, where
+    ``"auto"`` is umap-learn's ``"spectral"``), ``random_state=seed`` (umap-learn is then
+    single-threaded and deterministic) and, on umap-learn versions that have it,
+    ``compatibility_layout=True`` (its classic layout). Rows beyond the subsample are placed
+    with ``UMAP.transform`` (``transform_seed=seed``). ``refine`` does not apply.
 ``"tsne"``
     A t-SNE of our own (:mod:`napari_volume_puzzle.auto._tsne`): exact kNN affinities at the given
     perplexity, repulsion by FFT convolution on a grid. Parameters: ``perplexity=30``,
@@ -66,7 +75,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["CACHE_SIZE", "METHODS", "SUBSAMPLE_DEFAULTS", "clear_cache", "project"]
 
-METHODS: tuple[str, ...] = ("pca", "umap", "tsne")
+METHODS: tuple[str, ...] = ("pca", "umap", "tsne", "umap-learn")
 
 #: Rows above which the embedding is fitted on a seeded random subsample of this many rows
 #: and the rest placed (None: never). Chosen so a default call stays around 10 s of one core.
@@ -74,7 +83,8 @@ METHODS: tuple[str, ...] = ("pca", "umap", "tsne")
 #: (trustworthiness k=10 on 2 000 points, full fit vs fit on 10 000 + placement):
 #: UMAP blobs 0.9639 vs 0.9624, swiss roll 0.9950 vs 0.9990 (19-29 s vs 6-7 s CPU);
 #: t-SNE blobs 0.9758 vs 0.9699, swiss roll 0.9952 vs 0.9990 (34 s vs 7 s CPU).
-SUBSAMPLE_DEFAULTS: dict[str, int | None] = {"pca": None, "umap": 20_000, "tsne": 20_000}
+#: umap-learn gets the threshold of our UMAP, so that both fit the same seeded subsample.
+SUBSAMPLE_DEFAULTS: dict[str, int | None] = {"pca": None, "umap": 20_000, "tsne": 20_000, "umap-learn": 20_000}
 
 #: Number of cached projections kept in the process.
 CACHE_SIZE = 8
@@ -101,6 +111,7 @@ _PARAM_DEFAULTS: dict[str, dict[str, Any]] = {
     "pca": {},
     "umap": _UMAP_DEFAULTS,
     "tsne": _TSNE_DEFAULTS,
+    "umap-learn": {k: v for k, v in _UMAP_DEFAULTS.items() if k != "refine"},
 }
 
 _cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
@@ -155,7 +166,7 @@ def _check_params(method: str, params: dict[str, Any], n: int, p: int) -> dict[s
         raise ValueError(f"unknown parameter(s) {unknown} for method={method!r}; allowed: {allowed}")
     out = dict(defaults)
     out.update(params)
-    if method == "umap":
+    if method in ("umap", "umap-learn"):
         k = out["n_neighbors"]
         if not _is_int(k) or k < 2:
             raise ValueError(f"n_neighbors must be an integer >= 2, got {k!r}")
@@ -178,7 +189,8 @@ def _check_params(method: str, params: dict[str, Any], n: int, p: int) -> dict[s
             raise ValueError(f"negative_sample_rate must be an integer >= 1, got {nsr!r}")
         if out["init"] not in ("auto", "spectral", "pca", "random"):
             raise ValueError(f"init must be 'auto', 'spectral', 'pca' or 'random', got {out['init']!r}")
-        out["refine"] = bool(out["refine"])
+        if "refine" in out:
+            out["refine"] = bool(out["refine"])
         out["n_neighbors"] = int(k)
         out["negative_sample_rate"] = int(nsr)
     elif method == "tsne":
@@ -207,7 +219,7 @@ def _min_rows(method: str, params: dict[str, Any]) -> int:
     """Fewest rows the fitted set needs."""
     if method == "pca":
         return 3
-    if method == "umap":
+    if method in ("umap", "umap-learn"):
         return params["n_neighbors"] + 1
     return int(np.floor(3 * params["perplexity"])) + 2
 
@@ -273,6 +285,43 @@ def _umap(
     return Y
 
 
+def _umap_learn(X: np.ndarray, seed: int, fit_rows: np.ndarray | None, params: dict[str, Any]) -> np.ndarray:
+    """umap-learn's UMAP with our parameter names; the rest of a subsample placed by ``transform``."""
+    import inspect
+
+    try:
+        import umap
+    except ImportError as exc:  # pragma: no cover - umap-learn is a runtime dependency
+        raise ImportError("method='umap-learn' needs the umap-learn package: pip install umap-learn") from exc
+
+    kw: dict[str, Any] = {
+        "n_components": 2,
+        "n_neighbors": params["n_neighbors"],
+        "min_dist": float(params["min_dist"]),
+        "spread": float(params["spread"]),
+        "n_epochs": params["n_epochs"],
+        "learning_rate": float(params["learning_rate"]),
+        "negative_sample_rate": params["negative_sample_rate"],
+        "repulsion_strength": float(params["repulsion_strength"]),
+        "init": "spectral" if params["init"] == "auto" else params["init"],
+        "random_state": seed,
+        "transform_seed": seed,
+        "n_jobs": 1,  # what a random_state imposes anyway (umap-learn warns otherwise)
+    }
+    if "compatibility_layout" in inspect.signature(umap.UMAP.__init__).parameters:
+        kw["compatibility_layout"] = True  # the classic layout, and no FutureWarning
+    reducer = umap.UMAP(**kw)
+    if fit_rows is None:
+        return np.asarray(reducer.fit_transform(X), dtype=np.float64)
+    Yf = np.asarray(reducer.fit_transform(X[fit_rows]), dtype=np.float64)
+    rest = np.ones(X.shape[0], dtype=bool)
+    rest[fit_rows] = False
+    Y = np.empty((X.shape[0], 2))
+    Y[fit_rows] = Yf
+    Y[rest] = reducer.transform(X[rest])
+    return Y
+
+
 def _tsne(
     X: np.ndarray, seed: int, fit_rows: np.ndarray | None, n_jobs: int | None, params: dict[str, Any]
 ) -> np.ndarray:
@@ -314,8 +363,8 @@ def project(
     X : (n, p) array_like of float
         One row per segment, ``p >= 2`` attributes, already standardised by the caller
         (z-scores). Converted to float64; never modified.
-    method : {"pca", "umap", "tsne"}
-        Projection method, see the module docstring.
+    method : {"pca", "umap", "tsne", "umap-learn"}
+        Projection method, see the module docstring (``"umap-learn"`` imports umap-learn).
     n_components : int
         Output dimension. UMAP and t-SNE support 2 only; PCA any ``1 <= n_components <= p``.
     seed : int
@@ -326,7 +375,8 @@ def project(
     cache : bool
         Look up / store the result in the process-wide LRU cache (UMAP and t-SNE only).
     n_jobs : int, optional
-        Threads for neighbour search and FFTs (no effect on the result).
+        Threads for neighbour search and FFTs (no effect on the result; ``"umap-learn"``
+        runs single-threaded whatever its value, as umap-learn does with a seed).
     **params
         Method parameters, see the module docstring; unknown names raise ValueError.
 
@@ -395,6 +445,8 @@ def project(
         Y = _pca(Xf, int(n_components), fit_rows)
     elif method == "umap":
         Y = _umap(Xf, seed, fit_rows, n_jobs, dict(full))
+    elif method == "umap-learn":
+        Y = _umap_learn(Xf, seed, fit_rows, dict(full))
     else:
         Y = _tsne(Xf, seed, fit_rows, n_jobs, dict(full))
     Y = np.ascontiguousarray(Y, dtype=np.float64)
