@@ -21,6 +21,7 @@ linearly embedded in 10D), both z-scored. Run ``python benchmarks/bench_projecti
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import statistics
@@ -35,6 +36,9 @@ import numpy as np
 from _bench import Results, add_json_arguments, median_time
 
 HERE = str(Path(__file__).resolve().parent)
+
+#: the module each baseline imports (a baseline whose module is missing is skipped)
+BASELINE_MODULES = {"umap-learn": "umap", "sklearn-tsne": "sklearn.manifold", "opentsne": "openTSNE"}
 
 
 def make_data(name: str, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray | None]:
@@ -232,6 +236,12 @@ def main(argv: list[str] | None = None) -> None:
                 if args.skip_baselines:
                     continue
                 for base in baselines:
+                    if importlib.util.find_spec(BASELINE_MODULES[base]) is None:
+                        print(f"{method} {ds} {n}x10 {base}: not installed, skipped")
+                        missing = out.params.setdefault("baselines_not_installed", [])
+                        if base not in missing:
+                            missing.append(base)
+                        continue
                     bres, BY = fresh(base, X, tmp, 1 if base == "umap-learn" else 0)
                     bq = quality(X, BY, y)
                     # ours' first call includes its lazy imports: compare with import + first fit
