@@ -224,6 +224,9 @@ def _bandwidth(s: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command's argument parser."""
+    from .auto.projection import METHODS  # numpy only: the projection's methods, defined once
+
     p = argparse.ArgumentParser(
         prog="volume-puzzle", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -234,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--size", type=int, default=256, help="volume edge in voxels (default 256)")
     d.add_argument("--attributes", type=int, default=6, help="attributes per sphere (4-10)")
     d.add_argument("--word", default="VP", help="the hidden word")
-    d.add_argument("--method", default="umap", choices=("umap", "pca", "tsne"))
+    d.add_argument("--method", default="umap", choices=METHODS)
     d.add_argument("--seed", type=int, default=0)
     d.add_argument(
         "--background-opacity", type=float, default=0.0, help="opacity of the other peaks when one is highlighted"
@@ -261,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("solve", help="automatic transfer function of an attribute table")
     s.add_argument("table", help="CSV or Parquet file with a 'label' column")
     s.add_argument("--attributes", default="", help="comma-separated columns (default: all)")
-    s.add_argument("--method", default="umap", choices=("umap", "pca", "tsne"))
+    s.add_argument("--method", default="umap", choices=METHODS)
     s.add_argument("--grid-size", type=int, default=128)
     s.add_argument("--bandwidth", type=_bandwidth, default="scott")
     s.add_argument("--persistence", type=float, default=0.05)
