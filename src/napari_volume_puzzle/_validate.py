@@ -4,7 +4,7 @@ Each function takes the user's value and the argument's ``name``, and returns th
 converted to the type the code works with, or raises a ``ValueError`` (or a ``TypeError``
 for a value of an unusable kind) whose message names the argument and says what is
 accepted. Inputs are never modified: arrays are returned as new arrays whenever they are
-converted.
+converted (and the few checks that may hand back the caller's own array say so).
 
 Conventions: booleans are not numbers here (``True`` is not accepted as ``1``); numpy
 scalars are accepted wherever Python numbers are; strings that look like numbers are not
@@ -32,12 +32,18 @@ __all__ = [
     "as_choice",
     "as_float",
     "as_float_array",
+    "as_grid",
     "as_int",
+    "as_int_array",
     "as_int_triple",
+    "as_label_volume",
+    "as_optional_float",
+    "as_optional_int",
     "as_points",
     "as_positive_triple",
     "as_range",
     "as_seed",
+    "as_weights",
     "is_integer",
     "is_number",
 ]
@@ -62,12 +68,27 @@ def _bounds_text(low: float | None, high: float | None, low_open: bool, high_ope
 
 
 def _check_bounds(
-    v: float, name: str, low: float | None, high: float | None, low_open: bool = False, high_open: bool = False
+    v: float,
+    name: str,
+    low: float | None,
+    high: float | None,
+    low_open: bool = False,
+    high_open: bool = False,
+    or_none: bool = False,
 ) -> None:
     bad_low = low is not None and (v <= low if low_open else v < low)
     bad_high = high is not None and (v >= high if high_open else v > high)
     if bad_low or bad_high:
-        raise ValueError(f"{name} must be {_bounds_text(low, high, low_open, high_open)}, got {v}")
+        alt = " or None" if or_none else ""
+        raise ValueError(f"{name} must be {_bounds_text(low, high, low_open, high_open)}{alt}, got {v}")
+
+
+def _int(value: Any, name: str, low: int | None, high: int | None, or_none: bool) -> int:
+    if not is_integer(value):
+        raise ValueError(f"{name} must be an integer{' or None' if or_none else ''}, got {value!r}")
+    v = int(value)
+    _check_bounds(v, name, low, high, or_none=or_none)
+    return v
 
 
 def as_int(value: Any, name: str, low: int | None = None, high: int | None = None) -> int:
@@ -80,10 +101,38 @@ def as_int(value: Any, name: str, low: int | None = None, high: int | None = Non
     ...
     ValueError: n must be an integer, got True
     """
-    if not is_integer(value):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    v = int(value)
-    _check_bounds(v, name, low, high)
+    return _int(value, name, low, high, False)
+
+
+def as_optional_int(value: Any, name: str, low: int | None = None, high: int | None = None) -> int | None:
+    """``None``, or an integer within ``[low, high]`` (the message says that None is accepted).
+
+    Examples
+    --------
+    >>> as_optional_int(0, "level", low=1)
+    Traceback (most recent call last):
+    ...
+    ValueError: level must be >= 1 or None, got 0
+    """
+    return None if value is None else _int(value, name, low, high, True)
+
+
+def _float(
+    value: Any,
+    name: str,
+    low: float | None,
+    high: float | None,
+    low_open: bool,
+    high_open: bool,
+    finite: bool,
+    or_none: bool,
+) -> float:
+    if not is_number(value):
+        raise ValueError(f"{name} must be a number{' or None' if or_none else ''}, got {value!r}")
+    v = float(value)
+    if math.isnan(v) or (finite and not math.isfinite(v)):
+        raise ValueError(f"{name} must be finite, got {v}")
+    _check_bounds(v, name, low, high, low_open, high_open, or_none)
     return v
 
 
@@ -99,13 +148,22 @@ def as_float(
 ) -> float:
     """A real-number argument, finite unless ``finite=False``, optionally within bounds
     (closed unless ``low_open`` / ``high_open``)."""
-    if not is_number(value):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    v = float(value)
-    if math.isnan(v) or (finite and not math.isfinite(v)):
-        raise ValueError(f"{name} must be finite, got {v}")
-    _check_bounds(v, name, low, high, low_open, high_open)
-    return v
+    return _float(value, name, low, high, low_open, high_open, finite, False)
+
+
+def as_optional_float(
+    value: Any,
+    name: str,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float | None:
+    """``None``, or a finite number within the bounds of :func:`as_float`."""
+    if value is None:
+        return None
+    return _float(value, name, low, high, low_open, high_open, True, True)
 
 
 def as_choice(value: Any, name: str, choices: Sequence[Any]) -> Any:
@@ -143,14 +201,25 @@ def as_int_triple(value: Any, name: str, low: int = 1) -> tuple[int, int, int]:
     return vals  # type: ignore[return-value]
 
 
-def as_positive_triple(value: Any, name: str, n: int = 3) -> tuple[float, ...]:
-    """``n`` finite positive numbers (a voxel spacing, say) as a tuple of floats."""
+def as_positive_triple(value: Any, name: str, n: int = 3, *, broadcast: bool = False) -> tuple[float, ...]:
+    """``n`` finite positive numbers (a voxel or grid spacing, say) as a tuple of floats.
+
+    With ``broadcast``, one number stands for all ``n``.
+
+    Examples
+    --------
+    >>> as_positive_triple(0.5, "spacing", n=2, broadcast=True)
+    (0.5, 0.5)
+    """
+    what = f"one or {n}" if broadcast else f"{n}"
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be {n} positive numbers, got {value!r}") from None
+        raise ValueError(f"{name} must be {what} positive numbers, got {value!r}") from None
+    if broadcast and arr.ndim == 0:
+        arr = np.full(n, arr)
     if arr.ndim != 1 or arr.shape[0] != n:
-        raise ValueError(f"{name} must have {n} entries, got {value!r}")
+        raise ValueError(f"{name} must have {what} entries (one per axis), got {value!r}")
     if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
         raise ValueError(f"{name} entries must be finite and positive, got {value!r}")
     return tuple(float(v) for v in arr)
@@ -169,43 +238,69 @@ def as_range(value: Any, name: str, *, positive: bool = False) -> tuple[float, f
     return lo, hi
 
 
-def as_float_array(
-    value: Any,
-    name: str,
-    *,
-    ndim: int | None = None,
-    shape: tuple[int | None, ...] | None = None,
-    finite: bool = False,
-    min_rows: int = 0,
-    order: str = "C",
-) -> np.ndarray:
-    """A real-valued array as a new float64 array (booleans count as 0/1).
-
-    Parameters
-    ----------
-    ndim, shape : optional
-        Required number of dimensions, or shape with ``None`` for any length on an axis.
-    finite : bool
-        Refuse NaN and infinities.
-    min_rows : int
-        Least length of the first axis.
-    """
+def _as_array(value: Any, name: str) -> np.ndarray:
     try:
-        arr = np.asarray(value)
+        return np.asarray(value)
     except Exception as exc:  # ragged lists and other objects numpy cannot hold
         raise ValueError(f"{name} must be a numeric array: {exc}") from None
-    if arr.dtype.kind not in "biuf":
-        raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
+
+
+#: an expected shape: an int is a required length, None or a string (its name in messages,
+#: e.g. ``"n + 1"``) any length
+Shape = tuple[int | str | None, ...]
+
+
+def _check_shape(arr: np.ndarray, name: str, ndim: int | None, shape: Shape | None, min_rows: int) -> None:
     if shape is not None:
-        ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
+        ok = arr.ndim == len(shape) and all(not is_integer(s) or s == a for s, a in zip(shape, arr.shape))
         if not ok:
             want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
             raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     elif ndim is not None and arr.ndim != ndim:
         raise ValueError(f"{name} must be {ndim}D, got shape {arr.shape}")
     if arr.ndim and arr.shape[0] < min_rows:
-        raise ValueError(f"{name} needs at least {min_rows} rows, got {arr.shape[0]}")
-    out = np.array(arr, dtype=np.float64, order=order)  # always a copy
+        raise ValueError(f"{name} needs at least {min_rows} row{'' if min_rows == 1 else 's'}, got {arr.shape[0]}")
+
+
+def as_float_array(
+    value: Any,
+    name: str,
+    *,
+    ndim: int | None = None,
+    shape: Shape | None = None,
+    finite: bool = False,
+    min_rows: int = 0,
+    order: str = "C",
+    dtype: Any = np.float64,
+    copy: bool = True,
+) -> np.ndarray:
+    """A real-valued array as a new float64 array (booleans count as 0/1).
+
+    Parameters
+    ----------
+    ndim, shape : optional
+        Required number of dimensions, or shape with ``None`` (or the axis's name as a
+        string) for any length on an axis.
+    finite : bool
+        Refuse NaN and infinities.
+    min_rows : int
+        Least length of the first axis.
+    order : {"C", "F"}
+        Memory layout of the result.
+    dtype : float dtype
+        Of the result (float64 unless said otherwise, e.g. float32 for a GL table).
+    copy : bool
+        False returns ``value`` itself when it already is an array of that dtype and
+        layout; the caller must then only read it.
+    """
+    arr = _as_array(value, name)
+    if arr.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
+    _check_shape(arr, name, ndim, shape, min_rows)
+    if copy:
+        out = np.array(arr, dtype=dtype, order=order)
+    else:
+        out = np.asarray(arr, dtype=dtype, order=order)
     if finite and not np.isfinite(out).all():
         raise ValueError(f"{name} contains non-finite values (NaN or inf)")
     return out
@@ -214,3 +309,114 @@ def as_float_array(
 def as_points(value: Any, name: str = "points", min_n: int = 2, order: str = "C") -> np.ndarray:
     """Finite 2D points, ``(n, 2)`` float64 (a new array), ``n >= min_n``."""
     return as_float_array(value, name, shape=(None, 2), finite=True, min_rows=min_n, order=order)
+
+
+def as_grid(value: Any, name: str = "values", min_side: int = 2) -> np.ndarray:
+    """A finite real field on a 2D grid of nodes, ``(G0, G1)`` with at least ``min_side``
+    nodes per axis, as a new C-contiguous float64 array."""
+    out = as_float_array(value, name, ndim=2, finite=True)
+    if min(out.shape) < min_side:
+        raise ValueError(f"{name} must have at least {min_side} nodes per axis, got shape {out.shape}")
+    return out
+
+
+def as_weights(value: Any, n: int, name: str = "weights", of: str = "points") -> np.ndarray:
+    """``(n,)`` finite non-negative weights with a positive sum, as a new float64 array.
+
+    ``of`` names what the ``n`` weights belong to, for the message.
+    """
+    w = _as_array(value, name)
+    if w.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be a real numeric array, got dtype {w.dtype}")
+    if w.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},) to match {of}, got {w.shape}")
+    out = as_float_array(w, name, finite=True)
+    if (out < 0).any():
+        raise ValueError(f"{name} must be non-negative")
+    if not out.sum() > 0:
+        raise ValueError(f"{name} must have a positive sum")
+    return out
+
+
+def _integer_dtype(arr: np.ndarray, name: str) -> None:
+    if arr.dtype.kind not in "iu":
+        raise ValueError(f"{name} must have an integer dtype, got {arr.dtype}")
+
+
+def _value_range(arr: np.ndarray, name: str, low: int | None, high: int | None) -> None:
+    if arr.size == 0 or (low is None and high is None):
+        return
+    lo, hi = int(arr.min()), int(arr.max())
+    if (low is not None and lo < low) or (high is not None and hi > high):
+        want = f"[{'-inf' if low is None else low}, {'inf' if high is None else high}]"
+        raise ValueError(f"{name} values must lie in {want}, got [{lo}, {hi}]")
+
+
+def as_int_array(
+    value: Any,
+    name: str,
+    *,
+    ndim: int | None = None,
+    shape: Shape | None = None,
+    min_rows: int = 0,
+    low: int | None = None,
+    high: int | None = None,
+    dtype: Any = np.int64,
+    copy: bool = True,
+) -> np.ndarray:
+    """An integer array (booleans refused), values within ``[low, high]``, as a new
+    C-contiguous array of ``dtype`` (``None``: the integer dtype of ``value``, exact for
+    any id up to uint64).
+
+    ``copy=False`` returns ``value`` itself (any memory layout) when it already is an
+    array of that dtype, so a volume is checked without being duplicated; the caller must
+    then only read it.
+
+    Examples
+    --------
+    >>> as_int_array([1.0, 2.0], "ids")
+    Traceback (most recent call last):
+    ...
+    ValueError: ids must have an integer dtype, got float64
+    """
+    arr = _as_array(value, name)
+    _integer_dtype(arr, name)
+    _check_shape(arr, name, ndim, shape, min_rows)
+    _value_range(arr, name, low, high)
+    out_dtype = arr.dtype if dtype is None else dtype
+    if copy:
+        return np.array(arr, dtype=out_dtype, order="C")
+    return np.asarray(arr, dtype=out_dtype)
+
+
+def as_label_volume(value: Any, name: str = "labels", ndims: tuple[int, ...] = (3,)) -> np.ndarray:
+    """An integer label volume (0 = background) as an ndarray the numba kernels can read.
+
+    Any integer dtype up to uint64; booleans are read as uint8. No copy when ``value`` is
+    already such an ndarray in native byte order (the caller only reads it), otherwise a
+    converted copy.
+
+    Parameters
+    ----------
+    ndims : tuple of int
+        Accepted numbers of dimensions: ``(3,)`` for ``(Z, Y, X)``, ``(2, 3)`` to accept
+        a ``(Y, X)`` image too.
+
+    Examples
+    --------
+    >>> as_label_volume(np.zeros((4, 4), np.uint8)).shape
+    Traceback (most recent call last):
+    ...
+    ValueError: labels must be 3D (Z, Y, X), got shape (4, 4)
+    """
+    arr = _as_array(value, name)
+    if arr.dtype.kind == "b":
+        arr = arr.view(np.uint8)
+    _integer_dtype(arr, name)
+    if arr.ndim not in ndims:
+        axes = {2: "2D (Y, X)", 3: "3D (Z, Y, X)"}
+        want = " or ".join(axes.get(d, f"{d}D") for d in sorted(ndims, reverse=True))
+        raise ValueError(f"{name} must be {want}, got shape {arr.shape}")
+    if not arr.dtype.isnative:  # numba reads native byte order only
+        arr = arr.astype(arr.dtype.newbyteorder("="))
+    return arr
