@@ -484,7 +484,7 @@ def test_fallback_for_too_many_segments_and_multiscale(shown_viewer, caplog, mon
     viewer = shown_viewer
     data = _boxes(SPARSE)
     layer = _add(viewer, data)
-    monkeypatch.setattr(puzzle_layer, "MAX_SEGMENTS", 2)  # stands for 2**24 - 1
+    monkeypatch.setattr(puzzle_layer, "MAX_DENSE_ID", 2)  # stands for 2**24 - 1
     with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle"):
         pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE, np.array([RED, GREEN, BLUE])))
     assert pv.layer is layer and "3 segments" in pv.fallback_reason

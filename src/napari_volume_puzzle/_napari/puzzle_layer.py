@@ -43,6 +43,8 @@ import numpy as np
 from napari.layers import Labels
 from napari.utils.events import Event
 
+from .. import _validate as v
+from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES
 from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
 from . import _private
 from .colors import apply_segment_colors
@@ -50,16 +52,6 @@ from .colors import apply_segment_colors
 __all__ = ["MODES", "PuzzleLabels", "PuzzleVolume", "add_puzzle_volume"]
 
 logger = logging.getLogger(__name__)
-
-#: rendering modes of the custom visual
-MODES: tuple[str, ...] = ("translucent", "first_hit")
-
-#: largest dense id the visual's RGB8 index texture holds
-MAX_SEGMENTS: int = (1 << 24) - 1
-
-#: longest axis (voxels) the visual accepts
-MAX_EXTENT: int = 2048
-
 
 #: volumes with at least this many voxels build their mixture pyramid in a worker thread
 #: (when a Qt application runs); level 0 is drawn meanwhile
@@ -98,37 +90,16 @@ def _numba_thread_safe() -> bool:
         return False
 
 
-def _check_mode(mode: Any) -> str:
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    return str(mode)
-
-
-def _check_level(level: Any) -> int | None:
-    if level is None:
-        return None
-    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or int(level) < 0:
-        raise ValueError(f"level must be None (automatic) or an integer >= 0, got {level!r}")
-    return int(level)
-
-
 def _check_segment_colors(segment_ids: Any, rgba: Any) -> tuple[np.ndarray, np.ndarray]:
     """Validated copies: ``(n,)`` integer ids (dtype kept) and ``(n, 4)`` float32 in [0, 1]."""
-    ids = np.array(segment_ids, copy=True)
-    if ids.dtype == np.bool_ or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
-        raise ValueError(f"segment_ids must have an integer dtype, got {ids.dtype}")
-    if ids.size == 0:
-        ids = ids.astype(np.uint64)
-    if ids.ndim != 1:
-        raise ValueError(f"segment_ids must be 1D (n,), got shape {ids.shape}")
-    try:
-        col = np.array(rgba, dtype=np.float32, copy=True)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"rgba must be a numeric (n, 4) array: {exc}") from None
-    if col.shape != (ids.shape[0], 4):
-        raise ValueError(f"rgba must have shape (n, 4) = ({ids.shape[0]}, 4) for n segment_ids, got {col.shape}")
-    if not np.all(np.isfinite(col)):
-        raise ValueError("rgba must be finite")
+    raw = np.asarray(segment_ids)
+    if raw.size == 0 and raw.dtype.kind == "f":
+        raw = raw.astype(np.uint64)  # an empty list is float64 to numpy
+    ids = v.as_int_array(raw, "segment_ids", ndim=1, dtype=None)
+    n = ids.shape[0]
+    col = v.as_float_array(rgba, "rgba", finite=True, dtype=np.float32)
+    if col.shape != (n, 4):
+        raise ValueError(f"rgba must have shape (n, 4) = ({n}, 4) for n segment_ids, got {col.shape}")
     np.clip(col, 0.0, 1.0, out=col)
     return ids, col
 
@@ -147,11 +118,11 @@ def _colors_argument(
         return _check_segment_colors(colors.segment_ids, colors.rgba)
     if isinstance(colors, Mapping):
         keys = list(colors.keys())
-        if any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) for k in keys):
+        if not all(v.is_integer(k) for k in keys):
             raise ValueError("colors as a mapping must have integer label ids as keys")
         kinds = {"u" if int(k) >= 0 else "i" for k in keys}
         ids = np.array([int(k) for k in keys], dtype=np.int64 if "i" in kinds else np.uint64)
-        rgba = np.array([np.asarray(v, dtype=np.float32) for v in colors.values()]).reshape(len(keys), -1)
+        rgba = np.array([np.asarray(c, dtype=np.float32) for c in colors.values()]).reshape(len(keys), -1)
         return _check_segment_colors(ids, rgba)
     if isinstance(colors, tuple) and len(colors) == 2:
         return _check_segment_colors(colors[0], colors[1])
@@ -207,8 +178,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
     ) -> None:
         super().__init__(data, **kwargs)
         self.events.add(custom_3d=Event)
-        self._pz_mode = _check_mode(puzzle_mode)
-        self._pz_level = _check_level(puzzle_level)
+        self._pz_mode = v.as_choice(puzzle_mode, "puzzle_mode", MODES)
+        self._pz_level = v.as_optional_int(puzzle_level, "puzzle_level", low=0)
         self._pz_build_pyramid = bool(build_pyramid)
         self._pz_dense: DenseLabels | None = None
         self._pz_levels: list | None = None
@@ -255,7 +226,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
 
     @puzzle_mode.setter
     def puzzle_mode(self, value: str) -> None:
-        self._pz_mode = _check_mode(value)
+        self._pz_mode = v.as_choice(value, "puzzle_mode", MODES)
         self.events.custom_3d()
 
     @property
@@ -265,7 +236,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
 
     @puzzle_level.setter
     def puzzle_level(self, value: int | None) -> None:
-        self._pz_level = _check_level(value)
+        self._pz_level = v.as_optional_int(value, "puzzle_level", low=0)
         self.events.custom_3d()
 
     @property
@@ -334,8 +305,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         if self.ndim != 3:
             return f"the layer is {self.ndim}D (the custom visual draws 3D volumes)"
         shape = tuple(int(s) for s in np.shape(self.data))
-        if max(shape) > MAX_EXTENT:
-            return f"an axis is longer than {MAX_EXTENT} voxels: {shape}"
+        if max(shape) > MAX_3D_EXTENT:
+            return f"an axis is longer than {MAX_3D_EXTENT} voxels: {shape}"
         return None
 
     def _pz_ensure_built(self) -> None:
@@ -348,8 +319,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             dense = dense_index(np.asarray(self.data))
             t1 = time.perf_counter()
             logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, t1 - t0)
-            if dense.n > MAX_SEGMENTS:
-                reason = f"{dense.n} segments (the custom visual holds at most 2**24 - 1)"
+            if dense.n > MAX_DENSE_ID:
+                reason = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
         if reason is not None:
             if self._pz_disabled != reason:
                 logger.warning(
@@ -478,7 +449,7 @@ class PuzzleVolume:
 
     @mode.setter
     def mode(self, value: str) -> None:
-        self._mode = _check_mode(value)
+        self._mode = v.as_choice(value, "mode", MODES)
         if isinstance(self._layer, PuzzleLabels):
             self._layer.puzzle_mode = self._mode
 
@@ -489,7 +460,7 @@ class PuzzleVolume:
 
     @level.setter
     def level(self, value: int | None) -> None:
-        self._level = _check_level(value)
+        self._level = v.as_optional_int(value, "level", low=0)
         if isinstance(self._layer, PuzzleLabels):
             self._layer.puzzle_level = self._level
 
@@ -646,8 +617,8 @@ def add_puzzle_volume(
         raise ValueError("labels_layer must be a layer of viewer (add it with viewer.add_labels first)")
     if isinstance(labels_layer, PuzzleLabels):
         raise ValueError("labels_layer is already a puzzle volume")
-    mode = _check_mode(mode)
-    level = _check_level(level)
+    mode = v.as_choice(mode, "mode", MODES)
+    level = v.as_optional_int(level, "level", low=0)
 
     reason = None
     try:
@@ -660,15 +631,15 @@ def add_puzzle_volume(
             probe = "multiscale data"
         elif labels_layer.ndim != 3:
             probe = f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
-        elif max(np.shape(labels_layer.data)) > MAX_EXTENT:
-            probe = f"an axis is longer than {MAX_EXTENT} voxels: {np.shape(labels_layer.data)}"
+        elif max(np.shape(labels_layer.data)) > MAX_3D_EXTENT:
+            probe = f"an axis is longer than {MAX_3D_EXTENT} voxels: {np.shape(labels_layer.data)}"
     dense = None
     if probe is None:
         t0 = time.perf_counter()
         dense = dense_index(np.asarray(labels_layer.data))
         logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, time.perf_counter() - t0)
-        if dense.n > MAX_SEGMENTS:
-            probe = f"{dense.n} segments (the custom visual holds at most 2**24 - 1)"
+        if dense.n > MAX_DENSE_ID:
+            probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
     parsed = _colors_argument(colors, labels_layer, dense)
     ids, rgba = parsed if parsed is not None else (None, None)
     if probe is not None:

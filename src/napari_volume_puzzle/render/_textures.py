@@ -20,18 +20,15 @@ from typing import Any
 
 import numpy as np
 
+from .. import _validate as v
+from ._limits import MAX_3D_EXTENT, MAX_DENSE_ID
+
 #: width of the colour-table texture (a power of two, so id / width is exact in float32)
 TABLE_WIDTH: int = 4096
-
-#: largest dense id an RGB8 texel can hold
-MAX_DENSE_ID: int = (1 << 24) - 1
 
 #: edge of an occupancy / run block in level-0 voxels (4 pays on sphere-like volumes,
 #: where 8^3 blocks are rarely empty; aligned cubes of blocks make up for the small size)
 OCCUPANCY_BLOCK: int = 4
-
-#: largest texture extent along one axis we rely on (GL 3.x guarantees 256 for 3D, llvmpipe 2048)
-MAX_3D_EXTENT: int = 2048
 
 
 def check_index(index: Any, name: str = "index") -> np.ndarray:
@@ -52,21 +49,15 @@ def check_index(index: Any, name: str = "index") -> np.ndarray:
     Raises
     ------
     ValueError
-        If the array is not 3D, not integer, empty, negative or above 2**24 - 1.
+        If the array is not 3D, not integer, empty, longer than :data:`MAX_3D_EXTENT`
+        along an axis, negative or above :data:`MAX_DENSE_ID`.
     """
-    arr = np.asarray(index)
-    if arr.ndim != 3:
-        raise ValueError(f"{name} must be a 3D (Z, Y, X) array, got shape {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"{name} must have an integer dtype (dense ids), got {arr.dtype}")
+    arr = v.as_int_array(index, name, ndim=3, dtype=None, copy=False)
     if arr.size == 0:
         raise ValueError(f"{name} must not be empty, got shape {arr.shape}")
     if max(arr.shape) > MAX_3D_EXTENT:
         raise ValueError(f"{name} is larger than {MAX_3D_EXTENT} voxels along an axis: {arr.shape}")
-    lo, hi = int(arr.min()), int(arr.max())
-    if lo < 0 or hi > MAX_DENSE_ID:
-        raise ValueError(f"{name} values must lie in [0, 2**24 - 1], got [{lo}, {hi}]")
-    return arr
+    return v.as_int_array(arr, name, low=0, high=MAX_DENSE_ID, dtype=None, copy=False)
 
 
 def pack_rgb8(index: np.ndarray) -> np.ndarray:
@@ -109,16 +100,10 @@ def check_colors(colors: Any, n_ids: int | None = None, name: str = "colors") ->
     name : str
         Argument name used in error messages.
     """
-    try:
-        src = np.asarray(colors, dtype=np.float32)  # no copy when already float32
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric (n + 1, 4) array: {exc}") from None
-    if src.ndim != 2 or src.shape[1] != 4 or src.shape[0] < 1:
-        raise ValueError(f"{name} must have shape (n + 1, 4), got {src.shape}")
-    if not np.all(np.isfinite(src)):
-        raise ValueError(f"{name} must be finite")
+    # no copy when already float32: the one copy below goes straight into the padded table
+    src = v.as_float_array(colors, name, shape=("n + 1", 4), min_rows=1, finite=True, dtype=np.float32, copy=False)
     if src.shape[0] - 1 > MAX_DENSE_ID:
-        raise ValueError(f"{name} has more than 2**24 - 1 segment rows: {src.shape[0] - 1}")
+        raise ValueError(f"{name} has more than {MAX_DENSE_ID} segment rows: {src.shape[0] - 1}")
     if n_ids is not None and src.shape[0] < n_ids + 1:
         raise ValueError(
             f"{name} has {src.shape[0]} rows but the index volume uses dense ids up to {n_ids}: "
@@ -274,16 +259,11 @@ def check_levels(
             raise ValueError(f"levels[{i}]: ids must have shape {want} + (K,), got {ids.shape}")
         if weights.shape != ids.shape:
             raise ValueError(f"levels[{i}]: weights shape {weights.shape} differs from ids shape {ids.shape}")
-        if not np.issubdtype(ids.dtype, np.integer):
-            raise ValueError(f"levels[{i}]: ids must be integer dense ids, got {ids.dtype}")
-        if weights.dtype != np.uint8:
-            raise ValueError(f"levels[{i}]: weights must be uint8, got {weights.dtype}")
         if ids.shape[3] < 1 or ids.shape[3] > 16:
             raise ValueError(f"levels[{i}]: K (slots) must be in 1..16, got {ids.shape[3]}")
-        if ids.size:
-            lo, hi = int(ids.min()), int(ids.max())
-            if lo < 0 or hi > n_ids:
-                raise ValueError(f"levels[{i}]: ids must lie in [0, {n_ids}], got [{lo}, {hi}]")
+        ids = v.as_int_array(ids, f"levels[{i}]: ids", low=0, high=n_ids, dtype=None, copy=False)
+        if weights.dtype != np.uint8:
+            raise ValueError(f"levels[{i}]: weights must be uint8, got {weights.dtype}")
         out.append((ids, weights, factor))
     return out
 

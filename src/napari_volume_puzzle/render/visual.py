@@ -31,14 +31,13 @@ from vispy.gloo import IndexBuffer, Texture2D, Texture3D, VertexBuffer
 from vispy.scene.visuals import create_visual_node
 from vispy.visuals import Visual
 
+from .. import _validate as v
 from . import _textures as tx
+from ._limits import MODES
 
 __all__ = ["MODES", "LabelVolume", "LabelVolumeVisual"]
 
 logger = logging.getLogger(__name__)
-
-#: rendering modes
-MODES: tuple[str, ...] = ("translucent", "first_hit")
 
 #: block runs / skipping are compiled in when at least this fraction of blocks is empty,
 #: single-id or (for the current colours) invisible
@@ -443,9 +442,7 @@ class LabelVolumeVisual(Visual):
 
     @mode.setter
     def mode(self, value: str) -> None:
-        if value not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {value!r}")
-        self._mode = value
+        self._mode = v.as_choice(value, "mode", MODES)
         self._update_shader()
 
     def _update_shader(self) -> None:
