@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from napari_volume_puzzle.render.mixture import (
-    MAX_RGB8_ID,
+    MAX_DENSE_ID,
     DenseLabels,
     build_mixture_pyramid,
     default_n_levels,
@@ -218,7 +218,7 @@ def test_dense_labels_validation_and_readonly():
 def test_pack_rgb8_round_trip_and_byte_order():
     rng = np.random.default_rng(5)
     ids = np.concatenate(
-        [np.array([0, 1, 255, 256, 65535, 65536, MAX_RGB8_ID - 1, MAX_RGB8_ID]), rng.integers(0, 2**24, 1000)]
+        [np.array([0, 1, 255, 256, 65535, 65536, MAX_DENSE_ID - 1, MAX_DENSE_ID]), rng.integers(0, 2**24, 1000)]
     ).astype(np.uint32)
     rgb = pack_rgb8(ids)
     assert rgb.shape == ids.shape + (3,) and rgb.dtype == np.uint8
@@ -231,7 +231,7 @@ def test_pack_rgb8_round_trip_and_byte_order():
     assert np.array_equal(recon, ids)
     vol = rng.integers(0, 2**24, (3, 4, 5)).astype(np.uint32)
     assert np.array_equal(unpack_rgb8(pack_rgb8(vol)), vol)
-    with pytest.raises(ValueError, match="2\\*\\*24"):
+    with pytest.raises(ValueError, match=f"index values must lie in \\[0, {MAX_DENSE_ID}\\]"):
         pack_rgb8(np.array([2**24], np.uint32))
     with pytest.raises(ValueError):
         pack_rgb8(np.array([-1], np.int32))

@@ -45,12 +45,13 @@ import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numba
 import numpy as np
-from numba import njit, prange
+
+from .. import _validate as v
+from ._limits import MAX_DENSE_ID
 
 __all__ = [
-    "MAX_RGB8_ID",
+    "MAX_DENSE_ID",
     "DenseLabels",
     "MixtureLevel",
     "MixturePyramid",
@@ -65,14 +66,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: largest dense id that :func:`pack_rgb8` can represent (three bytes)
-MAX_RGB8_ID: int = (1 << 24) - 1
-
 #: the coarsest default level is at most this many voxels on its longest side
 DEFAULT_COARSEST_SIDE: int = 16
-
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-
 
 # ---------------------------------------------------------------------------
 # internal utilities
@@ -80,21 +75,9 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
 
 def _n_workers() -> int:
+    import numba
+
     return max(1, int(numba.get_num_threads()))
-
-
-def _check_volume(arr: object, name: str) -> np.ndarray:
-    """Return ``arr`` as a 3D integer ndarray (no copy when possible)."""
-    a = np.asarray(arr)
-    if a.ndim != 3:
-        raise ValueError(f"{name} must be a 3D (Z, Y, X) array, got shape {a.shape}")
-    if a.dtype == np.bool_:
-        a = a.view(np.uint8)
-    if not np.issubdtype(a.dtype, np.integer):
-        raise ValueError(f"{name} must have an integer dtype, got {a.dtype}")
-    if not a.dtype.isnative:  # numba reads native byte order only (a converted copy)
-        a = a.astype(a.dtype.newbyteorder("="))
-    return a
 
 
 def _index_dtype(n: int) -> np.dtype:
@@ -110,249 +93,6 @@ def _z_chunks(nz: int, n_chunks: int) -> list[tuple[int, int]]:
     n_chunks = max(1, min(nz, n_chunks))
     edges = [(i * nz) // n_chunks for i in range(n_chunks + 1)]
     return [(edges[i], edges[i + 1]) for i in range(n_chunks) if edges[i + 1] > edges[i]]
-
-
-# ---------------------------------------------------------------------------
-# numba kernels: hashing of label ids
-# ---------------------------------------------------------------------------
-
-
-@njit(cache=True, inline="always")
-def _hash(key, mask):
-    h = np.uint64(key) * _GOLDEN
-    h ^= h >> np.uint64(31)
-    return h & mask
-
-
-@njit(cache=True)
-def _grow(table):
-    cap = table.shape[0] * 2
-    new = np.zeros(cap, np.uint64)
-    mask = np.uint64(cap - 1)
-    for i in range(table.shape[0]):
-        key = table[i]
-        if key != 0:
-            j = _hash(key, mask)
-            while new[j] != 0:
-                j = (j + np.uint64(1)) & mask
-            new[j] = key
-    return new
-
-
-@njit(cache=True, nogil=True)
-def _unique_nonzero_slab(labels, z0, z1):
-    """Unique non-zero values of ``labels[z0:z1]`` as uint64; flag for negatives.
-
-    Open-addressing hash set (key 0 = empty slot); the hash is probed only when
-    the value changes along the scan, so large segments cost one compare per voxel.
-    """
-    cap = 1024
-    table = np.zeros(cap, np.uint64)
-    mask = np.uint64(cap - 1)
-    count = 0
-    negative = False
-    _, ny, nx = labels.shape
-    have_prev = False
-    prev = labels[0, 0, 0]
-    for z in range(z0, z1):
-        for y in range(ny):
-            for x in range(nx):
-                v = labels[z, y, x]
-                if have_prev and v == prev:
-                    continue
-                have_prev = True
-                prev = v
-                if v == 0:
-                    continue
-                if v < 0:
-                    negative = True
-                    continue
-                key = np.uint64(v)
-                j = _hash(key, mask)
-                while True:
-                    t = table[j]
-                    if t == key:
-                        break
-                    if t == 0:
-                        table[j] = key
-                        count += 1
-                        if 2 * count > cap:
-                            table = _grow(table)
-                            cap = table.shape[0]
-                            mask = np.uint64(cap - 1)
-                        break
-                    j = (j + np.uint64(1)) & mask
-    out = np.empty(count, np.uint64)
-    m = 0
-    for i in range(cap):
-        if table[i] != 0:
-            out[m] = table[i]
-            m += 1
-    return out, negative
-
-
-@njit(cache=True)
-def _build_map(ids):
-    """Hash map uint64 id -> dense index (1-based) for the sorted unique ``ids``."""
-    cap = 16
-    while cap < 2 * ids.shape[0] + 2:
-        cap *= 2
-    keys = np.zeros(cap, np.uint64)
-    vals = np.zeros(cap, np.uint32)
-    mask = np.uint64(cap - 1)
-    for i in range(ids.shape[0]):
-        key = ids[i]
-        j = _hash(key, mask)
-        while keys[j] != 0:
-            j = (j + np.uint64(1)) & mask
-        keys[j] = key
-        vals[j] = i + 1
-    return keys, vals
-
-
-@njit(cache=True, inline="always")
-def _map_lookup(keys, vals, mask, key):
-    j = _hash(key, mask)
-    while True:
-        t = keys[j]
-        if t == key:
-            return vals[j]
-        if t == 0:
-            return np.uint32(0)
-        j = (j + np.uint64(1)) & mask
-
-
-@njit(cache=True, nogil=True)
-def _map_slab(labels, keys, vals, out, z0, z1):
-    """``out[z] = dense index of labels[z]`` for ``z0 <= z < z1`` (0 stays 0)."""
-    mask = np.uint64(keys.shape[0] - 1)
-    _, ny, nx = labels.shape
-    prev = labels[z0, 0, 0]
-    if prev == 0:
-        prev_out = np.uint32(0)
-    else:
-        prev_out = _map_lookup(keys, vals, mask, np.uint64(prev))
-    for z in range(z0, z1):
-        for y in range(ny):
-            for x in range(nx):
-                v = labels[z, y, x]
-                if v != prev:
-                    prev = v
-                    if v == 0:
-                        prev_out = np.uint32(0)
-                    else:
-                        prev_out = _map_lookup(keys, vals, mask, np.uint64(v))
-                out[z, y, x] = prev_out
-
-
-@njit(cache=True, parallel=True)
-def _presence(labels, present):
-    """``present[c, v] = 1`` for every value ``v`` in z-chunk ``c`` of ``labels``."""
-    n_chunks = present.shape[0]
-    nz, ny, nx = labels.shape
-    for c in prange(n_chunks):
-        z0 = (c * nz) // n_chunks
-        z1 = ((c + 1) * nz) // n_chunks
-        row = present[c]
-        for z in range(z0, z1):
-            for y in range(ny):
-                for x in range(nx):
-                    row[labels[z, y, x]] = 1
-
-
-@njit(cache=True, parallel=True)
-def _apply_lut(labels, lut, out):
-    """``out = lut[labels]`` (parallel over z)."""
-    nz, ny, nx = labels.shape
-    for z in prange(nz):
-        for y in range(ny):
-            for x in range(nx):
-                out[z, y, x] = lut[labels[z, y, x]]
-
-
-# ---------------------------------------------------------------------------
-# numba kernels: block histograms
-# ---------------------------------------------------------------------------
-
-
-@njit(cache=True, parallel=True)
-def _mixture_level(index, factor, k, n_ids, skip_zero, out_ids, out_w, n_chunks):
-    """Top-``k`` dense ids and weights of each ``factor``-cube of ``index``.
-
-    The histogram of every block is exact (a scratch count array of ``n_ids + 1``
-    entries per chunk, reset through the list of touched ids).  With
-    ``skip_zero`` the background takes no slot (mixtures); without it the block
-    mode including background is found (``k = 1``, :func:`mode_downsample`).
-    ``out_w`` may have zero size, then only ids are written.
-    """
-    nz, ny, nx = index.shape
-    f = factor
-    cz_n = out_ids.shape[0]
-    cy_n = out_ids.shape[1]
-    cx_n = out_ids.shape[2]
-    write_w = out_w.size > 0
-    block = f * f * f
-    n_touch = n_ids + 1
-    if block < n_touch:
-        n_touch = block
-    for c in prange(n_chunks):
-        cz_lo = (c * cz_n) // n_chunks
-        cz_hi = ((c + 1) * cz_n) // n_chunks
-        counts = np.zeros(n_ids + 1, np.int64)
-        touched = np.empty(n_touch, np.int64)
-        for cz in range(cz_lo, cz_hi):
-            z0 = cz * f
-            z1 = min(z0 + f, nz)
-            for cy in range(cy_n):
-                y0 = cy * f
-                y1 = min(y0 + f, ny)
-                for cx in range(cx_n):
-                    x0 = cx * f
-                    x1 = min(x0 + f, nx)
-                    m = 0
-                    prev = np.int64(index[z0, y0, x0])
-                    run = 0
-                    for z in range(z0, z1):
-                        for y in range(y0, y1):
-                            for x in range(x0, x1):
-                                v = np.int64(index[z, y, x])
-                                if v == prev:
-                                    run += 1
-                                else:
-                                    if counts[prev] == 0:
-                                        touched[m] = prev
-                                        m += 1
-                                    counts[prev] += run
-                                    prev = v
-                                    run = 1
-                    if counts[prev] == 0:
-                        touched[m] = prev
-                        m += 1
-                    counts[prev] += run
-                    covered = np.int64((z1 - z0) * (y1 - y0) * (x1 - x0))
-                    # top-k selection: count desc, then dense id asc
-                    for s in range(k):
-                        best = np.int64(-1)
-                        best_c = np.int64(0)
-                        for i in range(m):
-                            t = touched[i]
-                            if skip_zero and t == 0:
-                                continue
-                            cnt = counts[t]
-                            if cnt > best_c or (cnt == best_c and cnt > 0 and t < best):
-                                best = t
-                                best_c = cnt
-                        if best < 0:
-                            break
-                        out_ids[cz, cy, cx, s] = best
-                        if write_w:
-                            w = (510 * best_c + covered) // (2 * covered)
-                            if w < 1:
-                                w = 1
-                            out_w[cz, cy, cx, s] = w
-                        counts[best] = -best_c  # exclude from the next slots
-                    for i in range(m):
-                        counts[touched[i]] = 0
 
 
 # ---------------------------------------------------------------------------
@@ -490,7 +230,7 @@ def dense_index(labels: np.ndarray) -> DenseLabels:
     per run of equal values.  Extra memory besides the output is at most about
     half the output (tables) in the first case, the hash tables in the second.
     """
-    a = _check_volume(labels, "labels")
+    a = v.as_label_volume(labels, "labels")
     if a.size == 0:
         return DenseLabels(np.zeros(a.shape, np.uint16), np.zeros(0, np.uint64))
     if np.issubdtype(a.dtype, np.signedinteger):
@@ -514,9 +254,11 @@ def _check_n(n: int) -> None:
 
 def _dense_index_lut(a: np.ndarray) -> DenseLabels:
     """Small label values: presence table, then ``out = lut[labels]`` (both parallel)."""
+    from . import _mixture_kernels as K
+
     hi = int(a.max())
     present = np.zeros((min(a.shape[0], _n_workers()), hi + 1), np.uint8)
-    _presence(a, present)
+    K.presence(a, present)
     any_present = present.any(axis=0)
     del present
     any_present[0] = False
@@ -527,15 +269,17 @@ def _dense_index_lut(a: np.ndarray) -> DenseLabels:
     lut = np.zeros(hi + 1, dtype)
     lut[values] = np.arange(1, n + 1, dtype=dtype)
     out = np.empty(a.shape, dtype)
-    _apply_lut(a, lut, out)
+    K.apply_lut(a, lut, out)
     return DenseLabels(out, values.astype(np.uint64))
 
 
 def _dense_index_hash(a: np.ndarray) -> DenseLabels:
     """Any label values (uint64 included): hash set of values, then hash map per run."""
+    from . import _mixture_kernels as K
+
     chunks = _z_chunks(a.shape[0], _n_workers())
     with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
-        parts = list(pool.map(lambda zz: _unique_nonzero_slab(a, zz[0], zz[1]), chunks))
+        parts = list(pool.map(lambda zz: K.unique_nonzero_slab(a, zz[0], zz[1]), chunks))
     if any(neg for _, neg in parts):
         raise ValueError("labels must be non-negative (0 = background)")
     ids = np.sort(np.concatenate([p for p, _ in parts]))  # np.unique is slow on many uint64 values
@@ -544,9 +288,9 @@ def _dense_index_hash(a: np.ndarray) -> DenseLabels:
     n = int(ids.shape[0])
     _check_n(n)
     out = np.empty(a.shape, dtype=_index_dtype(n))
-    keys, vals = _build_map(ids)
+    keys, vals = K.build_map(ids)
     with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
-        list(pool.map(lambda zz: _map_slab(a, keys, vals, out, zz[0], zz[1]), chunks))
+        list(pool.map(lambda zz: K.map_slab(a, keys, vals, out, zz[0], zz[1]), chunks))
     logger.debug("dense_index: %d segments in %s volume", n, a.shape)
     return DenseLabels(out, ids)
 
@@ -562,7 +306,7 @@ def pack_rgb8(index: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     index : np.ndarray
-        Any shape ``(...)``, integer dtype, values in ``[0, 2**24 - 1]``.
+        Any shape ``(...)``, integer dtype, values in ``[0, MAX_DENSE_ID]`` (``2**24 - 1``).
 
     Returns
     -------
@@ -571,13 +315,7 @@ def pack_rgb8(index: np.ndarray) -> np.ndarray:
         ``b = id >> 16``.  In GLSL with normalised sampling:
         ``id = round(255 * (r + 256 * g + 65536 * b))``.
     """
-    a = np.asarray(index)
-    if not np.issubdtype(a.dtype, np.integer):
-        raise ValueError(f"index must have an integer dtype, got {a.dtype}")
-    if a.size:
-        lo, hi = int(a.min()), int(a.max())
-        if lo < 0 or hi > MAX_RGB8_ID:
-            raise ValueError(f"index values must lie in [0, 2**24 - 1], got [{lo}, {hi}]")
+    a = v.as_int_array(index, "index", low=0, high=MAX_DENSE_ID, dtype=None, copy=False)
     u = a.astype(np.uint32, copy=False)
     out = np.empty(a.shape + (3,), np.uint8)
     out[..., 0] = u & 0xFF
@@ -691,12 +429,14 @@ def _max_levels(shape: tuple[int, ...]) -> int:
 
 
 def _block_reduce(index: np.ndarray, f: int, k: int, n_ids: int, skip_zero: bool, with_weights: bool):
+    from . import _mixture_kernels as K
+
     cshape = tuple(-(-s // f) for s in index.shape)
     out_ids = np.zeros(cshape + (k,), index.dtype)
     out_w = np.zeros(cshape + (k,) if with_weights else (0, 0, 0, 0), np.uint8)
     if index.size:
         n_chunks = max(1, min(cshape[0], 4 * _n_workers()))
-        _mixture_level(index, f, k, n_ids, skip_zero, out_ids, out_w, n_chunks)
+        K.mixture_level(index, f, k, n_ids, skip_zero, out_ids, out_w, n_chunks)
     return out_ids, out_w
 
 
@@ -737,31 +477,17 @@ def build_mixture_pyramid(
     ``3k/7`` bytes per level-0 voxel with uint16 ids, ``5k/7`` with uint32: 0.86 x
     the uint16 index for ``k = 4``) plus the small scratch arrays.
     """
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= int(k) <= 16:
-        raise ValueError(f"k must be an integer in [1, 16], got {k!r}")
-    k = int(k)
+    k = v.as_int(k, "k", 1, 16)
     if isinstance(labels_or_dense, DenseLabels):
         dense = labels_or_dense
-    else:
-        shape = _check_volume(labels_or_dense, "labels_or_dense").shape
-        if n_levels is not None and not (
-            isinstance(n_levels, (int, np.integer)) and 1 <= int(n_levels) <= _max_levels(shape)
-        ):
-            raise ValueError(
-                f"n_levels must be an integer in [1, {_max_levels(shape)}] for shape {shape}, got {n_levels!r}"
-            )
+        shape = dense.index.shape
+    else:  # the cheap checks before the dense index is computed
+        dense = None
+        shape = v.as_label_volume(labels_or_dense, "labels_or_dense").shape
+    levels_given = v.as_optional_int(n_levels, f"n_levels for shape {shape}", 1, _max_levels(shape))
+    n_levels = default_n_levels(shape) if levels_given is None else levels_given
+    if dense is None:
         dense = dense_index(labels_or_dense)
-    shape = dense.index.shape
-    max_levels = _max_levels(shape)
-    if n_levels is None:
-        n_levels = default_n_levels(shape)
-    elif (
-        isinstance(n_levels, bool)
-        or not isinstance(n_levels, (int, np.integer))
-        or not 1 <= int(n_levels) <= max_levels
-    ):
-        raise ValueError(f"n_levels must be an integer in [1, {max_levels}] for shape {shape}, got {n_levels!r}")
-    n_levels = int(n_levels)
     levels: list[MixtureLevel] = []
     for level in range(1, n_levels):
         ids, w = _block_reduce(dense.index, 1 << level, k, dense.n, True, True)
@@ -772,12 +498,6 @@ def build_mixture_pyramid(
 # ---------------------------------------------------------------------------
 # baselines
 # ---------------------------------------------------------------------------
-
-
-def _check_factor(factor: object) -> int:
-    if isinstance(factor, bool) or not isinstance(factor, (int, np.integer)) or int(factor) < 1:
-        raise ValueError(f"factor must be a positive integer, got {factor!r}")
-    return int(factor)
 
 
 def mode_downsample(index: np.ndarray, factor: int) -> np.ndarray:
@@ -798,8 +518,8 @@ def mode_downsample(index: np.ndarray, factor: int) -> np.ndarray:
         ``(ceil(Z/f), ceil(Y/f), ceil(X/f))``, dtype of ``index``.  Ties go to the
         smallest label (so background wins a tie).
     """
-    a = _check_volume(index, "index")
-    f = _check_factor(factor)
+    a = v.as_label_volume(index, "index")
+    f = v.as_int(factor, "factor", low=1)
     if a.dtype in (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.uint32)) and (
         a.size == 0 or int(a.max()) <= max(1 << 16, a.size)
     ):  # small values: count directly (scratch of max + 1 per chunk), else re-index first
@@ -826,6 +546,6 @@ def stride_downsample(index: np.ndarray, factor: int) -> np.ndarray:
     np.ndarray
         ``(ceil(Z/f), ceil(Y/f), ceil(X/f))`` copy, dtype of ``index``.
     """
-    a = _check_volume(index, "index")
-    f = _check_factor(factor)
+    a = v.as_label_volume(index, "index")
+    f = v.as_int(factor, "factor", low=1)
     return np.ascontiguousarray(a[::f, ::f, ::f])
