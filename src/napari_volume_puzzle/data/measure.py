@@ -68,9 +68,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
-import numba
 import numpy as np
 import pandas as pd
+
+from .. import _validate as v
 
 __all__ = ["GEOMETRY_COLUMNS", "INTENSITY_COLUMNS", "SegmentMoments", "measure_segments"]
 
@@ -138,241 +139,6 @@ _MAX_SLABS = 8
 _SUM_LIMIT = 2.0**62
 
 
-# --------------------------------------------------------------------------- kernels
-
-
-@numba.njit(cache=True, nogil=True)
-def _run_values_slice(lab, z, y0, y1, x0, x1, out, n, have_last, last):  # pragma: no cover - numba
-    f = lab.ravel()
-    ny, nx = lab.shape[1], lab.shape[2]
-    one = np.uint64(1)
-    block = np.uint64(16)
-    ux1 = np.uint64(x1)
-    for y in range(y0, y1):
-        urow = np.uint64(z * ny * nx + y * nx)
-        ux = np.uint64(x0)
-        while True:
-            while ux + block <= ux1:  # zero blocks of 16, as in _accumulate
-                acc = f[urow + ux]
-                for i in range(1, 16):
-                    acc |= f[urow + ux + np.uint64(i)]
-                if acc != 0:
-                    break
-                ux += block
-            while ux < ux1 and f[urow + ux] == 0:
-                ux += one
-            if ux >= ux1:
-                break
-            v = f[urow + ux]
-            ux += one
-            while ux < ux1 and f[urow + ux] == v:
-                ux += one
-            if not have_last or v != last:
-                out[n] = v
-                n += 1
-                last = v
-                have_last = True
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _run_values(lab, z0, z1, y0, y1, x0, x1):  # pragma: no cover - numba
-    """Values of the maximal runs of equal non-zero values of the core, raster order.
-
-    Every non-zero value of the core appears at least once; consecutive duplicates are
-    dropped, so the result is usually far shorter than the core.
-    """
-    per_slice = (y1 - y0) * (x1 - x0)
-    out = np.empty(max(1024, per_slice), dtype=lab.dtype)
-    n = 0
-    have_last = False
-    last = lab[z0, y0, x0]
-    for z in range(z0, z1):
-        if out.shape[0] - n < per_slice:
-            # grow between slices only, so that the inner loops see a fixed buffer
-            grown = np.empty(2 * out.shape[0] + per_slice, dtype=lab.dtype)
-            grown[:n] = out[:n]
-            out = grown
-        n = _run_values_slice(lab, z, y0, y1, x0, x1, out, n, have_last, last)
-        if n > 0:
-            have_last = True
-            last = out[n - 1]
-    return out[:n]
-
-
-@numba.njit(cache=True, inline="always")
-def _sum_sq(a, b):  # pragma: no cover - numba
-    """Exact ``sum(x^2 for x in a..b)`` for integers ``0 <= a <= b``."""
-    return (b * (b + 1) * (2 * b + 1) - (a - 1) * a * (2 * a - 1)) // 6
-
-
-@numba.njit(cache=True, nogil=True)
-def _accumulate(
-    lab,
-    img,
-    has_img,
-    direct,
-    ids,
-    z0,
-    z1,
-    y0,
-    y1,
-    x0,
-    x1,
-    oz,
-    oy,
-    ox,
-    dir27,
-    count,
-    sum1,
-    sum2,
-    bmin,
-    bmax,
-    cross,
-    iref,
-    isum,
-    isumsq,
-    imin,
-    imax,
-):  # pragma: no cover - numba
-    """One pass over the core voxels ``[z0:z1, y0:y1, x0:x1]`` of the block ``lab``.
-
-    The core is scanned as runs of equal labels along x. Per run, the moments are added
-    in closed form, the intensities in one contiguous loop, and the boundary crossings
-    from one count loop per neighbouring row (8 rows; the three x offsets of a row differ
-    only at the run ends). ``lab`` and ``img`` are C-contiguous 3D arrays. The row of a
-    label value ``v`` is ``v`` itself if ``direct`` (non-negative ids, accumulators of
-    length ``max + 1``), else its position in ``ids`` (sorted, holding every non-zero
-    value of the core). ``dir27[(dz+1)*9 + (dy+1)*3 + dx+1]`` is the direction index of a
-    neighbour offset. Coordinates are global voxel indices (block index + ``(oz, oy, ox)``).
-    """
-    nz, ny, nx = lab.shape
-    f = lab.ravel()
-    fi = img.ravel()
-    sy = nx
-    sz = ny * nx
-    one = np.uint64(1)
-    block = np.uint64(16)
-    ux1 = np.uint64(x1)
-    last = lab[z0, y0, x0]
-    k = -1
-    for z in range(z0, z1):
-        gz = z + oz
-        for y in range(y0, y1):
-            gy = y + oy
-            row = z * sz + y * sy
-            urow = np.uint64(row)
-            ux = np.uint64(x0)
-            while True:
-                # skip zero blocks of 16 with a vectorisable OR, then single voxels;
-                # unsigned indices: no negative-index wrap-around test in the scan
-                while ux + block <= ux1:
-                    acc = f[urow + ux]
-                    for i in range(1, 16):
-                        acc |= f[urow + ux + np.uint64(i)]
-                    if acc != 0:
-                        break
-                    ux += block
-                while ux < ux1 and f[urow + ux] == 0:
-                    ux += one
-                if ux >= ux1:
-                    break
-                v = f[urow + ux]
-                uxa = ux
-                ux += one
-                while ux < ux1 and f[urow + ux] == v:
-                    ux += one
-                xa = np.int64(uxa)
-                xb = np.int64(ux) - 1
-                if direct:
-                    k = np.int64(v)
-                elif k < 0 or v != last:
-                    k = np.searchsorted(ids, v)
-                    last = v
-                n_run = xb - xa + 1
-                ga = xa + ox
-                gb = xb + ox
-                if count[k] == 0:
-                    bmin[k, 0] = gz
-                    bmin[k, 1] = gy
-                    bmin[k, 2] = ga
-                    bmax[k, 0] = gz
-                    bmax[k, 1] = gy
-                    bmax[k, 2] = gb
-                    if has_img:
-                        iref[k] = np.float64(fi[row + xa])
-                else:
-                    bmin[k, 0] = min(bmin[k, 0], gz)
-                    bmax[k, 0] = max(bmax[k, 0], gz)
-                    bmin[k, 1] = min(bmin[k, 1], gy)
-                    bmax[k, 1] = max(bmax[k, 1], gy)
-                    bmin[k, 2] = min(bmin[k, 2], ga)
-                    bmax[k, 2] = max(bmax[k, 2], gb)
-                sx1 = (ga + gb) * n_run // 2
-                count[k] += n_run
-                sum1[k, 0] += n_run * gz
-                sum1[k, 1] += n_run * gy
-                sum1[k, 2] += sx1
-                sum2[k, 0] += n_run * gz * gz
-                sum2[k, 1] += n_run * gy * gy
-                sum2[k, 2] += _sum_sq(ga, gb)
-                sum2[k, 3] += n_run * gz * gy
-                sum2[k, 4] += gz * sx1
-                sum2[k, 5] += gy * sx1
-                if has_img:
-                    ref = iref[k]
-                    s = 0.0
-                    ss = 0.0
-                    lo = imin[k]
-                    hi = imax[k]
-                    for p in range(urow + uxa, urow + ux):
-                        val = np.float64(fi[p])
-                        dv = val - ref
-                        s += dv
-                        ss += dv * dv
-                        lo = min(lo, val)
-                        hi = max(hi, val)
-                    isum[k] += s
-                    isumsq[k] += ss
-                    imin[k] = lo
-                    imax[k] = hi
-                # boundary crossings; outside the block counts as outside the segment
-                left_out = xa == 0
-                right_out = xb == nx - 1
-                for dz in range(-1, 2):
-                    qz = z + dz
-                    for dy in range(-1, 2):
-                        qy = y + dy
-                        base = (dz + 1) * 9 + (dy + 1) * 3 + 1  # dir27 index of dx = 0
-                        if dz == 0 and dy == 0:
-                            # own row: only the two run ends have an x neighbour outside
-                            c = 0
-                            if left_out or f[row + xa - 1] != v:
-                                c += 1
-                            if right_out or f[row + xb + 1] != v:
-                                c += 1
-                            cross[k, dir27[base + 1]] += c
-                            continue
-                        if qz < 0 or qz >= nz or qy < 0 or qy >= ny:
-                            cross[k, dir27[base - 1]] += n_run
-                            cross[k, dir27[base]] += n_run
-                            cross[k, dir27[base + 1]] += n_run
-                            continue
-                        q = qz * sz + qy * sy
-                        uq = np.uint64(q)
-                        c = 0
-                        for p in range(uq + uxa, uq + ux):
-                            c += f[p] != v
-                        # dx = -1 looks at xa-1 .. xb-1, dx = +1 at xa+1 .. xb+1
-                        end_a = 1 if f[q + xa] != v else 0
-                        end_b = 1 if f[q + xb] != v else 0
-                        out_a = 1 if (left_out or f[q + xa - 1] != v) else 0
-                        out_b = 1 if (right_out or f[q + xb + 1] != v) else 0
-                        cross[k, dir27[base - 1]] += c - end_b + out_a
-                        cross[k, dir27[base]] += c
-                        cross[k, dir27[base + 1]] += c - end_a + out_b
-
-
 # --------------------------------------------------------------------------- utilities
 
 
@@ -399,33 +165,12 @@ def _crofton_factors(spacing: tuple[float, float, float]) -> np.ndarray:
     return 2.0 * weights * float(np.prod(s)) / dir_norms
 
 
-def _check_spacing(spacing: Sequence[float] | None, ndim: int) -> tuple[float, float, float]:
+def _spacing_zyx(spacing: Sequence[float] | None, ndim: int) -> tuple[float, float, float]:
+    """``spacing`` (one entry per axis of the labels) as ``(sz, sy, sx)``; 1 along z in 2D."""
     if spacing is None:
         return (1.0, 1.0, 1.0)
-    try:
-        s = np.asarray(spacing, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"spacing must be a sequence of {ndim} positive numbers, got {spacing!r}") from None
-    if s.ndim != 1 or s.shape[0] != ndim:
-        raise ValueError(f"spacing must have {ndim} entries (one per axis of labels), got {spacing!r}")
-    if not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise ValueError(f"spacing entries must be finite and positive, got {spacing!r}")
-    if ndim == 2:
-        s = np.concatenate([[1.0], s])
-    return (float(s[0]), float(s[1]), float(s[2]))
-
-
-def _check_labels(labels: np.ndarray, name: str = "labels") -> np.ndarray:
-    labels = np.asarray(labels)
-    if labels.dtype.kind == "b":
-        labels = labels.view(np.uint8)
-    if labels.dtype.kind not in "iu":
-        raise ValueError(f"{name} must have an integer dtype, got {labels.dtype}")
-    if labels.ndim not in (2, 3):
-        raise ValueError(f"{name} must be 3D (z, y, x) or 2D (y, x), got shape {labels.shape}")
-    if not labels.dtype.isnative:  # numba reads native byte order only (a converted copy)
-        labels = labels.astype(labels.dtype.newbyteorder("="))
-    return labels
+    s = v.as_positive_triple(spacing, "spacing", n=ndim)
+    return (1.0, s[0], s[1]) if ndim == 2 else (s[0], s[1], s[2])
 
 
 def _check_image(image, shape: tuple[int, ...]) -> np.ndarray:
@@ -581,9 +326,9 @@ class SegmentMoments:
         >>> bool((a.merge(b).crossings == whole.crossings).all())
         True
         """
-        labels = _check_labels(labels)
+        labels = v.as_label_volume(labels, "labels", ndims=(2, 3))
         ndim = labels.ndim
-        sp = _check_spacing(spacing, ndim)
+        sp = _spacing_zyx(spacing, ndim)
         if image is not None:
             image = _check_image(image, labels.shape)
         if ndim == 2:
@@ -601,6 +346,8 @@ class SegmentMoments:
         if core is not None and ndim == 2:
             core = (slice(None),) + tuple(core)  # type: ignore[assignment]
         z0, z1, y0, y1, x0, x1 = _check_core(core, labels.shape)
+
+        from . import _measure_kernels as K
 
         dtype = labels.dtype
         n_core = (z1 - z0) * (y1 - y0) * (x1 - x0)
@@ -629,7 +376,7 @@ class SegmentMoments:
             ids = np.empty(0, dtype)
             n = top + 1
         else:
-            ids = np.unique(_run_values(lab, z0, z1, y0, y1, x0, x1))
+            ids = np.unique(K.run_values(lab, z0, z1, y0, y1, x0, x1))
             n = ids.shape[0]
             if n == 0:
                 return cls._empty(dtype, sp, image is not None)
@@ -651,7 +398,7 @@ class SegmentMoments:
         else:
             img = np.zeros((1, 1, 1), np.uint8)
             iref = isum = isumsq = imin = imax = np.zeros(1)
-        _accumulate(
+        K.accumulate(
             lab, img, has_img, direct, ids, z0, z1, y0, y1, x0, x1, off[0], off[1], off[2],
             _DIR27, count, sum1, sum2, bmin, bmax, cross,
             iref, isum, isumsq, imin, imax,
@@ -915,14 +662,12 @@ def measure_segments(
     ``max(65536, voxels / 256)`` index the accumulators directly; larger (or negative)
     ids take one extra scan to collect the sorted ids first.
     """
-    labels = _check_labels(labels)
-    sp = _check_spacing(spacing, labels.ndim)
+    labels = v.as_label_volume(labels, "labels", ndims=(2, 3))
+    sp = _spacing_zyx(spacing, labels.ndim)
     if image is not None:
         image = _check_image(image, labels.shape)
-    if n_threads is None:
-        n_threads = _available_cpus()
-    elif not isinstance(n_threads, (int, np.integer)) or n_threads < 1:
-        raise ValueError(f"n_threads must be a positive integer or None, got {n_threads!r}")
+    threads = v.as_optional_int(n_threads, "n_threads", low=1)
+    n_threads = _available_cpus() if threads is None else threads
     if labels.ndim == 2:
         labels = labels[None]
         image = None if image is None else image[None]

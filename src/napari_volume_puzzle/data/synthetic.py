@@ -1,7 +1,7 @@
 """Synthetic puzzles: label volumes whose spatial pattern hides in the attributes.
 
-Two generators, numpy plus two small numba kernels (``cache=True``, compiled on first
-use) that paint the voxels, both deterministic given a seed:
+Two generators, numpy plus two small numba kernels that paint the voxels (in
+``_synthetic_kernels``, imported on first use), both deterministic given a seed:
 
 ``make_sphere_puzzle``
     The paper's synthetic data (section 4): ``K`` identical spheres on a jittered regular
@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from .. import _validate as v
 
 logger = logging.getLogger(__name__)
 
@@ -179,27 +181,6 @@ def render_word(word: str) -> np.ndarray:
 # --------------------------------------------------------------------------- validation
 
 
-def _as_triple(value: Any, name: str) -> tuple[int, int, int]:
-    """An int or a 3-sequence of ints -> positive ``(z, y, x)`` ints."""
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be a positive int or a 3-tuple of ints, got {value!r}")
-    if isinstance(value, (int, np.integer)):
-        vals = (int(value),) * 3
-    else:
-        try:
-            seq = tuple(value)
-        except TypeError:
-            raise ValueError(f"{name} must be a positive int or a 3-tuple of ints, got {value!r}") from None
-        if len(seq) != 3 or not all(
-            isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in seq
-        ):
-            raise ValueError(f"{name} must be a positive int or a 3-tuple of ints, got {value!r}")
-        vals = tuple(int(v) for v in seq)
-    if min(vals) < 1:
-        raise ValueError(f"{name} must be positive, got {vals}")
-    return vals  # type: ignore[return-value]
-
-
 def _int_dtype(dtype: Any) -> np.dtype:
     try:
         dt = np.dtype(dtype)
@@ -208,45 +189,6 @@ def _int_dtype(dtype: Any) -> np.dtype:
     if dt.kind not in "iu":
         raise ValueError(f"dtype must be an integer dtype (int8..uint64), got {dt}")
     return dt
-
-
-def _check_int(value: Any, name: str, low: int | None = None) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an int, got {value!r}")
-    v = int(value)
-    if low is not None and v < low:
-        raise ValueError(f"{name} must be >= {low}, got {v}")
-    return v
-
-
-def _check_float(value: Any, name: str) -> float:
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v}")
-    return v
-
-
-def _check_range(value: Any, name: str) -> tuple[float, float]:
-    try:
-        lo, hi = value
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (min, max) pair, got {value!r}") from None
-    lo, hi = _check_float(lo, name), _check_float(hi, name)
-    if not 0 < lo <= hi:
-        raise ValueError(f"{name} must satisfy 0 < min <= max, got {(lo, hi)}")
-    return lo, hi
-
-
-def _seed(seed: Any) -> np.random.Generator:
-    s = _check_int(seed, "seed")
-    if s < 0:
-        raise ValueError(f"seed must be >= 0, got {s}")
-    return np.random.default_rng(s)
 
 
 # --------------------------------------------------------------------------- ids
@@ -379,25 +321,21 @@ def make_sphere_puzzle(
         For a bad argument (named in the message), a word that does not fit the grid, a
         radius that does not fit the cells, or a dtype too small for ``K`` ids.
     """
-    gz, gy, gx = _as_triple(grid, "grid")
-    shp = _as_triple(shape, "shape")
+    gz, gy, gx = v.as_int_triple(grid, "grid")
+    shp = v.as_int_triple(shape, "shape")
     dt = _int_dtype(dtype)
-    n_attr = _check_int(n_attributes, "n_attributes", low=3)
-    if n_attr > 1024:
-        raise ValueError(f"n_attributes must be <= 1024, got {n_attr}")
-    jit = _check_float(jitter, "jitter")
-    if not 0.0 <= jit < 0.5:
-        raise ValueError(f"jitter must be in [0, 0.5), got {jit}")
+    n_attr = v.as_int(n_attributes, "n_attributes", 3, 1024)
+    jit = v.as_float(jitter, "jitter", 0.0, 0.5, high_open=True)
     if not isinstance(consecutive_ids, (bool, np.bool_)):
         raise ValueError(f"consecutive_ids must be a bool, got {consecutive_ids!r}")
-    rng = _seed(seed)
+    rng = np.random.default_rng(v.as_seed(seed))
     word_mask, word_scale, word_origin = _word_layout(word, gy, gx)
 
     g3 = np.array([gz, gy, gx])
     spacing = np.array(shp, dtype=float) / g3
     if spacing.min() < 3:
         raise ValueError(f"shape {shp} is too small for grid {(gz, gy, gx)}: need >= 3 voxels per cell")
-    r = 0.3 * float(spacing.min()) if radius is None else _check_float(radius, "radius")
+    r = 0.3 * float(spacing.min()) if radius is None else v.as_float(radius, "radius")
     if r < 1.0:
         raise ValueError(f"radius must be >= 1 voxel, got {r}")
     r_int = int(math.floor(r))
@@ -504,28 +442,6 @@ def _sphere_attributes(
     return pd.DataFrame(cols), informative, latent_axis
 
 
-def _paint_balls_py(labels, centres, ids, offsets):
-    """Write ``ids[i]`` at ``centres[i] + offsets[j]`` for all i, j (numba kernel)."""
-    for i in range(centres.shape[0]):
-        cz, cy, cx = centres[i, 0], centres[i, 1], centres[i, 2]
-        v = ids[i]
-        for j in range(offsets.shape[0]):
-            labels[cz + offsets[j, 0], cy + offsets[j, 1], cx + offsets[j, 2]] = v
-
-
-_KERNELS: dict[str, Any] = {}
-
-
-def _kernel(name: str) -> Any:
-    """The numba-compiled kernel ``name`` (compiled on first use, cached on disk)."""
-    if name not in _KERNELS:
-        import numba
-
-        py = {"balls": _paint_balls_py, "cylinders": _paint_cylinders_py}[name]
-        _KERNELS[name] = numba.njit(cache=True, nogil=True)(py)
-    return _KERNELS[name]
-
-
 def _paint_balls(
     shape: tuple[int, int, int],
     dtype: np.dtype,
@@ -534,89 +450,14 @@ def _paint_balls(
     offsets: np.ndarray,
 ) -> np.ndarray:
     """A new zero volume with one precomputed ball painted at each (in-bounds) centre."""
+    from ._synthetic_kernels import paint_balls
+
     labels = np.zeros(shape, dtype=dtype)
-    _kernel("balls")(labels, np.ascontiguousarray(centres, dtype=np.int64), ids, offsets)
+    paint_balls(labels, np.ascontiguousarray(centres, dtype=np.int64), ids, offsets)
     return labels
 
 
 # --------------------------------------------------------------------------- fibres
-
-
-def _paint_cylinders_py(labels, centres, dirs, half_len, radius, ids, gap, accepted, counts):
-    """Place candidate cylinders in order; skip those that would come within ``gap``.
-
-    Numba kernel (compiled lazily, ``cache=True``). For each candidate ``f``: scan the
-    bounding box of the cylinder grown by ``gap`` (half length ``half_len + gap``, radius
-    ``radius + gap``); if any voxel there is already labelled, reject; otherwise paint the
-    voxels with ``|t| <= half_len`` and distance to the axis ``<= radius`` (``t`` = axial
-    coordinate) with the next id. Stops when all ``ids`` are used.
-
-    Returns the number of placed fibres; ``accepted[i]`` is the candidate index and
-    ``counts[i]`` the voxel count of the ``i``-th placed fibre.
-    """
-    nz, ny, nx = labels.shape
-    n_acc = 0
-    n_ids = ids.shape[0]
-    for f in range(centres.shape[0]):
-        if n_acc >= n_ids:
-            break
-        cz, cy, cx = centres[f, 0], centres[f, 1], centres[f, 2]
-        uz, uy, ux = dirs[f, 0], dirs[f, 1], dirs[f, 2]
-        h = half_len[f]
-        r = radius[f]
-        hg = h + gap
-        rg = r + gap
-        ez = abs(uz) * hg + rg * math.sqrt(max(0.0, 1.0 - uz * uz))
-        ey = abs(uy) * hg + rg * math.sqrt(max(0.0, 1.0 - uy * uy))
-        ex = abs(ux) * hg + rg * math.sqrt(max(0.0, 1.0 - ux * ux))
-        z0 = max(0, int(math.floor(cz - ez)))
-        z1 = min(nz - 1, int(math.ceil(cz + ez)))
-        y0 = max(0, int(math.floor(cy - ey)))
-        y1 = min(ny - 1, int(math.ceil(cy + ey)))
-        x0 = max(0, int(math.floor(cx - ex)))
-        x1 = min(nx - 1, int(math.ceil(cx + ex)))
-        free = True
-        for z in range(z0, z1 + 1):
-            if not free:
-                break
-            dz = z - cz
-            for y in range(y0, y1 + 1):
-                if not free:
-                    break
-                dy = y - cy
-                for x in range(x0, x1 + 1):
-                    dx = x - cx
-                    t = dz * uz + dy * uy + dx * ux
-                    if abs(t) > hg:
-                        continue
-                    if dz * dz + dy * dy + dx * dx - t * t > rg * rg:
-                        continue
-                    if labels[z, y, x] != 0:
-                        free = False
-                        break
-        if not free:
-            continue
-        cnt = 0
-        lab = ids[n_acc]
-        for z in range(z0, z1 + 1):
-            dz = z - cz
-            for y in range(y0, y1 + 1):
-                dy = y - cy
-                for x in range(x0, x1 + 1):
-                    dx = x - cx
-                    t = dz * uz + dy * uy + dx * ux
-                    if abs(t) > h:
-                        continue
-                    if dz * dz + dy * dy + dx * dx - t * t > r * r:
-                        continue
-                    labels[z, y, x] = lab
-                    cnt += 1
-        if cnt == 0:
-            continue
-        accepted[n_acc] = f
-        counts[n_acc] = cnt
-        n_acc += 1
-    return n_acc
 
 
 def make_fibre_puzzle(
@@ -684,28 +525,23 @@ def make_fibre_puzzle(
         ``meta`` holds the parameters, ``families`` (angle and unit direction of each) and
         ``centres``/``directions`` per row.
     """
-    shp = _as_triple(shape, "shape")
-    n_want = _check_int(n_fibres, "n_fibres", low=1)
-    rng = _seed(seed)
-    n_pl = _check_int(n_plies, "n_plies", low=1)
-    axis = _check_int(ply_axis, "ply_axis")
-    if axis not in (0, 1, 2):
-        raise ValueError(f"ply_axis must be 0, 1 or 2, got {axis}")
+    shp = v.as_int_triple(shape, "shape")
+    n_want = v.as_int(n_fibres, "n_fibres", low=1)
+    rng = np.random.default_rng(v.as_seed(seed))
+    n_pl = v.as_int(n_plies, "n_plies", low=1)
+    axis = v.as_int(ply_axis, "ply_axis", 0, 2)
     try:
-        angles = [_check_float(a, "ply_angles") for a in ply_angles]
+        angles = [v.as_float(a, "ply_angles") for a in ply_angles]
     except TypeError:
         raise ValueError(f"ply_angles must be a sequence of numbers, got {ply_angles!r}") from None
     if len(angles) == 0:
         raise ValueError("ply_angles must not be empty")
-    lmin, lmax = _check_range(length, "length")
-    dmin, dmax = _check_range(diameter, "diameter")
-    spread = _check_float(angle_spread, "angle_spread")
-    if spread < 0:
-        raise ValueError(f"angle_spread must be >= 0, got {spread}")
-    g = _check_float(gap, "gap")
-    if g < 0:
-        raise ValueError(f"gap must be >= 0, got {g}")
-    n_cand = 4 * n_want if max_candidates is None else _check_int(max_candidates, "max_candidates", 1)
+    lmin, lmax = v.as_range(length, "length", positive=True)
+    dmin, dmax = v.as_range(diameter, "diameter", positive=True)
+    spread = v.as_float(angle_spread, "angle_spread", low=0.0)
+    g = v.as_float(gap, "gap", low=0.0)
+    cand = v.as_optional_int(max_candidates, "max_candidates", low=1)
+    n_cand = 4 * n_want if cand is None else cand
     dt = _int_dtype(dtype)
     if not isinstance(consecutive_ids, (bool, np.bool_)):
         raise ValueError(f"consecutive_ids must be a bool, got {consecutive_ids!r}")
@@ -748,8 +584,10 @@ def make_fibre_puzzle(
     labels = np.zeros(shp, dtype=dt)
     accepted = np.zeros(n_want, dtype=np.int64)
     counts = np.zeros(n_want, dtype=np.int64)
+    from ._synthetic_kernels import paint_cylinders
+
     n_acc = int(
-        _kernel("cylinders")(
+        paint_cylinders(
             labels,
             np.ascontiguousarray(centres[keep]),
             np.ascontiguousarray(dirs[keep]),
