@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import zipfile
@@ -38,14 +39,20 @@ def _modules_after(code: str) -> set[str]:
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
-def _heavy(mods: set[str]) -> list[str]:
-    return sorted(m for m in mods if m.split(".")[0] in HEAVY)
+#: compiled on first use only: the numeric modules import their kernels lazily
+JIT = ("numba", "llvmlite")
+
+PACKAGE = REPO / "src" / "napari_volume_puzzle"
 
 
-def test_import_pulls_no_gui_napari_or_umap():
+def _heavy(mods: set[str], also: tuple[str, ...] = ()) -> list[str]:
+    return sorted(m for m in mods if m.split(".")[0] in HEAVY + also)
+
+
+def test_import_pulls_no_gui_napari_umap_or_numba():
     mods = _modules_after("import napari_volume_puzzle as vp; vp.__version__")
     assert "napari_volume_puzzle" in mods
-    assert _heavy(mods) == []
+    assert _heavy(mods, JIT) == []
 
 
 @pytest.mark.parametrize(
@@ -63,14 +70,38 @@ def test_import_pulls_no_gui_napari_or_umap():
         "transfer",
         "render.mixture",
         "render.reference",
+        "render._textures",
+        "render._limits",
+        "_validate",
     ],
 )
-def test_numeric_modules_import_without_gui(module):
-    path = REPO / "src" / "napari_volume_puzzle" / (module.replace(".", "/") + ".py")
+def test_numeric_modules_import_without_gui_or_numba(module):
+    path = PACKAGE / (module.replace(".", "/") + ".py")
     if not path.exists():
         pytest.fail(f"{module} is missing")
     mods = _modules_after(f"import napari_volume_puzzle.{module}")
-    assert _heavy(mods) == [], f"{module} imports {_heavy(mods)}"
+    assert f"napari_volume_puzzle.{module}" in mods
+    assert _heavy(mods, JIT) == [], f"{module} imports {_heavy(mods, JIT)}"
+
+
+def test_numba_kernels_live_in_kernel_modules():
+    """Every jitted function sits in a private ``_<module>_kernels.py`` beside its public
+    module (the UMAP and t-SNE implementation modules are private kernels themselves)."""
+    jitted = sorted(
+        p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py") if re.search(r"\bnjit\b", p.read_text())
+    )
+    own = {"auto/_umap.py", "auto/_tsne.py"}
+    assert "data/_measure_kernels.py" in jitted and "render/_mixture_kernels.py" in jitted
+    for rel in jitted:
+        if rel in own:
+            continue
+        folder, _, name = rel.rpartition("/")
+        assert re.fullmatch(r"_(\w+)_kernels\.py", name), f"{rel} defines numba kernels"
+        public = PACKAGE / folder / (name[1 : -len("_kernels.py")] + ".py")
+        assert public.exists(), f"{rel} has no public module beside it"
+        text = (PACKAGE / rel).read_text()
+        assert "@njit(cache=True" in text and "@numba.njit" not in text, rel
+        assert not re.search(r"^(import numba|from numba)", public.read_text(), re.M), public
 
 
 def test_manifest_validates_on_installed_plugin():

@@ -1,12 +1,15 @@
-"""Numba kernels for :mod:`napari_volume_puzzle.auto.density` (imported lazily)."""
+"""Numba kernels for :mod:`napari_volume_puzzle.auto.density`.
+
+Convention: ``@njit(cache=True)`` kernels, imported lazily by ``density`` inside the functions that call them.
+"""
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+from numba import njit
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def taylor_binning(
     points: np.ndarray,
     weights: np.ndarray,

@@ -1,9 +1,10 @@
 """Numba kernels behind :mod:`napari_volume_puzzle.auto.geodesic`.
 
-Private module, imported lazily by ``geodesic`` so that importing the public
-API does not import numba. All positions are fractional grid coordinates
-``(i, j)`` (node ``k`` at coordinate ``k``); arc lengths are in embedding
-units (grid steps scaled by the per-axis spacing ``dx``, ``dy``).
+Convention: ``@njit(cache=True)`` kernels, imported lazily by ``geodesic`` inside the functions that call them.
+
+All positions are fractional grid coordinates ``(i, j)`` (node ``k`` at coordinate
+``k``); arc lengths are in embedding units (grid steps scaled by the per-axis spacing
+``dx``, ``dy``).
 
 The velocity passed to the kernels is the embedding gradient of the density
 expressed in grid coordinates, ``(f_i / dx**2, f_j / dy**2)``: moving along it

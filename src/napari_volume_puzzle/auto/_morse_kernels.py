@@ -1,4 +1,6 @@
-"""Numba kernels for :mod:`napari_volume_puzzle.auto.morse` (imported lazily).
+"""Numba kernels for :mod:`napari_volume_puzzle.auto.morse`.
+
+Convention: ``@njit(cache=True)`` kernels, imported lazily by ``morse`` inside the functions that call them.
 
 Nodes are flat indices into a C-ordered ``(g0, g1)`` grid. ``rank`` is the position of
 each node in the total order "(value, flat index) lexicographically" (simulation of
@@ -9,15 +11,15 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+from numba import njit
 
 _DI = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
 _DJ = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 _DIST = np.array([math.sqrt(2.0), 1.0, math.sqrt(2.0), 1.0, 1.0, math.sqrt(2.0), 1.0, math.sqrt(2.0)])
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def steepest(v: np.ndarray, rank: np.ndarray, g0: int, g1: int, ascend: bool, brep: int) -> np.ndarray:
     """Steepest 8-neighbour pointer of every node (itself at an extremum).
 
@@ -63,7 +65,7 @@ def steepest(v: np.ndarray, rank: np.ndarray, g0: int, g1: int, ascend: bool, br
     return ptr
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def resolve_roots(order: np.ndarray, ptr: np.ndarray) -> np.ndarray:
     """Terminal node of every pointer path (full path compression).
 
@@ -77,7 +79,7 @@ def resolve_roots(order: np.ndarray, ptr: np.ndarray) -> np.ndarray:
     return root
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _find(parent: np.ndarray, x: int) -> int:
     while parent[x] != x:
         parent[x] = parent[parent[x]]
@@ -85,7 +87,7 @@ def _find(parent: np.ndarray, x: int) -> int:
     return x
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def merge_tree(
     order: np.ndarray, key: np.ndarray, ptr: np.ndarray, g0: int, g1: int, boundary_link: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -181,7 +183,7 @@ def merge_tree(
     return born, death, absorber, die_node, other_node
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def simplify(removed: np.ndarray, other_node: np.ndarray, absorber: np.ndarray, root: np.ndarray, n: int) -> np.ndarray:
     """Cancel extrema with their saddles in the given order (increasing persistence).
 
@@ -201,7 +203,7 @@ def simplify(removed: np.ndarray, other_node: np.ndarray, absorber: np.ndarray, 
     return grp
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def find_all(grp: np.ndarray, nodes: np.ndarray) -> np.ndarray:
     """Group representative of each of ``nodes``."""
     out = np.empty(nodes.size, dtype=np.int64)
