@@ -72,9 +72,10 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
+
+from .. import _validate as v
 
 __all__ = ["DensityGrid", "kde_grid", "select_bandwidth"]
 
@@ -140,13 +141,13 @@ class DensityGrid:
         np.ndarray
             ``(n, 2)`` float64 ``(i, j)``; node ``(k, l)`` is at ``(k, l)``.
         """
-        p = _as_points(points, "points", min_n=0)
+        p = v.as_points(points, "points", min_n=0)
         dx, dy = self.spacing
         return np.column_stack(((p[:, 0] - self.x[0]) / dx, (p[:, 1] - self.y[0]) / dy))
 
     def to_embedding(self, coords: np.ndarray) -> np.ndarray:
         """Fractional grid coordinates ``(n, 2)`` -> embedding coordinates ``(n, 2)``."""
-        c = _as_points(coords, "coords", min_n=0)
+        c = v.as_points(coords, "coords", min_n=0)
         dx, dy = self.spacing
         return np.column_stack((self.x[0] + c[:, 0] * dx, self.y[0] + c[:, 1] * dy))
 
@@ -182,46 +183,7 @@ class DensityGrid:
         return np.where(inside, out, 0.0)
 
 
-# --------------------------------------------------------------------------- validation
-
-
-def _as_points(points: object, name: str, min_n: int = 2) -> np.ndarray:
-    try:
-        arr = np.asarray(points)
-    except Exception as exc:  # pragma: no cover - exotic inputs
-        raise ValueError(f"{name} must be an array of shape (n, 2): {exc}") from None
-    if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool
-    ):
-        raise ValueError(f"{name} must be a real numeric array, got dtype {arr.dtype}")
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
-    if arr.shape[0] < min_n:
-        raise ValueError(f"{name} needs at least {min_n} rows, got {arr.shape[0]}")
-    # always a copy (the caller's array is never touched), column-major so that the
-    # per-column reductions run over contiguous memory
-    arr = arr.astype(np.float64, order="F")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains non-finite values (NaN or inf)")
-    return arr
-
-
-def _as_weights(weights: object, n: int) -> np.ndarray | None:
-    if weights is None:
-        return None
-    w = np.asarray(weights)
-    if w.dtype == object or not (np.issubdtype(w.dtype, np.floating) or np.issubdtype(w.dtype, np.integer)):
-        raise ValueError(f"weights must be a real numeric array, got dtype {w.dtype}")
-    if w.shape != (n,):
-        raise ValueError(f"weights must have shape ({n},) to match points, got {w.shape}")
-    w = w.astype(np.float64)
-    if not np.isfinite(w).all():
-        raise ValueError("weights contains non-finite values")
-    if (w < 0).any():
-        raise ValueError("weights must be non-negative")
-    if not w.sum() > 0:
-        raise ValueError("weights must have a positive sum")
-    return w
+# --------------------------------------------------------------------------- weighted statistics
 
 
 def _weighted_stats(p: np.ndarray, w: np.ndarray | None) -> tuple[np.ndarray, float]:
@@ -284,8 +246,8 @@ def select_bandwidth(
         For bad input, an unknown rule, a non-positive bandwidth, or data whose spread is
         zero along an axis (give an explicit bandwidth then).
     """
-    p = _as_points(points, "points")
-    w = _as_weights(weights, p.shape[0])
+    p = v.as_points(points, "points", order="F")  # column-major: per-column reductions
+    w = None if weights is None else v.as_weights(weights, p.shape[0])
     return _select_bandwidth(p, rule, w)
 
 
@@ -315,9 +277,9 @@ def _select_bandwidth(p: np.ndarray, rule: object, w: np.ndarray | None) -> np.n
                 "is undefined, pass an explicit bandwidth"
             )
         return spread * n_eff ** (-1.0 / 6.0)
-    if isinstance(rule, bool):
+    if isinstance(rule, (bool, np.bool_)):
         raise ValueError(f"bandwidth must be a rule name or positive number(s), got {rule!r}")
-    if isinstance(rule, Real):
+    if v.is_number(rule):
         h = np.array([float(rule), float(rule)])
     else:
         try:
@@ -516,17 +478,10 @@ def kde_grid(
     ValueError
         For bad arguments (the message names the argument) or degenerate data.
     """
-    p = _as_points(points, "points")
-    if isinstance(grid_size, bool) or not isinstance(grid_size, (int, np.integer)):
-        raise ValueError(f"grid_size must be an integer, got {grid_size!r}")
-    g = int(grid_size)
-    if not GRID_SIZE_RANGE[0] <= g <= GRID_SIZE_RANGE[1]:
-        raise ValueError(f"grid_size must be in [{GRID_SIZE_RANGE[0]}, {GRID_SIZE_RANGE[1]}], got {g}")
-    if isinstance(margin, bool) or not isinstance(margin, Real) or not math.isfinite(margin):
-        raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
-    if margin < 0:
-        raise ValueError(f"margin must be >= 0, got {margin}")
-    w = _as_weights(weights, p.shape[0])
+    p = v.as_points(points, "points", order="F")  # column-major: per-column reductions
+    g = v.as_int(grid_size, "grid_size", *GRID_SIZE_RANGE)
+    margin = v.as_float(margin, "margin", low=0.0)
+    w = None if weights is None else v.as_weights(weights, p.shape[0])
     h = _select_bandwidth(p, bandwidth, w)
 
     lo = p.min(axis=0) - margin * h

@@ -88,6 +88,8 @@ from typing import Any
 
 import numpy as np
 
+from .. import _validate as v
+
 __all__ = [
     "SigmaResult",
     "geodesic_sigma",
@@ -138,78 +140,32 @@ class SigmaResult:
 # --------------------------------------------------------------------------- validation
 
 
-def _check_values(values: Any) -> np.ndarray:
-    try:
-        arr = np.asarray(values)
-    except Exception as exc:  # pragma: no cover - exotic inputs
-        raise ValueError(f"values must be a 2-D numeric array: {exc}") from None
-    if arr.ndim != 2:
-        raise ValueError(f"values must be a 2-D array (G0, G1), got shape {arr.shape}")
-    if arr.shape[0] < 2 or arr.shape[1] < 2:
-        raise ValueError(f"values must have at least 2 nodes per axis, got shape {arr.shape}")
-    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
-        raise ValueError(f"values must be real numbers, got dtype {arr.dtype}")
-    out = np.array(arr, dtype=np.float64, order="C", copy=True)
-    if not np.all(np.isfinite(out)):
-        raise ValueError("values must be finite (found NaN or inf)")
-    return out
-
-
-def _check_spacing(spacing: Any) -> tuple[float, float]:
-    try:
-        sp = np.asarray(spacing, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"spacing must be one or two positive numbers, got {spacing!r}") from None
-    if sp.ndim == 0:
-        sp = np.array([sp, sp])
-    if sp.shape != (2,) or not np.all(np.isfinite(sp)) or np.any(sp <= 0):
-        raise ValueError(f"spacing must be one or two positive finite numbers, got {spacing!r}")
-    return float(sp[0]), float(sp[1])
-
-
-def _check_points(points: Any, name: str) -> np.ndarray:
-    arr = np.asarray(points)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"{name} must be an (n, 2) array of integer node indices, got shape {arr.shape}")
-    if arr.shape[0] == 0:
-        raise ValueError(f"{name} must contain at least one critical point")
-    if not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"{name} must have an integer dtype, got {arr.dtype}")
+def _check_nodes(points: Any, name: str, shape: tuple[int, int]) -> np.ndarray:
+    """``(m, 2)`` int64 node indices inside the grid, ``m >= 1`` (critical points)."""
+    arr = v.as_int_array(points, name, shape=(None, 2), min_rows=1)
+    inside = np.all(arr >= 0) and np.all(arr[:, 0] < shape[0]) and np.all(arr[:, 1] < shape[1])
+    if not inside:
+        raise ValueError(f"{name} must be node indices inside the grid of shape {shape}")
     return arr
 
 
 def _check_extrema(maxima: Any, minima: Any, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    out = []
-    for arr, name in ((maxima, "maxima"), (minima, "minima")):
-        a = _check_points(arr, name)
-        lo_ok = np.all(a >= 0)
-        hi_ok = bool(np.all(a[:, 0] < shape[0]) and np.all(a[:, 1] < shape[1]))
-        if not (lo_ok and hi_ok):
-            raise ValueError(f"{name} must be node indices inside the grid of shape {shape}")
-        out.append(np.ascontiguousarray(a, dtype=np.int64))
-    return out[0], out[1]
+    return _check_nodes(maxima, "maxima", shape), _check_nodes(minima, "minima", shape)
 
 
 def _check_labels(labels: Any, name: str, shape: tuple[int, int], count: int, what: str) -> np.ndarray:
-    arr = np.asarray(labels)
+    """Manifold labels per node: int64 indices into the ``count`` critical points ``what``."""
+    arr = v.as_int_array(labels, name)
     if arr.shape != shape:
         raise ValueError(f"{name} must have the grid's shape {shape}, got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"{name} must have an integer dtype, got {arr.dtype}")
     if arr.size and (arr.min() < 0 or arr.max() >= count):
         raise ValueError(f"{name} must hold indices into {what} in [0, {count}), got range [{arr.min()}, {arr.max()}]")
-    return np.ascontiguousarray(arr, dtype=np.int64)
+    return arr
 
 
-def _check_coords(coords: Any, shape: tuple[int, int]) -> np.ndarray:
-    arr = np.asarray(coords)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"coords must be an (n, 2) array of fractional grid coordinates, got shape {arr.shape}")
-    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
-        raise ValueError(f"coords must be real numbers, got dtype {arr.dtype}")
-    out = np.array(arr, dtype=np.float64, order="C", copy=True)
-    if not np.all(np.isfinite(out)):
-        raise ValueError("coords must be finite (found NaN or inf)")
+def _check_coords(coords: Any, shape: tuple[int, int], name: str = "coords") -> np.ndarray:
+    """``(n, 2)`` fractional grid coordinates, clipped onto the grid box (a new array)."""
+    out = v.as_float_array(coords, name, shape=(None, 2), finite=True)
     np.clip(out[:, 0], 0.0, shape[0] - 1, out=out[:, 0])
     np.clip(out[:, 1], 0.0, shape[1] - 1, out=out[:, 1])
     return out
@@ -218,33 +174,17 @@ def _check_coords(coords: Any, shape: tuple[int, int]) -> np.ndarray:
 def _check_step(
     step: Any, max_steps: Any, grad_tol: Any, shape: tuple[int, int], max_step: Any = None
 ) -> tuple[float, int, float, float]:
-    try:
-        h = float(step)
-    except (TypeError, ValueError):
-        raise ValueError(f"step must be a positive number of grid cells, got {step!r}") from None
-    if not math.isfinite(h) or h <= 0:
-        raise ValueError(f"step must be a positive number of grid cells, got {step!r}")
-    if max_step is None:
+    """RK4 step (grid cells), step count, gradient tolerance and largest step, with defaults."""
+    h = v.as_float(step, "step", low=0.0, low_open=True)
+    h_max = v.as_optional_float(max_step, "max_step")
+    if h_max is None:
         h_max = _DEFAULT_GROWTH * h
-    else:
-        try:
-            h_max = float(max_step)
-        except (TypeError, ValueError):
-            raise ValueError(f"max_step must be a number >= step or None, got {max_step!r}") from None
-        if not math.isfinite(h_max) or h_max < h:
-            raise ValueError(f"max_step must be a finite number >= step ({h}), got {max_step!r}")
-    if max_steps is None:
+    elif h_max < h:
+        raise ValueError(f"max_step must be >= step ({h}) or None, got {max_step!r}")
+    n_steps = v.as_optional_int(max_steps, "max_steps", low=1)
+    if n_steps is None:
         n_steps = int(math.ceil(2.0 * (shape[0] + shape[1]) / h))
-    else:
-        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
-            raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
-        n_steps = int(max_steps)
-    try:
-        tol = float(grad_tol)
-    except (TypeError, ValueError):
-        raise ValueError(f"grad_tol must be a number in [0, 1), got {grad_tol!r}") from None
-    if not (0.0 <= tol < 1.0):
-        raise ValueError(f"grad_tol must be a number in [0, 1), got {grad_tol!r}")
+    tol = v.as_float(grad_tol, "grad_tol", 0.0, 1.0, high_open=True)
     return h, n_steps, tol, h_max
 
 
@@ -277,9 +217,9 @@ class _Flow:
 
 
 def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step) -> _Flow:
-    f = _check_values(values)
+    f = v.as_grid(values, "values")
     shape = f.shape
-    dx, dy = _check_spacing(spacing)
+    dx, dy = v.as_positive_triple(spacing, "spacing", n=2, broadcast=True)
     mx, mn = _check_extrema(maxima, minima, shape)
     asc = _check_labels(ascending, "ascending", shape, mx.shape[0], "maxima")
     desc = _check_labels(descending, "descending", shape, mn.shape[0], "minima")
@@ -519,21 +459,15 @@ def geodesic_sigma(
     ValueError
         On malformed input; the message names the argument.
     """
-    if per_sample not in _PER_SAMPLE:
-        raise ValueError(f"per_sample must be one of {_PER_SAMPLE}, got {per_sample!r}")
-    try:
-        thr = float(auto_threshold)
-    except (TypeError, ValueError):
-        raise ValueError(f"auto_threshold must be a number in [0, 1], got {auto_threshold!r}") from None
-    if not 0.0 <= thr <= 1.0:
-        raise ValueError(f"auto_threshold must be a number in [0, 1], got {auto_threshold!r}")
+    v.as_choice(per_sample, "per_sample", _PER_SAMPLE)
+    thr = v.as_float(auto_threshold, "auto_threshold", 0.0, 1.0)
     flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step)
     shape = flow.shape
     pts = _check_coords(coords, shape)
     n = pts.shape[0]
     if per_sample == "all":
-        d_p, d_v, p, v = _trace_points(flow, pts)
-        return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p, d_valley=d_v)
+        d_p, d_v, p, vl = _trace_points(flow, pts)
+        return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=vl, d_peak=d_p, d_valley=d_v)
 
     g0, g1 = shape
     i0 = np.minimum(pts[:, 0].astype(np.int64), g0 - 2)  # coords are >= 0: trunc == floor
@@ -557,8 +491,8 @@ def geodesic_sigma(
         nodes = np.flatnonzero(need)
         if per_sample == "auto" and nodes.size >= n:
             # fewer samples than nodes around them: integrating them all is cheaper
-            d_p, d_v, p, v = _trace_points(flow, pts)
-            return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p, d_valley=d_v)
+            d_p, d_v, p, vl = _trace_points(flow, pts)
+            return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=vl, d_peak=d_p, d_valley=d_v)
         nd_p, nd_v, np_, nv_ = _trace_nodes(flow, nodes)
 
     d_p = np.zeros(n)
@@ -568,7 +502,7 @@ def geodesic_sigma(
         d_v += w * nd_v[c]
     near = _nearest_node(pts[:, 0]) * g1 + _nearest_node(pts[:, 1])
     p = np_[near]
-    v = nv_[near]
+    vl = nv_[near]
 
     if per_sample == "auto" and n:
         idx = np.flatnonzero(_auto_integrate(corners, np_, nv_, nd_p, nd_v, thr))
@@ -578,11 +512,11 @@ def geodesic_sigma(
             d_p[idx] = s_p
             d_v[idx] = s_v
             p[idx] = s_pk
-            v[idx] = s_vl
+            vl[idx] = s_vl
     return SigmaResult(
         sigma=_sigma_from(d_p, d_v),
         peak=np.ascontiguousarray(p),
-        valley=np.ascontiguousarray(v),
+        valley=np.ascontiguousarray(vl),
         d_peak=d_p,
         d_valley=d_v,
     )
@@ -633,11 +567,9 @@ def linear_sigma(
     ValueError
         On malformed input; the message names the argument.
     """
-    asc_arr = np.asarray(ascending)
-    if asc_arr.ndim != 2 or asc_arr.shape[0] < 1 or asc_arr.shape[1] < 1:
-        raise ValueError(f"ascending must be a 2-D (G0, G1) label array, got shape {asc_arr.shape}")
+    asc_arr = v.as_int_array(ascending, "ascending", ndim=2)
     shape = (int(asc_arr.shape[0]), int(asc_arr.shape[1]))
-    dx, dy = _check_spacing(spacing)
+    dx, dy = v.as_positive_triple(spacing, "spacing", n=2, broadcast=True)
     mx, mn = _check_extrema(maxima, minima, shape)
     asc = _check_labels(asc_arr, "ascending", shape, mx.shape[0], "maxima")
     desc = _check_labels(descending, "descending", shape, mn.shape[0], "minima")
@@ -650,25 +582,18 @@ def linear_sigma(
         if given is None:
             labels.append(lab_grid[ni, nj])
             continue
-        arr = np.asarray(given)
-        if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.integer):
-            raise ValueError(
-                f"{name} must be an (n,) integer array with n = {n}, got shape {arr.shape} dtype {arr.dtype}"
-            )
-        if n and (arr.min() < 0 or arr.max() >= count):
-            raise ValueError(f"{name} must hold indices in [0, {count})")
-        labels.append(arr.astype(np.int64))
-    p, v = labels
+        labels.append(v.as_int_array(given, name, shape=(n,), low=0, high=count - 1))
+    p, vl = labels
     scale = np.array([dx, dy])
     d_p = np.sqrt(np.sum(((pts - mx[p]) * scale) ** 2, axis=1))
-    d_v = np.sqrt(np.sum(((pts - mn[v]) * scale) ** 2, axis=1))
-    outer = _on_boundary(mn, shape)[v]
+    d_v = np.sqrt(np.sum(((pts - mn[vl]) * scale) ** 2, axis=1))
+    outer = _on_boundary(mn, shape)[vl]
     if np.any(outer):
         to_border = np.minimum(
             np.minimum(pts[:, 0], shape[0] - 1 - pts[:, 0]) * dx, np.minimum(pts[:, 1], shape[1] - 1 - pts[:, 1]) * dy
         )
         d_v = np.where(outer, to_border, d_v)
-    return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=v, d_peak=d_p, d_valley=d_v)
+    return SigmaResult(sigma=_sigma_from(d_p, d_v), peak=p, valley=vl, d_peak=d_p, d_valley=d_v)
 
 
 def trace_streamline(
@@ -710,20 +635,13 @@ def trace_streamline(
     """
     from . import _geodesic_kernels as K
 
-    if direction not in ("ascent", "descent"):
-        raise ValueError(f"direction must be 'ascent' or 'descent', got {direction!r}")
-    f = _check_values(values)
+    v.as_choice(direction, "direction", ("ascent", "descent"))
+    f = v.as_grid(values, "values")
     shape = f.shape
-    tg = _check_points(targets, "targets")
-    if not (np.all(tg >= 0) and np.all(tg[:, 0] < shape[0]) and np.all(tg[:, 1] < shape[1])):
-        raise ValueError(f"targets must be node indices inside the grid of shape {shape}")
-    seed_arr = np.asarray(seed)
-    if seed_arr.shape != (2,):
-        raise ValueError(f"seed must be a (2,) grid position, got shape {seed_arr.shape}")
-    pt = _check_coords(seed_arr.reshape(1, 2), shape)[0]
-    tg = np.ascontiguousarray(tg, dtype=np.int64)
+    tg = _check_nodes(targets, "targets", shape)
+    pt = _check_coords(v.as_float_array(seed, "seed", shape=(2,)).reshape(1, 2), shape, "seed")[0]
     lab = _check_labels(labels, "labels", shape, tg.shape[0], "targets")
-    dx, dy = _check_spacing(spacing)
+    dx, dy = v.as_positive_triple(spacing, "spacing", n=2, broadcast=True)
     h, n_steps, tol, h_max = _check_step(step, max_steps, grad_tol, shape, max_step)
     fi, fj = np.gradient(f)
     gi, gj = fi / dx, fj / dy

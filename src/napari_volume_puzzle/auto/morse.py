@@ -67,11 +67,11 @@ where two neighbours are nearly equally steep: their borders may move by a cell 
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
+
+from .. import _validate as v
 
 __all__ = ["MorseSmaleComplex", "morse_smale", "persistence_diagram"]
 
@@ -142,25 +142,6 @@ class MorseSmaleComplex:
     all_minima_persistence: np.ndarray
 
 
-def _check_values(values: object) -> np.ndarray:
-    try:
-        arr = np.asarray(values)
-    except Exception as exc:  # pragma: no cover - exotic inputs
-        raise ValueError(f"values must be a 2D numeric array: {exc}") from None
-    if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool
-    ):
-        raise ValueError(f"values must be a real numeric array, got dtype {arr.dtype}")
-    if arr.ndim != 2:
-        raise ValueError(f"values must be 2D, got shape {arr.shape}")
-    if min(arr.shape) < 2:
-        raise ValueError(f"values must be at least 2 x 2, got shape {arr.shape}")
-    arr = np.ascontiguousarray(arr, dtype=np.float64)
-    if not np.isfinite(arr).all():
-        raise ValueError("values contains non-finite entries (NaN or inf)")
-    return arr
-
-
 def _sos_rank(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Ascending (value, index) order and the rank of every node in it."""
     order = np.argsort(flat, kind="stable")  # ties keep increasing flat index
@@ -198,18 +179,14 @@ def morse_smale(values: np.ndarray, persistence: float = 0.05) -> MorseSmaleComp
         If ``values`` is not a finite 2D real array of at least 2 x 2, or
         ``persistence`` is not a number in [0, 1].
     """
-    v = _check_values(values)
-    if isinstance(persistence, bool) or not isinstance(persistence, Real):
-        raise ValueError(f"persistence must be a number in [0, 1], got {persistence!r}")
-    persistence = float(persistence)
-    if not (math.isfinite(persistence) and 0.0 <= persistence <= 1.0):
-        raise ValueError(f"persistence must be in [0, 1], got {persistence}")
+    field = v.as_grid(values, "values")
+    persistence = v.as_float(persistence, "persistence", 0.0, 1.0)
 
     from . import _morse_kernels as K
 
-    g0, g1 = v.shape
+    g0, g1 = field.shape
     n = g0 * g1
-    flat = v.ravel()
+    flat = field.ravel()
     order, rank = _sos_rank(flat)
     desc_order = order[::-1].copy()
     brep = _lowest_boundary(rank, g0, g1)
