@@ -27,6 +27,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .projection import pca_scores
+
 log = logging.getLogger(__name__)
 
 #: target grid spacing of the repulsion grid, in embedding units (the kernel's width is 1)
@@ -285,14 +287,12 @@ def fit(
     ``seed`` only breaks ties in the PCA initialisation (a 1e-8-relative jitter), so results
     are reproducible and nearly seed-independent, as with PCA-initialised t-SNE generally.
     """
-    from ._umap import pca_coords
-
     n = X.shape[0]
     P = joint_p(X, perplexity, n_jobs)
     indptr = P.indptr.astype(np.int64)
     indices = P.indices.astype(np.int64)
     data = P.data.astype(np.float64)
-    Y = pca_coords(X, 2)
+    Y = pca_scores(X, 2)
     rng = np.random.default_rng(seed)
     sd = float(Y[:, 0].std()) or 1.0
     Y = Y + 1e-8 * sd * rng.standard_normal(Y.shape)

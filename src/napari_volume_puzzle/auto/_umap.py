@@ -32,6 +32,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .projection import pca_scores
+
 log = logging.getLogger(__name__)
 
 _SMOOTH_ITER = 64  # bisection steps of the bandwidth calibration
@@ -302,19 +304,6 @@ def _scale_init(Y: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(10.0 * Y / span)
 
 
-def pca_coords(X: np.ndarray, dim: int) -> np.ndarray:
-    """First ``dim`` principal-component scores of X (covariance eigendecomposition)."""
-    Xc = X - X.mean(axis=0)
-    cov = Xc.T @ Xc
-    vals, vecs = np.linalg.eigh(cov)
-    order = np.argsort(vals)[::-1][:dim]
-    V = vecs[:, order]
-    # deterministic sign: largest-magnitude loading positive
-    s = np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(V.shape[1])])
-    s[s == 0] = 1.0
-    return Xc @ (V * s)
-
-
 def spectral_init(graph, dim: int, seed: int) -> np.ndarray | None:
     """Eigenvectors 2..dim+1 of the normalised graph Laplacian, or None if not converged."""
     import scipy.sparse as sp
@@ -386,7 +375,7 @@ def fit(
         if Y is None and init == "spectral":
             log.info("spectral initialisation unavailable; using PCA")
     if Y is None and init in ("auto", "spectral", "pca"):
-        Y = pca_coords(X, dim)
+        Y = pca_scores(X, dim)
     if init == "random":
         Y = np.random.default_rng(seed).uniform(0, 10, size=(n, dim))
     rng = np.random.default_rng(seed)

@@ -62,6 +62,8 @@ from typing import Any
 
 import numpy as np
 
+from .. import _validate as v
+
 log = logging.getLogger(__name__)
 
 __all__ = ["CACHE_SIZE", "METHODS", "SUBSAMPLE_DEFAULTS", "clear_cache", "project"]
@@ -119,19 +121,10 @@ def clear_cache() -> None:
 
 
 def _as_matrix(X: Any) -> np.ndarray:
-    try:
-        arr = np.asarray(X)
-    except Exception as exc:  # ragged lists etc.
-        raise ValueError(f"X must be a 2D numeric array, got {type(X).__name__}: {exc}") from None
-    if arr.ndim != 2:
-        raise ValueError(f"X must be 2D (n_segments, n_attributes), got ndim={arr.ndim}")
-    if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer) or arr.dtype == np.bool_
-    ):
-        raise ValueError(f"X must be real numeric, got dtype {arr.dtype}")
-    if arr.shape[1] < 2:
-        raise ValueError(f"X needs at least 2 attributes (columns), got {arr.shape[1]}")
-    Xf = np.ascontiguousarray(arr, dtype=np.float64)
+    """``X`` as a C-contiguous float64 ``(n, p)`` matrix, ``p >= 2``, finite (no copy when it is one)."""
+    Xf = v.as_float_array(X, "X", ndim=2, copy=False)
+    if Xf.shape[1] < 2:
+        raise ValueError(f"X needs at least 2 attributes (columns), got {Xf.shape[1]}")
     # a NaN or inf anywhere makes the sum non-finite; only then look element by element
     # (a finite-but-huge X can overflow the sum, which the exact check then clears)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -143,11 +136,7 @@ def _as_matrix(X: Any) -> np.ndarray:
     return Xf
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
-
-
-def _check_params(method: str, params: dict[str, Any], n: int, p: int) -> dict[str, Any]:
+def _check_params(method: str, params: dict[str, Any]) -> dict[str, Any]:
     defaults = _PARAM_DEFAULTS[method]
     unknown = sorted(set(params) - set(defaults))
     if unknown:
@@ -156,50 +145,22 @@ def _check_params(method: str, params: dict[str, Any], n: int, p: int) -> dict[s
     out = dict(defaults)
     out.update(params)
     if method == "umap":
-        k = out["n_neighbors"]
-        if not _is_int(k) or k < 2:
-            raise ValueError(f"n_neighbors must be an integer >= 2, got {k!r}")
-        for name in ("min_dist", "spread", "learning_rate", "repulsion_strength"):
-            v = out[name]
-            if not isinstance(v, (int, float, np.number)) or not np.isfinite(v):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
-        if out["min_dist"] < 0:
-            raise ValueError(f"min_dist must be >= 0, got {out['min_dist']!r}")
+        out["n_neighbors"] = v.as_int(out["n_neighbors"], "n_neighbors", low=2)
+        out["min_dist"] = v.as_float(out["min_dist"], "min_dist", low=0.0)
         for name in ("spread", "learning_rate", "repulsion_strength"):
-            if out[name] <= 0:
-                raise ValueError(f"{name} must be > 0, got {out[name]!r}")
+            out[name] = v.as_float(out[name], name, low=0.0, low_open=True)
         if out["min_dist"] > out["spread"]:
             raise ValueError(f"min_dist ({out['min_dist']}) must not exceed spread ({out['spread']})")
-        ne = out["n_epochs"]
-        if ne is not None and (not _is_int(ne) or ne < 1):
-            raise ValueError(f"n_epochs must be a positive integer or None, got {ne!r}")
-        nsr = out["negative_sample_rate"]
-        if not _is_int(nsr) or nsr < 1:
-            raise ValueError(f"negative_sample_rate must be an integer >= 1, got {nsr!r}")
-        if out["init"] not in ("auto", "spectral", "pca", "random"):
-            raise ValueError(f"init must be 'auto', 'spectral', 'pca' or 'random', got {out['init']!r}")
+        out["n_epochs"] = v.as_optional_int(out["n_epochs"], "n_epochs", low=1)
+        out["negative_sample_rate"] = v.as_int(out["negative_sample_rate"], "negative_sample_rate", low=1)
+        out["init"] = v.as_choice(out["init"], "init", ("auto", "spectral", "pca", "random"))
         out["refine"] = bool(out["refine"])
-        out["n_neighbors"] = int(k)
-        out["negative_sample_rate"] = int(nsr)
     elif method == "tsne":
-        perp = out["perplexity"]
-        if not isinstance(perp, (int, float, np.number)) or not np.isfinite(perp) or perp <= 1:
-            raise ValueError(f"perplexity must be a finite number > 1, got {perp!r}")
-        out["perplexity"] = float(perp)
-        for name in ("n_iter", "exaggeration_iter"):
-            v = out[name]
-            if not _is_int(v) or v < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
-            out[name] = int(v)
-        if out["n_iter"] < 1:
-            raise ValueError(f"n_iter must be >= 1, got {out['n_iter']!r}")
-        ee = out["early_exaggeration"]
-        if not isinstance(ee, (int, float, np.number)) or not np.isfinite(ee) or ee < 1:
-            raise ValueError(f"early_exaggeration must be a finite number >= 1, got {ee!r}")
-        out["early_exaggeration"] = float(ee)
-        lr = out["learning_rate"]
-        if lr is not None and (not isinstance(lr, (int, float, np.number)) or not np.isfinite(lr) or lr <= 0):
-            raise ValueError(f"learning_rate must be a positive number or None, got {lr!r}")
+        out["perplexity"] = v.as_float(out["perplexity"], "perplexity", low=1.0, low_open=True)
+        out["n_iter"] = v.as_int(out["n_iter"], "n_iter", low=1)
+        out["exaggeration_iter"] = v.as_int(out["exaggeration_iter"], "exaggeration_iter", low=0)
+        out["early_exaggeration"] = v.as_float(out["early_exaggeration"], "early_exaggeration", low=1.0)
+        out["learning_rate"] = v.as_optional_float(out["learning_rate"], "learning_rate", low=0.0, low_open=True)
     return out
 
 
@@ -233,8 +194,28 @@ def _cache_key(
 # --------------------------------------------------------------------------------------------
 
 
-def _pca(X: np.ndarray, n_components: int, fit_rows: np.ndarray | None) -> np.ndarray:
-    """PCA scores via the p x p covariance (one BLAS pass over X when X is near-centred)."""
+def pca_scores(X: np.ndarray, n_components: int, fit_rows: np.ndarray | None = None) -> np.ndarray:
+    """Principal-component scores of every row of ``X``, axes fitted on ``fit_rows``.
+
+    The one PCA of the package: :func:`project` with ``method="pca"`` and the PCA
+    initialisation of UMAP and t-SNE. Computed from the ``p x p`` covariance (one BLAS pass
+    over ``X`` when it is near-centred; recentred first when a column's mean dwarfs its
+    spread). Each axis has a deterministic sign: its largest-magnitude loading is positive.
+
+    Parameters
+    ----------
+    X : np.ndarray
+        ``(n, p)`` float64, finite.
+    n_components : int
+        ``1 <= n_components <= p``.
+    fit_rows : np.ndarray, optional
+        Row indices the mean and axes are fitted on (default: all rows).
+
+    Returns
+    -------
+    np.ndarray
+        ``(n, n_components)`` float64 scores, in the units of ``X``.
+    """
     Xf = X if fit_rows is None else X[fit_rows]
     m = Xf.shape[0]
     mean = (np.ones(m) @ Xf) / m  # BLAS column sums: faster than ndarray.mean on tall X
@@ -347,37 +328,31 @@ def project(
     method = method.lower()
     Xf = _as_matrix(X)
     n, p = Xf.shape
-    if not _is_int(seed) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    seed = int(seed)
-    if not _is_int(n_components):
-        raise ValueError(f"n_components must be an integer, got {n_components!r}")
+    seed = v.as_seed(seed)
+    n_components = v.as_int(n_components, "n_components")
     if method == "pca":
         if not 1 <= n_components <= p:
             raise ValueError(f"n_components must be in [1, {p}] for PCA, got {n_components}")
     elif n_components != 2:
         raise ValueError(f"n_components must be 2 for method={method!r}, got {n_components}")
-    if n_jobs is not None and (not _is_int(n_jobs) or n_jobs == 0):
-        raise ValueError(f"n_jobs must be a non-zero integer or None, got {n_jobs!r}")
-    full = _check_params(method, params, n, p)
+    if v.as_optional_int(n_jobs, "n_jobs") == 0:
+        raise ValueError("n_jobs must be a non-zero integer or None, got 0")
+    full = _check_params(method, params)
     need = _min_rows(method, full)
     if n < need:
         raise ValueError(f"X has {n} rows; method={method!r} with these parameters needs at least {need}")
-    if subsample is None:
+    sub = v.as_optional_int(subsample, "subsample")
+    if sub is None:
         sub = SUBSAMPLE_DEFAULTS[method]
-    else:
-        if not _is_int(subsample):
-            raise ValueError(f"subsample must be an integer or None, got {subsample!r}")
-        sub = int(subsample)
-        if sub < need:
-            raise ValueError(f"subsample={sub} is below the {need} rows method={method!r} needs")
+    elif sub < need:
+        raise ValueError(f"subsample={sub} is below the {need} rows method={method!r} needs")
     if sub is not None and sub >= n:
         sub = None
 
     key = None
     cache = bool(cache) and method != "pca"
     if cache:
-        key = _cache_key(Xf, method, seed, int(n_components), sub, full)
+        key = _cache_key(Xf, method, seed, n_components, sub, full)
         with _cache_lock:
             hit = _cache.get(key)
             if hit is not None:
@@ -392,7 +367,7 @@ def project(
         log.info("%s: fitting on %d of %d rows, placing the rest", method, sub, n)
 
     if method == "pca":
-        Y = _pca(Xf, int(n_components), fit_rows)
+        Y = pca_scores(Xf, n_components, fit_rows)
     elif method == "umap":
         Y = _umap(Xf, seed, fit_rows, n_jobs, dict(full))
     else:
