@@ -93,8 +93,8 @@ def _numba_thread_safe() -> bool:
 def _check_segment_colors(segment_ids: Any, rgba: Any) -> tuple[np.ndarray, np.ndarray]:
     """Validated copies: ``(n,)`` integer ids (dtype kept) and ``(n, 4)`` float32 in [0, 1]."""
     raw = np.asarray(segment_ids)
-    if raw.size == 0 and raw.dtype.kind == "f":
-        raw = raw.astype(np.uint64)  # an empty list is float64 to numpy
+    if raw.size == 0 and raw.dtype.kind != "b":
+        raw = raw.astype(np.uint64)  # no ids (an empty list is float64 to numpy)
     ids = v.as_int_array(raw, "segment_ids", ndim=1, dtype=None)
     n = ids.shape[0]
     col = v.as_float_array(rgba, "rgba", finite=True, dtype=np.float32)
