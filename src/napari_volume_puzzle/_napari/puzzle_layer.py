@@ -62,12 +62,10 @@ BACKGROUND_VOXELS: int = 1 << 24
 def _start_worker(fn: Any, *args: Any, done: Any) -> bool:
     """Run ``fn(*args)`` in a napari worker thread, ``done(result)`` on the main thread.
 
-    Returns False (nothing started) without a Qt application, or when numba's threading
-    layer is not thread-safe (``workqueue`` aborts on parallel kernels launched from two
-    threads at once).
+    Returns False (nothing started) without a Qt application. Safe on every numba
+    threading layer: the parallel kernels take one process-wide lock
+    (:func:`napari_volume_puzzle._numba.parallel_section`).
     """
-    if not _numba_thread_safe():
-        return False
     try:
         from napari.qt.threading import create_worker
         from qtpy.QtWidgets import QApplication
@@ -80,15 +78,6 @@ def _start_worker(fn: Any, *args: Any, done: Any) -> bool:
     worker.errored.connect(lambda exc: logger.warning("mixture pyramid build failed: %s", exc))
     worker.start()
     return True
-
-
-def _numba_thread_safe() -> bool:
-    import numba
-
-    try:
-        return numba.threading_layer() in ("tbb", "omp")
-    except ValueError:  # no parallel kernel has run yet: unknown
-        return False
 
 
 def _check_segment_colors(segment_ids: Any, rgba: Any) -> tuple[np.ndarray, np.ndarray]:

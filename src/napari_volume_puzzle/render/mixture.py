@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate as v
+from .._numba import parallel_section
 from ._limits import MAX_DENSE_ID
 
 __all__ = [
@@ -258,7 +259,8 @@ def _dense_index_lut(a: np.ndarray) -> DenseLabels:
 
     hi = int(a.max())
     present = np.zeros((min(a.shape[0], _n_workers()), hi + 1), np.uint8)
-    K.presence(a, present)
+    with parallel_section():
+        K.presence(a, present)
     any_present = present.any(axis=0)
     del present
     any_present[0] = False
@@ -269,7 +271,8 @@ def _dense_index_lut(a: np.ndarray) -> DenseLabels:
     lut = np.zeros(hi + 1, dtype)
     lut[values] = np.arange(1, n + 1, dtype=dtype)
     out = np.empty(a.shape, dtype)
-    K.apply_lut(a, lut, out)
+    with parallel_section():
+        K.apply_lut(a, lut, out)
     return DenseLabels(out, values.astype(np.uint64))
 
 
@@ -436,7 +439,8 @@ def _block_reduce(index: np.ndarray, f: int, k: int, n_ids: int, skip_zero: bool
     out_w = np.zeros(cshape + (k,) if with_weights else (0, 0, 0, 0), np.uint8)
     if index.size:
         n_chunks = max(1, min(cshape[0], 4 * _n_workers()))
-        K.mixture_level(index, f, k, n_ids, skip_zero, out_ids, out_w, n_chunks)
+        with parallel_section():
+            K.mixture_level(index, f, k, n_ids, skip_zero, out_ids, out_w, n_chunks)
     return out_ids, out_w
 
 
