@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from napari_volume_puzzle.render._textures import pack_rgb8, unpack_rgb8
 from napari_volume_puzzle.render.mixture import (
     MAX_DENSE_ID,
     DenseLabels,
@@ -17,9 +18,7 @@ from napari_volume_puzzle.render.mixture import (
     default_n_levels,
     dense_index,
     mode_downsample,
-    pack_rgb8,
     stride_downsample,
-    unpack_rgb8,
 )
 
 DATA = Path(__file__).resolve().parent / "data"  # vendored real volumes (see data/README.md)

@@ -7,7 +7,7 @@ thin and small segments at coarse levels.  This module prepares two things:
 * :func:`dense_index` maps the label ids of a volume to consecutive *dense ids*
   ``1..n`` (0 stays background) and keeps the sorted original ids, so a
   per-segment table of ``n`` rows (colour, opacity) indexes the volume directly.
-  :func:`pack_rgb8` packs dense ids into three bytes for an RGB8 texture.
+  ``render._textures.pack_rgb8`` packs dense ids into three bytes for an RGB8 texture.
 * :func:`build_mixture_pyramid` builds, for every coarse level ``l >= 1``, the
   ``K`` most frequent non-background dense ids of each ``2^l x 2^l x 2^l``
   block of level-0 voxels together with their fractions of the block (a
@@ -60,9 +60,7 @@ __all__ = [
     "default_n_levels",
     "dense_index",
     "mode_downsample",
-    "pack_rgb8",
     "stride_downsample",
-    "unpack_rgb8",
 ]
 
 logger = logging.getLogger(__name__)
@@ -117,7 +115,7 @@ class DenseLabels:
 
     Notes
     -----
-    For the GPU the dense index is packed into three bytes (:func:`pack_rgb8`),
+    For the GPU the dense index is packed into three bytes (``render._textures.pack_rgb8``),
     exact up to ``2**24 - 1`` dense ids.
     """
 
@@ -301,39 +299,6 @@ def _dense_index_hash(a: np.ndarray) -> DenseLabels:
 # ---------------------------------------------------------------------------
 # GPU packing
 # ---------------------------------------------------------------------------
-
-
-def pack_rgb8(index: np.ndarray) -> np.ndarray:
-    """Pack dense ids into three bytes for an RGB8 texture.
-
-    Parameters
-    ----------
-    index : np.ndarray
-        Any shape ``(...)``, integer dtype, values in ``[0, MAX_DENSE_ID]`` (``2**24 - 1``).
-
-    Returns
-    -------
-    np.ndarray
-        ``(..., 3)`` uint8 with ``r = id & 0xFF``, ``g = (id >> 8) & 0xFF``,
-        ``b = id >> 16``.  In GLSL with normalised sampling:
-        ``id = round(255 * (r + 256 * g + 65536 * b))``.
-    """
-    a = v.as_int_array(index, "index", low=0, high=MAX_DENSE_ID, dtype=None, copy=False)
-    u = a.astype(np.uint32, copy=False)
-    out = np.empty(a.shape + (3,), np.uint8)
-    out[..., 0] = u & 0xFF
-    out[..., 1] = (u >> 8) & 0xFF
-    out[..., 2] = (u >> 16) & 0xFF
-    return out
-
-
-def unpack_rgb8(rgb: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`pack_rgb8`: ``(..., 3)`` uint8 -> ``(...)`` uint32."""
-    a = np.asarray(rgb)
-    if a.dtype != np.uint8 or a.ndim < 1 or a.shape[-1] != 3:
-        raise ValueError(f"rgb must be a (..., 3) uint8 array, got {a.dtype} {a.shape}")
-    u = a.astype(np.uint32)
-    return u[..., 0] | (u[..., 1] << 8) | (u[..., 2] << 16)
 
 
 # ---------------------------------------------------------------------------
