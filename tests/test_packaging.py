@@ -97,8 +97,10 @@ def test_numba_kernels_live_in_kernel_modules():
             continue
         folder, _, name = rel.rpartition("/")
         assert re.fullmatch(r"_(\w+)_kernels\.py", name), f"{rel} defines numba kernels"
-        public = PACKAGE / folder / (name[1 : -len("_kernels.py")] + ".py")
-        assert public.exists(), f"{rel} has no public module beside it"
+        stem = name[1 : -len("_kernels.py")]
+        candidates = [PACKAGE / folder / f"{stem}.py", PACKAGE / folder / f"_{stem}.py"]  # public or private user
+        public = next((c for c in candidates if c.exists()), None)
+        assert public is not None, f"{rel} has no module beside it that uses it"
         text = (PACKAGE / rel).read_text()
         assert "@njit(cache=True" in text and "@numba.njit" not in text, rel
         assert not re.search(r"^(import numba|from numba)", public.read_text(), re.M), public
