@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal, TypeGuard
 
 import numpy as np
 
@@ -49,12 +49,12 @@ __all__ = [
 ]
 
 
-def is_integer(value: Any) -> bool:
+def is_integer(value: Any) -> TypeGuard[int | np.integer]:
     """True for Python and numpy integers, False for booleans."""
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def is_number(value: Any) -> bool:
+def is_number(value: Any) -> TypeGuard[int | float | np.integer | np.floating]:
     """True for Python and numpy integers and floats, False for booleans and strings."""
     return is_integer(value) or isinstance(value, (float, np.floating))
 
@@ -195,10 +195,10 @@ def as_int_triple(value: Any, name: str, low: int = 1) -> tuple[int, int, int]:
             raise ValueError(f"{name} must be an integer or 3 integers, got {value!r}") from None
         if len(seq) != 3 or not all(is_integer(v) for v in seq):
             raise ValueError(f"{name} must be an integer or 3 integers, got {value!r}")
-        vals = tuple(int(v) for v in seq)
+        vals = (int(seq[0]), int(seq[1]), int(seq[2]))
     if min(vals) < low:
         raise ValueError(f"{name} must be >= {low} on every axis, got {vals}")
-    return vals  # type: ignore[return-value]
+    return vals
 
 
 def as_positive_triple(value: Any, name: str, n: int = 3, *, broadcast: bool = False) -> tuple[float, ...]:
@@ -270,7 +270,7 @@ def as_float_array(
     shape: Shape | None = None,
     finite: bool = False,
     min_rows: int = 0,
-    order: str = "C",
+    order: Literal["C", "F"] = "C",
     dtype: Any = np.float64,
     copy: bool = True,
 ) -> np.ndarray:
@@ -306,7 +306,7 @@ def as_float_array(
     return out
 
 
-def as_points(value: Any, name: str = "points", min_n: int = 2, order: str = "C") -> np.ndarray:
+def as_points(value: Any, name: str = "points", min_n: int = 2, order: Literal["C", "F"] = "C") -> np.ndarray:
     """Finite 2D points, ``(n, 2)`` float64 (a new array), ``n >= min_n``."""
     return as_float_array(value, name, shape=(None, 2), finite=True, min_rows=min_n, order=order)
 
