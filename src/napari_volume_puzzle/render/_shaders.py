@@ -61,7 +61,7 @@ def load(name: str) -> str:
         is dropped so that it is never expanded).  Comments after the first
         blank line are code comments and stay.  Cached: the files are read once.
     """
-    text = resources.files(__package__).joinpath("shaders", name).read_text(encoding="utf-8")
+    text = resources.files(__package__).joinpath("shaders").joinpath(name).read_text(encoding="utf-8")
     lines = text.splitlines()
     start = 0
     while start < len(lines) and lines[start].lstrip().startswith("//"):
