@@ -7,6 +7,8 @@ renames one fails there, loudly, rather than somewhere deep in the GUI.
 
 from __future__ import annotations
 
+from typing import Any
+
 __all__ = [
     "LabelsTypeString",
     "PrivateAPIError",
@@ -128,6 +130,9 @@ def custom_3d_labels_vispy_layer() -> type:
             raise PrivateAPIError(f"VispyLabelsLayer.{name} is gone")
 
     class VispyCustom3DLabelsLayer(base):  # type: ignore[misc, valid-type]
+        # set by napari's base class (its vispy node) and swapped by _swap_to; untyped there
+        node: Any
+
         def __init__(self, layer, **kwargs) -> None:
             self._custom_state = None
             super().__init__(layer, **kwargs)

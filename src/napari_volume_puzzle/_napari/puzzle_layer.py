@@ -433,6 +433,8 @@ class PuzzleVolume:
         self._ids, self._rgba = ids, rgba
         self._cmap_stale = True
         if isinstance(layer, PuzzleLabels):
+            if ids is None or rgba is None:
+                raise ValueError("a PuzzleLabels layer needs its segment colours: pass ids and rgba")
             source.visible = False
             viewer.dims.events.ndisplay.connect(self._on_ndisplay)
             viewer.layers.events.removed.connect(self._on_layer_removed)
@@ -444,7 +446,7 @@ class PuzzleVolume:
             source.events.labels_update.connect(self._on_source_written)
             layer._pz_set_colors(ids, rgba, colormap_2d=self._in_2d())
             self._cmap_stale = not self._in_2d()
-        elif ids is not None:
+        elif ids is not None and rgba is not None:
             apply_segment_colors(layer, ids, rgba)
             self._cmap_stale = False
 
