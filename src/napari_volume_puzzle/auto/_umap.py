@@ -365,7 +365,7 @@ def fit(
     graph = fuzzy_graph(dist, ind)
     if n_epochs is None:
         n_epochs = default_epochs(n)
-    Y = None
+    Y: np.ndarray | None = None
     if init in ("auto", "spectral"):
         n_comp, _ = connected_components(graph, directed=False)
         if n_comp == 1:
@@ -378,6 +378,8 @@ def fit(
         Y = pca_scores(X, dim)
     if init == "random":
         Y = np.random.default_rng(seed).uniform(0, 10, size=(n, dim))
+    if Y is None:
+        raise ValueError(f"init must be 'auto', 'spectral', 'pca' or 'random', got {init!r}")
     rng = np.random.default_rng(seed)
     Y = _scale_init(Y + 1e-4 * np.std(Y) * rng.standard_normal(Y.shape))
     a, b = curve_ab(float(min_dist), float(spread))

@@ -208,12 +208,12 @@ class _Flow:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.f.shape  # type: ignore[return-value]
+        return self.f.shape
 
-    def kernel_args(self) -> tuple:
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return (self.coef, self.asc, self.maxima, self.desc, self.minima)
 
-    def step_args(self) -> tuple:
+    def step_args(self) -> tuple[float, float, int, float, float, float, float]:
         return (self.step, self.max_step, self.max_steps, self.dx, self.dy, self.gmin2, self.step * _MIN_STEP_FRACTION)
 
 

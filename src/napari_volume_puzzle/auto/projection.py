@@ -188,7 +188,7 @@ def _min_rows(method: str, params: dict[str, Any]) -> int:
 def _cache_key(
     X: np.ndarray, method: str, seed: int, n_components: int, subsample: int | None, params: dict[str, Any]
 ) -> tuple:
-    h = hashlib.blake2b(X.view(np.uint8).reshape(-1), digest_size=20).hexdigest()
+    h = hashlib.blake2b(X.view(np.uint8).reshape(-1).data, digest_size=20).hexdigest()
     return (
         h,
         X.shape,
@@ -439,7 +439,7 @@ def project(
         Y = _tsne(Xf, seed, fit_rows, n_jobs, dict(full))
     Y = np.ascontiguousarray(Y, dtype=np.float64)
 
-    if cache:
+    if key is not None:  # caching
         stored = Y.copy()
         stored.flags.writeable = False
         with _cache_lock:
