@@ -270,6 +270,14 @@ class SegmentMoments:
         """Whether intensity sums are present."""
         return self.intensity_sum is not None
 
+    def _intensity(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(ref, sum, sumsq, min, max)`` intensity arrays; only for moments with an image."""
+        ref, isum, isumsq = self.intensity_ref, self.intensity_sum, self.intensity_sumsq
+        imin, imax = self.intensity_min, self.intensity_max
+        if ref is None or isum is None or isumsq is None or imin is None or imax is None:
+            raise ValueError("these moments have no (or incomplete) intensity arrays")
+        return ref, isum, isumsq, imin, imax
+
     # ------------------------------------------------------------------ build
     @classmethod
     def from_chunk(
@@ -475,22 +483,24 @@ class SegmentMoments:
         cross = add(self.crossings, other.crossings)
         if not self.has_image:
             return SegmentMoments(ids, self.spacing, count, sum1, sum2, bmin, bmax, cross)
+        ref_a, sum_a, sumsq_a, min_a, max_a = self._intensity()
+        ref_b, sum_b, sumsq_b, min_b, max_b = other._intensity()
         ref = np.zeros(n)
-        ref[ib] = other.intensity_ref
-        ref[ia] = self.intensity_ref  # self's reference wins where both have the id
-        da = self.intensity_ref - ref[ia]  # zeros
-        db = other.intensity_ref - ref[ib]
+        ref[ib] = ref_b
+        ref[ia] = ref_a  # self's reference wins where both have the id
+        da = ref_a - ref[ia]  # zeros
+        db = ref_b - ref[ib]
         isum = np.zeros(n)
         isumsq = np.zeros(n)
         for idx, d, cnt, s, ss in (
-            (ia, da, self.count, self.intensity_sum, self.intensity_sumsq),
-            (ib, db, other.count, other.intensity_sum, other.intensity_sumsq),
+            (ia, da, self.count, sum_a, sumsq_a),
+            (ib, db, other.count, sum_b, sumsq_b),
         ):
             # sum(I - r') = sum(I - r) + cnt d ; sum((I - r')^2) = ss + 2 d s + cnt d^2
             isum[idx] += s + cnt * d
             isumsq[idx] += ss + 2.0 * d * s + cnt * d * d
-        imin = extreme(self.intensity_min, other.intensity_min, np.minimum, np.inf)
-        imax = extreme(self.intensity_max, other.intensity_max, np.maximum, -np.inf)
+        imin = extreme(min_a, min_b, np.minimum, np.inf)
+        imax = extreme(max_a, max_b, np.maximum, -np.inf)
         return SegmentMoments(ids, self.spacing, count, sum1, sum2, bmin, bmax, cross, ref, isum, isumsq, imin, imax)
 
     # ------------------------------------------------------------------ attributes
@@ -569,12 +579,13 @@ class SegmentMoments:
                 "sphericity": np.pi ** (1.0 / 3.0) * (6.0 * volume) ** (2.0 / 3.0) / area,
             }
             if self.has_image:
+                ref, isum, isumsq, imin, imax = self._intensity()
                 n = self.count.astype(np.float64)
-                m = self.intensity_sum / n
-                data["intensity_mean"] = self.intensity_ref + m
-                data["intensity_std"] = np.sqrt(np.maximum(self.intensity_sumsq / n - m * m, 0.0))
-                data["intensity_min"] = self.intensity_min.copy()
-                data["intensity_max"] = self.intensity_max.copy()
+                m = isum / n
+                data["intensity_mean"] = ref + m
+                data["intensity_std"] = np.sqrt(np.maximum(isumsq / n - m * m, 0.0))
+                data["intensity_min"] = imin.copy()
+                data["intensity_max"] = imax.copy()
         return pd.DataFrame(data)
 
 
