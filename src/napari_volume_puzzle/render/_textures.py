@@ -278,7 +278,7 @@ def check_levels(
         levels = levels.levels
     if not isinstance(levels, Sequence):
         raise ValueError(f"levels must be a sequence of (ids, weights, factor), got {type(levels).__name__}")
-    out = []
+    out: list[tuple[np.ndarray, np.ndarray, int]] = []
     expected = 2
     for i, level in enumerate(levels):
         ids, weights, factor = _level_parts(level, i)
@@ -499,7 +499,8 @@ def _halve(level: np.ndarray, pad: Any) -> np.ndarray:
 
 def _all_invisible(level: np.ndarray) -> np.ndarray:
     # blocks beyond the grid count as invisible (no ray sample lies there)
-    return _halve(level, True).all(axis=(1, 3, 5))
+    # numpy's stubs type ndarray.all(axis=...) as "bool | NDArray"; a 6D input gives a 3D array
+    return _halve(level, True).all(axis=(1, 3, 5))  # type: ignore[return-value]
 
 
 def _same_single_id(level: np.ndarray) -> np.ndarray:

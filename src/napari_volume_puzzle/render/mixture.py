@@ -259,7 +259,8 @@ def _dense_index_lut(a: np.ndarray) -> DenseLabels:
     present = np.zeros((min(a.shape[0], _n_workers()), hi + 1), np.uint8)
     with parallel_section():
         K.presence(a, present)
-    any_present = present.any(axis=0)
+    # numpy's stubs type ndarray.any(axis=...) as "bool | NDArray"; a 2D input gives a 1D array
+    any_present: np.ndarray = present.any(axis=0)  # type: ignore[assignment]
     del present
     any_present[0] = False
     values = np.flatnonzero(any_present)
@@ -456,6 +457,7 @@ def build_mixture_pyramid(
     levels_given = v.as_optional_int(n_levels, f"n_levels for shape {shape}", 1, _max_levels(shape))
     n_levels = default_n_levels(shape) if levels_given is None else levels_given
     if dense is None:
+        assert not isinstance(labels_or_dense, DenseLabels)  # dense is None only for a label volume
         dense = dense_index(labels_or_dense)
     levels: list[MixtureLevel] = []
     for level in range(1, n_levels):

@@ -323,14 +323,15 @@ class LabelVolumeVisual(Visual):
         index = tx.check_index(index, "index")
         n_ids = int(index.max())
         checked = tx.check_levels(levels, index.shape, n_ids)
-        table = None
         if colors is not None:
             table = tx.check_colors(colors, n_ids, "colors")
-        elif self._table_rows < n_ids + 1:
+        elif self._table is None or self._table_rows < n_ids + 1:
             raise ValueError(
                 f"index uses dense ids up to {n_ids} but the current colour table has "
                 f"{self._table_rows} rows: pass colors= with at least {n_ids + 1} rows"
             )
+        else:
+            table = self._table
         if len(checked) > self._max_gpu_levels:
             logger.info("uploading %d of %d coarse levels (max_gpu_levels)", self._max_gpu_levels, len(checked))
         packed = []
@@ -371,9 +372,9 @@ class LabelVolumeVisual(Visual):
         self.shared_program["u_occ_shape"] = (float(occ_shape[2]), float(occ_shape[1]), float(occ_shape[0]))
         self._n_ids = n_ids
         if tuple(index.shape) != self._vol_shape:
-            self._vol_shape = tuple(int(s) for s in index.shape)
+            self._vol_shape = (int(z), int(y), int(x))
             self._need_vertex_update = True
-        self._upload_table(table if table is not None else self._table)
+        self._upload_table(table)
         self.update()
 
     @property
@@ -404,10 +405,13 @@ class LabelVolumeVisual(Visual):
         self._table_len = table.shape[0]
         self._table = table
         # transfer-function-aware skipping: blocks whose segments are all at alpha 0
-        vis = tx.block_visibility(self._blocks, table)
+        blocks, block_rgba, uniform_levels = self._blocks, self._block_rgba, self._uniform_levels
+        # set_data (run by __init__) computes all three before any table is uploaded
+        assert blocks is not None and block_rgba is not None and uniform_levels is not None
+        vis = tx.block_visibility(blocks, table)
         if self._block_vis is None or not np.array_equal(vis, self._block_vis):
-            self._block_rgba[..., 3] = tx.block_run_levels(vis, self._blocks.uniform, self._uniform_levels)
-            self._block_tex.set_data(self._block_rgba)
+            block_rgba[..., 3] = tx.block_run_levels(vis, blocks.uniform, uniform_levels)
+            self._block_tex.set_data(block_rgba)
             self._column_tex.set_data(tx.invisible_column_runs(vis))
             self._block_vis = vis
             # volumes without geometric runs: the block tests pay only while enough
@@ -415,7 +419,7 @@ class LabelVolumeVisual(Visual):
             # small edits near the threshold do not recompile the shader each time)
             if not self._geometric_runs:
                 frac = np.count_nonzero(vis == 0) / vis.size
-                want = frac >= (SKIP_OFF_INVISIBLE_FRACTION if self._skip_empty else SKIP_MIN_EMPTY_FRACTION)
+                want = bool(frac >= (SKIP_OFF_INVISIBLE_FRACTION if self._skip_empty else SKIP_MIN_EMPTY_FRACTION))
                 if want != self._skip_empty:
                     self._skip_empty = want
                     self._update_shader()
