@@ -336,8 +336,11 @@ def spectral_init(graph, dim: int, seed: int) -> np.ndarray | None:
 def default_epochs(n: int) -> int:
     """Epoch count: 500 up to 2 000 points (cheap there), 200 beyond.
 
-    umap-learn uses 500 up to 10 000 points; on clustered and manifold test sets of 1e4 x 10
-    200 epochs lose < 0.002 trustworthiness at 2.5x less time (benchmarks/bench_projection.py).
+    umap-learn uses 500 up to 10 000 points. The layout time grows with the epoch count, so
+    the shorter schedule beyond 2 000 points saves much of it, and it loses next to no
+    trustworthiness: ``benchmarks/bench_projection.py`` at its full size (1e4 x 10, our 200
+    epochs against umap-learn's 500) compares both on clustered and manifold data (results in
+    ``benchmarks/results/bench_projection.json``).
     """
     return 500 if n <= 2_000 else 200
 

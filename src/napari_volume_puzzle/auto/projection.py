@@ -42,13 +42,16 @@ asked for and projects all points.
 
 Why our own UMAP and t-SNE
 --------------------------
-On 1e4 x 10 (two cores, benchmarks/bench_projection.py) umap-learn 0.6 with a seed spends
-~2-9 s importing and 20-80 s in its first fit (numba compilation of uncached functions,
-seeded single-threaded layout); our UMAP takes ~4 s in a fresh process including imports,
-~3 s repeated, with the same trustworthiness (0.9672 vs 0.9673 clustered, 0.9991 vs 0.9993
-swiss roll). scikit-learn's TSNE takes 75 s CPU and openTSNE 43-64 s; ours 5-9 s at equal
-trustworthiness (0.9797 vs 0.9796 / 0.9798). No umap, pynndescent, openTSNE or
-scikit-learn import is needed.
+umap-learn with a seed spends long in its imports and, above all, in its first fit (numba
+compilation of uncached functions, then a seeded single-threaded layout); our UMAP loads its
+kernels from numba's cache and reaches the same trustworthiness in a fraction of that time, in
+a fresh process and repeated. Our t-SNE is faster than scikit-learn's TSNE and openTSNE at
+equal trustworthiness. Measured by ``benchmarks/bench_projection.py`` (fresh processes,
+imports included; results in ``benchmarks/results/bench_projection.json``) and
+``benchmarks/bench_umap.py`` (our UMAP against ``method="umap-learn"`` in one warm process;
+``benchmarks/results/bench_umap.json``); see ``docs/benchmarks.md``. Except for
+``method="umap-learn"`` (which imports umap-learn and its dependencies), no umap,
+pynndescent, openTSNE or scikit-learn import is needed.
 
 Determinism
 -----------
@@ -80,11 +83,11 @@ __all__ = ["CACHE_SIZE", "METHODS", "SUBSAMPLE_DEFAULTS", "clear_cache", "projec
 METHODS: tuple[str, ...] = ("pca", "umap", "tsne", "umap-learn")
 
 #: Rows above which the embedding is fitted on a seeded random subsample of this many rows
-#: and the rest placed (None: never). Chosen so a default call stays around 10 s of one core.
-#: Cost in quality, measured by ``benchmarks/bench_projection.py`` at n = 50 000 x 10
-#: (trustworthiness k=10 on 2 000 points, full fit vs fit on 10 000 + placement):
-#: UMAP blobs 0.9639 vs 0.9624, swiss roll 0.9950 vs 0.9990 (19-29 s vs 6-7 s CPU);
-#: t-SNE blobs 0.9758 vs 0.9699, swiss roll 0.9952 vs 0.9990 (34 s vs 7 s CPU).
+#: and the rest placed (None: never). Chosen so that a default call stays short on large
+#: tables: fitting the subsample and placing the rest takes a fraction of a full fit's time
+#: there and costs little trustworthiness. Time and quality (trustworthiness k=10, full fit
+#: against subsample + placement) are measured by the subsample section of
+#: ``benchmarks/bench_projection.py`` (results in ``benchmarks/results/bench_projection.json``).
 #: umap-learn gets the threshold of our UMAP, so that both fit the same seeded subsample.
 SUBSAMPLE_DEFAULTS: dict[str, int | None] = {"pca": None, "umap": 20_000, "tsne": 20_000, "umap-learn": 20_000}
 
