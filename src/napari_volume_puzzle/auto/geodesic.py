@@ -367,7 +367,9 @@ def sigma_field(
         Longest RK4 step, grid cells; default ``step`` (fixed steps, classic
         RK4). Larger values let the step double where the flow is straight
         (the four stages turn by < 3.6 degrees): on KDE grids this saved
-        ~20 % of the time for 4x the p99 error, so it is off by default.
+        little time for a clearly larger error, so it is off by default
+        (``benchmarks/bench_geodesic.py`` times the fixed-step default; results
+        in ``benchmarks/results/bench_geodesic.json``).
 
     Returns
     -------
@@ -444,13 +446,15 @@ def geodesic_sigma(
     auto_threshold : float
         Largest spread of the corner sigmas of a cell that ``"auto"`` still
         interpolates; 0 integrates every sample of every cell whose corners
-        are not identical, 1 only cells that straddle a separatrix. Measured
-        on a 128^2 KDE of 1e5 clustered points (bandwidth ~1.1 cells; the
-        benchmark's data), against ``"all"``: 0.05 integrates ~30 % of the
-        samples, |error| p99 0.015, max 0.07; 0.1 (default) ~5 %, p99 0.034,
-        max 0.09; 1.0 ~1 %, p99 0.05, max 0.13. (Halving the RK4 step moves
-        per-sample sigma by up to 0.05 there too: a grid this coarse for
-        its bandwidth limits the accuracy anyway.)
+        are not identical, 1 only cells that straddle a separatrix. A smaller
+        threshold integrates more samples and comes closer to ``"all"``; a
+        larger one interpolates more cells, faster and less exact.
+        ``benchmarks/bench_geodesic.py`` measures the default against
+        ``"all"`` on a KDE of clustered points: the time, the fraction of
+        samples integrated and the p99 and largest |sigma error| (results in
+        ``benchmarks/results/bench_geodesic.json``). (Halving the RK4 step
+        moves per-sample sigma by a comparable amount on such a grid: a grid
+        this coarse for its bandwidth limits the accuracy anyway.)
 
     Returns
     -------
