@@ -63,8 +63,8 @@ def check_index(index: Any, name: str = "index") -> np.ndarray:
 def pack_rgb8(index: np.ndarray) -> np.ndarray:
     """Pack dense ids into three bytes for an RGB8 texture, ``id = r + 256 g + 65536 b``.
 
-    One parallel numba pass (about 0.1 s for 512^3 ids on two cores, against 2.2-2.8 s for
-    the same packing with numpy's strided writes).
+    One parallel numba pass, much faster than the same packing with numpy's strided
+    writes (three byte planes written with a stride of three).
 
     Parameters
     ----------

@@ -221,7 +221,8 @@ def dense_index(labels: np.ndarray) -> DenseLabels:
     Notes
     -----
     Exact for every integer (no float conversion), and much faster than
-    ``np.unique`` on the whole volume, which sorts every voxel.  When the largest
+    ``np.unique`` on the whole volume, which sorts every voxel (measured by
+    ``benchmarks/bench_mixture.py``, results in ``benchmarks/results/bench_mixture.json``).  When the largest
     label is below ``max(2**16, labels.size / 4)``: a parallel presence table of the
     values, then a parallel table look-up ``lut[labels]``.  Otherwise (large or
     uint64 ids) two parallel passes over z-slabs: a hash set of the distinct
@@ -428,8 +429,10 @@ def build_mixture_pyramid(
         :func:`default_n_levels`: until the coarsest level is at most 16 voxels on
         its longest side.
     k : int
-        Slots per coarse voxel, 1..16.  Default 4 (see the benchmark for the
-        fraction of coarse voxels where more than ``k`` labels meet).
+        Slots per coarse voxel, 1..16.  Default 4 (``benchmarks/bench_mixture.py``
+        measures the fraction of coarse voxels where more than ``k`` labels meet
+        and the weight the ``k`` slots drop; results in
+        ``benchmarks/results/bench_mixture.json``).
 
     Returns
     -------

@@ -193,8 +193,9 @@ class LabelVolumeVisual(Visual):
     lattice point); coarse levels skip invisible blocks.  This is compiled in
     when at least 5 % of the blocks are runs (or become invisible on a colour
     edit, which then recompiles once; it is switched off again when fewer than
-    1 % stay invisible).  The shader is specialised (recompiled,
-    ~1-2 s on llvmpipe) when the mode or the number of uploaded levels changes.
+    1 % stay invisible).  The shader is specialised (recompiled, a noticeable
+    pause on software GL such as llvmpipe) when the mode or the number of
+    uploaded levels changes.
 
     The output is straight-alpha colour with the usual ``translucent`` blending;
     ``gl_FragDepth`` is the first contributing sample (translucent) or the hit.
