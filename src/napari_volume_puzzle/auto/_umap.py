@@ -336,8 +336,11 @@ def spectral_init(graph, dim: int, seed: int) -> np.ndarray | None:
 def default_epochs(n: int) -> int:
     """Epoch count: 500 up to 2 000 points (cheap there), 200 beyond.
 
-    umap-learn uses 500 up to 10 000 points; on clustered and manifold test sets of 1e4 x 10
-    200 epochs lose < 0.002 trustworthiness at 2.5x less time (benchmarks/bench_projection.py).
+    umap-learn uses 500 up to 10 000 points. The layout time grows with the epoch count, so
+    the shorter schedule beyond 2 000 points saves much of it, and it loses next to no
+    trustworthiness: ``benchmarks/bench_projection.py`` at its full size (1e4 x 10, our 200
+    epochs against umap-learn's 500) compares both on clustered and manifold data (results in
+    ``benchmarks/results/bench_projection.json``).
     """
     return 500 if n <= 2_000 else 200
 
@@ -365,7 +368,7 @@ def fit(
     graph = fuzzy_graph(dist, ind)
     if n_epochs is None:
         n_epochs = default_epochs(n)
-    Y = None
+    Y: np.ndarray | None = None
     if init in ("auto", "spectral"):
         n_comp, _ = connected_components(graph, directed=False)
         if n_comp == 1:
@@ -378,6 +381,8 @@ def fit(
         Y = pca_scores(X, dim)
     if init == "random":
         Y = np.random.default_rng(seed).uniform(0, 10, size=(n, dim))
+    if Y is None:
+        raise ValueError(f"init must be 'auto', 'spectral', 'pca' or 'random', got {init!r}")
     rng = np.random.default_rng(seed)
     Y = _scale_init(Y + 1e-4 * np.std(Y) * rng.standard_normal(Y.shape))
     a, b = curve_ab(float(min_dist), float(spread))

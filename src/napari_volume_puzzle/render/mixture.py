@@ -221,7 +221,8 @@ def dense_index(labels: np.ndarray) -> DenseLabels:
     Notes
     -----
     Exact for every integer (no float conversion), and much faster than
-    ``np.unique`` on the whole volume, which sorts every voxel.  When the largest
+    ``np.unique`` on the whole volume, which sorts every voxel (measured by
+    ``benchmarks/bench_mixture.py``, results in ``benchmarks/results/bench_mixture.json``).  When the largest
     label is below ``max(2**16, labels.size / 4)``: a parallel presence table of the
     values, then a parallel table look-up ``lut[labels]``.  Otherwise (large or
     uint64 ids) two parallel passes over z-slabs: a hash set of the distinct
@@ -259,7 +260,8 @@ def _dense_index_lut(a: np.ndarray) -> DenseLabels:
     present = np.zeros((min(a.shape[0], _n_workers()), hi + 1), np.uint8)
     with parallel_section():
         K.presence(a, present)
-    any_present = present.any(axis=0)
+    # numpy's stubs type ndarray.any(axis=...) as "bool | NDArray"; a 2D input gives a 1D array
+    any_present: np.ndarray = present.any(axis=0)  # type: ignore[assignment]
     del present
     any_present[0] = False
     values = np.flatnonzero(any_present)
@@ -427,8 +429,10 @@ def build_mixture_pyramid(
         :func:`default_n_levels`: until the coarsest level is at most 16 voxels on
         its longest side.
     k : int
-        Slots per coarse voxel, 1..16.  Default 4 (see the benchmark for the
-        fraction of coarse voxels where more than ``k`` labels meet).
+        Slots per coarse voxel, 1..16.  Default 4 (``benchmarks/bench_mixture.py``
+        measures the fraction of coarse voxels where more than ``k`` labels meet
+        and the weight the ``k`` slots drop; results in
+        ``benchmarks/results/bench_mixture.json``).
 
     Returns
     -------
@@ -456,6 +460,7 @@ def build_mixture_pyramid(
     levels_given = v.as_optional_int(n_levels, f"n_levels for shape {shape}", 1, _max_levels(shape))
     n_levels = default_n_levels(shape) if levels_given is None else levels_given
     if dense is None:
+        assert not isinstance(labels_or_dense, DenseLabels)  # dense is None only for a label volume
         dense = dense_index(labels_or_dense)
     levels: list[MixtureLevel] = []
     for level in range(1, n_levels):
