@@ -425,3 +425,19 @@ def test_plugin_installs_from_its_wheel_and_runs_in_napari(wheel, tmp_path):
     assert sorted(features) == ["index", "volume"]
     assert dict(zip(features["index"], features["volume"])) == {5001: 1.25, 5003: 2.0, 7777: 3.5}
     assert reader_out["sample_columns_after"] == layer["columns"]  # the other layer is left alone
+
+
+def test_api_reference_lists_every_top_level_name():
+    """docs/api/index.md names everything ``import napari_volume_puzzle`` exports (the stub's ``__all__``)."""
+    import ast
+
+    stub = ast.parse((REPO / "src" / "napari_volume_puzzle" / "__init__.pyi").read_text())
+    (exported,) = [
+        ast.literal_eval(node.value)
+        for node in stub.body
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__all__" for t in node.targets)
+    ]
+    assert "SegmentTable" in exported and len(exported) > 20
+    page = (REPO / "docs" / "api" / "index.md").read_text()
+    missing = [name for name in exported if f"`{name}`" not in page]
+    assert missing == [], f"docs/api/index.md does not list {missing}"
