@@ -360,6 +360,7 @@ def test_plugin_installs_from_its_wheel_and_runs_in_napari(wheel, tmp_path):
     install += ["--find-links", str(house)]
     res = subprocess.run([*install, str(wheel), "PyQt6"], capture_output=True, text=True, env=env, timeout=900)
     assert res.returncode == 0, res.stdout + res.stderr
+    shutil.rmtree(house)  # about a gigabyte; the venv stays for a post-mortem
     log.info("venv and install: %.0f s", time.perf_counter() - t0)
     res = subprocess.run([str(py), "-m", "pip", "check"], capture_output=True, text=True, env=env)
     assert res.returncode == 0, res.stdout + res.stderr
