@@ -13,7 +13,12 @@ verbatim. Once griffe has loaded the package this extension rewrites every docst
 * any other role (numpy, pandas, the standard library, private helpers) becomes plain
   code, ``` `numpy.random.default_rng` ```, as there are no external inventories offline;
 * a paragraph that numpydoc allows after the last item of a Parameters / Attributes
-  section (griffe would read it as one more item) is moved into a Notes section.
+  section (griffe would read it as one more item) is moved into a Notes section;
+* a Methods / Functions / Classes / Modules section whose items are not Python names
+  (``"pca"``, the values of an argument) becomes a bold title over a Markdown list,
+  instead of a table of functions;
+* reStructuredText's ``.. math:: expr`` becomes an indented (code) line and a paragraph's
+  closing ``::`` (a literal block follows) a single colon.
 
 Nothing in the package is changed; only what the reference pages show.
 """
@@ -29,6 +34,9 @@ ROLE = re.compile(r":(?:py:)?(?P<role>mod|class|func|meth|attr|data|obj|exc|cons
 ITEM_SECTIONS = {"parameters", "other parameters", "attributes"}
 ITEM = re.compile(r"^\*{0,2}[A-Za-z_]\w*(\s*,\s*\*{0,2}[A-Za-z_]\w*)*(\s*:.*)?$")
 DASHES = re.compile(r"^-{3,}\s*$")
+LIST_SECTIONS = {"methods", "functions", "classes", "modules"}
+NAME = re.compile(r"^[A-Za-z_][\w.]*(\(.*\))?(\s*:.*)?$")
+MATH = re.compile(r"^(?P<indent>\s*)\.\. math::\s*(?P<expr>.*)$")
 
 
 def _walk(obj: griffe.Object):
@@ -62,6 +70,57 @@ def _close_item_sections(text: str) -> str:
     return "\n".join(out)
 
 
+def _is_header(lines: list[str], i: int) -> bool:
+    return bool(lines[i].strip()) and i + 1 < len(lines) and bool(DASHES.match(lines[i + 1]))
+
+
+def _list_sections(text: str) -> str:
+    """A Methods-like section that lists values rather than names, as a bold title and a list."""
+    lines = text.split("\n")
+    out: list[str] = []
+    i = 0
+    while i < len(lines):
+        if not (_is_header(lines, i) and lines[i].strip().lower() in LIST_SECTIONS):
+            out.append(lines[i])
+            i += 1
+            continue
+        end = i + 2
+        while end < len(lines) and not _is_header(lines, end):
+            end += 1
+        body = lines[i + 2 : end]
+        items = [ln for ln in body if ln.strip() and not ln[0].isspace()]
+        if all(NAME.match(ln) for ln in items):
+            out += lines[i:end]
+        else:
+            out += [f"**{lines[i].strip()}**", ""]
+            first = False
+            for ln in body:
+                if ln.strip() and not ln[0].isspace():
+                    out.append(f"- {ln.strip()}")
+                    first = True
+                elif ln.strip() and first:
+                    out[-1] += ": " + ln.strip()
+                    first = False
+                elif ln.strip():
+                    out.append("    " + ln.strip())
+            out.append("")
+        i = end
+    return "\n".join(out)
+
+
+def _rst_to_markdown(text: str) -> str:
+    """``.. math::`` lines and literal-block ``::`` markers, in Markdown."""
+    out = []
+    for line in text.split("\n"):
+        math = MATH.match(line)
+        if math:
+            line = "    " + math["expr"]
+        elif line.rstrip().endswith("::") and not line.lstrip().startswith(">>>"):
+            line = line.rstrip()[:-1]
+        out.append(line)
+    return "\n".join(out)
+
+
 def _scope_lookup(obj: griffe.Object, name: str) -> str | None:
     """Full path of ``name`` as seen from ``obj`` (its members, then its parents')."""
     scope: griffe.Object | None = obj
@@ -89,7 +148,7 @@ class SphinxRoles(griffe.Extension):
                 self.exported[member.target_path] = member.path
         for obj in _walk(pkg):
             if obj.docstring is not None:
-                text = _close_item_sections(obj.docstring.value)
+                text = _rst_to_markdown(_list_sections(_close_item_sections(obj.docstring.value)))
                 obj.docstring.value = ROLE.sub(lambda m, obj=obj: self._role(obj, m), text)
 
     on_package_loaded = on_package
