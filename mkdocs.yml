@@ -11,6 +11,7 @@ nav:
   - User guide: index.md
   - Rendering: render.md
   - Test data: data.md
+  - Compatibility: compat.md
   - API reference:
       - Top-level names: api/index.md
       - data: api/data.md
