@@ -188,6 +188,7 @@ def _wheel_name(dist: md.Distribution) -> str:
     name = re.sub(r"[-_.]+", "_", dist.metadata["Name"])
     lines = (dist.read_text("WHEEL") or "").splitlines()
     tags = [line.split(":", 1)[1].strip().split("-") for line in lines if line.startswith("Tag:")]
+    assert tags and all(len(t) == 3 for t in tags), f"{name} {dist.version} was not installed from a wheel"
     parts = [".".join(dict.fromkeys(t[k] for t in tags)) for k in range(3)]
     return f"{name}-{dist.version}-{'-'.join(parts)}.whl"
 
