@@ -12,6 +12,7 @@ nav:
   - Rendering: render.md
   - Test data: data.md
   - Compatibility: compat.md
+  - Benchmarks: benchmarks.md
   - API reference:
       - Top-level names: api/index.md
       - data: api/data.md
