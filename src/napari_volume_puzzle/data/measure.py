@@ -65,7 +65,7 @@ import itertools
 import logging
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numba
@@ -136,6 +136,15 @@ _MAX_SLABS = 8
 
 # The largest value a per-segment second-moment sum may reach (int64 safety margin).
 _SUM_LIMIT = 2.0**62
+
+# Largest ratio of the largest to the smallest spacing entry: beyond it the 26 neighbour
+# directions of the surface estimator are too close for the spherical Voronoi weights.
+_MAX_ANISOTROPY = 1e6
+# to_dataframe computes with the spacing divided by a power of two when its largest
+# entry is outside [2**-_SCALE_FREE, 2**_SCALE_FREE] (exact, so only the range changes)
+_SCALE_FREE = 20
+# the columns that scale with the spacing, and their physical dimension
+_LENGTH_COLUMNS = ("centroid_z", "centroid_y", "centroid_x", "extent_z", "extent_y", "extent_x", "length", "diameter")
 
 
 # --------------------------------------------------------------------------- kernels
@@ -392,7 +401,9 @@ def _crofton_factors(spacing: tuple[float, float, float]) -> np.ndarray:
     vectors = _OFFSETS * s  # (26, 3) physical neighbour vectors
     norms = np.linalg.norm(vectors, axis=1)
     units = vectors / norms[:, None]
-    areas = SphericalVoronoi(units).calculate_areas()  # sums to 4 pi
+    # directions closer than 1e-9 radians are only refused (as duplicates) for spacing
+    # more anisotropic than _MAX_ANISOTROPY, which the public functions reject first
+    areas = SphericalVoronoi(units, threshold=1e-9).calculate_areas()  # sums to 4 pi
     weights = np.zeros(N_DIRECTIONS)
     np.add.at(weights, _OFFSET_DIRECTION, areas / (4.0 * np.pi))
     dir_norms = np.linalg.norm(_DIRECTIONS * s, axis=1)
@@ -563,7 +574,8 @@ class SegmentMoments:
         ------
         ValueError
             For a non-integer ``labels``, an ``image`` of another shape or a non-real
-            dtype, bad ``spacing``/``offset``/``core``, or a chunk whose second-moment
+            dtype, bad ``spacing``/``offset``/``core`` (a spacing whose largest entry
+            exceeds 1e6 times its smallest is refused), or a chunk whose second-moment
             sums could overflow int64 (global coordinate ``c`` and ``m`` core voxels
             with ``c^2 m >= 2^62``).
 
@@ -584,6 +596,11 @@ class SegmentMoments:
         labels = _check_labels(labels)
         ndim = labels.ndim
         sp = _check_spacing(spacing, ndim)
+        if max(sp) > _MAX_ANISOTROPY * min(sp):
+            raise ValueError(
+                f"spacing {spacing!r} is too anisotropic: its largest entry is {max(sp) / min(sp):.10g} times the "
+                f"smallest (at most {_MAX_ANISOTROPY:.0e}; for 2D labels the slab is 1 unit thick)"
+            )
         if image is not None:
             image = _check_image(image, labels.shape)
         if ndim == 2:
@@ -791,6 +808,11 @@ class SegmentMoments:
         """
         if self.n_segments == 0:
             return _empty_frame(self.ids.dtype, self.has_image)
+        k = int(np.frexp(max(self.spacing))[1])
+        if abs(k) > _SCALE_FREE:
+            # far from 1, the products of the spacing (volumes, second moments) leave the
+            # float64 range: measure in units of 2**k (exact) and scale the columns back
+            return _scaled_back(replace(self, spacing=tuple(float(np.ldexp(v, -k)) for v in self.spacing)), k)
         s = np.asarray(self.spacing)
         centroid, cov = self.covariance()
         evals, evecs = np.linalg.eigh(cov)  # ascending
@@ -824,11 +846,37 @@ class SegmentMoments:
             if self.has_image:
                 n = self.count.astype(np.float64)
                 m = self.intensity_sum / n
-                data["intensity_mean"] = self.intensity_ref + m
-                data["intensity_std"] = np.sqrt(np.maximum(self.intensity_sumsq / n - m * m, 0.0))
-                data["intensity_min"] = self.intensity_min.copy()
-                data["intensity_max"] = self.intensity_max.copy()
+                mean = self.intensity_ref + m
+                std = np.sqrt(np.maximum(self.intensity_sumsq / n - m * m, 0.0))
+                # a NaN or infinite intensity (or sums beyond float64): NaN, whatever the
+                # voxel order made of the shifted sums
+                bad = ~(np.isfinite(mean) & np.isfinite(std))
+                data["intensity_mean"] = np.where(bad, np.nan, mean)
+                data["intensity_std"] = np.where(bad, np.nan, std)
+                # min / max skip NaN; a segment whose intensities are all NaN has none
+                no_value = ~(self.intensity_min <= self.intensity_max)
+                data["intensity_min"] = np.where(no_value, np.nan, self.intensity_min)
+                data["intensity_max"] = np.where(no_value, np.nan, self.intensity_max)
         return pd.DataFrame(data)
+
+
+def _scaled_back(moments: SegmentMoments, k: int) -> pd.DataFrame:
+    """The table of ``moments`` (measured in units of ``2**k``) in the original units."""
+    frame = moments.to_dataframe()
+    with np.errstate(over="ignore", under="ignore"):  # checked below
+        for columns, power in ((_LENGTH_COLUMNS, 1), (("surface_area",), 2), (("volume",), 3)):
+            for c in columns:
+                frame[c] = np.ldexp(frame[c].to_numpy(), power * k)
+    sizes = frame[["volume", "surface_area", "length", "diameter", "extent_z", "extent_y", "extent_x"]].to_numpy()
+    centroids = frame[["centroid_z", "centroid_y", "centroid_x"]].to_numpy()
+    in_range = (sizes >= np.finfo(np.float64).tiny) & np.isfinite(sizes)
+    if not (in_range.all() and np.isfinite(centroids).all()):
+        spacing = tuple(float(np.ldexp(v, k)) for v in moments.spacing)
+        raise ValueError(
+            f"spacing {spacing!r}: the volumes, areas or lengths of the segments leave the float64 range "
+            "(overflow or underflow); give the spacing in other units"
+        )
+    return frame
 
 
 def measure_segments(
@@ -898,7 +946,10 @@ def measure_segments(
 
         With ``image`` also (population statistics over the segment's voxels):
         ``intensity_mean``, ``intensity_std`` (ddof 0), ``intensity_min``,
-        ``intensity_max`` (float64, image units).
+        ``intensity_max`` (float64, image units). The mean and std of a segment with a
+        NaN or infinite intensity are NaN (also when the sums of squares leave float64,
+        for intensities beyond ~1e150 in magnitude); min and max skip NaN and are NaN
+        when every intensity of the segment is NaN.
 
         A volume without segments gives an empty DataFrame with these columns.
 
@@ -906,7 +957,11 @@ def measure_segments(
     ------
     ValueError
         Non-integer ``labels`` or not 2D/3D, ``image`` of another shape or non-real dtype,
-        ``spacing`` of the wrong length or with non-positive / non-finite entries.
+        ``spacing`` of the wrong length or with non-positive / non-finite entries, a
+        ``spacing`` whose largest entry exceeds 1e6 times its smallest (for 2D labels the
+        slab thickness 1 counts), or one whose volumes / areas leave the float64 range.
+        Any spacing magnitude inside that range is measured exactly (the computation
+        runs in units of a power of two near the spacing).
 
     Notes
     -----
@@ -917,6 +972,12 @@ def measure_segments(
     """
     labels = _check_labels(labels)
     sp = _check_spacing(spacing, labels.ndim)
+    if max(sp) > _MAX_ANISOTROPY * min(sp):
+        # the surface-area weights need distinguishable neighbour directions
+        raise ValueError(
+            f"spacing {spacing!r} is too anisotropic: its largest entry is {max(sp) / min(sp):.10g} times the "
+            f"smallest (at most {_MAX_ANISOTROPY:.0e}; for 2D labels the slab is 1 unit thick)"
+        )
     if image is not None:
         image = _check_image(image, labels.shape)
     if n_threads is None:

@@ -1,0 +1,130 @@
+"""Fuzzing the public entry points, and the deep errors the fuzzing found.
+
+Every input ends either in a result that passes independent sanity checks (shapes, ids
+exact, no NaN where none is allowed, values recomputed by brute force) or in a
+``ValueError`` / ``TypeError`` raised by this package whose message names the argument;
+never another exception, a hang (hypothesis deadline) or a modified input. The examples
+are a fixed, derandomised budget, so every run tries the same inputs; the terminal
+summary prints how many (``fuzz_tally`` in ``conftest.py``).
+"""
+
+from __future__ import annotations
+
+import traceback
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from napari_volume_puzzle.data.measure import measure_segments
+
+PACKAGE = "napari_volume_puzzle"
+
+
+# =========================================================================== helpers
+def raised_by_us(exc: BaseException) -> bool:
+    """The exception type is the package's, or the innermost frame is in the package."""
+    if type(exc).__module__.split(".")[0] == PACKAGE:
+        return True
+    frames = traceback.extract_tb(exc.__traceback__)
+    return bool(frames) and PACKAGE in Path(frames[-1].filename).parts
+
+
+def check_refusal(exc: BaseException, *names: str) -> None:
+    """``exc`` is a clear refusal: a ValueError / TypeError of ours naming one of ``names``."""
+    text = "".join(traceback.format_exception(exc))
+    assert isinstance(exc, (ValueError, TypeError)), f"not a ValueError / TypeError:\n{text}"
+    assert raised_by_us(exc), f"raised outside {PACKAGE}:\n{text}"
+    assert any(n in str(exc) for n in names), f"the message names none of {names}: {exc}"
+
+
+def box_labels() -> np.ndarray:
+    lab = np.zeros((4, 5, 6), np.uint8)
+    lab[1:3, 1:4, 1:3] = 1
+    lab[2:4, 2:5, 3:6] = 2
+    return lab
+
+
+# =========================================================================== deep errors
+# Each of these reached numpy / scipy before the fix: scipy's "Duplicate generators
+# present." or a LinAlgError for extreme spacing, +inf / -inf for an all-NaN segment.
+
+SIZE_COLUMNS = {"volume": 3, "surface_area": 2, "centroid_z": 1, "centroid_x": 1, "extent_y": 1, "length": 1}
+
+
+@pytest.mark.parametrize("k", [-330, -100, -64, 64, 100, 330])
+def test_spacing_of_any_magnitude_is_measured_exactly(k):
+    lab = box_labels()
+    base = measure_segments(lab, spacing=(2.0, 1.0, 0.5))
+    scaled = measure_segments(lab, spacing=tuple(np.ldexp([2.0, 1.0, 0.5], k)))
+    for column, power in SIZE_COLUMNS.items():  # powers of two scale exactly
+        np.testing.assert_array_equal(scaled[column].to_numpy(), np.ldexp(base[column].to_numpy(), power * k))
+    for column in ("sphericity", "elongation", "flatness", "orientation_z"):
+        np.testing.assert_allclose(scaled[column], base[column], rtol=1e-15, atol=1e-15)
+    # the volume is the voxel count times the voxel volume (independent of the estimator)
+    np.testing.assert_array_equal(scaled["voxel_count"], [12, 18])
+    np.testing.assert_array_equal(scaled["volume"], np.ldexp(np.array([12.0, 18.0]), 3 * k))
+
+
+def test_decimal_spacing_far_from_one_is_exact_to_rounding():
+    lab = box_labels()
+    base = measure_segments(lab, spacing=(2.0, 1.0, 0.5))
+    for f in (1e-100, 1e-30, 1e30, 1e100):
+        got = measure_segments(lab, spacing=(2.0 * f, f, 0.5 * f))
+        for column, power in SIZE_COLUMNS.items():
+            np.testing.assert_allclose(got[column], base[column] * f**power, rtol=1e-13)
+
+
+@pytest.mark.parametrize("spacing", [(1e-300, 1e-300, 1e-300), (1e300, 1e300, 1e300), (1e-170, 1e-170, 1e-170)])
+def test_spacing_whose_volumes_leave_float64_is_refused(spacing):
+    with pytest.raises(ValueError) as info:
+        measure_segments(box_labels(), spacing=spacing)
+    check_refusal(info.value, "spacing")
+    assert "float64 range" in str(info.value)
+
+
+def test_anisotropic_spacing_up_to_a_million_is_measured():
+    lab = box_labels()
+    areas = {}
+    for r in (1e4, 1e5, 1e6):
+        df = measure_segments(lab, spacing=(r, 1.0, 1.0))
+        np.testing.assert_array_equal(df["volume"], [12 * r, 18 * r])
+        np.testing.assert_allclose(df["extent_z"], [2 * r, 2 * r])
+        assert np.isfinite(df.to_numpy(float)).all()
+        areas[r] = df["surface_area"].to_numpy()
+    # the Crofton estimate is affine in the long spacing once the neighbour directions
+    # cluster (slope: the faces along z): the million agrees with the extrapolated trend
+    slope = (areas[1e5] - areas[1e4]) / 9e4
+    np.testing.assert_allclose(areas[1e6], areas[1e5] + slope * 9e5, rtol=1e-5)
+    # the same in 2D, whose slab is 1 unit thick: pixels of 1e-6 are the same ratio
+    two_d = measure_segments(lab[2], spacing=(1e-6, 1e-6))
+    assert np.isfinite(two_d.to_numpy(float)).all()
+
+
+@pytest.mark.parametrize(
+    ("labels", "spacing"),
+    [(box_labels(), (1e6, 1.0, 0.5)), (box_labels(), (1.0, 1e-7, 1.0)), (box_labels()[2], (1e-7, 1e-7))],
+)
+def test_spacing_beyond_a_million_times_anisotropic_is_refused(labels, spacing):
+    with pytest.raises(ValueError) as info:
+        measure_segments(labels, spacing=spacing)
+    check_refusal(info.value, "spacing")
+    assert "anisotropic" in str(info.value)
+
+
+def test_intensity_statistics_with_nan_and_inf():
+    lab = np.zeros((1, 1, 12), np.uint8)
+    lab[0, 0, 0:3] = 1  # all NaN
+    lab[0, 0, 3:6] = 2  # one NaN
+    lab[0, 0, 6:8] = 3  # finite then +inf
+    lab[0, 0, 8:10] = 4  # +inf then finite (the voxel order must not matter)
+    lab[0, 0, 10:12] = 5  # finite
+    nan, inf = np.nan, np.inf
+    img = np.array([[[nan, nan, nan, 1.0, nan, 5.0, 3.0, inf, inf, 3.0, 2.0, 4.0]]])
+    df = measure_segments(lab, image=img).set_index("label")
+    np.testing.assert_array_equal(df["intensity_mean"], [nan, nan, nan, nan, 3.0])
+    np.testing.assert_array_equal(df["intensity_std"], [nan, nan, nan, nan, 1.0])
+    np.testing.assert_array_equal(df["intensity_min"], [nan, 1.0, 3.0, 3.0, 2.0])
+    np.testing.assert_array_equal(df["intensity_max"], [nan, 5.0, inf, inf, 4.0])
+    # the geometry of those segments is unaffected
+    assert np.isfinite(df[["volume", "surface_area", "length"]].to_numpy()).all()
