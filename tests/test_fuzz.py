@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from napari_volume_puzzle.auto.density import kde_grid, select_bandwidth
 from napari_volume_puzzle.data.measure import measure_segments
 
 PACKAGE = "napari_volume_puzzle"
@@ -47,7 +48,8 @@ def box_labels() -> np.ndarray:
 
 # =========================================================================== deep errors
 # Each of these reached numpy / scipy before the fix: scipy's "Duplicate generators
-# present." or a LinAlgError for extreme spacing, +inf / -inf for an all-NaN segment.
+# present." or a LinAlgError for extreme spacing, +inf / -inf for an all-NaN segment,
+# "cannot convert float NaN to integer" (or a silent NaN density) for huge coordinates.
 
 SIZE_COLUMNS = {"volume": 3, "surface_area": 2, "centroid_z": 1, "centroid_x": 1, "extent_y": 1, "length": 1}
 
@@ -128,3 +130,52 @@ def test_intensity_statistics_with_nan_and_inf():
     np.testing.assert_array_equal(df["intensity_max"], [nan, 5.0, inf, inf, 4.0])
     # the geometry of those segments is unaffected
     assert np.isfinite(df[["volume", "surface_area", "length"]].to_numpy()).all()
+
+
+def _blob(seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).normal(size=(60, 2))
+
+
+@pytest.mark.parametrize("bandwidth", ["scott", "silverman", "botev", (0.4, 0.3)])
+def test_kde_of_huge_and_tiny_coordinates_is_the_scaled_estimate(bandwidth):
+    pts = _blob()
+    base = kde_grid(pts, grid_size=32, bandwidth=bandwidth)
+    k = np.array([1000, -1000])  # x around 1e301, y around 1e-301: a density near 1
+    bw = bandwidth if isinstance(bandwidth, str) else tuple(np.ldexp(bandwidth, k))
+    got = kde_grid(np.ldexp(pts, k), grid_size=32, bandwidth=bw)
+    np.testing.assert_array_equal(got.values, base.values)
+    np.testing.assert_array_equal(got.x, np.ldexp(base.x, k[0]))
+    np.testing.assert_array_equal(got.y, np.ldexp(base.y, k[1]))
+    np.testing.assert_array_equal(got.bandwidth, np.ldexp(base.bandwidth, k))
+
+
+def test_kde_of_points_spread_over_1e300_in_one_axis():
+    pts = _blob() * np.array([1e300, 1.0])
+    base = kde_grid(_blob(), grid_size=32)
+    got = kde_grid(pts, grid_size=32)
+    # not a power of two: the same estimate up to FFT round-off (relative to the peak)
+    np.testing.assert_allclose(got.values * 1e300, base.values, rtol=1e-12, atol=1e-13 * base.values.max())
+    np.testing.assert_allclose(got.x / 1e300, base.x, rtol=1e-12)
+    assert np.isfinite(got.values).all()
+    np.testing.assert_allclose(select_bandwidth(pts), select_bandwidth(_blob()) * [1e300, 1.0], rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "points",
+    [
+        1e300 + _blob() * 1e290,  # density ~1e-580: below float64
+        _blob() * 1e300,
+        _blob() * 1e-300,  # density ~1e600: above float64
+        1e16 + _blob(),  # grid nodes float64 cannot tell apart
+    ],
+)
+def test_kde_of_unrepresentable_points_is_refused(points):
+    with pytest.raises(ValueError) as info:
+        kde_grid(points, grid_size=32)
+    check_refusal(info.value, "points")
+
+
+def test_kde_bandwidth_out_of_range_for_the_points_is_refused():
+    with pytest.raises(ValueError) as info:
+        kde_grid(_blob() * 1e-300, grid_size=32, bandwidth=1e10)
+    check_refusal(info.value, "bandwidth")

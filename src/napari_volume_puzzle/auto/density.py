@@ -286,7 +286,11 @@ def select_bandwidth(
     """
     p = _as_points(points, "points")
     w = _as_weights(weights, p.shape[0])
-    return _select_bandwidth(p, rule, w)
+    if not isinstance(rule, str):
+        return _select_bandwidth(p, rule, w)
+    # in units of a power of two near each column's magnitude (exact, see kde_grid)
+    unit = np.ldexp(1.0, np.frexp(np.max(np.abs(p), axis=0))[1] - 1)
+    return _select_bandwidth(p / unit, rule, w) * unit
 
 
 def _select_bandwidth(p: np.ndarray, rule: object, w: np.ndarray | None) -> np.ndarray:
@@ -514,7 +518,11 @@ def kde_grid(
     Raises
     ------
     ValueError
-        For bad arguments (the message names the argument) or degenerate data.
+        For bad arguments (the message names the argument) or degenerate data: also
+        points far from 0 with a tiny spread (a grid cell below 1024 float64 ulps of the
+        grid's coordinates, ~2.3e-13 relative) or whose density leaves the float64 range. Any other finite
+        points are estimated exactly as their rescaled copy would be: the computation
+        runs in units of a power of two near each column's magnitude.
     """
     p = _as_points(points, "points")
     if isinstance(grid_size, bool) or not isinstance(grid_size, (int, np.integer)):
@@ -527,23 +535,49 @@ def kde_grid(
     if margin < 0:
         raise ValueError(f"margin must be >= 0, got {margin}")
     w = _as_weights(weights, p.shape[0])
-    h = _select_bandwidth(p, bandwidth, w)
+    # The estimate is equivariant under scaling each axis, so compute in units of a power
+    # of two near each column's magnitude (exact: no rounding changes), which keeps the
+    # variances, the grid and the densities inside the float64 range for any finite points.
+    exponent = np.frexp(np.max(np.abs(p), axis=0))[1] - 1
+    unit = np.ldexp(1.0, exponent)
+    p = p / unit
+    if isinstance(bandwidth, str):
+        h = _select_bandwidth(p, bandwidth, w)
+    else:
+        with np.errstate(over="ignore", under="ignore"):  # checked below
+            h = _select_bandwidth(p, bandwidth, w) / unit
+        if not (np.isfinite(h).all() and (h >= np.finfo(np.float64).tiny).all()):
+            raise ValueError(
+                f"bandwidth {bandwidth!r} is out of the float64 range relative to the points' magnitude {unit.tolist()}"
+            )
 
-    lo = p.min(axis=0) - margin * h
-    hi = p.max(axis=0) + margin * h
+    with np.errstate(over="ignore"):  # checked below
+        lo = p.min(axis=0) - margin * h
+        hi = p.max(axis=0) + margin * h
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        raise ValueError(
+            f"margin {margin!r} times the bandwidth {(h * unit).tolist()} takes the grid out of the float64 range"
+        )
     if not (hi > lo).all():
         raise ValueError(
             "points: all points coincide along an axis and margin is 0, so the grid "
             "would have zero size; use margin > 0"
         )
     d = (hi - lo) / (g - 1)
+    # nodes that float64 cannot tell apart (points far from 0 with a tiny spread)
+    if not (d > 1024 * np.spacing(np.maximum(np.abs(lo), np.abs(hi)))).all():
+        raise ValueError(
+            "points: their spread is too small relative to their distance from 0 for a float64 grid "
+            f"(cell {(d * unit).tolist()} at coordinates up to {(np.maximum(np.abs(lo), np.abs(hi)) * unit).tolist()}); "
+            "subtract their mean first"
+        )
     rho = float(np.max(d / h))
     if rho > 1.0:
         log.warning(
             "kde_grid: bandwidth %s is narrower than a grid cell %s; the grid cannot "
             "resolve the kernels (increase grid_size)",
-            h.tolist(),
-            d.tolist(),
+            (h * unit).tolist(),
+            (d * unit).tolist(),
         )
     order = _taylor_order(rho)
     from ._density_kernels import taylor_binning
@@ -552,11 +586,18 @@ def kde_grid(
     dens = _hermite_convolve(np.ascontiguousarray(np.moveaxis(moments, 2, 0)), order, d / h)
     np.maximum(dens, 0.0, out=dens)
     top = dens.max()
-    if not top > 0:  # pragma: no cover - cannot happen with positive weights
-        raise ValueError("points: the density is zero everywhere")
+    if not top > 0:  # kernels far narrower than a grid cell (an explicit bandwidth)
+        raise ValueError("points: the density is zero everywhere on the grid (bandwidth far below a grid cell)")
     dens[dens < _FLOOR * top] = 0.0
     dens /= dens.sum() * d[0] * d[1]
 
-    x = lo[0] + d[0] * np.arange(g)
-    y = lo[1] + d[1] * np.arange(g)
-    return DensityGrid(values=dens, x=x, y=y, bandwidth=h.copy())
+    x = (lo[0] + d[0] * np.arange(g)) * unit[0]
+    y = (lo[1] + d[1] * np.arange(g)) * unit[1]
+    with np.errstate(over="ignore", under="ignore"):
+        dens = np.ldexp(dens, -int(exponent.sum()))  # a density: 1 / units^2 (one exact step)
+    if not (dens.max() > 0 and np.isfinite(dens.sum())):
+        raise ValueError(
+            f"points: their spread (about {unit.tolist()} per axis) is so large or small that the density "
+            "(1 / area) leaves the float64 range; rescale the points"
+        )
+    return DensityGrid(values=dens, x=x, y=y, bandwidth=h * unit)
