@@ -179,3 +179,37 @@ def test_kde_bandwidth_out_of_range_for_the_points_is_refused():
     with pytest.raises(ValueError) as info:
         kde_grid(_blob() * 1e-300, grid_size=32, bandwidth=1e10)
     check_refusal(info.value, "bandwidth")
+
+
+@pytest.mark.parametrize(
+    ("content", "kw", "phrase"),
+    [
+        ("label,name\n1,caf\u00e9\n2,na\u00efve\n".encode("latin-1"), {}, "not UTF-8 text"),
+        (b"", {}, "is empty"),
+        (b"\n\n", {}, "is empty"),
+        (b"label,a\n1,2\n2,3,4,5\n", {}, "not a readable CSV"),
+        ("label;a\n1;\u00e9\n".encode(), {"sep": ";", "encoding": "ascii"}, "not ascii text"),
+    ],
+)
+def test_unreadable_csv_files_are_refused_naming_the_file(tmp_path, content, kw, phrase):
+    # found by the CSV fuzzing: pandas' UnicodeDecodeError / EmptyDataError / ParserError
+    from napari_volume_puzzle.data.table import SegmentTableError, read_table
+
+    path = tmp_path / "segments.csv"
+    path.write_bytes(content)
+    with pytest.raises(SegmentTableError) as info:
+        read_table(path, **kw)
+    check_refusal(info.value, "segments.csv")
+    assert phrase in str(info.value)
+    assert path.read_bytes() == content
+
+
+def test_latin1_csv_reads_with_its_encoding(tmp_path):
+    from napari_volume_puzzle.data.table import read_table
+
+    path = tmp_path / "segments.csv"
+    path.write_bytes("label,name,v\n7,caf\u00e9,1.5\n3,na\u00efve,2.5\n".encode("latin-1"))
+    table = read_table(path, encoding="latin-1")
+    np.testing.assert_array_equal(table.ids, np.array([3, 7], np.uint64))
+    assert list(table.frame["name"].astype(str)) == ["na\u00efve", "caf\u00e9"]
+    np.testing.assert_array_equal(table.column("v"), [2.5, 1.5])

@@ -518,11 +518,34 @@ class SegmentTable:
         **kw
             Passed to :func:`pandas.read_csv` (e.g. ``sep="\\t"``).
 
+        Raises
+        ------
+        SegmentTableError
+            Besides the id problems of :meth:`from_dataframe`: a file that is empty, not
+            text in ``encoding`` (default UTF-8) or not parseable as CSV (the message
+            names the file).
+
         Notes
         -----
         An unnamed first column (the index ``DataFrame.to_csv()`` writes by default) is
-        ignored, as napari ignores a DataFrame's index.
+        ignored, as napari ignores a DataFrame's index. Repeated column names in the
+        header are made unique by pandas (``a``, ``a.1``).
         """
+        try:
+            return cls._from_csv(path, label_column, kw)
+        except UnicodeDecodeError as exc:
+            encoding = kw.get("encoding") or "UTF-8"
+            raise SegmentTableError(
+                f"{os.fspath(path)!r} is not {encoding} text ({exc.reason} at byte {exc.start}); "
+                "pass encoding= (e.g. 'latin-1')"
+            ) from None
+        except pd.errors.EmptyDataError:
+            raise SegmentTableError(f"{os.fspath(path)!r} is empty: no header line with column names") from None
+        except pd.errors.ParserError as exc:
+            raise SegmentTableError(f"{os.fspath(path)!r} is not a readable CSV table: {exc}") from None
+
+    @classmethod
+    def _from_csv(cls, path: str | os.PathLike, label_column: str | None, kw: dict[str, Any]) -> SegmentTable:
         header_kw = {k: v for k, v in kw.items() if k not in ("dtype", "nrows")}
         header = pd.read_csv(path, nrows=0, **header_kw)
         columns = [str(c) for c in header.columns]
@@ -530,6 +553,7 @@ class SegmentTable:
             id_col: str | None = label_column
         else:
             id_col = next((c for c in ("label", "index") if c in columns), None)
+        kw = dict(kw)
         dtype = kw.pop("dtype", None)
         if id_col is not None and id_col in columns:
             if dtype is None:
