@@ -14,6 +14,7 @@ import traceback
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from napari_volume_puzzle.auto.density import kde_grid, select_bandwidth
@@ -179,6 +180,40 @@ def test_kde_bandwidth_out_of_range_for_the_points_is_refused():
     with pytest.raises(ValueError) as info:
         kde_grid(_blob() * 1e-300, grid_size=32, bandwidth=1e10)
     check_refusal(info.value, "bandwidth")
+
+
+@pytest.mark.parametrize("spacing", [("1", 1.0, 1.0), (True, 1.0, 1.0), (1.0, "0.5", 2.0)])
+def test_spacing_given_as_text_or_booleans_is_refused(spacing):
+    # found by fuzzing: np.asarray(spacing, float) read "1" as 1.0 and True as 1.0
+    from napari_volume_puzzle.data.measure import SegmentMoments
+
+    with pytest.raises(ValueError) as info:
+        measure_segments(box_labels(), spacing=spacing)
+    check_refusal(info.value, "spacing")
+    with pytest.raises(ValueError) as info:
+        SegmentMoments.from_chunk(box_labels(), spacing=spacing)
+    check_refusal(info.value, "spacing")
+
+
+def test_read_only_labels_and_images_reuse_the_compiled_kernel(tmp_path):
+    # found by fuzzing: every read-only input (a memmap, a read-only array) compiled the
+    # numba kernels a second time (5 to 15 s per dtype)
+    from napari_volume_puzzle.data import measure
+
+    lab = box_labels().astype(np.int32)
+    image = np.linspace(0.0, 1.0, lab.size).reshape(lab.shape)
+    expected = measure_segments(lab, image)
+    compiled = (len(measure._accumulate.signatures), len(measure._run_values.signatures))
+    frozen, frozen_image = lab.copy(), image.copy()
+    frozen.setflags(write=False)
+    frozen_image.setflags(write=False)
+    mapped = np.memmap(tmp_path / "labels.dat", dtype=lab.dtype, mode="w+", shape=lab.shape)
+    mapped[...] = lab
+    mapped.flush()
+    mapped = np.memmap(tmp_path / "labels.dat", dtype=lab.dtype, mode="r", shape=lab.shape)
+    for labels, img in ((frozen, frozen_image), (mapped, image), (lab, frozen_image)):
+        pd.testing.assert_frame_equal(measure_segments(labels, img), expected)
+    assert (len(measure._accumulate.signatures), len(measure._run_values.signatures)) == compiled
 
 
 @pytest.mark.parametrize(

@@ -72,6 +72,8 @@ import numba
 import numpy as np
 import pandas as pd
 
+from .._validate import is_number
+
 __all__ = ["GEOMETRY_COLUMNS", "INTENSITY_COLUMNS", "SegmentMoments", "measure_segments"]
 
 logger = logging.getLogger(__name__)
@@ -470,6 +472,13 @@ def _check_core(core, shape: tuple[int, int, int]) -> tuple[int, int, int, int, 
     return tuple(bounds)  # type: ignore[return-value]
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (no copy)."""
+    view = a.view(np.ndarray)
+    view.setflags(write=False)
+    return view
+
+
 def _empty_frame(dtype: np.dtype, with_image: bool) -> pd.DataFrame:
     columns = list(GEOMETRY_COLUMNS) + (list(INTENSITY_COLUMNS) if with_image else [])
     data = {c: np.empty(0, dtype=np.float64) for c in columns}
@@ -595,6 +604,8 @@ class SegmentMoments:
         """
         labels = _check_labels(labels)
         ndim = labels.ndim
+        if spacing is not None and not all(is_number(v) for v in np.asarray(spacing, dtype=object).reshape(-1)):
+            raise ValueError(f"spacing entries must be numbers (not strings or booleans), got {spacing!r}")
         sp = _check_spacing(spacing, ndim)
         if max(sp) > _MAX_ANISOTROPY * min(sp):
             raise ValueError(
@@ -630,7 +641,9 @@ class SegmentMoments:
                 f"(max coordinate {max_coord:.0f}, {n_core} voxels); split it into chunks"
             )
 
-        lab = np.ascontiguousarray(labels)
+        # read-only views: numba compiles read-only and writable arrays separately, so one
+        # kind for every input (memmaps, read-only arrays) is one compilation per dtype
+        lab = _read_only(np.ascontiguousarray(labels))
         core_view = lab[z0:z1, y0:y1, x0:x1]
         # ids < ~max(65536, voxels / 256): accumulate straight into rows indexed by the
         # id (no pass to find the ids); otherwise find the ids first (sorted runs)
@@ -659,14 +672,14 @@ class SegmentMoments:
         cross = np.zeros((n, N_DIRECTIONS), np.int64)
         has_img = image is not None
         if has_img:
-            img = np.ascontiguousarray(image)
+            img = _read_only(np.ascontiguousarray(image))
             iref = np.zeros(n)
             isum = np.zeros(n)
             isumsq = np.zeros(n)
             imin = np.full(n, np.inf)
             imax = np.full(n, -np.inf)
         else:
-            img = np.zeros((1, 1, 1), np.uint8)
+            img = _read_only(np.zeros((1, 1, 1), np.uint8))
             iref = isum = isumsq = imin = imax = np.zeros(1)
         _accumulate(
             lab, img, has_img, direct, ids, z0, z1, y0, y1, x0, x1, off[0], off[1], off[2],
@@ -971,6 +984,8 @@ def measure_segments(
     ids take one extra scan to collect the sorted ids first.
     """
     labels = _check_labels(labels)
+    if spacing is not None and not all(is_number(v) for v in np.asarray(spacing, dtype=object).reshape(-1)):
+        raise ValueError(f"spacing entries must be numbers (not strings or booleans), got {spacing!r}")
     sp = _check_spacing(spacing, labels.ndim)
     if max(sp) > _MAX_ANISOTROPY * min(sp):
         # the surface-area weights need distinguishable neighbour directions
