@@ -248,3 +248,32 @@ def test_latin1_csv_reads_with_its_encoding(tmp_path):
     np.testing.assert_array_equal(table.ids, np.array([3, 7], np.uint64))
     assert list(table.frame["name"].astype(str)) == ["na\u00efve", "caf\u00e9"]
     np.testing.assert_array_equal(table.column("v"), [2.5, 1.5])
+
+
+@pytest.mark.parametrize(
+    ("array", "phrase"),
+    [
+        ({"__ndarray__": [1.0, 2.0], "shape": [2]}, "needs a 'dtype' string"),  # was read as float64
+        ({"__ndarray__": [1.0], "dtype": [["a", "<f8"]], "shape": [1]}, "needs a 'dtype' string"),  # numpy's ValueError
+        ({"__ndarray__": [], "dtype": "<f8", "shape": [3, 0]}, None),  # a valid empty array
+        ({"__ndarray__": [1.0], "dtype": "<f8", "shape": [2**70, 2**70]}, "values for shape"),  # was OverflowError
+        ({"__ndarray__": [1, 0.5], "dtype": "<i8", "shape": [2]}, "does not fit its dtype"),  # was truncated to 0
+        ({"__ndarray__": [None, 1.0], "dtype": "<f8", "shape": [2]}, "does not fit its dtype"),  # was NaN
+        ({"__ndarray__": [[1.0], [2.0]], "dtype": "<f8", "shape": [2]}, "does not fit its dtype"),  # was flattened
+        ({"__ndarray__": [2, 0], "dtype": "|b1", "shape": [2]}, "does not fit its dtype"),  # was True
+        ({"__ndarray__": ["1"], "dtype": "<i8", "shape": [1]}, "does not fit its dtype"),  # was parsed
+        ({"__ndarray__": [1e300], "dtype": "<f4", "shape": [1]}, "out of the range of float32"),  # was inf
+        ({"__ndarray__": ["nan", "-inf", 2], "dtype": "<f8", "shape": [3]}, None),
+    ],
+)
+def test_decoded_arrays_take_only_values_of_their_dtype(array, phrase):
+    from napari_volume_puzzle import _serialize as js
+
+    if phrase is None:
+        out = js.decode_array(array, "doc['a']")
+        assert out.dtype == np.dtype(array["dtype"]) and out.shape == tuple(array["shape"])
+        return
+    with pytest.raises(js.SchemaError) as info:
+        js.decode_array(array, "doc['a']")
+    check_refusal(info.value, "doc['a']")
+    assert phrase in str(info.value)

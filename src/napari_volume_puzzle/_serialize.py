@@ -285,30 +285,49 @@ def get(
 
 
 def decode_array(d: Any, where: str = "array") -> np.ndarray:
-    """The array of :func:`encode_array`, with its dtype, shape and size checked."""
+    """The array of :func:`encode_array`, with its dtype, shape, size and the JSON type of
+    every value checked (booleans for ``|b1``, integers for integer dtypes, numbers or
+    ``"nan"`` / ``"inf"`` / ``"-inf"`` for floats, in range of the dtype)."""
     if not isinstance(d, dict) or "__ndarray__" not in d:
         raise SchemaError(
             f"{where} must be an encoded array ({{'__ndarray__': ..., 'dtype': ..., "
             f"'shape': ...}}), got {type(d).__name__}"
         )
+    name = d.get("dtype")
+    if not isinstance(name, str):  # np.dtype(None) is float64, np.dtype([...]) a record
+        raise SchemaError(f"{where} needs a 'dtype' string (e.g. '<f8'), got {name!r:.60}")
     try:
-        dtype = np.dtype(d.get("dtype"))
-    except TypeError:
-        raise SchemaError(f"{where} has an unknown dtype {d.get('dtype')!r}") from None
+        dtype = np.dtype(name)
+    except (TypeError, ValueError):
+        raise SchemaError(f"{where} has an unknown dtype {name!r:.60}") from None
     if dtype.kind not in "biuf":
         raise SchemaError(f"{where} has dtype {dtype}, expected numbers or booleans")
     shape = d.get("shape")
     if not (isinstance(shape, list) and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape)):
-        raise SchemaError(f"{where} has a bad shape {shape!r}")
+        raise SchemaError(f"{where} has a bad shape {shape!r:.60}")
     values = d["__ndarray__"]
     if not isinstance(values, list):
         raise SchemaError(f"{where} values must be a list, got {type(values).__name__}")
-    size = int(np.prod(shape, dtype=np.int64))
+    size = math.prod(shape)  # Python integers: no overflow for absurd shapes
     if len(values) != size:
         raise SchemaError(f"{where} has {len(values)} values for shape {tuple(shape)} ({size} expected)")
+    # the JSON types each dtype is written with: numpy would also take (and silently
+    # convert) None, strings, nested lists, or 0.5 for an integer
+    types = set(map(type, values))
+    allowed = {"b": {bool}, "i": {int}, "u": {int}, "f": {int, float, str}}[dtype.kind]
+    specials = ("nan", "inf", "-inf")
+    texts = {v for v in values if isinstance(v, str)} if str in types else set()
+    if not types <= allowed or not texts <= set(specials):
+        odd = next(v for v in values if type(v) not in allowed or (isinstance(v, str) and v not in specials))
+        raise SchemaError(f"{where} has a value that does not fit its dtype {dtype}: {odd!r:.60}")
     try:
         if dtype.kind == "f":
-            values = [float(v) if isinstance(v, str) else v for v in values]
+            exact = np.array([float(v) if isinstance(v, str) else v for v in values], dtype=np.float64)
+            with np.errstate(over="ignore"):  # checked on the next line
+                out = exact.astype(dtype)
+            if not np.array_equal(np.isfinite(out), np.isfinite(exact)):
+                raise OverflowError(f"a value is out of the range of {dtype}")
+            return out.reshape(shape)
         return np.array(values, dtype=dtype).reshape(shape)
     except (TypeError, ValueError, OverflowError) as err:
         raise SchemaError(f"{where} has values that are not {dtype}: {err}") from None
