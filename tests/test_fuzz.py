@@ -10,6 +10,7 @@ summary prints how many (``fuzz_tally`` in ``conftest.py``).
 
 from __future__ import annotations
 
+import json
 import traceback
 from pathlib import Path
 
@@ -277,3 +278,63 @@ def test_decoded_arrays_take_only_values_of_their_dtype(array, phrase):
         js.decode_array(array, "doc['a']")
     check_refusal(info.value, "doc['a']")
     assert phrase in str(info.value)
+
+
+def _small_result():
+    from napari_volume_puzzle.auto.pipeline import auto_transfer_function
+
+    rng = np.random.default_rng(5)
+    df = pd.DataFrame({"label": np.arange(1, 16, dtype=np.uint64) * 7, "a": rng.normal(size=15)})
+    df["b"] = np.r_[rng.normal(size=10), rng.normal(size=5) + 6]
+    return auto_transfer_function(df, method="pca", grid_size=16)
+
+
+def _set(doc, path, value):
+    node = doc
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value(node[path[-1]]) if callable(value) else value
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "key"),
+    [
+        (("peak", "__ndarray__", 0), lambda v: 99, "peak"),
+        (("peak", "dtype"), "<f8", "peak"),
+        (("used", "__ndarray__", 0), False, "peak"),  # an unused segment that has a peak
+        (("sigma", "__ndarray__", 1), 1.5, "sigma"),
+        (("rgba", "__ndarray__", 3), 0.123, "rgba"),  # colours that are not the transfer function's
+        (("transfer", "peak_opacity"), lambda v: v + [1.0], "transfer"),
+        (("transfer", "peak_colors"), lambda v: v + [[0.0, 0.0, 0.0]], "transfer"),
+        (("complex", "ascending", "__ndarray__", 0), 50, "complex"),
+        (("complex", "maxima", "__ndarray__", 0), 16, "complex"),
+        (("density", "x", "__ndarray__", 1), -1e9, "density"),
+        (("density", "values", "shape"), [8, 32], "density"),
+        (("segment_ids", 1), 7, "segment_ids"),
+    ],
+)
+def test_inconsistent_saved_results_are_refused_naming_the_key(tmp_path, path, value, key):
+    # found by fuzzing: each of these edits loaded, and failed later (recolor, plots, painting)
+    from napari_volume_puzzle.auto.pipeline import load_result
+
+    doc = json.loads(_small_result().to_json())
+    _set(doc, path, value)
+    file = tmp_path / "edited.json"
+    file.write_text(json.dumps(doc))
+    with pytest.raises(ValueError) as info:
+        load_result(file)
+    check_refusal(info.value, "edited.json")
+    assert f"[{key!r}]" in str(info.value)
+
+
+def test_an_unedited_saved_result_still_loads_exactly(tmp_path):
+    from napari_volume_puzzle.auto.pipeline import load_result
+
+    result = _small_result()
+    result.save(tmp_path / "r.json")
+    loaded = load_result(tmp_path / "r.json")
+    for key in ("segment_ids", "used", "embedding", "peak", "valley", "sigma", "d_peak", "d_valley", "rgba"):
+        np.testing.assert_array_equal(getattr(loaded, key), getattr(result, key))
+        assert getattr(loaded, key).dtype == getattr(result, key).dtype
+    np.testing.assert_array_equal(loaded.density.values, result.density.values)
+    assert loaded.transfer == result.transfer and loaded.params == result.params

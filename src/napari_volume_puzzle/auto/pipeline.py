@@ -212,16 +212,19 @@ class AutoResult:
             arrays[key] = arr
         from ..transfer import transfer_function_from_dict
 
-        transfer = transfer_function_from_dict(js.get(d, "transfer", "dict", where=where))
+        transfer = transfer_function_from_dict(js.get(d, "transfer", "dict", where=where), f"{where}['transfer']")
         if not isinstance(transfer, AutoTransferFunction):
             raise js.SchemaError(f"{where}['transfer'] must be an automatic transfer function")
         attributes = js.get(d, "attributes", "list", where=where)
         if not all(isinstance(a, str) for a in attributes):
             raise js.SchemaError(f"{where}['attributes'] must be a list of column names")
+        density = _dec_dataclass(DensityGrid, js.get(d, "density", "dict", where=where), f"{where}['density']")
+        msc = _dec_dataclass(MorseSmaleComplex, js.get(d, "complex", "dict", where=where), f"{where}['complex']")
+        _check_loaded(segment_ids, arrays, density, msc, transfer, where)
         return cls(
             segment_ids=segment_ids,
-            density=_dec_dataclass(DensityGrid, js.get(d, "density", "dict", where=where), f"{where}['density']"),
-            complex=_dec_dataclass(MorseSmaleComplex, js.get(d, "complex", "dict", where=where), f"{where}['complex']"),
+            density=density,
+            complex=msc,
             transfer=transfer,
             attributes=list(attributes),
             params=AutoParams.from_dict(js.get(d, "params", "dict", where=where), f"{where}['params']"),
@@ -246,6 +249,70 @@ def load_result(path: str | os.PathLike[str]) -> AutoResult:
 
 
 # ---------------------------------------------------------------------- JSON helpers
+def _check_loaded(ids: np.ndarray, a: dict[str, np.ndarray], density: Any, msc: Any, transfer: Any, where: str) -> None:
+    """Refuse a loaded result whose parts do not fit together (each problem names its key).
+
+    What a computed result always satisfies: dtypes, index ranges (peaks, valleys and basins
+    of the complex, extrema on the grid), sigma in [0, 1] and RGBA in [0, 1] for the used
+    segments, a finite non-negative density on an increasing grid, as many peak colours as
+    peaks, and the stored RGBA equal to the transfer function evaluated at sigma and peak.
+    """
+
+    def fail(key: str, text: str) -> None:
+        raise js.SchemaError(f"{where}[{key!r}] {text}")
+
+    if len(np.unique(ids)) != len(ids) or (ids == 0).any():
+        fail("segment_ids", "must be distinct non-zero ids")
+    kinds = {"used": "b", "peak": "iu", "valley": "iu"}
+    for key, arr in a.items():
+        if arr.dtype.kind not in kinds.get(key, "f"):
+            fail(
+                key,
+                f"has dtype {arr.dtype}, expected {'booleans' if key == 'used' else 'integers' if key in kinds else 'floats'}",
+            )
+    used = a["used"]
+    values = density.values
+    if not (isinstance(values, np.ndarray) and values.ndim == 2 and min(values.shape) >= 2):
+        fail("density", "values must be a 2D grid of at least 2 x 2 nodes")
+    if values.dtype.kind != "f" or not (np.isfinite(values).all() and (values >= 0).all()):
+        fail("density", "values must be finite and non-negative")
+    for axis, key in enumerate(("x", "y")):
+        nodes = np.asarray(getattr(density, key))
+        if nodes.shape != (values.shape[axis],) or not (np.isfinite(nodes).all() and (np.diff(nodes) > 0).all()):
+            fail("density", f"{key} must be {values.shape[axis]} finite increasing node coordinates")
+    h = np.asarray(density.bandwidth)
+    if h.shape != (2,) or h.dtype.kind != "f" or not (np.isfinite(h).all() and (h > 0).all()):
+        fail("density", "bandwidth must be 2 positive numbers")
+    counts = {}
+    for key in ("maxima", "minima"):
+        ext = np.asarray(getattr(msc, key))
+        if ext.ndim != 2 or ext.shape[1] != 2 or ext.shape[0] < 1 or ext.dtype.kind not in "iu":
+            fail("complex", f"{key} must be (m, 2) grid indices, m >= 1")
+        if not ((ext >= 0) & (ext < np.array(values.shape))).all():
+            fail("complex", f"{key} must lie on the density grid")
+        counts[key] = ext.shape[0]
+    for key, n_ext in (("ascending", counts["maxima"]), ("descending", counts["minima"])):
+        basin = np.asarray(getattr(msc, key))
+        if basin.shape != values.shape or basin.dtype.kind not in "iu" or not ((basin >= 0) & (basin < n_ext)).all():
+            fail("complex", f"{key} must index the extrema at every node of the density grid")
+    if transfer.n_peaks != counts["maxima"]:
+        fail("transfer", f"has {transfer.n_peaks} peak colours for {counts['maxima']} peaks")
+    for key, n_ext in (("peak", counts["maxima"]), ("valley", counts["minima"])):
+        idx = a[key]
+        if not ((idx[used] >= 0) & (idx[used] < n_ext)).all() or not (idx[~used] == -1).all():
+            fail(key, f"must be in [0, {n_ext}) for used segments and -1 for the others")
+    sigma = a["sigma"][used]
+    if not ((sigma >= 0) & (sigma <= 1)).all():
+        fail("sigma", "must be in [0, 1] for used segments")
+    if not np.isfinite(a["embedding"][used]).all():
+        fail("embedding", "must be finite for used segments")
+    rgba = a["rgba"]
+    if not (np.isfinite(rgba).all() and (rgba >= 0).all() and (rgba <= 1).all()):
+        fail("rgba", "must be in [0, 1]")
+    if not np.allclose(rgba, transfer.evaluate(a["sigma"], a["peak"]), rtol=0, atol=1e-6):
+        fail("rgba", "does not match the transfer function at sigma and peak")
+
+
 def _enc_dataclass(obj: Any) -> dict[str, Any]:
     out = {}
     for f in dataclasses.fields(obj):
