@@ -306,6 +306,7 @@ def _set(doc, path, value):
         (("rgba", "__ndarray__", 3), 0.123, "rgba"),  # colours that are not the transfer function's
         (("transfer", "peak_opacity"), lambda v: v + [1.0], "transfer"),
         (("transfer", "peak_colors"), lambda v: v + [[0.0, 0.0, 0.0]], "transfer"),
+        (("transfer", "type"), "transfer-1d", "transfer"),
         (("complex", "ascending", "__ndarray__", 0), 50, "complex"),
         (("complex", "maxima", "__ndarray__", 0), 16, "complex"),
         (("density", "x", "__ndarray__", 1), -1e9, "density"),

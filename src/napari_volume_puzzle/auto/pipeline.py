@@ -212,7 +212,12 @@ class AutoResult:
             arrays[key] = arr
         from ..transfer import transfer_function_from_dict
 
-        transfer = transfer_function_from_dict(js.get(d, "transfer", "dict", where=where), f"{where}['transfer']")
+        try:
+            transfer = transfer_function_from_dict(js.get(d, "transfer", "dict", where=where), f"{where}['transfer']")
+        except js.SchemaError as err:
+            if f"{where}['transfer']" in str(err):
+                raise
+            raise js.SchemaError(f"{where}['transfer']: {err}") from None
         if not isinstance(transfer, AutoTransferFunction):
             raise js.SchemaError(f"{where}['transfer'] must be an automatic transfer function")
         attributes = js.get(d, "attributes", "list", where=where)
