@@ -217,6 +217,27 @@ def test_read_only_labels_and_images_reuse_the_compiled_kernel(tmp_path):
     assert (len(measure._accumulate.signatures), len(measure._run_values.signatures)) == compiled
 
 
+@pytest.mark.parametrize("k", [-900, -500, 500, 1000])
+def test_pca_of_attributes_of_any_magnitude_is_the_scaled_projection(k):
+    # found by fuzzing unstandardised tables: X^T X overflowed and eigh raised numpy's
+    # LinAlgError "Eigenvalues did not converge"
+    from napari_volume_puzzle.auto.projection import project
+
+    X = np.random.default_rng(2).normal(size=(40, 3)) * [3.0, 1.0, 0.2]
+    base = project(X, "pca")
+    np.testing.assert_array_equal(project(np.ldexp(X, k), "pca"), np.ldexp(base, k))
+
+
+def test_pca_whose_scores_leave_float64_is_refused():
+    from napari_volume_puzzle.auto.projection import project
+
+    X = np.random.default_rng(2).uniform(-1.0, 1.0, size=(40, 3)) * 1.7e308
+    with pytest.raises(ValueError) as info:
+        project(X, "pca")
+    check_refusal(info.value, "X")
+    assert "not finite" in str(info.value)
+
+
 @pytest.mark.parametrize(
     ("content", "kw", "phrase"),
     [

@@ -392,12 +392,22 @@ def project(
         log.info("%s: fitting on %d of %d rows, placing the rest", method, sub, n)
 
     if method == "pca":
-        Y = _pca(Xf, int(n_components), fit_rows)
+        # PCA is linear: far from 1 (where X^T X leaves float64, and eigh fails) compute
+        # in units of a power of two near max |X| (exact) and scale the scores back
+        e = int(np.frexp(np.max(np.abs(Xf)))[1]) if Xf.size else 0
+        e = e if abs(e) > 400 else 0
+        with np.errstate(over="ignore"):  # checked below
+            Y = np.ldexp(_pca(np.ldexp(Xf, -e), int(n_components), fit_rows), e)
     elif method == "umap":
         Y = _umap(Xf, seed, fit_rows, n_jobs, dict(full))
     else:
         Y = _tsne(Xf, seed, fit_rows, n_jobs, dict(full))
     Y = np.ascontiguousarray(Y, dtype=np.float64)
+    if not np.isfinite(Y).all():
+        raise ValueError(
+            f"X: the {method} projection is not finite (values up to {np.max(np.abs(Xf)):.3g} leave the float64 "
+            "range); standardise the attributes"
+        )
 
     if cache:
         stored = Y.copy()
