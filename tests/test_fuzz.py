@@ -151,15 +151,15 @@ def test_kde_of_huge_and_tiny_coordinates_is_the_scaled_estimate(bandwidth):
     np.testing.assert_array_equal(got.bandwidth, np.ldexp(base.bandwidth, k))
 
 
-def test_kde_of_points_spread_over_1e300_in_one_axis():
-    pts = _blob() * np.array([1e300, 1.0])
+def test_kde_of_points_spread_over_1e250_in_one_axis():
+    pts = _blob() * np.array([1e250, 1.0])
     base = kde_grid(_blob(), grid_size=32)
     got = kde_grid(pts, grid_size=32)
     # not a power of two: the same estimate up to FFT round-off (relative to the peak)
-    np.testing.assert_allclose(got.values * 1e300, base.values, rtol=1e-12, atol=1e-13 * base.values.max())
-    np.testing.assert_allclose(got.x / 1e300, base.x, rtol=1e-12)
+    np.testing.assert_allclose(got.values * 1e250, base.values, rtol=1e-12, atol=1e-13 * base.values.max())
+    np.testing.assert_allclose(got.x / 1e250, base.x, rtol=1e-12)
     assert np.isfinite(got.values).all()
-    np.testing.assert_allclose(select_bandwidth(pts), select_bandwidth(_blob()) * [1e300, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(select_bandwidth(pts), select_bandwidth(_blob()) * [1e250, 1.0], rtol=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -168,6 +168,7 @@ def test_kde_of_points_spread_over_1e300_in_one_axis():
         1e300 + _blob() * 1e290,  # density ~1e-580: below float64
         _blob() * 1e300,
         _blob() * 1e-300,  # density ~1e600: above float64
+        _blob() * [1e300, 1.0],  # density ~1e-300: its tails (1e-12 of the peak) below normal floats
         1e16 + _blob(),  # grid nodes float64 cannot tell apart
     ],
 )

@@ -595,7 +595,8 @@ def kde_grid(
     y = (lo[1] + d[1] * np.arange(g)) * unit[1]
     with np.errstate(over="ignore", under="ignore"):
         dens = np.ldexp(dens, -int(exponent.sum()))  # a density: 1 / units^2 (one exact step)
-    if not (dens.max() > 0 and np.isfinite(dens.sum())):
+    # every kept value (down to _FLOOR of the peak) a normal float: full precision
+    if not (dens.max() >= np.finfo(np.float64).tiny / _FLOOR and np.isfinite(dens.sum())):
         raise ValueError(
             f"points: their spread (about {unit.tolist()} per axis) is so large or small that the density "
             "(1 / area) leaves the float64 range; rescale the points"
