@@ -239,6 +239,48 @@ def test_pca_whose_scores_leave_float64_is_refused():
     assert "not finite" in str(info.value)
 
 
+@pytest.mark.parametrize("interpolation", ["geodesic", "linear"])
+def test_automatic_run_on_huge_attributes_is_the_scaled_run(interpolation):
+    # found by fuzzing unstandardised tables: arc lengths of ~1e155 squared overflowed,
+    # d_peak became inf and sigma 0 (silently); now every stage is exactly equivariant
+    from napari_volume_puzzle.auto.pipeline import auto_transfer_function
+
+    rng = np.random.default_rng(4)
+    df = pd.DataFrame({"label": np.arange(1, 41, dtype=np.uint64), "a": rng.normal(size=40)})
+    df["b"] = np.r_[rng.normal(size=25), rng.normal(size=15) + 5]
+    k = 400  # attributes ~1e120: the density (~1e-240) is still a normal float
+    big = df.assign(a=np.ldexp(df["a"], k), b=np.ldexp(df["b"], k))
+    kw = dict(method="pca", grid_size=32, standardize=None, interpolation=interpolation)
+    base, got = auto_transfer_function(df, **kw), auto_transfer_function(big, **kw)
+    np.testing.assert_array_equal(got.embedding, np.ldexp(base.embedding, k))
+    np.testing.assert_array_equal(got.density.values, np.ldexp(base.density.values, -2 * k))
+    for key in ("sigma", "peak", "valley", "rgba"):
+        np.testing.assert_array_equal(getattr(got, key), getattr(base, key))
+    for key in ("d_peak", "d_valley"):
+        np.testing.assert_array_equal(getattr(got, key), np.ldexp(getattr(base, key), k))
+    assert np.isfinite(got.d_peak).all()
+
+
+@pytest.mark.parametrize("k", [-600, 600])
+def test_sigma_field_of_any_spacing_is_the_scaled_field(k):
+    from napari_volume_puzzle.auto.geodesic import geodesic_sigma, sigma_field
+    from napari_volume_puzzle.auto.morse import morse_smale
+
+    pts = np.r_[_blob(1), _blob(2) + 4]
+    d = kde_grid(pts, grid_size=24)
+    msc = morse_smale(d.values, persistence=0.05)
+    args = (d.values, msc.maxima, msc.minima, msc.ascending, msc.descending)
+    base = sigma_field(*args, spacing=d.spacing)
+    got = sigma_field(*args, spacing=tuple(np.ldexp(d.spacing, k)))
+    np.testing.assert_array_equal(got.sigma, base.sigma)
+    np.testing.assert_array_equal(got.d_peak, np.ldexp(base.d_peak, k))
+    coords = d.to_grid(pts)
+    one = geodesic_sigma(coords, *args, spacing=d.spacing, field=base, per_sample="none")
+    two = geodesic_sigma(coords, *args, spacing=tuple(np.ldexp(d.spacing, k)), field=got, per_sample="none")
+    np.testing.assert_array_equal(two.sigma, one.sigma)
+    np.testing.assert_array_equal(two.d_valley, np.ldexp(one.d_valley, k))
+
+
 @pytest.mark.parametrize(
     ("content", "kw", "phrase"),
     [

@@ -83,7 +83,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -280,6 +280,11 @@ class _Flow:
 
 def _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step) -> _Flow:
     f = _check_values(values)
+    # streamlines follow the gradient's direction only: far from 1 (where the squared
+    # gradients leave float64), use f in units of a power of two near its maximum (exact)
+    e = int(np.frexp(np.max(np.abs(f)))[1])
+    if abs(e) > 64:
+        f = np.ldexp(f, -e)
     shape = f.shape
     dx, dy = _check_spacing(spacing)
     mx, mn = _check_extrema(maxima, minima, shape)
@@ -316,6 +321,26 @@ def _on_boundary(nodes: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 def _nearest_node(q: np.ndarray) -> np.ndarray:
     """Nearest node index of in-box coordinates (halves round up, as in the kernels)."""
     return np.floor(q + 0.5).astype(np.int64)
+
+
+def _length_unit(spacing: Any) -> tuple[int, tuple[float, float]]:
+    """``(e, spacing / 2**e)``: arc lengths are homogeneous in the spacing, so far from 1
+    (where squared lengths leave float64) they are measured in units of ``2**e`` (exact)."""
+    sp = _check_spacing(spacing)
+    e = int(np.frexp(max(sp))[1])
+    if abs(e) <= 64:
+        return 0, sp
+    return e, (float(np.ldexp(sp[0], -e)), float(np.ldexp(sp[1], -e)))
+
+
+def _lengths_times(res: SigmaResult, e: int) -> SigmaResult:
+    """``res`` with its arc lengths multiplied by ``2**e`` (sigma is a ratio: unchanged)."""
+    with np.errstate(over="ignore"):
+        return replace(
+            res,
+            d_peak=np.ldexp(np.asarray(res.d_peak, dtype=np.float64), e),
+            d_valley=np.ldexp(np.asarray(res.d_valley, dtype=np.float64), e),
+        )
 
 
 def _sigma_from(d_peak: np.ndarray, d_valley: np.ndarray) -> np.ndarray:
@@ -416,7 +441,8 @@ def sigma_field(
         Per node, index into ``maxima`` (``minima``) of its ascending
         (descending) manifold.
     spacing : float or (dx, dy)
-        Grid spacing in embedding units.
+        Grid spacing in embedding units, any magnitude (far from 1 the arc lengths
+        are measured in units of a power of two near it: exact, no overflow).
     step : float
         RK4 step in grid cells.
     max_steps : int, optional
@@ -443,6 +469,13 @@ def sigma_field(
     ValueError
         On malformed input; the message names the argument.
     """
+    e, spacing = _length_unit(spacing)
+    if e:
+        return _lengths_times(
+            sigma_field(values, maxima, minima, ascending, descending, spacing=spacing, step=step,
+                        max_steps=max_steps, grad_tol=grad_tol, max_step=max_step),
+            e,
+        )  # fmt: skip
     flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step)
     d_p, d_v, p, v = _trace_nodes(flow, None)
     shape = flow.shape
@@ -531,6 +564,17 @@ def geodesic_sigma(
         raise ValueError(f"auto_threshold must be a number in [0, 1], got {auto_threshold!r}") from None
     if not 0.0 <= thr <= 1.0:
         raise ValueError(f"auto_threshold must be a number in [0, 1], got {auto_threshold!r}")
+    e, spacing = _length_unit(spacing)
+    if e:
+        fld = (
+            None if field is None else _lengths_times(_check_field(field, np.shape(getattr(field, "sigma", None))), -e)
+        )
+        return _lengths_times(
+            geodesic_sigma(coords, values, maxima, minima, ascending, descending, spacing=spacing, step=step,
+                           max_steps=max_steps, per_sample=per_sample, grad_tol=grad_tol, field=fld,
+                           max_step=max_step, auto_threshold=auto_threshold),
+            e,
+        )  # fmt: skip
     flow = _make_flow(values, maxima, minima, ascending, descending, spacing, step, max_steps, grad_tol, max_step)
     shape = flow.shape
     pts = _check_coords(coords, shape)
@@ -641,7 +685,10 @@ def linear_sigma(
     if asc_arr.ndim != 2 or asc_arr.shape[0] < 1 or asc_arr.shape[1] < 1:
         raise ValueError(f"ascending must be a 2-D (G0, G1) label array, got shape {asc_arr.shape}")
     shape = (int(asc_arr.shape[0]), int(asc_arr.shape[1]))
-    dx, dy = _check_spacing(spacing)
+    e, (dx, dy) = _length_unit(spacing)
+    if e:
+        scaled = linear_sigma(coords, maxima, minima, ascending, descending, spacing=(dx, dy), peak=peak, valley=valley)
+        return _lengths_times(scaled, e)
     mx, mn = _check_extrema(maxima, minima, shape)
     asc = _check_labels(asc_arr, "ascending", shape, mx.shape[0], "maxima")
     desc = _check_labels(descending, "descending", shape, mn.shape[0], "minima")
