@@ -54,3 +54,28 @@ def dominant_mask(img: np.ndarray, channel: int, margin: int = 40) -> np.ndarray
 def real_data() -> Path:
     """The folder of vendored real segmentations (``tests/data``)."""
     return DATA
+
+
+# --------------------------------------------------------------------------- fuzz tally
+# tests/test_fuzz.py counts the inputs it tried (per suite and outcome) in this Counter;
+# the terminal summary prints it, whatever the output capture.
+_FUZZ_TALLY = pytest.StashKey[dict]()
+
+
+@pytest.fixture(scope="session")
+def fuzz_tally(pytestconfig) -> dict:
+    """``{(suite, outcome): count}`` of the fuzzed inputs, printed at the end of the run."""
+    return pytestconfig.stash.setdefault(_FUZZ_TALLY, {})
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
+    tally = config.stash.get(_FUZZ_TALLY, None)
+    if not tally:
+        return
+    terminalreporter.write_sep("-", "fuzzed inputs")
+    suites = sorted({suite for suite, _ in tally})
+    for suite in suites:
+        parts = {outcome: n for (s, outcome), n in tally.items() if s == suite}
+        detail = ", ".join(f"{n} {outcome}" for outcome, n in sorted(parts.items()))
+        terminalreporter.write_line(f"{suite}: {sum(parts.values())} inputs ({detail})")
+    terminalreporter.write_line(f"total: {sum(tally.values())} inputs tried")
