@@ -65,7 +65,7 @@ import itertools
 import logging
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -138,6 +138,15 @@ _MAX_SLABS = 8
 # The largest value a per-segment second-moment sum may reach (int64 safety margin).
 _SUM_LIMIT = 2.0**62
 
+# Largest ratio of the largest to the smallest spacing entry: beyond it the 26 neighbour
+# directions of the surface estimator are too close for the spherical Voronoi weights.
+_MAX_ANISOTROPY = 1e6
+# to_dataframe computes with the spacing divided by a power of two when its largest
+# entry is outside [2**-_SCALE_FREE, 2**_SCALE_FREE] (exact, so only the range changes)
+_SCALE_FREE = 20
+# the columns that scale with the spacing, and their physical dimension
+_LENGTH_COLUMNS = ("centroid_z", "centroid_y", "centroid_x", "extent_z", "extent_y", "extent_x", "length", "diameter")
+
 
 # --------------------------------------------------------------------------- utilities
 
@@ -158,7 +167,9 @@ def _crofton_factors(spacing: tuple[float, float, float]) -> np.ndarray:
     vectors = _OFFSETS * s  # (26, 3) physical neighbour vectors
     norms = np.linalg.norm(vectors, axis=1)
     units = vectors / norms[:, None]
-    areas = SphericalVoronoi(units).calculate_areas()  # sums to 4 pi
+    # directions closer than 1e-9 radians are only refused (as duplicates) for spacing
+    # more anisotropic than _MAX_ANISOTROPY, which the public functions reject first
+    areas = SphericalVoronoi(units, threshold=1e-9).calculate_areas()  # sums to 4 pi
     weights = np.zeros(N_DIRECTIONS)
     np.add.at(weights, _OFFSET_DIRECTION, areas / (4.0 * np.pi))
     dir_norms = np.linalg.norm(_DIRECTIONS * s, axis=1)
@@ -202,6 +213,13 @@ def _check_core(core, shape: tuple[int, int, int]) -> tuple[int, int, int, int, 
             stop = start
         bounds += [start, stop]
     return tuple(bounds)  # type: ignore[return-value]
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (no copy)."""
+    view = a.view(np.ndarray)
+    view.setflags(write=False)
+    return view
 
 
 def _empty_frame(dtype: np.dtype, with_image: bool) -> pd.DataFrame:
@@ -316,7 +334,8 @@ class SegmentMoments:
         ------
         ValueError
             For a non-integer ``labels``, an ``image`` of another shape or a non-real
-            dtype, bad ``spacing``/``offset``/``core``, or a chunk whose second-moment
+            dtype, bad ``spacing``/``offset``/``core`` (a spacing whose largest entry
+            exceeds 1e6 times its smallest is refused), or a chunk whose second-moment
             sums could overflow int64 (global coordinate ``c`` and ``m`` core voxels
             with ``c^2 m >= 2^62``).
 
@@ -336,7 +355,14 @@ class SegmentMoments:
         """
         labels = v.as_label_volume(labels, "labels", ndims=(2, 3))
         ndim = labels.ndim
+        if spacing is not None and not all(v.is_number(x) for x in np.asarray(spacing, dtype=object).reshape(-1)):
+            raise ValueError(f"spacing entries must be numbers (not strings or booleans), got {spacing!r}")
         sp = _spacing_zyx(spacing, ndim)
+        if max(sp) > _MAX_ANISOTROPY * min(sp):
+            raise ValueError(
+                f"spacing {spacing!r} is too anisotropic: its largest entry is {max(sp) / min(sp):.10g} times the "
+                f"smallest (at most {_MAX_ANISOTROPY:.0e}; for 2D labels the slab is 1 unit thick)"
+            )
         if image is not None:
             image = _check_image(image, labels.shape)
         if ndim == 2:
@@ -368,7 +394,9 @@ class SegmentMoments:
                 f"(max coordinate {max_coord:.0f}, {n_core} voxels); split it into chunks"
             )
 
-        lab = np.ascontiguousarray(labels)
+        # read-only views: numba compiles read-only and writable arrays separately, so one
+        # kind for every input (memmaps, read-only arrays) is one compilation per dtype
+        lab = _read_only(np.ascontiguousarray(labels))
         core_view = lab[z0:z1, y0:y1, x0:x1]
         # ids < ~max(65536, voxels / 256): accumulate straight into rows indexed by the
         # id (no pass to find the ids); otherwise find the ids first (sorted runs)
@@ -397,14 +425,14 @@ class SegmentMoments:
         cross = np.zeros((n, N_DIRECTIONS), np.int64)
         has_img = image is not None
         if has_img:
-            img = np.ascontiguousarray(image)
+            img = _read_only(np.ascontiguousarray(image))
             iref = np.zeros(n)
             isum = np.zeros(n)
             isumsq = np.zeros(n)
             imin = np.full(n, np.inf)
             imax = np.full(n, -np.inf)
         else:
-            img = np.zeros((1, 1, 1), np.uint8)
+            img = _read_only(np.zeros((1, 1, 1), np.uint8))
             iref = isum = isumsq = imin = imax = np.zeros(1)
         K.accumulate(
             lab, img, has_img, direct, ids, z0, z1, y0, y1, x0, x1, off[0], off[1], off[2],
@@ -548,6 +576,12 @@ class SegmentMoments:
         """
         if self.n_segments == 0:
             return _empty_frame(self.ids.dtype, self.has_image)
+        k = int(np.frexp(max(self.spacing))[1])
+        if abs(k) > _SCALE_FREE:
+            # far from 1, the products of the spacing (volumes, second moments) leave the
+            # float64 range: measure in units of 2**k (exact) and scale the columns back
+            sz, sy, sx = (float(np.ldexp(s, -k)) for s in self.spacing)
+            return _scaled_back(replace(self, spacing=(sz, sy, sx)), k)
         s = np.asarray(self.spacing)
         centroid, cov = self.covariance()
         evals, evecs = np.linalg.eigh(cov)  # ascending
@@ -582,11 +616,37 @@ class SegmentMoments:
                 ref, isum, isumsq, imin, imax = self._intensity()
                 n = self.count.astype(np.float64)
                 m = isum / n
-                data["intensity_mean"] = ref + m
-                data["intensity_std"] = np.sqrt(np.maximum(isumsq / n - m * m, 0.0))
-                data["intensity_min"] = imin.copy()
-                data["intensity_max"] = imax.copy()
+                mean = ref + m
+                std = np.sqrt(np.maximum(isumsq / n - m * m, 0.0))
+                # a NaN or infinite intensity (or sums beyond float64): NaN, whatever the
+                # voxel order made of the shifted sums
+                bad = ~(np.isfinite(mean) & np.isfinite(std))
+                data["intensity_mean"] = np.where(bad, np.nan, mean)
+                data["intensity_std"] = np.where(bad, np.nan, std)
+                # min / max skip NaN; a segment whose intensities are all NaN has none
+                no_value = ~(imin <= imax)
+                data["intensity_min"] = np.where(no_value, np.nan, imin)
+                data["intensity_max"] = np.where(no_value, np.nan, imax)
         return pd.DataFrame(data)
+
+
+def _scaled_back(moments: SegmentMoments, k: int) -> pd.DataFrame:
+    """The table of ``moments`` (measured in units of ``2**k``) in the original units."""
+    frame = moments.to_dataframe()
+    with np.errstate(over="ignore", under="ignore"):  # checked below
+        for columns, power in ((_LENGTH_COLUMNS, 1), (("surface_area",), 2), (("volume",), 3)):
+            for c in columns:
+                frame[c] = np.ldexp(frame[c].to_numpy(), power * k)
+    sizes = frame[["volume", "surface_area", "length", "diameter", "extent_z", "extent_y", "extent_x"]].to_numpy()
+    centroids = frame[["centroid_z", "centroid_y", "centroid_x"]].to_numpy()
+    in_range = (sizes >= np.finfo(np.float64).tiny) & np.isfinite(sizes)
+    if not (in_range.all() and np.isfinite(centroids).all()):
+        spacing = tuple(float(np.ldexp(v, k)) for v in moments.spacing)
+        raise ValueError(
+            f"spacing {spacing!r}: the volumes, areas or lengths of the segments leave the float64 range "
+            "(overflow or underflow); give the spacing in other units"
+        )
+    return frame
 
 
 def measure_segments(
@@ -656,7 +716,10 @@ def measure_segments(
 
         With ``image`` also (population statistics over the segment's voxels):
         ``intensity_mean``, ``intensity_std`` (ddof 0), ``intensity_min``,
-        ``intensity_max`` (float64, image units).
+        ``intensity_max`` (float64, image units). The mean and std of a segment with a
+        NaN or infinite intensity are NaN (also when the sums of squares leave float64,
+        for intensities beyond ~1e150 in magnitude); min and max skip NaN and are NaN
+        when every intensity of the segment is NaN.
 
         A volume without segments gives an empty DataFrame with these columns.
 
@@ -664,7 +727,11 @@ def measure_segments(
     ------
     ValueError
         Non-integer ``labels`` or not 2D/3D, ``image`` of another shape or non-real dtype,
-        ``spacing`` of the wrong length or with non-positive / non-finite entries.
+        ``spacing`` of the wrong length or with non-positive / non-finite entries, a
+        ``spacing`` whose largest entry exceeds 1e6 times its smallest (for 2D labels the
+        slab thickness 1 counts), or one whose volumes / areas leave the float64 range.
+        Any spacing magnitude inside that range is measured exactly (the computation
+        runs in units of a power of two near the spacing).
 
     Notes
     -----
@@ -692,7 +759,15 @@ def measure_segments(
     (5.163978, 5.163978)
     """
     labels = v.as_label_volume(labels, "labels", ndims=(2, 3))
+    if spacing is not None and not all(v.is_number(x) for x in np.asarray(spacing, dtype=object).reshape(-1)):
+        raise ValueError(f"spacing entries must be numbers (not strings or booleans), got {spacing!r}")
     sp = _spacing_zyx(spacing, labels.ndim)
+    if max(sp) > _MAX_ANISOTROPY * min(sp):
+        # the surface-area weights need distinguishable neighbour directions
+        raise ValueError(
+            f"spacing {spacing!r} is too anisotropic: its largest entry is {max(sp) / min(sp):.10g} times the "
+            f"smallest (at most {_MAX_ANISOTROPY:.0e}; for 2D labels the slab is 1 unit thick)"
+        )
     if image is not None:
         image = _check_image(image, labels.shape)
     threads = v.as_optional_int(n_threads, "n_threads", low=1)
