@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 from napari.utils.notifications import show_error, show_info, show_warning
-from qtpy.QtCore import Qt, QTimer, Signal
+from qtpy.QtCore import QEvent, Qt, QTimer, Signal
 from qtpy.QtGui import QColor
 from qtpy.QtWidgets import (
     QCheckBox,
@@ -152,6 +152,8 @@ class VolumePuzzleWidget(QWidget):
         self._result: Any = None
         self._result_layer: Any = None
         self._worker: Any = None
+        self._closed = False  # a job that ends after the widget closed applies nothing
+        self._docked = False
         self._puzzle: Any = None
         self._colors: tuple[np.ndarray, np.ndarray] | None = None
         self._pending_recompute = False
@@ -206,8 +208,19 @@ class VolumePuzzleWidget(QWidget):
             emitter.connect(self._refresh_layers)
         self._refresh_layers()
 
+    def changeEvent(self, event: Any) -> None:
+        """Taken out of napari's dock (its close button reparents the widget to None): close."""
+        super().changeEvent(event)
+        if event.type() == QEvent.Type.ParentChange:
+            if self.parent() is not None:
+                self._docked = True
+            elif self._docked and not self._closed:
+                self.close()
+
     def closeEvent(self, event: Any) -> None:
-        """Stop following the viewer's layers and take the custom renderer out."""
+        """Stop following the viewer's layers and take the custom renderer out; a job still
+        running applies nothing when it ends."""
+        self._closed = True
         layers = self.viewer.layers
         for emitter in (layers.events.inserted, layers.events.removed, layers.events.reordered):
             with contextlib.suppress(TypeError, ValueError, RuntimeError):
@@ -715,6 +728,9 @@ class VolumePuzzleWidget(QWidget):
 
         def returned(out: tuple[Any, list]) -> None:
             value, caught = out
+            if self._closed:  # the user closed the widget meanwhile: leave their layer alone
+                logger.info("%s finished after the widget was closed; its result is dropped", what)
+                return
             self._show_warnings(caught)
             done(value)
 
@@ -730,11 +746,16 @@ class VolumePuzzleWidget(QWidget):
 
     def _on_worker_error(self, what: str, exc: BaseException) -> None:
         logger.debug("%s failed", what, exc_info=exc)
+        if self._closed:  # no status line any more (its Qt side may be gone): napari's only
+            show_error(f"{what}: {exc}")
+            return
         self._notify("error", f"{what}: {exc}")
 
     def _on_worker_finished(self, worker: Any) -> None:
         if self._worker is worker:
             self._worker = None
+            if self._closed:
+                return
             self._set_busy(False)
             if self._pending_recompute:
                 self._pending_recompute = False
