@@ -1,4 +1,5 @@
-"""Faults while the widget works: a layer or the widget gone during a run.
+"""Faults while the widget works: a failing worker, a layer or the widget gone during a run,
+a GL texture that cannot be allocated, a save that cannot be written.
 
 Each case checks that the previous state is kept (result, segment colours read back from
 the layer's colormap, the file on disk) and that a clear notification was shown (the
@@ -8,6 +9,8 @@ action, so there is no cancel case.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import threading
 
 import numpy as np
@@ -95,6 +98,41 @@ class Gate:
         monkeypatch.setattr(pipeline, "auto_transfer_function", gated)
 
 
+# --------------------------------------------------------------------------- a failing worker
+@pytest.mark.parametrize("error", [RuntimeError("simulated failure in the worker"), MemoryError("simulated failure")])
+def test_a_failing_worker_keeps_the_previous_result_and_colours(setup, qtbot, monkeypatch, error):
+    from conftest import canvas_pixels
+    from napari_volume_puzzle.auto import pipeline
+
+    viewer, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    colours = layer_rgba(layer, result.segment_ids)
+    start = notification_count()
+
+    def broken(*args, **kwargs):
+        raise error
+
+    monkeypatch.setattr(pipeline, "auto_transfer_function", broken)
+    widget.persistence_spin.blockSignals(True)
+    widget.persistence_spin.setValue(0.2)
+    widget.persistence_spin.blockSignals(False)
+    widget.run()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    assert_error_shown(widget, start, "simulated failure")
+    assert widget.result is result
+    np.testing.assert_array_equal(layer_rgba(layer, result.segment_ids), colours)
+    # still usable: the controls are live, colour edits apply, the viewer draws, a new run works
+    assert widget.run_button.isEnabled() and widget.measure_button.isEnabled()
+    widget.set_peak_opacity(0, 0.25)
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), widget.result.rgba, atol=1e-6)
+    z = int(np.argmax((np.asarray(layer.data) > 0).sum(axis=(1, 2))))
+    viewer.dims.set_current_step(0, z)  # a slice through segments: the canvas draws them
+    assert (canvas_pixels(viewer)[..., :3].max(axis=-1) > 0).mean() > 0.01
+    monkeypatch.undo()
+    again = run_pca(widget, qtbot)
+    assert again is not result and again.params.persistence == pytest.approx(0.2)
+
+
 # --------------------------------------------------------------------------- gone during a run
 def test_layer_removed_during_a_run_gets_nothing(setup, qtbot, monkeypatch):
     viewer, layer, widget = setup
@@ -161,3 +199,95 @@ def test_a_run_failing_after_the_widget_closed_is_a_notification(setup, qtbot, m
     qtbot.wait(100)
     assert any(sev == "error" and "simulated failure after closing" in msg for sev, msg in notifications_since(start))
     np.testing.assert_array_equal(layer_rgba(layer, first.segment_ids), colours)
+
+
+# --------------------------------------------------------------------------- GL
+GL_OUT_OF_MEMORY = "OpenGL got errors (Check before draw): GL_OUT_OF_MEMORY"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="not handled: a texture upload error of the custom visual, raised while napari builds the 3D node, "
+    "escapes from the user's action (switching to 3D with the renderer on); switching the renderer on in 3D "
+    "warns, but leaves the half-built puzzle layer in the viewer and the user's layer hidden",
+)
+@pytest.mark.parametrize("order", ["3D first", "renderer first"])
+def test_texture_allocation_failure_falls_back_with_a_message(setup, qtbot, monkeypatch, order):
+    from vispy.gloo import Texture3D
+
+    from napari_volume_puzzle.render import visual
+
+    viewer, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    n_layers = len(viewer.layers)
+    start = notification_count()
+
+    class OutOfMemory(Texture3D):  # only the custom visual's volume textures fail
+        def set_data(self, *args, **kwargs):
+            raise RuntimeError(GL_OUT_OF_MEMORY)
+
+    monkeypatch.setattr(visual, "Texture3D", OutOfMemory)
+    try:
+        if order == "3D first":
+            viewer.dims.ndisplay = 3
+            widget.renderer_check.setChecked(True)
+        else:
+            widget.renderer_check.setChecked(True)
+            viewer.dims.ndisplay = 3
+        qtbot.wait(200)
+        # fell back: napari's own rendering of the user's layer shows the colours, with a warning
+        assert not widget.renderer_check.isChecked()
+        assert widget.last_message[0] == "warning" and "GL_OUT_OF_MEMORY" in widget.last_message[1]
+        assert any("GL_OUT_OF_MEMORY" in msg for _, msg in notifications_since(start))
+        assert len(viewer.layers) == n_layers and layer.visible
+        np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
+    finally:  # a half-built puzzle layer has no vispy view: napari cannot close the viewer with it
+        for leftover in [ly for ly in viewer.layers if ly is not layer]:
+            with contextlib.suppress(KeyError):
+                viewer.layers.remove(leftover)
+
+
+# --------------------------------------------------------------------------- saving
+def _disk_full(*args, **kwargs):
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def _read_only(*args, **kwargs):
+    raise PermissionError(errno.EACCES, "Permission denied")
+
+
+@pytest.mark.parametrize(
+    ("target", "fault", "phrase"),
+    [("replace", _disk_full, "No space left"), ("fdopen", _read_only, "Permission denied")],
+    ids=["disk full", "read-only folder"],
+)
+@pytest.mark.parametrize("what", ["result", "transfer function"])
+def test_a_save_that_fails_keeps_the_previous_file(setup, qtbot, monkeypatch, tmp_path, target, fault, phrase, what):
+    from napari_volume_puzzle import _serialize
+    from napari_volume_puzzle._napari.widget import _main
+    from napari_volume_puzzle.auto.pipeline import load_result
+    from napari_volume_puzzle.transfer import load_transfer_function
+
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    path = tmp_path / "saved.json"
+    monkeypatch.setattr(_main.QFileDialog, "getSaveFileName", staticmethod(lambda *a, **k: (str(path), "JSON")))
+    button = widget.save_result_button if what == "result" else widget.save_tf_button
+    button.click()  # through the dialog: a first save that works
+    before = path.read_bytes()
+    widget.set_peak_opacity(0, 0.3)  # something new to save
+    edited = widget.result
+    start = notification_count()
+    monkeypatch.setattr(_serialize.os, target, fault)
+    button.click()
+    monkeypatch.undo()
+    assert_error_shown(widget, start, phrase)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["saved.json"]  # no temporary file left
+    # the previous file is whole and loads; the widget keeps the edited state
+    if what == "result":
+        np.testing.assert_array_equal(load_result(path).rgba, result.rgba)
+    else:
+        assert load_transfer_function(path) == result.transfer
+    assert widget.result is edited
+    np.testing.assert_allclose(layer_rgba(layer, edited.segment_ids), edited.rgba, atol=1e-6)
