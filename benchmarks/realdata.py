@@ -37,10 +37,7 @@ from pathlib import Path
 import numpy as np
 
 COMMIT = "18a563c0596b201e47af3e62ae4f98d4a2b746a3"
-URL = (
-    "https://raw.githubusercontent.com/seung-lab/connected-components-3d/"
-    f"{COMMIT}/benchmarks/connectomics.npy.ckl.gz"
-)
+URL = f"https://raw.githubusercontent.com/seung-lab/connected-components-3d/{COMMIT}/benchmarks/connectomics.npy.ckl.gz"
 SHA256 = "fd9c7450eb08bdf2d4b7dc3bf7de4827b21fdce76e4c6619818598c1be724403"
 NAME = "connectomics_512.npz"
 VOXEL_SIZE_NM = (40.0, 32.0, 32.0)  # z, y, x
@@ -110,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         compressed = args.source.read_bytes()
     else:
         print(f"realdata: downloading {URL}")
-        with urllib.request.urlopen(URL, timeout=120) as r:  # noqa: S310 (fixed https URL)
+        with urllib.request.urlopen(URL, timeout=120) as r:
             compressed = r.read()
     vol = decode(compressed)
     n = np.unique(vol).size - 1

@@ -281,6 +281,24 @@ def test_kernel_narrower_than_a_cell_warns(caplog):
     assert not caplog.records
 
 
+def test_narrow_kernel_warning_names_what_changes_the_result(caplog):
+    """Far outliers stretch the grid: the advice is the preparation or the bandwidth, not
+    grid_size (on a real EM table, grid_size 1024 still gave one peak); a plainly small
+    explicit bandwidth gets the plain advice."""
+    rng = np.random.default_rng(3)
+    bulk = rng.normal(size=(2000, 2))
+    far = rng.normal(size=(5, 2)) * 1e3
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.auto.density"):
+        kde_grid(np.vstack([bulk, far]), 64, 0.05)
+    (msg,) = [r.getMessage() for r in caplog.records]
+    assert "grid_size does not change the peaks" in msg and "transform='auto'" in msg
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle.auto.density"):
+        kde_grid(bulk, 64, 0.01)
+    (msg,) = [r.getMessage() for r in caplog.records]
+    assert "pass a larger bandwidth" in msg and "transform" not in msg
+
+
 def test_botev_fallback_on_tiny_sample(caplog):
     # 10 points carry too little information: no fixed point in (0, 0.1]
     p = np.random.default_rng(0).normal(size=(10, 2))

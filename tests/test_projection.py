@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import subprocess
 import sys
 
@@ -369,8 +370,9 @@ def test_umap_path_does_not_import_umap_learn(blobs):
         ((np.array([["a", "b"]] * 20), "pca"), {}, "numeric"),
         ((np.zeros((50, 3), dtype=complex), "pca"), {}, "numeric"),
         ((np.ones((2, 3)), "pca"), {}, "rows"),
-        ((np.ones((15, 3)), "umap"), {}, "rows"),
-        ((np.ones((60, 3)), "tsne"), {}, "rows"),
+        ((np.ones((2, 3)), "umap"), {}, "rows"),
+        ((np.ones((15, 3)), "umap"), {"n_neighbors": 15}, r"n_neighbors=15 needs at least 16; pass n_neighbors <= 14"),
+        ((np.ones((60, 3)), "tsne"), {"perplexity": 30}, r"perplexity=30 needs at least 92.*perplexity <= 19\.3"),
         ((np.ones((50, 3)), "umap"), {"n_components": 3}, "n_components"),
         ((np.ones((50, 3)), "tsne"), {"n_components": 1}, "n_components"),
         ((np.ones((50, 3)), "pca"), {"n_components": 4}, "n_components"),
@@ -391,6 +393,26 @@ def test_umap_path_does_not_import_umap_learn(blobs):
 def test_bad_input_raises_value_error_naming_argument(args, kwargs, match):
     with pytest.raises(ValueError, match=match):
         project(*args, **kwargs)
+
+
+@pytest.mark.parametrize("method", ["umap", "tsne"])
+@pytest.mark.parametrize("n", [10, 54, 87])
+def test_default_neighbourhood_adapts_to_small_tables(method, n, caplog):
+    """Every method runs on 10 rows and up: the real 54-cell and 87-segment tables failed
+    t-SNE's fixed perplexity 30 ("needs at least 92 rows")."""
+    rng = np.random.default_rng(n)
+    X = np.vstack([rng.normal(0, 1, (n // 2, 4)), rng.normal(6, 1, (n - n // 2, 4))])
+    with caplog.at_level(logging.INFO, logger="napari_volume_puzzle.auto.projection"):
+        Y = project(X, method, seed=0, cache=False)
+    assert Y.shape == (n, 2) and np.isfinite(Y).all()
+    lowered = [r.getMessage() for r in caplog.records if "lowered" in r.getMessage()]
+    limit = {"umap": n - 1 < 15, "tsne": (n - 2) / 3 < 30}[method]
+    assert bool(lowered) == limit
+    # the two clusters stay apart: every point's nearest neighbour is in its own cluster
+    d = np.linalg.norm(Y[:, None] - Y[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    truth = np.arange(n) >= n // 2
+    assert (truth[d.argmin(1)] == truth).mean() > 0.9
 
 
 def test_default_subsample_threshold_applies(blobs, monkeypatch):

@@ -7,7 +7,8 @@ encoding and one way of writing files.
 Conventions
 -----------
 * A document is a dict ``{"type": <kind>, "version": FORMAT_VERSION, ...}``; ``kind`` is
-  one of :data:`KINDS`. Files from older format versions (1) are still read.
+  one of :data:`KINDS`. Files from older format versions (1, 2) are still read; format 3
+  added the attribute preparation to automatic results (its parameters and decisions).
 * An array is ``{"__ndarray__": [...flat values...], "dtype": "<f8", "shape": [...]}``.
   Floats keep full ``repr`` precision (a round trip is bit-identical); NaN and
   infinities, which JSON lacks, are written as the strings ``"nan"``, ``"inf"``, ``"-inf"``.
@@ -49,7 +50,7 @@ __all__ = [
 ]
 
 #: the format version written by this package (one for every kind of document)
-FORMAT_VERSION: int = 2
+FORMAT_VERSION: int = 3
 
 #: document kinds, with the older names they were saved under (format version 1)
 KINDS: dict[str, tuple[str, ...]] = {

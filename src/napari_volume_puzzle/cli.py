@@ -198,6 +198,11 @@ def _solve(args: argparse.Namespace) -> int:
     steps = _Steps()
     table = _timed(steps, f"read {args.table}", vp.read_table, args.table)
     attributes = args.attributes.split(",") if args.attributes else None
+    projection_params: dict[str, float | int] = {}
+    if args.perplexity is not None:
+        projection_params["perplexity"] = args.perplexity
+    if args.n_neighbors is not None:
+        projection_params["n_neighbors"] = args.n_neighbors
     res = _timed(
         steps,
         f"automatic transfer function ({args.method})",
@@ -209,11 +214,38 @@ def _solve(args: argparse.Namespace) -> int:
         bandwidth=args.bandwidth,
         persistence=args.persistence,
         seed=args.seed,
+        transform=args.transform,
+        transforms=dict(args.transform_of),
+        standardize=None if args.standardize == "none" else args.standardize,
+        scalings={k: (None if val == "none" else val) for k, val in args.scale_of},
+        exclude_positions=(args.positions.split(",") if args.positions else not args.keep_positions),
+        duplicate_threshold=args.duplicates,
+        projection_params=projection_params,
     )
+    print("    attribute preparation:", flush=True)
+    for line in str(res.preparation).splitlines():
+        print(f"      {line}", flush=True)
     print(f"    {len(res.segment_ids)} segments, {res.n_peaks} peaks", flush=True)
     _timed(steps, f"save {args.output}", res.save, args.output)
     steps.total()
     return 0
+
+
+def _column_option(s: str) -> tuple[str, str]:
+    """``COLUMN=VALUE`` of a per-column option."""
+    name, sep, value = s.rpartition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected COLUMN=VALUE, got {s!r}")
+    return name, value
+
+
+def _threshold(s: str) -> float | None:
+    if s.lower() == "none":
+        return None
+    try:
+        return float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1] or 'none', got {s!r}") from None
 
 
 def _bandwidth(s: str):
@@ -225,7 +257,8 @@ def _bandwidth(s: str):
 
 def build_parser() -> argparse.ArgumentParser:
     """The command's argument parser."""
-    from .auto.projection import METHODS  # numpy only: the projection's methods, defined once
+    from .auto.params import METHODS  # the pipeline's methods (projections and "axes"), defined once
+    from .data.prepare import DUPLICATE_THRESHOLD, SCALINGS, TRANSFORMS
 
     p = argparse.ArgumentParser(
         prog="volume-puzzle", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -269,6 +302,36 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--bandwidth", type=_bandwidth, default="scott")
     s.add_argument("--persistence", type=float, default=0.05)
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--perplexity", type=float, default=None, help="t-SNE perplexity (default: 30, lower for small tables)"
+    )
+    s.add_argument(
+        "--n-neighbors", type=int, default=None, help="UMAP neighbours (default: 15, lower for small tables)"
+    )
+    prep = s.add_argument_group("attribute preparation (each decision is printed)")
+    prep.add_argument(
+        "--transform", choices=TRANSFORMS, default="auto", help="of every attribute (auto: skewness rule)"
+    )
+    prep.add_argument(
+        "--transform-of", type=_column_option, action="append", default=[], metavar="COL=KIND", help="per attribute"
+    )
+    prep.add_argument(
+        "--standardize",
+        choices=[str(x).lower() for x in SCALINGS],
+        default="auto",
+        help="auto: robust where outliers dominate",
+    )
+    prep.add_argument("--scale-of", type=_column_option, action="append", default=[], metavar="COL=KIND")
+    prep.add_argument("--keep-positions", action="store_true", help="keep centroids, bounding boxes and the like")
+    prep.add_argument(
+        "--positions", default="", help="comma-separated position columns to leave out (default: by name)"
+    )
+    prep.add_argument(
+        "--duplicates",
+        type=_threshold,
+        default=DUPLICATE_THRESHOLD,
+        help=f"drop attributes with |r| above this with an earlier one (default {DUPLICATE_THRESHOLD}; 'none' keeps all)",
+    )
     s.add_argument("-o", "--output", default="volume-puzzle-result.json")
     s.set_defaults(func=_solve)
     return p

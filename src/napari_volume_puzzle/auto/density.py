@@ -448,6 +448,31 @@ def _hermite_convolve(moments: np.ndarray, order: int, ratio: np.ndarray) -> np.
     return irfft(acc, n0, axis=0)[half[0] : half[0] + g]
 
 
+def _narrow_kernel_advice(p: np.ndarray, h: np.ndarray, d: np.ndarray, unit: np.ndarray) -> str:
+    """Why the kernels are narrower than a grid cell, and what changes the result.
+
+    Two causes look alike: far outlying points stretch the grid while the bulk keeps a
+    narrow bandwidth (the common case on heavy-tailed attributes, where a finer grid only
+    resolves the same one peak), or an explicit bandwidth that is simply small.
+    """
+    q25, q75 = np.percentile(p, [25.0, 75.0], axis=0)
+    span = p.max(axis=0) - p.min(axis=0)
+    iqr = np.maximum(q75 - q25, np.finfo(np.float64).tiny)
+    stretch = float(np.max(span / iqr))
+    text = (
+        f"bandwidth {(h * unit).tolist()} is narrower than a grid cell {(d * unit).tolist()}, "
+        "so the density is a set of isolated spikes"
+    )
+    if stretch > 20.0:
+        return (
+            f"{text}: a few far points stretch the grid to {stretch:.0f} times the spread of the middle "
+            "half of the points. A larger grid_size does not change the peaks found: transform or "
+            "leave out the heavy-tailed attributes (transform='auto', the default preparation), "
+            "or pass a larger bandwidth"
+        )
+    return f"{text}: pass a larger bandwidth (or a bandwidth rule such as 'scott'), or a larger grid_size"
+
+
 def kde_grid(
     points: np.ndarray,
     grid_size: int = 128,
@@ -542,12 +567,7 @@ def kde_grid(
         )
     rho = float(np.max(d / h))
     if rho > 1.0:
-        log.warning(
-            "kde_grid: bandwidth %s is narrower than a grid cell %s; the grid cannot "
-            "resolve the kernels (increase grid_size)",
-            (h * unit).tolist(),
-            (d * unit).tolist(),
-        )
+        log.warning("kde_grid: %s", _narrow_kernel_advice(p, h, d, unit))
     order = _taylor_order(rho)
     from ._density_kernels import taylor_binning
 

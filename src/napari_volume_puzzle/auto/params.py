@@ -25,13 +25,23 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .. import _serialize as js
 from .. import _validate as v
-from ..data.table import CATEGORICAL, NAN_POLICIES, STANDARDIZE
+from ..data.prepare import DUPLICATE_THRESHOLD, SCALINGS, TRANSFORMS
+from ..data.table import CATEGORICAL, NAN_POLICIES
 from .density import BANDWIDTH_RULES, GRID_SIZE_RANGE
-from .projection import METHODS
+from .projection import METHODS as PROJECTIONS
 
-__all__ = ["INTERPOLATIONS", "AutoParams"]
+__all__ = ["INTERPOLATIONS", "METHODS", "AutoParams"]
+
+#: ``method`` values: a projection, or ``"axes"`` (two attributes, prepared, not projected)
+METHODS: tuple[str, ...] = (*PROJECTIONS, "axes")
+
+#: what the fields added in format 3 were before it (no preparation stage): a file of an
+#: older format is read with these, so that its parameters say what the run did
+LEGACY_PREPARATION: dict[str, Any] = {"transform": "none", "exclude_positions": False, "duplicate_threshold": None}
 
 #: how sigma is measured: along RK4 gradient streamlines (the paper's) or straight lines
 INTERPOLATIONS: tuple[str, ...] = ("geodesic", "linear")
@@ -70,8 +80,9 @@ class AutoParams:
 
     Parameters
     ----------
-    method : {"umap", "pca", "tsne", "umap-learn"}
-        Projection to 2D (on the prepared attributes).
+    method : {"umap", "pca", "tsne", "umap-learn", "axes"}
+        Projection to 2D (on the prepared attributes), or ``"axes"``: exactly two
+        attributes, prepared (transformed, not scaled) and used as the density's axes.
     grid_size : int
         Density grid of ``grid_size x grid_size`` nodes, in [16, 2048].
     bandwidth : {"scott", "silverman", "botev"} or float or (float, float)
@@ -83,10 +94,19 @@ class AutoParams:
         Arc lengths along RK4 gradient streamlines (the paper's), or straight lines.
     seed : int
         Seed of the projection (everything after it is deterministic).
-    standardize : {"zscore", "robust", None}
+    transform : {"auto", "none", "log", "asinh"}
+    transforms : mapping, optional
+        Transform of every numeric attribute, and per attribute.
+    standardize : {"auto", "zscore", "robust", None}
+    scalings : mapping, optional
+        Scaling of every numeric attribute, and per attribute.
+    exclude_positions : bool or tuple of str
+        Leave out position-like attributes (True: by name; a tuple: exactly these).
+    duplicate_threshold : float, optional
+        Leave out an attribute whose ``|r|`` with an earlier one exceeds this (None: keep).
     nan_policy : {"drop", "impute"}
     categorical : {"onehot", "ordinal", "exclude"}
-        Attribute preparation, see :meth:`~napari_volume_puzzle.data.table.SegmentTable.feature_matrix`.
+        Attribute preparation, see :func:`~napari_volume_puzzle.data.prepare.prepare_attributes`.
     projection_params : mapping, optional
         Extra parameters of the projection (``n_neighbors`` for UMAP, ``perplexity`` for
         t-SNE, ...); checked by :func:`~napari_volume_puzzle.auto.projection.project`.
@@ -103,7 +123,7 @@ class AutoParams:
     >>> p.projection_params["n_neighbors"] = 5
     Traceback (most recent call last):
     ...
-    TypeError: AutoParams.projection_params is read-only: use AutoParams.replace
+    TypeError: AutoParams fields are read-only: use AutoParams.replace
     """
 
     method: str = "umap"
@@ -112,7 +132,12 @@ class AutoParams:
     persistence: float = 0.05
     interpolation: str = "geodesic"
     seed: int = 0
-    standardize: str | None = "zscore"
+    transform: str = "auto"
+    transforms: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    standardize: str | None = "auto"
+    scalings: Mapping[str, str | None] = dataclasses.field(default_factory=dict)
+    exclude_positions: bool | Sequence[str] = True
+    duplicate_threshold: float | None = DUPLICATE_THRESHOLD
     nan_policy: str = "drop"
     categorical: str = "onehot"
     projection_params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
@@ -126,7 +151,14 @@ class AutoParams:
             "persistence": v.as_float(self.persistence, "persistence", 0.0, 1.0),
             "interpolation": v.as_choice(self.interpolation, "interpolation", INTERPOLATIONS),
             "seed": v.as_seed(self.seed),
-            "standardize": v.as_choice(self.standardize, "standardize", STANDARDIZE),
+            "transform": v.as_choice(self.transform, "transform", TRANSFORMS),
+            "transforms": _column_map(self.transforms, "transforms", TRANSFORMS),
+            "standardize": v.as_choice(self.standardize, "standardize", SCALINGS),
+            "scalings": _column_map(self.scalings, "scalings", SCALINGS),
+            "exclude_positions": _check_positions(self.exclude_positions),
+            "duplicate_threshold": v.as_optional_float(
+                self.duplicate_threshold, "duplicate_threshold", low=0.0, high=1.0, low_open=True
+            ),
             "nan_policy": v.as_choice(self.nan_policy, "nan_policy", NAN_POLICIES),
             "categorical": v.as_choice(self.categorical, "categorical", CATEGORICAL),
         }
@@ -151,7 +183,10 @@ class AutoParams:
     def to_dict(self) -> dict[str, Any]:
         """The fields as plain JSON values."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        d["projection_params"] = dict(self.projection_params)
+        for k in ("projection_params", "transforms", "scalings"):
+            d[k] = dict(d[k])
+        if not isinstance(self.exclude_positions, bool):
+            d["exclude_positions"] = list(self.exclude_positions)
         return js.to_jsonable(d, "params")
 
     @classmethod
@@ -164,19 +199,43 @@ class AutoParams:
         if unknown:
             raise js.SchemaError(f"{where} has unknown key(s) {unknown}")
         kwargs = dict(d)
-        if isinstance(kwargs.get("bandwidth"), list):
-            kwargs["bandwidth"] = tuple(kwargs["bandwidth"])
+        for k in ("bandwidth", "exclude_positions"):
+            if isinstance(kwargs.get(k), list):
+                kwargs[k] = tuple(kwargs[k])
         try:
             return cls(**kwargs)
         except ValueError as err:
             raise js.SchemaError(f"{where}: {err}") from None
 
 
+def _column_map(m: Any, name: str, allowed: Sequence[Any]) -> _FrozenDict:
+    """A per-column option as a read-only ``{column: value}`` dict."""
+    m = {} if m is None else m
+    if not isinstance(m, Mapping):
+        raise ValueError(f"{name} must be a dict of column -> value, got {type(m).__name__}")
+    out = {}
+    for k, val in m.items():
+        if not isinstance(k, str):
+            raise ValueError(f"{name}: column names must be strings, got {k!r}")
+        out[k] = v.as_choice(val, f"{name}[{k!r}]", allowed)
+    return _FrozenDict(out)
+
+
+def _check_positions(value: Any) -> bool | tuple[str, ...]:
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, str) or not isinstance(value, Sequence | tuple | list):
+        raise ValueError(f"exclude_positions must be True, False or a list of column names, got {value!r}")
+    if not all(isinstance(c, str) for c in value):
+        raise ValueError(f"exclude_positions: column names must be strings, got {list(value)!r}")
+    return tuple(value)
+
+
 class _FrozenDict(dict):
     """A dict that refuses changes and hashes by content (for frozen dataclasses)."""
 
     def _readonly(self, *args: Any, **kwargs: Any) -> None:
-        raise TypeError("AutoParams.projection_params is read-only: use AutoParams.replace")
+        raise TypeError("AutoParams fields are read-only: use AutoParams.replace")
 
     __setitem__ = __delitem__ = clear = pop = popitem = setdefault = update = _readonly  # type: ignore[assignment]
 

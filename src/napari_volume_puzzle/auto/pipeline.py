@@ -63,6 +63,10 @@ class AutoResult:
         Columns (after encoding) that entered the projection.
     params : AutoParams
         The parameters of the run (method, grid_size, bandwidth, persistence, ...).
+    preparation : Preparation or None
+        What the attribute preparation did with each column, and why
+        (:func:`~napari_volume_puzzle.data.prepare.prepare_attributes`); None for a result
+        loaded from a file of format 2 or older.
     timings : dict
         Seconds per stage of the run that made this result.
 
@@ -98,11 +102,25 @@ class AutoResult:
     rgba: np.ndarray
     attributes: list[str]
     params: AutoParams
+    preparation: Any = None
     timings: dict[str, float] = field(default_factory=dict, compare=False)
 
     @property
     def n_peaks(self) -> int:
         return len(self.complex.maxima)
+
+    @property
+    def axes(self) -> tuple[str, str]:
+        """Labels of the embedding's two axes.
+
+        ``("PCA 1", "PCA 2")`` and the like for a projection; for ``method="axes"`` the two
+        attributes inside their transform (``"log10(volume)"``), in the table's units.
+        """
+        if self.params.method == "axes" and self.preparation is not None:
+            a, b = (self.preparation.axis_label(c) for c in self.attributes)
+            return a, b
+        name = {"pca": "PCA", "umap": "UMAP", "umap-learn": "UMAP", "tsne": "t-SNE"}.get(self.params.method, "axis")
+        return f"{name} 1", f"{name} 2"
 
     # ------------------------------------------------------------------ cheap edits
     def recolor(self, transfer: AutoTransferFunction | None = None, **changes: Any) -> AutoResult:
@@ -183,6 +201,7 @@ class AutoResult:
             transfer=self.transfer,
             density=density,
             progress=progress,
+            preparation=self.preparation,
         )
 
     # ------------------------------------------------------------------ persistence
@@ -206,6 +225,7 @@ class AutoResult:
                 "rgba": enc(self.rgba),
                 "attributes": list(self.attributes),
                 "params": self.params.to_dict(),
+                "preparation": None if self.preparation is None else self.preparation.to_dict(),
             },
         )
 
@@ -293,13 +313,21 @@ class AutoResult:
         density = _dec_dataclass(DensityGrid, js.get(d, "density", "dict", where=where), f"{where}['density']")
         msc = _dec_dataclass(MorseSmaleComplex, js.get(d, "complex", "dict", where=where), f"{where}['complex']")
         _check_loaded(segment_ids, arrays, density, msc, transfer, where)
+        from ..data.prepare import Preparation
+        from .params import LEGACY_PREPARATION
+
+        params_doc = js.get(d, "params", "dict", where=where)
+        if d.get("version", 1) < 3:  # before the preparation stage: say what the run did
+            params_doc = {**LEGACY_PREPARATION, **params_doc}
+        prep_doc = js.get(d, "preparation", "any", where=where, optional=True)
         return cls(
             segment_ids=segment_ids,
             density=density,
             complex=msc,
             transfer=transfer,
             attributes=list(attributes),
-            params=AutoParams.from_dict(js.get(d, "params", "dict", where=where), f"{where}['params']"),
+            params=AutoParams.from_dict(params_doc, f"{where}['params']"),
+            preparation=None if prep_doc is None else Preparation.from_dict(prep_doc, f"{where}['preparation']"),
             **arrays,
         )
 
@@ -463,7 +491,12 @@ def auto_transfer_function(
     interpolation: str = "geodesic",
     seed: int = 0,
     *,
-    standardize: str | None = "zscore",
+    transform: str = "auto",
+    transforms: Mapping[str, str] | None = None,
+    standardize: str | None = "auto",
+    scalings: Mapping[str, str | None] | None = None,
+    exclude_positions: bool | Sequence[str] = True,
+    duplicate_threshold: float | None = 0.98,
     nan_policy: str = "drop",
     categorical: str = "onehot",
     projection_params: Mapping[str, Any] | None = None,
@@ -478,9 +511,13 @@ def auto_transfer_function(
     table : SegmentTable or pandas.DataFrame
         One row per segment (a DataFrame needs a ``label`` column, napari's conventions).
     attributes : sequence of str, optional
-        Columns to project; default all numeric and categorical columns.
-    method : {"umap", "pca", "tsne", "umap-learn"}
-        Projection to 2D (on standardised attributes).
+        Columns to consider; default all numeric and categorical columns (positions and
+        near-duplicates are then left out by the preparation). Exactly two for
+        ``method="axes"``.
+    method : {"umap", "pca", "tsne", "umap-learn", "axes"}
+        Projection to 2D of the prepared attributes, or ``"axes"``: the paper's other
+        density input, two attributes chosen by the user used as the axes (prepared:
+        transformed where the rule or ``transforms`` says, not scaled, not projected).
     grid_size : int
         Density grid is ``grid_size x grid_size`` nodes, in [16, 2048].
     bandwidth : {"scott", "silverman", "botev"} or float or (float, float)
@@ -493,8 +530,10 @@ def auto_transfer_function(
         Arc lengths along RK4 gradient streamlines (the paper's), or straight lines.
     seed : int
         Seed of the projection (the rest is deterministic).
-    standardize, nan_policy, categorical
-        Passed to :meth:`SegmentTable.feature_matrix`.
+    transform, transforms, standardize, scalings, exclude_positions, duplicate_threshold, nan_policy, categorical
+        The attribute preparation (:func:`~napari_volume_puzzle.data.prepare.prepare_attributes`):
+        log/asinh of heavy-tailed attributes, robust scaling where outliers dominate,
+        positions and near-duplicates left out, each decision on ``result.preparation``.
     projection_params : dict, optional
         Extra parameters of the projection (e.g. ``n_neighbors`` for UMAP).
     params : AutoParams, optional
@@ -512,7 +551,8 @@ def auto_transfer_function(
     Raises
     ------
     ValueError
-        For a bad argument (named in the message) before anything is computed.
+        For a bad argument (named in the message) before anything is computed, and for
+        fewer than :data:`MIN_SEGMENTS` (10) segments with usable attributes.
 
     Examples
     --------
@@ -538,7 +578,12 @@ def auto_transfer_function(
         persistence=persistence,
         interpolation=interpolation,
         seed=seed,
+        transform=transform,
+        transforms=transforms or {},
         standardize=standardize,
+        scalings=scalings or {},
+        exclude_positions=exclude_positions,
+        duplicate_threshold=duplicate_threshold,
         nan_policy=nan_policy,
         categorical=categorical,
         projection_params=projection_params or {},
@@ -554,13 +599,16 @@ def auto_transfer_function(
 
     t0 = time.perf_counter()
     tab = _as_table(table)
-    fm = tab.feature_matrix(
-        attributes, standardize=params.standardize, nan_policy=params.nan_policy, categorical=params.categorical
-    )
+    fm, prep = _prepare(tab, attributes, params)
     t1 = time.perf_counter()
     if progress:
         progress("attributes", 0.05)
-    emb_used = project(fm.X, params.method, seed=params.seed, **params.projection_params)
+    if params.method == "axes":
+        if params.projection_params:
+            raise ValueError(f"projection_params do not apply to method='axes', got {dict(params.projection_params)}")
+        emb_used = np.array(fm.X, dtype=np.float64)
+    else:
+        emb_used = project(fm.X, params.method, seed=params.seed, **params.projection_params)
     t2 = time.perf_counter()
     if progress:
         progress("projection", 0.6)
@@ -577,9 +625,56 @@ def auto_transfer_function(
         params,
         transfer=transfer,
         progress=progress,
+        preparation=prep,
     )
     result.timings.update({"attributes": t1 - t0, "projection": t2 - t1})
     return result
+
+
+#: Fewest segments with usable attributes the automatic transfer function runs on.
+MIN_SEGMENTS = 10
+
+
+def _prepare(tab: Any, attributes: Sequence[str] | None, params: AutoParams) -> tuple[Any, Any]:
+    """The preparation stage of a run: (FeatureMatrix, Preparation), checked for the method."""
+    from ..data.prepare import prepare_attributes
+
+    axes = params.method == "axes"
+    if axes:
+        names = [attributes] if isinstance(attributes, str) else list(attributes or [])
+        if len(names) != 2:
+            raise ValueError(
+                f"method='axes' needs exactly two attributes (the density's axes), got {names or 'none'}; "
+                f"columns: {tab.columns}"
+            )
+        wrong = [c for c in names if c in tab.columns and c not in tab.numeric_columns]
+        if wrong:
+            raise ValueError(f"method='axes' needs numeric attributes; {wrong} are categorical")
+    fm, prep = prepare_attributes(
+        tab,
+        attributes,
+        transform=params.transform,
+        transforms=params.transforms,
+        standardize=None if axes else params.standardize,
+        scalings={} if axes else params.scalings,
+        exclude_positions=params.exclude_positions,
+        duplicate_threshold=None if axes else params.duplicate_threshold,
+        nan_policy=params.nan_policy,
+        categorical=params.categorical,
+    )
+    if axes and fm.X.shape[1] != 2:
+        raise ValueError(f"method='axes': {sorted(set(names) - set(fm.names))} could not be used ({prep.excluded})")
+    if fm.X.shape[0] < MIN_SEGMENTS:
+        raise ValueError(
+            f"the automatic transfer function needs at least {MIN_SEGMENTS} segments with usable attributes; "
+            f"{fm.X.shape[0]} of the table's {len(tab.ids)} have them"
+        )
+    if fm.X.shape[1] < 2 and not axes:
+        raise ValueError(
+            f"a projection needs at least 2 attributes; only {fm.names} remain after the preparation "
+            f"(left out: {prep.excluded}); name more attributes or use method='axes'"
+        )
+    return fm, prep
 
 
 def _from_embedding(
@@ -592,6 +687,7 @@ def _from_embedding(
     transfer: AutoTransferFunction | None,
     density: Any = None,
     progress: ProgressCallback | None = None,
+    preparation: Any = None,
 ) -> AutoResult:
     from .density import kde_grid
     from .geodesic import geodesic_sigma, linear_sigma
@@ -639,7 +735,22 @@ def _from_embedding(
         progress("done", 1.0)
     log.debug("automatic transfer function: %d segments, %d peaks, %s", n, m, timings)
     return AutoResult(
-        ids, used, embedding, density, msc, peak, valley, sigma, d_peak, d_valley, tf, rgba, attributes, params, timings
+        ids,
+        used,
+        embedding,
+        density,
+        msc,
+        peak,
+        valley,
+        sigma,
+        d_peak,
+        d_valley,
+        tf,
+        rgba,
+        attributes,
+        params,
+        preparation=preparation,
+        timings=timings,
     )
 
 

@@ -32,6 +32,13 @@ Methods
     ``n_iter=750``, ``early_exaggeration=12``, ``exaggeration_iter=250``,
     ``learning_rate=None`` (``n / 12``, at least 50).
 
+Small inputs
+------------
+On a table with few rows the default neighbourhood is lowered to what the rows allow:
+UMAP's ``n_neighbors`` to at most ``n - 1`` and t-SNE's ``perplexity`` to at most
+``(n - 2) / 3``; values passed explicitly are kept, and too few rows for them is an error
+naming the parameter and its largest workable value.
+
 Large inputs
 ------------
 Past a per-method threshold (:data:`SUBSAMPLE_DEFAULTS`, overridable with ``subsample``)
@@ -186,6 +193,35 @@ def _min_rows(method: str, params: dict[str, Any]) -> int:
     if method in ("umap", "umap-learn"):
         return params["n_neighbors"] + 1
     return int(np.floor(3 * params["perplexity"])) + 2
+
+
+def _adapt_to_rows(method: str, full: dict[str, Any], given: dict[str, Any], n: int) -> None:
+    """Lower the default neighbourhood size to what ``n`` fitted rows allow (in place).
+
+    UMAP's ``n_neighbors`` (default 15) becomes at most ``n - 1``, t-SNE's ``perplexity``
+    (default 30) at most ``(n - 2) / 3``, so that every method runs on small tables (10
+    rows and up); values the caller passed are kept (and checked by :func:`_min_rows`).
+    """
+    if method in ("umap", "umap-learn") and "n_neighbors" not in given and n - 1 < full["n_neighbors"]:
+        full["n_neighbors"] = max(2, n - 1)
+        log.info("%s: n_neighbors lowered to %d for %d rows", method, full["n_neighbors"], n)
+    elif method == "tsne" and "perplexity" not in given and (n - 2) / 3 < full["perplexity"]:
+        full["perplexity"] = max(1.0 + 1e-9, (n - 2) / 3)
+        log.info("tsne: perplexity lowered to %.3g for %d rows", full["perplexity"], n)
+
+
+def _limit_text(method: str, full: dict[str, Any], n: int) -> str:
+    """Why ``n`` rows are too few, naming the parameter to change."""
+    if method in ("umap", "umap-learn"):
+        k = full["n_neighbors"]
+        return f"n_neighbors={k} needs at least {k + 1}; pass n_neighbors <= {max(2, n - 1)}"
+    if method == "tsne":
+        perp = full["perplexity"]
+        return (
+            f"perplexity={perp:g} needs at least {_min_rows(method, full)} (3 * perplexity + 2); "
+            f"pass perplexity <= {max(1.0, (n - 2) / 3):.3g}"
+        )
+    return f"needs at least {_min_rows(method, full)}"
 
 
 def _cache_key(
@@ -404,10 +440,11 @@ def project(
     if v.as_optional_int(n_jobs, "n_jobs") == 0:
         raise ValueError("n_jobs must be a non-zero integer or None, got 0")
     full = _check_params(method, params)
+    sub = v.as_optional_int(subsample, "subsample")
+    _adapt_to_rows(method, full, params, n)
     need = _min_rows(method, full)
     if n < need:
-        raise ValueError(f"X has {n} rows; method={method!r} with these parameters needs at least {need}")
-    sub = v.as_optional_int(subsample, "subsample")
+        raise ValueError(f"X has {n} rows; method={method!r} with {_limit_text(method, full, n)}")
     if sub is None:
         sub = SUBSAMPLE_DEFAULTS[method]
     elif sub < need:

@@ -34,7 +34,7 @@ from __future__ import annotations
 import logging
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -778,7 +778,7 @@ class SegmentTable:
         self,
         columns: Sequence[str] | None = None,
         *,
-        standardize: str | None = "zscore",
+        standardize: str | Mapping[str, str | None] | None = "zscore",
         nan_policy: str = "drop",
         categorical: str = "onehot",
     ) -> FeatureMatrix:
@@ -793,7 +793,9 @@ class SegmentTable:
             Per numeric (and ordinal) column: ``"zscore"`` gives ``(x - mean) / std``
             (population std, ddof=0); ``"robust"`` gives ``(x - median) / (IQR / 1.349)``
             (the scale equals the std for normal data; a column whose IQR is 0 falls back
-            to its std, with a warning); None leaves values as they are.
+            to its std, with a warning); None leaves values as they are. A mapping gives
+            the scheme per column (columns it does not name are left as they are; one-hot
+            blocks are then scaled as for ``"zscore"``).
         nan_policy : {"drop", "impute"}
             Missing or non-finite values (NaN, inf, missing categories): ``"drop"`` drops
             those segments, ``"impute"`` replaces them by the column median (numeric and
@@ -841,7 +843,16 @@ class SegmentTable:
                [-1.2247, -1.    ,  1.    ],
                [ 1.2247,  0.5   , -0.5   ]])
         """
-        if standardize not in STANDARDIZE:
+        if isinstance(standardize, Mapping):
+            per_column = {str(k): val for k, val in standardize.items()}
+            bad = {k: val for k, val in per_column.items() if val not in STANDARDIZE}
+            if bad:
+                raise SegmentTableError(f"standardize values must be one of {STANDARDIZE}, got {bad}")
+            onehot_scaled = True
+        elif standardize in STANDARDIZE:
+            per_column = None
+            onehot_scaled = standardize is not None
+        else:
             raise SegmentTableError(f"standardize must be one of {STANDARDIZE}, got {standardize!r}")
         if nan_policy not in NAN_POLICIES:
             raise SegmentTableError(f"nan_policy must be one of {NAN_POLICIES}, got {nan_policy!r}")
@@ -959,7 +970,7 @@ class SegmentTable:
                 lut = np.full(len(cats), -1, dtype=np.int64)
                 lut[present] = np.arange(k)
                 codes = lut[v]
-                if standardize is None:
+                if not onehot_scaled:
                     lo, hi = np.zeros(k), np.ones(k)
                 else:
                     p = counts[present] / m_rows
@@ -972,9 +983,10 @@ class SegmentTable:
                 constant.append(c)
                 continue
             centre, scale = 0.0, 1.0
-            if standardize == "zscore":
+            scheme = standardize if per_column is None else per_column.get(c)
+            if scheme == "zscore":
                 centre, scale = v.mean(), v.std()
-            elif standardize == "robust":
+            elif scheme == "robust":
                 q25, centre, q75 = np.percentile(v, [25.0, 50.0, 75.0])
                 scale = (q75 - q25) / _IQR_TO_STD
                 if scale == 0:
