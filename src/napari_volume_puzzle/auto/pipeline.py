@@ -657,7 +657,7 @@ def _prepare(tab: Any, attributes: Sequence[str] | None, params: AutoParams) -> 
         transforms=params.transforms,
         standardize=None if axes else params.standardize,
         scalings={} if axes else params.scalings,
-        exclude_positions=params.exclude_positions,
+        exclude_positions=False if axes else params.exclude_positions,
         duplicate_threshold=None if axes else params.duplicate_threshold,
         nan_policy=params.nan_policy,
         categorical=params.categorical,

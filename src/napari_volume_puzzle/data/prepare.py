@@ -15,8 +15,9 @@ The rules, in the order they are applied
    ``centroid``, ``center``/``centre``, ``com``, ``bbox``, ``position``/``pos``,
    ``coord(s)``/``coordinate(s)`` or ``location``, or a whole name ``x``, ``y``, ``z``,
    ``row``, ``col``, ``column`` or ``slice``, optionally with a unit such as ``x_um``; see
-   :func:`is_position`) is excluded unless ``exclude_positions=False``, the user lists it in
-   ``columns``, or ``exclude_positions`` names the position columns explicitly.
+   :func:`is_position`) is excluded, also when ``columns`` lists it, unless
+   ``exclude_positions=False`` or ``exclude_positions`` names the position columns
+   explicitly.
    ``extent_*`` (a size) is not a position.
 2. **Heavy tails are transformed** (``transform="auto"``). For a numeric column whose
    sample skewness ``g1 = m3 / m2**1.5`` (over its finite values) exceeds
@@ -384,8 +385,7 @@ def prepare_attributes(
         Not modified.
     columns : sequence of str, optional
         Columns to consider. Default: every numeric column, and every categorical one
-        unless ``categorical="exclude"``. Columns listed here are never excluded as
-        positions.
+        unless ``categorical="exclude"``.
     transform : {"auto", "none", "log", "asinh"}
         Transform of every numeric column ("auto": the skewness rule of the module
         docstring).
@@ -452,7 +452,6 @@ def prepare_attributes(
 
         duplicate_threshold = as_float(duplicate_threshold, "duplicate_threshold", 0.0, 1.0, low_open=True)
 
-    explicit = columns is not None
     if columns is None:
         selected = [c for c in table.columns if c in table.numeric_columns or categorical != "exclude"]
     else:
@@ -473,7 +472,7 @@ def prepare_attributes(
     values: dict[str, np.ndarray] = {}
     candidates: list[str] = []
     for c in selected:
-        if c in positions and not explicit:
+        if c in positions:
             decisions[c] = AttributeDecision(
                 c,
                 False,
@@ -499,8 +498,6 @@ def prepare_attributes(
         values[c] = tx
         g0 = _skew(fin)
         g1 = _skew(tx[rows][np.isfinite(tx[rows])])
-        if c in positions:
-            reason = f"a position, kept: named in columns; {reason}"
         decisions[c] = AttributeDecision(c, True, kind, "", reason, formula, g0, g1)
 
     # rule 3: near-duplicates among the numeric candidates, earlier columns win
