@@ -24,8 +24,10 @@ The rules, in the order they are applied
    :data:`SKEW_THRESHOLD` = 1 (the usual bound for a "highly skewed" distribution), the
    candidate is ``log10(x)`` when all values are positive, ``log10(x + c)`` with ``c``
    half the smallest positive value when some are 0, and ``asinh(x / s)`` (``s`` the median
-   of ``|x|`` over non-zero values) when some are negative. It is applied when it lowers
-   ``|g1|``; otherwise the column stays as it is. Left-skewed and moderately skewed
+   of ``|x|`` over non-zero values) when some are negative. It is applied when it pays:
+   when the result is no longer highly skewed (``|g1| <= 1``) or at least halves ``|g1|``;
+   otherwise (e.g. a bulk far from 0, where a log is nearly linear) the column stays as it
+   is. Left-skewed and moderately skewed
    columns are not transformed. Every transform is monotone: the order of the segments
    along an attribute never changes. ``transforms={"col": "none" | "log" | "asinh"}``
    overrides the rule per column, ``transform=`` for all.
@@ -157,8 +159,8 @@ class AttributeDecision:
     formula : str
         The transform as applied, e.g. ``"log10(x)"``, ``"log10(x + 0.5)"``,
         ``"asinh(x / 3.2)"`` or ``"x"``.
-    skew, skew_after : float
-        Sample skewness before and after the transform (NaN for categorical columns).
+    skew, skew_after : float or None
+        Sample skewness before and after the transform (None for categorical columns).
     """
 
     name: str
@@ -167,14 +169,11 @@ class AttributeDecision:
     scaling: str
     reason: str
     formula: str = "x"
-    skew: float = float("nan")
-    skew_after: float = float("nan")
+    skew: float | None = None
+    skew_after: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        for k in ("skew", "skew_after"):
-            d[k] = None if not np.isfinite(d[k]) else float(d[k])
-        return d
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], where: str = "decision") -> AttributeDecision:
@@ -185,7 +184,7 @@ class AttributeDecision:
             raise SchemaError(f"{where} must be an object with keys {sorted(names)}")
         kw = dict(d)
         for k in ("skew", "skew_after"):
-            kw[k] = float("nan") if kw.get(k) is None else float(kw[k])
+            kw[k] = None if kw.get(k) is None else float(kw[k])
         try:
             return cls(**kw)
         except TypeError as err:
@@ -323,7 +322,7 @@ def _auto_transform(fin: np.ndarray) -> tuple[str, str]:
         return "none", f"skewness {g:.2f}: {side}, left as it is"
     kind = "log" if fin.min() >= 0 else "asinh"
     after = _skew(apply_transform(fin, kind)[0])
-    if abs(after) < abs(g):
+    if abs(after) <= SKEW_THRESHOLD or abs(after) <= abs(g) / 2:
         return kind, f"heavy right tail (skewness {g:.2f} -> {after:.2f} after {kind})"
     return "none", f"skewness {g:.2f}, but {kind} would not lower it ({after:.2f}): left as it is"
 
