@@ -3,8 +3,8 @@ a GL texture that cannot be allocated, a save that cannot be written.
 
 Each case checks that the previous state is kept (result, segment colours read back from
 the layer's colormap, the file on disk) and that a clear notification was shown (the
-widget's status line and napari's notification manager). The widget has no cancel
-action, so there is no cancel case.
+widget's status line and napari's notification manager). GL failures are simulated at
+the upload of the custom visual's textures.
 """
 
 from __future__ import annotations
@@ -205,12 +205,6 @@ def test_a_run_failing_after_the_widget_closed_is_a_notification(setup, qtbot, m
 GL_OUT_OF_MEMORY = "OpenGL got errors (Check before draw): GL_OUT_OF_MEMORY"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="not handled: a texture upload error of the custom visual, raised while napari builds the 3D node, "
-    "escapes from the user's action (switching to 3D with the renderer on); switching the renderer on in 3D "
-    "warns, but leaves the half-built puzzle layer in the viewer and the user's layer hidden",
-)
 @pytest.mark.parametrize("order", ["3D first", "renderer first"])
 def test_texture_allocation_failure_falls_back_with_a_message(setup, qtbot, monkeypatch, order):
     from vispy.gloo import Texture3D
@@ -245,6 +239,39 @@ def test_texture_allocation_failure_falls_back_with_a_message(setup, qtbot, monk
         for leftover in [ly for ly in viewer.layers if ly is not layer]:
             with contextlib.suppress(KeyError):
                 viewer.layers.remove(leftover)
+
+
+def test_upload_failure_of_a_shown_view_gives_napari_its_node_back(setup, qtbot, monkeypatch):
+    """The view drew; then an edit needs a new upload and the GL side fails: napari's own
+    node comes back in the same colours, the view is given up with a warning."""
+    from napari_volume_puzzle._napari import _private
+    from napari_volume_puzzle.render import visual
+
+    viewer, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    n_layers = len(viewer.layers)
+    viewer.dims.ndisplay = 3
+    widget.renderer_check.setChecked(True)
+    qtbot.wait(100)
+    handle = widget._puzzle
+    assert handle is not None and handle.gl_failure is None
+    view = _private.vispy_layer_of(viewer, handle.layer)
+    assert isinstance(view.node, visual.LabelVolume)
+    start = notification_count()
+
+    def out_of_memory(self, *args, **kwargs):
+        raise RuntimeError(GL_OUT_OF_MEMORY)
+
+    monkeypatch.setattr(visual.LabelVolumeVisual, "set_data", out_of_memory)
+    painted = int(result.segment_ids[0])
+    layer.data_setitem(np.nonzero(layer.data == painted), int(result.segment_ids[1]))  # a new upload
+    qtbot.waitUntil(lambda: not widget.renderer_check.isChecked(), timeout=5000)
+    assert not isinstance(view.node, visual.LabelVolume)  # napari's node is back in the scene
+    assert "GL_OUT_OF_MEMORY" in (handle.gl_failure or "")
+    assert widget.last_message[0] == "warning" and "GL_OUT_OF_MEMORY" in widget.last_message[1]
+    assert any("GL_OUT_OF_MEMORY" in msg for _, msg in notifications_since(start))
+    assert len(viewer.layers) == n_layers and layer.visible
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
 
 
 # --------------------------------------------------------------------------- saving

@@ -144,7 +144,11 @@ def custom_3d_labels_vispy_layer() -> type:
         def _custom_node(self):
             if layer_ndisplay(self.layer) != 3:
                 return None
-            self._custom_state = self.layer.custom_3d_sync(self._custom_state)
+            prev = self._custom_state
+            self._custom_state = self.layer.custom_3d_sync(prev)
+            if self._custom_state is None and prev is not None and self.node is prev.node:
+                # the model gave up its node (a GL failure): napari's own node comes back
+                super()._on_display_change()
             return None if self._custom_state is None else self._custom_state.node
 
         def _showing_custom(self) -> bool:

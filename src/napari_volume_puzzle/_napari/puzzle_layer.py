@@ -167,7 +167,9 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         **kwargs: Any,
     ) -> None:
         super().__init__(data, **kwargs)
-        self.events.add(custom_3d=Event)
+        # custom_3d: the node must be brought up to date; custom_3d_failed(reason=...): the
+        # GL side could not build or update it, napari's own rendering took over
+        self.events.add(custom_3d=Event, custom_3d_failed=Event)
         self._pz_mode = v.as_choice(puzzle_mode, "puzzle_mode", MODES)
         self._pz_level = v.as_optional_int(puzzle_level, "puzzle_level", low=0)
         self._pz_build_pyramid = bool(build_pyramid)
@@ -177,6 +179,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_table_gen = 0
         self._pz_stale = True
         self._pz_disabled: str | None = None
+        self._pz_gl_failed: str | None = None  # sticky: a GL failure is not retried
         self._pz_ids = np.zeros(0, np.uint64)
         self._pz_rgba = np.zeros((0, 4), np.float32)
         self._pz_table = np.zeros((1, 4), np.float32)
@@ -203,6 +206,15 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
     def puzzle_dense(self) -> DenseLabels | None:
         """Dense index of the data as last built (None before the first build)."""
         return self._pz_dense
+
+    @property
+    def puzzle_gl_failure(self) -> str | None:
+        """Why the GL side gave the custom visual up (a texture it could not allocate), or None.
+
+        The layer is then drawn by napari's own labels rendering, in the same colours, and
+        ``events.custom_3d_failed(reason=...)`` was emitted once.
+        """
+        return self._pz_gl_failed
 
     @property
     def puzzle_disabled(self) -> str | None:
@@ -290,6 +302,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
 
     def _pz_unusable(self) -> str | None:
         """Why the current data cannot go to the custom visual, or None."""
+        if self._pz_gl_failed is not None:
+            return self._pz_gl_failed
         if self.multiscale:
             return "multiscale data"
         if self.ndim != 3:
@@ -353,6 +367,20 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_ensure_built()
         if self._pz_disabled is not None or self._pz_dense is None:
             return None
+        try:
+            return self._pz_sync_node(state)
+        except Exception as exc:  # e.g. GL_OUT_OF_MEMORY from a texture upload: never abort
+            reason = f"the GL side could not build the label volume ({exc})"
+            logger.warning("puzzle volume %r: %s; napari's labels rendering shows the colours", self.name, reason)
+            self._pz_disabled = self._pz_gl_failed = reason
+            self._pz_dense = None
+            self._pz_levels = None
+            apply_segment_colors(self, self._pz_ids, self._pz_rgba)
+            self.events.custom_3d_failed(reason=reason)
+            return None
+
+    def _pz_sync_node(self, state: _NodeState | None) -> _NodeState:
+        assert self._pz_dense is not None
         index = self._pz_dense.index
         levels = self._pz_levels or None
         if state is None:
@@ -385,6 +413,10 @@ class PuzzleVolume:
         The user's layer (hidden while the puzzle layer shows; untouched otherwise).
     fallback_reason : str or None
         Why the custom visual is not used (colours then go to ``source_layer``).
+    gl_failure : str or None
+        Why the GL side gave the custom visual up after the view was made (property; the
+        puzzle layer then draws through napari's rendering, see
+        :attr:`PuzzleLabels.puzzle_gl_failure`).
 
     Examples
     --------
@@ -451,6 +483,10 @@ class PuzzleVolume:
             self._cmap_stale = False
 
     # ----------------------------------------------------------- properties
+    @property
+    def gl_failure(self) -> str | None:
+        return getattr(self._layer, "puzzle_gl_failure", None)
+
     @property
     def layer(self) -> Labels:
         """The napari layer that shows the volume (the user's layer in the fallback)."""

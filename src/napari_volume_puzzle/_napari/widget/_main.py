@@ -1341,18 +1341,31 @@ class VolumePuzzleWidget(QWidget):
             self._notify("warning", f"custom 3D renderer unavailable ({exc}); using napari's Labels rendering")
             self._uncheck_renderer()
             return
-        reason = getattr(handle, "fallback_reason", None)
+        reason = getattr(handle, "fallback_reason", None) or getattr(handle, "gl_failure", None)
         if reason:
-            self._notify("warning", f"custom 3D renderer not used: {reason}")
-            try:
-                handle.remove()
-            except Exception:
-                logger.debug("removing the fallback handle failed", exc_info=True)
-            self._uncheck_renderer()
-            if self._colors is not None:
-                self._apply_colors(*self._colors)
+            self._fall_back_from(handle, reason)
             return
         self._puzzle = handle
+        failed = getattr(getattr(handle.layer, "events", None), "custom_3d_failed", None)
+        if failed is not None:  # e.g. GL_OUT_OF_MEMORY on the first 3D draw: napari's rendering takes over
+            failed.connect(lambda event: QTimer.singleShot(0, lambda: self._on_puzzle_failed(handle)))
+
+    def _fall_back_from(self, handle: Any, reason: str) -> None:
+        """Give the view up: napari's Labels rendering of the user's layer shows the colours."""
+        self._notify("warning", f"custom 3D renderer not used: {reason}; using napari's Labels rendering")
+        try:
+            handle.remove()
+        except Exception:
+            logger.debug("removing the fallback handle failed", exc_info=True)
+        self._uncheck_renderer()
+        if self._colors is not None:
+            self._apply_colors(*self._colors)
+
+    def _on_puzzle_failed(self, handle: Any) -> None:
+        if self._closed or self._puzzle is not handle:
+            return
+        self._puzzle = None
+        self._fall_back_from(handle, handle.gl_failure or "the GL side failed")
 
     def _uncheck_renderer(self) -> None:
         self.renderer_check.blockSignals(True)
