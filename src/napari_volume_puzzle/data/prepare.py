@@ -314,9 +314,8 @@ def apply_transform(x: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
     raise SegmentTableError(f"transform must be one of {TRANSFORMS[1:]}, got {kind!r}")
 
 
-def _auto_transform(fin: np.ndarray) -> tuple[str, str]:
-    """(kind, reason) of rule 2 for the finite values of one column."""
-    g = _skew(fin)
+def _auto_transform(fin: np.ndarray, g: float) -> tuple[str, str]:
+    """(kind, reason) of rule 2 for the finite values ``fin`` of a column of skewness ``g``."""
     if g <= SKEW_THRESHOLD:
         side = "left-skewed" if g < -SKEW_THRESHOLD else "not heavy-tailed"
         return "none", f"skewness {g:.2f}: {side}, left as it is"
@@ -335,12 +334,37 @@ def _tail_ratio(x: np.ndarray) -> float:
 
 
 def _abs_corr(a: np.ndarray, b: np.ndarray) -> float:
+    """|Pearson r| of two columns over the rows where both are finite (0 if undefined)."""
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 3:
         return 0.0
     a, b = a[ok] - a[ok].mean(), b[ok] - b[ok].mean()
     den = float(np.sqrt(np.dot(a, a) * np.dot(b, b)))
     return abs(float(np.dot(a, b)) / den) if den > 0 else 0.0
+
+
+def _abs_corr_matrix(columns: list[np.ndarray]) -> np.ndarray:
+    """|Pearson r| between all pairs of columns, each over the rows where both are finite.
+
+    Columns without missing values go through one matrix product (``O(n p^2)`` in BLAS);
+    only pairs with a column that has missing values are computed pair by pair.
+    """
+    p = len(columns)
+    r = np.zeros((p, p))
+    complete = [j for j, x in enumerate(columns) if np.isfinite(x).all()]
+    if complete:
+        Z = np.column_stack([columns[j] for j in complete])
+        Z = Z - Z.mean(axis=0)
+        norms = np.sqrt(np.einsum("ij,ij->j", Z, Z))
+        norms[norms == 0] = np.inf  # constant column: r = 0
+        c = np.abs(Z.T @ Z) / np.outer(norms, norms)
+        r[np.ix_(complete, complete)] = c
+    partial = [j for j in range(p) if j not in set(complete)]
+    for j in partial:  # a loop over columns, not over segments
+        for k in range(p):
+            if k != j:
+                r[j, k] = r[k, j] = _abs_corr(columns[j], columns[k])
+    return r
 
 
 # ------------------------------------------------------------------------ the stage
@@ -467,8 +491,10 @@ def prepare_attributes(
             raise SegmentTableError(f"exclude_positions names unknown columns {unknown}; columns: {table.columns}")
 
     rows = np.flatnonzero(table.has_attributes)
+    every_row = rows.size == len(table)
     decisions: dict[str, AttributeDecision] = {}
-    values: dict[str, np.ndarray] = {}
+    values: dict[str, np.ndarray] = {}  # transformed numeric columns, all rows
+    used_values: dict[str, np.ndarray] = {}  # the same over the rows with attributes
     candidates: list[str] = []
     for c in selected:
         if c in positions:
@@ -484,10 +510,13 @@ def prepare_attributes(
         if c not in table.numeric_columns:
             continue
         x = table.frame[c].to_numpy(dtype=np.float64, na_value=np.nan)
-        fin = x[rows][np.isfinite(x[rows])]
+        xr = x if every_row else x[rows]
+        fin_mask = np.isfinite(xr)
+        fin = xr if fin_mask.all() else xr[fin_mask]
+        g0 = _skew(fin)
         kind = per_transform.get(c, transform)
         if kind == "auto":
-            kind, reason = _auto_transform(fin) if fin.size >= 3 else ("none", "too few values to judge")
+            kind, reason = _auto_transform(fin, g0) if fin.size >= 3 else ("none", "too few values to judge")
         else:
             reason = f"transform {kind!r} asked for"
         try:
@@ -495,30 +524,31 @@ def prepare_attributes(
         except SegmentTableError as err:
             raise SegmentTableError(f"column {c!r}: {err}") from None
         values[c] = tx
-        g0 = _skew(fin)
-        g1 = _skew(tx[rows][np.isfinite(tx[rows])])
+        used_values[c] = tx if every_row else tx[rows]
+        g1 = g0 if kind == "none" else _skew(used_values[c][np.isfinite(used_values[c])])
         decisions[c] = AttributeDecision(c, True, kind, "", reason, formula, g0, g1)
 
     # rule 3: near-duplicates among the numeric candidates, earlier columns win
+    numeric = [c for c in candidates if c in values]
     kept_numeric: list[str] = []
-    for c in [c for c in candidates if c in values]:
-        twin = None
-        if duplicate_threshold is not None:
-            for k in kept_numeric:
-                r = _abs_corr(values[c][rows], values[k][rows])
-                if r > duplicate_threshold:
-                    twin = (k, r)
-                    break
-        if twin is None:
-            kept_numeric.append(c)
-            continue
-        k, r = twin
-        decisions[c] = dataclasses.replace(
-            decisions[c],
-            used=False,
-            reason=f"near-duplicate of {k!r} (|r| = {r:.3f} > {duplicate_threshold:g})",
-        )
-        candidates.remove(c)
+    if duplicate_threshold is None or len(numeric) < 2:
+        kept_numeric = numeric
+    else:
+        corr = _abs_corr_matrix([used_values[c] for c in numeric])
+        kept_at: list[int] = []
+        for j, c in enumerate(numeric):
+            twins = [k for k in kept_at if corr[j, k] > duplicate_threshold]
+            if not twins:
+                kept_at.append(j)
+                kept_numeric.append(c)
+                continue
+            k = twins[0]
+            decisions[c] = dataclasses.replace(
+                decisions[c],
+                used=False,
+                reason=f"near-duplicate of {numeric[k]!r} (|r| = {corr[j, k]:.3f} > {duplicate_threshold:g})",
+            )
+            candidates.remove(c)
 
     # rule 4: scaling per numeric column
     schemes: dict[str, str | None] = {}
@@ -526,7 +556,7 @@ def prepare_attributes(
         scheme = per_scaling.get(c, standardize)
         note = ""
         if scheme == "auto":
-            tx = values[c][rows]
+            tx = used_values[c]
             ratio = _tail_ratio(tx[np.isfinite(tx)]) if np.isfinite(tx).sum() >= 3 else 1.0
             scheme = "robust" if np.isfinite(ratio) and ratio > TAIL_RATIO else "zscore"
             if scheme == "robust":
