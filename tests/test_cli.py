@@ -136,3 +136,23 @@ def test_demo_saves_a_screenshot_with_the_word(tmp_path, request):
         panel = img[40:, k * w : (k + 1) * w, :3]
         assert (panel.max(axis=-1) > 60).mean() > 0.005, f"panel {k} is empty"
     assert res.n_peaks >= 2
+
+
+def test_a_semicolon_file_read_as_commas_is_an_error_naming_the_separator(tmp_path, capsys):
+    csv = tmp_path / "cells.csv"
+    csv.write_text("label;a;b\n1;0,5;1\n2;1,5;0\n3;2,5;2\n4;3,5;1\n")
+    out = tmp_path / "res.json"
+    assert main(["solve", str(csv), "--method", "pca", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"volume-puzzle: error: {str(csv)!r}") and "Traceback" not in err
+    assert "pass sep=';'" in err
+    assert not out.exists()
+
+
+def test_a_latin1_file_is_an_error_suggesting_an_encoding(tmp_path, capsys):
+    csv = tmp_path / "cells.csv"
+    csv.write_bytes("label,name,a\n1,caf\u00e9,0.5\n2,th\u00e9,1.5\n3,\u00e9t\u00e9,2.5\n".encode("latin-1"))
+    assert main(["solve", str(csv), "--method", "pca", "-o", str(tmp_path / "res.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"volume-puzzle: error: {str(csv)!r} is not UTF-8 text") and "Traceback" not in err
+    assert "pass encoding=" in err

@@ -58,7 +58,8 @@ def test_our_id_conventions_agree_with_napari(convention):
         ids = np.array([40, 7, 13, 2, 99])
         df = pd.DataFrame({"index": ids, "a": rng.normal(size=5), "t": list("abcab")})
     layer = Labels(np.zeros((2, 2), dtype=np.int32), features=df)  # napari's reading of df
-    ours = SegmentTable.from_dataframe(df.rename(columns={"index": "label"}) if convention == "label" else df)
+    source = df.rename(columns={"index": "label"}) if convention == "label" else df
+    ours = SegmentTable.from_dataframe(source, row_ids_ok=convention == "rows")  # napari's features: no warning
     assert sorted(ours.ids.tolist()) == sorted(int(i) for i in ids)
     for row, i in enumerate(ours.ids):
         theirs = _napari_row_attributes(layer, int(i))

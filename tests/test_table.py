@@ -115,7 +115,8 @@ def test_index_column_convention():
 
 def test_row_number_convention_row0_is_background():
     df = pd.DataFrame({"a": [0.0, 1.5, 2.5, 3.5]}, index=[9, 8, 7, 6])  # index ignored
-    t = SegmentTable.from_dataframe(df)
+    with pytest.warns(SegmentTableWarning, match="the DataFrame has no 'label' or 'index' column"):
+        t = SegmentTable.from_dataframe(df)
     assert t.ids.tolist() == [1, 2, 3]
     assert t.column("a").tolist() == [1.5, 2.5, 3.5]
 
@@ -245,6 +246,12 @@ def test_csv_id_column_read_as_text_keeps_user_dtype(tmp_path):
     t = SegmentTable.from_csv(tmp_path / "t.csv", dtype={"a": "float32"})
     assert t.ids.tolist() == [3, 2**64 - 1]
     assert t.frame["a"].dtype == np.float32
+    # a column asked for as text stays text, however numeric it looks
+    (tmp_path / "codes.csv").write_text("label,code,n\n1,007,1\n2,012,2\n")
+    for dtype in ({"code": str}, {"code": "string"}, str):
+        t = SegmentTable.from_csv(tmp_path / "codes.csv", dtype=dtype)
+        assert t.categorical_columns == (["code"] if isinstance(dtype, dict) else ["code", "n"])
+        assert t.frame["code"].tolist() == ["007", "012"]
 
 
 # ---------------------------------------------------------------- column types
@@ -253,9 +260,12 @@ def test_csv_id_column_read_as_text_keeps_user_dtype(tmp_path):
 def test_column_types_and_column():
     df = _table_df()
     df["when"] = pd.Timestamp("2020-01-01")
-    t = SegmentTable.from_dataframe(df)
+    with pytest.warns(SegmentTableWarning, match="columns excluded.*'when' \\(dates or times"):
+        t = SegmentTable.from_dataframe(df)
     assert t.numeric_columns == ["volume", "count", "flag"]
-    assert t.categorical_columns == ["tissue", "when"]
+    assert t.categorical_columns == ["tissue"]
+    assert dict(t.excluded_columns) == {"when": "dates or times: convert them to numbers, e.g. seconds, to use them"}
+    assert "when" not in t.frame.columns
     assert isinstance(t.frame["tissue"].dtype, pd.CategoricalDtype)
     order = np.argsort(df["label"].to_numpy())
     flag = t.column("flag")
@@ -641,11 +651,14 @@ def test_import_is_light():
 
 
 def test_a_file_without_an_id_column_warns_that_row_numbers_are_ids(tmp_path):
-    # "label;a" read with the default comma separator: one column, no id column
+    (tmp_path / "noid.csv").write_text("a,b\n0.0,1\n0.5,2\n1.5,3\n")
+    with pytest.warns(SegmentTableWarning, match="no 'label' or 'index' column.*label_column=") as rec:
+        t = read_table(tmp_path / "noid.csv")
+    assert len(rec) == 1  # once, naming the file (not a second time as "the DataFrame")
+    assert str(rec[0].message).startswith(repr(str(tmp_path / "noid.csv")))
+    assert t.ids.tolist() == [1, 2]  # row 0 = background, row i = label i: the fallback
+    # "label;a" read with the default comma separator is refused instead (one column)
     (tmp_path / "semi.csv").write_text("label;a\n1;0.5\n2;1.5\n")
-    with pytest.warns(SegmentTableWarning, match="no 'label' or 'index' column.*label_column="):
-        t = read_table(tmp_path / "semi.csv")
-    assert t.ids.tolist() == [1]  # row 0 = background, row 1 = label 1: the fallback
     pd.DataFrame({"a": [1.0, 2.0, 3.0]}).to_parquet(tmp_path / "noid.parquet")
     with pytest.warns(SegmentTableWarning, match="no 'label' or 'index' column"):
         read_table(tmp_path / "noid.parquet")
@@ -668,3 +681,372 @@ def test_big_endian_label_volumes():
         got = t.align(swapped)
     assert got.ids.tolist() == sorted(set(native.ravel().tolist()) - {0})
     assert swapped.dtype == np.dtype(">u4")  # the caller's array untouched
+
+
+# ------------------------------------------------------- reading columns as meant
+
+
+def _messages(rec) -> list[str]:
+    return [str(w.message) for w in rec if issubclass(w.category, SegmentTableWarning)]
+
+
+def test_numbers_stored_as_text_become_numeric():
+    df = pd.DataFrame(
+        {
+            "label": [1, 2, 3, 4],
+            "spaces": [" 12 ", "3.5", "\t-7e2 ", "+.25"],
+            "ints": [" 1", "2 ", "-30", "18"],
+            "big": ["18446744073709551615", "1", "2", "3"],  # exact, not through float64
+            "thousands": ["1,234,567.5", "12,000", "-3.5", "7"],
+            "objects": [1, 2.5, "3", "inf"],  # Python numbers and text mixed
+            "text": ["a", "b", "a", "c"],
+        }
+    )
+    with _no_warnings():
+        t = SegmentTable.from_dataframe(df)
+    assert t.numeric_columns == ["spaces", "ints", "big", "thousands", "objects"]
+    assert t.categorical_columns == ["text"]
+    assert t.column("spaces").tolist() == [12.0, 3.5, -700.0, 0.25]
+    assert t.frame["ints"].dtype == np.int64 and t.frame["ints"].tolist() == [1, 2, -30, 18]
+    assert t.frame["big"].dtype == np.uint64 and int(t.frame["big"].iloc[0]) == 2**64 - 1
+    assert t.column("thousands").tolist() == [1234567.5, 12000.0, -3.5, 7.0]
+    assert t.column("objects").tolist() == [1.0, 2.5, 3.0, np.inf]
+    # the same from a string dtype column, with a missing cell: nullable integers stay exact
+    s = pd.DataFrame({"label": [1, 2, 3], "n": pd.array([str(2**62 + 1), None, "5"], dtype="string")})
+    with _no_warnings():
+        t = SegmentTable.from_dataframe(s)
+    assert t.numeric_columns == ["n"] and t.frame["n"].dtype == pd.Int64Dtype()
+    assert int(t.frame["n"].iloc[0]) == 2**62 + 1 and t.frame["n"].isna().tolist() == [False, True, False]
+
+
+def test_decimal_comma_and_the_per_column_style():
+    df = pd.DataFrame(
+        {
+            "label": [1, 2, 3],
+            "comma": ["1,5", "2", "-0,25"],  # "1,5" proves a decimal comma
+            "grouped": ["1.234,5", "1,234", "7"],  # "1.234,5" proves it: "1,234" is 1.234
+            "thousands": ["1,234.5", "1,234", "7"],  # "1,234.5" proves thousands: 1234
+            "ambiguous": ["1,234", "2,500", "7"],  # no proof, no hint: thousands
+            "dots": ["1.234", "2.5", "7"],
+        }
+    )
+    with _no_warnings():
+        t = SegmentTable.from_dataframe(df)
+    assert t.column("comma").tolist() == [1.5, 2.0, -0.25]
+    assert t.column("grouped").tolist() == [1234.5, 1.234, 7.0]
+    assert t.column("thousands").tolist() == [1234.5, 1234.0, 7.0]
+    assert t.frame["ambiguous"].dtype == np.int64 and t.frame["ambiguous"].tolist() == [1234, 2500, 7]
+    assert t.column("dots").tolist() == [1.234, 2.5, 7.0]
+    with _no_warnings():
+        hinted = SegmentTable.from_dataframe(df, decimal_comma=True)
+    assert hinted.column("ambiguous").tolist() == [1.234, 2.5, 7.0]
+    assert hinted.column("thousands").tolist() == [1234.5, 1234.0, 7.0]  # proven: the hint is not used
+
+
+def test_european_and_comma_csv_files(tmp_path):
+    # a ';' file from a European spreadsheet: decimal commas, ambiguous values read as such
+    (tmp_path / "eu.csv").write_text(
+        "label;size;mass;count;kind\n1;1,5;1,234;1.234;a\n2;2,25;2,5;#DIV/0!;b\n3;3;-1,75;12;a\n"
+    )
+    with pytest.warns(SegmentTableWarning) as rec:
+        eu = read_table(tmp_path / "eu.csv", sep=";")
+    assert _messages(rec) == [
+        "column 'count': 1 value(s) marking a missing or failed cell became NaN ('#DIV/0!'); "
+        "the other values are read as numbers"
+    ]
+    assert eu.numeric_columns == ["size", "mass", "count"] and eu.categorical_columns == ["kind"]
+    assert eu.column("size").tolist() == [1.5, 2.25, 3.0]
+    assert eu.column("mass").tolist() == [1.234, 2.5, -1.75]
+    np.testing.assert_array_equal(eu.column("count"), [1234.0, np.nan, 12.0])  # dot thousands
+    # a comma file: thousands separators come quoted, and "1,234" means 1234 there
+    (tmp_path / "us.csv").write_text('label,mass,area\n1,"1,234",1.5\n2,"2,500,000.25",#REF!\n3,7,"1,000"\n')
+    with pytest.warns(SegmentTableWarning, match="column 'area': 1 value.*became NaN \\('#REF!'\\)"):
+        us = read_table(tmp_path / "us.csv")
+    assert us.column("mass").tolist() == [1234.0, 2500000.25, 7.0]
+    np.testing.assert_array_equal(us.column("area"), [1.5, np.nan, 1000.0])
+    # the same ambiguous column through a ';' file and a ',' file
+    (tmp_path / "amb_semi.csv").write_text("label;v\n1;1,234\n2;#VALUE!\n3;2,5\n4;3,125\n")
+    (tmp_path / "amb_semi2.csv").write_text("label;v\n1;1,234\n2;#VALUE!\n3;2,500\n")
+    (tmp_path / "amb_comma.csv").write_text('label,v\n1,"1,234"\n2,#VALUE!\n3,"2,500"\n')
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SegmentTableWarning)
+        assert read_table(tmp_path / "amb_semi.csv", sep=";").column("v").tolist()[::2] == [1.234, 2.5]
+        assert read_table(tmp_path / "amb_semi2.csv", sep=";").column("v").tolist()[::2] == [1.234, 2.5]
+        assert read_table(tmp_path / "amb_comma.csv").column("v").tolist()[::2] == [1234.0, 2500.0]
+        # decimal="," says the same as sep=";"
+        got = read_table(tmp_path / "amb_comma.csv", decimal=",").column("v").tolist()
+        assert got[::2] == [1.234, 2.5]
+
+
+MISSING = ["#DIV/0!", "#N/A", "#VALUE!", "#REF!", "#NUM!", "#NAME?", "#NULL!", "n/a", "N/A", "NA", "na"]
+MISSING += ["NaN", "nan", "null", "NULL", "None", "none", "-", "--", "?", "", "  ", " #div/0! "]
+
+
+def test_error_and_missing_tokens_become_nan_with_a_count():
+    n = len(MISSING)
+    values = [f"{k}.5" for k in range(n)] + MISSING
+    df = pd.DataFrame({"label": np.arange(1, 2 * n + 1), "v": values, "w": [str(k) for k in range(2 * n)]})
+    with pytest.warns(SegmentTableWarning) as rec:
+        t = SegmentTable.from_dataframe(df)
+    (msg,) = _messages(rec)
+    assert msg.startswith(f"column 'v': {n} value(s) marking a missing or failed cell became NaN ('#DIV/0!', '#N/A'")
+    assert t.numeric_columns == ["v", "w"]
+    got = t.column("v")
+    np.testing.assert_array_equal(got[:n], np.arange(n) + 0.5)
+    assert np.isnan(got[n:]).all()
+    # every token on its own, next to numbers
+    for token in MISSING:
+        df = pd.DataFrame({"label": [1, 2, 3], "v": ["1", token, "2"]})
+        with pytest.warns(SegmentTableWarning, match="column 'v': 1 value\\(s\\)"):
+            t = SegmentTable.from_dataframe(df)
+        assert t.numeric_columns == ["v"], token
+        assert t.frame["v"].isna().tolist() == [False, True, False], token
+
+
+def test_mostly_numbers_with_other_text_stay_categorical_with_a_warning():
+    values = ["1.5", "2", "3", "n/a", "abc", "4", "5 kg", "6", "abc"]
+    df = pd.DataFrame({"label": np.arange(1, 10), "v": values})
+    with pytest.warns(SegmentTableWarning) as rec:
+        t = SegmentTable.from_dataframe(df)
+    assert _messages(rec) == [
+        "column 'v' looks numeric but stays categorical: 3 of its 8 values are not numbers: 'abc', '5 kg'"
+    ]
+    assert t.numeric_columns == [] and t.categorical_columns == ["v"]
+    assert t.frame["v"].tolist() == values  # kept as written
+    # numbers in two styles: the style of the majority, the others named
+    df = pd.DataFrame({"label": [1, 2, 3, 4], "v": ["1,5", "2,25", "3", "4.5"]})
+    with pytest.warns(SegmentTableWarning, match="1 of its 4 values are not numbers \\(the others are numbers with a"):
+        t = SegmentTable.from_dataframe(df)
+    assert t.categorical_columns == ["v"]
+    # mostly text: categorical without a warning; all tokens / blanks: left as they are
+    df = pd.DataFrame(
+        {
+            "label": [1, 2, 3, 4],
+            "words": ["a", "b", "1", "c"],
+            "blank": ["", "n/a", "-", None],
+            "flags": [True, False, None, True],
+        }
+    )
+    with _no_warnings():
+        t = SegmentTable.from_dataframe(df)
+    assert t.categorical_columns == ["words", "blank", "flags"]
+    assert t.frame["blank"].tolist()[:3] == ["", "n/a", "-"]
+
+
+def test_numbers_as_text_in_parquet(tmp_path):
+    df = pd.DataFrame({"label": np.array([3, 1, 2], dtype=np.uint64), "v": ["1,5", "#N/A", " 2 "]})
+    df.to_parquet(tmp_path / "t.parquet")
+    with pytest.warns(SegmentTableWarning, match="column 'v': 1 value"):
+        t = read_table(tmp_path / "t.parquet")
+    np.testing.assert_array_equal(t.column("v"), [np.nan, 2.0, 1.5])
+
+
+def test_dates_complex_numbers_and_containers_are_excluded(tmp_path):
+    n = 4
+    df = pd.DataFrame(
+        {
+            "label": [4, 3, 2, 1],
+            "when": pd.date_range("2020-01-01", periods=n),
+            "when_tz": pd.date_range("2020-01-01", periods=n, tz="UTC"),
+            "took": pd.to_timedelta(np.arange(n), unit="s"),
+            "period": pd.period_range("2020-01", periods=n, freq="M"),
+            "date_objects": pd.Series([pd.Timestamp(0), None, pd.Timestamp(1), pd.Timestamp(2)], dtype=object),
+            "z": np.arange(n) * (1 + 1j),
+            "z_objects": pd.Series([1 + 2j, 3, None, 4], dtype=object),
+            "lists": [[1, 2], [3], [], [4]],
+            "one_list": pd.Series([1.0, 2.0, [3.0], 4.0], dtype=object),
+            "dicts": [{"a": 1}, {}, None, {"b": 2}],
+            "sets": [{1}, set(), {2}, {3}],
+            "tuples": [(1, 2), (3,), (), (4,)],
+            "arrays": [np.zeros(2), np.ones(3), None, np.zeros(1)],
+            "x": [1.0, 2.0, 3.0, 4.0],
+            "kind": ["a", "b", "a", "b"],
+        }
+    )
+    with pytest.warns(SegmentTableWarning) as rec:
+        t = SegmentTable.from_dataframe(df)
+    (msg,) = _messages(rec)
+    gone = [c for c in df.columns if c not in ("label", "x", "kind")]
+    assert msg == (
+        "columns excluded (not usable as segment attributes): 'when', 'when_tz', 'took', 'period', "
+        "'date_objects' (dates or times: convert them to numbers, e.g. seconds, to use them); 'z', "
+        "'z_objects' (complex numbers: use their real part, imaginary part or magnitude as columns); "
+        "'lists', 'one_list', 'dicts', 'sets', 'tuples', 'arrays' (lists, dicts, sets, tuples or arrays "
+        "in its cells: one value per cell is needed)"
+    )
+    assert list(t.excluded_columns) == gone
+    assert t.excluded_columns["z"].startswith("complex numbers")
+    assert t.excluded_columns["z_objects"].startswith("complex numbers")
+    assert t.excluded_columns["one_list"].startswith("lists, dicts, sets, tuples or arrays")
+    assert t.excluded_columns["date_objects"].startswith("dates or times")
+    assert t.numeric_columns == ["x"] and t.categorical_columns == ["kind"] and t.columns == ["x", "kind"]
+    assert repr(t).endswith(f"excluded={gone})")
+    with pytest.raises(TypeError):
+        t.excluded_columns["x"] = "no"  # read-only
+    with pytest.raises(SegmentTableError, match="unknown column 'lists'"):
+        t.feature_matrix(["x", "lists"])
+    # alignment keeps the record (and does not warn again about it)
+    with pytest.warns(SegmentTableWarning, match="no row in the table") as rec:
+        a = t.align(np.array([1, 2, 3, 4, 5]))
+    assert dict(a.excluded_columns) == dict(t.excluded_columns) and len(rec) == 1
+    # a Parquet list column arrives as arrays in object cells
+    pd.DataFrame({"label": [1, 2], "lists": [[1, 2], [3]], "x": [1.0, 2.0]}).to_parquet(tmp_path / "l.parquet")
+    with pytest.warns(SegmentTableWarning, match="'lists' \\(lists, dicts"):
+        p = read_table(tmp_path / "l.parquet")
+    assert p.columns == ["x"] and list(p.excluded_columns) == ["lists"]
+
+
+def test_the_input_dataframe_is_not_modified():
+    def make() -> pd.DataFrame:
+        return pd.DataFrame(
+            {
+                "label": ["3", " 1", "2"],
+                "num_text": ["1,5", "#DIV/0!", " 2 "],
+                "thousands": ["1,234.5", "2", "3"],
+                "words": ["a", "b", "a"],
+                "objects": np.array([1, "2.5", None], dtype=object),
+                "lists": [[1], [2, 3], []],
+                "when": pd.date_range("2020-01-01", periods=3),
+                "x": [0.5, 1.5, 2.5],
+            },
+            index=[10, 11, 12],
+        )
+
+    df, expect = make(), make()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SegmentTableWarning)
+        t = SegmentTable.from_dataframe(df)
+    pd.testing.assert_frame_equal(df, expect)
+    assert df["lists"].tolist() == [[1], [2, 3], []]
+    assert t.numeric_columns == ["num_text", "thousands", "objects", "x"]
+
+
+# --------------------------------------------------------------- one-hot cap
+
+
+def test_onehot_is_capped_for_many_levels_and_mostly_unique_columns():
+    rng = np.random.default_rng(5)
+    n = 200
+    df = pd.DataFrame(
+        {
+            "label": np.arange(1, n + 1),
+            "x": rng.normal(size=n),
+            "many": [f"level {k % 60}" for k in range(n)],  # 60 levels > 50
+            "few": rng.choice(["a", "b", "c"], n),
+            "fifty": [f"l{k % 50}" for k in range(n)],  # 50 levels: kept
+        }
+    )
+    t = SegmentTable.from_dataframe(df)
+    with pytest.warns(SegmentTableWarning) as rec:
+        fm = t.feature_matrix()
+    (msg,) = _messages(rec)
+    assert "too many levels for one-hot encoding" in msg and "MAX_ONEHOT_LEVELS = 50" in msg
+    assert "'many' (60 levels)" in msg and "'fifty'" not in msg
+    assert [c for c in fm.names if "=" not in c] == ["x"]
+    assert sum(name.startswith("few=") for name in fm.names) == 3
+    assert sum(name.startswith("fifty=") for name in fm.names) == 50
+    assert not any(name.startswith("many=") for name in fm.names)
+    # ordinal is not capped
+    with _no_warnings():
+        fo = t.feature_matrix(categorical="ordinal")
+    assert fo.names == ["x", "many", "few", "fifty"]
+    # mostly unique (more than half of >= 20 segments distinct), few levels in all
+    df = pd.DataFrame({"label": np.arange(1, 31), "x": np.arange(30.0), "id": [f"c{k % 16}" for k in range(30)]})
+    with pytest.warns(SegmentTableWarning, match="'id' \\(16 levels\\)"):
+        assert SegmentTable.from_dataframe(df).feature_matrix().names == ["x"]
+    # a tiny table with distinct categories is not affected
+    tiny = pd.DataFrame({"label": [1, 2, 3, 4], "x": [1.0, 2, 3, 5], "t": ["a", "b", "c", "d"]})
+    with _no_warnings():
+        assert SegmentTable.from_dataframe(tiny).feature_matrix().names == ["x", "t=a", "t=b", "t=c", "t=d"]
+
+
+def test_free_text_column_of_20000_rows_is_excluded_quickly():
+    import time
+
+    n = 20_000
+    rng = np.random.default_rng(6)
+    words = np.array(["cell", "near", "edge", "bright", "dim", "split", "merged", "check"])
+    notes = [" ".join(ws) + f" #{k}" for k, ws in enumerate(rng.choice(words, (n, 4)))]
+    df = pd.DataFrame({"label": np.arange(1, n + 1), "x": rng.normal(size=n), "y": rng.normal(size=n), "note": notes})
+    t0 = time.perf_counter()
+    t = SegmentTable.from_dataframe(df)
+    assert t.categorical_columns == ["note"]
+    with pytest.warns(SegmentTableWarning, match=f"'note' \\({n} levels\\)"):
+        fm = t.feature_matrix()
+    assert time.perf_counter() - t0 < 10  # was 70 s and 1.5 GB at 5,000 rows before the cap
+    assert fm.names == ["x", "y"] and fm.X.shape == (n, 2)
+    # asked for explicitly and nothing else left: the error says why
+    with pytest.warns(SegmentTableWarning), pytest.raises(SegmentTableError) as info:
+        t.feature_matrix(["note"])
+    assert str(info.value) == (
+        "no usable columns: too many levels for one-hot encoding (more than MAX_ONEHOT_LEVELS = 50 levels, "
+        f"or more distinct values than half of the {n} segments): 'note' ({n} levels)"
+    )
+
+
+# ---------------------------------------------------------- ids from row numbers
+
+
+def test_a_dataframe_without_an_id_column_warns_like_a_file():
+    df = pd.DataFrame({"a": [0.0, 1.5, 2.5], "b": ["x", "y", "z"]})
+    with pytest.warns(SegmentTableWarning) as rec:
+        t = SegmentTable.from_dataframe(df)
+    assert _messages(rec) == [
+        "the DataFrame has no 'label' or 'index' column (columns: a, b); row i is taken as segment id i. "
+        "Pass label_column= to name the id column"
+    ]
+    assert t.ids.tolist() == [1, 2]
+    # napari's convention said explicitly (the widget's features), or an id column: no warning
+    with _no_warnings():
+        assert SegmentTable.from_dataframe(df, row_ids_ok=True).ids.tolist() == [1, 2]
+        assert SegmentTable.from_dataframe(df.assign(index=[5, 6, 7])).ids.tolist() == [5, 6, 7]
+        assert SegmentTable.from_dataframe(df.set_index(pd.Index([4, 5, 6], name="label"))).ids.tolist() == [4, 5, 6]
+        assert SegmentTable.from_dataframe(df.assign(seg=[7, 8, 9]), label_column="seg").ids.tolist() == [7, 8, 9]
+    # read_table of a DataFrame and the pipeline's DataFrame input warn the same
+    with pytest.warns(SegmentTableWarning, match="^the DataFrame has no 'label'"):
+        read_table(df)
+
+
+# ------------------------------------------------------------- CSV separators
+
+
+@pytest.mark.parametrize(("sep", "shown"), [(";", "';'"), ("\t", "'\\t'"), ("|", "'|'")])
+def test_a_single_column_header_with_another_separator_is_refused(tmp_path, sep, shown):
+    path = tmp_path / "cells.csv"
+    path.write_text(sep.join(["label", "size", "kind"]) + "\n" + sep.join(["1", "2,5", "a"]) + "\n")
+    with pytest.raises(SegmentTableError) as info:
+        read_table(path)
+    msg = str(info.value)
+    assert msg.startswith(repr(str(path)))
+    assert f"contains {shown}" in msg and msg.endswith(f"pass sep={shown}")
+    with pytest.raises(SegmentTableError, match="pass sep="):
+        SegmentTable.from_csv(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SegmentTableWarning)
+        assert read_table(path, sep=sep).ids.tolist() == [1]
+
+
+def test_tsv_with_semicolons_and_genuine_one_column_files(tmp_path):
+    (tmp_path / "t.tsv").write_text("label;a\n1;0.5\n")
+    with pytest.raises(SegmentTableError, match="t.tsv.*separator '\\\\t'.*contains ';'.*pass sep=';'"):
+        read_table(tmp_path / "t.tsv")
+    # one column and no other separator: fine (the ids are the one column)
+    (tmp_path / "ids.csv").write_text("label\n3\n1\n")
+    with _no_warnings():
+        assert read_table(tmp_path / "ids.csv").ids.tolist() == [1, 3]
+    # a separator given explicitly is trusted
+    (tmp_path / "name.csv").write_text("a;b\n1\n2\n")
+    with pytest.warns(SegmentTableWarning, match="no 'label' or 'index' column"):
+        assert read_table(tmp_path / "name.csv", sep=",").columns == ["a;b"]
+
+
+def test_latin1_file_errors_name_the_file_and_suggest_an_encoding(tmp_path):
+    path = tmp_path / "caf\u00e9s.csv"
+    path.write_bytes("label,name,v\n1,caf\u00e9,1.5\n2,th\u00e9,2.5\n".encode("latin-1"))
+    for read in (SegmentTable.from_csv, read_table):
+        with pytest.raises(SegmentTableError) as info:
+            read(path)
+        msg = str(info.value)
+        assert msg.startswith(repr(str(path))) and "is not UTF-8 text" in msg and "pass encoding=" in msg
+    t = read_table(path, encoding="latin-1")
+    assert t.frame["name"].tolist() == ["caf\u00e9", "th\u00e9"]

@@ -4,9 +4,10 @@ A :class:`SegmentTable` holds the attributes of the segments of a label volume: 
 array of segment ids (``uint64``, never passed through floating point, so ids above
 2**53 stay exact) and a :class:`pandas.DataFrame` of attributes whose row ``i`` belongs to
 ``ids[i]``. Columns are *numeric* (integer, float and boolean dtypes; booleans count as
-0/1) or *categorical* (object, string and category dtypes, stored as pandas categories
-for display). :meth:`SegmentTable.feature_matrix` turns a selection of columns into the
-float matrix a projection (PCA / UMAP / t-SNE) consumes.
+0/1) or *categorical* (text and category dtypes, stored as pandas categories for
+display); columns that are neither are *excluded* (below). :meth:`SegmentTable.feature_matrix`
+turns a selection of columns into the float matrix a projection (PCA / UMAP / t-SNE)
+consumes.
 
 Id column conventions (the same as napari's ``Labels.features``)
 -----------------------------------------------------------------
@@ -21,22 +22,68 @@ This module follows that, with one more explicit name in front:
 3. else a column named ``index`` (napari's own convention);
 4. else, when the DataFrame's index is *named* ``label`` (e.g. after
    ``df.set_index("label")``, or a Parquet file written that way), that index;
-5. else row ``i`` is label ``i``.
+5. else row ``i`` is label ``i``. This is rarely what a file or a DataFrame means, so it
+   warns (SegmentTableWarning), except where the caller says row numbers are the ids
+   (``row_ids_ok=True``, as the napari glue does for ``layer.features``).
 
 A row for label 0 (the background) is dropped. The id column is removed from the
 attributes.
+
+Reading attribute columns (DataFrames, CSV and Parquet alike)
+-------------------------------------------------------------
+Every attribute column that holds text or Python objects (object and string dtypes; not
+the id column, not ``category`` columns, which are kept as they are) is read the way a
+spreadsheet user means it:
+
+* **Numbers stored as text** become a numeric column: ``" 12 "``, ``"-1.5e3"``, ``"inf"``,
+  with thousands separators (``"1,234,567.5"``) or with a decimal comma (``"1,5"``,
+  ``"1.234,5"``, as a ``;``-separated file from a European spreadsheet holds them).
+  The style is decided per column: a value that only one style can read (``"1,5"``,
+  ``"1.234,5"``, ``"1.5"`` or ``"1,234.5"``) proves it. When no value does (every
+  separator is followed by exactly three digits: ``"1,234"`` is 1234 with thousands
+  separators, 1.234 with a decimal comma), the decimal comma is taken for a CSV read
+  with ``sep=";"`` (or ``decimal=","``), thousands separators otherwise (``decimal_comma=``
+  of the constructor and :meth:`SegmentTable.from_dataframe`). Integers stay exact
+  integers (nullable ``Int64`` / ``UInt64`` where cells are missing).
+* **Error and missing markers** become NaN in such a column: the tokens of
+  :data:`MISSING_TOKENS` (``"#DIV/0!"``, ``"#N/A"``, ``"#VALUE!"``, ``"n/a"``, ``"NA"``,
+  ``"nan"``, ``"null"``, ``"None"``, ``"-"``, ``"--"``, ``"?"``, ``""`` ..., compared
+  case-insensitively after stripping spaces). A SegmentTableWarning names the column and
+  counts them.
+* A column is converted only when *every* non-missing value is a number in one
+  consistent style or such a token. To keep a column as text, give it the ``category``
+  dtype (or, reading a CSV, a text ``dtype=``, e.g. ``dtype={"code": str}``). When at least half of its values are numbers but
+  some are other text, it stays categorical and a SegmentTableWarning names the column,
+  how many values are not numbers, and a few of them. A column of nothing but tokens or
+  blanks stays as it is.
+* **Excluded** (SegmentTableWarning naming them; recorded with the reason in
+  :attr:`SegmentTable.excluded_columns`, absent from ``frame``): dates and times
+  (datetime64 / timedelta64 / period dtypes, or such objects in any cell; convert them
+  to numbers, e.g. seconds, to use them), complex numbers (dtype or any cell), and
+  columns with a list, dict, set, tuple or array in any cell.
+
+One-hot encoding is capped: ``feature_matrix(categorical="onehot")`` leaves out a
+categorical column with more than :data:`MAX_ONEHOT_LEVELS` levels present among the
+segments used, or whose values are mostly unique (more than half of at least
+``20`` segments distinct: free text, one note per segment), with a SegmentTableWarning.
+``categorical="ordinal"`` is not capped.
 
 All numerics are plain numpy / pandas; this module never imports Qt, napari or vispy.
 """
 
 from __future__ import annotations
 
+import datetime
+import decimal
 import logging
+import numbers
 import os
+import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType, MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -60,6 +107,44 @@ NAN_POLICIES = ("drop", "impute")
 CATEGORICAL = ("onehot", "ordinal", "exclude")
 #: IQR of a normal distribution in units of its standard deviation.
 _IQR_TO_STD = 1.3489795003921634
+#: One-hot encoding leaves out a categorical column with more levels than this.
+MAX_ONEHOT_LEVELS = 50
+#: ... or one with more distinct values than half the segments, from this many segments on.
+_ONEHOT_UNIQUE_MIN_ROWS = 20
+#: Text that marks a missing or failed cell in a column of numbers (compared after
+#: stripping spaces, case-insensitively): spreadsheet errors, pandas' own missing markers
+#: and the usual blanks.
+MISSING_TOKENS = frozenset(
+    {
+        "",
+        "#div/0!",
+        "#n/a",
+        "#n/a n/a",
+        "#na",
+        "#value!",
+        "#ref!",
+        "#num!",
+        "#name?",
+        "#null!",
+        "#spill!",
+        "#calc!",
+        "n/a",
+        "na",
+        "<na>",
+        "nan",
+        "-nan",
+        "nat",
+        "null",
+        "none",
+        "-",
+        "--",
+        "?",
+        "1.#ind",
+        "-1.#ind",
+        "1.#qnan",
+        "-1.#qnan",
+    }
+)
 
 
 class SegmentTableError(ValueError):
@@ -80,7 +165,12 @@ def _preview(values: Any, limit: int = 10) -> str:
 
 
 def _warn(message: str) -> None:
-    warnings.warn(message, SegmentTableWarning, stacklevel=3)
+    """Warn (SegmentTableWarning) at the first caller outside this module."""
+    level = 2
+    frame: FrameType | None = sys._getframe(1)
+    while frame is not None and frame.f_code.co_filename == __file__:
+        level, frame = level + 1, frame.f_back
+    warnings.warn(message, SegmentTableWarning, stacklevel=level)
 
 
 # --------------------------------------------------------------------------- ids
@@ -231,15 +321,14 @@ def label_ids(labels: np.ndarray) -> np.ndarray:
     return _label_ids(labels, "labels")
 
 
-def _warn_if_row_number_ids(df: pd.DataFrame, label_column: str | None, path: Any) -> None:
-    """A file without an id column falls back to "row i is label i": say so (it is rarely meant)."""
-    if label_column is not None or df.index.name == "label":
-        return
+def _warn_row_number_ids(df: pd.DataFrame, what: str) -> None:
+    """A table without an id column falls back to "row i is label i": say so (it is rarely meant).
+
+    ``what`` names the table in the message: a file's path (repr) or ``"the DataFrame"``.
+    """
     columns = [str(c) for c in df.columns]
-    if "label" in columns or "index" in columns:
-        return
     _warn(
-        f"{os.fspath(path)!r} has no 'label' or 'index' column (columns: {_preview(columns)}); "
+        f"{what} has no 'label' or 'index' column (columns: {_preview(columns)}); "
         "row i is taken as segment id i. Pass label_column= to name the id column"
     )
 
@@ -304,6 +393,197 @@ def _take_with_missing(series: pd.Series, pos: np.ndarray, found: np.ndarray) ->
     return out.mask(~found)
 
 
+# ------------------------------------------------------------------ text columns
+
+_EXPONENT = r"(?:[eE][+-]?[0-9]+)?"
+#: decimal point, optional comma thousands separators ("1,234,567.5")
+_DOT_NUMBER = rf"[+-]?(?:(?:[0-9]+|[1-9][0-9]{{0,2}}(?:,[0-9]{{3}})+)(?:\.[0-9]*)?|\.[0-9]+){_EXPONENT}"
+#: decimal comma, optional dot thousands separators ("1.234,5")
+_COMMA_NUMBER = rf"[+-]?(?:(?:[0-9]+|[1-9][0-9]{{0,2}}(?:\.[0-9]{{3}})+)(?:,[0-9]+)?|,[0-9]+){_EXPONENT}"
+_INFINITY = r"[+-]?(?:inf|infinity)"
+_INTEGER = r"[+-]?[0-9]+"
+
+#: reasons recorded in SegmentTable.excluded_columns
+_EXCLUDED_DATETIME = "dates or times: convert them to numbers, e.g. seconds, to use them"
+_EXCLUDED_COMPLEX = "complex numbers: use their real part, imaginary part or magnitude as columns"
+_EXCLUDED_CONTAINER = "lists, dicts, sets, tuples or arrays in its cells: one value per cell is needed"
+_CONTAINER_TYPES = (list, tuple, dict, set, frozenset, np.ndarray, pd.Series, pd.DataFrame, pd.Index)
+_DATETIME_TYPES = (datetime.date, datetime.time, datetime.timedelta, np.datetime64, np.timedelta64, pd.Period)
+_COMPLEX_TYPES = (complex, np.complexfloating)
+
+
+def _is_text_dtype(dtype: Any) -> bool:
+    """Whether a ``dtype=`` given to :func:`pandas.read_csv` asks for text."""
+    if dtype is None:
+        return False
+    if dtype in (str, object, "str", "string", "object", "O"):
+        return True
+    try:
+        dt = pd.api.types.pandas_dtype(dtype)
+    except TypeError:
+        return False
+    return bool(pd.api.types.is_string_dtype(dt) and not isinstance(dt, pd.CategoricalDtype))
+
+
+def _excluded_by_dtype(dtype: Any) -> str | None:
+    """Why a column of this dtype cannot be an attribute (None: it can)."""
+    if pd.api.types.is_complex_dtype(dtype):
+        return _EXCLUDED_COMPLEX
+    if (
+        pd.api.types.is_datetime64_any_dtype(dtype)
+        or pd.api.types.is_timedelta64_dtype(dtype)
+        or isinstance(dtype, pd.PeriodDtype)
+    ):
+        return _EXCLUDED_DATETIME
+    return None
+
+
+def _read_text_column(series: pd.Series, name: str, decimal_comma: bool) -> tuple[str, Any]:
+    """Read an object / string column as the user means it (module docstring).
+
+    Parameters
+    ----------
+    series : pandas.Series, shape (n,)
+        Object, string (or other non-numeric, non-category) dtype. Not modified.
+    name : str
+        Column name for messages.
+    decimal_comma : bool
+        How a column is read when none of its values proves the style (``"1,234"``):
+        True: decimal comma (1.234); False: thousands separator (1234).
+
+    Returns
+    -------
+    ("numeric", pandas.Series) or ("categorical", None) or ("excluded", reason)
+        The numeric series has a RangeIndex of length n: int64 / uint64 when every value
+        is an integer (``Int64`` / ``UInt64`` when some are missing), else float64 with NaN.
+    """
+    n = len(series)
+    objects: np.ndarray | None = None  # the cells as objects, where they are not all text
+    if pd.api.types.is_string_dtype(series.dtype) and not pd.api.types.is_object_dtype(series.dtype):
+        # a string dtype ("str", "string", pyarrow strings): every present cell is text
+        codes, uniq = pd.factorize(series)  # -1 where missing
+        is_num = is_other = np.zeros(n, dtype=bool)
+        integral_objects = True
+    else:
+        values = series.to_numpy(dtype=object)
+        missing = np.asarray(pd.isna(values), dtype=bool)
+        inferred = pd.api.types.infer_dtype(values, skipna=True)
+        if inferred == "empty":
+            return "categorical", None
+        if inferred == "string":
+            is_str = ~missing
+            is_num = is_other = np.zeros(n, dtype=bool)
+            integral_objects = True
+        else:
+            # one check per distinct type, then per-cell masks (no Python loop over rows)
+            types = pd.Series(values, dtype=object).map(type)
+            present = pd.unique(types.to_numpy(dtype=object)[~missing])
+            if any(issubclass(t, _CONTAINER_TYPES) for t in present):
+                return "excluded", _EXCLUDED_CONTAINER
+            if any(issubclass(t, _COMPLEX_TYPES) for t in present):
+                return "excluded", _EXCLUDED_COMPLEX
+            if any(issubclass(t, _DATETIME_TYPES) for t in present):
+                return "excluded", _EXCLUDED_DATETIME
+            str_types = [t for t in present if issubclass(t, str)]
+            num_types = [
+                t
+                for t in present
+                if issubclass(t, (numbers.Real, decimal.Decimal)) and not issubclass(t, (bool, np.bool_))
+            ]
+            is_str = ~missing & types.isin(str_types).to_numpy(dtype=bool)
+            is_num = ~missing & types.isin(num_types).to_numpy(dtype=bool)
+            is_other = ~missing & ~is_str & ~is_num  # booleans, bytes, other objects
+            integral_objects = all(issubclass(t, numbers.Integral) for t in num_types)
+            objects = values
+        codes = np.full(n, -1, dtype=np.intp)
+        str_codes, uniq = pd.factorize(values[is_str])
+        codes[is_str] = str_codes
+    is_str = codes >= 0
+
+    # the distinct strings once (a categorical column has few), then back to the cells
+    text = pd.Series(np.asarray(uniq, dtype=object), dtype=object).str.strip()
+    token_u = text.str.casefold().isin(MISSING_TOKENS).to_numpy(dtype=bool)
+    inf_u = text.str.fullmatch(_INFINITY, case=False).to_numpy(dtype=bool)
+    dot_u = text.str.fullmatch(_DOT_NUMBER).to_numpy(dtype=bool) | inf_u
+    comma_u = text.str.fullmatch(_COMMA_NUMBER).to_numpy(dtype=bool) | inf_u
+    str_codes = codes[is_str]
+    token = np.zeros(n, dtype=bool)
+    token[is_str] = token_u[str_codes]
+    dot = np.zeros(n, dtype=bool)
+    dot[is_str] = (dot_u & ~token_u)[str_codes]
+    comma = np.zeros(n, dtype=bool)
+    comma[is_str] = (comma_u & ~token_u)[str_codes]
+    n_objects = int(is_num.sum())
+    if not (dot.any() or comma.any() or n_objects):
+        return "categorical", None  # text, tokens or blanks only: no number to read
+
+    proves_dot, proves_comma = bool((dot & ~comma).any()), bool((comma & ~dot).any())
+    if proves_dot != proves_comma:
+        use_comma = proves_comma
+    elif proves_dot:  # both styles occur: the one that reads more values (a tie: the hint)
+        n_dot, n_comma = int(dot.sum()), int(comma.sum())
+        use_comma = n_comma > n_dot or (n_comma == n_dot and decimal_comma)
+    else:
+        use_comma = decimal_comma
+    number = comma if use_comma else dot
+    style = "a decimal comma" if use_comma else "a decimal point"
+    bad = is_str & ~number & ~token
+    n_numbers = int(number.sum()) + n_objects
+    n_bad = int(bad.sum()) + int(is_other.sum())
+    if n_bad:
+        if n_numbers >= 0.5 * (n_numbers + n_bad):
+            examples = list(np.asarray(uniq, dtype=object)[np.unique(codes[bad])])
+            if objects is not None:
+                examples += list(pd.unique(objects[is_other]))
+            mixed = f" (the others are numbers with {style})" if (proves_dot and proves_comma) else ""
+            _warn(
+                f"column {name!r} looks numeric but stays categorical: {n_bad} of its "
+                f"{n_numbers + n_bad} values are not numbers{mixed}: {_preview((repr(v) for v in examples), 5)}"
+            )
+        return "categorical", None
+
+    # every non-missing value is a number in one style, or a token
+    num_u = (comma_u if use_comma else dot_u) & ~token_u
+    num_text = text[num_u]
+    if use_comma:
+        normal = num_text.str.replace(".", "", regex=False).str.replace(",", ".", regex=False)
+    else:
+        normal = num_text.str.replace(",", "", regex=False)
+    normal_u = np.empty(len(text), dtype=object)
+    normal_u[np.flatnonzero(num_u)] = normal.to_numpy(dtype=object)
+    str_pos, obj_pos = np.flatnonzero(number), np.flatnonzero(is_num)
+    pos = np.concatenate([str_pos, obj_pos])
+    from_objects = objects[obj_pos] if objects is not None else np.zeros(0, dtype=object)
+    parts = pd.Series(np.concatenate([normal_u[codes[str_pos]], from_objects]), dtype=object)
+    out: pd.Series | None = None
+    if integral_objects and bool(normal.str.fullmatch(_INTEGER).all()):
+        ints = pd.to_numeric(parts) if len(parts) else pd.Series([], dtype=np.int64)
+        dtype = ints.dtype
+        if isinstance(dtype, np.dtype) and dtype.kind in "iu":
+            arr = np.zeros(n, dtype=dtype)
+            arr[pos] = ints.to_numpy()
+            out = pd.Series(arr)
+            if pos.size < n:
+                found = np.zeros(n, dtype=bool)
+                found[pos] = True
+                nullable = pd.UInt64Dtype() if dtype.kind == "u" else pd.Int64Dtype()
+                out = out.astype(nullable).mask(~found)
+    if out is None:
+        arr = np.full(n, np.nan)
+        arr[pos] = parts.astype(np.float64).to_numpy()
+        out = pd.Series(arr)
+    n_tokens = int(token.sum())
+    if n_tokens:
+        tokens = np.asarray(uniq, dtype=object)[np.unique(codes[token])]
+        _warn(
+            f"column {name!r}: {n_tokens} value(s) marking a missing or failed cell became NaN "
+            f"({_preview((repr(v) for v in tokens), 5)}); the other values are read as numbers"
+        )
+    if number.any():
+        logger.info("column %r: numbers stored as text, read with %s", name, style)
+    return "numeric", out
+
+
 # -------------------------------------------------------------------------- table
 
 
@@ -342,6 +622,10 @@ class SegmentTable:
     has_attributes : array-like of bool, shape (n,), optional
         False for segments present in a volume but absent from the source table.
         Default: all True.
+    decimal_comma : bool
+        How a column of numbers stored as text is read when none of its values proves
+        the style (``"1,234"``): True: decimal comma (1.234), False (default): thousands
+        separator (1234). See the module docstring.
 
     Attributes
     ----------
@@ -353,10 +637,15 @@ class SegmentTable:
     has_attributes : numpy.ndarray, shape (n,), bool
         Read-only.
     numeric_columns : list of str
-        Integer, float and boolean columns (booleans count as 0/1).
+        Integer, float and boolean columns (booleans count as 0/1), and text columns
+        that hold numbers (module docstring).
     categorical_columns : list of str
-        Everything else (object, string, category, complex, datetime ...), stored as
-        pandas ``category`` dtype.
+        Other text, object and category columns, stored as pandas ``category`` dtype.
+    excluded_columns : Mapping[str, str]
+        Columns of the source frame that were left out, with the reason: dates and times,
+        complex numbers, lists / dicts / sets / tuples / arrays in cells (a
+        SegmentTableWarning names them). Read-only; in neither list above and not in
+        ``frame``.
 
     Notes
     -----
@@ -389,12 +678,15 @@ class SegmentTable:
     has_attributes: np.ndarray
     numeric_columns: list[str]
     categorical_columns: list[str]
+    excluded_columns: Mapping[str, str]
 
     def __init__(
         self,
         ids: Any,
         frame: pd.DataFrame | None = None,
         has_attributes: Any = None,
+        *,
+        decimal_comma: bool = False,
     ) -> None:
         ids_u = _to_uint64_ids(ids, "ids")
         n = ids_u.shape[0]
@@ -431,14 +723,38 @@ class SegmentTable:
         out.columns = names
         numeric: list[str] = []
         categorical: list[str] = []
+        excluded: dict[str, str] = {}
         for name in names:
-            if _is_numeric_dtype(out[name].dtype):
+            dtype = out[name].dtype
+            if _is_numeric_dtype(dtype):
                 numeric.append(name)
+                continue
+            reason = _excluded_by_dtype(dtype)
+            if reason is not None:
+                excluded[name] = reason
+                continue
+            if isinstance(dtype, pd.CategoricalDtype):
+                categorical.append(name)
+                continue
+            kind, result = _read_text_column(out[name], name, decimal_comma)
+            if kind == "numeric":
+                numeric.append(name)
+                out[name] = result
+            elif kind == "excluded":
+                excluded[name] = result
             else:
                 categorical.append(name)
-                if not isinstance(out[name].dtype, pd.CategoricalDtype):
-                    out[name] = out[name].astype("category")
-        self._set(sorted_ids, out, has[order].copy(), numeric, categorical)
+                out[name] = out[name].astype("category")
+        if excluded:
+            out = out.drop(columns=list(excluded))
+            by_reason: dict[str, list[str]] = {}
+            for c, why in excluded.items():
+                by_reason.setdefault(why, []).append(repr(c))
+            _warn(
+                "columns excluded (not usable as segment attributes): "
+                + "; ".join(f"{_preview(cols)} ({why})" for why, cols in by_reason.items())
+            )
+        self._set(sorted_ids, out, has[order].copy(), numeric, categorical, excluded)
 
     def _set(
         self,
@@ -447,6 +763,7 @@ class SegmentTable:
         has: np.ndarray,
         numeric: list[str],
         categorical: list[str],
+        excluded: Mapping[str, str],
     ) -> None:
         ids = np.ascontiguousarray(ids, dtype=np.uint64)
         ids.setflags(write=False)
@@ -457,6 +774,7 @@ class SegmentTable:
         self.has_attributes = has
         self.numeric_columns = numeric
         self.categorical_columns = categorical
+        self.excluded_columns = MappingProxyType(dict(excluded))
 
     @classmethod
     def _from_parts(
@@ -466,15 +784,23 @@ class SegmentTable:
         has: np.ndarray,
         numeric: list[str],
         categorical: list[str],
+        excluded: Mapping[str, str],
     ) -> SegmentTable:
         obj = cls.__new__(cls)
-        obj._set(ids, frame, has, list(numeric), list(categorical))
+        obj._set(ids, frame, has, list(numeric), list(categorical), excluded)
         return obj
 
     # ---------------------------------------------------------------- constructors
 
     @classmethod
-    def from_dataframe(cls, df: pd.DataFrame, *, label_column: str | None = None) -> SegmentTable:
+    def from_dataframe(
+        cls,
+        df: pd.DataFrame,
+        *,
+        label_column: str | None = None,
+        row_ids_ok: bool = False,
+        decimal_comma: bool = False,
+    ) -> SegmentTable:
         """Build a table from a DataFrame (e.g. napari's ``layer.features``).
 
         Parameters
@@ -484,17 +810,53 @@ class SegmentTable:
         label_column : str, optional
             Column holding the segment ids. Default: ``label``, else ``index``, else an
             index named ``label``, else row ``i`` = label ``i`` (module docstring).
+        row_ids_ok : bool
+            When the ids fall back to row numbers (no id column), that is meant: no
+            warning. napari's ``Labels.features`` follow that convention (row ``i``
+            describes label ``i``), so the napari widget passes True for them. Default
+            False: a SegmentTableWarning says that row numbers are taken as ids, as for a
+            file.
+        decimal_comma : bool
+            How ambiguous numbers stored as text (``"1,234"``) are read; see
+            :class:`SegmentTable`. Default False: thousands separators.
 
         Returns
         -------
         SegmentTable
-            Rows sorted by id; a row for label 0 (background) is dropped.
+            Rows sorted by id; a row for label 0 (background) is dropped. Text columns
+            holding numbers become numeric, some columns are excluded (module docstring).
 
         Raises
         ------
         SegmentTableError
             Unknown ``label_column``, negative / non-integer / duplicate ids.
+
+        Examples
+        --------
+        >>> import warnings
+        >>> import pandas as pd
+        >>> df = pd.DataFrame({"label": [1, 2, 3], "area": ["1,234.5", " 7 ", "#DIV/0!"]})
+        >>> with warnings.catch_warnings(record=True) as caught:
+        ...     warnings.simplefilter("always", SegmentTableWarning)
+        ...     table = SegmentTable.from_dataframe(df)
+        >>> table.column("area").tolist()
+        [1234.5, 7.0, nan]
+        >>> print(caught[0].message)
+        column 'area': 1 value(s) marking a missing or failed cell became NaN ('#DIV/0!'); the other values are read as numbers
         """
+        return cls._from_frame(df, label_column, "the DataFrame", row_ids_ok=row_ids_ok, decimal_comma=decimal_comma)
+
+    @classmethod
+    def _from_frame(
+        cls,
+        df: pd.DataFrame,
+        label_column: str | None,
+        what: str,
+        *,
+        row_ids_ok: bool,
+        decimal_comma: bool,
+    ) -> SegmentTable:
+        """:meth:`from_dataframe`; ``what`` names the source in the row-number warning."""
         if isinstance(df, dict):
             df = pd.DataFrame(df)
         if not isinstance(df, pd.DataFrame):
@@ -525,6 +887,8 @@ class SegmentTable:
             ids = np.arange(len(df), dtype=np.uint64)
             attrs = df
             source = "row number (napari's convention: row i is label i)"
+            if not row_ids_ok:
+                _warn_row_number_ids(df, what)
         logger.debug("segment ids taken from %s", source)
         attrs = attrs.reset_index(drop=True)
         keep = ids != 0
@@ -532,7 +896,7 @@ class SegmentTable:
             logger.info("dropped %d row(s) for label 0 (background)", int((~keep).sum()))
             ids = ids[keep]
             attrs = attrs.iloc[np.flatnonzero(keep)].reset_index(drop=True)
-        return cls(ids, attrs)
+        return cls(ids, attrs, decimal_comma=decimal_comma)
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike, *, label_column: str | None = None, **kw: Any) -> SegmentTable:
@@ -544,20 +908,25 @@ class SegmentTable:
         label_column : str, optional
             See :meth:`from_dataframe`.
         **kw
-            Passed to :func:`pandas.read_csv` (e.g. ``sep="\\t"``).
+            Passed to :func:`pandas.read_csv` (e.g. ``sep="\\t"``; default ``sep=","``).
 
         Raises
         ------
         SegmentTableError
             Besides the id problems of :meth:`from_dataframe`: a file that is empty, not
-            text in ``encoding`` (default UTF-8) or not parseable as CSV (the message
-            names the file).
+            text in ``encoding`` (default UTF-8), not parseable as CSV, or whose header
+            is one column holding another separator (``label;size`` read with the
+            default comma: pass ``sep=";"``). The message names the file.
 
         Notes
         -----
         An unnamed first column (the index ``DataFrame.to_csv()`` writes by default) is
         ignored, as napari ignores a DataFrame's index. Repeated column names in the
-        header are made unique by pandas (``a``, ``a.1``).
+        header are made unique by pandas (``a``, ``a.1``). A file without an id column
+        warns that row ``i`` is taken as segment id ``i``. Text columns are read as the
+        module docstring says; with ``sep=";"`` (or ``decimal=","``) an ambiguous column
+        (``"1,234"``) is read with a decimal comma, otherwise with thousands separators.
+        A column given a text dtype (``dtype={"code": str}``) stays text (categorical).
 
         Examples
         --------
@@ -571,9 +940,30 @@ class SegmentTable:
         [5, 9007199254740993]
         >>> table.column("size").tolist()
         [2.5, 1.5]
+
+        A ``;``-separated file from a European spreadsheet (decimal commas):
+
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     path = os.path.join(tmp, "segments.csv")
+        ...     with open(path, "w") as f:
+        ...         _ = f.write("label;size;mass\\n1;1,5;1.234\\n2;2,25;2,5\\n")
+        ...     table = SegmentTable.from_csv(path, sep=";")
+        >>> table.column("size").tolist(), table.column("mass").tolist()
+        ([1.5, 2.25], [1234.0, 2.5])
         """
+        return cls._read_csv(path, label_column, kw, default_sep=",")
+
+    @classmethod
+    def _read_csv(
+        cls, path: str | os.PathLike, label_column: str | None, kw: dict[str, Any], default_sep: str
+    ) -> SegmentTable:
+        """:meth:`from_csv` with ``default_sep`` where ``kw`` names no separator."""
+        kw = dict(kw)
+        sep_given = "sep" in kw or "delimiter" in kw
+        if not sep_given:
+            kw["sep"] = default_sep
         try:
-            return cls._from_csv(path, label_column, kw)
+            return cls._from_csv(path, label_column, kw, sep_given)
         except UnicodeDecodeError as exc:
             encoding = kw.get("encoding") or "UTF-8"
             raise SegmentTableError(
@@ -586,16 +976,34 @@ class SegmentTable:
             raise SegmentTableError(f"{os.fspath(path)!r} is not a readable CSV table: {exc}") from None
 
     @classmethod
-    def _from_csv(cls, path: str | os.PathLike, label_column: str | None, kw: dict[str, Any]) -> SegmentTable:
+    def _from_csv(
+        cls, path: str | os.PathLike, label_column: str | None, kw: dict[str, Any], sep_given: bool
+    ) -> SegmentTable:
         header_kw = {k: v for k, v in kw.items() if k not in ("dtype", "nrows")}
         header = pd.read_csv(path, nrows=0, **header_kw)
         columns = [str(c) for c in header.columns]
+        sep = kw.get("sep", kw.get("delimiter"))
+        if not sep_given and len(columns) == 1:
+            # "label;size" read with the default comma: one column, which is never meant
+            found = [c for c in (";", "\t", "|", ",") if c != sep and c in columns[0]]
+            if found:
+                other = max(found, key=columns[0].count)
+                raise SegmentTableError(
+                    f"{os.fspath(path)!r}: the header {columns[0]!r} reads as a single column "
+                    f"with the separator {sep!r}, but it contains {other!r}; the file is "
+                    f"probably {other!r}-separated: pass sep={other!r}"
+                )
         if label_column is not None:
             id_col: str | None = label_column
         else:
             id_col = next((c for c in ("label", "index") if c in columns), None)
         kw = dict(kw)
         dtype = kw.pop("dtype", None)
+        # columns the caller asked to read as text stay text (e.g. codes such as "007")
+        if isinstance(dtype, dict):
+            as_text = [str(c) for c, t in dtype.items() if _is_text_dtype(t) and str(c) != id_col]
+        else:
+            as_text = [c for c in columns if c != id_col] if _is_text_dtype(dtype) else []
         if id_col is not None and id_col in columns:
             if dtype is None:
                 dtype = {}
@@ -614,8 +1022,11 @@ class SegmentTable:
             # a DataFrame index written by ``to_csv()`` (empty header): not an attribute
             logger.info("ignoring the unnamed first column of %s (a written index)", path)
             df = df.drop(columns=df.columns[0])
-        _warn_if_row_number_ids(df, label_column, path)
-        return cls.from_dataframe(df, label_column=label_column)
+        for c in as_text:
+            if c in df.columns:
+                df[c] = df[c].astype("category")  # category columns are kept as they are
+        decimal_comma = sep == ";" or kw.get("decimal") == ","
+        return cls._from_frame(df, label_column, repr(os.fspath(path)), row_ids_ok=False, decimal_comma=decimal_comma)
 
     @classmethod
     def from_parquet(cls, path: str | os.PathLike, *, label_column: str | None = None, **kw: Any) -> SegmentTable:
@@ -628,10 +1039,15 @@ class SegmentTable:
             See :meth:`from_dataframe`.
         **kw
             Passed to :func:`pandas.read_parquet`.
+
+        Notes
+        -----
+        Columns are read as for :meth:`from_dataframe` (text holding numbers becomes
+        numeric; dates, complex numbers and list cells are excluded). A file without an
+        id column warns that row ``i`` is taken as segment id ``i``.
         """
         df = pd.read_parquet(path, **kw)
-        _warn_if_row_number_ids(df, label_column, path)
-        return cls.from_dataframe(df, label_column=label_column)
+        return cls._from_frame(df, label_column, repr(os.fspath(path)), row_ids_ok=False, decimal_comma=False)
 
     # ------------------------------------------------------------------- accessors
 
@@ -641,9 +1057,10 @@ class SegmentTable:
     def __repr__(self) -> str:
         missing = int((~self.has_attributes).sum())
         extra = f", {missing} without attributes" if missing else ""
+        excluded = f", excluded={list(self.excluded_columns)}" if self.excluded_columns else ""
         return (
             f"SegmentTable({len(self)} segments{extra}; numeric={self.numeric_columns}, "
-            f"categorical={self.categorical_columns})"
+            f"categorical={self.categorical_columns}{excluded})"
         )
 
     @property
@@ -770,7 +1187,7 @@ class SegmentTable:
             index=pd.RangeIndex(vol.size),
         )
         has = found & self.has_attributes[pos_c] if n else found
-        return self._from_parts(vol, frame, has, self.numeric_columns, self.categorical_columns)
+        return self._from_parts(vol, frame, has, self.numeric_columns, self.categorical_columns, self.excluded_columns)
 
     # ------------------------------------------------------------- feature matrix
 
@@ -807,6 +1224,11 @@ class SegmentTable:
             ``"ordinal"``: category codes 0, 1, ... in category order (sorted for inferred
             categories), then treated as a numeric column. ``"exclude"``: categorical
             columns are not used; naming one in ``columns`` is an error.
+            One-hot encoding is capped: a column with more than :data:`MAX_ONEHOT_LEVELS`
+            (50) levels present among the segments used, or whose values are mostly
+            unique (more distinct values than half the segments, from 20 segments on:
+            free text, identifiers), is excluded with a SegmentTableWarning naming it and
+            its level count. ``"ordinal"`` is not capped.
 
         Returns
         -------
@@ -816,8 +1238,10 @@ class SegmentTable:
         Notes
         -----
         Segments without attributes (``has_attributes`` False) are always left out (they
-        render transparent). Columns with no finite value, and columns that are constant
-        over the remaining segments, are excluded with a SegmentTableWarning.
+        render transparent). Columns with no finite value, categorical columns over the
+        one-hot cap, and columns that are constant over the remaining segments, are
+        excluded with a SegmentTableWarning. Columns in ``excluded_columns`` are not in
+        the table at all (naming one is an unknown column).
 
         Raises
         ------
@@ -879,6 +1303,7 @@ class SegmentTable:
 
         # raw columns over the attribute rows: ('num', float values) or ('cat', codes)
         raw: list[tuple[str, str, np.ndarray, list[Any]]] = []
+        too_many: list[str] = []  # over the one-hot cap: "'name' (levels)"
         # numpy first, then take the rows: fancy indexing gives this function its own
         # copies (the table's arrays are never written)
         for c in selected:
@@ -892,19 +1317,36 @@ class SegmentTable:
                     vals = codes.astype(np.float64)
                     vals[codes < 0] = np.nan
                     raw.append((c, "num", vals, []))
-                else:
-                    raw.append((c, "cat", codes, cats))
+                    continue
+                # before the missing-value policy: a left-out column drops no segment
+                levels = int(np.count_nonzero(np.bincount(codes[codes >= 0], minlength=len(cats))))
+                if levels > MAX_ONEHOT_LEVELS or (rows.size >= _ONEHOT_UNIQUE_MIN_ROWS and levels > rows.size / 2):
+                    too_many.append(f"{c!r} ({levels} levels)")
+                    continue
+                raw.append((c, "cat", codes, cats))
+        unusable: list[str] = []  # why columns were left out, for the error when none is left
+        if too_many:
+            why = (
+                f"more than MAX_ONEHOT_LEVELS = {MAX_ONEHOT_LEVELS} levels, or more distinct "
+                f"values than half of the {rows.size} segments"
+            )
+            _warn(
+                f"categorical columns with too many levels for one-hot encoding were excluded "
+                f"({why}): {_preview(too_many)}; categorical='ordinal' uses their category codes instead"
+            )
+            unusable.append(f"too many levels for one-hot encoding ({why}): {_preview(too_many)}")
 
         # one missing mask per column (computed once)
         masks = [~np.isfinite(v) if kind == "num" else v < 0 for _, kind, v, _ in raw]
         empty = [r[0] for r, m in zip(raw, masks, strict=True) if m.all()]
         if empty:
             _warn(f"columns with no finite values were excluded: {_preview(empty)}")
+            unusable.append(f"no finite values: {_preview(repr(c) for c in empty)}")
             kept = [j for j, r in enumerate(raw) if r[0] not in empty]
             raw = [raw[j] for j in kept]
             masks = [masks[j] for j in kept]
         if not raw:
-            raise SegmentTableError("no usable columns: every selected column is entirely missing")
+            raise SegmentTableError(f"no usable columns: {'; '.join(unusable)}")
 
         bad_rows = np.logical_or.reduce(masks) if len(masks) > 1 else masks[0].copy()
         if bad_rows.any():
@@ -1063,11 +1505,10 @@ def read_table(
         suffix = path.suffix.lower()
         if not path.is_file():
             raise SegmentTableError(f"source: no such file: {str(path)!r}")
-        if suffix in (".csv", ".txt"):
-            table = SegmentTable.from_csv(path, **kw)
-        elif suffix == ".tsv":
-            kw.setdefault("sep", "\t")
-            table = SegmentTable.from_csv(path, **kw)
+        if suffix in (".csv", ".txt", ".tsv"):
+            label_column = kw.pop("label_column", None)
+            default_sep = "\t" if suffix == ".tsv" else ","
+            table = SegmentTable._read_csv(path, label_column, kw, default_sep=default_sep)
         elif suffix in (".parquet", ".pq"):
             table = SegmentTable.from_parquet(path, **kw)
         else:

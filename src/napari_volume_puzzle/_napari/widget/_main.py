@@ -577,7 +577,8 @@ class VolumePuzzleWidget(QWidget):
             return stored, "layer metadata (table reader)"
         if features is None or len(features) == 0 or len(features.columns) == 0:
             return None, ""
-        table = self._with_table_warnings(SegmentTable.from_dataframe, features)
+        # napari's features need no id column (row i describes label i): not worth a warning
+        table = self._with_table_warnings(SegmentTable.from_dataframe, features, row_ids_ok=True)
         return table, "layer features"
 
     def _set_table(self, table: Any, source: str) -> None:
