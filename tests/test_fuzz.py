@@ -512,7 +512,14 @@ def id_columns(draw, n: int):
     if kind == "str":
         values = [None if v is None else str(v) for v in values]
     dtype = {"str": object, "object": object}.get(kind, kind)
-    series = pd.Series([np.nan if (v is None and kind == "float64") else v for v in values], dtype=dtype)
+    if kind == "UInt64":
+        # pandas 3.1 builds UInt64 from a list holding values above 2**63 through float64
+        # (2**53 + 1 becomes 2**53): build it from an exact uint64 array instead
+        present = np.array([v is not None for v in values], dtype=bool)
+        exact = np.array([0 if v is None else v for v in values], dtype=np.uint64)
+        series = pd.Series(exact).astype("UInt64").mask(~present)
+    else:
+        series = pd.Series([np.nan if (v is None and kind == "float64") else v for v in values], dtype=dtype)
     if kind == "float64":
         values = [None if np.isnan(v) else v for v in values]
     return kind, values, series
