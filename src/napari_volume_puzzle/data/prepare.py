@@ -262,6 +262,10 @@ def _skew(x: np.ndarray) -> float:
     """Sample skewness ``m3 / m2**1.5`` of finite ``x`` (0 for a constant column)."""
     if x.size < 3:
         return 0.0
+    top = float(np.max(np.abs(x)))
+    if not 0 < top < np.inf:
+        return 0.0
+    x = x / np.ldexp(1.0, int(np.frexp(top)[1]))  # skewness is scale-free: stay inside float64
     d = x - x.mean()
     m2 = float(np.mean(d * d))
     if not m2 > 0 or not np.isfinite(m2):
@@ -338,7 +342,9 @@ def _abs_corr(a: np.ndarray, b: np.ndarray) -> float:
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 3:
         return 0.0
-    a, b = a[ok] - a[ok].mean(), b[ok] - b[ok].mean()
+    a, b = a[ok], b[ok]
+    a, b = (z / np.ldexp(1.0, int(np.frexp(max(float(np.max(np.abs(z))), 1e-300))[1])) for z in (a, b))
+    a, b = a - a.mean(), b - b.mean()
     den = float(np.sqrt(np.dot(a, a) * np.dot(b, b)))
     return abs(float(np.dot(a, b)) / den) if den > 0 else 0.0
 
@@ -354,6 +360,9 @@ def _abs_corr_matrix(columns: list[np.ndarray]) -> np.ndarray:
     complete = [j for j, x in enumerate(columns) if np.isfinite(x).all()]
     if complete:
         Z = np.column_stack([columns[j] for j in complete])
+        top = np.max(np.abs(Z), axis=0)
+        top[~(top > 0)] = 1.0
+        Z = Z / np.ldexp(1.0, np.frexp(top)[1])  # r is scale-free: stay inside float64
         Z = Z - Z.mean(axis=0)
         norms = np.sqrt(np.einsum("ij,ij->j", Z, Z))
         norms[norms == 0] = np.inf  # constant column: r = 0
@@ -576,6 +585,7 @@ def prepare_attributes(
         table.has_attributes,
         [c for c in candidates if c in table.numeric_columns],
         [c for c in candidates if c not in table.numeric_columns],
+        {},
     )
     caught: list[warnings.WarningMessage] = []
     try:
@@ -603,5 +613,11 @@ def prepare_attributes(
                 decisions[c], used=False, scaling="", reason="constant or entirely missing over the segments used"
             )
     order = {c: i for i, c in enumerate(table.columns)}
-    prep = Preparation(tuple(sorted(decisions.values(), key=lambda d: order[d.name])))
+    listed = sorted(decisions.values(), key=lambda d: order[d.name])
+    if columns is None:  # what the table itself could not read as an attribute, last
+        listed += [
+            AttributeDecision(c, False, "none", "", f"not an attribute: {why}")
+            for c, why in table.excluded_columns.items()
+        ]
+    prep = Preparation(tuple(listed))
     return fm, prep
