@@ -46,9 +46,10 @@ re-issued. The input table is never modified.
 
 Measured on the 512^3 dense connectomics cutout (2,523 segments, the 17 attributes of
 :func:`~napari_volume_puzzle.data.measure.measure_segments`): with the old preparation
-(every column z-scored, positions included) PCA found 1 peak; with this stage 7 of the
-17 columns are log-transformed, 3 positions and 1 duplicate are left out, and PCA, UMAP and
-t-SNE each find several peaks (``benchmarks/bench_real_attributes.py``).
+(every column z-scored, positions included) PCA found 1 peak; with this stage 6 of the
+17 columns are log-transformed, 3 positions and 2 near-duplicates (``volume``,
+``surface_area``) are left out, and PCA, UMAP and t-SNE find 4, 4 and 5 peaks
+(``benchmarks/bench_real_attributes.py``, ``docs/attributes.md``).
 """
 
 from __future__ import annotations
