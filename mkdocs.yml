@@ -9,6 +9,7 @@ theme:
 
 nav:
   - User guide: index.md
+  - Attribute preparation: attributes.md
   - Rendering: render.md
   - Test data: data.md
   - Compatibility: compat.md
