@@ -406,7 +406,7 @@ def test_default_neighbourhood_adapts_to_small_tables(method, n, caplog):
         Y = project(X, method, seed=0, cache=False)
     assert Y.shape == (n, 2) and np.isfinite(Y).all()
     lowered = [r.getMessage() for r in caplog.records if "lowered" in r.getMessage()]
-    limit = {"umap": n - 1 < 15, "tsne": (n - 2) / 3 < 30}[method]
+    limit = {"umap": n - 1 < 15, "tsne": n / 6 < 30}[method]
     assert bool(lowered) == limit
     # the two clusters stay apart: every point's nearest neighbour is in its own cluster
     d = np.linalg.norm(Y[:, None] - Y[None], axis=-1)

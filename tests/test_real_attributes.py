@@ -31,17 +31,16 @@ METHODS = ("pca", "umap", "tsne")
 # colours by peak.
 MAX_SHARE = 0.90
 
-# Known failures, the bound kept (strict: they turn into errors once fixed). With the
+# Known failure, the bound kept (strict: it turns into an error once fixed). With the
 # defaults (persistence 0.05, Scott bandwidth, seed 0):
 # - plantseg, PCA: 1 peak holding all 54 cells; with the old preparation too (every column
 #   z-scored, positions and duplicates kept), and at every persistence down to 0: the
-#   density of the first two principal components is unimodal at Scott's bandwidth.
-# - plantseg, t-SNE: 1 peak holding all 54 cells (perplexity lowered to 17.3 for 54 rows);
-#   the old preparation gave 2 peaks (33 / 21). Seeds 0-4 all give 1 peak at the default
-#   persistence; 2 peaks appear for some seeds only at persistence 0.02 or below.
+#   density of the first two principal components is unimodal at Scott's bandwidth (43 of
+#   the 54 cells are cut by the crop; 2 peaks appear only below 0.8 x Scott's bandwidth).
+# (t-SNE gave 1 peak here while its perplexity was lowered only to the largest workable
+# value, 17.3 for 54 rows; at most n / 6 = 9 it gives 2 or 3 peaks for seeds 0-4.)
 ONE_PEAK = {
     ("plantseg", "pca"): "PCA of the plant cells' prepared attributes: 1 peak of 54 segments (old preparation: 1 too)",
-    ("plantseg", "tsne"): "t-SNE of the plant cells' prepared attributes: 1 peak of 54 segments (old preparation: 2)",
 }
 
 

@@ -36,8 +36,9 @@ Small inputs
 ------------
 On a table with few rows the default neighbourhood is lowered to what the rows allow:
 UMAP's ``n_neighbors`` to at most ``n - 1`` and t-SNE's ``perplexity`` to at most
-``(n - 2) / 3``; values passed explicitly are kept, and too few rows for them is an error
-naming the parameter and its largest workable value.
+``n / 6`` (so that a point's neighbourhood stays within half the rows); values passed
+explicitly are kept, and too few rows for them is an error naming the parameter and its
+largest workable value (``(n - 2) / 3`` for the perplexity).
 
 Large inputs
 ------------
@@ -198,15 +199,19 @@ def _min_rows(method: str, params: dict[str, Any]) -> int:
 def _adapt_to_rows(method: str, full: dict[str, Any], given: dict[str, Any], n: int) -> None:
     """Lower the default neighbourhood size to what ``n`` fitted rows allow (in place).
 
-    UMAP's ``n_neighbors`` (default 15) becomes at most ``n - 1``, t-SNE's ``perplexity``
-    (default 30) at most ``(n - 2) / 3``, so that every method runs on small tables (10
-    rows and up); values the caller passed are kept (and checked by :func:`_min_rows`).
+    UMAP's ``n_neighbors`` (default 15) becomes at most ``n - 1``. t-SNE's ``perplexity``
+    (default 30) becomes at most ``n / 6``: its affinities reach about ``3 * perplexity``
+    neighbours, and a neighbourhood of more than half the rows spreads every point's
+    affinity over the whole table, which merges groups of a few dozen segments (on a
+    real 54-cell table, perplexity 17 gave one peak, 9 gave two for each of 5 seeds).
+    Values the caller passed are kept (and checked by :func:`_min_rows`).
     """
     if method in ("umap", "umap-learn") and "n_neighbors" not in given and n - 1 < full["n_neighbors"]:
         full["n_neighbors"] = max(2, n - 1)
         log.info("%s: n_neighbors lowered to %d for %d rows", method, full["n_neighbors"], n)
-    elif method == "tsne" and "perplexity" not in given and (n - 2) / 3 < full["perplexity"]:
-        full["perplexity"] = max(1.0 + 1e-9, (n - 2) / 3)
+    elif method == "tsne" and "perplexity" not in given and n / 6 < full["perplexity"]:
+        perplexity = n / 6 if 3 * (n / 6) + 2 <= n else (n - 2) / 3
+        full["perplexity"] = max(1.0 + 1e-9, perplexity)
         log.info("tsne: perplexity lowered to %.3g for %d rows", full["perplexity"], n)
 
 
