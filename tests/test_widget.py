@@ -588,17 +588,66 @@ def test_parameter_form_offers_exactly_what_the_pipeline_accepts(qapp):
     """The magicgui form takes its choices and bounds from the constants the numerics check."""
     from napari_volume_puzzle._napari.widget._forms import BANDWIDTH_VALUE, AutoParamsForm
     from napari_volume_puzzle.auto.density import BANDWIDTH_RULES, GRID_SIZE_RANGE
-    from napari_volume_puzzle.auto.params import INTERPOLATIONS, AutoParams
-    from napari_volume_puzzle.auto.projection import METHODS
+    from napari_volume_puzzle.auto.params import INTERPOLATIONS, METHODS, AutoParams
+    from napari_volume_puzzle.data.prepare import DUPLICATE_THRESHOLD, SCALINGS, TRANSFORMS
 
     form = AutoParamsForm()
-    assert tuple(form.method.choices) == METHODS
+    # every method but "axes", which the 2D tab runs on its two attributes
+    assert tuple(form.method.choices) == tuple(m for m in METHODS if m != "axes")
     assert tuple(form.bandwidth.choices) == (*BANDWIDTH_RULES, BANDWIDTH_VALUE)
     assert tuple(form.interpolation.choices) == INTERPOLATIONS
     assert (form.grid_size.min, form.grid_size.max) == GRID_SIZE_RANGE
+    assert tuple(form.transform.choices) == TRANSFORMS
+    assert tuple(form.standardize.choices) == SCALINGS
+    assert form.duplicate_threshold.value == DUPLICATE_THRESHOLD and form.duplicate_threshold.max == 1.0
     assert form.params() == AutoParams()  # the form's defaults are the pipeline's
     p = AutoParams(method="pca", grid_size=64, bandwidth=0.25, persistence=0.2, interpolation="linear", seed=7)
     form.set_params(p)
     assert form.params() == p and form.bandwidth_value.enabled
     form.set_params(p.replace(bandwidth="silverman"))
     assert form.params().bandwidth == "silverman" and not form.bandwidth_value.enabled
+    # the preparation's controls, and the fields the form does not show, round-trip
+    q = AutoParams(
+        method="tsne",
+        transform="none",
+        transforms={"a": "log"},
+        standardize=None,
+        scalings={"b": "robust"},
+        exclude_positions=("pos_a", "pos_b"),
+        duplicate_threshold=None,
+        nan_policy="impute",
+        categorical="ordinal",
+        projection_params={"perplexity": 12.5, "n_iter": 300},
+    )
+    form.set_params(q)
+    assert form.params() == q
+    assert form.standardize.native.currentText() == "none" and form.keep_duplicates.value
+    assert not form.duplicate_threshold.enabled and form.exclude_positions.value
+    form.keep_duplicates.value = False
+    form.duplicate_threshold.value = 0.9
+    form.exclude_positions.value = False
+    assert form.params() == q.replace(duplicate_threshold=0.9, exclude_positions=False)
+
+
+def test_perplexity_and_neighbours_apply_to_their_method_only(qapp):
+    from napari_volume_puzzle._napari.widget._forms import AutoParamsForm
+
+    form = AutoParamsForm()
+    assert form.method.value == "umap" and form.n_neighbors.enabled and not form.perplexity.enabled
+    assert form.n_neighbors.native.text() == "auto" and form.perplexity.native.text() == "auto"
+    assert form.params().projection_params == {}  # auto: not passed, the adaptive default applies
+    form.n_neighbors.value = 7
+    assert form.params().projection_params == {"n_neighbors": 7}
+    form.method.value = "tsne"
+    assert form.perplexity.enabled and not form.n_neighbors.enabled
+    assert form.params().projection_params == {}
+    form.perplexity.value = 12.0
+    assert form.params().projection_params == {"perplexity": 12.0}
+    form.method.value = "pca"
+    assert not form.perplexity.enabled and not form.n_neighbors.enabled
+    assert form.params().projection_params == {}
+    form.method.value = "umap-learn"
+    assert form.n_neighbors.enabled and form.params().projection_params == {"n_neighbors": 7}
+    form.n_neighbors.value = form.n_neighbors.min  # back to auto
+    assert form.params().projection_params == {} and form.n_neighbors.native.text() == "auto"
+
