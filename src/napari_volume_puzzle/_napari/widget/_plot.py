@@ -174,6 +174,8 @@ class _Content:
     markers: list = field(default_factory=list)
     lines: list = field(default_factory=list)
     title: str = ""
+    xlabel: str = ""
+    ylabel: str = ""
 
 
 class PlotCanvas(QWidget):
@@ -199,10 +201,23 @@ class PlotCanvas(QWidget):
     def markers(self) -> list:
         return list(self._content.markers)
 
+    @property
+    def axis_labels(self) -> tuple[str, str]:
+        """The labels of the horizontal and the vertical axis (``""`` for none)."""
+        return self._content.xlabel, self._content.ylabel
+
     def set_content(
-        self, image: np.ndarray | None, markers: Sequence[Marker] = (), lines: Sequence[Line] = (), title: str = ""
+        self,
+        image: np.ndarray | None,
+        markers: Sequence[Marker] = (),
+        lines: Sequence[Line] = (),
+        title: str = "",
+        xlabel: str = "",
+        ylabel: str = "",
     ) -> None:
-        """Replace what is shown: an ``(h, w, 4)`` uint8 image, markers, lines, a title."""
+        """Replace what is shown: an ``(h, w, 4)`` uint8 image, markers, lines, a title and
+        axis labels (the horizontal one along the bottom edge, the vertical one along the
+        left edge, read bottom to top)."""
         if image is not None:
             image = np.ascontiguousarray(image, dtype=np.uint8)
             if image.ndim != 3 or image.shape[2] != 4:
@@ -212,7 +227,7 @@ class PlotCanvas(QWidget):
             self._qimage = QImage(image.data, w, h, 4 * w, QImage.Format.Format_RGBA8888)  # type: ignore[call-overload]
         else:
             self._qimage = None
-        self._content = _Content(image, list(markers), list(lines), title)
+        self._content = _Content(image, list(markers), list(lines), title, xlabel, ylabel)
         self.update()
 
     def clear(self) -> None:
@@ -266,5 +281,19 @@ class PlotCanvas(QWidget):
                 p.drawText(
                     QRectF(4, 2, w - 8, 16), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, self._content.title
                 )
+            xlabel, ylabel = self.axis_labels
+            p.setPen(QColor(200, 200, 200))
+            if xlabel:
+                p.drawText(
+                    QRectF(4, h - 18, w - 8, 16), Qt.AlignmentFlag.AlignHCenter | Qt.AlignmentFlag.AlignBottom, xlabel
+                )
+            if ylabel:
+                p.save()
+                p.translate(2, h / 2)
+                p.rotate(-90)
+                p.drawText(
+                    QRectF(-h / 2 + 4, 0, h - 8, 16), Qt.AlignmentFlag.AlignHCenter | Qt.AlignmentFlag.AlignTop, ylabel
+                )
+                p.restore()
         finally:
             p.end()
