@@ -1,10 +1,10 @@
 """Faults while the widget works: a failing worker, a layer or the widget gone during a run,
-a GL texture that cannot be allocated, a save that cannot be written.
+a run or a measurement cancelled, a GL texture that cannot be allocated, a save that cannot
+be written.
 
-Each case checks that the previous state is kept (result, segment colours read back from
-the layer's colormap, the file on disk) and that a clear notification was shown (the
-widget's status line and napari's notification manager). The widget has no cancel
-action, so there is no cancel case.
+Each case checks that the previous state is kept (result, table, segment colours read back
+from the layer's colormap, the file on disk) and that a clear notification was shown (the
+widget's status line and napari's notification manager).
 """
 
 from __future__ import annotations
@@ -199,6 +199,87 @@ def test_a_run_failing_after_the_widget_closed_is_a_notification(setup, qtbot, m
     qtbot.wait(100)
     assert any(sev == "error" and "simulated failure after closing" in msg for sev, msg in notifications_since(start))
     np.testing.assert_array_equal(layer_rgba(layer, first.segment_ids), colours)
+
+
+# --------------------------------------------------------------------------- cancel
+class StageGate:
+    """Blocks the calls of ``module.name`` until released."""
+
+    def __init__(self, monkeypatch, module, name):
+        self.entered = threading.Event()
+        self.release = threading.Event()
+        self.returned = []
+        real = getattr(module, name)
+
+        def gated(*args, **kwargs):
+            self.entered.set()
+            assert self.release.wait(30), "the test never released the stage"
+            out = real(*args, **kwargs)
+            self.returned.append(out)
+            return out
+
+        monkeypatch.setattr(module, name, gated)
+
+
+def test_cancel_during_a_run_stops_at_the_next_stage_and_keeps_the_previous_state(setup, qtbot, monkeypatch):
+    from napari_volume_puzzle.auto import density, morse
+
+    _viewer, layer, widget = setup
+    first = run_pca(widget, qtbot)
+    colours = layer_rgba(layer, first.segment_ids)
+    gate = StageGate(monkeypatch, density, "kde_grid")
+    later = []
+    real_morse = morse.morse_smale
+    monkeypatch.setattr(morse, "morse_smale", lambda *a, **k: later.append(1) or real_morse(*a, **k))
+    widget.grid_spin.blockSignals(True)
+    widget.grid_spin.setValue(32)  # the run would give other colours
+    widget.grid_spin.blockSignals(False)
+    results = []
+    widget.result_ready.connect(lambda: results.append(widget.result))
+    widget.run()
+    qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT_MS)  # in the density stage
+    widget.persistence_spin.setValue(0.3)  # a recompute asked for meanwhile waits for the run
+    qtbot.waitUntil(lambda: widget._pending_recompute, timeout=5000)
+    start = notification_count()
+    widget.cancel_button.click()
+    assert widget.busy and "cancelling Run" in widget.status.text()  # the stage itself runs on
+    assert not widget.cancel_button.isEnabled() and not widget.run_button.isEnabled()
+    gate.release.set()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    qtbot.wait(400)  # longer than the recompute's debounce: it was dropped with the run
+    assert not widget.busy
+    assert len(gate.returned) == 1 and later == []  # stopped at the end of the density stage
+    assert results == [] and widget.result is first
+    np.testing.assert_array_equal(layer_rgba(layer, first.segment_ids), colours)
+    phrase = "Run cancelled: the previous result and colours are kept"
+    assert widget.last_message == ("info", phrase) and widget.status.text() == phrase
+    assert ("info", phrase) in notifications_since(start)
+    assert widget.progress.format() == "cancelled" and widget.run_button.isEnabled()
+    monkeypatch.undo()
+    again = run_pca(widget, qtbot)
+    assert again is not first and again.params.persistence == pytest.approx(0.3)
+
+
+def test_cancel_during_measuring_drops_the_table_when_it_arrives(setup, qtbot, monkeypatch):
+    from napari_volume_puzzle.data import measure
+
+    _viewer, _layer, widget = setup
+    table, label, attributes = widget.table, widget.table_label.text(), widget.selected_attributes()
+    gate = StageGate(monkeypatch, measure, "measure_segments")  # no progress hook inside
+    widget.measure()
+    qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT_MS)
+    start = notification_count()
+    widget.cancel()
+    gate.release.set()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    qtbot.wait(50)
+    assert len(gate.returned) == 1  # it measured, and the table it made was dropped
+    assert widget.table is table and widget.table_label.text() == label
+    assert widget.selected_attributes() == attributes
+    phrase = "Measure attributes cancelled: the attribute table is unchanged"
+    assert widget.last_message == ("info", phrase)
+    assert ("info", phrase) in notifications_since(start)
+    assert widget.measure_button.isEnabled()
 
 
 # --------------------------------------------------------------------------- GL

@@ -114,6 +114,7 @@ def test_run_colours_the_layer_with_the_result(setup, qtbot):
     assert [s for s, _ in stages][-1] == "done" and "projection" in [s for s, _ in stages]
     assert widget.density_plot.image is not None and widget.embedding_plot.image is not None
     assert len([m for m in widget.density_plot.markers if m.shape == "^"]) == result.n_peaks
+    assert widget.embedding_plot.axis_labels == widget.density_plot.axis_labels == result.axes == ("PCA 1", "PCA 2")
 
 
 def test_second_click_while_running_is_ignored(setup, qtbot):
@@ -651,3 +652,290 @@ def test_perplexity_and_neighbours_apply_to_their_method_only(qapp):
     form.n_neighbors.value = form.n_neighbors.min  # back to auto
     assert form.params().projection_params == {} and form.n_neighbors.native.text() == "auto"
 
+
+# --------------------------------------------------------------------------- notifications
+def notification_count() -> int:
+    from napari.utils.notifications import notification_manager
+
+    return len(notification_manager.records)
+
+
+def notifications_since(start: int) -> list[tuple[str, str]]:
+    """``(severity, message)`` of napari's notifications after the first ``start``."""
+    from napari.utils.notifications import notification_manager
+
+    return [(str(n.severity), str(n.message)) for n in notification_manager.records[start:]]
+
+
+# --------------------------------------------------------------------------- preparation
+@pytest.fixture
+def measured_like(shown_viewer, qtbot):
+    """A layer whose features look measured: a heavy-tailed size, its duplicate in other
+    units, a position, two shape attributes and a category."""
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
+
+    rng = np.random.default_rng(5)
+    n = 300
+    data = np.arange(1, n + 1, dtype=np.uint16).reshape(3, 10, 10)
+    size = 10 ** rng.uniform(1, 5, n)
+    features = pd.DataFrame(
+        {
+            "index": np.arange(1, n + 1),
+            "size": size,
+            "volume": 8.0 * size,
+            "centroid_x": rng.uniform(0, 100, n),
+            "roundness": rng.uniform(0.1, 1.0, n),
+            "shape": rng.normal(size=n),
+            "kind": rng.choice(["a", "b"], n),
+        }
+    )
+    layer = shown_viewer.add_labels(data, features=features)
+    before = layer.features.copy(deep=True)
+    widget = VolumePuzzleWidget(shown_viewer)
+    shown_viewer.window.add_dock_widget(widget, name="Volume Puzzle")
+    yield layer, widget
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    pd.testing.assert_frame_equal(layer.features, before)
+    np.testing.assert_array_equal(layer.data, np.arange(1, n + 1, dtype=np.uint16).reshape(3, 10, 10))
+    assert dict(layer.metadata) == {}
+    widget.close()
+
+
+def assert_rows_show(view, prep) -> None:
+    assert [r.name for r in view.rows] == [d.name for d in prep.decisions]
+    for d in prep.decisions:
+        assert view.cell(d.name, "Used") == ("yes" if d.used else "no"), d
+        categorical = d.scaling in ("onehot", "ordinal")
+        assert view.cell(d.name, "Formula") == (d.formula if d.used and not categorical else ""), d
+        assert view.cell(d.name, "Scaling") == d.scaling, d
+        assert view.cell(d.name, "Reason") == d.reason
+        assert view.table.item(view.row_of(d.name), 0).toolTip() == d.reason
+
+
+def test_preparation_preview_overrides_and_the_run_that_uses_them(measured_like, qtbot, monkeypatch):
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari.widget import _main
+    from napari_volume_puzzle.data.prepare import prepare_attributes
+
+    layer, widget = measured_like
+    view, form = widget.prep_view, widget.auto_form
+    table = table_of(layer)
+    names = widget.selected_attributes()
+    # shown as soon as the table is there, and what the preparation itself decides
+    assert view.title.text() == "Preparation (preview)"
+    assert_rows_show(view, prepare_attributes(table, names)[1])
+    assert view.cell("size", "Formula") == "log10(x)" and view.cell("size", "Transform") == "auto"
+    assert view.cell("volume", "Used") == "no" and "near-duplicate of 'size'" in view.cell("volume", "Reason")
+    assert view.cell("centroid_x", "Used") == "no" and "position" in view.cell("centroid_x", "Reason")
+    assert view.transform_combo("kind") is None and view.cell("kind", "Transform") == "-"
+    # the global controls
+    form.exclude_positions.value = False
+    qtbot.waitUntil(lambda: view.cell("centroid_x", "Used") == "yes", timeout=5000)
+    form.keep_duplicates.value = True
+    assert not form.duplicate_threshold.enabled
+    qtbot.waitUntil(lambda: view.cell("volume", "Used") == "yes", timeout=5000)
+    form.standardize.value = "robust"
+    qtbot.waitUntil(lambda: view.cell("shape", "Scaling") == "robust", timeout=5000)
+    # per attribute: a transform the rule would not pick, one that cannot apply, then back
+    view.transform_combo("size").setCurrentText("none")
+    qtbot.waitUntil(lambda: view.cell("size", "Formula") == "x", timeout=5000)
+    view.transform_combo("shape").setCurrentText("log")  # shape has negative values
+    qtbot.waitUntil(lambda: "non-negative" in view.note.text(), timeout=5000)
+    assert widget.auto_parameters().transforms == {"size": "none", "shape": "log"}
+    view.transform_combo("shape").setCurrentText("auto")  # the global choice: no override
+    qtbot.waitUntil(lambda: view.cell("shape", "Used") == "yes", timeout=5000)
+    assert view.note.text() == ""
+    expected_params = vp.AutoParams(
+        method="pca",
+        grid_size=64,
+        transforms={"size": "none"},
+        standardize="robust",
+        exclude_positions=False,
+        duplicate_threshold=None,
+    )
+    assert_rows_show(
+        view,
+        prepare_attributes(
+            table,
+            names,
+            transforms={"size": "none"},
+            standardize="robust",
+            exclude_positions=False,
+            duplicate_threshold=None,
+        )[1],
+    )
+    # the run gets exactly these parameters and shows its own record
+    result = run_pca(widget, qtbot)
+    assert result.params == expected_params
+    assert view.title.text() == "Preparation of the result"
+    assert_rows_show(view, result.preparation)
+    expected = vp.auto_transfer_function(table, names, params=expected_params)
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), expected.rgba, atol=1e-6)
+    # a table too large for a preview in the GUI thread: the choices, no decisions
+    monkeypatch.setattr(_main, "PREVIEW_MAX_WORK", 100)
+    widget.update_preparation()
+    assert "no preview" in view.note.text()
+    assert view.cell("size", "Used") == "" and view.cell("size", "Transform") == "none"
+
+
+def test_loading_a_result_restores_its_parameters_and_preparation(setup, qtbot, tmp_path):
+    import dataclasses
+
+    from napari_volume_puzzle.auto.params import AutoParams
+
+    _, _layer, widget = setup
+    form, view = widget.auto_form, widget.prep_view
+    form.transform.value = "none"
+    form.standardize.value = "robust"
+    form.keep_duplicates.value = True
+    form.exclude_positions.value = False
+    widget.update_preparation()
+    view.transform_combo("attr_4").setCurrentText("asinh")
+    result = run_pca(widget, qtbot)
+    p = result.params
+    assert (p.transform, dict(p.transforms), p.standardize) == ("none", {"attr_4": "asinh"}, "robust")
+    assert p.duplicate_threshold is None and p.exclude_positions is False
+    # the same result as if t-SNE with an explicit perplexity had made it (t-SNE is slow here)
+    tsne = dataclasses.replace(result, params=p.replace(method="tsne", projection_params={"perplexity": 12.0}))
+    tsne.save(tmp_path / "r.json")
+    form.set_params(AutoParams())
+    widget.update_preparation()
+    assert view.cell("attr_4", "Transform") == "auto" and widget.auto_parameters() == AutoParams()
+    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
+        widget.load_result(str(tmp_path / "r.json"))
+    assert widget.auto_parameters() == tsne.params
+    assert widget.method_combo.currentText() == "tsne"
+    assert widget.perplexity_spin.isEnabled() and widget.perplexity_spin.value() == 12.0
+    assert not widget.neighbors_spin.isEnabled()
+    assert form.transform.value == "none" and form.standardize.value == "robust"
+    assert form.keep_duplicates.value and not form.exclude_positions.value
+    assert view.title.text() == "Preparation of the result"
+    assert view.cell("attr_4", "Transform") == "asinh" and view.cell("attr_4", "Formula").startswith("asinh(x / ")
+    assert view.cell("attr_0", "Transform") == "none"
+
+
+def test_perplexity_and_neighbours_reach_the_pipeline(setup, qtbot, monkeypatch):
+    from napari_volume_puzzle.auto import pipeline
+
+    _, _layer, widget = setup
+    passed = []
+
+    def recording(table, attributes, params, progress):
+        passed.append(params)
+        raise ValueError("recorded, not computed")
+
+    monkeypatch.setattr(pipeline, "auto_transfer_function", recording)
+    for method, spin, value, expected in [
+        ("tsne", widget.perplexity_spin, None, {}),
+        ("tsne", widget.perplexity_spin, 12.0, {"perplexity": 12.0}),
+        ("umap", widget.neighbors_spin, None, {}),
+        ("umap", widget.neighbors_spin, 7, {"n_neighbors": 7}),
+        ("pca", widget.neighbors_spin, 7, {}),
+    ]:
+        widget.method_combo.setCurrentText(method)
+        if value is not None:
+            spin.setValue(value)
+        widget.run()
+        qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+        assert passed[-1].method == method and dict(passed[-1].projection_params) == expected
+        assert widget.last_message[0] == "error" and "recorded" in widget.last_message[1]
+
+
+# --------------------------------------------------------------------------- warnings
+def test_warnings_and_logged_warnings_of_a_run_become_notifications(setup, qtbot, monkeypatch):
+    import logging
+    import threading
+    import warnings
+
+    from napari_volume_puzzle._napari.widget._main import _ThreadRecords
+    from napari_volume_puzzle.auto import pipeline
+
+    _, layer, widget = setup
+    real = pipeline.auto_transfer_function
+
+    def noisy(*args, **kwargs):
+        warnings.warn("a plain UserWarning of the numerics", UserWarning, stacklevel=1)
+        other = threading.Thread(
+            target=lambda: logging.getLogger("napari_volume_puzzle.elsewhere").warning("logged by another thread")
+        )
+        other.start()
+        other.join()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "auto_transfer_function", noisy)
+    widget.bandwidth_combo.setCurrentText("value")
+    widget.bandwidth_value.setValue(0.0001)  # far narrower than a grid cell: the density logs why
+    seen = []
+    widget.message.connect(lambda level, text: seen.append((level, text)))
+    start = notification_count()
+    result = run_pca(widget, qtbot)
+    assert result.params.bandwidth == pytest.approx(0.0001)
+    shown = notifications_since(start)
+    narrow = [msg for sev, msg in shown if sev == "warning" and "narrower than a grid cell" in msg]
+    assert len(narrow) == 1 and "pass a larger bandwidth" in narrow[0], shown
+    assert any(sev == "warning" and "a plain UserWarning" in msg for sev, msg in shown), shown
+    assert not any("another thread" in msg for _, msg in shown)
+    assert ("warning", narrow[0]) in seen
+    assert not [h for h in logging.getLogger("napari_volume_puzzle").handlers if isinstance(h, _ThreadRecords)]
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- 2D axes
+def test_automatic_on_the_2d_tab_axes(setup, qtbot):
+    import napari_volume_puzzle as vp
+
+    _, layer, widget = setup
+    widget.tabs.setCurrentIndex(2)
+    widget.attr2d_combos[0].setCurrentText("attr_1")
+    widget.attr2d_combos[1].setCurrentText("attr_1")
+    widget.axes_button.click()
+    assert not widget.busy and widget.last_message[0] == "error" and "two different" in widget.last_message[1]
+    widget.attr2d_combos[1].setCurrentText("attr_4")
+    widget.grid_spin.blockSignals(True)
+    widget.grid_spin.setValue(64)
+    widget.grid_spin.blockSignals(False)
+    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
+        widget.axes_button.click()
+    result = widget.result
+    assert result.params.method == "axes" and result.attributes == ["attr_1", "attr_4"]
+    assert widget.tabs.currentIndex() == 0
+    assert widget.embedding_plot.axis_labels == widget.density_plot.axis_labels == result.axes
+    assert result.axes == ("attr_1", "attr_4")  # neither is heavy-tailed: no transform
+    expected = vp.auto_transfer_function(table_of(layer), ["attr_1", "attr_4"], method="axes", grid_size=64)
+    np.testing.assert_array_equal(result.embedding, expected.embedding)
+    np.testing.assert_allclose(result.rgba, expected.rgba, atol=1e-12)
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), expected.rgba, atol=1e-6)
+    assert widget.prep_view.title.text() == "Preparation of the result (axes attr_1 and attr_4)"
+    assert "axes attr_1 and attr_4" in widget.status.text()
+
+
+# --------------------------------------------------------------------------- cancel
+def test_cancel_keeps_the_previous_result_and_colours(setup, qtbot):
+    _, layer, widget = setup
+    first = run_pca(widget, qtbot)
+    colours = layer_rgba(layer, first.segment_ids)
+    assert not widget.cancel_button.isEnabled()
+    widget.grid_spin.blockSignals(True)
+    widget.grid_spin.setValue(32)  # a run that would give other colours
+    widget.grid_spin.blockSignals(False)
+    widget.interpolation_combo.blockSignals(True)
+    widget.interpolation_combo.setCurrentText("linear")
+    widget.interpolation_combo.blockSignals(False)
+    results = []
+    widget.result_ready.connect(lambda: results.append(widget.result))
+    start = notification_count()
+    widget.run()
+    assert widget.busy and widget.cancel_button.isEnabled() and not widget.run_button.isEnabled()
+    widget.cancel_button.click()
+    assert not widget.cancel_button.isEnabled()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    qtbot.wait(50)
+    assert results == [] and widget.result is first
+    np.testing.assert_array_equal(layer_rgba(layer, first.segment_ids), colours)
+    assert widget.last_message[0] == "info" and "Run cancelled" in widget.last_message[1]
+    assert "cancelled" in widget.status.text()
+    assert any(sev == "info" and "cancelled" in msg for sev, msg in notifications_since(start))
+    assert widget.run_button.isEnabled() and not widget.cancel_button.isEnabled()
+    # and the next run works
+    again = run_pca(widget, qtbot, grid_size=32)
+    assert again is not first and again.params.interpolation == "linear"

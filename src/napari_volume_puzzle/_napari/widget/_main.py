@@ -10,7 +10,20 @@ Three ways to colour the segments of a napari Labels layer, one tab each:
   grid size, persistence and interpolation changes call :meth:`AutoResult.recompute` in
   the background (the projection is kept).
 * **1D** - one attribute through a colormap and a three-point opacity ramp.
-* **2D** - two attributes, two colormaps, per-axis opacity ramps and a mix weight.
+* **2D** - two attributes, two colormaps, per-axis opacity ramps and a mix weight; "Automatic
+  on these axes" runs the automatic transfer function with the two attributes as the
+  density's axes (``method="axes"``) and shows it in the Automatic tab.
+
+The Automatic tab's preparation table shows what the attribute preparation
+(:func:`~napari_volume_puzzle.data.prepare.prepare_attributes`) decides for each selected
+attribute: a preview computed here when the table is small enough
+(:data:`PREVIEW_MAX_ROWS`, :data:`PREVIEW_MAX_WORK`), the result's own record after a run.
+
+A background job reports its progress by stage; Cancel stops it at the next stage boundary
+(a job cannot be interrupted inside a stage, e.g. a projection or a measurement, whose result
+is then dropped when it arrives), and the previous result, table and colours stay. Warnings
+of a job (every ``UserWarning``, and log records at WARNING or above of the
+``napari_volume_puzzle`` loggers from the job's thread) become napari notifications.
 
 The attribute table comes from (first found): a table measured or loaded in this widget for
 the layer, ``layer.metadata["segment_table"]`` (stored by the plugin's table reader, used
@@ -26,8 +39,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import threading
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -56,18 +71,62 @@ from qtpy.QtWidgets import (
 )
 
 from ..reader import METADATA_KEY
-from ._forms import AutoParamsForm
+from ._forms import AXES, AutoParamsForm
 from ._plot import Line, Marker, PlotCanvas, bar_image, grid_image, scatter_image, to_unit
+from ._prep import PreparationView, rows_from_preparation, rows_pending
 
-__all__ = ["RAMP_POINTS", "SIGMA_POINTS", "VolumePuzzleWidget"]
+__all__ = ["PREVIEW_MAX_ROWS", "PREVIEW_MAX_WORK", "RAMP_POINTS", "SIGMA_POINTS", "VolumePuzzleWidget"]
 
 logger = logging.getLogger(__name__)
+#: the logger hierarchy whose warnings during a job become notifications
+_PACKAGE_LOGGER = __name__.split(".")[0]
 
 #: sigma positions of the alpha(sigma) control points
 SIGMA_POINTS: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: attribute positions (0 = range start, 1 = range end) of the 1D / 2D opacity control points
 RAMP_POINTS: tuple[float, ...] = (0.0, 0.5, 1.0)
 _HIST_BINS = 64
+#: the preparation preview is computed in the GUI thread only for tables with fewer rows ...
+PREVIEW_MAX_ROWS = 200_000
+#: ... and at most this many rows x attributes**2 (its near-duplicate check compares every
+#: pair of attributes: about 0.1 to 0.3 s at this size); larger tables show it after Run
+PREVIEW_MAX_WORK = 4_000_000
+
+
+def _preview_allowed(n_rows: int, n_attributes: int) -> bool:
+    return n_rows < PREVIEW_MAX_ROWS and n_rows * max(n_attributes, 1) ** 2 <= PREVIEW_MAX_WORK
+
+
+class _Cancelled(Exception):
+    """Raised by a job's progress callback after Cancel: the job stops at that stage boundary."""
+
+
+class _ThreadRecords(logging.Handler):
+    """Collects the messages of the WARNING+ records one thread logs."""
+
+    def __init__(self, thread_id: int) -> None:
+        super().__init__(logging.WARNING)
+        self.thread_id = thread_id
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.thread != self.thread_id:
+            return
+        try:
+            self.messages.append(record.getMessage())
+        except Exception:  # a bad format string: logging's own report, never the job's failure
+            self.handleError(record)
+
+
+@dataclass
+class _Job:
+    """One background job: its name, cancel flag and what it warned."""
+
+    what: str
+    kept: str
+    cancel: threading.Event = field(default_factory=threading.Event)
+    warnings: list = field(default_factory=list)
+    logged: list[str] = field(default_factory=list)
 
 
 def _slider(value: int = 100, orientation: Any = Qt.Orientation.Horizontal) -> QSlider:
@@ -152,6 +211,7 @@ class VolumePuzzleWidget(QWidget):
         self._result: Any = None
         self._result_layer: Any = None
         self._worker: Any = None
+        self._job: _Job | None = None
         self._closed = False  # a job that ends after the widget closed applies nothing
         self._docked = False
         self._puzzle: Any = None
@@ -168,6 +228,11 @@ class VolumePuzzleWidget(QWidget):
         self._recompute_timer.setSingleShot(True)
         self._recompute_timer.setInterval(300)
         self._recompute_timer.timeout.connect(self._recompute)
+        self._preview_timer = QTimer(self)
+        self._preview_timer.setSingleShot(True)
+        self._preview_timer.setInterval(150)
+        self._preview_timer.timeout.connect(self.update_preparation)
+        self._pending_preview = False
 
         # everything in a scroll area: the dock may be shorter than the widget
         scroll = QScrollArea()
@@ -194,11 +259,18 @@ class VolumePuzzleWidget(QWidget):
         row.addWidget(self.save_tf_button)
         row.addWidget(self.load_tf_button)
         outer.addLayout(row)
+        row = QHBoxLayout()
         self.progress = QProgressBar()
         self.progress.setRange(0, 100)
         self.progress.setValue(0)
         self.progress.setFormat("%p%")
-        outer.addWidget(self.progress)
+        row.addWidget(self.progress, 1)
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setToolTip("stop the running job at its next stage; the previous state is kept")
+        self.cancel_button.setEnabled(False)
+        self.cancel_button.clicked.connect(self.cancel)
+        row.addWidget(self.cancel_button)
+        outer.addLayout(row)
         self.status = QLabel("")
         self.status.setWordWrap(True)
         outer.addWidget(self.status)
@@ -226,6 +298,7 @@ class VolumePuzzleWidget(QWidget):
             with contextlib.suppress(TypeError, ValueError, RuntimeError):
                 emitter.disconnect(self._refresh_layers)
         self._recompute_timer.stop()
+        self._preview_timer.stop()
         self._drop_puzzle()
         self._follow_features(self._layer, False)
         super().closeEvent(event)
@@ -254,6 +327,7 @@ class VolumePuzzleWidget(QWidget):
         form.addRow(self.table_label)
         self.attribute_list = QListWidget()
         self.attribute_list.setMaximumHeight(110)
+        self.attribute_list.itemChanged.connect(self._schedule_preview)
         form.addRow("Attributes", self.attribute_list)
         row = QHBoxLayout()
         all_button, none_button = QPushButton("All"), QPushButton("None")
@@ -272,12 +346,16 @@ class VolumePuzzleWidget(QWidget):
         return box
 
     def _build_auto_tab(self) -> QWidget:
+        from ...data.prepare import TRANSFORMS
+
         page = QWidget()
         lay = QVBoxLayout(page)
         self.auto_form = AutoParamsForm()
         f = self.auto_form
         # the Qt widgets of the magicgui form, under the names the rest of the widget uses
         self.method_combo = f.method.native
+        self.perplexity_spin = f.perplexity.native
+        self.neighbors_spin = f.n_neighbors.native
         self.grid_spin = f.grid_size.native
         self.bandwidth_combo = f.bandwidth.native
         self.bandwidth_value = f.bandwidth_value.native
@@ -289,6 +367,11 @@ class VolumePuzzleWidget(QWidget):
             w.valueChanged.connect(self._schedule_recompute)
         for w in (self.bandwidth_combo, self.interpolation_combo):
             w.currentIndexChanged.connect(self._schedule_recompute)
+        for w in f.preparation_widgets:
+            w.changed.connect(self._schedule_preview)
+        self.prep_view = PreparationView(TRANSFORMS)
+        self.prep_view.transform_chosen.connect(self._on_transform_chosen)
+        lay.addWidget(self.prep_view)
         self.run_button = QPushButton("Run")
         self.run_button.clicked.connect(self.run)
         lay.addWidget(self.run_button)
@@ -397,6 +480,13 @@ class VolumePuzzleWidget(QWidget):
         self.mix_slider.valueChanged.connect(self._on_2d_edit)
         form.addRow("Mix (x .. y)", self.mix_slider)
         lay.addLayout(form)
+        self.axes_button = QPushButton("Automatic on these axes")
+        self.axes_button.setToolTip(
+            "the automatic transfer function with x and y as the density's axes (method 'axes'), "
+            "with the Automatic tab's other parameters; shown in the Automatic tab"
+        )
+        self.axes_button.clicked.connect(self.run_on_axes)
+        lay.addWidget(self.axes_button)
         self.plot_2d = PlotCanvas(side=200)
         lay.addWidget(self.plot_2d, 1)
         return page
@@ -434,15 +524,23 @@ class VolumePuzzleWidget(QWidget):
         self._show_warnings(caught)
         return out
 
-    def _show_warnings(self, caught: list) -> None:
-        """SegmentTableWarnings become notifications; other warnings are re-issued."""
-        from ...data.table import SegmentTableWarning
+    def _show_warnings(self, caught: list, logged: Sequence[str] = ()) -> None:
+        """UserWarnings and logged warning messages become warning notifications (each
+        text once); other warnings are re-issued."""
+        shown: set[str] = set()
+
+        def once(text: str) -> None:
+            if text not in shown:
+                shown.add(text)
+                self._notify("warning", text)
 
         for w in caught:
-            if issubclass(w.category, SegmentTableWarning):
-                self._notify("warning", str(w.message))
+            if issubclass(w.category, UserWarning):
+                once(str(w.message))
             else:
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        for text in logged:
+            once(text)
 
     # ================================================================== layers
     def _is_own_layer(self, layer: Any) -> bool:
@@ -614,6 +712,7 @@ class VolumePuzzleWidget(QWidget):
         self._ranges_2d = [None, None]
         self._update_1d_plot()
         self._update_2d_plot()
+        self.update_preparation()
 
     def _attribute_items(self) -> list[Any]:
         items = (self.attribute_list.item(i) for i in range(self.attribute_list.count()))
@@ -680,10 +779,10 @@ class VolumePuzzleWidget(QWidget):
                 return
         spacing = tuple(float(s) for s in layer.scale[-data.ndim :])
 
-        def job() -> Any:
+        def job(progress: Callable[[str, float], None]) -> Any:
             from ...data.measure import measure_segments
 
-            self.progress_changed.emit("measure", 0.1)
+            progress("measure", 0.1)
             # a lazy (e.g. dask) array is read here, in the worker, not in the GUI thread
             return measure_segments(
                 np.asarray(data), image=None if image is None else np.asarray(image), spacing=spacing
@@ -702,7 +801,7 @@ class VolumePuzzleWidget(QWidget):
             self._status(f"measured {len(table)} segments")
             self.progress.setValue(100)
 
-        self._start(job, done, "Measure attributes")
+        self._start(job, done, "Measure attributes", kept="the attribute table is unchanged")
 
     # ================================================================== workers
     def _busy_refuse(self) -> bool:
@@ -716,33 +815,98 @@ class VolumePuzzleWidget(QWidget):
         """True while a background job runs."""
         return self._worker is not None
 
-    def _start(self, job: Callable[[], Any], done: Callable[[Any], None], what: str) -> None:
+    def _start(
+        self,
+        job: Callable[[Callable[[str, float], None]], Any],
+        done: Callable[[Any], None],
+        what: str,
+        kept: str = "the previous result and colours are kept",
+    ) -> None:
+        """Run ``job(progress)`` in a worker thread, then ``done(value)`` in the GUI thread.
+
+        ``progress(stage, fraction)`` moves the progress bar; after :meth:`cancel` it raises
+        :class:`_Cancelled`, so the job stops at its next stage boundary, and a value that
+        still arrives is dropped. ``kept`` says what a cancel leaves as it was.
+        """
         from napari.qt.threading import thread_worker
 
-        def recorded() -> tuple[Any, list]:
-            # warnings of the numerics (e.g. SegmentTableWarning) come back to the GUI thread
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                value = job()
-            return value, list(caught)
+        state = _Job(what, kept)
 
-        def returned(out: tuple[Any, list]) -> None:
-            value, caught = out
+        def progress(stage: str, fraction: float) -> None:
+            if state.cancel.is_set():
+                raise _Cancelled(what)
+            self.progress_changed.emit(str(stage), float(fraction))
+
+        def recorded() -> Any:
+            # warnings of the numerics, and what they log at WARNING or above from this
+            # thread, come back to the GUI thread
+            handler = _ThreadRecords(threading.get_ident())
+            package = logging.getLogger(_PACKAGE_LOGGER)
+            package.addHandler(handler)
+            try:
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    try:
+                        return job(progress)
+                    finally:
+                        state.warnings = list(caught)
+            finally:
+                package.removeHandler(handler)
+                state.logged = list(handler.messages)
+
+        def returned(value: Any) -> None:
             if self._closed:  # the user closed the widget meanwhile: leave their layer alone
                 logger.info("%s finished after the widget was closed; its result is dropped", what)
                 return
-            self._show_warnings(caught)
+            if state.cancel.is_set():  # finished before a stage boundary noticed the cancel
+                self._on_cancelled(state)
+                return
+            self._show_warnings(state.warnings, state.logged)
             done(value)
+
+        def errored(exc: BaseException) -> None:
+            if state.cancel.is_set() or isinstance(exc, _Cancelled):
+                logger.debug("%s stopped after cancel", what, exc_info=exc)
+                if not self._closed:
+                    self._on_cancelled(state)
+                return
+            if not self._closed:
+                self._show_warnings(state.warnings, state.logged)
+            self._on_worker_error(what, exc)
 
         worker = thread_worker(recorded, ignore_errors=True, start_thread=False)()
         worker.returned.connect(returned)
-        worker.errored.connect(lambda exc: self._on_worker_error(what, exc))
+        worker.errored.connect(errored)
         worker.finished.connect(lambda: self._on_worker_finished(worker))
+        if self._preview_timer.isActive():  # previewed when the job ends (unless its result shows one)
+            self._preview_timer.stop()
+            self._pending_preview = True
         self._worker = worker
+        self._job = state
         self._set_busy(True)
         self.progress.setValue(0)
+        self.progress.setFormat("%p%")
         self._status(f"{what}...")
         worker.start()
+
+    def cancel(self) -> None:
+        """Stop the running job at its next stage boundary; the previous result, table and
+        colours stay as they are (nothing to do when no job runs)."""
+        job = self._job
+        if self._worker is None or job is None or job.cancel.is_set():
+            return
+        job.cancel.set()
+        self._pending_recompute = False
+        self._recompute_timer.stop()
+        self.cancel_button.setEnabled(False)
+        self.cancel_button.setText("Cancelling...")
+        self._status(f"cancelling {job.what}: it stops at the end of the current stage")
+
+    def _on_cancelled(self, job: _Job) -> None:
+        self._pending_recompute = False
+        self.progress.setValue(0)
+        self.progress.setFormat("cancelled")
+        self._notify("info", f"{job.what} cancelled: {job.kept}")
 
     def _on_worker_error(self, what: str, exc: BaseException) -> None:
         logger.debug("%s failed", what, exc_info=exc)
@@ -754,63 +918,180 @@ class VolumePuzzleWidget(QWidget):
     def _on_worker_finished(self, worker: Any) -> None:
         if self._worker is worker:
             self._worker = None
+            self._job = None
             if self._closed:
                 return
             self._set_busy(False)
             if self._pending_recompute:
                 self._pending_recompute = False
                 self._recompute()
+            if self._pending_preview and self._worker is None:
+                self._schedule_preview()
 
     def _set_busy(self, busy: bool) -> None:
         self.run_button.setEnabled(not busy)
         self.run_button.setText("Running..." if busy else "Run")
         self.measure_button.setEnabled(not busy)
+        self.axes_button.setEnabled(not busy)
+        self.cancel_button.setEnabled(busy)
+        self.cancel_button.setText("Cancel")
         self.busy_changed.emit(busy)
 
     def _on_progress(self, stage: str, fraction: float) -> None:
         self.progress.setValue(int(round(100 * float(fraction))))
         self.progress.setFormat(f"{stage} %p%")
 
-    def _emit_progress(self, stage: str, fraction: float) -> None:
-        self.progress_changed.emit(str(stage), float(fraction))
-
     # ================================================================== automatic
     def auto_parameters(self) -> Any:
         """The automatic tab's parameters, an :class:`~napari_volume_puzzle.auto.params.AutoParams`."""
         return self.auto_form.params()
 
+    def _for_table(self, p: Any, table: Any) -> Any:
+        """``p`` without per-attribute overrides of columns the table does not have (left
+        from another layer's table or a loaded result)."""
+        cols = set(table.columns)
+        return p.replace(
+            transforms={k: x for k, x in p.transforms.items() if k in cols},
+            scalings={k: x for k, x in p.scalings.items() if k in cols},
+        )
+
+    def _can_run(self, what: str) -> bool:
+        if self._busy_refuse():
+            return False
+        if self._layer is None:
+            self._notify("error", f"{what}: no Labels layer selected")
+            return False
+        if self._table is None:
+            self._notify("error", f"{what}: the layer has no attribute table; measure the segments or load a table")
+            return False
+        return True
+
     def run(self) -> None:
         """Compute the automatic transfer function in a background worker."""
-        if self._busy_refuse():
-            return
-        if self._layer is None:
-            self._notify("error", "Run: no Labels layer selected")
-            return
-        if self._table is None:
-            self._notify("error", "Run: the layer has no attribute table; measure the segments or load a table")
+        if not self._can_run("Run"):
             return
         attributes = self.selected_attributes()
         if not attributes:
             self._notify("error", "Run: no attributes selected")
             return
-        if len(self._table) < 3:
+        self._run_auto(attributes, self.auto_parameters(), "Run")
+
+    def run_on_axes(self) -> None:
+        """The automatic transfer function on the 2D tab's two attributes as the density's
+        axes (``method="axes"``; the Automatic tab's other parameters), in a background
+        worker; the result shows in the Automatic tab."""
+        what = "Automatic on these axes"
+        if not self._can_run(what):
+            return
+        ax, ay = (c.currentText() for c in self.attr2d_combos)
+        if not ax or not ay:
+            self._notify("error", f"{what}: the table has no two numeric attributes")
+            return
+        if ax == ay:
+            self._notify("error", f"{what}: choose two different attributes for x and y (both are {ax!r})")
+            return
+        params = self.auto_parameters().replace(method=AXES, projection_params={})
+        self._run_auto([ax, ay], params, what)
+
+    def _run_auto(self, attributes: list[str], params: Any, what: str) -> None:
+        table, layer = self._table, self._layer
+        if len(table) < 3:
             self._notify(
                 "error",
-                f"Run: the table has {len(self._table)} segment(s); the automatic transfer function needs at least 3",
+                f"{what}: the table has {len(table)} segment(s); the automatic transfer function needs at least 3",
             )
             return
-        params = self.auto_parameters()
-        table, layer = self._table, self._layer
-        transfer = None
+        params = self._for_table(params, table)
 
-        def job() -> Any:
+        def job(progress: Callable[[str, float], None]) -> Any:
             from ...auto.pipeline import auto_transfer_function
 
-            return auto_transfer_function(
-                table, attributes, params=params, progress=self._emit_progress, transfer=transfer
-            )
+            return auto_transfer_function(table, attributes, params=params, progress=progress)
 
-        self._start(job, lambda r: self._on_result(r, layer), "Run")
+        self._start(job, lambda r: self._on_result(r, layer), what)
+
+    # ------------------------------------------------------------- preparation
+    def _schedule_preview(self, *args: Any) -> None:
+        self._preview_timer.start()
+
+    def _on_transform_chosen(self, name: str, kind: str) -> None:
+        self.auto_form.set_transform(name, kind)
+        self._schedule_preview()
+
+    def _transform_choices(self, names: Sequence[str]) -> dict[str, str]:
+        return {n: self.auto_form.transform_choice(n) for n in names}
+
+    def update_preparation(self) -> None:
+        """Show what the attribute preparation decides for the selected attributes with the
+        form's settings: computed here when the table is small enough (cheap), else
+        only the transform choices, the decisions coming with the run's result.
+
+        Deferred while a job runs (both would capture warnings of the same process).
+        """
+        self._preview_timer.stop()
+        if self._worker is not None:
+            self._pending_preview = True
+            return
+        self._pending_preview = False
+        view, table = self.prep_view, self._table
+        names = self.selected_attributes()
+        if table is None:
+            view.clear_rows("Preparation", "no attribute table")
+            return
+        if not names:
+            view.clear_rows("Preparation", "no attributes selected")
+            return
+        numeric = set(table.numeric_columns)
+        choices = self._transform_choices([n for n in names if n in numeric])
+        if not _preview_allowed(len(table), len(names)):
+            view.show_rows(
+                rows_pending(names, choices, numeric, "decided when the run starts"),
+                "Preparation",
+                f"no preview for {len(table)} segments x {len(names)} attributes: the decisions show after Run",
+            )
+            return
+        from ...data.prepare import prepare_attributes
+
+        p = self._for_table(self.auto_parameters(), table)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the run shows them
+                _, prep = prepare_attributes(
+                    table,
+                    names,
+                    transform=p.transform,
+                    transforms=p.transforms,
+                    standardize=p.standardize,
+                    scalings=p.scalings,
+                    exclude_positions=p.exclude_positions,
+                    duplicate_threshold=p.duplicate_threshold,
+                    nan_policy=p.nan_policy,
+                    categorical=p.categorical,
+                )
+        except Exception as exc:  # a preview never breaks the widget; the run reports its errors
+            logger.debug("preparation preview failed", exc_info=True)
+            view.show_rows(
+                rows_pending(names, choices, numeric, str(exc)), "Preparation (preview)", str(exc), warn=True
+            )
+            return
+        view.show_rows(rows_from_preparation(prep, choices, numeric), "Preparation (preview)")
+
+    def _show_result_preparation(self, result: Any) -> None:
+        self._preview_timer.stop()
+        self._pending_preview = False
+        prep = result.preparation
+        title = "Preparation of the result"
+        if result.params.method == AXES:
+            title += f" (axes {' and '.join(result.attributes)})"
+        if prep is None:
+            self.prep_view.clear_rows(title, "not recorded (a result saved before the preparation stage)")
+            return
+        if self._table is not None:
+            numeric = set(self._table.numeric_columns)
+        else:
+            numeric = {d.name for d in prep.decisions if d.scaling not in ("onehot", "ordinal")}
+        names = [d.name for d in prep.decisions if d.name in numeric]
+        self.prep_view.show_rows(rows_from_preparation(prep, self._transform_choices(names), numeric), title)
 
     def _schedule_recompute(self, *args: Any) -> None:
         if self._result is not None:
@@ -833,8 +1114,8 @@ class VolumePuzzleWidget(QWidget):
             return
         layer = self._result_layer
 
-        def job() -> Any:
-            return result.recompute(progress=self._emit_progress, **changes)
+        def job(progress: Callable[[str, float], None]) -> Any:
+            return result.recompute(progress=progress, **changes)
 
         self._start(job, lambda r: self._on_result(self._keep_edits(r, result.transfer), layer), "Recompute")
 
@@ -857,13 +1138,15 @@ class VolumePuzzleWidget(QWidget):
         self._rebuild_peak_editor()
         self._update_auto_controls()
         self._update_auto_plots()
+        self._show_result_preparation(result)
         if self.tabs.currentIndex() != 0:
             self.tabs.blockSignals(True)
             self.tabs.setCurrentIndex(0)
             self.tabs.blockSignals(False)
         self._apply_colors(result.segment_ids, result.rgba)
         used = int(np.count_nonzero(result.used))
-        self._status(f"{result.n_peaks} peaks, {used} of {len(result.segment_ids)} segments projected")
+        on = f" on the axes {result.axes[0]} and {result.axes[1]}" if result.params.method == AXES else " projected"
+        self._status(f"{result.n_peaks} peaks, {used} of {len(result.segment_ids)} segments{on}")
         self.progress.setValue(100)
         self.result_ready.emit()
 
@@ -931,11 +1214,16 @@ class VolumePuzzleWidget(QWidget):
             for k, (i, j) in enumerate(maxima.tolist())
         ]
         markers += [Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), (0.8, 0.8, 0.8), "x") for i, j in minima.tolist()]
-        self.density_plot.set_content(grid_image(d.values), markers, title="density")
+        xlabel, ylabel = r.axes
+        self.density_plot.set_content(grid_image(d.values), markers, title="density", xlabel=xlabel, ylabel=ylabel)
         u = to_unit(r.embedding[:, 0], x0, x1)
         v = to_unit(r.embedding[:, 1], y0, y1)
         self.embedding_plot.set_content(
-            scatter_image(u, v, r.rgba, size=256, point=3), [m for m in markers if m.shape == "^"], title="embedding"
+            scatter_image(u, v, r.rgba, size=256, point=3),
+            [m for m in markers if m.shape == "^"],
+            title="embedding",
+            xlabel=xlabel,
+            ylabel=ylabel,
         )
 
     # ------------------------------------------------------------- cheap edits
@@ -1040,12 +1328,20 @@ class VolumePuzzleWidget(QWidget):
             return
         if self._table is not None and not np.isin(result.segment_ids, self._table.ids).any():
             self._notify("warning", "Load result: none of its segment ids are in the layer's table")
-        self._set_auto_parameters(result.params)
+        self._set_auto_parameters(result.params, result.attributes)
         self._on_result(result, self._layer)
         self._status(f"result loaded from {path}")
 
-    def _set_auto_parameters(self, p: Any) -> None:
+    def _set_auto_parameters(self, p: Any, attributes: Sequence[str] = ()) -> None:
+        """Show ``p`` in the form; a result on two axes also shows them in the 2D tab."""
         self.auto_form.set_params(p)
+        if p.method == AXES and len(attributes) == 2 and all(a in self._numeric() for a in attributes):
+            for combo, name in zip(self.attr2d_combos, attributes):
+                combo.blockSignals(True)
+                combo.setCurrentText(name)
+                combo.blockSignals(False)
+            self._ranges_2d = [None, None]
+            self._update_2d_plot()
 
     def current_transfer_function(self) -> Any:
         """The transfer function of the current tab (None if there is none)."""

@@ -1,0 +1,163 @@
+"""The automatic tab's attribute preparation table: one row per attribute considered.
+
+Each row shows what :func:`~napari_volume_puzzle.data.prepare.prepare_attributes` decided
+(used or not, the transform formula as applied to ``x``, the scaling, and why: the reason is a column and
+every cell's tooltip) and offers a transform choice per numeric attribute, which the
+widget turns into ``AutoParams.transforms``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from qtpy.QtCore import Signal
+from qtpy.QtWidgets import (
+    QAbstractItemView,
+    QComboBox,
+    QHeaderView,
+    QLabel,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
+
+__all__ = ["COLUMNS", "PreparationRow", "PreparationView", "rows_from_preparation", "rows_pending"]
+
+#: the table's columns, in order
+COLUMNS: tuple[str, ...] = ("Attribute", "Used", "Transform", "Formula", "Scaling", "Reason")
+
+
+@dataclass(frozen=True)
+class PreparationRow:
+    """One row: ``choice`` is the transform asked for (None for a categorical attribute);
+    ``used`` None while the decision is not known yet."""
+
+    name: str
+    choice: str | None
+    used: bool | None = None
+    formula: str = ""
+    scaling: str = ""
+    reason: str = ""
+
+
+def rows_from_preparation(prep: object, choice_of: dict[str, str], numeric: Iterable[str]) -> list[PreparationRow]:
+    """Rows of a :class:`~napari_volume_puzzle.data.prepare.Preparation`; ``choice_of``
+    maps every numeric attribute to its transform choice."""
+    num = set(numeric)
+    rows = []
+    for d in getattr(prep, "decisions", ()):
+        rows.append(
+            PreparationRow(
+                d.name,
+                choice_of.get(d.name, "auto") if d.name in num else None,
+                bool(d.used),
+                d.formula if d.used and d.name in num else "",
+                d.scaling,
+                d.reason,
+            )
+        )
+    return rows
+
+
+def rows_pending(
+    names: Sequence[str], choice_of: dict[str, str], numeric: Iterable[str], reason: str
+) -> list[PreparationRow]:
+    """Rows of attributes whose decisions are not known (yet): only the transform choice."""
+    num = set(numeric)
+    return [PreparationRow(n, choice_of.get(n, "auto") if n in num else None, None, "", "", reason) for n in names]
+
+
+class PreparationView(QWidget):
+    """A title, a note line and the table of :class:`PreparationRow`.
+
+    Signals: ``transform_chosen(name, kind)`` when the user picks a transform in a row.
+    """
+
+    transform_chosen = Signal(str, str)
+
+    def __init__(self, transforms: Sequence[str], parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self._transforms = list(transforms)
+        self._rows: list[PreparationRow] = []
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        self.title = QLabel("Preparation")
+        lay.addWidget(self.title)
+        self.table = QTableWidget(0, len(COLUMNS))
+        self.table.setHorizontalHeaderLabels(list(COLUMNS))
+        vheader = self.table.verticalHeader()
+        if vheader is not None:
+            vheader.setVisible(False)
+        self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
+        self.table.setSelectionMode(QAbstractItemView.SelectionMode.NoSelection)
+        self.table.setWordWrap(False)
+        header = self.table.horizontalHeader()
+        if header is not None:
+            for c in range(len(COLUMNS) - 1):
+                header.setSectionResizeMode(c, QHeaderView.ResizeMode.ResizeToContents)
+            header.setStretchLastSection(True)
+        self.table.setMinimumHeight(110)
+        self.table.setMaximumHeight(190)
+        lay.addWidget(self.table)
+        self.note = QLabel("")
+        self.note.setWordWrap(True)
+        lay.addWidget(self.note)
+
+    # ------------------------------------------------------------------ content
+    def show_rows(self, rows: Sequence[PreparationRow], title: str, note: str = "", warn: bool = False) -> None:
+        """Replace the rows (a transform combo per numeric attribute) and the texts."""
+        self._rows = list(rows)
+        self.title.setText(title)
+        self.note.setText(note)
+        self.note.setStyleSheet("color: #f0c674;" if warn and note else "")
+        t = self.table
+        t.setRowCount(len(rows))
+        for r, row in enumerate(rows):
+            used = "" if row.used is None else ("yes" if row.used else "no")
+            texts = (row.name, used, "", row.formula, row.scaling, row.reason)
+            for c, text in enumerate(texts):
+                item = QTableWidgetItem(text)
+                item.setToolTip(row.reason)
+                t.setItem(r, c, item)
+            if row.choice is None:
+                t.removeCellWidget(r, 2)
+                t.item(r, 2).setText("-")  # type: ignore[union-attr]
+                continue
+            combo = QComboBox()
+            combo.addItems(self._transforms)
+            combo.setCurrentText(row.choice)
+            combo.setToolTip(f"transform of {row.name} (auto: log/asinh of a heavy tail)")
+            combo.currentTextChanged.connect(lambda kind, name=row.name: self.transform_chosen.emit(name, kind))
+            t.setCellWidget(r, 2, combo)
+
+    def clear_rows(self, title: str = "Preparation", note: str = "") -> None:
+        self.show_rows([], title, note)
+
+    # ------------------------------------------------------------------ reading back
+    @property
+    def rows(self) -> list[PreparationRow]:
+        """The rows shown."""
+        return list(self._rows)
+
+    def row_of(self, name: str) -> int:
+        for r, row in enumerate(self._rows):
+            if row.name == name:
+                return r
+        raise KeyError(name)
+
+    def cell(self, name: str, column: str) -> str:
+        """The text of ``column`` (one of :data:`COLUMNS`) in the row of attribute ``name``
+        (the Transform column: the choice of its combo)."""
+        r, c = self.row_of(name), COLUMNS.index(column)
+        combo = self.table.cellWidget(r, c)
+        if isinstance(combo, QComboBox):
+            return combo.currentText()
+        item = self.table.item(r, c)
+        return "" if item is None else item.text()
+
+    def transform_combo(self, name: str) -> QComboBox | None:
+        """The transform choice of attribute ``name`` (None for a categorical one)."""
+        w = self.table.cellWidget(self.row_of(name), COLUMNS.index("Transform"))
+        return w if isinstance(w, QComboBox) else None
