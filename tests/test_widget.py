@@ -269,7 +269,7 @@ def test_tiny_table_and_numerics_errors_are_messages(shown_viewer, qtbot):
     widget.method_combo.setCurrentText("pca")
     widget.run()
     qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
-    assert widget.last_message[0] == "error" and "missing" in widget.last_message[1]
+    assert widget.last_message[0] == "error" and "no finite values" in widget.last_message[1]
     assert widget.result is None
     # a bad table (a segment listed twice) is an error message, not a traceback
     dup = pd.DataFrame({"index": [7, 7, 9], "a": [1.0, 2.0, 3.0]})

@@ -88,13 +88,13 @@ RAMP_POINTS: tuple[float, ...] = (0.0, 0.5, 1.0)
 _HIST_BINS = 64
 #: the preparation preview is computed in the GUI thread only for tables with fewer rows ...
 PREVIEW_MAX_ROWS = 200_000
-#: ... and at most this many rows x attributes**2 (its near-duplicate check compares every
-#: pair of attributes: about 0.1 to 0.3 s at this size); larger tables show it after Run
-PREVIEW_MAX_WORK = 4_000_000
+#: ... and at most this many rows x selected attributes (its cost grows with both: about
+#: 0.2 s at this size on two shared cores); larger tables show the decisions after Run
+PREVIEW_MAX_WORK = 1_000_000
 
 
 def _preview_allowed(n_rows: int, n_attributes: int) -> bool:
-    return n_rows < PREVIEW_MAX_ROWS and n_rows * max(n_attributes, 1) ** 2 <= PREVIEW_MAX_WORK
+    return n_rows < PREVIEW_MAX_ROWS and n_rows * max(n_attributes, 1) <= PREVIEW_MAX_WORK
 
 
 class _Cancelled(Exception):
