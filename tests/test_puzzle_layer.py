@@ -293,6 +293,36 @@ def test_mode_and_level(shown_viewer):
         pv.level = -1
 
 
+def test_opacity_unit_sets_the_reference_thickness(shown_viewer):
+    """The unit reaches the node as thicknesses per voxel from the layer's scale, follows a
+    scale change, and a thicker reference makes the same 2 % segment fainter on screen."""
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle.render._limits import VOLUME_THICKNESS
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    faint = np.array([[1.0, 0, 0, 0.02]])
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE[:1], faint))
+    node = _vispy_node(viewer, pv.layer)
+    red = dominant_mask(_reference(viewer, pv.layer, SPARSE[:1], [RED]), 0)
+    assert pv.opacity_unit == "voxel" and node.length_scale == (1.0, 1.0, 1.0)
+    per_voxel = np.median(canvas_pixels(viewer)[red][:, 0].astype(float))
+    pv.opacity_unit = 4.0  # four voxels thick (scale 1)
+    assert node.length_scale == (0.25, 0.25, 0.25)
+    thick = np.median(canvas_pixels(viewer)[red][:, 0].astype(float))
+    assert thick < per_voxel - 10
+    pv.layer.scale = (2.0, 1.0, 1.0)  # anisotropic voxels: z voxels span two units
+    assert node.length_scale == (0.5, 0.25, 0.25)
+    pv.opacity_unit = "volume"
+    extent = max(n * sc for n, sc in zip(pv.layer.data.shape, (2.0, 1.0, 1.0), strict=True))
+    expected = tuple(sc / (VOLUME_THICKNESS * extent) for sc in (2.0, 1.0, 1.0))
+    np.testing.assert_allclose(node.length_scale, expected)
+    for bad in ("metre", 0.0, -1.0, float("inf"), True):
+        with pytest.raises(ValueError, match="opacity_unit"):
+            pv.opacity_unit = bad
+    pv.remove()
+
+
 # ------------------------------------------------------------------ sync, remove
 def test_paint_and_data_replacement_rebuild(shown_viewer):
     import napari_volume_puzzle as vp

@@ -189,6 +189,30 @@ def test_translucent_matches_reference(canvas_factory, axis, reverse):
     assert img[outside].max() == 0.0
 
 
+@pytest.mark.parametrize("axis", [0, 2])
+def test_opacity_per_reference_thickness_matches_reference(canvas_factory, axis):
+    """length_scale sets the opacity unit: anisotropic voxels (z twice as long) and a
+    reference thickness of 4 physical units; the GL image equals the reference ray caster,
+    and equals the per-voxel image of the alphas converted by hand."""
+    index = random_volume((11, 13, 15), n=40, seed=5 + axis)
+    colors = random_colors(40, seed=2, alpha=(0.2, 0.9))
+    voxel = np.array([2.0, 1.0, 1.0])
+    scale = tuple(voxel / 4.0)  # thicknesses per voxel along z, y, x
+    crop, _, vis, _ = render_axis(canvas_factory, index, colors, axis=axis, length_scale=scale)
+    assert vis.length_scale == scale
+    ref = raycast_reference(index, colors, axis=axis, length_scale=scale)
+    mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
+    assert np.all(mad <= TOL), mad
+    # independent truth: per voxel along the axis, alpha a per thickness is 1 - (1 - a)^(v/4)
+    per_voxel = colors.astype(np.float64).copy()
+    per_voxel[:, 3] = 1.0 - (1.0 - per_voxel[:, 3]) ** (voxel[axis] / 4.0)
+    ref_voxel = raycast_reference(index, per_voxel, axis=axis)
+    np.testing.assert_allclose(ref, ref_voxel, atol=1e-9)
+    # and it differs from the per-voxel image of the unconverted alphas (not a no-op)
+    assert np.abs(ref - raycast_reference(index, colors, axis=axis)).mean() > 0.01
+    vis.parent = None
+
+
 def test_step_size_and_early_termination_match(canvas_factory):
     index = random_volume((13, 11, 9), n=12, seed=7, empty_fraction=0.0)
     index[index == 0] = 1  # dense: no empty block; the corner block holds id 1 only
@@ -603,6 +627,9 @@ def test_bad_arguments_raise_value_error(canvas_factory):
         vis.level = -1
     with pytest.raises(ValueError, match="relative_step_size"):
         vis.relative_step_size = 0
+    for bad in ((0.0, 1.0, 1.0), (1.0, 1.0), (1.0, np.inf, 1.0)):
+        with pytest.raises(ValueError, match="length_scale"):
+            vis.length_scale = bad
     with pytest.raises(ValueError, match="levels"):
         vis.set_data(index, levels=[(np.zeros((2, 3, 3, 4), np.uint16), np.zeros((2, 3, 3, 4), np.uint8), 4)])
     with pytest.raises(ValueError, match="levels"):

@@ -45,7 +45,7 @@ from napari.layers import Labels
 from napari.utils.events import Event
 
 from .. import _validate as v
-from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES
+from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, length_scale
 from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
 from . import _private
 from .colors import apply_segment_colors
@@ -78,6 +78,14 @@ def _start_worker(fn: Any, *args: Any, done: Any) -> bool:
     worker.errored.connect(lambda exc: logger.warning("mixture pyramid build failed: %s", exc))
     worker.start()
     return True
+
+
+def _check_opacity_unit(value: Any) -> str | float:
+    if isinstance(value, str):
+        return v.as_choice(value, "opacity_unit", OPACITY_UNITS)
+    if not v.is_number(value) or not 0 < float(value) < float("inf"):
+        raise ValueError(f"opacity_unit must be one of {OPACITY_UNITS} or a positive thickness, got {value!r}")
+    return float(value)
 
 
 def _check_segment_colors(segment_ids: Any, rgba: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -162,6 +170,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         *,
         puzzle_mode: str = "translucent",
         puzzle_level: int | None = None,
+        puzzle_opacity_unit: str | float = "voxel",
         build_pyramid: bool = True,
         puzzle_pyramid: MixturePyramid | DenseLabels | None = None,
         **kwargs: Any,
@@ -172,6 +181,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self.events.add(custom_3d=Event, custom_3d_failed=Event)
         self._pz_mode = v.as_choice(puzzle_mode, "puzzle_mode", MODES)
         self._pz_level = v.as_optional_int(puzzle_level, "puzzle_level", low=0)
+        self._pz_opacity_unit = _check_opacity_unit(puzzle_opacity_unit)
         self._pz_build_pyramid = bool(build_pyramid)
         self._pz_dense: DenseLabels | None = None
         self._pz_levels: list | None = None
@@ -195,6 +205,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         elif isinstance(puzzle_pyramid, DenseLabels):
             self._pz_adopt(puzzle_pyramid, None if self._pz_build_pyramid else [])
         self.events.data.connect(self._pz_invalidate)
+        self.events.scale.connect(lambda event=None: self.events.custom_3d())  # the opacity unit
         # napari emits `paint` before it writes an unblocked edit (data_setitem) and after
         # the writes of a stroke, and `labels_update` after every write it displays: mark
         # stale on the first, rebuild on the second (napari's own view updates then too)
@@ -220,6 +231,22 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
     def puzzle_disabled(self) -> str | None:
         """Why the custom visual is not used for this data (None when it is)."""
         return self._pz_disabled
+
+    @property
+    def puzzle_opacity_unit(self) -> str | float:
+        """What a segment's opacity is per: ``"voxel"``, ``"volume"`` (an eighth of the
+        volume's largest physical extent) or a physical thickness in the layer's scale units."""
+        return self._pz_opacity_unit
+
+    @puzzle_opacity_unit.setter
+    def puzzle_opacity_unit(self, value: str | float) -> None:
+        self._pz_opacity_unit = _check_opacity_unit(value)
+        self.events.custom_3d()
+
+    def _pz_length_scale(self) -> tuple[float, float, float]:
+        shape = tuple(int(s) for s in np.shape(self.data))[-3:]
+        scale = tuple(abs(float(s)) for s in self.scale[-3:])
+        return length_scale(self._pz_opacity_unit, shape, scale)
 
     @property
     def puzzle_mode(self) -> str:
@@ -387,7 +414,14 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             from ..render import LabelVolume
 
             t0 = time.perf_counter()
-            node = LabelVolume(index, self._pz_table, levels, mode=self._pz_mode, level=self._pz_level)
+            node = LabelVolume(
+                index,
+                self._pz_table,
+                levels,
+                mode=self._pz_mode,
+                level=self._pz_level,
+                length_scale=self._pz_length_scale(),
+            )
             logger.info("label volume node for %s: %.3f s", index.shape, time.perf_counter() - t0)
             return _NodeState(node, self._pz_geometry, self._pz_table_gen)
         node = state.node
@@ -399,6 +433,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             state.table = self._pz_table_gen
         if node.mode != self._pz_mode:
             node.mode = self._pz_mode
+        if node.length_scale != self._pz_length_scale():
+            node.length_scale = self._pz_length_scale()
         if node.level != self._pz_level:
             node.level = self._pz_level
         return state
@@ -507,6 +543,17 @@ class PuzzleVolume:
         self._mode = v.as_choice(value, "mode", MODES)
         if isinstance(self._layer, PuzzleLabels):
             self._layer.puzzle_mode = self._mode
+
+    @property
+    def opacity_unit(self) -> str | float:
+        """What a segment's opacity is per (see :func:`add_puzzle_volume`)."""
+        return self._layer.puzzle_opacity_unit if isinstance(self._layer, PuzzleLabels) else "voxel"
+
+    @opacity_unit.setter
+    def opacity_unit(self, value: str | float) -> None:
+        unit = _check_opacity_unit(value)
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer.puzzle_opacity_unit = unit
 
     @property
     def level(self) -> int | None:
@@ -645,6 +692,7 @@ def add_puzzle_volume(
     colors: Any = None,
     mode: str = "translucent",
     level: int | None = None,
+    opacity_unit: str | float = "voxel",
     build_pyramid: bool = True,
 ) -> PuzzleVolume:
     """Show a napari Labels layer with the custom label-volume visual, kept in sync.
@@ -665,6 +713,14 @@ def add_puzzle_volume(
         3D rendering mode.
     level : int, optional
         Force a mixture level (0 = exact ids); None: automatic from the screen footprint.
+    opacity_unit : {"voxel", "volume"} or float
+        What a segment's opacity ``a`` is per: a ray through a thickness ``t`` of the
+        segment keeps ``(1 - a)**(t / T)`` of what lies behind it. ``"voxel"``
+        (default): ``T`` is one voxel step of the ray. ``"volume"``: ``T`` is an eighth
+        of the volume's largest physical extent (the layer's ``scale`` times its
+        shape), so that the same opacities read alike at 128^3 and 512^3. A number:
+        ``T`` itself, a physical thickness in the layer's scale units (anisotropic
+        voxels are accounted for).
     build_pyramid : bool
         Build the label-mixture levels (better zoomed-out views, about ``3k/16``
         bytes per voxel more); False draws level 0 only.
@@ -723,6 +779,7 @@ def add_puzzle_volume(
         raise ValueError("labels_layer is already a puzzle volume")
     mode = v.as_choice(mode, "mode", MODES)
     level = v.as_optional_int(level, "level", low=0)
+    opacity_unit = _check_opacity_unit(opacity_unit)
     existing = _VIEWS.get(labels_layer)
     if existing is not None and not existing._removed and existing._viewer is viewer:
         # one view per layer: a second call returns it (so one remove() restores the layer)
@@ -732,6 +789,7 @@ def add_puzzle_volume(
                 existing.set_colors(*parsed)
         existing.mode = mode
         existing.level = level
+        existing.opacity_unit = opacity_unit
         return existing
 
     reason = None
@@ -772,6 +830,7 @@ def add_puzzle_volume(
         labels_layer.data,
         puzzle_mode=mode,
         puzzle_level=level,
+        puzzle_opacity_unit=opacity_unit,
         build_pyramid=build_pyramid,
         puzzle_pyramid=dense,
         **_copy_layer_kwargs(labels_layer),

@@ -15,8 +15,9 @@ Rendering rule (shared with the shader)
   level with factor ``f``: the coarse voxel ``voxel // f`` and the weighted sum
   of its slots' premultiplied colours (weights / 255), alpha clamped to 1.
 * Translucent: ``a_step = 1 - (1 - a)**len`` with ``len`` the interval length in
-  level-0 voxels, premultiplied colour scaled by ``a_step / a``, composited front
-  to back; a ray stops once its alpha exceeds 0.99.
+  reference thicknesses (level-0 voxels times ``length_scale`` along the view
+  axis), premultiplied colour scaled by ``a_step / a``, composited front to back; a
+  ray stops once its alpha exceeds 0.99.
 * First hit: the first sample with alpha above ``threshold``; colour = straight
   colour times ``0.3 + 0.7 |cos(g, ray)|`` where ``g`` is the central difference
   of the *level-0* alpha at ``+-f`` along each axis (``f`` = the level's factor;
@@ -90,6 +91,7 @@ def raycast_reference(
     levels: Any = None,
     threshold: float = 0.0,
     opacity: float = 1.0,
+    length_scale: Any = (1.0, 1.0, 1.0),
 ) -> np.ndarray:
     """Orthographic reference rendering of a dense label volume along one axis.
 
@@ -115,6 +117,9 @@ def raycast_reference(
         First-hit alpha threshold.
     opacity : float
         Global multiplier of the output alpha.
+    length_scale : (float, float, float)
+        Reference thicknesses per level-0 voxel along ``(z, y, x)`` (the opacity unit;
+        ``(1, 1, 1)``: per voxel).
 
     Returns
     -------
@@ -148,6 +153,7 @@ def raycast_reference(
     ray = np.zeros(3)
     ray[axis] = -1.0 if reverse else 1.0
 
+    per_voxel = float(np.asarray(length_scale, dtype=np.float64)[axis])
     nsteps = max(int(np.floor(depth / relative_step_size + 0.5)), 1)
     h0 = depth / nsteps
     acc = np.zeros((hh * ww, 4))
@@ -162,7 +168,7 @@ def raycast_reference(
         a = smp[:, 3]
         if mode == "translucent":
             live = (acc[:, 3] <= OPAQUE) & (a > 0.0)
-            seg = m * h0
+            seg = m * h0 * per_voxel
             a_step = np.where(a >= 1.0, 1.0, 1.0 - np.power(np.clip(1.0 - a, 0.0, 1.0), seg))
             scale = np.divide(a_step, a, out=np.zeros_like(a), where=a > 0)
             rem = 1.0 - acc[:, 3]

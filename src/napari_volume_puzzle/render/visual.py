@@ -154,7 +154,7 @@ class LabelVolumeVisual(Visual):
     colors : np.ndarray
         ``(m, 4)`` float RGBA in ``[0, 1]``, ``m >= max(index) + 1``; row 0 is
         background and always transparent; straight alpha, alpha = opacity per
-        unit length of one level-0 voxel.
+        reference thickness (see ``length_scale``; by default one level-0 voxel).
     levels : sequence of (ids, weights, factor), optional
         Coarse mixture levels, finest first, factors ``2, 4, 8, ...``;
         ``ids`` / ``weights`` ``(ceil(Z/f), ceil(Y/f), ceil(X/f), K)`` (dense ids,
@@ -176,6 +176,13 @@ class LabelVolumeVisual(Visual):
     max_gpu_levels : int
         At most this many coarse levels (the finest ones) are uploaded; each takes
         two texture units.
+    length_scale : (float, float, float)
+        The opacity unit: reference thicknesses per level-0 voxel along ``(z, y, x)``.
+        A ray interval of ``L`` voxels along the unit direction ``d`` (voxel space)
+        spans ``L * |length_scale * d|`` thicknesses, and a segment of alpha ``a``
+        takes ``1 - (1 - a)**thicknesses`` of what is left. ``(1, 1, 1)`` (default):
+        opacity per voxel; ``voxel_size / T`` for a physical reference thickness
+        ``T``, which also accounts for anisotropic voxels.
 
     Notes
     -----
@@ -215,6 +222,7 @@ class LabelVolumeVisual(Visual):
         level: int | None = None,
         opacity: float = 1.0,
         max_gpu_levels: int = 3,
+        length_scale: Any = (1.0, 1.0, 1.0),
     ) -> None:
         try:
             max_gpu_levels = int(max_gpu_levels)
@@ -295,6 +303,7 @@ class LabelVolumeVisual(Visual):
         self.set_data(index, levels=levels, colors=colors)
         self.mode = mode
         self.relative_step_size = relative_step_size
+        self.length_scale = length_scale
         self.level = level
         # not through the property: on the scene node, `opacity` is vispy's node
         # opacity (an alpha filter), see LabelVolume below
@@ -504,6 +513,20 @@ class LabelVolumeVisual(Visual):
             value = 0.05
         self._relative_step_size = value
         self.shared_program["u_relative_step_size"] = value
+        self.update()
+
+    @property
+    def length_scale(self) -> tuple[float, float, float]:
+        """Reference thicknesses per level-0 voxel along ``(z, y, x)`` (the opacity unit)."""
+        return self._length_scale
+
+    @length_scale.setter
+    def length_scale(self, value: Any) -> None:
+        from .. import _validate as v
+
+        zyx = v.as_positive_triple(value, "length_scale")
+        self._length_scale = (float(zyx[0]), float(zyx[1]), float(zyx[2]))
+        self.shared_program["u_length_scale"] = self._length_scale[::-1]  # shader order x, y, z
         self.update()
 
     @property

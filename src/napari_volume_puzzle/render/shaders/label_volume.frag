@@ -38,6 +38,8 @@ uniform sampler3D u_columns;      // RGB8 per block: invisible column runs along
 uniform vec3 u_occ_shape;         // (x, y, z) blocks
 uniform float u_block;            // block edge in level-0 voxels
 uniform float u_relative_step_size;
+uniform vec3 u_length_scale;      // opacity unit: reference thicknesses per level-0 voxel
+                                  // of ray along x, y, z ((1, 1, 1): per voxel)
 uniform float u_opacity;          // global multiplier of the output alpha
 uniform float u_threshold;        // first hit: sample alpha must exceed this
 uniform float u_forced_level;     // < 0: automatic level from the screen footprint
@@ -192,6 +194,8 @@ void main() {
     vec3 dfar_y = dFdy(farp);
     float ray_len = max(length(farp - nearp), 1e-20);
     vec3 ray = (farp - nearp) / ray_len;
+    // reference thicknesses per level-0 voxel of this ray: opacities are per thickness
+    float len_unit = length(u_length_scale * ray);
 
     // --- chord of the ray inside the box, anchored at this surface point ---
     // Walk back from v_position (opposite to the ray) to the box entry; a

@@ -3,7 +3,7 @@
 // (every marching loop).  No placeholders.
 
 // front-to-back compositing of premultiplied colour, opacity corrected for
-// the interval length: a_step = 1 - (1 - a)^length
+// the interval length (in reference thicknesses): a_step = 1 - (1 - a)^length
 // (smp_len = the whole run of smp_n equal samples: one step of the summed
 // length equals smp_n single steps; a run is cut at the sample after which a
 // sample-by-sample march would stop)

@@ -20,7 +20,7 @@ for (int it = 0; it < MAX_ITER; it++) {
     {{skip}}
     vec4 smp = {{sample}};
     float smp_n = 1.0;              // one sample (runs are a level-0 thing)
-    float smp_len = m * h0;         // interval length, level-0 voxels
+    float smp_len = m * h0 * len_unit;  // interval length, reference thicknesses
     float smp_level = {{level}}.0;
     // mode-specific compositing (translucent or first hit)
     {{composite}}

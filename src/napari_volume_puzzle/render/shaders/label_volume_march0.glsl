@@ -37,7 +37,7 @@ for (int it = 0; it < MAX_ITER; it++) {
     // (in an invisible block every id has alpha 0)
     vec4 smp = id < 0.5 ? vec4(0.0) : table_color(id);
     float smp_n = m;                // equal samples in this run
-    float smp_len = m * h0;         // run length, level-0 voxels
+    float smp_len = m * h0 * len_unit;  // run length, reference thicknesses
     float smp_level = 0.0;
     // mode-specific compositing (translucent or first hit)
     {{composite}}
