@@ -72,6 +72,7 @@ def test_import_pulls_no_gui_napari_umap_or_numba():
         "data.table",
         "data.measure",
         "data.synthetic",
+        "data.dense",
         "auto.density",
         "auto.morse",
         "auto.geodesic",

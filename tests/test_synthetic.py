@@ -15,6 +15,7 @@ from sklearn.decomposition import PCA
 from sklearn.mixture import GaussianMixture
 from sklearn.neighbors import NearestNeighbors
 
+from napari_volume_puzzle.data.dense import DenseSegmentation, make_dense_segmentation
 from napari_volume_puzzle.data.synthetic import (
     FONT_5X7,
     Puzzle,
@@ -437,3 +438,177 @@ def test_truth_for_looks_ids_up_exactly():
     np.testing.assert_array_equal(pz.truth_for(query), [lookup[int(i)] for i in query])
     with pytest.raises(ValueError, match="not segments"):
         pz.truth_for(np.array([0], np.uint64))
+
+
+# --------------------------------------------------------------------------- dense segmentations
+
+
+def _segment_index(seg: DenseSegmentation) -> np.ndarray:
+    """Position in ``seg.ids`` of every voxel's id."""
+    order = np.argsort(seg.ids)
+    return order[np.searchsorted(seg.ids[order], seg.labels)]
+
+
+def _voronoi_reference(seg: DenseSegmentation) -> np.ndarray:
+    """Each voxel's owner by brute force: the first seed of least weighted physical distance."""
+    sp = np.array(seg.spacing)
+    z, y, x = (np.arange(n) * s for n, s in zip(seg.labels.shape, sp, strict=True))
+    s = seg.seeds * sp
+    dz = z[:, None, None, None] - s[:, 0]
+    dy = y[None, :, None, None] - s[:, 1]
+    dx = x[None, None, :, None] - s[:, 2]
+    key = (dz * dz + dy * dy + dx * dx) * (1.0 / (seg.weights * seg.weights))
+    return np.argmin(key, axis=-1)
+
+
+def _capsule_owner(seg: DenseSegmentation) -> np.ndarray:
+    """Index (into ``seg.ids``) of the last fibre whose tube covers each voxel, -1 where none."""
+    sp = np.array(seg.spacing)
+    p = np.stack(np.meshgrid(*(np.arange(n) * s for n, s in zip(seg.labels.shape, sp, strict=True)), indexing="ij"), -1)
+    owner = np.full(seg.labels.shape, -1, np.int64)
+    for f, path in enumerate(seg.fibre_paths):
+        r = seg.fibre_radius[f]
+        for a, b in itertools.pairwise(path):
+            e = b - a
+            q = p - a
+            ll = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+            t = np.clip((q[..., 0] * e[0] + q[..., 1] * e[1] + q[..., 2] * e[2]) / ll, 0.0, 1.0)
+            d = q - t[..., None] * e
+            inside = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2] <= r * r
+            owner[inside] = seg.n_cells + f
+    return owner
+
+
+@pytest.mark.parametrize(
+    ("shape", "spacing", "dtype"),
+    [
+        ((13, 17, 15), (2.0, 1.0, 1.5), np.uint32),
+        ((10, 12, 20), (1.0, 1.0, 1.0), np.uint64),
+        ((9, 30, 11), (40.0, 32.0, 32.0), np.int64),
+    ],
+)
+def test_dense_matches_brute_force(shape, spacing, dtype) -> None:
+    seg = make_dense_segmentation(shape, 40, n_fibres=3, spacing=spacing, fibre_radius=(1.0, 2.0), dtype=dtype, seed=7)
+    got = _segment_index(seg)
+    fibre = _capsule_owner(seg)
+    cells = _voronoi_reference(seg)
+    expected = np.where(fibre >= 0, fibre, cells)
+    # a cell the fibres cover entirely keeps its seed voxel (the only exception)
+    restored = np.flatnonzero(np.bincount(expected.ravel(), minlength=seg.ids.size) == 0)
+    for j in restored:
+        assert j < seg.n_cells
+        expected[tuple(seg.seeds[j])] = j
+    assert seg.meta["restored"] == restored.size
+    np.testing.assert_array_equal(got, expected)
+    assert (fibre >= 0).any()
+
+
+def test_dense_voronoi_alone_is_the_brute_force_argmin() -> None:
+    seg = make_dense_segmentation((11, 14, 16), 60, n_fibres=0, spacing=(3.0, 1.0, 2.0), size_sigma=0.8, seed=2)
+    np.testing.assert_array_equal(_segment_index(seg), _voronoi_reference(seg))
+
+
+def test_dense_segments_and_ids() -> None:
+    seg = make_dense_segmentation((24, 32, 40), 150, n_fibres=6, seed=1)
+    assert seg.labels.dtype == np.uint32 and seg.ids.dtype == np.uint32
+    n = 156
+    assert seg.ids.size == n and np.unique(seg.ids).size == n
+    assert int(seg.ids.min()) > 65535
+    assert np.diff(np.sort(seg.ids)).min() > 1  # random, not consecutive
+    ids = np.unique(seg.labels)  # dense: no background
+    np.testing.assert_array_equal(ids, np.sort(seg.ids))
+    np.testing.assert_array_equal(seg.voxel_count, np.bincount(_segment_index(seg).ravel(), minlength=n))
+    assert seg.kind.tolist() == ["cell"] * 150 + ["fibre"] * 6
+    assert seg.n_cells == 150 and seg.n_fibres == 6 and seg.weights.shape == (150,)
+    # every cell owns its seed voxel unless a fibre runs over it
+    at_seed = _segment_index(seg)[tuple(seg.seeds.T)]
+    assert np.all((at_seed == np.arange(150)) | (at_seed >= 150))
+    # fibres are long: each spans at least half of the volume's diagonal, end to end
+    diag = np.linalg.norm((np.array(seg.labels.shape) - 1) * np.array(seg.spacing))
+    assert all(np.linalg.norm(p[-1] - p[0]) >= 0.5 * diag for p in seg.fibre_paths)
+    json.dumps(seg.meta)
+
+
+def test_dense_is_deterministic_and_independent_of_threads() -> None:
+    import numba
+
+    kw = dict(shape=(20, 24, 28), n_cells=80, n_fibres=4, spacing=(2.0, 1.0, 1.0), seed=5)
+    a = make_dense_segmentation(**kw)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        b = make_dense_segmentation(**kw)
+    finally:
+        numba.set_num_threads(before)
+    for x, y in ((a.labels, b.labels), (a.ids, b.ids), (a.voxel_count, b.voxel_count), (a.seeds, b.seeds)):
+        np.testing.assert_array_equal(x, y)
+    c = make_dense_segmentation(**{**kw, "seed": 6})
+    assert not np.array_equal(a.ids, c.ids) and not np.array_equal(a.labels == a.ids[0], c.labels == c.ids[0])
+
+
+def test_dense_sizes_are_heavy_tailed() -> None:
+    def ratio(sigma: float) -> float:
+        seg = make_dense_segmentation((32, 64, 64), 400, n_fibres=0, size_sigma=sigma, seed=0)
+        q1, q50, q99 = np.quantile(seg.voxel_count, [0.01, 0.5, 0.99])
+        return q99 / q50, q99 / q1
+
+    heavy, plain = ratio(0.35), ratio(0.0)
+    assert heavy[0] > 8 and heavy[1] > 200, heavy  # measured 12, 530
+    assert plain[0] < 4 and plain[1] < 30, plain  # measured 2.6, 10
+
+
+@pytest.mark.parametrize("spacing", [(2.0, 1.0, 1.0), (40.0, 32.0, 32.0), (1.0, 1.0, 1.0)])
+def test_dense_cells_follow_the_spacing(spacing) -> None:
+    # physically isotropic cells: their extent in voxels along z against x is sx / sz
+    seg = make_dense_segmentation((40, 80, 80), 200, n_fibres=0, spacing=spacing, seed=0)
+    idx = _segment_index(seg).ravel()
+    z, _, x = (a.ravel().astype(float) for a in np.indices(seg.labels.shape))
+
+    def std(a: np.ndarray) -> np.ndarray:
+        n = np.bincount(idx, minlength=200)
+        m = np.bincount(idx, a, minlength=200) / n
+        return np.sqrt(np.maximum(np.bincount(idx, a * a, minlength=200) / n - m * m, 0.0))
+
+    big = seg.voxel_count > 100
+    ratio = float(np.median(std(z)[big] / std(x)[big]))
+    assert ratio == pytest.approx(spacing[2] / spacing[0], rel=0.08)
+
+
+def test_dense_dtypes_and_id_offsets() -> None:
+    big = make_dense_segmentation((8, 9, 10), 30, n_fibres=2, dtype=np.uint64, seed=0)
+    assert big.labels.dtype == np.uint64 and int(big.ids.min()) >= 2**32
+    np.testing.assert_array_equal(np.unique(big.labels), np.sort(big.ids))
+    small = make_dense_segmentation((8, 9, 10), 30, n_fibres=2, dtype=np.uint16, id_offset=1, seed=0)
+    assert small.labels.dtype == np.uint16 and np.unique(small.labels).size == 32
+    # the same seed grows the same cells whatever the dtype
+    np.testing.assert_array_equal(_segment_index(big), _segment_index(small))
+    signed = make_dense_segmentation((8, 9, 10), 30, dtype=np.int32, seed=0)
+    assert signed.labels.dtype == np.int32 and int(signed.ids.min()) >= 65536
+    tight = make_dense_segmentation((4, 4, 4), 5, n_fibres=0, dtype=np.uint8, id_offset=250, seed=0)
+    assert set(tight.ids.tolist()) <= set(range(250, 256)) and tight.ids.size == 5
+
+
+def test_dense_keeps_cells_the_fibres_cover() -> None:
+    # many small cells under thick fibres: some lie wholly inside a tube
+    seg = make_dense_segmentation((16, 16, 16), 400, n_fibres=12, fibre_radius=(3.0, 4.0), seed=0)
+    assert seg.meta["restored"] > 0
+    assert np.unique(seg.labels).size == 412 and seg.voxel_count.min() >= 1
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(shape=(4, 4, 4), n_cells=65), "exceeds the 64 voxels"),
+        (dict(shape=(4, 4, 4), n_cells=0), "n_cells"),
+        (dict(shape=8, n_cells=4, spacing=(1.0, -1.0, 1.0)), "spacing"),
+        (dict(shape=8, n_cells=4, size_sigma=-1.0), "size_sigma"),
+        (dict(shape=8, n_cells=4, fibre_radius=(2.0, 1.0)), "fibre_radius"),
+        (dict(shape=8, n_cells=4, dtype=np.float32), "integer dtype"),
+        (dict(shape=8, n_cells=4, dtype=np.uint16), "id_offset"),
+        (dict(shape=8, n_cells=10, dtype=np.uint8, id_offset=250), "at most 6 segments"),
+        (dict(shape=8, n_cells=4, n_fibres=-1), "n_fibres"),
+    ],
+)
+def test_dense_bad_arguments(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        make_dense_segmentation(**kwargs)

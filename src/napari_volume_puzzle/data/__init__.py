@@ -6,7 +6,9 @@
 * :mod:`.measure`: per-segment geometry and intensity attributes of a label volume, one
   pass over the voxels, as mergeable chunk moments;
 * :mod:`.synthetic`: the paper's sphere puzzle (a hidden word) and a fibre puzzle, with
-  their ground truth and :func:`best_peak_f1`.
+  their ground truth and :func:`best_peak_f1`;
+* :mod:`.dense`: dense synthetic segmentations (weighted Voronoi cells with heavy-tailed
+  sizes, fibres, anisotropic voxels, large ids) for rendering and measuring at scale.
 
 Nothing here imports Qt, napari or vispy; names load lazily.
 """

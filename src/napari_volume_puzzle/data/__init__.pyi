@@ -1,4 +1,5 @@
-from . import measure, synthetic, table
+from . import dense, measure, synthetic, table
+from .dense import DenseSegmentation, make_dense_segmentation
 from .measure import GEOMETRY_COLUMNS, INTENSITY_COLUMNS, SegmentMoments, measure_segments
 from .synthetic import Puzzle, best_peak_f1, make_fibre_puzzle, make_sphere_puzzle
 from .table import (
@@ -13,6 +14,7 @@ from .table import (
 __all__ = [
     "GEOMETRY_COLUMNS",
     "INTENSITY_COLUMNS",
+    "DenseSegmentation",
     "FeatureMatrix",
     "Puzzle",
     "SegmentMoments",
@@ -20,7 +22,9 @@ __all__ = [
     "SegmentTableError",
     "SegmentTableWarning",
     "best_peak_f1",
+    "dense",
     "label_ids",
+    "make_dense_segmentation",
     "make_fibre_puzzle",
     "make_sphere_puzzle",
     "measure",
