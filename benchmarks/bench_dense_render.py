@@ -31,7 +31,7 @@ peak highlighted   ``mode="translucent"``, recolor ``rendering="translucent"``, 
 A frame time is the median over ``repeats`` camera angles (turntable steps of 7 degrees
 around an oblique view, the same sequence for both) of ``viewer.screenshot(canvas_only=True,
 flash=False)`` right after the angle change, so every frame is drawn anew and read back;
-one untimed frame precedes each view. Also recorded: the set-up time of
+one untimed frame precedes each view. Each volume runs in a fresh process. Also recorded: the set-up time of
 ``add_puzzle_volume`` (dense index, mixture pyramid, uploads, first frame) and of napari's
 ``add_labels`` + first 3D frame, and the growth of the process's resident memory
 (``VmRSS``; with Mesa llvmpipe textures live in host memory) each adds, against the
@@ -46,9 +46,13 @@ from __future__ import annotations
 
 import argparse
 import gc
+import json
 import logging
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -279,8 +283,24 @@ def run(names: list[str], quick: bool, size: int, repeats: int, res: Results) ->
     return rows
 
 
+def _in_child(name: str, args: argparse.Namespace, repeats: int, res: Results) -> list[tuple]:
+    """Run one volume in a fresh process (so that its memory figures start from a clean heap)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "child.json"
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--child", name, "--repeats", str(repeats)]
+        cmd += ["--window", str(args.window), "--json", str(out)] + (["--quick"] if args.quick else [])
+        subprocess.run(cmd, check=True)
+        doc = json.loads(out.read_text())
+    res.figures.extend(doc["figures"])
+    res.machine.update({k: v for k, v in doc["machine"].items() if k.startswith("gl_")})
+    if "canvas_hw" in doc["params"]:
+        res.params["canvas_hw"] = doc["params"]["canvas_hw"]
+    return [tuple(r) for r in doc["params"].get("rows", [])]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--child", default=None, help=argparse.SUPPRESS)  # one volume, in this process
     parser.add_argument("--quick", action="store_true", help="256^3 volumes, 3 angles")
     parser.add_argument("--volumes", default=",".join(VOLUMES), help=f"comma-separated subset of {VOLUMES}")
     parser.add_argument("--repeats", type=int, default=None, help="camera angles per view (default 5, quick 3)")
@@ -298,7 +318,13 @@ def main(argv: list[str] | None = None) -> None:
         {"quick": args.quick, "volumes": names, "repeats": repeats, "window": args.window, "spacing": SPACING},
         extra_packages=("napari", "vispy"),
     )
-    rows = run(names, args.quick, args.window, repeats, res)
+    if args.child is not None:  # one volume, figures to --json for the parent
+        res.params["rows"] = run([args.child], args.quick, args.window, repeats, res)
+        res.write(args)
+        return
+    rows = []
+    for name in names:
+        rows.extend(_in_child(name, args, repeats, res))
     print(f"\nmedian of {repeats} camera angles, {args.window} x {args.window} canvas; ratio = napari / puzzle")
     print(f"{'volume':>14} {'segments':>9} {'view':>17} {'puzzle':>10} {'napari':>10} {'ratio':>7}")
     for vol, n, view, ours, nap in rows:
