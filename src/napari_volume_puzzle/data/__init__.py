@@ -5,6 +5,9 @@
   :class:`FeatureMatrix`;
 * :mod:`.measure`: per-segment geometry and intensity attributes of a label volume, one
   pass over the voxels, as mergeable chunk moments;
+* :mod:`.chunked`: the same attributes of a volume that does not fit in memory, block by
+  block on dask (a ``dask.distributed`` cluster too);
+* :mod:`.volumes`: label volumes and images from .npy / .npz, TIFF, zarr / OME-Zarr and HDF5;
 * :mod:`.synthetic`: the paper's sphere puzzle (a hidden word) and a fibre puzzle, with
   their ground truth and :func:`best_peak_f1`.
 

@@ -1,4 +1,5 @@
-from . import measure, synthetic, table
+from . import chunked, measure, synthetic, table, volumes
+from .chunked import measure_chunked
 from .measure import GEOMETRY_COLUMNS, INTENSITY_COLUMNS, SegmentMoments, measure_segments
 from .synthetic import Puzzle, best_peak_f1, make_fibre_puzzle, make_sphere_puzzle
 from .table import (
@@ -9,6 +10,7 @@ from .table import (
     label_ids,
     read_table,
 )
+from .volumes import Volume, read_volume
 
 __all__ = [
     "GEOMETRY_COLUMNS",
@@ -19,13 +21,18 @@ __all__ = [
     "SegmentTable",
     "SegmentTableError",
     "SegmentTableWarning",
+    "Volume",
     "best_peak_f1",
+    "chunked",
     "label_ids",
     "make_fibre_puzzle",
     "make_sphere_puzzle",
     "measure",
+    "measure_chunked",
     "measure_segments",
     "read_table",
+    "read_volume",
     "synthetic",
     "table",
+    "volumes",
 ]

@@ -1,0 +1,187 @@
+"""Per-segment attributes of a volume that does not fit in memory: block by block on dask.
+
+:func:`measure_chunked` measures each block of a (dask) label volume with its one-voxel
+halo (:meth:`.measure.SegmentMoments.from_chunk`) as one dask task and merges the blocks'
+moments pairwise in a fixed order (:meth:`.measure.SegmentMoments.merge`). The integer
+sums are exact, so the table equals :func:`.measure.measure_segments` of the whole volume
+(geometry columns bit for bit; intensity statistics up to float rounding, as the sums are
+added in another order). Memory: a few blocks at a time per worker, plus the per-segment
+sums.
+
+The tasks run on dask's current scheduler: the threaded one by default, or a
+``dask.distributed`` cluster when a ``Client`` is active (the blocks' moments are small
+and pickle; only the merge tree travels).
+
+Examples
+--------
+>>> import dask.array as da
+>>> from napari_volume_puzzle.data.measure import measure_segments
+>>> vol = np.zeros((20, 16, 16), np.uint16)
+>>> vol[2:15, 3:9, 4:12] = 7
+>>> vol[9:19, 8:14, 1:6] = 3
+>>> lazy = da.from_array(vol, chunks=(8, 8, 8))  # 3 x 2 x 2 blocks
+>>> table = measure_chunked(lazy, spacing=(2.0, 1.0, 1.0))
+>>> table.equals(measure_segments(vol, spacing=(2.0, 1.0, 1.0)))
+True
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .. import _validate as v
+from .measure import SegmentMoments, _empty_frame
+
+__all__ = ["MIN_BLOCK_VOXELS", "block_bounds", "measure_chunked"]
+
+#: blocks smaller than this (on average) are merged into larger ones first: each block
+#: costs a task and a merge, so many tiny zarr / HDF5 chunks would make the overhead dominate
+MIN_BLOCK_VOXELS: int = 1 << 21
+
+ProgressCallback = Callable[[int, int], None]
+
+
+def block_bounds(chunks: Sequence[Sequence[int]]) -> list[tuple[tuple[int, int], ...]]:
+    """``((z0, z1), (y0, y1), (x0, x1))`` of every block of dask ``chunks``, in C order.
+
+    Examples
+    --------
+    >>> block_bounds(((2, 2), (3,), (1, 1)))[:3]
+    [((0, 2), (0, 3), (0, 1)), ((0, 2), (0, 3), (1, 2)), ((2, 4), (0, 3), (0, 1))]
+    """
+    edges = [np.concatenate([[0], np.cumsum(c)]).astype(int) for c in chunks]
+    per_axis = [list(itertools.pairwise(e.tolist())) for e in edges]
+    return [tuple(b) for b in itertools.product(*per_axis)]
+
+
+def _block_moments(labels: np.ndarray, image: np.ndarray | None, offset, core, spacing) -> SegmentMoments:
+    return SegmentMoments.from_chunk(labels, image, offset=offset, spacing=spacing, core=core)
+
+
+def _merge(a: SegmentMoments, b: SegmentMoments) -> SegmentMoments:
+    return a.merge(b)
+
+
+def _as_dask(a: Any, chunks: Any) -> Any:
+    import dask.array as da
+
+    if hasattr(a, "__dask_graph__"):
+        return a if chunks is None else a.rechunk(chunks)
+    return da.from_array(a, chunks="auto" if chunks is None else chunks)
+
+
+def measure_chunked(
+    labels: Any,
+    image: Any = None,
+    spacing: Sequence[float] | None = None,
+    *,
+    chunks: Any = None,
+    progress: ProgressCallback | None = None,
+) -> pd.DataFrame:
+    """Measure per-segment attributes of a (lazy) label volume block by block.
+
+    Parameters
+    ----------
+    labels : dask.array.Array or array-like, shape (nz, ny, nx) or (ny, nx)
+        Integer label volume (0 = background); a NumPy array, zarr array or HDF5 dataset
+        is wrapped with :func:`dask.array.from_array`.
+    image : dask.array.Array or array-like, optional
+        Intensity image of the same shape (rechunked to the labels' blocks).
+    spacing : sequence of float, optional
+        Voxel size ``(sz, sy, sx)`` (``(sy, sx)`` in 2D); default ones.
+    chunks : optional
+        Blocks to measure (anything :meth:`dask.array.Array.rechunk` takes). Default: the
+        array's own chunks, merged into blocks of about ``MIN_BLOCK_VOXELS`` voxels or more
+        where they are smaller.
+    progress : callable(done, total), optional
+        Called as blocks finish, with the local schedulers (threads, processes, sync);
+        a ``dask.distributed`` cluster reports on its dashboard instead.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The table of :func:`~napari_volume_puzzle.data.measure.measure_segments`.
+
+    Raises
+    ------
+    ValueError
+        The errors of :func:`~napari_volume_puzzle.data.measure.measure_segments`: a
+        non-integer or not 2D/3D ``labels``, an ``image`` of another shape or non-real
+        dtype, bad ``spacing``.
+    """
+    import dask
+
+    lab = _as_dask(labels, chunks)
+    kind = np.dtype(lab.dtype).kind
+    if kind not in "biu":
+        raise ValueError(f"labels must have an integer dtype (label ids), got {lab.dtype}")
+    if lab.ndim not in (2, 3):
+        raise ValueError(f"labels must be 3D (Z, Y, X) or 2D (Y, X), got shape {tuple(lab.shape)}")
+    if spacing is not None and not all(v.is_number(x) for x in np.asarray(spacing, dtype=object).reshape(-1)):
+        raise ValueError(f"spacing entries must be numbers (not strings or booleans), got {spacing!r}")
+    if spacing is not None:
+        spacing = v.as_positive_triple(spacing, "spacing", n=lab.ndim)
+    if lab.ndim == 2:
+        lab = lab[None]
+        spacing = None if spacing is None else (1.0, *spacing)
+    if chunks is None and lab.npartitions > 1 and lab.size / lab.npartitions < MIN_BLOCK_VOXELS:
+        target = max(MIN_BLOCK_VOXELS, 1) * lab.dtype.itemsize
+        lab = lab.rechunk("auto", block_size_limit=target)
+    img = None
+    if image is not None:
+        img = _as_dask(image, None)
+        if img.ndim == 2 and lab.shape[0] == 1 and img.shape == lab.shape[1:]:
+            img = img[None]
+        if tuple(img.shape) != tuple(lab.shape):
+            raise ValueError(f"image shape {tuple(img.shape)} does not match labels shape {tuple(lab.shape)}")
+        if np.dtype(img.dtype).kind not in "biuf":
+            raise ValueError(f"image must have a real numeric dtype, got {img.dtype}")
+        img = img.rechunk(lab.chunks)
+    shape = tuple(int(s) for s in lab.shape)
+    if lab.size == 0:
+        return _empty_frame(np.dtype(lab.dtype) if kind != "b" else np.dtype(np.uint8), img is not None)
+
+    tasks = []
+    for bounds in block_bounds(lab.chunks):
+        lo = [max(a - 1, 0) for a, _ in bounds]
+        hi = [min(b + 1, n) for (_, b), n in zip(bounds, shape)]
+        window = tuple(slice(a, b) for a, b in zip(lo, hi))
+        core = tuple(slice(a - l, b - l) for (a, b), l in zip(bounds, lo))
+        block_img = None if img is None else img[window]
+        tasks.append(dask.delayed(_block_moments, pure=True)(lab[window], block_img, tuple(lo), core, spacing))
+    n_blocks = len(tasks)
+    while len(tasks) > 1:  # pairwise, in a fixed order: the result does not depend on the scheduler
+        tasks = [
+            dask.delayed(_merge, pure=True)(tasks[i], tasks[i + 1]) if i + 1 < len(tasks) else tasks[i]
+            for i in range(0, len(tasks), 2)
+        ]
+    if progress is None:
+        (moments,) = dask.compute(tasks[0])
+    else:
+        with _BlockProgress(progress, n_blocks):
+            (moments,) = dask.compute(tasks[0])
+    return moments.to_dataframe()
+
+
+def _BlockProgress(progress: ProgressCallback, total: int) -> Any:
+    """A dask local-scheduler callback that counts finished block tasks."""
+    from dask.callbacks import Callback
+
+    class _Counter(Callback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.done = 0
+
+        def _posttask(self, key, result, dsk, state, worker_id) -> None:
+            if isinstance(key, tuple):
+                key = key[0]
+            if str(key).startswith("_block_moments"):
+                self.done += 1
+                progress(self.done, total)
+
+    return _Counter()
