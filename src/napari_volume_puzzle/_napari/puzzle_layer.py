@@ -124,13 +124,7 @@ def _colors_argument(
 
 def _table_from(dense: DenseLabels, ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
     """``(n + 1, 4)`` float32 colour table over dense ids; unlisted segments transparent."""
-    table = np.zeros((dense.n + 1, 4), np.float32)
-    if ids.size:
-        d = dense.lookup(ids)
-        hit = d > 0
-        table[d[hit]] = rgba[hit]  # repeated ids: the later entry wins
-    table[0] = 0.0
-    return table
+    return dense.color_table(ids, rgba)  # the off-screen renderer builds the same table
 
 
 @dataclass

@@ -1,4 +1,4 @@
-from . import mixture, reference, visual
+from . import mixture, offscreen, reference, visual
 from .mixture import (
     DenseLabels,
     MixtureLevel,
@@ -8,6 +8,7 @@ from .mixture import (
     mode_downsample,
     stride_downsample,
 )
+from .offscreen import OffscreenRenderer, render_labels
 from .reference import raycast_reference
 from .visual import LabelVolume, LabelVolumeVisual
 
@@ -17,12 +18,15 @@ __all__ = [
     "LabelVolumeVisual",
     "MixtureLevel",
     "MixturePyramid",
+    "OffscreenRenderer",
     "build_mixture_pyramid",
     "dense_index",
     "mixture",
     "mode_downsample",
+    "offscreen",
     "raycast_reference",
     "reference",
+    "render_labels",
     "stride_downsample",
     "visual",
 ]

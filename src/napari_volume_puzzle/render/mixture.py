@@ -196,6 +196,42 @@ class DenseLabels:
         table = np.concatenate([np.zeros(1, np.uint64), self.ids])
         return table[d]
 
+    def color_table(self, segment_ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
+        """``(n + 1, 4)`` float32 colour table over dense ids, for the renderer.
+
+        Parameters
+        ----------
+        segment_ids : np.ndarray
+            ``(m,)`` label ids (any integer dtype; ids absent from the volume are ignored,
+            for repeated ids the later entry wins).
+        rgba : np.ndarray
+            ``(m, 4)`` colours in ``[0, 1]``.
+
+        Returns
+        -------
+        np.ndarray
+            Row 0 (background) and the rows of unlisted segments are transparent.
+
+        Examples
+        --------
+        >>> dense = dense_index(np.array([[[0, 9, 4]]], np.uint8))
+        >>> dense.color_table(np.array([9, 5]), np.array([[1, 0, 0, 1], [0, 1, 0, 1]]))
+        array([[0., 0., 0., 0.],
+               [0., 0., 0., 0.],
+               [1., 0., 0., 1.]], dtype=float32)
+        """
+        ids = np.asarray(segment_ids)
+        col = np.asarray(rgba, dtype=np.float32)
+        if col.shape != (ids.shape[0], 4) or ids.ndim != 1:
+            raise ValueError(f"rgba must have shape (m, 4) for m = {ids.shape[0]} segment ids, got {col.shape}")
+        table = np.zeros((self.n + 1, 4), np.float32)
+        if ids.size:
+            d = self.lookup(ids)
+            hit = d > 0
+            table[d[hit]] = col[hit]
+        table[0] = 0.0
+        return table
+
 
 def dense_index(labels: np.ndarray) -> DenseLabels:
     """Re-index a label volume to consecutive dense ids.
