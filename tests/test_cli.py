@@ -31,7 +31,8 @@ def test_bad_input_is_a_message_not_a_traceback(tmp_path, capsys):
     csv.write_text("label,a,b\n1,0.0,1.0\n2,1.0,0.0\n")
     assert main(["solve", str(csv), "--method", "pca", "-o", str(tmp_path / "x.json")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("volume-puzzle: error:") and "Traceback" not in err
+    # progress lines (stderr) may come first; the error is the last line
+    assert err.splitlines()[-1].startswith("volume-puzzle: error:") and "Traceback" not in err
     assert not (tmp_path / "x.json").exists()
 
 

@@ -1,11 +1,27 @@
-"""The ``volume-puzzle`` command.
+"""The ``volume-puzzle`` command (also ``python -m napari_volume_puzzle``).
 
 ``volume-puzzle demo``
     Generate the paper's synthetic sphere puzzle, solve it with the automatic transfer
     function, show it in napari 3D and save a screenshot. Prints each step and its time.
-``volume-puzzle solve TABLE``
+``volume-puzzle measure LABELS [--image IMAGE] [--spacing z,y,x] -o TABLE``
+    Measure per-segment attributes (size, shape, orientation, intensity) of a label volume
+    (.npy / .npz, TIFF, zarr / OME-Zarr, HDF5; ``FILE:KEY`` names an array inside a
+    container) and write them as CSV or Parquet. zarr and HDF5 volumes are measured block
+    by block on dask.
+``volume-puzzle solve (TABLE | LABELS) -o RESULT.json [--table-out TABLE]``
     Run the automatic transfer function on an attribute table (CSV / Parquet, a ``label``
-    column) and save the result (JSON) for scripts or the napari widget.
+    column) or on the attributes measured from a label volume, and save the result (JSON)
+    for ``render``, scripts or the napari widget; ``--table-out`` adds the embedding, peak,
+    valley, sigma and RGBA of every segment to the table.
+``volume-puzzle render LABELS --result RESULT.json -o PICTURE.png``
+    Draw the label volume in the result's colours off-screen, through the plugin's
+    label-volume visual, as napari 3D shows it (camera angles as napari's
+    ``camera.angles``); ``--highlight`` fades all but some peaks, ``--turntable N`` writes N
+    views for a movie. Without a display it uses EGL, a virtual X server (Xvfb) or OSMesa,
+    and says which.
+
+Progress goes to stderr (``--quiet`` silences it), results to stdout. Exit codes: 0
+success, 2 bad input (a message, no traceback), 1 internal error (a traceback).
 """
 
 from __future__ import annotations
@@ -19,16 +35,22 @@ from pathlib import Path
 
 
 class _Steps:
-    """Prints what was done and how long it took."""
+    """Prints what was done and how long it took, on stderr (nothing when ``quiet``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, quiet: bool = False) -> None:
         self.t0 = time.perf_counter()
+        self.quiet = quiet
 
     def __call__(self, what: str, seconds: float) -> None:
-        print(f"  {what:<58s} {seconds:8.2f} s", flush=True)
+        self.note(f"  {what:<58s} {seconds:8.2f} s")
+
+    def note(self, text: str) -> None:
+        """A progress line."""
+        if not self.quiet:
+            print(text, file=sys.stderr, flush=True)
 
     def total(self) -> None:
-        print(f"  {'total':<58s} {time.perf_counter() - self.t0:8.2f} s", flush=True)
+        self("total", time.perf_counter() - self.t0)
 
 
 class UsageError(ValueError):
@@ -68,11 +90,10 @@ def _demo(args: argparse.Namespace) -> int:
     import napari_volume_puzzle as vp
     from napari_volume_puzzle.data.synthetic import best_peak_f1
 
-    steps = _Steps()
-    print(
+    steps = _Steps(args.quiet)
+    steps.note(
         f"Volume Puzzle demo: {args.grid}^3 spheres on a {args.size}^3 volume, "
-        f"{args.attributes} attributes, hidden word {args.word!r}",
-        flush=True,
+        f"{args.attributes} attributes, hidden word {args.word!r}"
     )
     puzzle = _timed(
         steps,
@@ -85,9 +106,8 @@ def _demo(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     n = len(puzzle.features)
-    print(
-        f"    {n} segments, label dtype {puzzle.labels.dtype}, {int((puzzle.truth > 0).sum())} of them spell the word",
-        flush=True,
+    steps.note(
+        f"    {n} segments, label dtype {puzzle.labels.dtype}, {int((puzzle.truth > 0).sum())} of them spell the word"
     )
     table = _timed(steps, "segment table from the attributes", vp.SegmentTable.from_dataframe, puzzle.features)
     res = _timed(
@@ -99,7 +119,7 @@ def _demo(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     for stage, sec in res.timings.items():
-        print(f"      {stage:<20s} {sec:8.3f} s", flush=True)
+        steps.note(f"      {stage:<20s} {sec:8.3f} s")
     truth = puzzle.truth_for(res.segment_ids)
     f1, word_peak = best_peak_f1(res.peak, truth)
     print(f"    {res.n_peaks} density peaks; the word falls into peak {word_peak} with F1 = {f1:.3f}", flush=True)
@@ -140,7 +160,7 @@ def _montage(puzzle, res, truth, args):
         if args.renderer == "custom":
             volume = add_puzzle_volume(viewer, layer, colors=(res.segment_ids, res.rgba))
             if volume.fallback_reason:
-                print(f"    custom renderer unavailable ({volume.fallback_reason}): napari's own", flush=True)
+                print(f"    custom renderer unavailable ({volume.fallback_reason}): napari's own", file=sys.stderr)
 
             def paint(ids, rgba):
                 volume.set_colors(ids, rgba)
@@ -191,18 +211,230 @@ def _write_png(path: Path, image) -> None:
     iio.imwrite(path, image)
 
 
+# ------------------------------------------------------------------------ inputs
+
+#: suffixes read as attribute tables (everything else is a volume)
+TABLE_SUFFIXES = (".csv", ".tsv", ".txt", ".parquet", ".pq")
+#: suffixes a table may be written to
+TABLE_OUT_SUFFIXES = (".csv", ".parquet", ".pq")
+
+
+def _check_table_output(path: str | Path, what: str) -> Path:
+    """``check_output`` plus a writable table format (Parquet needs pyarrow)."""
+    out = check_output(path, what)
+    suffix = out.suffix.lower()
+    if suffix not in TABLE_OUT_SUFFIXES:
+        raise UsageError(f"{what} {out}: write a table as .csv or .parquet, not {suffix or '(no suffix)'!r}")
+    if suffix in (".parquet", ".pq"):
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise UsageError(
+                f'{what} {out}: Parquet needs pyarrow (pip install "napari-volume-puzzle[parquet]"), or write .csv'
+            ) from None
+    return out
+
+
+def check_output_folder(path: str | Path, what: str = "output folder") -> Path:
+    """Fail early when ``path`` cannot be (made and) written as a folder.
+
+    Raises
+    ------
+    UsageError
+        If ``path`` is a file, or it (or, when it does not exist yet, its parent) is not
+        a writable folder.
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{what} {out} is a file; give a folder for the views")
+    folder = out if out.exists() else out.parent
+    if not folder.is_dir():
+        raise UsageError(f"{what} {out}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{what} {folder} is not writable")
+    return out
+
+
+def _write_table(frame, path: Path) -> None:
+    if path.suffix.lower() in (".parquet", ".pq"):
+        frame.to_parquet(path, index=False)
+    else:
+        frame.to_csv(path, index=False)
+
+
+def _spacing(text: str) -> tuple[float, ...]:
+    """``z,y,x`` (or ``y,x``): positive finite numbers."""
+    import math
+
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected z,y,x positive numbers, got {text!r}") from None
+    if len(values) not in (2, 3) or not all(math.isfinite(x) and x > 0 for x in values):
+        raise argparse.ArgumentTypeError(f"expected three positive numbers z,y,x, got {text!r}")
+    return values
+
+
+def _numbers(n: int, kind: type = float):
+    def parse(text: str):
+        try:
+            values = tuple(kind(x) for x in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != n:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated {kind.__name__} values, got {text!r}")
+        return values
+
+    parse.__name__ = f"{n} numbers"
+    return parse
+
+
+def _open_volumes(args: argparse.Namespace, steps: _Steps, *, ndims: tuple[int, ...] = (2, 3)):
+    """The labels (and image) of the command line, checked before any work.
+
+    Returns ``(labels Volume, image Volume or None, spacing tuple or None)``.
+    """
+    from .data.volumes import read_volume
+
+    labels = read_volume(args.labels, role="labels")
+    if labels.dtype.kind not in "biu":
+        raise UsageError(f"labels {labels.describe()} is not an integer volume (label ids); is it the image?")
+    if len(labels.shape) not in ndims:
+        want = " or ".join(f"{d}D" for d in ndims)
+        raise UsageError(f"labels {labels.describe()} must be {want}")
+    steps.note(f"  labels: {labels.describe()}")
+    image = None
+    if getattr(args, "image", None):
+        image = read_volume(args.image, role="image")
+        if image.dtype.kind not in "biuf":
+            raise UsageError(f"image {image.describe()} must have a real numeric dtype")
+        if image.shape != labels.shape:
+            raise UsageError(f"image shape {image.shape} ({image.describe()}) differs from labels shape {labels.shape}")
+        steps.note(f"  image:  {image.describe()}")
+    spacing = args.spacing
+    if spacing is not None and len(spacing) != len(labels.shape):
+        raise UsageError(f"--spacing has {len(spacing)} numbers for {len(labels.shape)}D labels")
+    if spacing is None and labels.spacing is not None:
+        spacing = labels.spacing
+        steps.note(f"  spacing {spacing} from the file's metadata (--spacing overrides)")
+    return labels, image, spacing
+
+
+def _measure_volumes(labels, image, spacing, steps: _Steps, chunks=None):
+    """The attribute table of the (possibly lazy) volumes, with progress."""
+    import napari_volume_puzzle as vp
+
+    if labels.lazy or (image is not None and image.lazy) or chunks is not None:
+        from .data.chunked import measure_chunked
+
+        last = [0.0]
+
+        def progress(done: int, total: int) -> None:
+            now = time.perf_counter()
+            if done == total or now - last[0] > 2.0:
+                last[0] = now
+                steps.note(f"    measured block {done} of {total}")
+
+        return _timed(
+            steps,
+            "measure the segments (block by block, dask)",
+            measure_chunked,
+            labels.data,
+            None if image is None else image.data,
+            spacing,
+            chunks=chunks,
+            progress=progress,
+        )
+    return _timed(
+        steps,
+        "measure the segments",
+        vp.measure_segments,
+        labels.data,
+        None if image is None else image.data,
+        spacing,
+    )
+
+
+# ------------------------------------------------------------------------ measure
+
+
+def _measure(args: argparse.Namespace) -> int:
+    out = _check_table_output(args.output, "--output")
+    steps = _Steps(args.quiet)
+    labels, image, spacing = _open_volumes(args, steps)
+    frame = _measure_volumes(labels, image, spacing, steps, args.chunks)
+    _timed(steps, f"write {out}", _write_table, frame, out)
+    steps.total()
+    print(f"{len(frame)} segments, {len(frame.columns) - 1} attributes -> {out}", flush=True)
+    return 0
+
+
+# ------------------------------------------------------------------------ solve
+
+
+def result_frame(table, res):
+    """``table`` (a SegmentTable) as a DataFrame with the result's columns added.
+
+    ``embedding_x``, ``embedding_y`` (the 2D projection), ``peak``, ``valley`` (indices
+    into the complex, -1 where unused), ``sigma`` (0 at the valley, 1 at the peak) and
+    ``red``, ``green``, ``blue``, ``alpha`` (the colour in [0, 1]), one row per segment.
+    """
+    import numpy as np
+    import pandas as pd
+
+    frame = table.to_dataframe()
+    ids = np.asarray(frame["label"], dtype=np.uint64)
+    pos = pd.Index(res.segment_ids).get_indexer(ids)
+    found = pos >= 0
+    pos = np.where(found, pos, 0)
+
+    def take(values, fill):
+        out = np.asarray(values)[pos]
+        if not found.all():
+            out = np.where(found, out, fill)
+        return out
+
+    frame["embedding_x"] = take(res.embedding[:, 0], np.nan)
+    frame["embedding_y"] = take(res.embedding[:, 1], np.nan)
+    frame["peak"] = take(res.peak, -1)
+    frame["valley"] = take(res.valley, -1)
+    frame["sigma"] = take(res.sigma, np.nan)
+    for k, name in enumerate(("red", "green", "blue", "alpha")):
+        frame[name] = take(res.rgba[:, k].astype(np.float64), 0.0)
+    return frame
+
+
 def _solve(args: argparse.Namespace) -> int:
     import napari_volume_puzzle as vp
 
     check_output(args.output, "--output")
-    steps = _Steps()
-    table = _timed(steps, f"read {args.table}", vp.read_table, args.table)
+    table_out = _check_table_output(args.table_out, "--table-out") if args.table_out else None
+    source = args.table
+    is_table = Path(source).suffix.lower() in TABLE_SUFFIXES
+    steps = _Steps(args.quiet)
+    if is_table:
+        for option in ("image", "spacing", "chunks"):
+            if getattr(args, option) is not None:
+                raise UsageError(f"--{option} applies to a label volume, not to the table {source}")
+        table = _timed(steps, f"read {source}", vp.read_table, source)
+    else:
+        args.labels = source
+        labels, image, spacing = _open_volumes(args, steps)
+        frame = _measure_volumes(labels, image, spacing, steps, args.chunks)
+        table = vp.read_table(frame)
     attributes = args.attributes.split(",") if args.attributes else None
     projection_params: dict[str, float | int] = {}
     if args.perplexity is not None:
         projection_params["perplexity"] = args.perplexity
     if args.n_neighbors is not None:
         projection_params["n_neighbors"] = args.n_neighbors
+    last = [""]
+
+    def progress(stage: str, fraction: float) -> None:
+        if stage != last[0]:
+            last[0] = stage
+            steps.note(f"    {int(round(100 * fraction)):3d} %  {stage}")
+
     res = _timed(
         steps,
         f"automatic transfer function ({args.method})",
@@ -221,13 +453,124 @@ def _solve(args: argparse.Namespace) -> int:
         exclude_positions=(args.positions.split(",") if args.positions else not args.keep_positions),
         duplicate_threshold=args.duplicates,
         projection_params=projection_params,
+        progress=progress,
     )
-    print("    attribute preparation:", flush=True)
+    steps.note("    attribute preparation:")
     for line in str(res.preparation).splitlines():
-        print(f"      {line}", flush=True)
-    print(f"    {len(res.segment_ids)} segments, {res.n_peaks} peaks", flush=True)
+        steps.note(f"      {line}")
     _timed(steps, f"save {args.output}", res.save, args.output)
+    if table_out is not None:
+        _timed(steps, f"write {table_out}", _write_table, result_frame(table, res), table_out)
     steps.total()
+    print(f"{len(res.segment_ids)} segments, {res.n_peaks} peaks -> {args.output}", flush=True)
+    return 0
+
+
+# ------------------------------------------------------------------------ render
+
+
+def _render(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .auto.pipeline import load_result
+    from .render._limits import MAX_3D_EXTENT, MAX_DENSE_ID
+
+    mode = args.mode.replace("-", "_")
+    if args.turntable is not None:
+        if args.turntable < 1:
+            raise UsageError(f"--turntable needs at least 1 view, got {args.turntable}")
+        out = check_output_folder(args.output, "--output")
+    else:
+        out = check_output(args.output, "--output")
+        if out.suffix.lower() != ".png":
+            raise UsageError(f"--output {out}: the picture is written as PNG (give a .png name)")
+    result_path = Path(args.result)
+    if not result_path.is_file():
+        raise UsageError(f"--result {result_path} does not exist")
+    if min(args.size) < 1 or max(args.size) > 8192:
+        raise UsageError(f"--size must be two integers in 1..8192, got {args.size}")
+    if not 0.0 <= args.others_opacity <= 1.0:
+        raise UsageError(f"--others-opacity must be in [0, 1], got {args.others_opacity}")
+    if not 0.0 <= args.opacity <= 1.0:
+        raise UsageError(f"--opacity must be in [0, 1], got {args.opacity}")
+    steps = _Steps(args.quiet)
+    labels, _, spacing = _open_volumes(args, steps, ndims=(3,))
+    if max(labels.shape) > MAX_3D_EXTENT:
+        raise UsageError(
+            f"labels {labels.describe()}: the renderer draws volumes up to {MAX_3D_EXTENT} voxels per axis"
+        )
+    res = _timed(steps, f"read {result_path}", load_result, result_path)
+    rgba = res.rgba
+    if args.highlight:
+        bad = [p for p in args.highlight if not 0 <= p < res.n_peaks]
+        if bad:
+            raise UsageError(f"--highlight {bad}: the result has peaks 0..{res.n_peaks - 1}")
+        keep = np.isin(np.arange(res.n_peaks), args.highlight)
+        # first hit draws any sample with alpha > 0 as an opaque surface: the others are hidden
+        others = args.others_opacity if mode == "translucent" else 0.0
+        alphas = np.where(keep, np.asarray(res.transfer.peak_opacity, dtype=np.float64), others)
+        rgba = res.recolor(peak_opacity=alphas).rgba
+        steps.note(
+            f"  highlighted peaks {sorted(set(args.highlight))}, the others "
+            + (f"at opacity {others}" if mode == "translucent" else "hidden (first-hit mode)")
+        )
+
+    from .render.mixture import build_mixture_pyramid, dense_index
+
+    data = _timed(steps, "read the labels", np.asarray, labels.data)
+    dense = _timed(steps, "dense index", dense_index, data)
+    if dense.n > MAX_DENSE_ID:
+        raise UsageError(f"{dense.n} segments: the renderer draws at most {MAX_DENSE_ID}")
+    table = dense.color_table(res.segment_ids, rgba)
+    coloured = int(np.count_nonzero(np.isin(dense.ids, res.segment_ids)))
+    if dense.n and coloured == 0:
+        raise UsageError(
+            f"none of the {dense.n} segments of {labels.describe()} is in {result_path}: a result of another volume?"
+        )
+    if coloured < dense.n:
+        steps.note(f"  {dense.n - coloured} of {dense.n} segments are not in the result: drawn transparent")
+    levels = _timed(steps, "mixture pyramid", build_mixture_pyramid, dense).levels
+
+    from .render.offscreen import OffscreenRenderer, fit_view, turntable_views, use_offscreen_backend
+
+    backend = _timed(steps, "OpenGL context", use_offscreen_backend, args.backend)
+    steps.note(f"  off-screen rendering: {backend}")
+    sp = tuple(spacing) if spacing is not None else (1.0, 1.0, 1.0)
+    if args.turntable is not None:
+        views = turntable_views(labels.shape, sp, args.angles, args.size, args.turntable, margin=args.margin)
+        out.mkdir(exist_ok=True)
+        paths = [out / f"frame_{k:04d}.png" for k in range(len(views))]
+    else:
+        views = [fit_view(labels.shape, sp, args.angles, args.size, margin=args.margin)]
+        paths = [out]
+    renderer = _timed(
+        steps,
+        "upload the volume",
+        OffscreenRenderer,
+        dense.index,
+        table,
+        levels,
+        spacing=sp,
+        size=args.size,
+        mode=mode,
+        background=args.background,
+        opacity=args.opacity,
+    )
+    try:
+        for k, (view, path) in enumerate(zip(views, paths)):
+            t = time.perf_counter()
+            image = renderer.render(view)
+            _write_png(path, image)
+            if k == 0:
+                steps.note(f"  OpenGL: {renderer.gl_info()}")
+            steps(f"view {k + 1} of {len(views)} -> {path.name}", time.perf_counter() - t)
+    finally:
+        renderer.close()
+    steps.total()
+    if args.turntable is not None:
+        print(f"{len(views)} views -> {out}/frame_%04d.png (a movie: ffmpeg -i {out}/frame_%04d.png movie.mp4)")
+    else:
+        print(f"{args.size[0]}x{args.size[1]} picture -> {out}", flush=True)
     return 0
 
 
@@ -264,8 +607,34 @@ def build_parser() -> argparse.ArgumentParser:
         prog="volume-puzzle", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = p.add_subparsers(dest="command", required=True)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr (errors still show)")
+    volume_help = (
+        "label volume: .npy, .npz, .tif, .zarr (OME-Zarr too) or .h5; FILE:KEY names the array inside a container"
+    )
 
-    d = sub.add_parser("demo", help="solve the synthetic sphere puzzle and save a 3D screenshot")
+    def volume_options(parser: argparse.ArgumentParser, image: bool = True) -> None:
+        if image:
+            parser.add_argument(
+                "--image", default=None, help="intensity image of the same shape (same formats, FILE:KEY too)"
+            )
+        parser.add_argument(
+            "--spacing",
+            type=_spacing,
+            default=None,
+            metavar="Z,Y,X",
+            help="voxel size (default: the file's metadata, else 1,1,1)",
+        )
+        if image:
+            parser.add_argument(
+                "--chunks",
+                type=_numbers(3, int),
+                default=None,
+                metavar="Z,Y,X",
+                help="measure in blocks of this shape on dask (default: zarr / HDF5 chunks; in memory otherwise)",
+            )
+
+    d = sub.add_parser("demo", parents=[common], help="solve the synthetic sphere puzzle and save a 3D screenshot")
     d.add_argument("--grid", type=int, default=16, help="spheres per axis (default 16: 4096 spheres)")
     d.add_argument("--size", type=int, default=256, help="volume edge in voxels (default 256)")
     d.add_argument("--attributes", type=int, default=6, help="attributes per sphere (4-10)")
@@ -294,8 +663,26 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--max-panels", type=int, default=5, help="all peaks + this many minus one peaks")
     d.set_defaults(func=_demo)
 
-    s = sub.add_parser("solve", help="automatic transfer function of an attribute table")
-    s.add_argument("table", help="CSV or Parquet file with a 'label' column")
+    m = sub.add_parser(
+        "measure",
+        parents=[common],
+        help="per-segment attributes of a label volume, as a table",
+        description="Measure size, shape, orientation and (with --image) intensity of every segment.",
+    )
+    m.add_argument("labels", help=volume_help)
+    volume_options(m)
+    m.add_argument("-o", "--output", required=True, help="the table: .csv or .parquet")
+    m.set_defaults(func=_measure)
+
+    s = sub.add_parser(
+        "solve", parents=[common], help="automatic transfer function of an attribute table or a label volume"
+    )
+    s.add_argument(
+        "table",
+        metavar="TABLE|LABELS",
+        help="CSV or Parquet file with a 'label' column, or a label volume to measure first (" + volume_help + ")",
+    )
+    volume_options(s)
     s.add_argument("--attributes", default="", help="comma-separated columns (default: all)")
     s.add_argument("--method", default="umap", choices=METHODS)
     s.add_argument("--grid-size", type=int, default=128)
@@ -332,9 +719,72 @@ def build_parser() -> argparse.ArgumentParser:
         default=DUPLICATE_THRESHOLD,
         help=f"drop attributes with |r| above this with an earlier one (default {DUPLICATE_THRESHOLD}; 'none' keeps all)",
     )
-    s.add_argument("-o", "--output", default="volume-puzzle-result.json")
+    s.add_argument("-o", "--output", default="volume-puzzle-result.json", help="the result (JSON)")
+    s.add_argument(
+        "--table-out",
+        default=None,
+        help="also write the table with embedding_x/y, peak, valley, sigma, red, green, blue, alpha (.csv, .parquet)",
+    )
     s.set_defaults(func=_solve)
+
+    from .render._limits import MODES
+    from .render.offscreen import BACKENDS
+
+    r = sub.add_parser(
+        "render",
+        parents=[common],
+        help="an off-screen picture (or a turntable) of a label volume in a result's colours",
+        description="Render the label volume through the plugin's label-volume visual, framed as napari 3D "
+        "frames it (fit to view), without a window. Negative angles: --angles=-30,20,0.",
+    )
+    r.add_argument("labels", help=volume_help)
+    r.add_argument("--result", required=True, help="RESULT.json of volume-puzzle solve (or the widget)")
+    volume_options(r, image=False)
+    r.add_argument("-o", "--output", required=True, help="the picture (.png); with --turntable a folder")
+    r.add_argument(
+        "--angles",
+        type=_numbers(3),
+        default=(-25.0, 35.0, 0.0),
+        metavar="A,B,C",
+        help="napari 3D camera angles in degrees (napari's camera.angles; default -25,35,0; 0,0,0 looks down z)",
+    )
+    r.add_argument("--size", type=_numbers(2, int), default=(800, 600), metavar="W,H", help="in pixels")
+    r.add_argument(
+        "--highlight",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="PEAK",
+        help="keep these peaks' opacity and fade the others to --others-opacity (hidden in first-hit mode)",
+    )
+    r.add_argument("--others-opacity", type=float, default=0.05, help="opacity of the peaks not highlighted")
+    r.add_argument(
+        "--mode",
+        choices=[m_.replace("_", "-") for m_ in MODES] + [m_ for m_ in MODES if "_" in m_],
+        default="translucent",
+        help="translucent: accumulate colours front to back; first-hit: the first opaque surface, shaded",
+    )
+    r.add_argument("--turntable", type=int, default=None, metavar="N", help="N views turning once around the volume")
+    r.add_argument("--opacity", type=float, default=1.0, help="layer opacity (napari's Labels default is 0.7)")
+    r.add_argument("--background", default="black", help="canvas colour (default black, napari's dark theme)")
+    r.add_argument("--margin", type=float, default=0.05, help="blank fraction of the canvas around the volume")
+    r.add_argument(
+        "--backend",
+        choices=("auto", *BACKENDS),
+        default="auto",
+        help="OpenGL context: auto = the display if there is one, else EGL, Xvfb, OSMesa (the one used is printed)",
+    )
+    r.set_defaults(func=_render)
     return p
+
+
+class _NoOffscreenError(Exception):
+    """Stands for OffscreenBackendError until the renderer is imported."""
+
+
+def _offscreen_errors() -> tuple[type[BaseException], ...]:
+    mod = sys.modules.get("napari_volume_puzzle.render.offscreen")
+    return (mod.OffscreenBackendError,) if mod is not None else (_NoOffscreenError,)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -345,6 +795,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as exc:  # bad input or an unusable file: a clear message, no traceback
         print(f"volume-puzzle: error: {exc}", file=sys.stderr)
         return 2
+    except _offscreen_errors() as exc:  # no OpenGL here: not bad input, but not a bug either
+        print(f"volume-puzzle: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("volume-puzzle: interrupted", file=sys.stderr)
         return 130
