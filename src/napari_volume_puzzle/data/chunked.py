@@ -115,6 +115,7 @@ def measure_chunked(
         dtype, bad ``spacing``.
     """
     import dask
+    import dask.array as da
 
     lab = _as_dask(labels, chunks)
     kind = np.dtype(lab.dtype).kind
@@ -142,18 +143,23 @@ def measure_chunked(
         if np.dtype(img.dtype).kind not in "biuf":
             raise ValueError(f"image must have a real numeric dtype, got {img.dtype}")
         img = img.rechunk(lab.chunks)
-    shape = tuple(int(s) for s in lab.shape)
     if lab.size == 0:
         return _empty_frame(np.dtype(lab.dtype) if kind != "b" else np.dtype(np.uint8), img is not None)
 
+    # each block with its one-voxel halo where the volume continues (dask's overlap adds
+    # nothing at the volume's faces with boundary="none")
+    depth = {0: 1, 1: 1, 2: 1}
+    lab_blocks = da.overlap.overlap(lab, depth=depth, boundary="none").to_delayed().ravel()
+    img_blocks = (
+        da.overlap.overlap(img, depth=depth, boundary="none").to_delayed().ravel()
+        if img is not None
+        else [None] * len(lab_blocks)
+    )
     tasks = []
-    for bounds in block_bounds(lab.chunks):
-        lo = [max(a - 1, 0) for a, _ in bounds]
-        hi = [min(b + 1, n) for (_, b), n in zip(bounds, shape)]
-        window = tuple(slice(a, b) for a, b in zip(lo, hi))
+    for bounds, lab_block, img_block in zip(block_bounds(lab.chunks), lab_blocks, img_blocks):
+        lo = tuple(max(a - 1, 0) for a, _ in bounds)
         core = tuple(slice(a - l, b - l) for (a, b), l in zip(bounds, lo))
-        block_img = None if img is None else img[window]
-        tasks.append(dask.delayed(_block_moments, pure=True)(lab[window], block_img, tuple(lo), core, spacing))
+        tasks.append(dask.delayed(_block_moments, pure=True)(lab_block, img_block, lo, core, spacing))
     n_blocks = len(tasks)
     while len(tasks) > 1:  # pairwise, in a fixed order: the result does not depend on the scheduler
         tasks = [

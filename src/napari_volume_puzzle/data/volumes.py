@@ -135,9 +135,9 @@ def _missing(what: str, exc: ImportError) -> ValueError:
 def split_key(spec: str | os.PathLike[str]) -> tuple[Path, str | None]:
     """``"file.h5:/a/b"`` -> ``(Path("file.h5"), "/a/b")``; a plain path -> ``(path, None)``.
 
-    The colon separates a key only after a known container suffix (``.npz``, ``.zarr``,
-    HDF5), so Windows drive letters and colons inside folder names are left alone; a path
-    that exists as given is never split.
+    The colon separates a key only after a known volume suffix, so Windows drive letters
+    and colons inside folder names are left alone; a path that exists as given is never
+    split.
 
     Examples
     --------
@@ -149,7 +149,7 @@ def split_key(spec: str | os.PathLike[str]) -> tuple[Path, str | None]:
     text = os.fspath(spec)
     if os.path.exists(text):
         return Path(text), None
-    suffixes = "|".join(re.escape(s) for s, f in VOLUME_SUFFIXES.items() if f in ("npz", "zarr", "hdf5"))
+    suffixes = "|".join(re.escape(s) for s in VOLUME_SUFFIXES)
     m = re.match(rf"^(.*?(?:{suffixes}))[:]([^:\\]+)$", text, flags=re.IGNORECASE)
     if m:
         return Path(m.group(1)), m.group(2)
@@ -289,6 +289,14 @@ def _ome_multiscales(attrs: Any) -> list | None:
     return ms if isinstance(ms, list) and ms else None
 
 
+def _ome_field(attrs: dict, name: str) -> Any:
+    """An OME-Zarr attribute (0.4: at the top level; 0.5: under ``ome``)."""
+    if name in attrs:
+        return attrs[name]
+    ome = attrs.get("ome")
+    return ome.get(name) if isinstance(ome, dict) else None
+
+
 def _ome_scale(multiscale: dict, level: dict) -> tuple[float, ...] | None:
     """The ``scale`` of a dataset (times a global one), from coordinateTransformations."""
     scale: np.ndarray | None = None
@@ -335,26 +343,32 @@ def _read_zarr(path: Path, key: str | None, role: str, preferred: Sequence[str])
             node = None
         if node is None:
             raise ValueError(f"{path} has no array or group {key!r}")
-    # descend through groups: OME-Zarr multiscales, a labels/ group, or the one array
+    # descend through groups: an OME-Zarr labels/ group (label volumes), OME-Zarr
+    # multiscales (the finest level), or the group's one array
     while not hasattr(node, "shape"):
-        ms = _ome_multiscales(dict(node.attrs))
-        if ms is not None:
+        attrs = dict(node.attrs)
+        sub_labels = _ome_field(dict(node["labels"].attrs), "labels") if "labels" in node else None
+        here_labels = _ome_field(attrs, "labels")
+        ms = _ome_multiscales(attrs)
+        if role == "labels" and isinstance(sub_labels, list) and _ome_field(attrs, "image-label") is None:
+            step = "labels/" + _pick(list(map(str, sub_labels)), role, path, preferred)
+        elif role == "labels" and isinstance(here_labels, list):
+            step = _pick(list(map(str, here_labels)), role, path, preferred)
+        elif ms is not None:
+            if role == "labels" and _ome_field(attrs, "image-label") is None:
+                where = f"{path}:{key}" if key else str(path)
+                raise ValueError(
+                    f"{where} is an OME-Zarr image without label images (labels/); name the label volume as "
+                    f"{path}:PATH"
+                )
             first = ms[0]
             level = first["datasets"][0]
             spacing = _ome_scale(first, level)
             fmt = "ome-zarr"
             step = str(level["path"])
         else:
-            labels_list: Any = dict(node.attrs).get("labels")
-            if role == "labels" and "labels" in node and isinstance(dict(node["labels"].attrs).get("labels"), list):
-                names: Any = dict(node["labels"].attrs)["labels"]
-                step = "labels/" + _pick(list(map(str, names)), role, path, preferred)
-            elif isinstance(labels_list, list) and role == "labels":
-                step = _pick(list(map(str, labels_list)), role, path, preferred)
-            else:
-                arrays = _zarr_arrays(node)
-                step = _pick(arrays, role, path, preferred)
-        key = f"{key.rstrip('/')}/{step}" if key else step
+            step = _pick(_zarr_arrays(node), role, path, preferred)
+        key = f"{key.strip('/')}/{step}" if key else step
         node = node[step]
     data = da.from_zarr(node)
     return Volume(data, path, key, fmt, spacing)
