@@ -209,13 +209,24 @@ def test_chunked_measurement_on_a_distributed_cluster(tmp_path, gala):
     g = zarr.open_group(str(tmp_path / "v.zarr"), mode="w")
     zarr_array(g, "labels", labels, (25, 50, 100))
     zarr_array(g, "image", image, (25, 50, 100))
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, Client(cluster):
-        table = measure_chunked(
-            da.from_zarr(str(tmp_path / "v.zarr"), component="labels"),
-            da.from_zarr(str(tmp_path / "v.zarr"), component="image"),
-            chunks=(25, 50, 100),
-        )
+    from napari_volume_puzzle.cli import main
+
+    out = tmp_path / "cells.parquet"
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        with Client(cluster):
+            table = measure_chunked(
+                da.from_zarr(str(tmp_path / "v.zarr"), component="labels"),
+                da.from_zarr(str(tmp_path / "v.zarr"), component="image"),
+                chunks=(25, 50, 100),
+            )
+        # the command line, on the same cluster
+        zarr_path = tmp_path / "v.zarr"
+        argv = ["measure", f"{zarr_path}:labels", "--image", f"{zarr_path}:image", "--chunks", "25,50,100"]
+        assert main([*argv, "--scheduler", cluster.scheduler_address, "-o", str(out)]) == 0
     whole = measure_segments(labels, image)
     geometry = [c for c in whole.columns if c not in INTENSITY_COLUMNS]
-    assert table[geometry].equals(whole[geometry])
-    np.testing.assert_allclose(table[list(INTENSITY_COLUMNS)], whole[list(INTENSITY_COLUMNS)], rtol=1e-12)
+    import pandas as pd
+
+    for got in (table, pd.read_parquet(out)):
+        assert got[geometry].equals(whole[geometry])
+        np.testing.assert_allclose(got[list(INTENSITY_COLUMNS)], whole[list(INTENSITY_COLUMNS)], rtol=1e-12)

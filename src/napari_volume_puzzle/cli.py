@@ -320,10 +320,44 @@ def _open_volumes(args: argparse.Namespace, steps: _Steps, *, ndims: tuple[int, 
     return labels, image, spacing
 
 
-def _measure_volumes(labels, image, spacing, steps: _Steps, chunks=None):
+def _connect(address: str | None, steps: _Steps):
+    """A ``dask.distributed`` client of the scheduler at ``address`` (None: no client)."""
+    if not address:
+        return None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError(
+            f'--scheduler {address}: needs dask.distributed (pip install "napari-volume-puzzle[cluster]")'
+        ) from None
+    try:
+        client = _timed(steps, f"connect to the dask scheduler {address}", Client, address, timeout="30s")
+    except OSError as exc:
+        raise UsageError(f"--scheduler {address}: cannot connect ({exc})") from None
+    steps.note(f"  dask.distributed: {len(client.scheduler_info().get('workers', {}))} workers")
+    return client
+
+
+def _measure_volumes(labels, image, spacing, steps: _Steps, chunks=None, scheduler: str | None = None):
     """The attribute table of the (possibly lazy) volumes, with progress."""
     import napari_volume_puzzle as vp
 
+    client = _connect(scheduler, steps)
+    if client is not None:
+        from .data.chunked import measure_chunked
+
+        try:
+            return _timed(
+                steps,
+                "measure the segments (block by block, dask.distributed)",
+                measure_chunked,
+                labels.data,
+                None if image is None else image.data,
+                spacing,
+                chunks=chunks,
+            )
+        finally:
+            client.close()
     if labels.lazy or (image is not None and image.lazy) or chunks is not None:
         from .data.chunked import measure_chunked
 
@@ -362,7 +396,7 @@ def _measure(args: argparse.Namespace) -> int:
     out = _check_table_output(args.output, "--output")
     steps = _Steps(args.quiet)
     labels, image, spacing = _open_volumes(args, steps)
-    frame = _measure_volumes(labels, image, spacing, steps, args.chunks)
+    frame = _measure_volumes(labels, image, spacing, steps, args.chunks, args.scheduler)
     _timed(steps, f"write {out}", _write_table, frame, out)
     steps.total()
     print(f"{len(frame)} segments, {len(frame.columns) - 1} attributes -> {out}", flush=True)
@@ -372,40 +406,10 @@ def _measure(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------ solve
 
 
-def result_frame(table, res):
-    """``table`` (a SegmentTable) as a DataFrame with the result's columns added.
-
-    ``embedding_x``, ``embedding_y`` (the 2D projection), ``peak``, ``valley`` (indices
-    into the complex, -1 where unused), ``sigma`` (0 at the valley, 1 at the peak) and
-    ``red``, ``green``, ``blue``, ``alpha`` (the colour in [0, 1]), one row per segment.
-    """
-    import numpy as np
-    import pandas as pd
-
-    frame = table.to_dataframe()
-    ids = np.asarray(frame["label"], dtype=np.uint64)
-    pos = pd.Index(res.segment_ids).get_indexer(ids)
-    found = pos >= 0
-    pos = np.where(found, pos, 0)
-
-    def take(values, fill):
-        out = np.asarray(values)[pos]
-        if not found.all():
-            out = np.where(found, out, fill)
-        return out
-
-    frame["embedding_x"] = take(res.embedding[:, 0], np.nan)
-    frame["embedding_y"] = take(res.embedding[:, 1], np.nan)
-    frame["peak"] = take(res.peak, -1)
-    frame["valley"] = take(res.valley, -1)
-    frame["sigma"] = take(res.sigma, np.nan)
-    for k, name in enumerate(("red", "green", "blue", "alpha")):
-        frame[name] = take(res.rgba[:, k].astype(np.float64), 0.0)
-    return frame
-
-
 def _solve(args: argparse.Namespace) -> int:
     import napari_volume_puzzle as vp
+
+    from .auto.export import result_table
 
     check_output(args.output, "--output")
     table_out = _check_table_output(args.table_out, "--table-out") if args.table_out else None
@@ -413,14 +417,14 @@ def _solve(args: argparse.Namespace) -> int:
     is_table = Path(source).suffix.lower() in TABLE_SUFFIXES
     steps = _Steps(args.quiet)
     if is_table:
-        for option in ("image", "spacing", "chunks"):
+        for option in ("image", "spacing", "chunks", "scheduler"):
             if getattr(args, option) is not None:
                 raise UsageError(f"--{option} applies to a label volume, not to the table {source}")
         table = _timed(steps, f"read {source}", vp.read_table, source)
     else:
         args.labels = source
         labels, image, spacing = _open_volumes(args, steps)
-        frame = _measure_volumes(labels, image, spacing, steps, args.chunks)
+        frame = _measure_volumes(labels, image, spacing, steps, args.chunks, args.scheduler)
         table = vp.read_table(frame)
     attributes = args.attributes.split(",") if args.attributes else None
     projection_params: dict[str, float | int] = {}
@@ -460,7 +464,7 @@ def _solve(args: argparse.Namespace) -> int:
         steps.note(f"      {line}")
     _timed(steps, f"save {args.output}", res.save, args.output)
     if table_out is not None:
-        _timed(steps, f"write {table_out}", _write_table, result_frame(table, res), table_out)
+        _timed(steps, f"write {table_out}", _write_table, result_table(res, table), table_out)
     steps.total()
     print(f"{len(res.segment_ids)} segments, {res.n_peaks} peaks -> {args.output}", flush=True)
     return 0
@@ -632,6 +636,12 @@ def build_parser() -> argparse.ArgumentParser:
                 default=None,
                 metavar="Z,Y,X",
                 help="measure in blocks of this shape on dask (default: zarr / HDF5 chunks; in memory otherwise)",
+            )
+            parser.add_argument(
+                "--scheduler",
+                default=None,
+                metavar="ADDRESS",
+                help="measure on this dask.distributed scheduler (tcp://host:8786); default: threads here",
             )
 
     d = sub.add_parser("demo", parents=[common], help="solve the synthetic sphere puzzle and save a 3D screenshot")

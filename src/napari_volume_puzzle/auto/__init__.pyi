@@ -1,5 +1,6 @@
-from . import density, geodesic, morse, params, pipeline, projection
+from . import density, export, geodesic, morse, params, pipeline, projection
 from .density import DensityGrid, kde_grid, select_bandwidth
+from .export import result_table
 from .geodesic import SigmaResult, geodesic_sigma, linear_sigma, sigma_field, trace_streamline
 from .morse import MorseSmaleComplex, morse_smale, persistence_diagram
 from .params import AutoParams
@@ -15,6 +16,7 @@ __all__ = [
     "SigmaResult",
     "auto_transfer_function",
     "density",
+    "export",
     "geodesic",
     "geodesic_sigma",
     "kde_grid",
@@ -27,6 +29,7 @@ __all__ = [
     "pipeline",
     "project",
     "projection",
+    "result_table",
     "select_bandwidth",
     "sigma_field",
     "trace_streamline",

@@ -358,8 +358,7 @@ def _read_zarr(path: Path, key: str | None, role: str, preferred: Sequence[str])
             if role == "labels" and _ome_field(attrs, "image-label") is None:
                 where = f"{path}:{key}" if key else str(path)
                 raise ValueError(
-                    f"{where} is an OME-Zarr image without label images (labels/); name the label volume as "
-                    f"{path}:PATH"
+                    f"{where} is an OME-Zarr image without label images (labels/); name the label volume as {path}:PATH"
                 )
             first = ms[0]
             level = first["datasets"][0]
