@@ -28,7 +28,7 @@ from .params import AutoParams
 
 log = logging.getLogger(__name__)
 
-__all__ = ["AutoResult", "auto_transfer_function", "load_result"]
+__all__ = ["MIN_SEGMENTS", "AutoResult", "auto_transfer_function", "load_result", "prepare_for_run"]
 
 ProgressCallback = Callable[[str, float], None]
 
@@ -599,7 +599,7 @@ def auto_transfer_function(
 
     t0 = time.perf_counter()
     tab = _as_table(table)
-    fm, prep = _prepare(tab, attributes, params)
+    fm, prep = prepare_for_run(tab, attributes, params)
     t1 = time.perf_counter()
     if progress:
         progress("attributes", 0.05)
@@ -635,10 +635,22 @@ def auto_transfer_function(
 MIN_SEGMENTS = 10
 
 
-def _prepare(tab: Any, attributes: Sequence[str] | None, params: AutoParams) -> tuple[Any, Any]:
-    """The preparation stage of a run: (FeatureMatrix, Preparation), checked for the method."""
+def prepare_for_run(tab: Any, attributes: Sequence[str] | None, params: AutoParams) -> tuple[Any, Any]:
+    """The preparation stage of a run: ``(FeatureMatrix, Preparation)``, checked for the method.
+
+    What :func:`auto_transfer_function` does before its projection (a preview of a run
+    shows exactly what the run will do). ``tab`` is a SegmentTable or a DataFrame.
+
+    Raises
+    ------
+    ValueError
+        Everything the run would refuse about its attributes: the wrong number for
+        ``method="axes"``, fewer than :data:`MIN_SEGMENTS` usable segments, fewer than
+        two attributes left for a projection.
+    """
     from ..data.prepare import prepare_attributes
 
+    tab = _as_table(tab)
     axes = params.method == "axes"
     if axes:
         names = [attributes] if isinstance(attributes, str) else list(attributes or [])

@@ -1051,24 +1051,13 @@ class VolumePuzzleWidget(QWidget):
                 f"no preview for {len(table)} segments x {len(names)} attributes: the decisions show after Run",
             )
             return
-        from ...data.prepare import prepare_attributes
+        from ...auto.pipeline import prepare_for_run
 
         p = self._for_table(self.auto_parameters(), table)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # the run shows them
-                _, prep = prepare_attributes(
-                    table,
-                    names,
-                    transform=p.transform,
-                    transforms=p.transforms,
-                    standardize=p.standardize,
-                    scalings=p.scalings,
-                    exclude_positions=p.exclude_positions,
-                    duplicate_threshold=p.duplicate_threshold,
-                    nan_policy=p.nan_policy,
-                    categorical=p.categorical,
-                )
+                _, prep = prepare_for_run(table, names, p)
         except Exception as exc:  # a preview never breaks the widget; the run reports its errors
             logger.debug("preparation preview failed", exc_info=True)
             view.show_rows(
