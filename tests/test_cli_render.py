@@ -83,9 +83,13 @@ def test_pictures_match_the_napari_viewer(shown_viewer, gala, tmp_path, capsys):
         ("first_hit", (40.0, -20.0, 110.0), res.rgba, ("--mode", "first-hit")),
         ("translucent", (10.0, 60.0, -30.0), faded, ("--highlight", str(big))),
         ("first_hit", (-25.0, 35.0, 0.0), hidden, ("--mode", "first-hit", "--highlight", str(big))),
+        ("translucent", (-25.0, 35.0, 0.0), res.rgba, ("--opacity-unit", "volume")),
+        ("translucent", (30.0, 20.0, 10.0), res.rgba, ("--opacity-unit", "2.5")),
     ]
     for k, (mode, angles, rgba, options) in enumerate(cases):
         pv.mode = mode
+        unit = options[options.index("--opacity-unit") + 1] if "--opacity-unit" in options else "voxel"
+        pv.opacity_unit = unit if unit in ("voxel", "volume") else float(unit)
         pv.set_colors(res.segment_ids, rgba)
         shown_viewer.scene.camera.angles = angles
         shown_viewer.fit_to_view()

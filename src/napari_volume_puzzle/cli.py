@@ -559,6 +559,7 @@ def _render(args: argparse.Namespace) -> int:
         mode=mode,
         background=args.background,
         opacity=args.opacity,
+        opacity_unit=args.opacity_unit,
     )
     try:
         for k, (view, path) in enumerate(zip(views, paths)):
@@ -584,6 +585,22 @@ def _column_option(s: str) -> tuple[str, str]:
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"expected COLUMN=VALUE, got {s!r}")
     return name, value
+
+
+def _opacity_unit(s: str) -> str | float:
+    from .render._limits import OPACITY_UNITS
+
+    if s in OPACITY_UNITS:
+        return s
+    try:
+        value = float(s)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(
+            f"expected one of {', '.join(OPACITY_UNITS)} or a positive thickness, got {s!r}"
+        )
+    return value
 
 
 def _threshold(s: str) -> float | None:
@@ -776,6 +793,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--turntable", type=int, default=None, metavar="N", help="N views turning once around the volume")
     r.add_argument("--opacity", type=float, default=1.0, help="layer opacity (napari's Labels default is 0.7)")
+    r.add_argument(
+        "--opacity-unit",
+        type=_opacity_unit,
+        default="voxel",
+        help="what a segment's alpha is per: voxel (a voxel step), volume (1/8 of the largest extent) or a "
+        "thickness in spacing units (as the napari view's opacity unit)",
+    )
     r.add_argument("--background", default="black", help="canvas colour (default black, napari's dark theme)")
     r.add_argument("--margin", type=float, default=0.05, help="blank fraction of the canvas around the volume")
     r.add_argument(

@@ -432,6 +432,10 @@ class OffscreenRenderer:
     opacity : float
         The node's opacity in ``[0, 1]`` (napari's layer opacity; napari's Labels default
         is 0.7).
+    opacity_unit : {"voxel", "volume"} or float
+        What a segment's alpha is per, as ``add_puzzle_volume``'s ``opacity_unit``: one
+        voxel step, an eighth of the volume's largest physical extent, or a physical
+        thickness in the units of ``spacing``.
 
     Notes
     -----
@@ -450,6 +454,7 @@ class OffscreenRenderer:
         background: Any = "black",
         level: int | None = None,
         opacity: float = 1.0,
+        opacity_unit: str | float = "voxel",
     ) -> None:
         from vispy import scene
         from vispy.visuals.transforms import MatrixTransform
@@ -469,7 +474,18 @@ class OffscreenRenderer:
         self.camera = scene.ArcballCamera(fov=0)
         self.camera.flip = _vispy_flip(NAPARI_ORIENTATION)
         self.view.camera = self.camera
-        self.node = LabelVolume(index, table, levels, mode=mode, level=level, opacity=opacity, parent=self.view.scene)
+        from ._limits import length_scale
+
+        self.node = LabelVolume(
+            index,
+            table,
+            levels,
+            mode=mode,
+            level=level,
+            opacity=opacity,
+            length_scale=length_scale(opacity_unit, self.shape, self.spacing),
+            parent=self.view.scene,
+        )
         matrix = np.eye(4)
         matrix[:3, :3] = np.diag(self.spacing[::-1])  # napari: the layer's scale, in vispy's x, y, z
         self.node.transform = MatrixTransform(matrix)
@@ -534,6 +550,7 @@ def render_labels(
     mode: str = "translucent",
     background: Any = "black",
     opacity: float = 1.0,
+    opacity_unit: str | float = "voxel",
     margin: float = DEFAULT_MARGIN,
     backend: str = "auto",
 ) -> np.ndarray | list[np.ndarray]:
@@ -548,7 +565,7 @@ def render_labels(
         segments are transparent.
     angles : 3 floats, or a sequence of them
         napari camera angles (degrees): one picture, or one per entry.
-    size, spacing, mode, background, opacity, margin
+    size, spacing, mode, background, opacity, opacity_unit, margin
         As for :class:`OffscreenRenderer` and :func:`fit_view`.
     backend : str
         :func:`use_offscreen_backend`'s choice (used only if vispy has no app yet).
@@ -575,6 +592,7 @@ def render_labels(
         mode=mode,
         background=background,
         opacity=opacity,
+        opacity_unit=opacity_unit,
     ) as renderer:
         pictures = [renderer.render(renderer.fit(a, margin)) for a in views]  # type: ignore[arg-type]
     return pictures if many else pictures[0]
