@@ -9,6 +9,9 @@ theme:
 
 nav:
   - User guide: index.md
+  - Command line: cli.md
+  - Scripting (a notebook): scripting.md
+  - Batch on a cluster: cluster.md
   - Attribute preparation: attributes.md
   - Rendering: render.md
   - Test data: data.md

@@ -7,16 +7,28 @@ the synthetic puzzle, each peak highlighted in turn) and ``docs/images/widget.pn
 (the dock widget after a run on the sample data) and ``docs/images/levels.png`` (the
 fibre puzzle through the custom visual at full resolution, at a coarse mixture level, and
 mode-downsampled to the same level: thin fibres vanish from the mode volume only).
+
+``cli``, ``scripting`` and ``cluster`` run the examples of ``docs/cli.md``,
+``docs/scripting.md`` and ``docs/cluster.md`` on the vendored volumes of ``tests/data``
+(``docs/examples.py``), write what they printed into the pages and make their pictures
+(``docs/images/cli_*.png``, ``scripting.png``, ``cluster.png``). ``cli`` and ``cluster``
+run without a display (in a child process with no ``DISPLAY``), as on a cluster node, so
+the pages show the off-screen backend a headless machine gets.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 IMAGES = HERE / "images"
+REPO = HERE.parent
 
 
 def puzzle() -> None:
@@ -97,9 +109,116 @@ def levels() -> None:
     iio.imwrite(IMAGES / "levels.png", _tile(panels))
 
 
+def _run_page(name: str) -> Path:
+    """Run docs/<name>.md in a fresh folder (kept until the process ends); returns the folder."""
+    sys.path.insert(0, str(HERE))
+    import examples
+
+    folder = Path(tempfile.mkdtemp(prefix=f"docs-{name}-"))
+    examples.run_page(HERE / f"{name}.md", examples.workdir_with_data(folder, REPO), update=True)
+    return folder
+
+
+def _headless(target: str) -> None:
+    """Run ``target`` of this script in a child process without a display."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    subprocess.run([sys.executable, __file__, f"_{target}"], env=env, check=True)
+
+
+def _scatter(frame, size=(480, 360)):
+    """The embedding of a result table, each point in its segment's colour, peaks numbered."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    w, h = size
+    xy = frame[["embedding_x", "embedding_y"]].to_numpy()
+    ok = np.isfinite(xy).all(axis=1)
+    lo, hi = xy[ok].min(axis=0), xy[ok].max(axis=0)
+    pad = 36
+    px = pad + (xy[:, 0] - lo[0]) / max(hi[0] - lo[0], 1e-12) * (w - 2 * pad)
+    py = h - pad - (xy[:, 1] - lo[1]) / max(hi[1] - lo[1], 1e-12) * (h - 2 * pad)
+    img = Image.new("RGB", (w, h), (16, 16, 16))
+    draw = ImageDraw.Draw(img)
+    rgb = (frame[["red", "green", "blue"]].to_numpy() * 255).astype(int)
+    for x, y, c, good in zip(px, py, rgb, ok):
+        if good:
+            draw.ellipse((x - 5, y - 5, x + 5, y + 5), fill=tuple(c), outline=(230, 230, 230))
+    for p in sorted(set(frame["peak"]) - {-1}):
+        sel = (frame["peak"] == p).to_numpy() & ok
+        draw.text((px[sel].mean() + 10, py[sel].min() - 16), f"peak {p}", fill=(230, 230, 230))
+    draw.text((8, h - 18), "embedding x", fill=(180, 180, 180))
+    draw.text((8, 6), "embedding y", fill=(180, 180, 180))
+    return np.asarray(img)
+
+
+def _by_attribute(folder: Path, column: str) -> None:
+    """The vendored cells coloured by a measured attribute (viridis), as cli_measure.png."""
+    import imageio.v3 as iio
+    import numpy as np
+    import pandas as pd
+    from vispy.color import get_colormap
+
+    from napari_volume_puzzle.render import render_labels
+
+    table = pd.read_csv(folder / "cells.csv")
+    values = table[column].to_numpy()
+    t = (values - values.min()) / max(np.ptp(values), 1e-12)
+    rgba = np.asarray(get_colormap("viridis").map(t), dtype=np.float32)
+    rgba[:, 3] = 0.6
+    labels = np.load(REPO / "tests" / "data" / "plantseg_1135_mini.npz")["labels"]
+    picture = render_labels(labels, table["label"].to_numpy(), rgba, size=(480, 360), spacing=(0.284, 0.127, 0.127))
+    iio.imwrite(IMAGES / "cli_measure.png", picture)
+
+
+def _cli() -> None:
+    import imageio.v3 as iio
+    import pandas as pd
+
+    from napari_volume_puzzle.cli import _tile
+
+    folder = _run_page("cli")
+    _by_attribute(folder, "sphericity")
+    iio.imwrite(IMAGES / "cli_solve.png", _scatter(pd.read_csv(folder / "cells-result.csv")))
+    panels = [
+        (iio.imread(folder / "cells.png"), "all peaks (translucent)"),
+        (iio.imread(folder / "cells-peak1.png"), "--highlight 1"),
+        (iio.imread(folder / "cells-peak1-surface.png"), "--highlight 1 --mode first-hit"),
+    ]
+    iio.imwrite(IMAGES / "cli_render.png", _tile(panels))
+    frames = sorted((folder / "turntable").glob("frame_*.png"))
+    iio.imwrite(IMAGES / "cli_turntable.png", _tile([(iio.imread(f), f.name) for f in frames[::2]], columns=4))
+    neurons = [
+        (iio.imread(folder / "neurons.png"), "--mode first-hit"),
+        (iio.imread(folder / "neurons-peak1.png"), "--highlight 1 --others-opacity 0.01"),
+    ]
+    iio.imwrite(IMAGES / "cli_neurons.png", _tile(neurons))
+    shutil.rmtree(folder)
+
+
+def _cluster() -> None:
+    folder = _run_page("cluster")
+    shutil.copy(folder / "cells.png", IMAGES / "cluster.png")
+    shutil.rmtree(folder)
+
+
+def cli() -> None:
+    _headless("cli")
+
+
+def cluster() -> None:
+    _headless("cluster")
+
+
+def scripting() -> None:
+    folder = _run_page("scripting")
+    shutil.copy(folder / "cells.png", IMAGES / "scripting.png")
+    shutil.rmtree(folder)
+
+
 if __name__ == "__main__":
     IMAGES.mkdir(exist_ok=True)
-    which = sys.argv[1:] or ["puzzle", "widget", "levels"]
+    which = sys.argv[1:] or ["puzzle", "widget", "levels", "cli", "scripting", "cluster"]
     for name in which:
         globals()[name]()
-        print(f"wrote {IMAGES / (name + '.png')}")
+        if not name.startswith("_"):
+            print(f"wrote the pictures of {name}")

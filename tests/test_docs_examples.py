@@ -1,0 +1,63 @@
+"""The examples of the command-line, scripting and cluster pages run, and print what the pages show.
+
+``docs/examples.py`` runs a page like a notebook (python blocks in order, each checked
+against the ``text`` block under it; ``$ volume-puzzle`` lines through the command). The
+pages render pictures, so those runs are GL tests.
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+import sys
+
+import pytest
+
+from conftest import REPO
+
+PAGES = ("scripting.md", "cli.md", "cluster.md")
+sys.path.insert(0, str(REPO / "docs"))
+
+import examples  # noqa: E402 (docs/examples.py)
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_the_page_shows_outputs_and_existing_pictures(page):
+    """Every python block that prints has its output under it, every command parses, every picture exists."""
+    from napari_volume_puzzle.cli import build_parser
+
+    text = (REPO / "docs" / page).read_text()
+    found = examples.blocks(text)
+    runnable = [b for b in found if b.lang in ("python", "console")]
+    assert runnable, f"{page} has no examples"
+    for k, block in enumerate(found):
+        if block.lang == "python" and "print(" in block.code:
+            after = found[k + 1] if k + 1 < len(found) else None
+            assert after is not None and after.lang == "text" and examples._adjacent(text, block, after), (
+                f"{page}: python block {k} has no output block under it"
+            )
+        if block.lang == "console":
+            for line in block.code.splitlines():
+                if line.startswith("$ "):
+                    argv = shlex.split(line[2:])
+                    assert argv[0] == "volume-puzzle"
+                    build_parser().parse_args(argv[1:])  # exits (fails the test) on a bad command
+    for picture in re.findall(r"\]\((images/[^)]+)\)", text):
+        assert (REPO / "docs" / picture).is_file(), f"{page} shows {picture}, which docs/images lacks"
+
+
+@pytest.mark.gl
+@pytest.mark.slow
+@pytest.mark.parametrize("page", PAGES)
+def test_the_page_runs(page, tmp_path, request):
+    from conftest import _require_display
+
+    _require_display()
+    request.getfixturevalue("qapp")
+    folder = examples.workdir_with_data(tmp_path, REPO)
+    results = examples.run_page(REPO / "docs" / page, folder)  # raises on a wrong output or a failed command
+    assert results
+    for picture in {"scripting.md": ["cells.png"], "cli.md": ["cells.png", "neurons.png"], "cluster.md": ["cells.png"]}[
+        page
+    ]:
+        assert (folder / picture).stat().st_size > 1000
