@@ -38,6 +38,18 @@ def gala(tmp_path_factory):
     return path, d["labels"], res, out
 
 
+def _settle(seconds: float = 0.5) -> None:
+    """Let Qt process its pending events (layout, resizes) for a moment."""
+    import time
+
+    from qtpy.QtWidgets import QApplication
+
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        QApplication.processEvents()
+        time.sleep(0.02)
+
+
 def _mad(a: np.ndarray, b: np.ndarray) -> float:
     """Mean absolute difference of the RGBA channels, in [0, 1]."""
     assert a.shape == b.shape, (a.shape, b.shape)
@@ -68,8 +80,6 @@ def test_pictures_match_the_napari_viewer(shown_viewer, gala, tmp_path, capsys):
     shown_viewer.canvas.background_color_override = "black"
     pv = add_puzzle_volume(shown_viewer, layer, colors=res)
     assert pv.fallback_reason is None
-    h, w = shown_viewer.canvas.size
-    size = f"--size={w},{h}"
     # the peak whose segments fill most of the volume
     voxels = np.bincount(labels.ravel())[res.segment_ids.astype(np.int64)]
     used = res.peak >= 0
@@ -92,8 +102,11 @@ def test_pictures_match_the_napari_viewer(shown_viewer, gala, tmp_path, capsys):
         pv.opacity_unit = unit if unit in ("voxel", "volume") else float(unit)
         pv.set_colors(res.segment_ids, rgba)
         shown_viewer.scene.camera.angles = angles
+        _settle()  # the window's layout may still change (the 3D display, the layer controls): let it
+        h, w = shown_viewer.canvas.size
         shown_viewer.fit_to_view()
         shot = np.asarray(shown_viewer.screenshot(canvas_only=True, flash=False))
+        size = f"--size={w},{h}"
         picture = _render(tmp_path, path, result, f"case{k}", size, "--angles=" + ",".join(map(str, angles)), *options)
         assert picture.shape == shot.shape == (h, w, 4)
         assert _coloured(shot) > 0.02, f"case {k}: napari shows nothing"
