@@ -77,6 +77,14 @@ def test_hdf5_element_size_is_the_spacing(tmp_path):
         d.attrs["element_size_um"] = (0.5, 0.25, 0.25)
     vol = read_volume(tmp_path / "v.h5")
     assert vol.key == "seg" and vol.spacing == (0.5, 0.25, 0.25)
+    # nothing keeps the file open once the volume is gone: it can be written again
+    del vol
+    import gc
+
+    gc.collect()
+    with h5py.File(tmp_path / "v.h5", "w") as f:
+        f.create_dataset("seg", data=np.zeros((2, 2, 2), np.uint8))
+    assert read_volume(tmp_path / "v.h5").shape == (2, 2, 2)
 
 
 def test_split_key_only_after_a_container_suffix(tmp_path):

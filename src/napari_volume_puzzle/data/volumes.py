@@ -375,24 +375,17 @@ def _read_zarr(path: Path, key: str | None, role: str, preferred: Sequence[str])
 
 # ------------------------------------------------------------------------------ HDF5
 
-#: keep HDF5 files open while their dask arrays live (h5py closes a file it frees)
-_OPEN_FILES: dict[tuple[str, float], Any] = {}
-
-
 def _read_hdf5(path: Path, key: str | None, role: str, preferred: Sequence[str]) -> Volume:
     try:
         import dask.array as da
         import h5py
     except ImportError as exc:
         raise _missing("HDF5", exc) from None
-    stamp = (str(path.resolve()), path.stat().st_mtime)
-    f = _OPEN_FILES.get(stamp)
-    if f is None or not f.id.valid:
-        try:
-            f = h5py.File(path, "r")
-        except OSError as exc:
-            raise ValueError(f"{path} is not a readable HDF5 file: {exc}") from None
-        _OPEN_FILES[stamp] = f
+    try:
+        # read only; the file stays open as long as the dataset (held by the dask array) lives
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise ValueError(f"{path} is not a readable HDF5 file: {exc}") from None
     if key is None:
         names: list[str] = []
         f.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) and obj.ndim >= 2 else None)
