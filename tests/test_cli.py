@@ -362,3 +362,20 @@ def test_python_dash_m_lists_every_subcommand():
     assert proc.returncode == 0
     for command in ("demo", "measure", "solve", "render"):
         assert command in proc.stdout
+
+
+def test_measure_an_ome_zarr_takes_its_labels_image_and_spacing(tmp_path, gala, capsys):
+    from _volume_files import write_ome_zarr
+
+    _, labels, image = gala
+    write_ome_zarr(tmp_path / "cells.ome.zarr", labels, scale=SPACING, image=image)
+    out = tmp_path / "t.csv"
+    store = str(tmp_path / "cells.ome.zarr")
+    assert main(["measure", store, "--image", store, "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "cells.ome.zarr:labels/cells/0 (ome-zarr, 50x100x200 uint32, lazy)" in err
+    assert "cells.ome.zarr:0 (ome-zarr, 50x100x200 uint8, lazy)" in err
+    assert f"spacing {SPACING} from the file's metadata" in err
+    want = vp.measure_segments(labels, image, spacing=SPACING)
+    got = vp.read_table(out).to_dataframe()
+    np.testing.assert_allclose(got.iloc[:, 1:].to_numpy(float), want.iloc[:, 1:].to_numpy(float), rtol=1e-12)
