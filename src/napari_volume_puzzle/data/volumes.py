@@ -375,6 +375,7 @@ def _read_zarr(path: Path, key: str | None, role: str, preferred: Sequence[str])
 
 # ------------------------------------------------------------------------------ HDF5
 
+
 def _read_hdf5(path: Path, key: str | None, role: str, preferred: Sequence[str]) -> Volume:
     try:
         import dask.array as da
