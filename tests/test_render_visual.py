@@ -809,3 +809,107 @@ def test_colour_driven_runs_switch_on_and_off(canvas_factory):
         ref = raycast_reference(index, table)
         assert ref[..., 3].max() > 0.3
         assert np.all(np.abs(img - upsample(ref, 8)).mean(axis=(0, 1)) <= TOL), runs
+
+
+# --------------------------------------------------------------- shading and outlines
+@pytest.mark.parametrize(
+    "mode,shading,outline,axis,reverse,level",
+    [
+        ("translucent", "boundary", False, 0, False, 0),
+        ("translucent", "boundary", False, 2, True, 0),
+        ("translucent", "none", True, 1, False, 0),
+        ("translucent", "boundary", True, 0, True, 0),
+        ("translucent", "boundary", True, 0, False, 1),
+        ("first_hit", "none", True, 0, False, 0),
+        ("first_hit", "none", True, 2, True, 0),
+        ("first_hit", "none", False, 0, False, 1),
+        ("first_hit", "none", True, 1, False, 1),
+    ],
+)
+def test_shading_and_outline_match_reference(canvas_factory, mode, shading, outline, axis, reverse, level):
+    index = random_volume((11, 13, 15), n=30, seed=5 + axis, empty_fraction=0.4)
+    colors = random_colors(30, seed=3)
+    colors[1:5, 3] = 0.0  # invisible segments
+    colors[6, 3] = 1.0
+    index[2:9, 3:11, 4:12] = 9  # a large segment: runs of single-id blocks
+    levels = [brute_mixture(index, 2)]
+    kw = dict(axis=axis, reverse=reverse, mode=mode, shading=shading, outline=outline)
+    crop, _, vis, _ = render_axis(canvas_factory, index, colors, levels=levels, level=level, **kw)
+    assert vis._shader_key[3:] == (mode == "translucent" and shading == "boundary", outline)
+    ref = raycast_reference(index, colors, level=level, levels=levels, **kw)
+    mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
+    assert np.all(mad <= TOL), mad
+    if mode == "translucent" or outline:  # the option changes the picture
+        plain = raycast_reference(index, colors, level=level, levels=levels, axis=axis, reverse=reverse, mode=mode)
+        assert np.abs(plain - ref).max() > 0.05
+
+
+def test_first_hit_large_segment_interior_is_flat(canvas_factory):
+    """A large cube seen in first hit: its front face is one flat-lit colour.
+
+    Next to it (and touching it) segments of other opacities: the old rule (the
+    gradient of the level-0 alpha) dimmed pixels wherever alphas differ.
+    """
+    index = np.zeros((12, 16, 16), np.uint8)
+    index[:, :, :] = 2  # a dense neighbour all around, of another opacity
+    index[3:12, 3:13, 3:13] = 1
+    index[0:3, :, :] = 3  # an invisible layer in front
+    colors = np.array([[0, 0, 0, 0], [0.9, 0.5, 0.1, 0.8], [0.2, 0.6, 0.9, 0.3], [1, 1, 1, 0]], np.float32)
+    crop, *_ = render_axis(canvas_factory, index, colors, mode="first_hit", s=6)
+    ref = raycast_reference(index, colors, mode="first_hit")
+    assert np.all(np.abs(crop - upsample(ref, 6)).mean(axis=(0, 1)) <= TOL)
+    # the face of the cube, its rim excluded: exactly the flat-lit colour
+    inner = crop[4 * 6 : 12 * 6, 4 * 6 : 12 * 6, :3]
+    assert np.abs(inner - colors[1, :3]).max() <= 2 / 255
+    ref_inner = ref[4:12, 4:12, :3]
+    np.testing.assert_allclose(ref_inner, np.broadcast_to(colors[1, :3], ref_inner.shape), atol=1e-12)
+    # the surrounding segment's face too
+    assert np.abs(crop[6:12, 6:-6, :3] - colors[2, :3]).max() <= 2 / 255
+
+
+@pytest.mark.parametrize("mode", ["translucent", "first_hit"])
+def test_oblique_shading_with_runs_matches_plain_sampling(view_canvas, mode):
+    """Oblique perspective rays with shading and outline: runs skip nothing shaded."""
+    from vispy import scene
+
+    from napari_volume_puzzle.render import LabelVolume
+
+    rng = np.random.default_rng(4)
+    coarse = rng.integers(1, 41, size=(6, 6, 6))
+    index = np.kron(coarse, np.ones((4, 4, 4), int))[:22, :23, :21].astype(np.uint32)
+    index[rng.random(index.shape) < 0.02] = 0
+    colors = random_colors(40, seed=6, alpha=(0.05, 0.5))
+    colors[rng.random(41) < 0.5, 3] = 0.0
+    camera = scene.TurntableCamera(fov=40, elevation=27, azimuth=33, distance=36, center=(10, 11, 10.5))
+    canvas, view = view_canvas((96, 96), camera)
+    vis = LabelVolume(index, colors, mode=mode, shading="boundary", outline=True, parent=view.scene)
+    vis.set_gl_state(
+        "translucent", cull_face=False, blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha")
+    )
+    assert vis._skip_empty
+    runs = canvas.render().astype(np.float64) / 255.0
+    vis._skip_empty = False
+    vis._update_shader()
+    plain = canvas.render().astype(np.float64) / 255.0
+    assert plain[..., 3].mean() > 0.2
+    mad = np.abs(runs - plain).mean(axis=(0, 1))
+    assert np.all(mad <= TOL), mad
+
+
+def test_shading_and_outline_arguments(canvas_factory):
+    from napari_volume_puzzle.render import LabelVolume
+
+    index = np.ones((4, 4, 4), np.uint8)
+    colors = np.array([[0, 0, 0, 0], [1, 0, 0, 0.5]], np.float32)
+    vis = LabelVolume(index, colors)
+    assert (vis.shading, vis.outline) == ("none", False)
+    assert vis._shader_key[3:] == (False, False)
+    vis.shading = "boundary"
+    vis.outline = True
+    assert vis._shader_key[3:] == (True, True)
+    vis.mode = "first_hit"  # first hit always shades: the key does not carry it
+    assert vis._shader_key[3:] == (False, True)
+    with pytest.raises(ValueError, match="shading"):
+        vis.shading = "phong"
+    with pytest.raises(ValueError, match="outline"):
+        vis.outline = "yes"

@@ -110,12 +110,14 @@ def test_every_shader_file_is_used_and_every_placeholder_is_filled():
     used = {"label_volume.vert", "label_volume.frag", "label_volume_level_uniforms.glsl"}
     used |= {"label_volume_march.glsl", "label_volume_march0.glsl", "label_volume_skip.glsl"}
     used |= {f"label_volume_{kind}_{mode}.glsl" for kind in ("composite", "finish") for mode in MODES}
+    used |= {"label_volume_shade_translucent.glsl"}
     assert files == used
     for mode, n, skip in VARIANTS:
-        code = _fragment_source(mode, n, skip, MAX_LEVELS)
-        assert "{{" not in code and "}}" not in code
-        # what is left for vispy: its transform hook only
-        assert set(re.findall(r"\$(\w+)", code)) == {"to_camera"}
+        for shading, outline in [(False, False), (True, False), (False, True), (True, True)]:
+            code = _fragment_source(mode, n, skip, MAX_LEVELS, shading=shading, outline=outline)
+            assert "{{" not in code and "}}" not in code
+            # what is left for vispy: its transform hook only
+            assert set(re.findall(r"\$(\w+)", code)) == {"to_camera"}
     vert = expand(load("label_volume.vert"))
     assert set(re.findall(r"\$(\w+)", vert)) == {"to_camera", "from_camera", "transform"}
 
@@ -201,10 +203,31 @@ def test_every_variant_compiles_and_links(canvas):
         vis = LabelVolume(index, colors, levels, mode=mode, max_gpu_levels=MAX_LEVELS)
         vis.transform = STTransform(scale=(2.0, 2.0, 0.2), translate=(4.0, 4.0, -0.75))
         vis.parent = canvas.scene
-        assert vis._shader_key == (mode, n, skip)  # the data really selected this variant
+        assert vis._shader_key[:3] == (mode, n, skip)  # the data really selected this variant
         img = canvas.render()  # compiles + links; vispy raises RuntimeError on a GL error
         frag = vis._program.shaders[1].code  # the source GL just compiled
         assert frag.count("= level_end(") == n + 1
         assert img[..., :3].max() > 100  # the program also ran: the volume is drawn over black
+        if n in (0, MAX_LEVELS):  # with boundary shading and outlines too
+            vis.shading, vis.outline = "boundary", True
+            assert vis._shader_key[3:] == (mode == "translucent", True)
+            img = canvas.render()
+            assert vis._program.shaders[1].code.count("boundary_factor(") >= 2
+            assert img[..., :3].max() > 50
         done.append((mode, n, skip))
     assert done == VARIANTS
+
+
+@pytest.mark.parametrize(("mode", "n", "skip"), VARIANTS)
+def test_boundary_factor_is_compiled_in_only_where_used(mode, n, skip):
+    """Translucent: the per-sample boundary factor (six id fetches) only with shading or outline."""
+    calls = {}
+    for shading, outline in [(False, False), (True, False), (False, True)]:
+        code = re.sub(r"//[^\n]*", "", _fragment_source(mode, n, skip, MAX_LEVELS, shading=shading, outline=outline))
+        calls[shading, outline] = code.count("boundary_factor(p, ")
+        # with per-sample shading, visible samples leave the level-0 runs
+        assert ("m = smp.a > 0.0 ? 1.0 : m;" in code) == (mode == "translucent" and skip and (shading or outline))
+    if mode == "translucent":
+        assert calls == {(False, False): 0, (True, False): n + 1, (False, True): n + 1}
+    else:
+        assert set(calls.values()) == {0}  # first hit shades once, after the loops

@@ -9,6 +9,9 @@ from __future__ import annotations
 #: rendering modes of the custom visual
 MODES: tuple[str, ...] = ("translucent", "first_hit")
 
+#: translucent shading: flat colours or boundary shading (first hit always shades)
+SHADINGS: tuple[str, ...] = ("none", "boundary")
+
 #: largest dense id an RGB8 texel can hold (three bytes, ``2**24 - 1``): the most segments
 #: the visual draws
 MAX_DENSE_ID: int = (1 << 24) - 1

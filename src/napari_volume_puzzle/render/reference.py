@@ -18,10 +18,16 @@ Rendering rule (shared with the shader)
   reference thicknesses (level-0 voxels times ``length_scale`` along the view
   axis), premultiplied colour scaled by ``a_step / a``, composited front to back; a
   ray stops once its alpha exceeds 0.99.
+* Boundary factor at a point ``p`` (level factor ``f``): ``s = id(p)`` the level-0
+  id (0 outside the box); ``g`` the central difference of the indicator
+  ``id == s`` at ``p +- f`` along each axis (0 outside the box).  Shading:
+  ``0.3 + 0.7 |cos(g, ray)|``, 1 where ``g = 0``; outline: times 0.4 where a
+  neighbour ``p +- f e`` across a lateral axis (not the view axis) holds another
+  nonzero id.  1 where ``s = 0``.
 * First hit: the first sample with alpha above ``threshold``; colour = straight
-  colour times ``0.3 + 0.7 |cos(g, ray)|`` where ``g`` is the central difference
-  of the *level-0* alpha at ``+-f`` along each axis (``f`` = the level's factor;
-  zero outside the box; a zero gradient gives factor 1); alpha 1.
+  colour times the boundary factor (shading always, outline if asked); alpha 1.
+* Translucent with ``shading="boundary"`` or ``outline``: each sample's
+  premultiplied colour is scaled by the boundary factor before compositing.
 """
 
 from __future__ import annotations
@@ -30,13 +36,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AMBIENT", "DIFFUSE", "OPAQUE", "raycast_reference"]
+__all__ = ["AMBIENT", "DIFFUSE", "OPAQUE", "OUTLINE", "raycast_reference"]
 
 #: accumulated alpha above which a ray stops
 OPAQUE: float = 0.99
 #: first-hit shading terms
 AMBIENT: float = 0.3
 DIFFUSE: float = 0.7
+#: colour factor of an outline sample
+OUTLINE: float = 0.4
 
 
 def _premultiplied(colors: np.ndarray) -> np.ndarray:
@@ -79,6 +87,40 @@ class _Sampler:
         return np.where(inside[:, None], rgba, 0.0)
 
 
+def _ids_at(index: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Level-0 ids at ``pts`` (N, 3) (z, y, x); 0 outside the box."""
+    shape = np.array(index.shape)
+    inside = np.all((pts >= -0.5) & (pts < shape - 0.5), axis=1)
+    vox = np.clip(np.floor(pts + 0.5).astype(np.int64), 0, shape - 1)
+    return np.where(inside, index[vox[:, 0], vox[:, 1], vox[:, 2]].astype(np.int64), 0)
+
+
+def _boundary_factor(
+    index: np.ndarray, pts: np.ndarray, f: int, ray: np.ndarray, axis: int, shading: bool, outline: bool
+) -> np.ndarray:
+    """Colour factor of boundary shading / outline at ``pts`` (see the module notes)."""
+    sid = _ids_at(index, pts)
+    g = np.zeros((pts.shape[0], 3))
+    edge = np.zeros(pts.shape[0], bool)
+    for ax in range(3):
+        e = np.zeros(3)
+        e[ax] = f
+        for sgn in (1.0, -1.0):
+            nid = _ids_at(index, pts + sgn * e)
+            same = nid == sid
+            g[:, ax] += sgn * same
+            if ax != axis:
+                edge |= ~same & (nid > 0)
+    out = np.ones(pts.shape[0])
+    if shading:
+        gl = np.linalg.norm(g, axis=1)
+        cosang = np.divide(np.abs(g @ ray), gl, out=np.ones_like(gl), where=gl > 0.5)
+        out = AMBIENT + DIFFUSE * cosang
+    if outline:
+        out = np.where(edge, out * OUTLINE, out)
+    return np.where(sid > 0, out, 1.0)
+
+
 def raycast_reference(
     index: np.ndarray,
     colors: np.ndarray,
@@ -92,6 +134,8 @@ def raycast_reference(
     threshold: float = 0.0,
     opacity: float = 1.0,
     length_scale: Any = (1.0, 1.0, 1.0),
+    shading: str = "none",
+    outline: bool = False,
 ) -> np.ndarray:
     """Orthographic reference rendering of a dense label volume along one axis.
 
@@ -120,6 +164,10 @@ def raycast_reference(
     length_scale : (float, float, float)
         Reference thicknesses per level-0 voxel along ``(z, y, x)`` (the opacity unit;
         ``(1, 1, 1)``: per voxel).
+    shading : {"none", "boundary"}
+        Translucent mode: boundary shading of every sample (first hit always shades).
+    outline : bool
+        Darken samples / hits next to another segment across a lateral axis.
 
     Returns
     -------
@@ -138,10 +186,12 @@ def raycast_reference(
         raise ValueError(f"mode must be 'translucent' or 'first_hit', got {mode!r}")
     if level > 0 and (levels is None or len(levels) < level):
         raise ValueError(f"level {level} needs at least {level} entries in levels")
+    if shading not in ("none", "boundary"):
+        raise ValueError(f"shading must be 'none' or 'boundary', got {shading!r}")
     pm = _premultiplied(colors)
     sampler = _Sampler(index, pm, level, levels)
-    fine = _Sampler(index, pm, 0, None)
     f = sampler.factor
+    per_sample = mode == "translucent" and (shading == "boundary" or bool(outline))
 
     depth = index.shape[axis]
     lateral = [a for a in range(3) if a != axis]
@@ -168,6 +218,10 @@ def raycast_reference(
         a = smp[:, 3]
         if mode == "translucent":
             live = (acc[:, 3] <= OPAQUE) & (a > 0.0)
+            if per_sample and np.any(live):
+                smp[live, :3] *= _boundary_factor(index, pts[live], f, ray, axis, shading == "boundary", bool(outline))[
+                    :, None
+                ]
             seg = m * h0 * per_voxel
             a_step = np.where(a >= 1.0, 1.0, 1.0 - np.power(np.clip(1.0 - a, 0.0, 1.0), seg))
             scale = np.divide(a_step, a, out=np.zeros_like(a), where=a > 0)
@@ -177,15 +231,7 @@ def raycast_reference(
         else:
             new = (~hit) & (a > threshold)
             if np.any(new):
-                p = pts[new]
-                g = np.zeros((p.shape[0], 3))
-                for ax in range(3):
-                    e = np.zeros(3)
-                    e[ax] = f
-                    g[:, ax] = fine(p + e)[:, 3] - fine(p - e)[:, 3]
-                gl = np.linalg.norm(g, axis=1)
-                cosang = np.divide(np.abs(g @ ray), gl, out=np.ones_like(gl), where=gl > 1e-6)
-                shade = AMBIENT + DIFFUSE * cosang
+                shade = _boundary_factor(index, pts[new], f, ray, axis, True, bool(outline))
                 straight = smp[new, :3] / a[new, None]
                 acc[new, :3] = straight * shade[:, None]
                 acc[new, 3] = 1.0

@@ -32,10 +32,10 @@ from vispy.visuals import Visual
 
 from .. import _validate as v
 from . import _textures as tx
-from ._limits import MODES
+from ._limits import MODES, SHADINGS
 from ._shaders import expand, load
 
-__all__ = ["MODES", "LabelVolume", "LabelVolumeVisual"]
+__all__ = ["MODES", "SHADINGS", "LabelVolume", "LabelVolumeVisual"]
 
 logger = logging.getLogger(__name__)
 
@@ -54,7 +54,9 @@ def _level_uniforms(max_levels: int) -> str:
     return "".join(expand(template, level=lv) for lv in range(1, max_levels + 1))
 
 
-def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
+def _march_source(
+    n_levels: int, mode: str, skip_empty: bool = True, shading: bool = False, outline: bool = False
+) -> str:
     """One marching loop per level ``0..n_levels`` with the compositing of ``mode``.
 
     Only the levels actually uploaded get a loop: a software rasteriser runs every
@@ -63,15 +65,28 @@ def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
     all visible and mixed, where they would only cost two fetches per sample);
     with them, level 0 marches in block-wise runs (label_volume_march0.glsl) and
     the coarse levels skip invisible blocks (label_volume_skip.glsl).
+    ``shading`` / ``outline`` (translucent only): each visible sample's colour is
+    scaled by the boundary factor (label_volume_shade_translucent.glsl), and visible
+    single-id blocks are no longer taken as runs.
     """
-    composite = expand(load(f"label_volume_composite_{mode}.glsl"))
+    per_sample = mode == "translucent" and (shading or outline)
+    if mode == "translucent":
+        shade = (
+            expand(load("label_volume_shade_translucent.glsl"), shading=_flag(shading), outline=_flag(outline))
+            if per_sample
+            else ""
+        )
+        composite = expand(load("label_volume_composite_translucent.glsl"), shade=shade)
+    else:
+        composite = expand(load(f"label_volume_composite_{mode}.glsl"))
+    run_guard = "m = smp.a > 0.0 ? 1.0 : m;" if per_sample else ""
     skip = expand(load("label_volume_skip.glsl"))
     march = load("label_volume_march.glsl")
     loops = []
     for lv in range(n_levels + 1):
         factor = 2**lv
         if lv == 0 and skip_empty:
-            loops.append(expand(load("label_volume_march0.glsl"), composite=composite))
+            loops.append(expand(load("label_volume_march0.glsl"), composite=composite, run_guard=run_guard))
             continue
         if lv == 0:
             sample = "sample_level0(p)"
@@ -84,7 +99,14 @@ def _march_source(n_levels: int, mode: str, skip_empty: bool = True) -> str:
     return "".join(loops)
 
 
-def _fragment_source(mode: str, n_levels: int, skip_empty: bool, max_levels: int) -> str:
+def _flag(value: bool) -> str:
+    """A GLSL float literal for a compile-time switch."""
+    return "1.0" if value else "0.0"
+
+
+def _fragment_source(
+    mode: str, n_levels: int, skip_empty: bool, max_levels: int, shading: bool = False, outline: bool = False
+) -> str:
     """The fragment shader of one variant, as handed to vispy.
 
     Parameters
@@ -97,6 +119,11 @@ def _fragment_source(mode: str, n_levels: int, skip_empty: bool, max_levels: int
         Compile in block-wise runs at level 0 and skipping at coarse levels.
     max_levels : int
         Coarse levels whose samplers are declared (``max_gpu_levels``).
+    shading : bool
+        Translucent mode: boundary shading of every sample (first hit always shades).
+    outline : bool
+        Darken samples (translucent) or hits (first hit) at a lateral boundary
+        between two segments.
 
     Returns
     -------
@@ -107,11 +134,15 @@ def _fragment_source(mode: str, n_levels: int, skip_empty: bool, max_levels: int
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if not 0 <= n_levels <= max_levels:
         raise ValueError(f"n_levels must be in 0..{max_levels}, got {n_levels}")
+    if mode == "first_hit":
+        finish = expand(load("label_volume_finish_first_hit.glsl"), outline=_flag(outline))
+    else:
+        finish = expand(load(f"label_volume_finish_{mode}.glsl"))
     return expand(
         load("label_volume.frag"),
         level_uniforms=_level_uniforms(max_levels),
-        level_march=_march_source(n_levels, mode, skip_empty),
-        finish=expand(load(f"label_volume_finish_{mode}.glsl")),
+        level_march=_march_source(n_levels, mode, skip_empty, shading, outline),
+        finish=finish,
     )
 
 
@@ -164,8 +195,9 @@ class LabelVolumeVisual(Visual):
         Front-to-back accumulation (opacity corrected for the step length, rays
         stop above alpha 0.99), or the first sample whose alpha exceeds
         :attr:`threshold` (default 0), drawn opaque and shaded with
-        ``0.3 + 0.7 |cos|`` between the view ray and the gradient of the level-0
-        alpha (central differences ``+-2**level`` voxels away).
+        ``0.3 + 0.7 |cos|`` between the view ray and the gradient of the hit
+        segment's indicator field (1 where the level-0 id is the hit's, central
+        differences ``+-2**level`` voxels away; flat lit where it is zero).
     relative_step_size : float
         Ray step in level-0 voxels (coarse samples step ``2**level`` times as far).
     level : int, optional
@@ -183,6 +215,11 @@ class LabelVolumeVisual(Visual):
         takes ``1 - (1 - a)**thicknesses`` of what is left. ``(1, 1, 1)`` (default):
         opacity per voxel; ``voxel_size / T`` for a physical reference thickness
         ``T``, which also accounts for anisotropic voxels.
+    shading : {"none", "boundary"}
+        Translucent mode: flat colours, or each sample shaded by its segment's
+        boundary normal (see :attr:`shading`).
+    outline : bool
+        Darken samples next to another segment across a lateral axis (see :attr:`outline`).
 
     Notes
     -----
@@ -223,6 +260,8 @@ class LabelVolumeVisual(Visual):
         opacity: float = 1.0,
         max_gpu_levels: int = 3,
         length_scale: Any = (1.0, 1.0, 1.0),
+        shading: str = "none",
+        outline: bool = False,
     ) -> None:
         try:
             max_gpu_levels = int(max_gpu_levels)
@@ -240,8 +279,10 @@ class LabelVolumeVisual(Visual):
         self._relative_step_size = 0.8
         self._threshold = 0.0
         self._n_levels = 0
-        # (mode, n_levels, skip_empty) the fragment shader is specialised for
-        self._shader_key: tuple[str, int, bool] = ("translucent", 0, True)
+        self._shading = "none"
+        self._outline = False
+        # (mode, n_levels, skip_empty, shading, outline) the fragment shader is specialised for
+        self._shader_key: tuple[str, int, bool, bool, bool] = ("translucent", 0, True, False, False)
         self._skip_empty = True
         self._geometric_runs = True
 
@@ -281,7 +322,7 @@ class LabelVolumeVisual(Visual):
             )
             self._level_tex.append((ids, wts))
 
-        Visual.__init__(self, vcode=self._shaders["vertex"], fcode=_fragment_source(*self._shader_key, max_gpu_levels))
+        Visual.__init__(self, vcode=self._shaders["vertex"], fcode=self._fragment_code(self._shader_key))
         self._index_buffer = IndexBuffer()
         prog = self.shared_program
         prog["a_position"] = self._vertices
@@ -302,6 +343,8 @@ class LabelVolumeVisual(Visual):
 
         self.set_data(index, levels=levels, colors=colors)
         self.mode = mode
+        self.shading = shading
+        self.outline = outline
         self.relative_step_size = relative_step_size
         self.length_scale = length_scale
         self.level = level
@@ -445,15 +488,54 @@ class LabelVolumeVisual(Visual):
         self._mode = v.as_choice(value, "mode", MODES)
         self._update_shader()
 
+    @property
+    def shading(self) -> str:
+        """Translucent mode: ``"none"`` (flat colours) or ``"boundary"``.
+
+        ``"boundary"`` scales each sample's colour by a headlight term, ``0.3 + 0.7
+        |cos|`` between the view ray and the gradient of the sample's segment
+        indicator (central differences at +-1 level-0 voxel, +-f at a coarse level
+        of factor f), which is nonzero only next to the segment's boundary; 1 inside.
+        First-hit mode always shades this way.  Costs six id fetches per visible
+        sample and turns off the block-wise runs of visible single-id blocks.
+        """
+        return self._shading
+
+    @shading.setter
+    def shading(self, value: str) -> None:
+        self._shading = v.as_choice(value, "shading", SHADINGS)
+        self._update_shader()
+
+    @property
+    def outline(self) -> bool:
+        """Darken (times 0.4) samples next to another segment across a lateral axis.
+
+        Lateral: any axis but the view ray's dominant one; a neighbour of background
+        is no outline. Both modes; default off.
+        """
+        return self._outline
+
+    @outline.setter
+    def outline(self, value: bool) -> None:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"outline must be True or False, got {value!r}")
+        self._outline = bool(value)
+        self._update_shader()
+
+    def _fragment_code(self, key: tuple[str, int, bool, bool, bool]) -> str:
+        mode, n_levels, skip_empty, shading, outline = key
+        return _fragment_source(mode, n_levels, skip_empty, self._max_gpu_levels, shading=shading, outline=outline)
+
     def _update_shader(self) -> None:
-        """Specialise the fragment shader for the current mode, level count and skipping."""
-        key = (self._mode, self._n_levels, self._skip_empty)
+        """Specialise the fragment shader for the mode, level count, skipping, shading and outline."""
+        shading = self._mode == "translucent" and self._shading == "boundary"
+        key = (self._mode, self._n_levels, self._skip_empty, shading, self._outline)
         if key == self._shader_key:
             return
         self._shader_key = key
         # replaces the code of every program (this visual's views too); vispy keeps
         # the $to_camera function assigned to each and recompiles on the next draw
-        self.shared_program.frag = _fragment_source(*key, self._max_gpu_levels)
+        self.shared_program.frag = self._fragment_code(key)
         self.update()
 
     @property

@@ -24,6 +24,8 @@
 //   {{level_march}}     one marching loop per level actually uploaded
 //                       (label_volume_march0.glsl, label_volume_march.glsl)
 //   {{finish}}          the mode's output (label_volume_finish_<mode>.glsl)
+// Boundary shading and outlines (boundary_factor) are compiled in only where
+// the variant uses them (see visual._fragment_source).
 // $to_camera is vispy's own template variable: vispy fills it with the view's
 // transform function when it compiles the program.
 
@@ -53,9 +55,11 @@ varying vec4 v_farpos;
 
 // accumulated alpha above which a ray stops (early ray termination)
 const float OPAQUE = 0.99;
-// first-hit shading: ambient + diffuse * |cos(normal, view ray)|
+// boundary shading: ambient + diffuse * |cos(normal, view ray)| (sum 1: flat lit)
 const float AMBIENT = 0.3;
 const float DIFFUSE = 0.7;
+// colour factor of an outline sample
+const float OUTLINE = 0.4;
 // hard bound on loop iterations (a ray takes at most ~ length / step samples)
 const int MAX_ITER = 100000;
 
@@ -126,11 +130,44 @@ vec4 sample_mixture(sampler3D ids, sampler3D wts, vec3 lshape, float factor,
     return acc;
 }
 
-// level-0 sample alpha, zero outside the box (first-hit gradients)
-float alpha_at(vec3 p) {
+// level-0 dense id at p, 0 outside the box
+float id_at(vec3 p) {
     if (inside_box(p) < 0.5)
         return 0.0;
-    return sample_level0(p).a;
+    vec3 v = clamp(floor(p + 0.5), vec3(0.0), u_shape - 1.0);
+    return decode_id(texture3D(u_index, (v + 0.5) / u_shape).rgb);
+}
+
+// Colour factor of the boundary shading and outline at p.  The normal is the
+// central-difference gradient (+-f voxels per axis) of the indicator field of
+// the segment at p (1 where the level-0 id equals id_at(p), else 0; 0 outside
+// the box): zero inside the segment, the outward normal's opposite at its
+// boundary.  shading > 0.5: AMBIENT + DIFFUSE |cos(normal, ray)|, 1 where the
+// gradient is zero.  outline > 0.5: times OUTLINE where a neighbour across an
+// axis other than the ray's dominant axis `dom` holds another segment (not
+// background).  1 where p holds no segment.
+float boundary_factor(vec3 p, float f, vec3 ray, vec3 dom, float shading, float outline) {
+    float id = id_at(p);
+    if (id < 0.5)
+        return 1.0;
+    vec3 g = vec3(0.0);
+    float edge = 0.0;
+    for (int d = 0; d < 6; d++) {
+        float axis = floor(float(d) * 0.5);
+        float sgn = float(d) - 2.0 * axis == 0.0 ? 1.0 : -1.0;
+        vec3 e = vec3(float(axis == 0.0), float(axis == 1.0), float(axis == 2.0));
+        float nid = id_at(p + sgn * f * e);
+        float same = float(abs(nid - id) < 0.5);
+        g += sgn * e * same;
+        edge = max(edge, (1.0 - same) * float(nid > 0.5) * (1.0 - dot(e, dom)));
+    }
+    float glen = length(g);
+    float s = 1.0;
+    if (shading > 0.5 && glen > 0.5)
+        s = AMBIENT + DIFFUSE * abs(dot(g, ray)) / glen;
+    if (outline > 0.5 && edge > 0.5)
+        s *= OUTLINE;
+    return s;
 }
 
 // distance along `dir` from p to the far side of the cube of `size` voxels

@@ -1,6 +1,8 @@
 // Label volume ray caster, mode "translucent": the compositing step, inserted
 // at {{composite}} of label_volume_march0.glsl and label_volume_march.glsl
-// (every marching loop).  No placeholders.
+// (every marching loop).  Placeholder (syntax: render/_shaders.py):
+// {{shade}}, block: the boundary shading / outline of the sample's colour
+// (label_volume_shade_translucent.glsl) or nothing.
 
 // front-to-back compositing of premultiplied colour, opacity corrected for
 // the interval length (in reference thicknesses): a_step = 1 - (1 - a)^length
@@ -8,6 +10,7 @@
 // length equals smp_n single steps; a run is cut at the sample after which a
 // sample-by-sample march would stop)
 if (smp.a > 0.0) {
+    {{shade}}
     float len = smp_len;
     if (smp_n > 1.0 && smp.a < 1.0) {
         float per = smp_len / smp_n;

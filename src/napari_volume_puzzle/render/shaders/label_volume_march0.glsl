@@ -1,7 +1,9 @@
 // Label volume ray caster: the level-0 marching loop with block-wise runs,
 // inserted at {{level_march}} of label_volume.frag (see visual._march_source).
-// Placeholder (syntax: render/_shaders.py): {{composite}}, block: the mode's
-// compositing step (label_volume_composite_<mode>.glsl).
+// Placeholders (syntax: render/_shaders.py): {{composite}}, block: the mode's
+// compositing step (label_volume_composite_<mode>.glsl); {{run_guard}}, block:
+// with per-sample shading, the line that keeps visible samples out of runs
+// (their shading varies inside a single-id block), else nothing.
 //
 // Block-wise runs: the ray visits the occupancy block of each sample.  When
 // the block has no visible segment (empty, or all its segments have alpha 0
@@ -36,6 +38,7 @@ for (int it = 0; it < MAX_ITER; it++) {
     float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
     // (in an invisible block every id has alpha 0)
     vec4 smp = id < 0.5 ? vec4(0.0) : table_color(id);
+    {{run_guard}}
     float smp_n = m;                // equal samples in this run
     float smp_len = m * h0 * len_unit;  // run length, reference thicknesses
     float smp_level = 0.0;
