@@ -323,6 +323,39 @@ def test_opacity_unit_sets_the_reference_thickness(shown_viewer):
     pv.remove()
 
 
+def test_shading_and_outline_reach_the_node(shown_viewer):
+    """shading / outline go from add_puzzle_volume and the handle to the layer and the node,
+    and change the picture (boundary shading dims the box's rim, not its middle)."""
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    colors = (SPARSE[:1], np.array([[1.0, 0, 0, 0.3]]))
+    pv = vp.add_puzzle_volume(viewer, layer, colors=colors, shading="boundary", outline=True)
+    node = _vispy_node(viewer, pv.layer)
+    assert (pv.shading, pv.outline) == ("boundary", True)
+    assert (pv.layer.puzzle_shading, pv.layer.puzzle_outline) == ("boundary", True)
+    assert (node.shading, node.outline) == ("boundary", True)
+    red = dominant_mask(_reference(viewer, pv.layer, SPARSE[:1], [RED]), 0)
+    shaded = canvas_pixels(viewer)[red][:, 0].astype(float)
+    pv.shading, pv.outline = "none", False
+    assert (node.shading, node.outline) == ("none", False)
+    flat = canvas_pixels(viewer)[red][:, 0].astype(float)
+    assert (shaded < flat - 5).any()  # the rim got darker
+    assert shaded.max() <= flat.max() + 2
+    pv.layer.puzzle_shading = "boundary"
+    assert node.shading == "boundary"
+    again = vp.add_puzzle_volume(viewer, layer, shading="none", outline=True)
+    assert again is pv and (node.shading, node.outline) == ("none", True)
+    with pytest.raises(ValueError, match="shading"):
+        pv.shading = "phong"
+    with pytest.raises(ValueError, match="outline"):
+        pv.outline = 1
+    with pytest.raises(ValueError, match="puzzle_shading"):
+        pv.layer.puzzle_shading = "flat"
+    pv.remove()
+
+
 # ------------------------------------------------------------------ sync, remove
 def test_paint_and_data_replacement_rebuild(shown_viewer):
     import napari_volume_puzzle as vp

@@ -45,7 +45,7 @@ from napari.layers import Labels
 from napari.utils.events import Event
 
 from .. import _validate as v
-from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, length_scale
+from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, SHADINGS, length_scale
 from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
 from . import _private
 from .colors import apply_segment_colors
@@ -78,6 +78,12 @@ def _start_worker(fn: Any, *args: Any, done: Any) -> bool:
     worker.errored.connect(lambda exc: logger.warning("mixture pyramid build failed: %s", exc))
     worker.start()
     return True
+
+
+def _check_outline(value: Any, name: str = "outline") -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def _check_opacity_unit(value: Any) -> str | float:
@@ -154,7 +160,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
     """A Labels layer drawn by the custom label-volume visual in 3D.
 
     Parameters are those of :class:`napari.layers.Labels`, plus the puzzle state
-    (keyword only): ``puzzle_mode``, ``puzzle_level``, ``build_pyramid`` and optionally
+    (keyword only): ``puzzle_mode``, ``puzzle_level``, ``puzzle_opacity_unit``,
+    ``puzzle_shading``, ``puzzle_outline``, ``build_pyramid`` and optionally
     ``puzzle_pyramid`` (a prebuilt :class:`~napari_volume_puzzle.render.mixture.MixturePyramid`
     or :class:`~napari_volume_puzzle.render.mixture.DenseLabels` of exactly ``data``).
 
@@ -171,6 +178,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         puzzle_mode: str = "translucent",
         puzzle_level: int | None = None,
         puzzle_opacity_unit: str | float = "voxel",
+        puzzle_shading: str = "none",
+        puzzle_outline: bool = False,
         build_pyramid: bool = True,
         puzzle_pyramid: MixturePyramid | DenseLabels | None = None,
         **kwargs: Any,
@@ -182,6 +191,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_mode = v.as_choice(puzzle_mode, "puzzle_mode", MODES)
         self._pz_level = v.as_optional_int(puzzle_level, "puzzle_level", low=0)
         self._pz_opacity_unit = _check_opacity_unit(puzzle_opacity_unit)
+        self._pz_shading = v.as_choice(puzzle_shading, "puzzle_shading", SHADINGS)
+        self._pz_outline = _check_outline(puzzle_outline, "puzzle_outline")
         self._pz_build_pyramid = bool(build_pyramid)
         self._pz_dense: DenseLabels | None = None
         self._pz_levels: list | None = None
@@ -241,6 +252,27 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
     @puzzle_opacity_unit.setter
     def puzzle_opacity_unit(self, value: str | float) -> None:
         self._pz_opacity_unit = _check_opacity_unit(value)
+        self.events.custom_3d()
+
+    @property
+    def puzzle_shading(self) -> str:
+        """Translucent shading: ``"none"`` (flat colours) or ``"boundary"`` (each sample
+        lit by its segment's boundary normal); first hit always shades."""
+        return self._pz_shading
+
+    @puzzle_shading.setter
+    def puzzle_shading(self, value: str) -> None:
+        self._pz_shading = v.as_choice(value, "puzzle_shading", SHADINGS)
+        self.events.custom_3d()
+
+    @property
+    def puzzle_outline(self) -> bool:
+        """Darken samples next to another segment across a lateral axis (both modes)."""
+        return self._pz_outline
+
+    @puzzle_outline.setter
+    def puzzle_outline(self, value: bool) -> None:
+        self._pz_outline = _check_outline(value, "puzzle_outline")
         self.events.custom_3d()
 
     def _pz_length_scale(self) -> tuple[float, float, float]:
@@ -421,6 +453,8 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
                 mode=self._pz_mode,
                 level=self._pz_level,
                 length_scale=self._pz_length_scale(),
+                shading=self._pz_shading,
+                outline=self._pz_outline,
             )
             logger.info("label volume node for %s: %.3f s", index.shape, time.perf_counter() - t0)
             return _NodeState(node, self._pz_geometry, self._pz_table_gen)
@@ -433,6 +467,10 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             state.table = self._pz_table_gen
         if node.mode != self._pz_mode:
             node.mode = self._pz_mode
+        if node.shading != self._pz_shading:
+            node.shading = self._pz_shading
+        if node.outline != self._pz_outline:
+            node.outline = self._pz_outline
         if node.length_scale != self._pz_length_scale():
             node.length_scale = self._pz_length_scale()
         if node.level != self._pz_level:
@@ -543,6 +581,28 @@ class PuzzleVolume:
         self._mode = v.as_choice(value, "mode", MODES)
         if isinstance(self._layer, PuzzleLabels):
             self._layer.puzzle_mode = self._mode
+
+    @property
+    def shading(self) -> str:
+        """Translucent shading, ``"none"`` or ``"boundary"`` (see :func:`add_puzzle_volume`)."""
+        return self._layer.puzzle_shading if isinstance(self._layer, PuzzleLabels) else "none"
+
+    @shading.setter
+    def shading(self, value: str) -> None:
+        shading = v.as_choice(value, "shading", SHADINGS)
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer.puzzle_shading = shading
+
+    @property
+    def outline(self) -> bool:
+        """Segment outlines on or off (see :func:`add_puzzle_volume`)."""
+        return self._layer.puzzle_outline if isinstance(self._layer, PuzzleLabels) else False
+
+    @outline.setter
+    def outline(self, value: bool) -> None:
+        outline = _check_outline(value)
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer.puzzle_outline = outline
 
     @property
     def opacity_unit(self) -> str | float:
@@ -693,6 +753,8 @@ def add_puzzle_volume(
     mode: str = "translucent",
     level: int | None = None,
     opacity_unit: str | float = "voxel",
+    shading: str = "none",
+    outline: bool = False,
     build_pyramid: bool = True,
 ) -> PuzzleVolume:
     """Show a napari Labels layer with the custom label-volume visual, kept in sync.
@@ -721,6 +783,12 @@ def add_puzzle_volume(
         shape), so that the same opacities read alike at 128^3 and 512^3. A number:
         ``T`` itself, a physical thickness in the layer's scale units (anisotropic
         voxels are accounted for).
+    shading : {"none", "boundary"}
+        Translucent mode: flat colours (default), or each sample lit by a headlight on
+        the boundary normal of its own segment (the gradient of the segment's indicator
+        field), which brings out the segments' 3D shape. First-hit mode always shades.
+    outline : bool
+        Darken samples next to another segment across a lateral axis (both modes).
     build_pyramid : bool
         Build the label-mixture levels (better zoomed-out views, about ``3k/16``
         bytes per voxel more); False draws level 0 only.
@@ -780,6 +848,8 @@ def add_puzzle_volume(
     mode = v.as_choice(mode, "mode", MODES)
     level = v.as_optional_int(level, "level", low=0)
     opacity_unit = _check_opacity_unit(opacity_unit)
+    shading = v.as_choice(shading, "shading", SHADINGS)
+    outline = _check_outline(outline)
     existing = _VIEWS.get(labels_layer)
     if existing is not None and not existing._removed and existing._viewer is viewer:
         # one view per layer: a second call returns it (so one remove() restores the layer)
@@ -790,6 +860,8 @@ def add_puzzle_volume(
         existing.mode = mode
         existing.level = level
         existing.opacity_unit = opacity_unit
+        existing.shading = shading
+        existing.outline = outline
         return existing
 
     reason = None
@@ -831,6 +903,8 @@ def add_puzzle_volume(
         puzzle_mode=mode,
         puzzle_level=level,
         puzzle_opacity_unit=opacity_unit,
+        puzzle_shading=shading,
+        puzzle_outline=outline,
         build_pyramid=build_pyramid,
         puzzle_pyramid=dense,
         **_copy_layer_kwargs(labels_layer),
