@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from napari_volume_puzzle.render import _textures as tx
-from napari_volume_puzzle.render.reference import raycast_reference
+from napari_volume_puzzle.render.reference import AMBIENT, DIFFUSE, raycast_reference
 
 pytestmark = pytest.mark.gl
 
@@ -844,26 +844,30 @@ def test_shading_and_outline_match_reference(canvas_factory, mode, shading, outl
         assert np.abs(plain - ref).max() > 0.05
 
 
-def test_first_hit_large_segment_interior_is_flat(canvas_factory):
-    """A large cube seen in first hit: its front face is one flat-lit colour.
+def test_first_hit_shades_the_segment_not_the_alpha_step(canvas_factory):
+    """A large cube seen in first hit, in a dense neighbour of the same opacity.
 
-    Next to it (and touching it) segments of other opacities: the old rule (the
-    gradient of the level-0 alpha) dimmed pixels wherever alphas differ.
+    The face of the cube is one flat-lit colour and its rim (the voxels next to
+    the neighbour) is lit by the cube's own side normal. The old rule (the
+    gradient of the level-0 alpha) saw no step between the equal alphas and drew
+    no rim, and where alphas differed it shaded by the alpha step instead.
     """
-    index = np.zeros((12, 16, 16), np.uint8)
-    index[:, :, :] = 2  # a dense neighbour all around, of another opacity
+    index = np.full((12, 16, 16), 2, np.uint8)  # a dense neighbour all around
     index[3:12, 3:13, 3:13] = 1
     index[0:3, :, :] = 3  # an invisible layer in front
-    colors = np.array([[0, 0, 0, 0], [0.9, 0.5, 0.1, 0.8], [0.2, 0.6, 0.9, 0.3], [1, 1, 1, 0]], np.float32)
+    colors = np.array([[0, 0, 0, 0], [0.9, 0.5, 0.1, 0.8], [0.2, 0.6, 0.9, 0.8], [1, 1, 1, 0]], np.float32)
     crop, *_ = render_axis(canvas_factory, index, colors, mode="first_hit", s=6)
     ref = raycast_reference(index, colors, mode="first_hit")
     assert np.all(np.abs(crop - upsample(ref, 6)).mean(axis=(0, 1)) <= TOL)
     # the face of the cube, its rim excluded: exactly the flat-lit colour
     inner = crop[4 * 6 : 12 * 6, 4 * 6 : 12 * 6, :3]
     assert np.abs(inner - colors[1, :3]).max() <= 2 / 255
-    ref_inner = ref[4:12, 4:12, :3]
-    np.testing.assert_allclose(ref_inner, np.broadcast_to(colors[1, :3], ref_inner.shape), atol=1e-12)
-    # the surrounding segment's face too
+    np.testing.assert_allclose(ref[4:12, 4:12, :3], np.broadcast_to(colors[1, :3], (8, 8, 3)), atol=1e-12)
+    # the rim (an edge voxel, not a corner): normal (z, lateral) -> |cos| = 1 / sqrt(2)
+    rim = colors[1, :3] * (AMBIENT + DIFFUSE / np.sqrt(2))
+    np.testing.assert_allclose(ref[3, 6, :3], rim, atol=1e-12)
+    assert np.abs(crop[3 * 6 + 3, 6 * 6 + 3, :3] - rim).max() <= 2 / 255
+    # the neighbour's face away from the cube is flat lit too
     assert np.abs(crop[6:12, 6:-6, :3] - colors[2, :3]).max() <= 2 / 255
 
 
