@@ -95,11 +95,15 @@ def test_pictures_match_the_napari_viewer(shown_viewer, gala, tmp_path, capsys):
         ("first_hit", (-25.0, 35.0, 0.0), hidden, ("--mode", "first-hit", "--highlight", str(big))),
         ("translucent", (-25.0, 35.0, 0.0), res.rgba, ("--opacity-unit", "volume")),
         ("translucent", (30.0, 20.0, 10.0), res.rgba, ("--opacity-unit", "2.5")),
+        ("translucent", (-25.0, 35.0, 0.0), res.rgba, ("--shading", "boundary", "--outline")),
+        ("first_hit", (15.0, 50.0, 20.0), res.rgba, ("--mode", "first-hit", "--outline")),
     ]
     for k, (mode, angles, rgba, options) in enumerate(cases):
         pv.mode = mode
         unit = options[options.index("--opacity-unit") + 1] if "--opacity-unit" in options else "voxel"
         pv.opacity_unit = unit if unit in ("voxel", "volume") else float(unit)
+        pv.shading = "boundary" if "--shading" in options else "none"
+        pv.outline = "--outline" in options
         pv.set_colors(res.segment_ids, rgba)
         shown_viewer.scene.camera.angles = angles
         _settle()  # the window's layout may still change (the 3D display, the layer controls): let it

@@ -560,6 +560,8 @@ def _render(args: argparse.Namespace) -> int:
         background=args.background,
         opacity=args.opacity,
         opacity_unit=args.opacity_unit,
+        shading=args.shading,
+        outline=args.outline,
     )
     try:
         for k, (view, path) in enumerate(zip(views, paths)):
@@ -754,7 +756,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=_solve)
 
-    from .render._limits import MODES
+    from .render._limits import MODES, SHADINGS
     from .render.offscreen import BACKENDS
 
     r = sub.add_parser(
@@ -800,6 +802,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="what a segment's alpha is per: voxel (a voxel step), volume (1/8 of the largest extent) or a "
         "thickness in spacing units (as the napari view's opacity unit)",
     )
+    r.add_argument(
+        "--shading",
+        choices=SHADINGS,
+        default="none",
+        help="translucent mode: boundary shades each sample by the segment's boundary normal (as the napari view)",
+    )
+    r.add_argument("--outline", action="store_true", help="darken the voxels where two segments meet")
     r.add_argument("--background", default="black", help="canvas colour (default black, napari's dark theme)")
     r.add_argument("--margin", type=float, default=0.05, help="blank fraction of the canvas around the volume")
     r.add_argument(

@@ -436,6 +436,9 @@ class OffscreenRenderer:
         What a segment's alpha is per, as ``add_puzzle_volume``'s ``opacity_unit``: one
         voxel step, an eighth of the volume's largest physical extent, or a physical
         thickness in the units of ``spacing``.
+    shading, outline
+        As ``LabelVolume``'s (and ``add_puzzle_volume``'s): ``"boundary"`` shading of the
+        translucent samples, dark outlines where segments meet.
 
     Notes
     -----
@@ -455,6 +458,8 @@ class OffscreenRenderer:
         level: int | None = None,
         opacity: float = 1.0,
         opacity_unit: str | float = "voxel",
+        shading: str = "none",
+        outline: bool = False,
     ) -> None:
         from vispy import scene
         from vispy.visuals.transforms import MatrixTransform
@@ -484,6 +489,8 @@ class OffscreenRenderer:
             level=level,
             opacity=opacity,
             length_scale=length_scale(opacity_unit, self.shape, self.spacing),
+            shading=shading,
+            outline=outline,
             parent=self.view.scene,
         )
         matrix = np.eye(4)
@@ -551,6 +558,8 @@ def render_labels(
     background: Any = "black",
     opacity: float = 1.0,
     opacity_unit: str | float = "voxel",
+    shading: str = "none",
+    outline: bool = False,
     margin: float = DEFAULT_MARGIN,
     backend: str = "auto",
 ) -> np.ndarray | list[np.ndarray]:
@@ -565,7 +574,7 @@ def render_labels(
         segments are transparent.
     angles : 3 floats, or a sequence of them
         napari camera angles (degrees): one picture, or one per entry.
-    size, spacing, mode, background, opacity, opacity_unit, margin
+    size, spacing, mode, background, opacity, opacity_unit, shading, outline, margin
         As for :class:`OffscreenRenderer` and :func:`fit_view`.
     backend : str
         :func:`use_offscreen_backend`'s choice (used only if vispy has no app yet).
@@ -593,6 +602,8 @@ def render_labels(
         background=background,
         opacity=opacity,
         opacity_unit=opacity_unit,
+        shading=shading,
+        outline=outline,
     ) as renderer:
         pictures = [renderer.render(renderer.fit(a, margin)) for a in views]  # type: ignore[arg-type]
     return pictures if many else pictures[0]
