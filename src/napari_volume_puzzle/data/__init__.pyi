@@ -1,4 +1,5 @@
-from . import dense, measure, synthetic, table
+from . import chunked, dense, measure, synthetic, table, volumes
+from .chunked import measure_chunked
 from .dense import DenseSegmentation, make_dense_segmentation
 from .measure import GEOMETRY_COLUMNS, INTENSITY_COLUMNS, SegmentMoments, measure_segments
 from .synthetic import Puzzle, best_peak_f1, make_fibre_puzzle, make_sphere_puzzle
@@ -10,6 +11,7 @@ from .table import (
     label_ids,
     read_table,
 )
+from .volumes import Volume, read_volume
 
 __all__ = [
     "GEOMETRY_COLUMNS",
@@ -21,15 +23,20 @@ __all__ = [
     "SegmentTable",
     "SegmentTableError",
     "SegmentTableWarning",
+    "Volume",
     "best_peak_f1",
+    "chunked",
     "dense",
     "label_ids",
     "make_dense_segmentation",
     "make_fibre_puzzle",
     "make_sphere_puzzle",
     "measure",
+    "measure_chunked",
     "measure_segments",
     "read_table",
+    "read_volume",
     "synthetic",
     "table",
+    "volumes",
 ]
