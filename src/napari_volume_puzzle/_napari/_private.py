@@ -9,7 +9,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 __all__ = [
+    "Custom3DTexturePlaceholder",
     "LabelsTypeString",
     "PrivateAPIError",
     "custom_3d_labels_vispy_layer",
@@ -94,6 +97,54 @@ class LabelsTypeString:
     @property
     def _type_string(self) -> str:
         return "labels"
+
+
+class Custom3DTexturePlaceholder:
+    """Mixin for a Labels subclass drawn by a custom 3D node: napari skips its own 3D texture.
+
+    napari converts every new 3D slice of a Labels layer to the dtype of its own volume
+    texture (``Labels._raw_to_displayed``, seconds at 512^3) even when a custom node draws
+    it. While ``self._custom_3d_draws()`` is true, the whole-slice conversion of a 3D slice
+    returns zeros instead (``np.zeros``: the operating system maps the pages lazily, so an
+    untouched placeholder costs neither time nor memory; it stays writable for napari's
+    partial updates while painting). 2D slices and partial conversions are napari's own.
+    When the custom node is given up, :meth:`_custom_3d_real_texture` re-slices once so
+    that napari's node gets the real texture.
+    """
+
+    _custom_3d_placeholder = False
+
+    def _custom_3d_draws(self) -> bool:  # pragma: no cover - overridden
+        return False
+
+    def _raw_to_displayed(self, raw, data_slice=None):
+        if (
+            data_slice is None
+            and getattr(raw, "ndim", 0) == 3
+            and layer_ndisplay(self) == 3
+            and self._custom_3d_draws()
+        ):
+            self._custom_3d_placeholder = True
+            sample = super()._raw_to_displayed(raw[:1, :1, :1])  # type: ignore[misc]
+            return np.zeros(raw.shape, dtype=np.asarray(sample).dtype)
+        self._custom_3d_placeholder = False
+        return super()._raw_to_displayed(raw, data_slice)  # type: ignore[misc]
+
+    def _custom_3d_real_texture(self) -> None:
+        """Re-slice if the current 3D slice holds the placeholder (the custom node is gone)."""
+        if self._custom_3d_placeholder:
+            self.refresh()  # type: ignore[attr-defined]
+
+
+def check_raw_to_displayed() -> None:
+    """Raise :class:`PrivateAPIError` unless napari converts slices in ``Labels._raw_to_displayed(raw, data_slice)``."""
+    import inspect
+
+    from napari.layers import Labels
+
+    fn = getattr(Labels, "_raw_to_displayed", None)
+    if not callable(fn) or list(inspect.signature(fn).parameters)[:3] != ["self", "raw", "data_slice"]:
+        raise PrivateAPIError("napari's Labels._raw_to_displayed(raw, data_slice) is gone")
 
 
 _CUSTOM_3D_CLASS: type | None = None

@@ -47,6 +47,7 @@ from napari.utils.events import Event
 from .. import _validate as v
 from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, length_scale
 from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
+from ..render.visual import PreparedGeometry, prepare_geometry
 from . import _private
 from .colors import apply_segment_colors
 
@@ -150,7 +151,7 @@ class _NodeState:
     table: int
 
 
-class PuzzleLabels(_private.LabelsTypeString, Labels):
+class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholder, Labels):
     """A Labels layer drawn by the custom label-volume visual in 3D.
 
     Parameters are those of :class:`napari.layers.Labels`, plus the puzzle state
@@ -173,8 +174,13 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         puzzle_opacity_unit: str | float = "voxel",
         build_pyramid: bool = True,
         puzzle_pyramid: MixturePyramid | DenseLabels | None = None,
+        puzzle_prepared: PreparedGeometry | None = None,
         **kwargs: Any,
     ) -> None:
+        # set before napari's first slice: _raw_to_displayed reads them
+        self._pz_disabled: str | None = None
+        self._pz_gl_failed: str | None = None  # sticky: a GL failure is not retried
+        self._pz_prepared: PreparedGeometry | None = None
         super().__init__(data, **kwargs)
         # custom_3d: the node must be brought up to date; custom_3d_failed(reason=...): the
         # GL side could not build or update it, napari's own rendering took over
@@ -188,8 +194,6 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_geometry = 0  # generation of dense index + levels
         self._pz_table_gen = 0
         self._pz_stale = True
-        self._pz_disabled: str | None = None
-        self._pz_gl_failed: str | None = None  # sticky: a GL failure is not retried
         self._pz_ids = np.zeros(0, np.uint64)
         self._pz_rgba = np.zeros((0, 4), np.float32)
         self._pz_table = np.zeros((1, 4), np.float32)
@@ -200,10 +204,16 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
                     "puzzle_pyramid must be a MixturePyramid or DenseLabels of data "
                     f"(shape {tuple(np.shape(self.data))})"
                 )
+        if puzzle_prepared is not None and (
+            puzzle_pyramid is None
+            or not isinstance(puzzle_prepared, PreparedGeometry)
+            or puzzle_prepared.index is not given.index
+        ):
+            raise ValueError("puzzle_prepared must be prepare_geometry() of puzzle_pyramid's dense index")
         if isinstance(puzzle_pyramid, MixturePyramid):
-            self._pz_adopt(puzzle_pyramid.dense, list(puzzle_pyramid.levels))
+            self._pz_adopt(puzzle_pyramid.dense, list(puzzle_pyramid.levels), puzzle_prepared)
         elif isinstance(puzzle_pyramid, DenseLabels):
-            self._pz_adopt(puzzle_pyramid, None if self._pz_build_pyramid else [])
+            self._pz_adopt(puzzle_pyramid, None if self._pz_build_pyramid else [], puzzle_prepared)
         self.events.data.connect(self._pz_invalidate)
         self.events.scale.connect(lambda event=None: self.events.custom_3d())  # the opacity unit
         # napari emits `paint` before it writes an unblocked edit (data_setitem) and after
@@ -275,6 +285,10 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         view.setflags(write=False)
         return view
 
+    def _custom_3d_draws(self) -> bool:
+        """Whether the custom node draws the 3D view (napari's own texture is then a placeholder)."""
+        return self._pz_disabled is None and self._pz_gl_failed is None
+
     def _pz_mark_stale(self, event: Any = None) -> None:
         self._pz_stale = True
 
@@ -292,15 +306,22 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         super().redo()
         self._pz_invalidate()
 
-    def _pz_adopt(self, dense: DenseLabels, levels: list | None) -> None:
-        """Use ``dense`` (and ``levels``; None: build the pyramid, in the background if big)."""
+    def _pz_adopt(self, dense: DenseLabels, levels: list | None, prepared: PreparedGeometry | None = None) -> None:
+        """Use ``dense`` (and ``levels``; None: build the pyramid, in the background if big).
+
+        ``prepared``: :func:`~napari_volume_puzzle.render.visual.prepare_geometry` of
+        ``dense.index``, handed to the node instead of packing on the GL thread.
+        """
         background = (
             levels is None
             and dense.index.size >= BACKGROUND_VOXELS
-            and _start_worker(self._pz_pyramid_levels, dense, done=lambda result: self._pz_pyramid_done(dense, result))
+            and _start_worker(
+                self._pz_pyramid_levels, dense, True, done=lambda result: self._pz_pyramid_done(dense, *result)
+            )
         )
         if levels is None and not background:
-            levels = self._pz_pyramid_levels(dense)
+            levels, _ = self._pz_pyramid_levels(dense)
+        self._pz_prepared = prepared if prepared is not None and prepared.index is dense.index else None
         self._pz_dense = dense
         self._pz_levels = levels or []  # level 0 only until a background pyramid is done
         self._pz_geometry += 1
@@ -308,17 +329,20 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_remap()
 
     @staticmethod
-    def _pz_pyramid_levels(dense: DenseLabels) -> list:
+    def _pz_pyramid_levels(dense: DenseLabels, prepare: bool = False) -> tuple[list, PreparedGeometry | None]:
+        """The pyramid's levels (and, if ``prepare``, the node's geometry for the upload with them)."""
         t0 = time.perf_counter()
         levels = list(build_mixture_pyramid(dense).levels)
         logger.info("mixture pyramid of %s: %.3f s", dense.index.shape, time.perf_counter() - t0)
-        return levels
+        return levels, prepare_geometry(dense.index) if prepare else None
 
-    def _pz_pyramid_done(self, dense: DenseLabels, levels: list) -> None:
+    def _pz_pyramid_done(self, dense: DenseLabels, levels: list, prepared: PreparedGeometry | None = None) -> None:
         """A background pyramid is ready (main thread); dropped if the data changed meanwhile."""
         if self._pz_dense is not dense or self._pz_stale:
             return
         self._pz_levels = levels
+        if prepared is not None:
+            self._pz_prepared = prepared
         self._pz_geometry += 1
         self.events.custom_3d()
 
@@ -364,6 +388,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             self._pz_stale = False
             self._pz_dense = None
             apply_segment_colors(self, self._pz_ids, self._pz_rgba)
+            self._custom_3d_real_texture()
             return
         self._pz_disabled = None
         self._pz_adopt(dense, None if self._pz_build_pyramid else [])
@@ -403,8 +428,14 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             self._pz_dense = None
             self._pz_levels = None
             apply_segment_colors(self, self._pz_ids, self._pz_rgba)
+            self._custom_3d_real_texture()
             self.events.custom_3d_failed(reason=reason)
             return None
+
+    def _pz_take_prepared(self, index: np.ndarray) -> PreparedGeometry | None:
+        """The precomputed geometry of ``index`` if there is one (used once: it is big)."""
+        prepared, self._pz_prepared = self._pz_prepared, None
+        return prepared if prepared is not None and prepared.index is index else None
 
     def _pz_sync_node(self, state: _NodeState | None) -> _NodeState:
         assert self._pz_dense is not None
@@ -421,12 +452,13 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
                 mode=self._pz_mode,
                 level=self._pz_level,
                 length_scale=self._pz_length_scale(),
+                prepared=self._pz_take_prepared(index),
             )
             logger.info("label volume node for %s: %.3f s", index.shape, time.perf_counter() - t0)
             return _NodeState(node, self._pz_geometry, self._pz_table_gen)
         node = state.node
         if state.geometry != self._pz_geometry:
-            node.set_data(index, levels=levels, colors=self._pz_table)
+            node.set_data(index, levels=levels, colors=self._pz_table, prepared=self._pz_take_prepared(index))
             state.geometry, state.table = self._pz_geometry, self._pz_table_gen
         elif state.table != self._pz_table_gen:
             node.set_colors(self._pz_table)
@@ -617,8 +649,10 @@ class PuzzleVolume:
             source.events.labels_update.disconnect(self._on_source_written)
             if self._layer in self._viewer.layers:
                 self._viewer.layers.remove(self._layer)
+            # showing the layer again re-slices it (napari refreshes a layer that becomes
+            # visible), which also shows what was painted through the puzzle layer; a layer
+            # that stays hidden is re-sliced when it is shown
             source.visible = self._source_visible
-            source.refresh()  # the shared array may have been painted through the puzzle layer
             if source in self._viewer.layers:
                 try:
                     self._viewer.layers.selection.active = source

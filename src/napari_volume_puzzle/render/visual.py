@@ -23,6 +23,7 @@ and ``_compute_bounds`` reports ``0 .. shape`` like ``VolumeVisual`` does.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -35,7 +36,7 @@ from . import _textures as tx
 from ._limits import MODES
 from ._shaders import expand, load
 
-__all__ = ["MODES", "LabelVolume", "LabelVolumeVisual"]
+__all__ = ["MODES", "LabelVolume", "LabelVolumeVisual", "PreparedGeometry", "prepare_geometry"]
 
 logger = logging.getLogger(__name__)
 
@@ -46,6 +47,60 @@ SKIP_MIN_EMPTY_FRACTION: float = 0.05
 #: block runs switched on by colours (not geometry) are switched off again below this
 #: fraction of invisible blocks
 SKIP_OFF_INVISIBLE_FRACTION: float = 0.01
+
+
+@dataclass(frozen=True)
+class PreparedGeometry:
+    """The CPU side of a dense index's geometry textures (see :func:`prepare_geometry`).
+
+    Attributes
+    ----------
+    index : np.ndarray
+        The validated dense index it was made from (``set_data`` accepts it only
+        together with this very array).
+    n_ids : int
+        Largest dense id of ``index``.
+    packed : np.ndarray
+        ``(Z, Y, X, 3)`` uint8: the index texture (:func:`._textures.pack_rgb8`).
+    blocks : _textures.BlockSegments
+        Which ids each occupancy block holds.
+    uniform_levels : np.ndarray
+        Run levels of the single-id blocks (:func:`._textures.uniform_run_levels`).
+    block_rgb : np.ndarray
+        ``(bz, by, bx, 3)`` uint8: the packed ids of the single-id blocks.
+    """
+
+    index: np.ndarray
+    n_ids: int
+    packed: np.ndarray
+    blocks: tx.BlockSegments
+    uniform_levels: np.ndarray
+    block_rgb: np.ndarray
+
+
+def prepare_geometry(index: np.ndarray) -> PreparedGeometry:
+    """Everything :meth:`LabelVolumeVisual.set_data` computes from the index, without GL.
+
+    Safe in a worker thread (the numba kernels release the GIL and take
+    :func:`napari_volume_puzzle._numba.parallel_section`); pass the result as
+    ``set_data(index, prepared=...)`` (or ``LabelVolume(..., prepared=...)``) so that the
+    GL thread only uploads. The drawn result is the same as without it.
+
+    Raises
+    ------
+    ValueError
+        As :meth:`LabelVolumeVisual.set_data` for an invalid index.
+    """
+    index = tx.check_index(index, "index")
+    blocks = tx.block_segments(index)
+    return PreparedGeometry(
+        index=index,
+        n_ids=int(index.max()),
+        packed=tx.pack_rgb8(index),
+        blocks=blocks,
+        uniform_levels=tx.uniform_run_levels(blocks.uniform),
+        block_rgb=tx.pack_rgb8(blocks.uniform),
+    )
 
 
 def _level_uniforms(max_levels: int) -> str:
@@ -223,6 +278,7 @@ class LabelVolumeVisual(Visual):
         opacity: float = 1.0,
         max_gpu_levels: int = 3,
         length_scale: Any = (1.0, 1.0, 1.0),
+        prepared: PreparedGeometry | None = None,
     ) -> None:
         try:
             max_gpu_levels = int(max_gpu_levels)
@@ -300,7 +356,7 @@ class LabelVolumeVisual(Visual):
         # which keeps the visual correct under mirroring transforms
         self.set_gl_state("translucent", cull_face=False)
 
-        self.set_data(index, levels=levels, colors=colors)
+        self.set_data(index, levels=levels, colors=colors, prepared=prepared)
         self.mode = mode
         self.relative_step_size = relative_step_size
         self.length_scale = length_scale
@@ -312,7 +368,14 @@ class LabelVolumeVisual(Visual):
         self.freeze()
 
     # ------------------------------------------------------------------ data
-    def set_data(self, index: np.ndarray, levels: Any = None, colors: np.ndarray | None = None) -> None:
+    def set_data(
+        self,
+        index: np.ndarray,
+        levels: Any = None,
+        colors: np.ndarray | None = None,
+        *,
+        prepared: PreparedGeometry | None = None,
+    ) -> None:
         """Replace the label volume (and optionally the mixture levels and colours).
 
         Parameters
@@ -324,14 +387,22 @@ class LabelVolumeVisual(Visual):
         colors : np.ndarray, optional
             New ``(m, 4)`` colour table; ``None`` keeps the current one, which must
             then still cover the new ids.
+        prepared : PreparedGeometry, optional
+            :func:`prepare_geometry` of this very ``index`` (made in a worker, say): the
+            packing and block analysis are taken from it instead of being redone here.
 
         Raises
         ------
         ValueError
             If an argument has the wrong shape, dtype or value range.
         """
-        index = tx.check_index(index, "index")
-        n_ids = int(index.max())
+        if prepared is not None:
+            if not isinstance(prepared, PreparedGeometry) or prepared.index is not index:
+                raise ValueError("prepared must be prepare_geometry(index) of this very index array")
+            n_ids = prepared.n_ids
+        else:
+            prepared = prepare_geometry(index)
+            index, n_ids = prepared.index, prepared.n_ids
         checked = tx.check_levels(levels, index.shape, n_ids)
         if colors is not None:
             table = tx.check_colors(colors, n_ids, "colors")
@@ -353,12 +424,12 @@ class LabelVolumeVisual(Visual):
                 break
 
         # geometry textures
-        self._index_tex.set_data(tx.pack_rgb8(index))
-        blocks = tx.block_segments(index)
+        self._index_tex.set_data(prepared.packed)
+        blocks = prepared.blocks
         self._blocks = blocks
-        self._uniform_levels = tx.uniform_run_levels(blocks.uniform)
+        self._uniform_levels = prepared.uniform_levels
         self._block_rgba = np.zeros(blocks.shape + (4,), np.uint8)
-        self._block_rgba[..., :3] = tx.pack_rgb8(blocks.uniform)
+        self._block_rgba[..., :3] = prepared.block_rgb
         # block runs / skipping pay off only where blocks are empty or single-id
         # (geometry) or fully transparent (colours, see _upload_table): they cost
         # two fetches per sample
