@@ -33,7 +33,9 @@ returns a handle whose colours go to the user's layer itself through
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import threading
 import time
 import weakref
 from collections.abc import Mapping
@@ -51,7 +53,17 @@ from ..render.visual import PreparedGeometry, prepare_geometry
 from . import _private
 from .colors import apply_segment_colors
 
-__all__ = ["MODES", "PuzzleLabels", "PuzzleVolume", "add_puzzle_volume"]
+__all__ = [
+    "MODES",
+    "PendingPuzzleVolume",
+    "PreparedVolume",
+    "PuzzleLabels",
+    "PuzzleVolume",
+    "add_prepared_puzzle_volume",
+    "add_puzzle_volume",
+    "add_puzzle_volume_async",
+    "prepare_puzzle_volume",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -719,6 +731,41 @@ def _copy_layer_kwargs(layer: Labels) -> dict[str, Any]:
     )
 
 
+def _check_call(
+    viewer: Any, labels_layer: Labels, mode: str, level: int | None, opacity_unit: str | float
+) -> tuple[str, int | None, str | float]:
+    if not isinstance(labels_layer, Labels):
+        raise ValueError(f"labels_layer must be a napari Labels layer, got {type(labels_layer).__name__}")
+    layers = getattr(viewer, "layers", None)
+    if layers is None or labels_layer not in layers:
+        raise ValueError("labels_layer must be a layer of viewer (add it with viewer.add_labels first)")
+    if isinstance(labels_layer, PuzzleLabels):
+        raise ValueError("labels_layer is already a puzzle volume")
+    return (
+        v.as_choice(mode, "mode", MODES),
+        v.as_optional_int(level, "level", low=0),
+        _check_opacity_unit(opacity_unit),
+    )
+
+
+def _existing_view(
+    viewer: Any, labels_layer: Labels, colors: Any, mode: str, level: int | None, opacity_unit: str | float
+) -> PuzzleVolume | None:
+    """The live view of ``labels_layer`` in ``viewer``, updated to the arguments; None if none."""
+    existing = _VIEWS.get(labels_layer)
+    if existing is None or existing._removed or existing._viewer is not viewer:
+        return None
+    # one view per layer: a second call returns it (so one remove() restores the layer)
+    if colors is not None:
+        parsed = _colors_argument(colors, labels_layer, existing.dense)
+        if parsed is not None:
+            existing.set_colors(*parsed)
+    existing.mode = mode
+    existing.level = level
+    existing.opacity_unit = opacity_unit
+    return existing
+
+
 def add_puzzle_volume(
     viewer: Any,
     labels_layer: Labels,
@@ -804,48 +851,65 @@ def add_puzzle_volume(
     >>> viewer = napari.Viewer(ndisplay=3)  # doctest: +SKIP
     >>> pv = add_puzzle_volume(viewer, viewer.add_labels(vol), colors={7: "red"})  # doctest: +SKIP
     """
-    if not isinstance(labels_layer, Labels):
-        raise ValueError(f"labels_layer must be a napari Labels layer, got {type(labels_layer).__name__}")
-    layers = getattr(viewer, "layers", None)
-    if layers is None or labels_layer not in layers:
-        raise ValueError("labels_layer must be a layer of viewer (add it with viewer.add_labels first)")
-    if isinstance(labels_layer, PuzzleLabels):
-        raise ValueError("labels_layer is already a puzzle volume")
-    mode = v.as_choice(mode, "mode", MODES)
-    level = v.as_optional_int(level, "level", low=0)
-    opacity_unit = _check_opacity_unit(opacity_unit)
-    existing = _VIEWS.get(labels_layer)
-    if existing is not None and not existing._removed and existing._viewer is viewer:
-        # one view per layer: a second call returns it (so one remove() restores the layer)
-        if colors is not None:
-            parsed = _colors_argument(colors, labels_layer, existing.dense)
-            if parsed is not None:
-                existing.set_colors(*parsed)
-        existing.mode = mode
-        existing.level = level
-        existing.opacity_unit = opacity_unit
+    mode, level, opacity_unit = _check_call(viewer, labels_layer, mode, level, opacity_unit)
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit)
+    if existing is not None:
         return existing
 
-    reason = None
-    try:
-        _private.register_layer_visual(PuzzleLabels, _private.custom_3d_labels_vispy_layer())
-    except (_private.PrivateAPIError, ImportError, AttributeError, TypeError) as exc:
-        reason = f"napari's private rendering API is not usable ({exc})"
-    probe = reason
-    if probe is None:
-        if labels_layer.multiscale:
-            probe = "multiscale data"
-        elif labels_layer.ndim != 3:
-            probe = f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
-        elif max(np.shape(labels_layer.data)) > MAX_3D_EXTENT:
-            probe = f"an axis is longer than {MAX_3D_EXTENT} voxels: {np.shape(labels_layer.data)}"
+    probe = _probe(labels_layer)
     dense = None
     if probe is None:
         t0 = time.perf_counter()
         dense = dense_index(np.asarray(labels_layer.data))
         logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, time.perf_counter() - t0)
-        if dense.n > MAX_DENSE_ID:
-            probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
+    return _attach(
+        viewer,
+        labels_layer,
+        probe,
+        dense,
+        colors=colors,
+        mode=mode,
+        level=level,
+        opacity_unit=opacity_unit,
+        build_pyramid=build_pyramid,
+    )
+
+
+def _probe(labels_layer: Labels) -> str | None:
+    """Why the custom visual cannot show ``labels_layer`` (before its dense index), or None."""
+    try:
+        _private.register_layer_visual(PuzzleLabels, _private.custom_3d_labels_vispy_layer())
+    except (_private.PrivateAPIError, ImportError, AttributeError, TypeError) as exc:
+        return f"napari's private rendering API is not usable ({exc})"
+    if labels_layer.multiscale:
+        return "multiscale data"
+    if labels_layer.ndim != 3:
+        return f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
+    if max(np.shape(labels_layer.data)) > MAX_3D_EXTENT:
+        return f"an axis is longer than {MAX_3D_EXTENT} voxels: {np.shape(labels_layer.data)}"
+    return None
+
+
+def _attach(
+    viewer: Any,
+    labels_layer: Labels,
+    probe: str | None,
+    dense: DenseLabels | None,
+    *,
+    colors: Any,
+    mode: str,
+    level: int | None,
+    opacity_unit: str | float,
+    build_pyramid: bool,
+    pyramid: MixturePyramid | None = None,
+    prepared: PreparedGeometry | None = None,
+) -> PuzzleVolume:
+    """Insert the puzzle layer (or make the fallback handle) from a dense index built before."""
+    layers = viewer.layers
+    if probe is None and dense is not None and dense.n > MAX_DENSE_ID:
+        probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
+    if probe is not None:
+        dense = None
     parsed = _colors_argument(colors, labels_layer, dense)
     ids, rgba = parsed if parsed is not None else (None, None)
     if probe is not None:
@@ -866,7 +930,8 @@ def add_puzzle_volume(
         puzzle_level=level,
         puzzle_opacity_unit=opacity_unit,
         build_pyramid=build_pyramid,
-        puzzle_pyramid=dense,
+        puzzle_pyramid=pyramid if pyramid is not None and pyramid.dense is dense else dense,
+        puzzle_prepared=prepared,
         **_copy_layer_kwargs(labels_layer),
     )
     handle = PuzzleVolume(viewer, labels_layer, puzzle, ids=ids, rgba=rgba, mode=mode, level=level)
@@ -874,3 +939,262 @@ def add_puzzle_volume(
     layers.insert(list(layers).index(labels_layer) + 1, puzzle)
     layers.selection.active = puzzle
     return handle
+
+
+class PendingPuzzleVolume:
+    """A puzzle view being prepared in a worker thread (see :func:`add_puzzle_volume_async`).
+
+    Attributes
+    ----------
+    handle : PuzzleVolume or None
+        The view, once it is shown (None before, and after a cancel or an error).
+    error : BaseException or None
+        Why the preparation failed (the user's layer is then unchanged).
+    """
+
+    def __init__(self, viewer: Any, labels_layer: Labels, kwargs: dict[str, Any], done: Any, failed: Any) -> None:
+        self._viewer = viewer
+        self._layer = labels_layer
+        self._data = labels_layer.data
+        self._kwargs = kwargs
+        self._done = done
+        self._failed = failed
+        self._cancel = threading.Event()
+        self.handle: PuzzleVolume | None = None
+        self.error: BaseException | None = None
+        self.worker: Any = None
+        self._finished = False
+        viewer.layers.events.removed.connect(self._on_removed)
+
+    @property
+    def pending(self) -> bool:
+        """True while the worker runs (neither shown, cancelled nor failed yet)."""
+        return not self._finished
+
+    @property
+    def cancelled(self) -> bool:
+        return self._cancel.is_set()
+
+    def cancel(self) -> None:
+        """Drop the preparation: the viewer stays as it is (idempotent; no effect once shown)."""
+        if self._finished:
+            return
+        self._cancel.set()
+        if self.worker is not None:
+            self.worker.quit()
+        self._finish()
+
+    # ------------------------------------------------------------- internals
+    def _finish(self) -> None:
+        if self._finished:
+            return
+        self._finished = True
+        with contextlib.suppress(Exception):
+            self._viewer.layers.events.removed.disconnect(self._on_removed)
+        if _PENDING.get(self._layer) is self:
+            del _PENDING[self._layer]
+
+    def _on_removed(self, event: Any = None) -> None:
+        if getattr(event, "value", None) is self._layer:
+            self.cancel()  # the layer is gone: nothing to show
+
+    def _stale(self) -> bool:
+        return self._cancel.is_set() or self._layer not in self._viewer.layers or self._layer.data is not self._data
+
+    def _prepare(self) -> Any:
+        """The worker: one yield per step (napari's progress bar), then the PreparedVolume."""
+        return (yield from _prepare_steps(self._data, self._kwargs["build_pyramid"], self._cancel))
+
+    def _on_returned(self, result: Any) -> None:
+        if self._finished or self._stale():
+            self._finish()
+            return
+        try:
+            self.handle = add_prepared_puzzle_volume(self._viewer, self._layer, result, **self._kwargs)
+        except Exception as exc:
+            self._on_error(exc)
+            return
+        self._finish()
+        if self._done is not None:
+            self._done(self.handle)
+
+    def _on_error(self, exc: BaseException) -> None:
+        if self._finished:
+            return
+        self.error = exc
+        self._finish()
+        if self._cancel.is_set():
+            return
+        logger.debug("puzzle view preparation failed", exc_info=exc)
+        from napari.utils.notifications import show_warning
+
+        show_warning(f"custom 3D renderer: preparing {self._layer.name!r} failed ({exc}); the layer is unchanged")
+        if self._failed is not None:
+            self._failed(exc)
+
+
+@dataclass
+class PreparedVolume:
+    """What :func:`prepare_puzzle_volume` computed for a label array (see there)."""
+
+    data: Any
+    dense: DenseLabels
+    pyramid: MixturePyramid | None
+    geometry: PreparedGeometry | None
+
+
+def _prepare_steps(data: Any, build_pyramid: bool, cancel: threading.Event | None = None) -> Any:
+    """Generator of :func:`prepare_puzzle_volume`: yields ``(stage, fraction)`` after each step."""
+    t0 = time.perf_counter()
+    dense = dense_index(np.asarray(data))
+    logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, time.perf_counter() - t0)
+    yield "dense index", 1 / 3
+    if dense.n > MAX_DENSE_ID or (cancel is not None and cancel.is_set()):
+        return PreparedVolume(data, dense, None, None)  # the fallback needs no more
+    pyramid = build_mixture_pyramid(dense) if build_pyramid else None
+    yield "mixture pyramid", 2 / 3
+    if cancel is not None and cancel.is_set():
+        return PreparedVolume(data, dense, None, None)
+    return PreparedVolume(data, dense, pyramid, prepare_geometry(dense.index))
+
+
+def prepare_puzzle_volume(data: Any, *, build_pyramid: bool = True, progress: Any = None) -> PreparedVolume:
+    """The heavy part of :func:`add_puzzle_volume`, for a worker thread (no napari, no GL).
+
+    Computes the dense index, the mixture pyramid (if ``build_pyramid``) and the node's
+    packed geometry of a 3D label array; ``progress(stage, fraction)`` is called after
+    each step (it may raise to stop). Hand the result to :func:`add_prepared_puzzle_volume`
+    in the main thread.
+    """
+    gen = _prepare_steps(data, build_pyramid)
+    try:
+        while True:
+            stage, fraction = next(gen)
+            if progress is not None:
+                progress(stage, fraction)
+    except StopIteration as stop:
+        return stop.value
+
+
+def add_prepared_puzzle_volume(
+    viewer: Any,
+    labels_layer: Labels,
+    prepared: PreparedVolume,
+    *,
+    colors: Any = None,
+    mode: str = "translucent",
+    level: int | None = None,
+    opacity_unit: str | float = "voxel",
+    build_pyramid: bool = True,
+) -> PuzzleVolume:
+    """:func:`add_puzzle_volume` from :func:`prepare_puzzle_volume` of ``labels_layer.data``.
+
+    The main-thread part only: the puzzle layer is inserted with everything precomputed.
+
+    Raises
+    ------
+    ValueError
+        As :func:`add_puzzle_volume`, and if ``prepared`` is not of the layer's current
+        data array (it was replaced meanwhile).
+    """
+    mode, level, opacity_unit = _check_call(viewer, labels_layer, mode, level, opacity_unit)
+    if not isinstance(prepared, PreparedVolume) or prepared.data is not labels_layer.data:
+        raise ValueError("prepared is not prepare_puzzle_volume() of the layer's current data")
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit)
+    if existing is not None:
+        return existing
+    return _attach(
+        viewer,
+        labels_layer,
+        _probe(labels_layer),
+        prepared.dense,
+        colors=colors,
+        mode=mode,
+        level=level,
+        opacity_unit=opacity_unit,
+        build_pyramid=build_pyramid,
+        pyramid=prepared.pyramid,
+        prepared=prepared.geometry,
+    )
+
+
+#: the preparations under way, per user layer
+_PENDING: weakref.WeakKeyDictionary[Labels, PendingPuzzleVolume] = weakref.WeakKeyDictionary()
+
+
+def add_puzzle_volume_async(
+    viewer: Any,
+    labels_layer: Labels,
+    *,
+    colors: Any = None,
+    mode: str = "translucent",
+    level: int | None = None,
+    opacity_unit: str | float = "voxel",
+    build_pyramid: bool = True,
+    done: Any = None,
+    failed: Any = None,
+) -> PendingPuzzleVolume:
+    """:func:`add_puzzle_volume` with the heavy preparation in a worker thread.
+
+    The dense index, the mixture pyramid and the node's packed geometry are computed in
+    a napari worker (with a napari progress bar); the user's layer stays shown meanwhile.
+    When they are ready, the main thread inserts the puzzle layer with all of it
+    precomputed, then calls ``done(handle)`` (a :class:`PuzzleVolume`, as
+    :func:`add_puzzle_volume` returns). :meth:`PendingPuzzleVolume.cancel`, removing
+    ``labels_layer`` or replacing its ``data`` meanwhile drops the result, leaving the
+    viewer as it was. An error becomes a napari warning notification and ``failed(exc)``;
+    the layer is unchanged. The fallback cases of :func:`add_puzzle_volume` are decided
+    as there (the handle then has a ``fallback_reason``). Without a Qt application the
+    preparation runs at once, in this thread.
+
+    Other parameters are those of :func:`add_puzzle_volume`; they are validated here.
+
+    Returns
+    -------
+    PendingPuzzleVolume
+        ``cancel()``, ``pending``, ``handle`` (once shown), ``error``. A second call for
+        a layer under preparation returns the same object.
+    """
+    mode, level, opacity_unit = _check_call(viewer, labels_layer, mode, level, opacity_unit)
+    if colors is not None:
+        _colors_argument(colors, labels_layer, None)  # invalid colours fail here, not in the worker
+    kwargs = dict(colors=colors, mode=mode, level=level, opacity_unit=opacity_unit, build_pyramid=build_pyramid)
+    under_way = _PENDING.get(labels_layer)
+    if under_way is not None and under_way.pending and under_way._viewer is viewer:
+        under_way._kwargs.update(kwargs)
+        return under_way
+    pending = PendingPuzzleVolume(viewer, labels_layer, kwargs, done, failed)
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit)
+    probe = None if existing is not None else _probe(labels_layer)
+    if existing is not None or probe is not None:  # nothing heavy to prepare
+        pending.handle = existing or _attach(viewer, labels_layer, probe, None, **kwargs)
+        pending._finish()
+        if done is not None:
+            done(pending.handle)
+        return pending
+    _PENDING[labels_layer] = pending
+    try:
+        from napari.qt.threading import create_worker
+        from qtpy.QtWidgets import QApplication
+    except ImportError:
+        create_worker = None
+    if create_worker is None or QApplication.instance() is None:
+        gen = pending._prepare()
+        try:
+            while True:
+                next(gen)
+        except StopIteration as stop:
+            pending._on_returned(stop.value)
+        except Exception as exc:
+            pending._on_error(exc)
+        return pending
+    worker = create_worker(
+        pending._prepare,
+        _start_thread=False,
+        _progress={"total": 3, "desc": f"Preparing the 3D view of {labels_layer.name}"},
+    )
+    worker.returned.connect(pending._on_returned)
+    worker.errored.connect(pending._on_error)
+    pending.worker = worker
+    worker.start()
+    return pending
