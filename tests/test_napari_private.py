@@ -207,3 +207,21 @@ def test_label_feature_row_is_the_row_napari_shows():
         status = layer.get_status((0, 0, k), view_direction=None, dims_displayed=[1, 2], world=True)
         assert f"a: {layer.features['a'].iloc[row]}" in status["value"]
     assert label_feature_row(layer, 5) is None
+
+
+def test_raw_to_displayed_is_where_napari_converts_slices():
+    from napari.layers import Labels
+
+    from napari_volume_puzzle._napari import _private
+
+    _private.check_raw_to_displayed()
+    # the placeholder mixin comes before Labels in the MRO, so its override is the one used
+    cls = type("Probe", (_private.Custom3DTexturePlaceholder, Labels), {"_custom_3d_draws": lambda self: True})
+    from napari.components import ViewerModel
+
+    viewer = ViewerModel(ndisplay=3)
+    layer = viewer.add_layer(cls(np.arange(1, 25, dtype=np.uint32).reshape(2, 3, 4)))
+    assert layer._custom_3d_placeholder and layer._data_view.shape == (2, 3, 4) and not layer._data_view.any()
+    layer._custom_3d_draws = lambda: False
+    layer._custom_3d_real_texture()
+    assert not layer._custom_3d_placeholder and layer._data_view.all()

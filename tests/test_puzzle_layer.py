@@ -631,3 +631,123 @@ def test_forced_level_blends_a_checkerboard(shown_viewer):
     assert coarse > 0.8  # every coarse voxel is half red, half blue
     pv.level = None
     assert mixed_fraction()[0] < 0.15
+
+
+# ------------------------------------------------------------- asynchronous attach
+def _wait_pending(qtbot, pending):
+    qtbot.waitUntil(lambda: not pending.pending, timeout=30000)
+
+
+def test_async_attach_gives_the_sync_node(shown_viewer, qtbot):
+    """Prepared in a worker, the node holds what the synchronous path gives it: the same
+    dense index, colour table, levels and pixels; the user's layer shows until then."""
+    from napari_volume_puzzle._napari import puzzle_layer as pl
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    colors = (SPARSE, np.array([RED, BLUE, GREEN], np.float32))
+    sync = pl.add_puzzle_volume(viewer, layer, colors=colors)
+    sync_pixels = canvas_pixels(viewer)
+    sync_node = _vispy_node(viewer, sync.layer)
+    sync_dense, sync_table, sync_levels = sync.dense, sync.layer.puzzle_table.copy(), sync_node.n_levels
+    sync.remove()
+    got = []
+    pending = pl.add_puzzle_volume_async(viewer, layer, colors=colors, done=got.append)
+    assert pending.pending and layer.visible and [ly.name for ly in viewer.layers] == [layer.name]
+    _wait_pending(qtbot, pending)
+    assert got == [pending.handle] and pending.error is None
+    handle = pending.handle
+    assert not layer.visible and handle.layer in viewer.layers
+    np.testing.assert_array_equal(handle.dense.index, sync_dense.index)
+    np.testing.assert_array_equal(handle.dense.ids, sync_dense.ids)
+    np.testing.assert_array_equal(handle.layer.puzzle_table, sync_table)
+    node = _vispy_node(viewer, handle.layer)
+    assert node.n_levels == sync_levels
+    np.testing.assert_array_equal(canvas_pixels(viewer), sync_pixels)
+    handle.remove()
+    assert layer.visible and len(viewer.layers) == 1
+
+
+def test_prepared_geometry_is_what_set_data_packs():
+    from napari_volume_puzzle.render import _textures as tx
+    from napari_volume_puzzle.render.mixture import dense_index
+    from napari_volume_puzzle.render.visual import prepare_geometry
+
+    index = dense_index(_boxes(SPARSE)).index
+    prepared = prepare_geometry(index)
+    assert prepared.index is index and prepared.n_ids == int(index.max())
+    np.testing.assert_array_equal(prepared.packed, tx.pack_rgb8(index))
+    blocks = tx.block_segments(index)
+    np.testing.assert_array_equal(prepared.blocks.uniform, blocks.uniform)
+    np.testing.assert_array_equal(prepared.blocks.ids, blocks.ids)
+    np.testing.assert_array_equal(prepared.block_rgb, tx.pack_rgb8(blocks.uniform))
+
+
+@pytest.mark.parametrize("how", ["cancel", "remove the layer", "new data"])
+def test_async_attach_dropped_leaves_the_viewer_unchanged(shown_viewer, qtbot, how):
+    from napari_volume_puzzle._napari import puzzle_layer as pl
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    before = [ly.name for ly in viewer.layers]
+    got = []
+    pending = pl.add_puzzle_volume_async(viewer, layer, done=got.append)
+    if how == "cancel":
+        pending.cancel()
+    elif how == "remove the layer":
+        viewer.layers.remove(layer)
+        before = []
+    else:
+        layer.data = _boxes(SPARSE) + 1
+    _wait_pending(qtbot, pending)
+    worker = pending.worker
+    qtbot.waitUntil(lambda: worker is None or not worker.is_running, timeout=30000)
+    qtbot.wait(50)  # a result that still arrives is dropped
+    assert got == [] and pending.handle is None
+    assert [ly.name for ly in viewer.layers] == before
+    if how != "remove the layer":
+        assert layer.visible and not any(isinstance(ly, pl.PuzzleLabels) for ly in viewer.layers)
+
+
+def test_async_attach_error_is_notified_and_the_layer_kept(shown_viewer, qtbot, monkeypatch):
+    from napari.utils.notifications import notification_manager
+
+    from napari_volume_puzzle._napari import puzzle_layer as pl
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+
+    def broken(*args, **kwargs):
+        raise ValueError("no index for you")
+
+    monkeypatch.setattr(pl, "dense_index", broken)
+    seen = []
+    notification_manager.notification_ready.connect(seen.append)
+    try:
+        failed = []
+        pending = pl.add_puzzle_volume_async(viewer, layer, failed=failed.append)
+        _wait_pending(qtbot, pending)
+    finally:
+        notification_manager.notification_ready.disconnect(seen.append)
+    assert pending.handle is None and isinstance(pending.error, ValueError) and failed == [pending.error]
+    assert any("no index for you" in str(n.message) for n in seen)
+    assert layer.visible and [ly.name for ly in viewer.layers] == [layer.name]
+
+
+def test_napari_builds_no_3d_texture_while_the_custom_node_draws(shown_viewer):
+    """napari's own 3D texture of the puzzle layer is a lazy placeholder; 2D is napari's."""
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data)
+    pv = vp.add_puzzle_volume(viewer, layer)
+    assert pv.layer._custom_3d_placeholder and not pv.layer._data_view.any()
+    viewer.dims.ndisplay = 2
+    assert not pv.layer._custom_3d_placeholder and pv.layer._data_view.any()
+    viewer.dims.ndisplay = 3
+    assert pv.layer._custom_3d_placeholder
+    pv.layer._pz_gl_failed = pv.layer._pz_disabled = "test"
+    pv.layer._custom_3d_real_texture()  # the custom node is given up: napari's texture is real
+    assert not pv.layer._custom_3d_placeholder and pv.layer._data_view.any()
+    pv.remove()

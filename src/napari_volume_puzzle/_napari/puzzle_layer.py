@@ -1191,10 +1191,13 @@ def add_puzzle_volume_async(
     worker = create_worker(
         pending._prepare,
         _start_thread=False,
+        _ignore_errors=True,  # errors become a warning notification (_on_error)
         _progress={"total": 3, "desc": f"Preparing the 3D view of {labels_layer.name}"},
     )
     worker.returned.connect(pending._on_returned)
     worker.errored.connect(pending._on_error)
+    # a RuntimeError ends a worker without `errored` (superqt takes it for a deleted Qt object)
+    worker.finished.connect(lambda: pending._on_error(RuntimeError("the preparation stopped unexpectedly")))
     pending.worker = worker
     worker.start()
     return pending
