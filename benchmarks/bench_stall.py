@@ -1,0 +1,239 @@
+"""Main-thread stalls of the custom 3D renderer: the longest event-loop gap while it comes and goes.
+
+A ``QTimer`` ticks every 10 ms on the main thread of a shown napari viewer; the longest
+time between two ticks is how long the viewer was frozen. vispy's draws (the GL frame
+itself, software rendering under Xvfb) are timed apart: each gap is also reported less
+the draw time inside it (``gap_no_gl``). Scenarios, each from a viewer holding only the
+label layer, in 3D:
+
+* ``attach sync``: ``add_puzzle_volume`` (the background pyramid included, until its
+  upload is drawn);
+* ``attach async``: ``add_puzzle_volume_async``, until the view is drawn;
+* ``widget on`` / ``widget off``: ticking and unticking the dock widget's "custom 3D
+  renderer" box;
+* ``remove``: ``PuzzleVolume.remove()`` of a shown view.
+
+The volume: the real connectomics labels at 512^3 (``benchmarks/realdata.py``; 2,523
+segments), or with ``--quick`` a 128^3 synthetic one. Figures are medians of
+``--repeats`` runs; the results JSON comes from ``_bench.Results``.
+
+    scripts/with-display.sh python benchmarks/bench_stall.py [--quick] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bench import Results, add_json_arguments, gl_info
+
+TICK_MS = 10
+
+
+class GapMeter:
+    """Longest gap between ticks of a 10 ms main-thread timer, with and without GL draws."""
+
+    def __init__(self, scene_canvas: Any) -> None:
+        from qtpy.QtCore import QTimer
+
+        self._timer = QTimer()
+        self._timer.setInterval(TICK_MS)
+        self._timer.timeout.connect(self._tick)
+        self._draws: list[tuple[float, float]] = []
+        self._draw_start: float | None = None
+        scene_canvas.events.draw.connect(self._draw_begin, position="first")
+        scene_canvas.events.draw.connect(self._draw_end, position="last")
+        self.frames = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.gap = 0.0
+        self.gap_no_gl = 0.0
+        self.gl = 0.0
+        self._last = time.perf_counter()
+        self._draws.clear()
+
+    def _draw_begin(self, event: Any = None) -> None:
+        self._draw_start = time.perf_counter()
+
+    def _draw_end(self, event: Any = None) -> None:
+        if self._draw_start is not None:
+            self._draws.append((self._draw_start, time.perf_counter()))
+            self._draw_start = None
+            self.frames += 1
+
+    def _tick(self) -> None:
+        now = time.perf_counter()
+        gap = now - self._last
+        inside = sum(min(b, now) - max(a, self._last) for a, b in self._draws if b > self._last and a < now)
+        self._draws = [d for d in self._draws if d[1] > now]
+        self.gap = max(self.gap, gap)
+        self.gap_no_gl = max(self.gap_no_gl, gap - inside)
+        self.gl = max(self.gl, inside)
+        self._last = now
+
+    def start(self) -> None:
+        self.reset()
+        self._timer.start()
+
+    def stop(self) -> None:
+        self._tick()
+        self._timer.stop()
+
+
+def run_until(cond: Any, timeout: float = 300.0) -> bool:
+    """Run the Qt event loop (the real one: the meter's timer ticks) until ``cond()``."""
+    from qtpy.QtCore import QEventLoop, QTimer
+
+    loop = QEventLoop()
+    t0 = time.perf_counter()
+    poll = QTimer()
+    poll.setInterval(5)
+    ok = [False]
+
+    def check() -> None:
+        if cond():
+            ok[0] = True
+            loop.quit()
+        elif time.perf_counter() - t0 > timeout:
+            loop.quit()
+
+    poll.timeout.connect(check)
+    poll.start()
+    loop.exec_()
+    poll.stop()
+    return ok[0]
+
+
+def measure(meter: GapMeter, canvas: Any, action: Any, ready: Any) -> dict[str, float]:
+    """Start the meter, run ``action`` from the event loop, wait for ``ready()`` and one frame after."""
+    from qtpy.QtCore import QTimer
+
+    meter.start()
+    t0 = time.perf_counter()
+    QTimer.singleShot(0, action)
+    if not run_until(ready):
+        raise SystemExit("bench_stall: timed out waiting for the scenario to finish")
+    frames = meter.frames
+    canvas.update()
+    run_until(lambda: meter.frames > frames, timeout=60)
+    meter.stop()
+    return {"gap": meter.gap, "gap_no_gl": meter.gap_no_gl, "gl": meter.gl, "total": time.perf_counter() - t0}
+
+
+def _volume(quick: bool) -> tuple[np.ndarray, str]:
+    if quick:
+        rng = np.random.default_rng(0)
+        coarse = rng.integers(1, 400, (16, 16, 16)).astype(np.uint32)
+        return np.kron(coarse, np.ones((8, 8, 8), np.uint32)), "128^3 synthetic, 399 segments"
+    import realdata
+
+    loaded = realdata.load()
+    if loaded is None:
+        raise SystemExit("bench_stall: the real volume is not built; run benchmarks/realdata.py first (or --quick)")
+    labels, _ = loaded
+    return labels, f"{'x'.join(map(str, labels.shape))} connectomics, {len(np.unique(labels)) - 1} segments"
+
+
+def run(quick: bool, repeats: int, res: Results) -> None:
+    import napari
+
+    from napari_volume_puzzle._napari import _private
+    from napari_volume_puzzle._napari.puzzle_layer import add_puzzle_volume, add_puzzle_volume_async
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
+
+    labels, what = _volume(quick)
+    viewer = napari.Viewer(ndisplay=3, show=True)
+    _private.resize_window(viewer, 800, 600)
+    canvas = _private.scene_canvas_of(viewer)
+    layer = viewer.add_labels(labels, name="labels")
+    meter = GapMeter(canvas)
+    run_until(lambda: meter.frames > 0 or canvas.update() or False, timeout=120)
+    res.params.update(quick=quick, repeats=repeats, volume=what, tick_ms=TICK_MS)
+    res.machine.update(gl_info())
+    figures: dict[str, list[dict[str, float]]] = {}
+
+    def record(name: str, fig: dict[str, float]) -> None:
+        figures.setdefault(name, []).append(fig)
+        print(
+            f"  {name:<14} gap {fig['gap']:7.3f} s  without GL {fig['gap_no_gl']:7.3f} s  "
+            f"GL {fig['gl']:6.3f} s  total {fig['total']:6.2f} s",
+            flush=True,
+        )
+
+    widget = VolumePuzzleWidget(viewer)
+    viewer.window.add_dock_widget(widget, name="Volume Puzzle")
+    viewer.layers.selection.active = layer
+    for rep in range(repeats):
+        print(f"repeat {rep + 1}/{repeats} ({what})", flush=True)
+        box: dict[str, Any] = {}
+
+        def attach_sync() -> None:
+            box["pv"] = add_puzzle_volume(viewer, layer)
+
+        record(
+            "attach sync",
+            measure(meter, canvas, attach_sync, lambda: "pv" in box and box["pv"].layer.puzzle_levels_ready),
+        )
+        record("remove", measure(meter, canvas, lambda: box.pop("pv").remove(), lambda: "pv" not in box))
+
+        def attach_async() -> None:
+            box["pending"] = add_puzzle_volume_async(viewer, layer)
+
+        record(
+            "attach async",
+            measure(meter, canvas, attach_async, lambda: "pending" in box and not box["pending"].pending),
+        )
+        box.pop("pending").handle.remove()
+        run_until(lambda: True)
+
+        record(
+            "widget on",
+            measure(
+                meter,
+                canvas,
+                lambda: widget.renderer_check.setChecked(True),
+                lambda: not widget.busy and widget._puzzle is not None,
+            ),
+        )
+        record(
+            "widget off",
+            measure(meter, canvas, lambda: widget.renderer_check.setChecked(False), lambda: widget._puzzle is None),
+        )
+    for name, figs in figures.items():
+        med = {k: statistics.median(f[k] for f in figs) for k in figs[0]}
+        res.add(
+            f"longest main-thread gap: {name}",
+            med["gap"],
+            note="median over repeats; GL draws inside the gap included",
+            gap_without_gl_s=med["gap_no_gl"],
+            gl_s=med["gl"],
+            total_s=med["total"],
+            all_gaps_s=[f["gap"] for f in figs],
+        )
+    widget.close()
+    viewer.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="a 128^3 synthetic volume instead of the real 512^3")
+    parser.add_argument("--repeats", type=int, default=3)
+    add_json_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    res = Results("bench_stall", extra_packages=("napari", "vispy"))
+    run(args.quick, args.repeats, res)
+    res.write(args)
+
+
+if __name__ == "__main__":
+    main()
