@@ -1,6 +1,6 @@
 # Public names of napari_volume_puzzle, resolved lazily by lazy_loader (see __init__.py).
 from . import auto, data, render, transfer
-from ._napari.puzzle_layer import PuzzleVolume, add_puzzle_volume
+from ._napari.puzzle_layer import PuzzleVolume, add_puzzle_volume, add_puzzle_volume_async
 from ._version import __version__
 from .auto.density import kde_grid
 from .auto.geodesic import geodesic_sigma
@@ -31,6 +31,7 @@ __all__ = [
     "TransferFunction2D",
     "__version__",
     "add_puzzle_volume",
+    "add_puzzle_volume_async",
     "auto",
     "auto_transfer_function",
     "data",

@@ -824,8 +824,11 @@ def add_puzzle_volume(
     new colours, mode and level applied). Edits of ``labels_layer`` (painting, fill,
     ``data_setitem``, a new ``data``) are followed; napari emits no event when the hidden
     layer undoes or redoes, so call :meth:`PuzzleVolume.rebuild` after ``labels_layer.undo()``
-    in a script (undo in the GUI acts on the puzzle layer, which follows it). The dense index and
-    pyramid are built once here, synchronously (timings are logged at INFO).
+    in a script (undo in the GUI acts on the puzzle layer, which follows it). The dense index is
+    built here, synchronously (timings are logged at INFO), and the pyramid too below
+    ``BACKGROUND_VOXELS`` voxels (above, in a worker: level 0 is drawn meanwhile);
+    :func:`add_puzzle_volume_async` does all the heavy work in a worker instead. While the
+    custom node draws, napari builds no 3D texture of its own for the puzzle layer.
 
     Examples
     --------
