@@ -47,7 +47,7 @@ from napari.layers import Labels
 from napari.utils.events import Event
 
 from .. import _validate as v
-from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, length_scale
+from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, SHADINGS, length_scale
 from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
 from ..render.visual import PreparedGeometry, prepare_geometry
 from . import _private
@@ -91,6 +91,12 @@ def _start_worker(fn: Any, *args: Any, done: Any) -> bool:
     worker.errored.connect(lambda exc: logger.warning("mixture pyramid build failed: %s", exc))
     worker.start()
     return True
+
+
+def _check_outline(value: Any, name: str = "outline") -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def _check_opacity_unit(value: Any) -> str | float:
@@ -145,13 +151,7 @@ def _colors_argument(
 
 def _table_from(dense: DenseLabels, ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
     """``(n + 1, 4)`` float32 colour table over dense ids; unlisted segments transparent."""
-    table = np.zeros((dense.n + 1, 4), np.float32)
-    if ids.size:
-        d = dense.lookup(ids)
-        hit = d > 0
-        table[d[hit]] = rgba[hit]  # repeated ids: the later entry wins
-    table[0] = 0.0
-    return table
+    return dense.color_table(ids, rgba)  # the off-screen renderer builds the same table
 
 
 @dataclass
@@ -167,7 +167,8 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
     """A Labels layer drawn by the custom label-volume visual in 3D.
 
     Parameters are those of :class:`napari.layers.Labels`, plus the puzzle state
-    (keyword only): ``puzzle_mode``, ``puzzle_level``, ``build_pyramid`` and optionally
+    (keyword only): ``puzzle_mode``, ``puzzle_level``, ``puzzle_opacity_unit``,
+    ``puzzle_shading``, ``puzzle_outline``, ``build_pyramid`` and optionally
     ``puzzle_pyramid`` (a prebuilt :class:`~napari_volume_puzzle.render.mixture.MixturePyramid`
     or :class:`~napari_volume_puzzle.render.mixture.DenseLabels` of exactly ``data``).
 
@@ -184,6 +185,8 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         puzzle_mode: str = "translucent",
         puzzle_level: int | None = None,
         puzzle_opacity_unit: str | float = "voxel",
+        puzzle_shading: str = "none",
+        puzzle_outline: bool = False,
         build_pyramid: bool = True,
         puzzle_pyramid: MixturePyramid | DenseLabels | None = None,
         puzzle_prepared: PreparedGeometry | None = None,
@@ -200,6 +203,8 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_mode = v.as_choice(puzzle_mode, "puzzle_mode", MODES)
         self._pz_level = v.as_optional_int(puzzle_level, "puzzle_level", low=0)
         self._pz_opacity_unit = _check_opacity_unit(puzzle_opacity_unit)
+        self._pz_shading = v.as_choice(puzzle_shading, "puzzle_shading", SHADINGS)
+        self._pz_outline = _check_outline(puzzle_outline, "puzzle_outline")
         self._pz_build_pyramid = bool(build_pyramid)
         self._pz_dense: DenseLabels | None = None
         self._pz_levels: list | None = None
@@ -263,6 +268,27 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
     @puzzle_opacity_unit.setter
     def puzzle_opacity_unit(self, value: str | float) -> None:
         self._pz_opacity_unit = _check_opacity_unit(value)
+        self.events.custom_3d()
+
+    @property
+    def puzzle_shading(self) -> str:
+        """Translucent shading: ``"none"`` (flat colours) or ``"boundary"`` (each sample
+        lit by its segment's boundary normal); first hit always shades."""
+        return self._pz_shading
+
+    @puzzle_shading.setter
+    def puzzle_shading(self, value: str) -> None:
+        self._pz_shading = v.as_choice(value, "puzzle_shading", SHADINGS)
+        self.events.custom_3d()
+
+    @property
+    def puzzle_outline(self) -> bool:
+        """Darken samples next to another segment across a lateral axis (both modes)."""
+        return self._pz_outline
+
+    @puzzle_outline.setter
+    def puzzle_outline(self, value: bool) -> None:
+        self._pz_outline = _check_outline(value, "puzzle_outline")
         self.events.custom_3d()
 
     def _pz_length_scale(self) -> tuple[float, float, float]:
@@ -465,6 +491,8 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
                 level=self._pz_level,
                 length_scale=self._pz_length_scale(),
                 prepared=self._pz_take_prepared(index),
+                shading=self._pz_shading,
+                outline=self._pz_outline,
             )
             logger.info("label volume node for %s: %.3f s", index.shape, time.perf_counter() - t0)
             return _NodeState(node, self._pz_geometry, self._pz_table_gen)
@@ -477,6 +505,10 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             state.table = self._pz_table_gen
         if node.mode != self._pz_mode:
             node.mode = self._pz_mode
+        if node.shading != self._pz_shading:
+            node.shading = self._pz_shading
+        if node.outline != self._pz_outline:
+            node.outline = self._pz_outline
         if node.length_scale != self._pz_length_scale():
             node.length_scale = self._pz_length_scale()
         if node.level != self._pz_level:
@@ -587,6 +619,28 @@ class PuzzleVolume:
         self._mode = v.as_choice(value, "mode", MODES)
         if isinstance(self._layer, PuzzleLabels):
             self._layer.puzzle_mode = self._mode
+
+    @property
+    def shading(self) -> str:
+        """Translucent shading, ``"none"`` or ``"boundary"`` (see :func:`add_puzzle_volume`)."""
+        return self._layer.puzzle_shading if isinstance(self._layer, PuzzleLabels) else "none"
+
+    @shading.setter
+    def shading(self, value: str) -> None:
+        shading = v.as_choice(value, "shading", SHADINGS)
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer.puzzle_shading = shading
+
+    @property
+    def outline(self) -> bool:
+        """Segment outlines on or off (see :func:`add_puzzle_volume`)."""
+        return self._layer.puzzle_outline if isinstance(self._layer, PuzzleLabels) else False
+
+    @outline.setter
+    def outline(self, value: bool) -> None:
+        outline = _check_outline(value)
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer.puzzle_outline = outline
 
     @property
     def opacity_unit(self) -> str | float:
@@ -732,8 +786,14 @@ def _copy_layer_kwargs(layer: Labels) -> dict[str, Any]:
 
 
 def _check_call(
-    viewer: Any, labels_layer: Labels, mode: str, level: int | None, opacity_unit: str | float
-) -> tuple[str, int | None, str | float]:
+    viewer: Any,
+    labels_layer: Labels,
+    mode: str,
+    level: int | None,
+    opacity_unit: str | float,
+    shading: str = "none",
+    outline: Any = False,
+) -> tuple[str, int | None, str | float, str, Any]:
     if not isinstance(labels_layer, Labels):
         raise ValueError(f"labels_layer must be a napari Labels layer, got {type(labels_layer).__name__}")
     layers = getattr(viewer, "layers", None)
@@ -745,11 +805,20 @@ def _check_call(
         v.as_choice(mode, "mode", MODES),
         v.as_optional_int(level, "level", low=0),
         _check_opacity_unit(opacity_unit),
+        v.as_choice(shading, "shading", SHADINGS),
+        _check_outline(outline),
     )
 
 
 def _existing_view(
-    viewer: Any, labels_layer: Labels, colors: Any, mode: str, level: int | None, opacity_unit: str | float
+    viewer: Any,
+    labels_layer: Labels,
+    colors: Any,
+    mode: str,
+    level: int | None,
+    opacity_unit: str | float,
+    shading: str = "none",
+    outline: Any = False,
 ) -> PuzzleVolume | None:
     """The live view of ``labels_layer`` in ``viewer``, updated to the arguments; None if none."""
     existing = _VIEWS.get(labels_layer)
@@ -763,6 +832,8 @@ def _existing_view(
     existing.mode = mode
     existing.level = level
     existing.opacity_unit = opacity_unit
+    existing.shading = shading
+    existing.outline = outline
     return existing
 
 
@@ -774,6 +845,8 @@ def add_puzzle_volume(
     mode: str = "translucent",
     level: int | None = None,
     opacity_unit: str | float = "voxel",
+    shading: str = "none",
+    outline: bool = False,
     build_pyramid: bool = True,
 ) -> PuzzleVolume:
     """Show a napari Labels layer with the custom label-volume visual, kept in sync.
@@ -802,6 +875,12 @@ def add_puzzle_volume(
         shape), so that the same opacities read alike at 128^3 and 512^3. A number:
         ``T`` itself, a physical thickness in the layer's scale units (anisotropic
         voxels are accounted for).
+    shading : {"none", "boundary"}
+        Translucent mode: flat colours (default), or each sample lit by a headlight on
+        the boundary normal of its own segment (the gradient of the segment's indicator
+        field), which brings out the segments' 3D shape. First-hit mode always shades.
+    outline : bool
+        Darken samples next to another segment across a lateral axis (both modes).
     build_pyramid : bool
         Build the label-mixture levels (better zoomed-out views, about ``3k/16``
         bytes per voxel more); False draws level 0 only.
@@ -854,8 +933,10 @@ def add_puzzle_volume(
     >>> viewer = napari.Viewer(ndisplay=3)  # doctest: +SKIP
     >>> pv = add_puzzle_volume(viewer, viewer.add_labels(vol), colors={7: "red"})  # doctest: +SKIP
     """
-    mode, level, opacity_unit = _check_call(viewer, labels_layer, mode, level, opacity_unit)
-    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit)
+    mode, level, opacity_unit, shading, outline = _check_call(
+        viewer, labels_layer, mode, level, opacity_unit, shading, outline
+    )
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit, shading, outline)
     if existing is not None:
         return existing
 
@@ -875,6 +956,8 @@ def add_puzzle_volume(
         level=level,
         opacity_unit=opacity_unit,
         build_pyramid=build_pyramid,
+        shading=shading,
+        outline=outline,
     )
 
 
@@ -904,6 +987,8 @@ def _attach(
     level: int | None,
     opacity_unit: str | float,
     build_pyramid: bool,
+    shading: str = "none",
+    outline: Any = False,
     pyramid: MixturePyramid | None = None,
     prepared: PreparedGeometry | None = None,
 ) -> PuzzleVolume:
@@ -932,6 +1017,8 @@ def _attach(
         puzzle_mode=mode,
         puzzle_level=level,
         puzzle_opacity_unit=opacity_unit,
+        puzzle_shading=shading,
+        puzzle_outline=outline,
         build_pyramid=build_pyramid,
         puzzle_pyramid=pyramid if pyramid is not None and pyramid.dense is dense else dense,
         puzzle_prepared=prepared,
@@ -1089,6 +1176,8 @@ def add_prepared_puzzle_volume(
     level: int | None = None,
     opacity_unit: str | float = "voxel",
     build_pyramid: bool = True,
+    shading: str = "none",
+    outline: Any = False,
 ) -> PuzzleVolume:
     """:func:`add_puzzle_volume` from :func:`prepare_puzzle_volume` of ``labels_layer.data``.
 
@@ -1100,10 +1189,12 @@ def add_prepared_puzzle_volume(
         As :func:`add_puzzle_volume`, and if ``prepared`` is not of the layer's current
         data array (it was replaced meanwhile).
     """
-    mode, level, opacity_unit = _check_call(viewer, labels_layer, mode, level, opacity_unit)
+    mode, level, opacity_unit, shading, outline = _check_call(
+        viewer, labels_layer, mode, level, opacity_unit, shading, outline
+    )
     if not isinstance(prepared, PreparedVolume) or prepared.data is not labels_layer.data:
         raise ValueError("prepared is not prepare_puzzle_volume() of the layer's current data")
-    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit)
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit, shading, outline)
     if existing is not None:
         return existing
     return _attach(
@@ -1116,6 +1207,8 @@ def add_prepared_puzzle_volume(
         level=level,
         opacity_unit=opacity_unit,
         build_pyramid=build_pyramid,
+        shading=shading,
+        outline=outline,
         pyramid=prepared.pyramid,
         prepared=prepared.geometry,
     )
@@ -1134,6 +1227,8 @@ def add_puzzle_volume_async(
     level: int | None = None,
     opacity_unit: str | float = "voxel",
     build_pyramid: bool = True,
+    shading: str = "none",
+    outline: Any = False,
     done: Any = None,
     failed: Any = None,
 ) -> PendingPuzzleVolume:
@@ -1158,16 +1253,26 @@ def add_puzzle_volume_async(
         ``cancel()``, ``pending``, ``handle`` (once shown), ``error``. A second call for
         a layer under preparation returns the same object.
     """
-    mode, level, opacity_unit = _check_call(viewer, labels_layer, mode, level, opacity_unit)
+    mode, level, opacity_unit, shading, outline = _check_call(
+        viewer, labels_layer, mode, level, opacity_unit, shading, outline
+    )
     if colors is not None:
         _colors_argument(colors, labels_layer, None)  # invalid colours fail here, not in the worker
-    kwargs = dict(colors=colors, mode=mode, level=level, opacity_unit=opacity_unit, build_pyramid=build_pyramid)
+    kwargs = dict(
+        colors=colors,
+        mode=mode,
+        level=level,
+        opacity_unit=opacity_unit,
+        build_pyramid=build_pyramid,
+        shading=shading,
+        outline=outline,
+    )
     under_way = _PENDING.get(labels_layer)
     if under_way is not None and under_way.pending and under_way._viewer is viewer:
         under_way._kwargs.update(kwargs)
         return under_way
     pending = PendingPuzzleVolume(viewer, labels_layer, kwargs, done, failed)
-    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit)
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit, shading, outline)
     probe = None if existing is not None else _probe(labels_layer)
     if existing is not None or probe is not None:  # nothing heavy to prepare
         pending.handle = existing or _attach(viewer, labels_layer, probe, None, **kwargs)
