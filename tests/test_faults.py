@@ -310,7 +310,6 @@ def test_texture_allocation_failure_falls_back_with_a_message(setup, qtbot, monk
         else:
             widget.renderer_check.setChecked(True)
             viewer.dims.ndisplay = 3
-        qtbot.waitUntil(lambda: not widget.busy, timeout=30000)
         qtbot.wait(200)
         # fell back: napari's own rendering of the user's layer shows the colours, with a warning
         assert not widget.renderer_check.isChecked()
@@ -335,7 +334,6 @@ def test_upload_failure_of_a_shown_view_gives_napari_its_node_back(setup, qtbot,
     n_layers = len(viewer.layers)
     viewer.dims.ndisplay = 3
     widget.renderer_check.setChecked(True)
-    qtbot.waitUntil(lambda: not widget.busy, timeout=30000)
     qtbot.wait(100)
     handle = widget._puzzle
     assert handle is not None and handle.gl_failure is None

@@ -380,9 +380,8 @@ def test_custom_renderer_checkbox_falls_back_on_failure(setup, qtbot, monkeypatc
     def broken(*args, **kwargs):
         raise RuntimeError("no GL for you")
 
-    monkeypatch.setattr(pl, "add_prepared_puzzle_volume", broken)
+    monkeypatch.setattr(pl, "add_puzzle_volume", broken)
     widget.renderer_check.setChecked(True)
-    qtbot.waitUntil(lambda: not widget.busy, timeout=30000)
     assert not widget.renderer_check.isChecked()
     assert widget.last_message[0] == "warning" and "no GL for you" in widget.last_message[1]
     widget.set_peak_opacity(0, 0.5)
@@ -394,8 +393,6 @@ def test_custom_renderer_checkbox(setup, qtbot):
     result = run_pca(widget, qtbot)
     n_layers = len(viewer.layers)
     widget.renderer_check.setChecked(True)
-    assert widget.busy and layer.visible and len(viewer.layers) == n_layers  # prepared in a worker
-    qtbot.waitUntil(lambda: not widget.busy, timeout=30000)
     if widget.renderer_check.isChecked():  # the custom visual is in use
         puzzle = widget._puzzle
         assert len(viewer.layers) == n_layers + 1 and widget.layer_combo.count() == 1

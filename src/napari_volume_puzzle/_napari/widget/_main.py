@@ -118,10 +118,6 @@ class _ThreadRecords(logging.Handler):
             self.handleError(record)
 
 
-#: the name of the job that prepares the custom 3D renderer
-_RENDERER_JOB = "Custom 3D renderer"
-
-
 @dataclass
 class _Job:
     """One background job: its name, cancel flag and what it warned."""
@@ -131,8 +127,6 @@ class _Job:
     cancel: threading.Event = field(default_factory=threading.Event)
     warnings: list = field(default_factory=list)
     logged: list[str] = field(default_factory=list)
-    #: called (GUI thread) when the job ends without its result: cancelled or failed
-    undone: Callable[[], None] | None = None
 
 
 def _slider(value: int = 100, orientation: Any = Qt.Orientation.Horizontal) -> QSlider:
@@ -828,18 +822,16 @@ class VolumePuzzleWidget(QWidget):
         done: Callable[[Any], None],
         what: str,
         kept: str = "the previous result and colours are kept",
-        undone: Callable[[], None] | None = None,
     ) -> None:
         """Run ``job(progress)`` in a worker thread, then ``done(value)`` in the GUI thread.
 
         ``progress(stage, fraction)`` moves the progress bar; after :meth:`cancel` it raises
         :class:`_Cancelled`, so the job stops at its next stage boundary, and a value that
-        still arrives is dropped. ``kept`` says what a cancel leaves as it was; ``undone()``
-        runs when the job ends without ``done``: cancelled or failed.
+        still arrives is dropped. ``kept`` says what a cancel leaves as it was.
         """
         from napari.qt.threading import thread_worker
 
-        state = _Job(what, kept, undone=undone)
+        state = _Job(what, kept)
 
         def progress(stage: str, fraction: float) -> None:
             if state.cancel.is_set():
@@ -881,8 +873,6 @@ class VolumePuzzleWidget(QWidget):
                 return
             if not self._closed:
                 self._show_warnings(state.warnings, state.logged)
-                if state.undone is not None:
-                    state.undone()
             self._on_worker_error(what, exc)
 
         worker = thread_worker(recorded, ignore_errors=True, start_thread=False)()
@@ -914,8 +904,6 @@ class VolumePuzzleWidget(QWidget):
         self._status(f"cancelling {job.what}: it stops at the end of the current stage")
 
     def _on_cancelled(self, job: _Job) -> None:
-        if job.undone is not None:
-            job.undone()
         self._pending_recompute = False
         self.progress.setValue(0)
         self.progress.setFormat("cancelled")
@@ -1622,10 +1610,6 @@ class VolumePuzzleWidget(QWidget):
 
     def _on_renderer_toggled(self, on: bool) -> None:
         if not on:
-            job = self._job
-            if job is not None and job.what == _RENDERER_JOB and not job.cancel.is_set():
-                self.cancel()  # still preparing: the layer was never replaced
-                return
             self._drop_puzzle()
             if self._colors is not None:
                 self._apply_colors(*self._colors)
@@ -1634,34 +1618,10 @@ class VolumePuzzleWidget(QWidget):
             self._notify("warning", "custom 3D renderer: no Labels layer selected")
             self._uncheck_renderer()
             return
-        if self._busy_refuse():
-            self._uncheck_renderer()
-            return
-        # the dense index, mixture pyramid and packed textures are made in a worker; the
-        # user's layer stays shown until the puzzle layer is inserted with all of them
-        from ..puzzle_layer import prepare_puzzle_volume
-
-        layer = self._layer
-        data = layer.data
-        self._start(
-            lambda progress: prepare_puzzle_volume(data, progress=progress),
-            lambda prepared: self._show_puzzle(layer, prepared),
-            _RENDERER_JOB,
-            kept="the layer is shown as before",
-            undone=self._uncheck_renderer,
-        )
-
-    def _show_puzzle(self, layer: Any, prepared: Any) -> None:
-        """The renderer job is done (GUI thread): insert the view, unless things moved on."""
-        if not self.renderer_check.isChecked() or layer is not self._layer or layer.data is not prepared.data:
-            logger.info("custom 3D renderer: the layer or its data changed meanwhile; preparation dropped")
-            if layer is self._layer and self.renderer_check.isChecked():
-                self._uncheck_renderer()
-            return
         try:
-            from ..puzzle_layer import add_prepared_puzzle_volume
+            from ..puzzle_layer import add_puzzle_volume
 
-            handle = add_prepared_puzzle_volume(self.viewer, layer, prepared, colors=self._colors)
+            handle = add_puzzle_volume(self.viewer, self._layer, colors=self._colors)
         except Exception as exc:
             logger.debug("custom renderer unavailable", exc_info=True)
             self._notify("warning", f"custom 3D renderer unavailable ({exc}); using napari's Labels rendering")
