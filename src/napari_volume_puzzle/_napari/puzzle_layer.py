@@ -33,7 +33,9 @@ returns a handle whose colours go to the user's layer itself through
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import threading
 import time
 import weakref
 from collections.abc import Mapping
@@ -47,10 +49,21 @@ from napari.utils.events import Event
 from .. import _validate as v
 from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, SHADINGS, length_scale
 from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
+from ..render.visual import PreparedGeometry, prepare_geometry
 from . import _private
 from .colors import apply_segment_colors
 
-__all__ = ["MODES", "PuzzleLabels", "PuzzleVolume", "add_puzzle_volume"]
+__all__ = [
+    "MODES",
+    "PendingPuzzleVolume",
+    "PreparedVolume",
+    "PuzzleLabels",
+    "PuzzleVolume",
+    "add_prepared_puzzle_volume",
+    "add_puzzle_volume",
+    "add_puzzle_volume_async",
+    "prepare_puzzle_volume",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -150,7 +163,7 @@ class _NodeState:
     table: int
 
 
-class PuzzleLabels(_private.LabelsTypeString, Labels):
+class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholder, Labels):
     """A Labels layer drawn by the custom label-volume visual in 3D.
 
     Parameters are those of :class:`napari.layers.Labels`, plus the puzzle state
@@ -176,8 +189,13 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         puzzle_outline: bool = False,
         build_pyramid: bool = True,
         puzzle_pyramid: MixturePyramid | DenseLabels | None = None,
+        puzzle_prepared: PreparedGeometry | None = None,
         **kwargs: Any,
     ) -> None:
+        # set before napari's first slice: _raw_to_displayed reads them
+        self._pz_disabled: str | None = None
+        self._pz_gl_failed: str | None = None  # sticky: a GL failure is not retried
+        self._pz_prepared: PreparedGeometry | None = None
         super().__init__(data, **kwargs)
         # custom_3d: the node must be brought up to date; custom_3d_failed(reason=...): the
         # GL side could not build or update it, napari's own rendering took over
@@ -193,8 +211,6 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_geometry = 0  # generation of dense index + levels
         self._pz_table_gen = 0
         self._pz_stale = True
-        self._pz_disabled: str | None = None
-        self._pz_gl_failed: str | None = None  # sticky: a GL failure is not retried
         self._pz_ids = np.zeros(0, np.uint64)
         self._pz_rgba = np.zeros((0, 4), np.float32)
         self._pz_table = np.zeros((1, 4), np.float32)
@@ -205,10 +221,16 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
                     "puzzle_pyramid must be a MixturePyramid or DenseLabels of data "
                     f"(shape {tuple(np.shape(self.data))})"
                 )
+        if puzzle_prepared is not None and (
+            puzzle_pyramid is None
+            or not isinstance(puzzle_prepared, PreparedGeometry)
+            or puzzle_prepared.index is not given.index
+        ):
+            raise ValueError("puzzle_prepared must be prepare_geometry() of puzzle_pyramid's dense index")
         if isinstance(puzzle_pyramid, MixturePyramid):
-            self._pz_adopt(puzzle_pyramid.dense, list(puzzle_pyramid.levels))
+            self._pz_adopt(puzzle_pyramid.dense, list(puzzle_pyramid.levels), puzzle_prepared)
         elif isinstance(puzzle_pyramid, DenseLabels):
-            self._pz_adopt(puzzle_pyramid, None if self._pz_build_pyramid else [])
+            self._pz_adopt(puzzle_pyramid, None if self._pz_build_pyramid else [], puzzle_prepared)
         self.events.data.connect(self._pz_invalidate)
         self.events.scale.connect(lambda event=None: self.events.custom_3d())  # the opacity unit
         # napari emits `paint` before it writes an unblocked edit (data_setitem) and after
@@ -301,6 +323,10 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         view.setflags(write=False)
         return view
 
+    def _custom_3d_draws(self) -> bool:
+        """Whether the custom node draws the 3D view (napari's own texture is then a placeholder)."""
+        return self._pz_disabled is None and self._pz_gl_failed is None
+
     def _pz_mark_stale(self, event: Any = None) -> None:
         self._pz_stale = True
 
@@ -318,15 +344,22 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         super().redo()
         self._pz_invalidate()
 
-    def _pz_adopt(self, dense: DenseLabels, levels: list | None) -> None:
-        """Use ``dense`` (and ``levels``; None: build the pyramid, in the background if big)."""
+    def _pz_adopt(self, dense: DenseLabels, levels: list | None, prepared: PreparedGeometry | None = None) -> None:
+        """Use ``dense`` (and ``levels``; None: build the pyramid, in the background if big).
+
+        ``prepared``: :func:`~napari_volume_puzzle.render.visual.prepare_geometry` of
+        ``dense.index``, handed to the node instead of packing on the GL thread.
+        """
         background = (
             levels is None
             and dense.index.size >= BACKGROUND_VOXELS
-            and _start_worker(self._pz_pyramid_levels, dense, done=lambda result: self._pz_pyramid_done(dense, result))
+            and _start_worker(
+                self._pz_pyramid_levels, dense, True, done=lambda result: self._pz_pyramid_done(dense, *result)
+            )
         )
         if levels is None and not background:
-            levels = self._pz_pyramid_levels(dense)
+            levels, _ = self._pz_pyramid_levels(dense)
+        self._pz_prepared = prepared if prepared is not None and prepared.index is dense.index else None
         self._pz_dense = dense
         self._pz_levels = levels or []  # level 0 only until a background pyramid is done
         self._pz_geometry += 1
@@ -334,17 +367,20 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
         self._pz_remap()
 
     @staticmethod
-    def _pz_pyramid_levels(dense: DenseLabels) -> list:
+    def _pz_pyramid_levels(dense: DenseLabels, prepare: bool = False) -> tuple[list, PreparedGeometry | None]:
+        """The pyramid's levels (and, if ``prepare``, the node's geometry for the upload with them)."""
         t0 = time.perf_counter()
         levels = list(build_mixture_pyramid(dense).levels)
         logger.info("mixture pyramid of %s: %.3f s", dense.index.shape, time.perf_counter() - t0)
-        return levels
+        return levels, prepare_geometry(dense.index) if prepare else None
 
-    def _pz_pyramid_done(self, dense: DenseLabels, levels: list) -> None:
+    def _pz_pyramid_done(self, dense: DenseLabels, levels: list, prepared: PreparedGeometry | None = None) -> None:
         """A background pyramid is ready (main thread); dropped if the data changed meanwhile."""
         if self._pz_dense is not dense or self._pz_stale:
             return
         self._pz_levels = levels
+        if prepared is not None:
+            self._pz_prepared = prepared
         self._pz_geometry += 1
         self.events.custom_3d()
 
@@ -390,6 +426,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             self._pz_stale = False
             self._pz_dense = None
             apply_segment_colors(self, self._pz_ids, self._pz_rgba)
+            self._custom_3d_real_texture()
             return
         self._pz_disabled = None
         self._pz_adopt(dense, None if self._pz_build_pyramid else [])
@@ -429,8 +466,14 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             self._pz_dense = None
             self._pz_levels = None
             apply_segment_colors(self, self._pz_ids, self._pz_rgba)
+            self._custom_3d_real_texture()
             self.events.custom_3d_failed(reason=reason)
             return None
+
+    def _pz_take_prepared(self, index: np.ndarray) -> PreparedGeometry | None:
+        """The precomputed geometry of ``index`` if there is one (used once: it is big)."""
+        prepared, self._pz_prepared = self._pz_prepared, None
+        return prepared if prepared is not None and prepared.index is index else None
 
     def _pz_sync_node(self, state: _NodeState | None) -> _NodeState:
         assert self._pz_dense is not None
@@ -447,6 +490,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
                 mode=self._pz_mode,
                 level=self._pz_level,
                 length_scale=self._pz_length_scale(),
+                prepared=self._pz_take_prepared(index),
                 shading=self._pz_shading,
                 outline=self._pz_outline,
             )
@@ -454,7 +498,7 @@ class PuzzleLabels(_private.LabelsTypeString, Labels):
             return _NodeState(node, self._pz_geometry, self._pz_table_gen)
         node = state.node
         if state.geometry != self._pz_geometry:
-            node.set_data(index, levels=levels, colors=self._pz_table)
+            node.set_data(index, levels=levels, colors=self._pz_table, prepared=self._pz_take_prepared(index))
             state.geometry, state.table = self._pz_geometry, self._pz_table_gen
         elif state.table != self._pz_table_gen:
             node.set_colors(self._pz_table)
@@ -671,8 +715,10 @@ class PuzzleVolume:
             source.events.labels_update.disconnect(self._on_source_written)
             if self._layer in self._viewer.layers:
                 self._viewer.layers.remove(self._layer)
+            # showing the layer again re-slices it (napari refreshes a layer that becomes
+            # visible), which also shows what was painted through the puzzle layer; a layer
+            # that stays hidden is re-sliced when it is shown
             source.visible = self._source_visible
-            source.refresh()  # the shared array may have been painted through the puzzle layer
             if source in self._viewer.layers:
                 try:
                     self._viewer.layers.selection.active = source
@@ -737,6 +783,58 @@ def _copy_layer_kwargs(layer: Labels) -> dict[str, Any]:
         metadata=dict(layer.metadata),
         features=layer.features,
     )
+
+
+def _check_call(
+    viewer: Any,
+    labels_layer: Labels,
+    mode: str,
+    level: int | None,
+    opacity_unit: str | float,
+    shading: str = "none",
+    outline: Any = False,
+) -> tuple[str, int | None, str | float, str, Any]:
+    if not isinstance(labels_layer, Labels):
+        raise ValueError(f"labels_layer must be a napari Labels layer, got {type(labels_layer).__name__}")
+    layers = getattr(viewer, "layers", None)
+    if layers is None or labels_layer not in layers:
+        raise ValueError("labels_layer must be a layer of viewer (add it with viewer.add_labels first)")
+    if isinstance(labels_layer, PuzzleLabels):
+        raise ValueError("labels_layer is already a puzzle volume")
+    return (
+        v.as_choice(mode, "mode", MODES),
+        v.as_optional_int(level, "level", low=0),
+        _check_opacity_unit(opacity_unit),
+        v.as_choice(shading, "shading", SHADINGS),
+        _check_outline(outline),
+    )
+
+
+def _existing_view(
+    viewer: Any,
+    labels_layer: Labels,
+    colors: Any,
+    mode: str,
+    level: int | None,
+    opacity_unit: str | float,
+    shading: str = "none",
+    outline: Any = False,
+) -> PuzzleVolume | None:
+    """The live view of ``labels_layer`` in ``viewer``, updated to the arguments; None if none."""
+    existing = _VIEWS.get(labels_layer)
+    if existing is None or existing._removed or existing._viewer is not viewer:
+        return None
+    # one view per layer: a second call returns it (so one remove() restores the layer)
+    if colors is not None:
+        parsed = _colors_argument(colors, labels_layer, existing.dense)
+        if parsed is not None:
+            existing.set_colors(*parsed)
+    existing.mode = mode
+    existing.level = level
+    existing.opacity_unit = opacity_unit
+    existing.shading = shading
+    existing.outline = outline
+    return existing
 
 
 def add_puzzle_volume(
@@ -805,8 +903,11 @@ def add_puzzle_volume(
     new colours, mode and level applied). Edits of ``labels_layer`` (painting, fill,
     ``data_setitem``, a new ``data``) are followed; napari emits no event when the hidden
     layer undoes or redoes, so call :meth:`PuzzleVolume.rebuild` after ``labels_layer.undo()``
-    in a script (undo in the GUI acts on the puzzle layer, which follows it). The dense index and
-    pyramid are built once here, synchronously (timings are logged at INFO).
+    in a script (undo in the GUI acts on the puzzle layer, which follows it). The dense index is
+    built here, synchronously (timings are logged at INFO), and the pyramid too below
+    ``BACKGROUND_VOXELS`` voxels (above, in a worker: level 0 is drawn meanwhile);
+    :func:`add_puzzle_volume_async` does all the heavy work in a worker instead. While the
+    custom node draws, napari builds no 3D texture of its own for the puzzle layer.
 
     Examples
     --------
@@ -832,52 +933,71 @@ def add_puzzle_volume(
     >>> viewer = napari.Viewer(ndisplay=3)  # doctest: +SKIP
     >>> pv = add_puzzle_volume(viewer, viewer.add_labels(vol), colors={7: "red"})  # doctest: +SKIP
     """
-    if not isinstance(labels_layer, Labels):
-        raise ValueError(f"labels_layer must be a napari Labels layer, got {type(labels_layer).__name__}")
-    layers = getattr(viewer, "layers", None)
-    if layers is None or labels_layer not in layers:
-        raise ValueError("labels_layer must be a layer of viewer (add it with viewer.add_labels first)")
-    if isinstance(labels_layer, PuzzleLabels):
-        raise ValueError("labels_layer is already a puzzle volume")
-    mode = v.as_choice(mode, "mode", MODES)
-    level = v.as_optional_int(level, "level", low=0)
-    opacity_unit = _check_opacity_unit(opacity_unit)
-    shading = v.as_choice(shading, "shading", SHADINGS)
-    outline = _check_outline(outline)
-    existing = _VIEWS.get(labels_layer)
-    if existing is not None and not existing._removed and existing._viewer is viewer:
-        # one view per layer: a second call returns it (so one remove() restores the layer)
-        if colors is not None:
-            parsed = _colors_argument(colors, labels_layer, existing.dense)
-            if parsed is not None:
-                existing.set_colors(*parsed)
-        existing.mode = mode
-        existing.level = level
-        existing.opacity_unit = opacity_unit
-        existing.shading = shading
-        existing.outline = outline
+    mode, level, opacity_unit, shading, outline = _check_call(
+        viewer, labels_layer, mode, level, opacity_unit, shading, outline
+    )
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit, shading, outline)
+    if existing is not None:
         return existing
 
-    reason = None
-    try:
-        _private.register_layer_visual(PuzzleLabels, _private.custom_3d_labels_vispy_layer())
-    except (_private.PrivateAPIError, ImportError, AttributeError, TypeError) as exc:
-        reason = f"napari's private rendering API is not usable ({exc})"
-    probe = reason
-    if probe is None:
-        if labels_layer.multiscale:
-            probe = "multiscale data"
-        elif labels_layer.ndim != 3:
-            probe = f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
-        elif max(np.shape(labels_layer.data)) > MAX_3D_EXTENT:
-            probe = f"an axis is longer than {MAX_3D_EXTENT} voxels: {np.shape(labels_layer.data)}"
+    probe = _probe(labels_layer)
     dense = None
     if probe is None:
         t0 = time.perf_counter()
         dense = dense_index(np.asarray(labels_layer.data))
         logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, time.perf_counter() - t0)
-        if dense.n > MAX_DENSE_ID:
-            probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
+    return _attach(
+        viewer,
+        labels_layer,
+        probe,
+        dense,
+        colors=colors,
+        mode=mode,
+        level=level,
+        opacity_unit=opacity_unit,
+        build_pyramid=build_pyramid,
+        shading=shading,
+        outline=outline,
+    )
+
+
+def _probe(labels_layer: Labels) -> str | None:
+    """Why the custom visual cannot show ``labels_layer`` (before its dense index), or None."""
+    try:
+        _private.register_layer_visual(PuzzleLabels, _private.custom_3d_labels_vispy_layer())
+    except (_private.PrivateAPIError, ImportError, AttributeError, TypeError) as exc:
+        return f"napari's private rendering API is not usable ({exc})"
+    if labels_layer.multiscale:
+        return "multiscale data"
+    if labels_layer.ndim != 3:
+        return f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
+    if max(np.shape(labels_layer.data)) > MAX_3D_EXTENT:
+        return f"an axis is longer than {MAX_3D_EXTENT} voxels: {np.shape(labels_layer.data)}"
+    return None
+
+
+def _attach(
+    viewer: Any,
+    labels_layer: Labels,
+    probe: str | None,
+    dense: DenseLabels | None,
+    *,
+    colors: Any,
+    mode: str,
+    level: int | None,
+    opacity_unit: str | float,
+    build_pyramid: bool,
+    shading: str = "none",
+    outline: Any = False,
+    pyramid: MixturePyramid | None = None,
+    prepared: PreparedGeometry | None = None,
+) -> PuzzleVolume:
+    """Insert the puzzle layer (or make the fallback handle) from a dense index built before."""
+    layers = viewer.layers
+    if probe is None and dense is not None and dense.n > MAX_DENSE_ID:
+        probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
+    if probe is not None:
+        dense = None
     parsed = _colors_argument(colors, labels_layer, dense)
     ids, rgba = parsed if parsed is not None else (None, None)
     if probe is not None:
@@ -900,7 +1020,8 @@ def add_puzzle_volume(
         puzzle_shading=shading,
         puzzle_outline=outline,
         build_pyramid=build_pyramid,
-        puzzle_pyramid=dense,
+        puzzle_pyramid=pyramid if pyramid is not None and pyramid.dense is dense else dense,
+        puzzle_prepared=prepared,
         **_copy_layer_kwargs(labels_layer),
     )
     handle = PuzzleVolume(viewer, labels_layer, puzzle, ids=ids, rgba=rgba, mode=mode, level=level)
@@ -908,3 +1029,283 @@ def add_puzzle_volume(
     layers.insert(list(layers).index(labels_layer) + 1, puzzle)
     layers.selection.active = puzzle
     return handle
+
+
+class PendingPuzzleVolume:
+    """A puzzle view being prepared in a worker thread (see :func:`add_puzzle_volume_async`).
+
+    Attributes
+    ----------
+    handle : PuzzleVolume or None
+        The view, once it is shown (None before, and after a cancel or an error).
+    error : BaseException or None
+        Why the preparation failed (the user's layer is then unchanged).
+    """
+
+    def __init__(self, viewer: Any, labels_layer: Labels, kwargs: dict[str, Any], done: Any, failed: Any) -> None:
+        self._viewer = viewer
+        self._layer = labels_layer
+        self._data = labels_layer.data
+        self._kwargs = kwargs
+        self._done = done
+        self._failed = failed
+        self._cancel = threading.Event()
+        self.handle: PuzzleVolume | None = None
+        self.error: BaseException | None = None
+        self.worker: Any = None
+        self._finished = False
+        viewer.layers.events.removed.connect(self._on_removed)
+
+    @property
+    def pending(self) -> bool:
+        """True while the worker runs (neither shown, cancelled nor failed yet)."""
+        return not self._finished
+
+    @property
+    def cancelled(self) -> bool:
+        return self._cancel.is_set()
+
+    def cancel(self) -> None:
+        """Drop the preparation: the viewer stays as it is (idempotent; no effect once shown)."""
+        if self._finished:
+            return
+        self._cancel.set()
+        if self.worker is not None:
+            self.worker.quit()
+        self._finish()
+
+    # ------------------------------------------------------------- internals
+    def _finish(self) -> None:
+        if self._finished:
+            return
+        self._finished = True
+        with contextlib.suppress(Exception):
+            self._viewer.layers.events.removed.disconnect(self._on_removed)
+        if _PENDING.get(self._layer) is self:
+            del _PENDING[self._layer]
+
+    def _on_removed(self, event: Any = None) -> None:
+        if getattr(event, "value", None) is self._layer:
+            self.cancel()  # the layer is gone: nothing to show
+
+    def _stale(self) -> bool:
+        return self._cancel.is_set() or self._layer not in self._viewer.layers or self._layer.data is not self._data
+
+    def _prepare(self) -> Any:
+        """The worker: one yield per step (napari's progress bar), then the PreparedVolume."""
+        return (yield from _prepare_steps(self._data, self._kwargs["build_pyramid"], self._cancel))
+
+    def _on_returned(self, result: Any) -> None:
+        if self._finished or self._stale():
+            self._finish()
+            return
+        try:
+            self.handle = add_prepared_puzzle_volume(self._viewer, self._layer, result, **self._kwargs)
+        except Exception as exc:
+            self._on_error(exc)
+            return
+        self._finish()
+        if self._done is not None:
+            self._done(self.handle)
+
+    def _on_error(self, exc: BaseException) -> None:
+        if self._finished:
+            return
+        self.error = exc
+        self._finish()
+        if self._cancel.is_set():
+            return
+        logger.debug("puzzle view preparation failed", exc_info=exc)
+        from napari.utils.notifications import show_warning
+
+        show_warning(f"custom 3D renderer: preparing {self._layer.name!r} failed ({exc}); the layer is unchanged")
+        if self._failed is not None:
+            self._failed(exc)
+
+
+@dataclass
+class PreparedVolume:
+    """What :func:`prepare_puzzle_volume` computed for a label array (see there)."""
+
+    data: Any
+    dense: DenseLabels
+    pyramid: MixturePyramid | None
+    geometry: PreparedGeometry | None
+
+
+def _prepare_steps(data: Any, build_pyramid: bool, cancel: threading.Event | None = None) -> Any:
+    """Generator of :func:`prepare_puzzle_volume`: yields ``(stage, fraction)`` after each step."""
+    t0 = time.perf_counter()
+    dense = dense_index(np.asarray(data))
+    logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, time.perf_counter() - t0)
+    yield "dense index", 1 / 3
+    if dense.n > MAX_DENSE_ID or (cancel is not None and cancel.is_set()):
+        return PreparedVolume(data, dense, None, None)  # the fallback needs no more
+    pyramid = build_mixture_pyramid(dense) if build_pyramid else None
+    yield "mixture pyramid", 2 / 3
+    if cancel is not None and cancel.is_set():
+        return PreparedVolume(data, dense, None, None)
+    return PreparedVolume(data, dense, pyramid, prepare_geometry(dense.index))
+
+
+def prepare_puzzle_volume(data: Any, *, build_pyramid: bool = True, progress: Any = None) -> PreparedVolume:
+    """The heavy part of :func:`add_puzzle_volume`, for a worker thread (no napari, no GL).
+
+    Computes the dense index, the mixture pyramid (if ``build_pyramid``) and the node's
+    packed geometry of a 3D label array; ``progress(stage, fraction)`` is called after
+    each step (it may raise to stop). Hand the result to :func:`add_prepared_puzzle_volume`
+    in the main thread.
+    """
+    gen = _prepare_steps(data, build_pyramid)
+    try:
+        while True:
+            stage, fraction = next(gen)
+            if progress is not None:
+                progress(stage, fraction)
+    except StopIteration as stop:
+        return stop.value
+
+
+def add_prepared_puzzle_volume(
+    viewer: Any,
+    labels_layer: Labels,
+    prepared: PreparedVolume,
+    *,
+    colors: Any = None,
+    mode: str = "translucent",
+    level: int | None = None,
+    opacity_unit: str | float = "voxel",
+    build_pyramid: bool = True,
+    shading: str = "none",
+    outline: Any = False,
+) -> PuzzleVolume:
+    """:func:`add_puzzle_volume` from :func:`prepare_puzzle_volume` of ``labels_layer.data``.
+
+    The main-thread part only: the puzzle layer is inserted with everything precomputed.
+
+    Raises
+    ------
+    ValueError
+        As :func:`add_puzzle_volume`, and if ``prepared`` is not of the layer's current
+        data array (it was replaced meanwhile).
+    """
+    mode, level, opacity_unit, shading, outline = _check_call(
+        viewer, labels_layer, mode, level, opacity_unit, shading, outline
+    )
+    if not isinstance(prepared, PreparedVolume) or prepared.data is not labels_layer.data:
+        raise ValueError("prepared is not prepare_puzzle_volume() of the layer's current data")
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit, shading, outline)
+    if existing is not None:
+        return existing
+    return _attach(
+        viewer,
+        labels_layer,
+        _probe(labels_layer),
+        prepared.dense,
+        colors=colors,
+        mode=mode,
+        level=level,
+        opacity_unit=opacity_unit,
+        build_pyramid=build_pyramid,
+        shading=shading,
+        outline=outline,
+        pyramid=prepared.pyramid,
+        prepared=prepared.geometry,
+    )
+
+
+#: the preparations under way, per user layer
+_PENDING: weakref.WeakKeyDictionary[Labels, PendingPuzzleVolume] = weakref.WeakKeyDictionary()
+
+
+def add_puzzle_volume_async(
+    viewer: Any,
+    labels_layer: Labels,
+    *,
+    colors: Any = None,
+    mode: str = "translucent",
+    level: int | None = None,
+    opacity_unit: str | float = "voxel",
+    build_pyramid: bool = True,
+    shading: str = "none",
+    outline: Any = False,
+    done: Any = None,
+    failed: Any = None,
+) -> PendingPuzzleVolume:
+    """:func:`add_puzzle_volume` with the heavy preparation in a worker thread.
+
+    The dense index, the mixture pyramid and the node's packed geometry are computed in
+    a napari worker (with a napari progress bar); the user's layer stays shown meanwhile.
+    When they are ready, the main thread inserts the puzzle layer with all of it
+    precomputed, then calls ``done(handle)`` (a :class:`PuzzleVolume`, as
+    :func:`add_puzzle_volume` returns). :meth:`PendingPuzzleVolume.cancel`, removing
+    ``labels_layer`` or replacing its ``data`` meanwhile drops the result, leaving the
+    viewer as it was. An error becomes a napari warning notification and ``failed(exc)``;
+    the layer is unchanged. The fallback cases of :func:`add_puzzle_volume` are decided
+    as there (the handle then has a ``fallback_reason``). Without a Qt application the
+    preparation runs at once, in this thread.
+
+    Other parameters are those of :func:`add_puzzle_volume`; they are validated here.
+
+    Returns
+    -------
+    PendingPuzzleVolume
+        ``cancel()``, ``pending``, ``handle`` (once shown), ``error``. A second call for
+        a layer under preparation returns the same object.
+    """
+    mode, level, opacity_unit, shading, outline = _check_call(
+        viewer, labels_layer, mode, level, opacity_unit, shading, outline
+    )
+    if colors is not None:
+        _colors_argument(colors, labels_layer, None)  # invalid colours fail here, not in the worker
+    kwargs = dict(
+        colors=colors,
+        mode=mode,
+        level=level,
+        opacity_unit=opacity_unit,
+        build_pyramid=build_pyramid,
+        shading=shading,
+        outline=outline,
+    )
+    under_way = _PENDING.get(labels_layer)
+    if under_way is not None and under_way.pending and under_way._viewer is viewer:
+        under_way._kwargs.update(kwargs)
+        return under_way
+    pending = PendingPuzzleVolume(viewer, labels_layer, kwargs, done, failed)
+    existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit, shading, outline)
+    probe = None if existing is not None else _probe(labels_layer)
+    if existing is not None or probe is not None:  # nothing heavy to prepare
+        pending.handle = existing or _attach(viewer, labels_layer, probe, None, **kwargs)
+        pending._finish()
+        if done is not None:
+            done(pending.handle)
+        return pending
+    _PENDING[labels_layer] = pending
+    try:
+        from napari.qt.threading import create_worker
+        from qtpy.QtWidgets import QApplication
+    except ImportError:
+        create_worker = None
+    if create_worker is None or QApplication.instance() is None:
+        gen = pending._prepare()
+        try:
+            while True:
+                next(gen)
+        except StopIteration as stop:
+            pending._on_returned(stop.value)
+        except Exception as exc:
+            pending._on_error(exc)
+        return pending
+    worker = create_worker(
+        pending._prepare,
+        _start_thread=False,
+        _ignore_errors=True,  # errors become a warning notification (_on_error)
+        _progress={"total": 3, "desc": f"Preparing the 3D view of {labels_layer.name}"},
+    )
+    worker.returned.connect(pending._on_returned)
+    worker.errored.connect(pending._on_error)
+    # a RuntimeError ends a worker without `errored` (superqt takes it for a deleted Qt object)
+    worker.finished.connect(lambda: pending._on_error(RuntimeError("the preparation stopped unexpectedly")))
+    pending.worker = worker
+    worker.start()
+    return pending
