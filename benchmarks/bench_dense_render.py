@@ -31,11 +31,12 @@ peak highlighted   ``mode="translucent"``, recolor ``rendering="translucent"``, 
 A frame time is the median over ``repeats`` camera angles (turntable steps of 7 degrees
 around an oblique view, the same sequence for both) of ``viewer.screenshot(canvas_only=True,
 flash=False)`` right after the angle change, so every frame is drawn anew and read back;
-one untimed frame precedes each view. Each volume runs in a fresh process. Also recorded: the set-up time of
-``add_puzzle_volume`` (dense index, mixture pyramid, uploads, first frame) and of napari's
-``add_labels`` + first 3D frame, and the growth of the process's resident memory
-(``VmRSS``; with Mesa llvmpipe textures live in host memory) each adds, against the
-label volume's bytes.
+one untimed frame precedes each view. Each volume runs in a fresh process. Also
+recorded: the set-up time of ``add_puzzle_volume`` (dense index, uploads, first frame,
+then the mixture pyramid, which above 2^24 voxels is built in a worker while level 0 is
+drawn: frames are timed once it is in) and of napari's ``add_labels`` + first 3D frame,
+and the growth of the process's resident memory (``VmRSS``; with Mesa llvmpipe textures
+live in host memory) each adds, against the label volume's bytes.
 
 Full run: 512^3 volumes, 800 x 800 canvas, 5 angles. ``--quick``: 256^3 (the real cutout's
 first 256^3 corner), 3 angles. ``--volumes real,2k`` picks volumes. Figures go to
@@ -87,6 +88,19 @@ def _grow_canvas(viewer, size: int) -> tuple[int, int]:
             break
         w, h = w + size - cw, h + size - ch
     return tuple(int(v) for v in _screenshot(viewer).shape[:2])  # type: ignore[return-value]
+
+
+def _wait_for_levels(pv, timeout: float = 600.0) -> None:
+    """Run the Qt event loop until the view's mixture pyramid (built in a worker when big) is in."""
+    from qtpy.QtWidgets import QApplication
+
+    app = QApplication.instance()
+    t0 = time.perf_counter()
+    while not pv.layer.puzzle_levels_ready:
+        if time.perf_counter() - t0 > timeout:
+            raise RuntimeError(f"the mixture pyramid was not ready after {timeout:.0f} s")
+        app.processEvents()
+        time.sleep(0.01)
 
 
 def _frames(viewer, repeats: int) -> Timing:
@@ -235,6 +249,9 @@ def run(names: list[str], quick: bool, size: int, repeats: int, res: Results) ->
             t0 = time.perf_counter()
             pv = vp.add_puzzle_volume(viewer, layer, colors=(ids, colours["rgba"]))
             _screenshot(viewer)
+            first = time.perf_counter() - t0
+            _wait_for_levels(pv)  # big volumes build the mixture pyramid in a worker
+            _screenshot(viewer)
             setup = time.perf_counter() - t0
             pv_rss = _rss() - rss0
             ours = {}
@@ -249,7 +266,8 @@ def run(names: list[str], quick: bool, size: int, repeats: int, res: Results) ->
 
             mb = labels.nbytes / 2**20
             print(
-                f"  set-up: add_puzzle_volume {setup:.1f} s, +{pv_rss / 2**20:.0f} MiB RSS; napari add_labels + "
+                f"  set-up: add_puzzle_volume {setup:.1f} s (first frame after {first:.1f} s, then the "
+                f"pyramid), +{pv_rss / 2**20:.0f} MiB RSS; napari add_labels + "
                 f"first frame {nap_setup:.1f} s, +{nap_rss / 2**20:.0f} MiB RSS; labels {mb:.0f} MiB; "
                 f"napari colormap build {build:.2f} s"
             )
@@ -259,6 +277,8 @@ def run(names: list[str], quick: bool, size: int, repeats: int, res: Results) ->
                 baseline="napari add_labels + first 3D frame",
                 baseline_value=nap_setup,
                 direct_colormap_build_s=build,
+                first_frame_s=first,
+                note="until the mixture pyramid (a worker above 2^24 voxels) is drawn; first_frame_s: level 0 drawn",
             )
             res.add(
                 f"{vol}: RSS growth of add_puzzle_volume",
