@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -212,6 +212,7 @@ positive = st.floats(1e-6, 1e9, allow_nan=False, allow_infinity=False)
 
 @settings(max_examples=150, deadline=None)
 @given(x=arrays(np.float64, st.integers(2, 60), elements=finite), kind=st.sampled_from(["none", "asinh"]))
+@example(x=np.array([1.0, 1.0, 2.22507386e-311, 2.22507386e-311]), kind="asinh")  # x / s overflowed
 def test_transforms_keep_the_order(x, kind):
     before = x.copy()
     y, _ = apply_transform(x, kind)
@@ -382,7 +383,7 @@ def test_cli_preparation_options(tmp_path, rng, capsys):
     argv = ["solve", str(src), "--method", "tsne", "--perplexity", "12", "--transform-of", "shape=asinh"]
     argv += ["--keep-positions", "--duplicates", "none", "--standardize", "robust", "-o", str(out)]
     assert main(argv) == 0
-    printed = capsys.readouterr().out
+    printed = capsys.readouterr().err  # progress and the preparation go to stderr
     assert "attribute preparation" in printed and "asinh(x / " in printed
     p = vp.load_result(out).params
     assert p.projection_params == {"perplexity": 12.0} and p.transforms == {"shape": "asinh"}

@@ -315,7 +315,13 @@ def apply_transform(x: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
     if kind == "asinh":
         nz = np.abs(fin[fin != 0])
         s = float(np.median(nz)) if nz.size else 1.0
-        return np.arcsinh(x / s), f"asinh(x / {s:.6g})"
+        with np.errstate(over="ignore", invalid="ignore"):
+            y = np.arcsinh(x / s)
+        # x / s beyond the float64 range (a tiny s): asinh(r) = sign(r) (log 2|x| - log s)
+        far = np.isfinite(x) & ~np.isfinite(y)
+        if far.any():
+            y[far] = np.sign(x[far]) * (np.log(2.0) + np.log(np.abs(x[far])) - np.log(s))
+        return y, f"asinh(x / {s:.6g})"
     raise SegmentTableError(f"transform must be one of {TRANSFORMS[1:]}, got {kind!r}")
 
 
