@@ -40,6 +40,7 @@ import numpy as np
 
 from .. import _validate as v
 from .._numba import parallel_section
+from .synthetic import _int_dtype
 
 logger = logging.getLogger(__name__)
 
@@ -100,16 +101,6 @@ class DenseSegmentation:
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _int_dtype(dtype: Any) -> np.dtype:
-    try:
-        dt = np.dtype(dtype)
-    except TypeError:
-        raise ValueError(f"dtype must be an integer dtype, got {dtype!r}") from None
-    if dt.kind not in "iu":
-        raise ValueError(f"dtype must be an integer dtype (int8..uint64), got {dt}")
-    return dt
 
 
 def _draw_ids(rng: np.random.Generator, n: int, low: int, high: int, dtype: np.dtype) -> np.ndarray:
