@@ -856,24 +856,32 @@ class VolumePuzzleWidget(QWidget):
                 state.logged = list(handler.messages)
 
         def returned(value: Any) -> None:
-            if self._closed:  # the user closed the widget meanwhile: leave their layer alone
-                logger.info("%s finished after the widget was closed; its result is dropped", what)
-                return
-            if state.cancel.is_set():  # finished before a stage boundary noticed the cancel
-                self._on_cancelled(state)
-                return
-            self._show_warnings(state.warnings, state.logged)
-            done(value)
+            # the job is over once its value is handled (the ``finally``): a Run clicked
+            # right after it, before the thread's ``finished`` arrives, is not refused as busy
+            try:
+                if self._closed:  # the user closed the widget meanwhile: leave their layer alone
+                    logger.info("%s finished after the widget was closed; its result is dropped", what)
+                    return
+                if state.cancel.is_set():  # finished before a stage boundary noticed the cancel
+                    self._on_cancelled(state)
+                    return
+                self._show_warnings(state.warnings, state.logged)
+                done(value)
+            finally:
+                self._on_worker_finished(worker)
 
         def errored(exc: BaseException) -> None:
-            if state.cancel.is_set() or isinstance(exc, _Cancelled):
-                logger.debug("%s stopped after cancel", what, exc_info=exc)
+            try:
+                if state.cancel.is_set() or isinstance(exc, _Cancelled):
+                    logger.debug("%s stopped after cancel", what, exc_info=exc)
+                    if not self._closed:
+                        self._on_cancelled(state)
+                    return
                 if not self._closed:
-                    self._on_cancelled(state)
-                return
-            if not self._closed:
-                self._show_warnings(state.warnings, state.logged)
-            self._on_worker_error(what, exc)
+                    self._show_warnings(state.warnings, state.logged)
+                self._on_worker_error(what, exc)
+            finally:
+                self._on_worker_finished(worker)
 
         worker = thread_worker(recorded, ignore_errors=True, start_thread=False)()
         worker.returned.connect(returned)
