@@ -4,7 +4,8 @@ A page's fenced blocks run in order, in one namespace, in a working folder where
 ``tests/data`` (the vendored volumes) is reachable:
 
 * ```` ```python ````: executed; the ```` ```text ```` block right after it, if any, is
-  its expected standard output (compared exactly; ``update=True`` rewrites it);
+  its expected standard output (compared exactly, or with numbers masked where the
+  block says :data:`VARIES`; ``update=True`` rewrites it);
 * ```` ```console ````: each ``$ volume-puzzle ...`` line runs the command in this process
   (it must exit 0); the other lines are its output, shown but not compared (timings
   vary), rewritten with ``update=True``;
@@ -22,6 +23,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```\n", re.S | re.M)
+
+#: a python block holding this comment prints numbers that depend on floating point
+#: beyond IEEE (UMAP / t-SNE layouts differ between processor types): its output is
+#: compared with every number masked, so the words, the lines and the layout still count
+VARIES = "# numbers vary by processor"
+NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
 
 
 @dataclass
@@ -99,7 +106,7 @@ def run_page(page: Path, workdir: Path, *, update: bool = False) -> list[tuple[B
                 if expected is not None:
                     if update:
                         replacements.append((expected, printed))
-                    elif printed != expected.code:
+                    elif not _same_output(printed, expected.code, VARIES in block.code):
                         raise AssertionError(
                             f"{page.name}: block {k} printed\n{printed}\nbut the page shows\n{expected.code}"
                         )
@@ -115,6 +122,13 @@ def run_page(page: Path, workdir: Path, *, update: bool = False) -> list[tuple[B
             text = text[: block.start] + new + text[block.end :]
         page.write_text(text)
     return results
+
+
+def _same_output(printed: str, expected: str, numbers_vary: bool) -> bool:
+    """Exact comparison; for a block marked with :data:`VARIES`, numbers are masked."""
+    if not numbers_vary:
+        return printed == expected
+    return NUMBER.sub("#", printed) == NUMBER.sub("#", expected)
 
 
 def _adjacent(text: str, a: Block, b: Block) -> bool:

@@ -61,3 +61,25 @@ def test_the_page_runs(page, tmp_path, request):
         page
     ]:
         assert (folder / picture).stat().st_size > 1000
+
+
+def test_outputs_marked_as_varying_compare_words_and_layout_but_not_numbers(tmp_path):
+    page = tmp_path / "page.md"
+    code = f"print('2 peaks; sizes [23, 31]; alpha 0.34')  {examples.VARIES}\n"
+    for shown, ok in [
+        ("2 peaks; sizes [34, 20]; alpha 0.5\n", True),
+        ("3 peaks; sizes [23, 31]; alpha -1.5e-3\n", True),
+        ("2 valleys; sizes [23, 31]; alpha 0.34\n", False),  # a word differs
+        ("2 peaks; sizes [23, 31, 7]; alpha 0.34\n", False),  # one number more
+        ("2 peaks; sizes [23, 31]; alpha 0.34\nmore\n", False),  # a line more
+    ]:
+        page.write_text(f"```python\n{code}```\n\n```text\n{shown}```\n")
+        if ok:
+            examples.run_page(page, tmp_path)
+        else:
+            with pytest.raises(AssertionError, match="printed"):
+                examples.run_page(page, tmp_path)
+    # without the mark, numbers count
+    page.write_text("```python\nprint('2 peaks')\n```\n\n```text\n3 peaks\n```\n")
+    with pytest.raises(AssertionError, match="printed"):
+        examples.run_page(page, tmp_path)
