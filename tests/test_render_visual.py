@@ -411,6 +411,110 @@ def test_automatic_level_under_perspective(view_canvas):
     assert np.all(np.minimum(fine[inner, 0], fine[inner, 1]) <= 2)  # level 0 aliases
 
 
+def _brute_max_footprint(to_fb, shape, n=6):
+    """Largest pixel footprint (level-0 voxels per framebuffer pixel) over an n^3 grid of
+    points filling the box, by finite differences of the inverse map (independent of the
+    corner argument of ``levels_in_view``)."""
+    z, y, x = shape
+    g = [np.linspace(-0.5, s - 0.5, n) for s in (x, y, z)]
+    pts = np.stack(np.meshgrid(*g, indexing="ij"), -1).reshape(-1, 3)
+    pts = np.c_[pts, np.ones(len(pts))]
+    fb = to_fb.map(pts)
+    fb = fb / fb[:, 3:4]
+    best = 0.0
+    for axis in (0, 1):
+        for eps in (0.25,):
+            a, b = fb.copy(), fb.copy()
+            a[:, axis] -= eps
+            b[:, axis] += eps
+            pa, pb = to_fb.imap(a), to_fb.imap(b)
+            d = pb[:, :3] / pb[:, 3:4] - pa[:, :3] / pa[:, 3:4]
+            best = max(best, float(np.linalg.norm(d, axis=1).max()) / (2 * eps))
+    return best
+
+
+@pytest.mark.parametrize("scale", [4.0, 1.0, 0.75, 0.5, 0.3, 0.2, 0.1, 0.01])
+def test_levels_in_view_orthographic_matches_the_footprint(scale):
+    from vispy.visuals.transforms import STTransform
+
+    from napari_volume_puzzle.render.visual import levels_in_view
+
+    # scale pixels per voxel: a footprint of 1 / scale voxels per pixel everywhere
+    tr = STTransform(scale=(scale, scale, 0.01), translate=(3.0, 5.0, 0.0))
+    expected = int(np.clip(np.floor(np.log2(1 / scale) + 0.5), 0, 4))
+    assert levels_in_view(tr, (9, 40, 30), 4) == expected
+    assert levels_in_view(tr, (9, 40, 30), 1) == min(expected, 1)
+    assert levels_in_view(tr, (9, 40, 30), 0) == 0
+
+
+@pytest.mark.parametrize("distance", [60.0, 120.0, 250.0, 500.0, 1000.0])
+def test_levels_in_view_under_perspective_covers_the_box(view_canvas, distance):
+    from vispy import scene
+
+    from napari_volume_puzzle.render import LabelVolume
+    from napari_volume_puzzle.render.visual import levels_in_view
+
+    shape = (20, 64, 48)
+    index = np.ones(shape, np.uint8)
+    camera = scene.TurntableCamera(fov=60, elevation=35, azimuth=20, distance=distance, center=(24, 32, 10))
+    canvas, view = view_canvas((64, 64), camera)
+    vis = LabelVolume(index, np.array([[0, 0, 0, 0], [1, 1, 1, 0.1]], np.float32), parent=view.scene)
+    canvas.render()
+    to_fb = vis.get_transform("visual", "framebuffer")
+    fp = _brute_max_footprint(to_fb, shape)
+    need = int(np.clip(np.floor(np.log2(fp) + 0.5), 0, 6))
+    got = levels_in_view(to_fb, shape, 6)
+    # never fewer loops than a sample can select; at most one more (the 2 % margin)
+    assert need <= got <= need + 1, (fp, need, got)
+
+
+def _scene_with_levels(canvas, z=9, y=32, x=32, seed=3):
+    rng = np.random.default_rng(seed)
+    index = rng.integers(0, 5, size=(z, y // 2, x // 2)).astype(np.uint8).repeat(2, 1).repeat(2, 2)
+    colors = np.array([[0, 0, 0, 0], [1, 0, 0, 0.3], [0, 1, 0, 0.5], [0, 0, 1, 0.2], [1, 1, 0, 0.4]], np.float32)
+    levels = [brute_mixture(index, 2), brute_mixture(index, 4), brute_mixture(index, 8)]
+    from napari_volume_puzzle.render import LabelVolume
+
+    return LabelVolume(index, colors, levels, parent=canvas.scene)
+
+
+@pytest.mark.parametrize("mode", ["translucent", "first_hit"])
+@pytest.mark.parametrize("pixels_per_voxel", [2.0, 1.0, 0.5, 0.25])
+def test_culled_levels_draw_the_same_pixels(canvas_factory, monkeypatch, mode, pixels_per_voxel):
+    """Only the levels a view can select are compiled in; the picture is the one with all."""
+    from vispy.visuals.transforms import STTransform
+
+    from napari_volume_puzzle.render import visual
+
+    z, y, x = 9, 32, 32
+    side = int(x * pixels_per_voxel)
+    canvas = canvas_factory((side, side))
+    vis = _scene_with_levels(canvas, z, y, x)
+    vis.mode = mode
+    s = pixels_per_voxel
+    vis.transform = STTransform(scale=(s, s, 1.6 / z), translate=(s / 2, s / 2, -0.8 * (z - 1) / z))
+    culled = canvas.render()
+    expected = int(np.clip(np.floor(np.log2(1 / s) + 0.5), 0, 3))
+    assert vis._shader_key[1] == expected  # loops compiled in: levels 0..expected
+    monkeypatch.setattr(visual, "levels_in_view", lambda tr, shape, n: n)
+    vis.update()
+    full = canvas.render()
+    assert vis._shader_key[1] == 3
+    np.testing.assert_array_equal(culled, full)
+
+
+def test_forced_level_compiles_only_its_loops(canvas_factory):
+    from vispy.visuals.transforms import STTransform
+
+    canvas = canvas_factory((32, 32))
+    vis = _scene_with_levels(canvas)
+    vis.transform = STTransform(scale=(1, 1, 1.6 / 9), translate=(0.5, 0.5, -0.8 * 8 / 9))
+    for level, loops in [(2, 2), (0, 0), (7, 3), (None, 0)]:
+        vis.level = level
+        canvas.render()
+        assert vis._shader_key[1] == loops, level
+
+
 def test_mixture_module_levels_are_accepted(canvas_factory):
     from napari_volume_puzzle.render.mixture import build_mixture_pyramid
 

@@ -200,14 +200,18 @@ def test_every_variant_compiles_and_links(canvas):
             child.parent = None
         index = uniform if skip else checker
         levels = _levels(shape, n, int(index.max()))
-        vis = LabelVolume(index, colors, levels, mode=mode, max_gpu_levels=MAX_LEVELS)
+        # level n: the draw compiles in the loops of levels 0..n (a view compiles in
+        # only the levels it can select, see test_render_visual's culling tests)
+        vis = LabelVolume(index, colors, levels, mode=mode, max_gpu_levels=MAX_LEVELS, level=n)
         vis.transform = STTransform(scale=(2.0, 2.0, 0.2), translate=(4.0, 4.0, -0.75))
         vis.parent = canvas.scene
         assert vis._shader_key[:3] == (mode, n, skip)  # the data really selected this variant
         img = canvas.render()  # compiles + links; vispy raises RuntimeError on a GL error
         frag = vis._program.shaders[1].code  # the source GL just compiled
         assert frag.count("= level_end(") == n + 1
-        assert img[..., :3].max() > 100  # the program also ran: the volume is drawn over black
+        assert (
+            img[..., :3].max() > 50
+        )  # the program also ran: the volume is drawn over black (a blend at coarse levels)
         if n in (0, MAX_LEVELS):  # with boundary shading and outlines too
             vis.shading, vis.outline = "boundary", True
             assert vis._shader_key[3:] == (mode == "translucent", True)

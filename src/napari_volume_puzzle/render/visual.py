@@ -36,7 +36,15 @@ from . import _textures as tx
 from ._limits import MODES, SHADINGS
 from ._shaders import expand, load
 
-__all__ = ["MODES", "SHADINGS", "LabelVolume", "LabelVolumeVisual", "PreparedGeometry", "prepare_geometry"]
+__all__ = [
+    "MODES",
+    "SHADINGS",
+    "LabelVolume",
+    "LabelVolumeVisual",
+    "PreparedGeometry",
+    "levels_in_view",
+    "prepare_geometry",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -201,6 +209,59 @@ def _fragment_source(
     )
 
 
+def levels_in_view(to_framebuffer: Any, shape: tuple[int, int, int], n_levels: int) -> int:
+    """The coarsest level that the automatic level choice can take anywhere in the box.
+
+    The shader takes level ``clamp(floor(log2(f) + 0.5), 0, n_levels)`` at a sample
+    whose screen footprint is ``f`` level-0 voxels per framebuffer pixel. ``f`` is an
+    affine function of the depth (constant for orthographic views), so over the box
+    it is largest at a corner; this evaluates it there, with a 2 % margin.
+
+    Parameters
+    ----------
+    to_framebuffer : vispy transform
+        Visual (data, level-0 voxel) coordinates to framebuffer pixels, with ``imap``.
+    shape : tuple of int
+        ``(Z, Y, X)`` level-0 voxels.
+    n_levels : int
+        Coarse levels available.
+
+    Returns
+    -------
+    int
+        In ``0..n_levels``; ``n_levels`` where it cannot tell (a corner behind the eye,
+        a degenerate transform).
+    """
+    if n_levels <= 0:
+        return 0
+    z, y, x = shape
+    corners = np.array(
+        [[cx, cy, cz, 1.0] for cz in (-0.5, z - 0.5) for cy in (-0.5, y - 0.5) for cx in (-0.5, x - 0.5)]
+    )
+    try:
+        fb = np.asarray(to_framebuffer.map(corners), float)
+        w = fb[:, 3:4]
+        if not np.all(np.isfinite(fb)) or np.any(w <= 0.0):
+            return n_levels
+        fb = fb / w
+        base = np.asarray(to_framebuffer.imap(fb), float)
+        footprint = np.zeros(len(corners))
+        for axis in (0, 1):  # one framebuffer pixel along x, then y, at the same depth
+            step = fb.copy()
+            step[:, axis] += 1.0
+            moved = np.asarray(to_framebuffer.imap(step), float)
+            d = moved[:, :3] / moved[:, 3:4] - base[:, :3] / base[:, 3:4]
+            footprint = np.maximum(footprint, np.linalg.norm(d, axis=1))
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):  # pragma: no cover - singular view
+        return n_levels
+    f = float(np.max(footprint)) * 1.02
+    if not np.isfinite(f):
+        return n_levels
+    if f <= 0.0:
+        return 0
+    return int(min(max(np.floor(np.log2(f) + 0.5), 0), n_levels))
+
+
 def _box_vertices(shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Corners of the volume's box and a triangle strip over its six faces.
 
@@ -335,6 +396,7 @@ class LabelVolumeVisual(Visual):
         self._relative_step_size = 0.8
         self._threshold = 0.0
         self._n_levels = 0
+        self._drawn_levels = 0  # coarse levels with a marching loop in the shader
         self._shading = "none"
         self._outline = False
         # (mode, n_levels, skip_empty, shading, outline) the fragment shader is specialised for
@@ -488,6 +550,8 @@ class LabelVolumeVisual(Visual):
             self.shared_program[f"u_lshape_{lv}"] = (float(pl.shape[2]), float(pl.shape[1]), float(pl.shape[0]))
             self.shared_program[f"u_groups_{lv}"] = float(pl.groups)
         self._n_levels = len(packed)
+        # until a view culls them (_cull_levels, at its next draw): every uploaded level
+        self._drawn_levels = self._n_levels
         self.shared_program["u_n_levels"] = float(self._n_levels)
         self._update_shader()
         z, y, x = index.shape
@@ -597,17 +661,19 @@ class LabelVolumeVisual(Visual):
         mode, n_levels, skip_empty, shading, outline = key
         return _fragment_source(mode, n_levels, skip_empty, self._max_gpu_levels, shading=shading, outline=outline)
 
-    def _update_shader(self) -> None:
-        """Specialise the fragment shader for the mode, level count, skipping, shading and outline."""
+    def _update_shader(self, redraw: bool = True) -> None:
+        """Specialise the fragment shader for the mode, drawn level count, skipping, shading
+        and outline (``redraw=False`` from within a draw)."""
         shading = self._mode == "translucent" and self._shading == "boundary"
-        key = (self._mode, self._n_levels, self._skip_empty, shading, self._outline)
+        key = (self._mode, self._drawn_levels, self._skip_empty, shading, self._outline)
         if key == self._shader_key:
             return
         self._shader_key = key
         # replaces the code of every program (this visual's views too); vispy keeps
         # the $to_camera function assigned to each and recompiles on the next draw
         self.shared_program.frag = self._fragment_code(key)
-        self.update()
+        if redraw:
+            self.update()
 
     @property
     def level(self) -> int | None:
@@ -624,7 +690,7 @@ class LabelVolumeVisual(Visual):
                 raise ValueError(f"level must be None or an integer >= 0, got {value!r}")
             self._level = int(value)
             self.shared_program["u_forced_level"] = float(value)
-        self.update()
+        self.update()  # the next draw compiles in the loops this level needs (_cull_levels)
 
     @property
     def n_levels(self) -> int:
@@ -718,7 +784,28 @@ class LabelVolumeVisual(Visual):
     def _prepare_draw(self, view: Any) -> bool:
         if self._need_vertex_update:
             self._create_vertex_data()
+        self._cull_levels(view.transforms.get_transform("visual", "framebuffer"))
         return True
+
+    def _cull_levels(self, to_framebuffer: Any) -> None:
+        """Compile in only the coarse levels this view can choose (see :func:`levels_in_view`).
+
+        A marching loop costs on a software rasteriser even where no sample takes its
+        level (each uploaded loop made a level-0 frame about 1.2-2x slower under
+        llvmpipe), so the shader gets loops up to the coarsest level that the largest
+        screen footprint inside the box selects; ``u_n_levels`` clamps the per-sample
+        level to it, which changes no sample (none selects a coarser one).
+        """
+        if self._n_levels == 0:
+            drawn = 0
+        elif self._level is not None:
+            drawn = min(self._level, self._n_levels)
+        else:
+            drawn = levels_in_view(to_framebuffer, self._vol_shape, self._n_levels)
+        if drawn != self._drawn_levels:
+            self._drawn_levels = drawn
+            self.shared_program["u_n_levels"] = float(drawn)
+            self._update_shader(redraw=False)
 
 
 _LabelVolumeNode = create_visual_node(LabelVolumeVisual)
