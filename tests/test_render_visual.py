@@ -421,15 +421,14 @@ def _brute_max_footprint(to_fb, shape, n=6):
     pts = np.c_[pts, np.ones(len(pts))]
     fb = to_fb.map(pts)
     fb = fb / fb[:, 3:4]
-    best = 0.0
+    best, eps = 0.0, 0.25  # central differences, +-eps pixels
     for axis in (0, 1):
-        for eps in (0.25,):
-            a, b = fb.copy(), fb.copy()
-            a[:, axis] -= eps
-            b[:, axis] += eps
-            pa, pb = to_fb.imap(a), to_fb.imap(b)
-            d = pb[:, :3] / pb[:, 3:4] - pa[:, :3] / pa[:, 3:4]
-            best = max(best, float(np.linalg.norm(d, axis=1).max()) / (2 * eps))
+        a, b = fb.copy(), fb.copy()
+        a[:, axis] -= eps
+        b[:, axis] += eps
+        pa, pb = to_fb.imap(a), to_fb.imap(b)
+        d = pb[:, :3] / pb[:, 3:4] - pa[:, :3] / pa[:, 3:4]
+        best = max(best, float(np.linalg.norm(d, axis=1).max()) / (2 * eps))
     return best
 
 

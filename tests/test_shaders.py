@@ -209,9 +209,9 @@ def test_every_variant_compiles_and_links(canvas):
         img = canvas.render()  # compiles + links; vispy raises RuntimeError on a GL error
         frag = vis._program.shaders[1].code  # the source GL just compiled
         assert frag.count("= level_end(") == n + 1
-        assert (
-            img[..., :3].max() > 50
-        )  # the program also ran: the volume is drawn over black (a blend at coarse levels)
+        # the program also ran: the volume is drawn over black (coarse levels blend the
+        # checker's two colours, so no channel reaches full red or green)
+        assert img[..., :3].max() > 50
         if n in (0, MAX_LEVELS):  # with boundary shading and outlines too
             vis.shading, vis.outline = "boundary", True
             assert vis._shader_key[3:] == (mode == "translucent", True)

@@ -244,13 +244,12 @@ def levels_in_view(to_framebuffer: Any, shape: tuple[int, int, int], n_levels: i
         if not np.all(np.isfinite(fb)) or np.any(w <= 0.0):
             return n_levels
         fb = fb / w
-        base = np.asarray(to_framebuffer.imap(fb), float)
         footprint = np.zeros(len(corners))
         for axis in (0, 1):  # one framebuffer pixel along x, then y, at the same depth
             step = fb.copy()
             step[:, axis] += 1.0
             moved = np.asarray(to_framebuffer.imap(step), float)
-            d = moved[:, :3] / moved[:, 3:4] - base[:, :3] / base[:, 3:4]
+            d = moved[:, :3] / moved[:, 3:4] - corners[:, :3]
             footprint = np.maximum(footprint, np.linalg.norm(d, axis=1))
     except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):  # pragma: no cover - singular view
         return n_levels
@@ -791,8 +790,8 @@ class LabelVolumeVisual(Visual):
         """Compile in only the coarse levels this view can choose (see :func:`levels_in_view`).
 
         A marching loop costs on a software rasteriser even where no sample takes its
-        level (each uploaded loop made a level-0 frame about 1.2-2x slower under
-        llvmpipe), so the shader gets loops up to the coarsest level that the largest
+        level (under llvmpipe each uploaded loop made a level-0 frame 1.1-3x slower,
+        see docs/render.md), so the shader gets loops up to the coarsest level that the largest
         screen footprint inside the box selects; ``u_n_levels`` clamps the per-sample
         level to it, which changes no sample (none selects a coarser one).
         """
