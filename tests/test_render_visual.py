@@ -1020,3 +1020,54 @@ def test_shading_and_outline_arguments(canvas_factory):
         vis.shading = "phong"
     with pytest.raises(ValueError, match="outline"):
         vis.outline = "yes"
+
+
+# --------------------------------------------------------------------------- reduced level 0
+@pytest.mark.parametrize(
+    ("mode", "shading", "axis", "reverse"),
+    [("translucent", "none", 0, False), ("translucent", "boundary", 2, True), ("first_hit", "none", 1, False)],
+)
+def test_reduced_level_0_draws_in_data_coordinates(canvas_factory, mode, shading, axis, reverse):
+    """A reduced index (each voxel an f^3 block of the data, f = 2) drawn with
+    ``voxel_factor=2`` under the data's own transform: it fills the full volume's box and
+    equals the CPU reference of the reduced index, each of its voxels 2 data voxels wide."""
+    from napari_volume_puzzle.render.mixture import mode_downsample
+
+    data = random_volume((22, 26, 30), n=30, seed=11 + axis, empty_fraction=0.4)
+    reduced = mode_downsample(data, 2)  # (11, 13, 15)
+    colors = random_colors(30, seed=4)
+    colors[7, 3] = 1.0
+    levels = [brute_mixture(reduced, 2)]
+    s, m = 4, 4  # pixels per data voxel, margin
+    lateral = [a for a in range(3) if a != axis]
+    h, w = data.shape[lateral[0]], data.shape[lateral[1]]
+    canvas = canvas_factory((w * s + 2 * m, h * s + 2 * m))
+    from napari_volume_puzzle.render import LabelVolume
+
+    vis = LabelVolume(reduced, colors, levels, parent=canvas.scene, mode=mode, shading=shading, voxel_factor=2)
+    assert vis.voxel_factor == 2
+    assert [vis._compute_bounds(a, None) for a in range(3)] == [(0, 30), (0, 26), (0, 22)]
+    vis.transform = _axis_transform(data.shape, axis, reverse, s, m)  # the data's transform
+    vis.set_gl_state(
+        "translucent", cull_face=False, blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha")
+    )
+    img = canvas.render().astype(np.float64) / 255.0
+    crop = img[m : m + h * s, m : m + w * s]
+    ref = raycast_reference(reduced, colors, axis=axis, reverse=reverse, mode=mode, shading=shading, levels=levels)
+    exp = upsample(ref, 2 * s)
+    assert crop.shape == exp.shape
+    mad = np.abs(crop - exp).mean(axis=(0, 1))
+    assert np.all(mad <= TOL), mad
+    assert exp[..., 3].mean() > 0.3
+    outside = np.ones(img.shape[:2], bool)
+    outside[m : m + h * s, m : m + w * s] = False
+    assert img[outside].max() == 0.0  # the box is the data's, not twice as large or half
+    # set_data keeps the factor unless told otherwise; factor 1 draws the reduced index small
+    vis.set_data(reduced, levels=levels)
+    assert vis.voxel_factor == 2
+    vis.set_data(reduced, levels=levels, voxel_factor=1)
+    small = canvas.render().astype(np.float64) / 255.0
+    assert small[m + h * s // 2 + 2 :, :, 3].max() == 0.0 or small[:, m + w * s // 2 + 2 :, 3].max() == 0.0
+    with pytest.raises(ValueError, match="voxel_factor"):
+        vis.set_data(reduced, voxel_factor=0)
+    vis.parent = None

@@ -47,8 +47,9 @@ from napari.layers import Labels
 from napari.utils.events import Event
 
 from .. import _validate as v
+from ..render import gpu
 from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, SHADINGS, length_scale
-from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index
+from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index, mode_downsample
 from ..render.visual import PreparedGeometry, prepare_geometry
 from . import _private
 from .colors import apply_segment_colors
@@ -70,6 +71,59 @@ logger = logging.getLogger(__name__)
 #: volumes with at least this many voxels build their mixture pyramid in a worker thread
 #: (when a Qt application runs); level 0 is drawn meanwhile
 BACKGROUND_VOXELS: int = 1 << 24
+
+
+def _reduction(shape: tuple[int, ...]) -> tuple[int, str | None]:
+    """Factor by which level 0 of a ``shape`` volume is reduced to fit the GPU, and why.
+
+    Asks the GL driver once per process (:func:`~napari_volume_puzzle.render.gpu.gl_limits`,
+    main thread). Without GL limits (no display) nothing is reduced, and volumes longer
+    than ``MAX_3D_EXTENT`` along an axis are refused as before.
+
+    Raises
+    ------
+    ValueError
+        If the volume does not fit even reduced (the reason names the texture).
+    """
+    limits = gpu.gl_limits()
+    if limits is None:
+        if max(shape) > MAX_3D_EXTENT:
+            raise ValueError(f"an axis is longer than {MAX_3D_EXTENT} voxels: {shape}")
+        return 1, None
+    return gpu.reduction_factor(shape, limits)
+
+
+def _dense_level0(data: Any, factor: int) -> DenseLabels:
+    """Dense index of ``data``, or of its ``factor``-reduced level 0 (most frequent label per block)."""
+    t0 = time.perf_counter()
+    arr = np.asarray(data)
+    if factor > 1:
+        arr = mode_downsample(arr, factor)
+    dense = dense_index(arr)
+    logger.info(
+        "dense index of %s (%d segments, reduced %dx): %.3f s",
+        dense.index.shape,
+        dense.n,
+        factor,
+        time.perf_counter() - t0,
+    )
+    return dense
+
+
+def _reduction_notice(name: str, shape: tuple[int, ...], factor: int, reason: str | None) -> str:
+    return (
+        f"{name!r} {shape} is shown at 1/{factor} resolution in 3D: {reason}. Segments thinner "
+        f"than {factor} voxels may not show; the data is unchanged"
+    )
+
+
+def _notify_reduction(text: str) -> None:
+    logger.warning("%s", text)
+    try:
+        from napari.utils.notifications import show_warning
+    except ImportError:  # pragma: no cover - napari is a dependency
+        return
+    show_warning(text)
 
 
 def _start_worker(fn: Any, *args: Any, done: Any) -> bool:
@@ -190,12 +244,15 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         build_pyramid: bool = True,
         puzzle_pyramid: MixturePyramid | DenseLabels | None = None,
         puzzle_prepared: PreparedGeometry | None = None,
+        puzzle_factor: int = 1,
         **kwargs: Any,
     ) -> None:
         # set before napari's first slice: _raw_to_displayed reads them
         self._pz_disabled: str | None = None
         self._pz_gl_failed: str | None = None  # sticky: a GL failure is not retried
         self._pz_prepared: PreparedGeometry | None = None
+        self._pz_factor = v.as_int(puzzle_factor, "puzzle_factor", low=1)  # level 0 reduction
+        self._pz_reduced: str | None = None  # the notice shown for the current reduction
         super().__init__(data, **kwargs)
         # custom_3d: the node must be brought up to date; custom_3d_failed(reason=...): the
         # GL side could not build or update it, napari's own rendering took over
@@ -216,10 +273,11 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_table = np.zeros((1, 4), np.float32)
         if puzzle_pyramid is not None:
             given = puzzle_pyramid.dense if isinstance(puzzle_pyramid, MixturePyramid) else puzzle_pyramid
-            if not isinstance(given, DenseLabels) or given.index.shape != tuple(np.shape(self.data)):
+            expected = gpu.reduced_shape(np.shape(self.data), self._pz_factor) if self.ndim == 3 else None
+            if not isinstance(given, DenseLabels) or given.index.shape != expected:
                 raise ValueError(
                     "puzzle_pyramid must be a MixturePyramid or DenseLabels of data "
-                    f"(shape {tuple(np.shape(self.data))})"
+                    f"(shape {tuple(np.shape(self.data))}, reduced by puzzle_factor={self._pz_factor}: {expected})"
                 )
         if puzzle_prepared is not None and (
             puzzle_pyramid is None
@@ -253,6 +311,13 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         ``events.custom_3d_failed(reason=...)`` was emitted once.
         """
         return self._pz_gl_failed
+
+    @property
+    def puzzle_reduction(self) -> tuple[int, str | None]:
+        """``(factor, notice)``: level 0 is drawn reduced ``factor`` times along each axis
+        (each voxel the most frequent label of a ``factor^3`` block) because the full
+        volume does not fit the GPU; ``(1, None)`` when it is drawn at full resolution."""
+        return self._pz_factor, self._pz_reduced
 
     @property
     def puzzle_disabled(self) -> str | None:
@@ -294,7 +359,9 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
     def _pz_length_scale(self) -> tuple[float, float, float]:
         shape = tuple(int(s) for s in np.shape(self.data))[-3:]
         scale = tuple(abs(float(s)) for s in self.scale[-3:])
-        return length_scale(self._pz_opacity_unit, shape, scale)
+        f = self._pz_factor  # a reduced voxel is f voxels thick
+        z, y, x = length_scale(self._pz_opacity_unit, shape, scale)
+        return (z * f, y * f, x * f)
 
     @property
     def puzzle_mode(self) -> str:
@@ -397,9 +464,6 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             return "multiscale data"
         if self.ndim != 3:
             return f"the layer is {self.ndim}D (the custom visual draws 3D volumes)"
-        shape = tuple(int(s) for s in np.shape(self.data))
-        if max(shape) > MAX_3D_EXTENT:
-            return f"an axis is longer than {MAX_3D_EXTENT} voxels: {shape}"
         return None
 
     def _pz_ensure_built(self) -> None:
@@ -408,10 +472,14 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             return
         reason = self._pz_unusable()
         if reason is None:
-            t0 = time.perf_counter()
-            dense = dense_index(np.asarray(self.data))
-            t1 = time.perf_counter()
-            logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, t1 - t0)
+            shape = tuple(int(s) for s in np.shape(self.data))
+            try:
+                factor, why = _reduction(shape)
+            except ValueError as exc:
+                reason = str(exc)
+        if reason is None:
+            self._pz_set_reduction(factor, why)
+            dense = _dense_level0(self.data, factor)
             if dense.n > MAX_DENSE_ID:
                 reason = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
         if reason is not None:
@@ -430,6 +498,14 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             return
         self._pz_disabled = None
         self._pz_adopt(dense, None if self._pz_build_pyramid else [])
+
+    def _pz_set_reduction(self, factor: int, why: str | None) -> None:
+        """Take the level-0 reduction of the current data; a new one is announced once."""
+        notice = None if factor == 1 else _reduction_notice(self.name, tuple(np.shape(self.data)), factor, why)
+        self._pz_factor = factor
+        if notice is not None and notice != self._pz_reduced:
+            _notify_reduction(notice)
+        self._pz_reduced = notice
 
     def _pz_remap(self) -> None:
         if self._pz_dense is not None:
@@ -493,12 +569,19 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
                 prepared=self._pz_take_prepared(index),
                 shading=self._pz_shading,
                 outline=self._pz_outline,
+                voxel_factor=self._pz_factor,
             )
             logger.info("label volume node for %s: %.3f s", index.shape, time.perf_counter() - t0)
             return _NodeState(node, self._pz_geometry, self._pz_table_gen)
         node = state.node
         if state.geometry != self._pz_geometry:
-            node.set_data(index, levels=levels, colors=self._pz_table, prepared=self._pz_take_prepared(index))
+            node.set_data(
+                index,
+                levels=levels,
+                colors=self._pz_table,
+                prepared=self._pz_take_prepared(index),
+                voxel_factor=self._pz_factor,
+            )
             state.geometry, state.table = self._pz_geometry, self._pz_table_gen
         elif state.table != self._pz_table_gen:
             node.set_colors(self._pz_table)
@@ -580,6 +663,8 @@ class PuzzleVolume:
             if ids is None or rgba is None:
                 raise ValueError("a PuzzleLabels layer needs its segment colours: pass ids and rgba")
             source.visible = False
+            if _private.release_hidden_volume_texture(viewer, source):
+                logger.info("freed the 3D texture of the hidden layer %r", source.name)
             viewer.dims.events.ndisplay.connect(self._on_ndisplay)
             viewer.layers.events.removed.connect(self._on_layer_removed)
             source.events.data.connect(self._on_source_data)
@@ -942,10 +1027,10 @@ def add_puzzle_volume(
 
     probe = _probe(labels_layer)
     dense = None
+    reduction: tuple[int, str | None] = (1, None)
     if probe is None:
-        t0 = time.perf_counter()
-        dense = dense_index(np.asarray(labels_layer.data))
-        logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, time.perf_counter() - t0)
+        reduction = _reduction(tuple(int(s) for s in np.shape(labels_layer.data)))
+        dense = _dense_level0(labels_layer.data, reduction[0])
     return _attach(
         viewer,
         labels_layer,
@@ -958,6 +1043,7 @@ def add_puzzle_volume(
         build_pyramid=build_pyramid,
         shading=shading,
         outline=outline,
+        reduction=reduction,
     )
 
 
@@ -971,8 +1057,10 @@ def _probe(labels_layer: Labels) -> str | None:
         return "multiscale data"
     if labels_layer.ndim != 3:
         return f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
-    if max(np.shape(labels_layer.data)) > MAX_3D_EXTENT:
-        return f"an axis is longer than {MAX_3D_EXTENT} voxels: {np.shape(labels_layer.data)}"
+    try:
+        _reduction(tuple(int(s) for s in np.shape(labels_layer.data)))
+    except ValueError as exc:
+        return str(exc)
     return None
 
 
@@ -991,8 +1079,10 @@ def _attach(
     outline: Any = False,
     pyramid: MixturePyramid | None = None,
     prepared: PreparedGeometry | None = None,
+    reduction: tuple[int, str | None] = (1, None),
 ) -> PuzzleVolume:
-    """Insert the puzzle layer (or make the fallback handle) from a dense index built before."""
+    """Insert the puzzle layer (or make the fallback handle) from a dense index built before
+    (of level 0 reduced ``reduction[0]`` times, for the reason ``reduction[1]``)."""
     layers = viewer.layers
     if probe is None and dense is not None and dense.n > MAX_DENSE_ID:
         probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
@@ -1022,8 +1112,10 @@ def _attach(
         build_pyramid=build_pyramid,
         puzzle_pyramid=pyramid if pyramid is not None and pyramid.dense is dense else dense,
         puzzle_prepared=prepared,
+        puzzle_factor=reduction[0],
         **_copy_layer_kwargs(labels_layer),
     )
+    puzzle._pz_set_reduction(*reduction)
     handle = PuzzleVolume(viewer, labels_layer, puzzle, ids=ids, rgba=rgba, mode=mode, level=level)
     _VIEWS[labels_layer] = handle
     layers.insert(list(layers).index(labels_layer) + 1, puzzle)
@@ -1050,6 +1142,7 @@ class PendingPuzzleVolume:
         self._done = done
         self._failed = failed
         self._cancel = threading.Event()
+        self._reduction: tuple[int, str | None] = (1, None)  # set in the main thread before the worker
         self.handle: PuzzleVolume | None = None
         self.error: BaseException | None = None
         self.worker: Any = None
@@ -1093,7 +1186,7 @@ class PendingPuzzleVolume:
 
     def _prepare(self) -> Any:
         """The worker: one yield per step (napari's progress bar), then the PreparedVolume."""
-        return (yield from _prepare_steps(self._data, self._kwargs["build_pyramid"], self._cancel))
+        return (yield from _prepare_steps(self._data, self._kwargs["build_pyramid"], self._cancel, self._reduction))
 
     def _on_returned(self, result: Any) -> None:
         if self._finished or self._stale():
@@ -1131,32 +1224,46 @@ class PreparedVolume:
     dense: DenseLabels
     pyramid: MixturePyramid | None
     geometry: PreparedGeometry | None
+    factor: int = 1  # level 0 reduced this many times along each axis (to fit the GPU)
+    reason: str | None = None  # why it was reduced
 
 
-def _prepare_steps(data: Any, build_pyramid: bool, cancel: threading.Event | None = None) -> Any:
+def _prepare_steps(
+    data: Any,
+    build_pyramid: bool,
+    cancel: threading.Event | None = None,
+    reduction: tuple[int, str | None] = (1, None),
+) -> Any:
     """Generator of :func:`prepare_puzzle_volume`: yields ``(stage, fraction)`` after each step."""
-    t0 = time.perf_counter()
-    dense = dense_index(np.asarray(data))
-    logger.info("dense index of %s (%d segments): %.3f s", dense.index.shape, dense.n, time.perf_counter() - t0)
+    factor, reason = reduction
+    dense = _dense_level0(data, factor)
     yield "dense index", 1 / 3
     if dense.n > MAX_DENSE_ID or (cancel is not None and cancel.is_set()):
-        return PreparedVolume(data, dense, None, None)  # the fallback needs no more
+        return PreparedVolume(data, dense, None, None, factor, reason)  # the fallback needs no more
     pyramid = build_mixture_pyramid(dense) if build_pyramid else None
     yield "mixture pyramid", 2 / 3
     if cancel is not None and cancel.is_set():
-        return PreparedVolume(data, dense, None, None)
-    return PreparedVolume(data, dense, pyramid, prepare_geometry(dense.index))
+        return PreparedVolume(data, dense, None, None, factor, reason)
+    return PreparedVolume(data, dense, pyramid, prepare_geometry(dense.index), factor, reason)
 
 
-def prepare_puzzle_volume(data: Any, *, build_pyramid: bool = True, progress: Any = None) -> PreparedVolume:
+def prepare_puzzle_volume(
+    data: Any,
+    *,
+    build_pyramid: bool = True,
+    progress: Any = None,
+    reduction: tuple[int, str | None] = (1, None),
+) -> PreparedVolume:
     """The heavy part of :func:`add_puzzle_volume`, for a worker thread (no napari, no GL).
 
     Computes the dense index, the mixture pyramid (if ``build_pyramid``) and the node's
     packed geometry of a 3D label array; ``progress(stage, fraction)`` is called after
     each step (it may raise to stop). Hand the result to :func:`add_prepared_puzzle_volume`
-    in the main thread.
+    in the main thread. ``reduction``: ``(factor, reason)``, level 0 reduced ``factor``
+    times to fit the GPU (ask in the main thread with
+    :func:`~napari_volume_puzzle.render.gpu.reduction_factor`); default full resolution.
     """
-    gen = _prepare_steps(data, build_pyramid)
+    gen = _prepare_steps(data, build_pyramid, reduction=reduction)
     try:
         while True:
             stage, fraction = next(gen)
@@ -1211,6 +1318,7 @@ def add_prepared_puzzle_volume(
         outline=outline,
         pyramid=prepared.pyramid,
         prepared=prepared.geometry,
+        reduction=(prepared.factor, prepared.reason),
     )
 
 
@@ -1280,6 +1388,7 @@ def add_puzzle_volume_async(
         if done is not None:
             done(pending.handle)
         return pending
+    pending._reduction = _reduction(tuple(int(s) for s in np.shape(labels_layer.data)))  # GL: main thread
     _PENDING[labels_layer] = pending
     try:
         from napari.qt.threading import create_worker

@@ -5,6 +5,8 @@
 * ``_textures``: packing of ids, colours and blocks into textures, with their checks;
 * :mod:`.visual`: ``LabelVolumeVisual`` / ``LabelVolume`` (a scene node) ray cast the dense
   index with a per-segment colour table; importing it imports vispy;
+* :mod:`.gpu`: the GL driver's texture limits and the texture budget of a volume (the level-0
+  reduction of a volume that would not fit);
 * :mod:`.offscreen`: pictures without a window (EGL, Xvfb, OSMesa or a display), framed
   like napari's 3D view; importing it imports neither vispy nor napari;
 * :mod:`.reference`: a numpy-only CPU reference ray caster the GL image is tested against;

@@ -1,4 +1,4 @@
-from . import mixture, offscreen, reference, visual
+from . import gpu, mixture, offscreen, reference, visual
 from .mixture import (
     DenseLabels,
     MixtureLevel,
@@ -21,6 +21,7 @@ __all__ = [
     "OffscreenRenderer",
     "build_mixture_pyramid",
     "dense_index",
+    "gpu",
     "mixture",
     "mode_downsample",
     "offscreen",

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_positive_triple
+from .._validate import as_int, as_positive_triple
 
 __all__ = [
     "BACKENDS",
@@ -439,6 +439,9 @@ class OffscreenRenderer:
     shading, outline
         As ``LabelVolume``'s (and ``add_puzzle_volume``'s): ``"boundary"`` shading of the
         translucent samples, dark outlines where segments meet.
+    voxel_factor : int
+        ``index`` is a level 0 reduced this many times along each axis (see
+        :mod:`.gpu`): it is drawn, and the camera framed, as the full volume.
 
     Notes
     -----
@@ -460,6 +463,7 @@ class OffscreenRenderer:
         opacity_unit: str | float = "voxel",
         shading: str = "none",
         outline: bool = False,
+        voxel_factor: int = 1,
     ) -> None:
         from vispy import scene
         from vispy.visuals.transforms import MatrixTransform
@@ -471,7 +475,8 @@ class OffscreenRenderer:
             raise ValueError(f"size must be two positive integers, got {tuple(size)!r}")
         self.spacing = as_positive_triple(spacing, "spacing")
         self.size = (w, h)
-        self.shape = tuple(int(s) for s in np.shape(index))
+        factor = as_int(voxel_factor, "voxel_factor", low=1)
+        self.shape = tuple(int(s) * factor for s in np.shape(index))
         self.canvas = scene.SceneCanvas(size=(w, h), show=False, bgcolor=background, keys=None)
         # napari: a grid of one viewbox, no border
         grid = self.canvas.central_widget.add_grid(border_width=0)
@@ -488,9 +493,10 @@ class OffscreenRenderer:
             mode=mode,
             level=level,
             opacity=opacity,
-            length_scale=length_scale(opacity_unit, self.shape, self.spacing),
+            length_scale=tuple(s * factor for s in length_scale(opacity_unit, self.shape, self.spacing)),
             shading=shading,
             outline=outline,
+            voxel_factor=factor,
             parent=self.view.scene,
         )
         matrix = np.eye(4)
@@ -584,13 +590,24 @@ def render_labels(
     numpy.ndarray or list of numpy.ndarray
         ``(H, W, 4)`` uint8 pictures.
     """
-    from .mixture import build_mixture_pyramid, dense_index
+    from . import gpu
+    from .mixture import build_mixture_pyramid, dense_index, mode_downsample
 
     many = np.ndim(angles) == 2
     views = [tuple(a) for a in angles] if many else [tuple(angles)]  # type: ignore[arg-type]
+    use_offscreen_backend(backend)
+    factor, why = gpu.reduction_factor(np.shape(labels), gpu.gl_limits())
+    if factor > 1:
+        logger.warning(
+            "labels %s are drawn at 1/%d resolution: %s; segments thinner than %d voxels may not show",
+            np.shape(labels),
+            factor,
+            why,
+            factor,
+        )
+        labels = mode_downsample(labels, factor)
     dense = dense_index(labels)
     pyramid = build_mixture_pyramid(dense)
-    use_offscreen_backend(backend)
     table = dense.color_table(segment_ids, rgba)
     with OffscreenRenderer(
         dense.index,
@@ -604,6 +621,7 @@ def render_labels(
         opacity_unit=opacity_unit,
         shading=shading,
         outline=outline,
+        voxel_factor=factor,
     ) as renderer:
         pictures = [renderer.render(renderer.fit(a, margin)) for a in views]  # type: ignore[arg-type]
     return pictures if many else pictures[0]

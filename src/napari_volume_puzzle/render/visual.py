@@ -30,6 +30,7 @@ import numpy as np
 from vispy.gloo import IndexBuffer, Texture2D, Texture3D, VertexBuffer
 from vispy.scene.visuals import create_visual_node
 from vispy.visuals import Visual
+from vispy.visuals.transforms import ChainTransform, STTransform
 
 from .. import _validate as v
 from . import _textures as tx
@@ -335,6 +336,12 @@ class LabelVolumeVisual(Visual):
         boundary normal (see :attr:`shading`).
     outline : bool
         Darken samples next to another segment across a lateral axis (see :attr:`outline`).
+    voxel_factor : int
+        ``f >= 1``: ``index`` is a reduced level 0, each of its voxels standing for an
+        ``f x f x f`` block of the data (see :mod:`.gpu`); the visual draws it in data
+        coordinates (index voxel ``i`` is centred on ``f * i + (f - 1) / 2``), so the box
+        and the transform are those of the full volume. ``length_scale`` stays per
+        *index* voxel.
 
     Notes
     -----
@@ -378,6 +385,7 @@ class LabelVolumeVisual(Visual):
         prepared: PreparedGeometry | None = None,
         shading: str = "none",
         outline: bool = False,
+        voxel_factor: int = 1,
     ) -> None:
         try:
             max_gpu_levels = int(max_gpu_levels)
@@ -387,6 +395,9 @@ class LabelVolumeVisual(Visual):
             raise ValueError(f"max_gpu_levels must be in 0..12, got {max_gpu_levels}")
         self._max_gpu_levels = max_gpu_levels
         self._vol_shape: tuple[int, int, int] = (0, 0, 0)
+        self._voxel_factor = 1
+        self._voxel_transform = STTransform()
+        self._set_voxel_factor(v.as_int(voxel_factor, "voxel_factor", low=1))  # before the first transforms
         self._n_ids = 0
         self._need_vertex_update = True
         self._mode = "translucent"
@@ -458,7 +469,7 @@ class LabelVolumeVisual(Visual):
         # which keeps the visual correct under mirroring transforms
         self.set_gl_state("translucent", cull_face=False)
 
-        self.set_data(index, levels=levels, colors=colors, prepared=prepared)
+        self.set_data(index, levels=levels, colors=colors, prepared=prepared, voxel_factor=voxel_factor)
         self.mode = mode
         self.shading = shading
         self.outline = outline
@@ -479,6 +490,7 @@ class LabelVolumeVisual(Visual):
         colors: np.ndarray | None = None,
         *,
         prepared: PreparedGeometry | None = None,
+        voxel_factor: int | None = None,
     ) -> None:
         """Replace the label volume (and optionally the mixture levels and colours).
 
@@ -494,12 +506,16 @@ class LabelVolumeVisual(Visual):
         prepared : PreparedGeometry, optional
             :func:`prepare_geometry` of this very ``index`` (made in a worker, say): the
             packing and block analysis are taken from it instead of being redone here.
+        voxel_factor : int, optional
+            Data voxels per index voxel along each axis (see the class docstring);
+            ``None`` keeps the current one.
 
         Raises
         ------
         ValueError
             If an argument has the wrong shape, dtype or value range.
         """
+        vfactor = self._voxel_factor if voxel_factor is None else v.as_int(voxel_factor, "voxel_factor", low=1)
         if prepared is not None:
             if not isinstance(prepared, PreparedGeometry) or prepared.index is not index:
                 raise ValueError("prepared must be prepare_geometry(index) of this very index array")
@@ -561,8 +577,21 @@ class LabelVolumeVisual(Visual):
         if tuple(index.shape) != self._vol_shape:
             self._vol_shape = (int(z), int(y), int(x))
             self._need_vertex_update = True
+        if vfactor != self._voxel_factor:
+            self._set_voxel_factor(vfactor)
+            for view in list(self._vshare.views):  # the transforms are set once per view
+                self._prepare_transforms(view)
         self._upload_table(table)
         self.update()
+
+    def _set_voxel_factor(self, factor: int) -> None:
+        self._voxel_factor = factor
+        self._voxel_transform = STTransform(scale=(factor,) * 3, translate=((factor - 1) / 2,) * 3)
+
+    @property
+    def voxel_factor(self) -> int:
+        """Data voxels per index voxel along each axis (1: the index is the full volume)."""
+        return self._voxel_factor
 
     @property
     def _table_rows(self) -> int:
@@ -770,12 +799,16 @@ class LabelVolumeVisual(Visual):
 
     def _compute_bounds(self, axis: int, view: Any) -> tuple[float, float]:
         # same convention as vispy's VolumeVisual: axis 0 = x = last array axis
-        return 0, self._vol_shape[2 - axis]
+        return 0, self._vol_shape[2 - axis] * self._voxel_factor
+
+    def _from_index(self, transform: Any) -> Any:
+        """``transform`` (from the visual's data coordinates) applied after index -> data."""
+        return transform if self._voxel_factor == 1 else ChainTransform([transform, self._voxel_transform])
 
     def _prepare_transforms(self, view: Any) -> None:
         trs = view.transforms
-        to_camera = trs.get_transform("visual", "document")
-        view.view_program.vert["transform"] = trs.get_transform()
+        to_camera = self._from_index(trs.get_transform("visual", "document"))
+        view.view_program.vert["transform"] = self._from_index(trs.get_transform())
         view.view_program.vert["to_camera"] = to_camera
         view.view_program.vert["from_camera"] = to_camera.inverse
         view.view_program.frag["to_camera"] = to_camera
@@ -783,7 +816,7 @@ class LabelVolumeVisual(Visual):
     def _prepare_draw(self, view: Any) -> bool:
         if self._need_vertex_update:
             self._create_vertex_data()
-        self._cull_levels(view.transforms.get_transform("visual", "framebuffer"))
+        self._cull_levels(self._from_index(view.transforms.get_transform("visual", "framebuffer")))
         return True
 
     def _cull_levels(self, to_framebuffer: Any) -> None:
