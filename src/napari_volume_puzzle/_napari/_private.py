@@ -94,7 +94,7 @@ def release_hidden_volume_texture(viewer, layer) -> bool:
     node = getattr(vispy_layer_of(viewer, layer), "node", None)
     texture = getattr(node, "_texture", None)
     last = getattr(node, "_last_data", None)
-    if texture is None or last is None or not callable(getattr(node, "set_data", None)):
+    if node is None or texture is None or last is None or not callable(getattr(node, "set_data", None)):
         return False
     if int(np.prod(texture.shape[:3])) <= 1:
         return False
