@@ -304,13 +304,13 @@ def test_texture_allocation_failure_falls_back_with_a_message(setup, qtbot, monk
 
     monkeypatch.setattr(visual, "Texture3D", OutOfMemory)
     try:
-        if order == "3D first":
+        if order == "3D first":  # ticked by default: going 3D brings the view
             viewer.dims.ndisplay = 3
-            widget.renderer_check.setChecked(True)
         else:
-            widget.renderer_check.setChecked(True)
+            widget.renderer_check.setChecked(False)
             viewer.dims.ndisplay = 3
-        qtbot.wait(200)
+            widget.renderer_check.setChecked(True)
+        qtbot.waitUntil(lambda: not widget.renderer_check.isChecked(), timeout=TIMEOUT_MS)
         # fell back: napari's own rendering of the user's layer shows the colours, with a warning
         assert not widget.renderer_check.isChecked()
         assert widget.last_message[0] == "warning" and "GL_OUT_OF_MEMORY" in widget.last_message[1]
@@ -332,8 +332,8 @@ def test_upload_failure_of_a_shown_view_gives_napari_its_node_back(setup, qtbot,
     viewer, layer, widget = setup
     result = run_pca(widget, qtbot)
     n_layers = len(viewer.layers)
-    viewer.dims.ndisplay = 3
-    widget.renderer_check.setChecked(True)
+    viewer.dims.ndisplay = 3  # ticked by default: the view is prepared in the background
+    qtbot.waitUntil(lambda: widget._puzzle is not None, timeout=TIMEOUT_MS)
     qtbot.wait(100)
     handle = widget._puzzle
     assert handle is not None and handle.gl_failure is None

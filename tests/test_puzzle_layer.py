@@ -716,6 +716,33 @@ def test_prepared_geometry_is_what_set_data_packs():
     np.testing.assert_array_equal(prepared.block_rgb, tx.pack_rgb8(blocks.uniform))
 
 
+def test_prepared_levels_are_packed_once_and_only_for_their_arrays(monkeypatch):
+    """Levels packed in prepare_geometry (a worker) are what set_data would pack; set_data
+    takes them for levels holding the very same arrays, and packs other levels itself."""
+    from napari_volume_puzzle.render import _textures as tx
+    from napari_volume_puzzle.render import visual
+    from napari_volume_puzzle.render.mixture import build_mixture_pyramid, dense_index
+
+    dense = dense_index(_boxes(SPARSE))
+    levels = list(build_mixture_pyramid(dense).levels)
+    prepared = visual.prepare_geometry(dense.index, levels)
+    assert len(prepared.packed_levels) == len(levels) == len(prepared.level_ids)
+    for pl, lv in zip(prepared.packed_levels, levels, strict=True):
+        own = tx.pack_level(lv.ids, lv.weights, lv.factor)
+        np.testing.assert_array_equal(pl.ids, own.ids)
+        np.testing.assert_array_equal(pl.weights, own.weights)
+    again = visual.prepare_geometry(dense.index, levels)
+    calls = []
+    real = tx.pack_level
+    monkeypatch.setattr(tx, "pack_level", lambda *a: calls.append(a[2]) or real(*a))
+    table = np.ones((dense.n + 1, 4), np.float32)
+    node = visual.LabelVolumeVisual(dense.index, table, levels, prepared=prepared)
+    assert calls == [] and node.n_levels == len(levels)  # nothing packed on the GL side
+    copies = [(lv.ids.copy(), lv.weights, lv.factor) for lv in levels]
+    node.set_data(dense.index, levels=copies, prepared=again)
+    assert calls == [lv.factor for lv in levels]  # other arrays: packed anew
+
+
 @pytest.mark.parametrize("how", ["cancel", "remove the layer", "new data"])
 def test_async_attach_dropped_leaves_the_viewer_unchanged(shown_viewer, qtbot, how):
     from napari_volume_puzzle._napari import puzzle_layer as pl
@@ -784,21 +811,3 @@ def test_napari_builds_no_3d_texture_while_the_custom_node_draws(shown_viewer):
     pv.layer._custom_3d_real_texture()  # the custom node is given up: napari's texture is real
     assert not pv.layer._custom_3d_placeholder and pv.layer._data_view.any()
     pv.remove()
-
-
-def test_the_hidden_source_layer_gives_its_3d_texture_back(shown_viewer):
-    """Attached in 3D, the user's hidden layer holds no volume texture (one voxel);
-    ``remove()`` shows it again, napari uploads its texture anew and draws it as before."""
-    import napari_volume_puzzle as vp
-
-    viewer = shown_viewer
-    layer = _add(viewer, _boxes(SPARSE))
-    before = canvas_pixels(viewer)
-    node = _vispy_node(viewer, layer)
-    assert tuple(node._texture.shape[:3]) == layer.data.shape
-    pv = vp.add_puzzle_volume(viewer, layer)
-    assert not layer.visible and tuple(node._texture.shape[:3]) == (1, 1, 1)
-    pv.remove()
-    assert layer.visible
-    assert tuple(_vispy_node(viewer, layer)._texture.shape[:3]) == layer.data.shape
-    np.testing.assert_array_equal(canvas_pixels(viewer), before)

@@ -110,7 +110,7 @@ def test_query_matches_the_drivers_own_answers(gl_canvas):
     assert _proxy_accepts(gl, depth, side)
     if depth < limits.max_3d_texture_size:
         assert not _proxy_accepts(gl, depth + 1, side)
-    assert gl_limits() == limits  # the hidden context of gl_limits asks the same driver
+    assert gl_limits(gl_canvas) == limits and gl_limits(ask=False) == limits  # asked once, kept
     if "llvmpipe" in limits.renderer:  # Mesa refuses 2 GiB: the abort of a 2048 x 512 x 512 index
         assert limits.free_memory_bytes is None
         assert limits.max_texture_bytes < 2048 * MiB
@@ -132,12 +132,12 @@ def _big_volume(shape, seed=0):
 @pytest.mark.parametrize("shape", [(2048, 512, 512), (1024, 1024, 1024)], ids=["2048x512x512", "1024^3"])
 def test_volume_over_the_gpu_limit_renders_reduced(shown_viewer, shape):
     import napari_volume_puzzle as vp
-    from napari_volume_puzzle._napari._private import resize_window, vispy_layer_of
+    from napari_volume_puzzle._napari._private import resize_window, scene_canvas_of, vispy_layer_of
     from napari_volume_puzzle._napari.colors import apply_segment_colors
     from napari_volume_puzzle.render.gpu import gl_limits
     from napari_volume_puzzle.render.mixture import mode_downsample
 
-    limits = gl_limits()
+    limits = gl_limits(scene_canvas_of(shown_viewer))  # asked in napari's own context
     assert limits is not None
     factor, _ = reduction_factor(shape, limits)
     if factor == 1:

@@ -374,37 +374,65 @@ def test_save_and_load_1d_transfer_function(setup, tmp_path):
 def test_custom_renderer_checkbox_falls_back_on_failure(setup, qtbot, monkeypatch):
     import napari_volume_puzzle._napari.puzzle_layer as pl
 
-    _viewer, layer, widget = setup
+    viewer, layer, widget = setup
     result = run_pca(widget, qtbot)
 
     def broken(*args, **kwargs):
         raise RuntimeError("no GL for you")
 
-    monkeypatch.setattr(pl, "add_puzzle_volume", broken)
-    widget.renderer_check.setChecked(True)
+    monkeypatch.setattr(pl, "add_puzzle_volume_async", broken)
+    assert widget.renderer_check.isChecked()  # on by default
+    viewer.dims.ndisplay = 3  # the view is wanted now
     assert not widget.renderer_check.isChecked()
     assert widget.last_message[0] == "warning" and "no GL for you" in widget.last_message[1]
     widget.set_peak_opacity(0, 0.5)
     np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), widget.result.rgba, atol=1e-6)
 
 
-def test_custom_renderer_checkbox(setup, qtbot):
+def test_custom_renderer_is_on_in_3d_and_follows_the_layer(setup, qtbot):
+    """Ticked by default: in 3D the view is prepared in the background (napari's rendering
+    shows the layer meanwhile), stays through 2D and back, moves to another layer chosen in
+    the widget, and goes when unticked."""
     viewer, layer, widget = setup
     result = run_pca(widget, qtbot)
     n_layers = len(viewer.layers)
-    widget.renderer_check.setChecked(True)
-    if widget.renderer_check.isChecked():  # the custom visual is in use
-        puzzle = widget._puzzle
-        assert len(viewer.layers) == n_layers + 1 and widget.layer_combo.count() == 1
-        widget.set_peak_opacity(0, 0.25)
-        assert widget._colors is not None
-        np.testing.assert_allclose(widget._colors[1], widget.result.rgba)
-        widget.renderer_check.setChecked(False)
-        assert puzzle.layer not in viewer.layers and layer.visible
-    else:  # fell back with a notification, never an exception
-        assert widget.last_message[0] == "warning"
-    assert len(viewer.layers) == n_layers
-    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), widget.result.rgba, atol=1e-6)
+    assert widget.renderer_check.isChecked() and widget._puzzle is None  # 2D: napari's own
+    viewer.dims.ndisplay = 3
+    assert layer.visible and len(viewer.layers) == n_layers  # not ready yet: the layer is shown
+    qtbot.waitUntil(lambda: widget._puzzle is not None, timeout=TIMEOUT_MS)
+    puzzle = widget._puzzle
+    assert len(viewer.layers) == n_layers + 1 and not layer.visible and widget.layer_combo.count() == 1
+    rows = puzzle.dense.lookup(result.segment_ids)
+    np.testing.assert_allclose(puzzle.layer.puzzle_table[rows], result.rgba, atol=1e-6)
+    widget.set_peak_opacity(0, 0.25)
+    np.testing.assert_allclose(puzzle.layer.puzzle_table[rows], widget.result.rgba, atol=1e-6)
+    viewer.dims.ndisplay = 2
+    viewer.dims.ndisplay = 3
+    assert widget._puzzle is puzzle  # kept through 2D
+    other = viewer.add_labels(np.array(layer.data), name="other")
+    widget.select_layer(other)
+    assert puzzle.layer not in viewer.layers and layer.visible
+    qtbot.waitUntil(lambda: widget._puzzle is not None, timeout=TIMEOUT_MS)
+    assert widget._puzzle.source_layer is other and widget.renderer_check.isChecked()
+    widget.renderer_check.setChecked(False)
+    assert widget._puzzle is None and other.visible
+    viewer.layers.remove(other)
+    widget.select_layer(layer)
+    assert len(viewer.layers) == n_layers and widget._puzzle is None  # unticked: nothing comes back
+
+
+def test_custom_renderer_ticked_while_preparing_then_unticked(setup, qtbot):
+    """Unticking while the view is prepared drops it: nothing is added later."""
+    viewer, layer, widget = setup
+    run_pca(widget, qtbot)
+    n_layers = len(viewer.layers)
+    viewer.dims.ndisplay = 3
+    pending = widget._pending_view
+    assert pending is not None and pending.pending
+    widget.renderer_check.setChecked(False)
+    assert not pending.pending and pending.cancelled
+    qtbot.wait(500)
+    assert len(viewer.layers) == n_layers and layer.visible and widget._puzzle is None
 
 
 def test_module_import_is_light():

@@ -73,19 +73,24 @@ logger = logging.getLogger(__name__)
 BACKGROUND_VOXELS: int = 1 << 24
 
 
-def _reduction(shape: tuple[int, ...]) -> tuple[int, str | None]:
+def _reduction(shape: tuple[int, ...], viewer: Any = None) -> tuple[int, str | None]:
     """Factor by which level 0 of a ``shape`` volume is reduced to fit the GPU, and why.
 
     Asks the GL driver once per process (:func:`~napari_volume_puzzle.render.gpu.gl_limits`,
-    main thread). Without GL limits (no display) nothing is reduced, and volumes longer
-    than ``MAX_3D_EXTENT`` along an axis are refused as before.
+    main thread), in the context of ``viewer``'s canvas; without a viewer window only an
+    earlier answer is used. Without GL limits (a viewer model, no display) nothing is
+    reduced, and volumes longer than ``MAX_3D_EXTENT`` along an axis are refused as before.
 
     Raises
     ------
     ValueError
         If the volume does not fit even reduced (the reason names the texture).
     """
-    limits = gpu.gl_limits()
+    canvas = None
+    if viewer is not None and getattr(viewer, "window", None) is not None:
+        with contextlib.suppress(Exception):
+            canvas = _private.scene_canvas_of(viewer)
+    limits = gpu.gl_limits(canvas, ask=canvas is not None)
     if limits is None:
         if max(shape) > MAX_3D_EXTENT:
             raise ValueError(f"an axis is longer than {MAX_3D_EXTENT} voxels: {shape}")
@@ -439,7 +444,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         t0 = time.perf_counter()
         levels = list(build_mixture_pyramid(dense).levels)
         logger.info("mixture pyramid of %s: %.3f s", dense.index.shape, time.perf_counter() - t0)
-        return levels, prepare_geometry(dense.index) if prepare else None
+        return levels, prepare_geometry(dense.index, levels) if prepare else None
 
     def _pz_pyramid_done(self, dense: DenseLabels, levels: list, prepared: PreparedGeometry | None = None) -> None:
         """A background pyramid is ready (main thread); dropped if the data changed meanwhile."""
@@ -663,8 +668,6 @@ class PuzzleVolume:
             if ids is None or rgba is None:
                 raise ValueError("a PuzzleLabels layer needs its segment colours: pass ids and rgba")
             source.visible = False
-            if _private.release_hidden_volume_texture(viewer, source):
-                logger.info("freed the 3D texture of the hidden layer %r", source.name)
             viewer.dims.events.ndisplay.connect(self._on_ndisplay)
             viewer.layers.events.removed.connect(self._on_layer_removed)
             source.events.data.connect(self._on_source_data)
@@ -1025,11 +1028,11 @@ def add_puzzle_volume(
     if existing is not None:
         return existing
 
-    probe = _probe(labels_layer)
+    probe = _probe(labels_layer, viewer)
     dense = None
     reduction: tuple[int, str | None] = (1, None)
     if probe is None:
-        reduction = _reduction(tuple(int(s) for s in np.shape(labels_layer.data)))
+        reduction = _reduction(tuple(int(s) for s in np.shape(labels_layer.data)), viewer)
         dense = _dense_level0(labels_layer.data, reduction[0])
     return _attach(
         viewer,
@@ -1047,7 +1050,7 @@ def add_puzzle_volume(
     )
 
 
-def _probe(labels_layer: Labels) -> str | None:
+def _probe(labels_layer: Labels, viewer: Any = None) -> str | None:
     """Why the custom visual cannot show ``labels_layer`` (before its dense index), or None."""
     try:
         _private.register_layer_visual(PuzzleLabels, _private.custom_3d_labels_vispy_layer())
@@ -1058,7 +1061,7 @@ def _probe(labels_layer: Labels) -> str | None:
     if labels_layer.ndim != 3:
         return f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
     try:
-        _reduction(tuple(int(s) for s in np.shape(labels_layer.data)))
+        _reduction(tuple(int(s) for s in np.shape(labels_layer.data)), viewer)
     except ValueError as exc:
         return str(exc)
     return None
@@ -1244,7 +1247,8 @@ def _prepare_steps(
     yield "mixture pyramid", 2 / 3
     if cancel is not None and cancel.is_set():
         return PreparedVolume(data, dense, None, None, factor, reason)
-    return PreparedVolume(data, dense, pyramid, prepare_geometry(dense.index), factor, reason)
+    levels = pyramid.levels if pyramid is not None else None
+    return PreparedVolume(data, dense, pyramid, prepare_geometry(dense.index, levels), factor, reason)
 
 
 def prepare_puzzle_volume(
@@ -1307,7 +1311,7 @@ def add_prepared_puzzle_volume(
     return _attach(
         viewer,
         labels_layer,
-        _probe(labels_layer),
+        _probe(labels_layer, viewer),
         prepared.dense,
         colors=colors,
         mode=mode,
@@ -1339,11 +1343,15 @@ def add_puzzle_volume_async(
     outline: Any = False,
     done: Any = None,
     failed: Any = None,
+    progress: Any = None,
 ) -> PendingPuzzleVolume:
     """:func:`add_puzzle_volume` with the heavy preparation in a worker thread.
 
     The dense index, the mixture pyramid and the node's packed geometry are computed in
-    a napari worker (with a napari progress bar); the user's layer stays shown meanwhile.
+    a napari worker; the user's layer stays shown meanwhile, and ``progress(stage,
+    fraction)`` is called in the main thread after each step (the dock widget shows it in
+    its progress bar). napari's own worker progress bar is not used: with it, a later
+    napari viewer of the same process crashed in a GL draw (seen under llvmpipe).
     When they are ready, the main thread inserts the puzzle layer with all of it
     precomputed, then calls ``done(handle)`` (a :class:`PuzzleVolume`, as
     :func:`add_puzzle_volume` returns). :meth:`PendingPuzzleVolume.cancel`, removing
@@ -1381,14 +1389,14 @@ def add_puzzle_volume_async(
         return under_way
     pending = PendingPuzzleVolume(viewer, labels_layer, kwargs, done, failed)
     existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit, shading, outline)
-    probe = None if existing is not None else _probe(labels_layer)
+    probe = None if existing is not None else _probe(labels_layer, viewer)
     if existing is not None or probe is not None:  # nothing heavy to prepare
         pending.handle = existing or _attach(viewer, labels_layer, probe, None, **kwargs)
         pending._finish()
         if done is not None:
             done(pending.handle)
         return pending
-    pending._reduction = _reduction(tuple(int(s) for s in np.shape(labels_layer.data)))  # GL: main thread
+    pending._reduction = _reduction(tuple(int(s) for s in np.shape(labels_layer.data)), viewer)  # main thread
     _PENDING[labels_layer] = pending
     try:
         from napari.qt.threading import create_worker
@@ -1409,8 +1417,9 @@ def add_puzzle_volume_async(
         pending._prepare,
         _start_thread=False,
         _ignore_errors=True,  # errors become a warning notification (_on_error)
-        _progress={"total": 3, "desc": f"Preparing the 3D view of {labels_layer.name}"},
     )
+    if progress is not None:  # napari's own progress bar is not used: see the docstring
+        worker.yielded.connect(lambda step: progress(*step))
     worker.returned.connect(pending._on_returned)
     worker.errored.connect(pending._on_error)
     # a RuntimeError ends a worker without `errored` (superqt takes it for a deleted Qt object)

@@ -434,7 +434,8 @@ def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
 
     This is the transfer-function-aware occupancy: a block whose segments are all
     fully transparent (or that holds only background) is skipped like empty space.
-    Cost: one gather of the alpha column over the CSR ids and a ``maximum.reduceat``.
+    Cost: one pass over the CSR ids, stopping at a block's first visible segment (numba,
+    parallel over blocks; 2M blocks of a dense 512^3 volume in a few milliseconds).
 
     Parameters
     ----------
@@ -448,13 +449,12 @@ def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
     np.ndarray
         ``(bz, by, bx)`` uint8: 255 where the block has a visible segment, else 0.
     """
-    vis = (colors[:, 3] > 0.0).view(np.uint8)
-    starts = blocks.indptr[:-1]
-    nonempty = blocks.indptr[1:] > starts
-    out = np.zeros(starts.size, np.uint8)
-    if blocks.ids.size:
-        out[nonempty] = np.maximum.reduceat(vis[blocks.ids], starts[nonempty])
-    return (out * np.uint8(255)).reshape(blocks.shape)
+    from ._textures_kernels import block_visibility as kernel
+
+    vis = np.ascontiguousarray((colors[:, 3] > 0.0).view(np.uint8))
+    out = np.empty(blocks.indptr.size - 1, np.uint8)
+    kernel(blocks.indptr, blocks.ids, vis, out)
+    return out.reshape(blocks.shape)
 
 
 #: largest run level of :func:`block_run_levels`: cubes of up to ``2**MAX_RUN_LEVEL`` blocks
@@ -592,27 +592,12 @@ def invisible_column_runs(visible: np.ndarray, cap: int = MAX_COLUMN_RUN) -> np.
         axis): low nibble = run towards increasing, high nibble = towards
         decreasing coordinates, in blocks, capped at ``cap``.
     """
-    vis = np.asarray(visible) != 0
+    from ._textures_kernels import invisible_column_runs as kernel
+
+    vis = np.ascontiguousarray(np.asarray(visible) != 0)
+    if not 0 <= cap <= MAX_COLUMN_RUN:
+        raise ValueError(f"cap must be in 0..{MAX_COLUMN_RUN}, got {cap}")
+    bz, by, bx = vis.shape
     out = np.zeros(vis.shape + (3,), np.uint8)
-    for channel, axis in ((0, 2), (1, 1), (2, 0)):
-        n = vis.shape[axis]
-        shape = [1, 1, 1]
-        shape[axis] = n
-        # int16 is enough: extents are at most MAX_3D_EXTENT blocks
-        pos = np.arange(n, dtype=np.int16).reshape(shape)
-        big = np.int16(n + cap + 1)
-        nxt = np.where(vis, pos, big)
-        nxt = np.flip(np.minimum.accumulate(np.flip(nxt, axis), axis=axis), axis)
-        prv = np.maximum.accumulate(np.where(vis, pos, np.int16(-cap - 2)), axis=axis)
-        nxt -= pos
-        nxt -= 1
-        np.minimum(nxt, cap, out=nxt)
-        prv -= pos
-        np.negative(prv, out=prv)
-        prv -= 1
-        np.minimum(prv, cap, out=prv)
-        prv *= 16
-        prv += nxt
-        prv[vis] = 0
-        out[..., channel] = prv
+    kernel(vis.ravel(), bz, by, bx, int(cap), out.reshape(-1))
     return out

@@ -21,3 +21,47 @@ def pack_rgb8(flat, out):
             out[i, 0] = u & 0xFF
             out[i, 1] = (u >> 8) & 0xFF
             out[i, 2] = (u >> 16) & 0xFF
+
+
+@njit(cache=True, parallel=True)
+def block_visibility(indptr, ids, visible, out):
+    """``out[b] = 255`` if a segment of block ``b`` (CSR ``indptr`` / ``ids``) is visible, else 0."""
+    for b in prange(out.shape[0]):
+        v = 0
+        for j in range(indptr[b], indptr[b + 1]):
+            if visible[ids[j]]:
+                v = 255
+                break
+        out[b] = v
+
+
+@njit(cache=True)
+def _line_runs(vis, n, cap, base, stride, out, channel, width):
+    """Runs of invisible blocks along one line of ``n`` blocks (flat ``base + i * stride``)."""
+    nxt_vis = n + cap + 1  # beyond the grid counts as invisible: the run goes on to the cap
+    for i in range(n - 1, -1, -1):
+        k = base + i * stride
+        if vis[k]:
+            nxt_vis = i
+            out[k * width + channel] = 0
+        else:
+            out[k * width + channel] = min(nxt_vis - i - 1, cap)
+    prv_vis = -cap - 2
+    for i in range(n):
+        k = base + i * stride
+        if vis[k]:
+            prv_vis = i
+        else:
+            out[k * width + channel] += 16 * min(i - prv_vis - 1, cap)
+
+
+@njit(cache=True, parallel=True)
+def invisible_column_runs(vis, bz, by, bx, cap, out):
+    """``out`` (flat, 3 channels per block): see ``_textures.invisible_column_runs``."""
+    for line in prange(bz * by):  # along x: channel 0
+        _line_runs(vis, bx, cap, line * bx, 1, out, 0, 3)
+    for line in prange(bz * bx):  # along y: channel 1
+        z, x = line // bx, line % bx
+        _line_runs(vis, by, cap, z * by * bx + x, bx, out, 1, 3)
+    for line in prange(by * bx):  # along z: channel 2
+        _line_runs(vis, bz, cap, line, by * bx, out, 2, 3)

@@ -28,10 +28,10 @@ texture would be 2 GiB), 1024^3 needs ``f = 2``, 512^3 fits (512 MiB index textu
 
 from __future__ import annotations
 
-import functools
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 __all__ = [
     "GLLimits",
@@ -306,24 +306,40 @@ def _extensions(gl) -> set[str]:
         return set(text.decode().split())
 
 
-@functools.cache
-def gl_limits() -> GLLimits | None:
+_CACHED: list[GLLimits | None] = []  # the answer, once asked
+
+
+def gl_limits(canvas: Any = None, *, ask: bool = True) -> GLLimits | None:
     """:class:`GLLimits` of this process's GL driver, asked once (None if there is no GL).
 
-    Asks in a hidden vispy canvas of its own (as napari asks for its texture limits):
-    the driver is the same for every context of the process.
+    Parameters
+    ----------
+    canvas : vispy canvas, optional
+        Ask in its context (a napari viewer's scene canvas, say). Without one, a hidden
+        vispy canvas of its own is made and closed: only for processes that have no
+        canvas of their own (the command line), since closing a canvas in a running
+        napari can take shared GL objects with it.
+    ask : bool
+        False: only return an earlier answer (None if there is none yet).
     """
+    if _CACHED or not ask:
+        return _CACHED[0] if _CACHED else None
     try:
-        from vispy import app
-
-        canvas = app.Canvas(show=False)
-        try:
+        if canvas is not None:
             canvas.set_current()
             limits = query_gl_limits()
-        finally:
-            canvas.close()
+        else:
+            from vispy import app
+
+            own = app.Canvas(show=False)
+            try:
+                own.set_current()
+                limits = query_gl_limits()
+            finally:
+                own.close()
     except Exception as exc:  # no display, no backend, no GL: nothing is reduced
         logger.info("GL texture limits unknown (%s): volumes are not reduced to fit", exc)
         return None
     logger.info("GL texture limits: %s", limits)
+    _CACHED.append(limits)
     return limits

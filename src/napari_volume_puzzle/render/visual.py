@@ -77,6 +77,12 @@ class PreparedGeometry:
         Run levels of the single-id blocks (:func:`._textures.uniform_run_levels`).
     block_rgb : np.ndarray
         ``(bz, by, bx, 3)`` uint8: the packed ids of the single-id blocks.
+    packed_levels : tuple of _textures.PackedLevel
+        The coarse levels' texture images, if ``levels`` were given (else empty).
+    level_ids : tuple of np.ndarray
+        The validated ``ids`` arrays of the levels (up to ``max_gpu_levels``) they were
+        packed from: ``set_data`` takes the packed images only for levels holding these
+        very arrays, as many.
     """
 
     index: np.ndarray
@@ -85,10 +91,14 @@ class PreparedGeometry:
     blocks: tx.BlockSegments
     uniform_levels: np.ndarray
     block_rgb: np.ndarray
+    packed_levels: tuple[tx.PackedLevel, ...] = ()
+    level_ids: tuple[np.ndarray, ...] = ()
 
 
-def prepare_geometry(index: np.ndarray) -> PreparedGeometry:
-    """Everything :meth:`LabelVolumeVisual.set_data` computes from the index, without GL.
+def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int = 3) -> PreparedGeometry:
+    """Everything :meth:`LabelVolumeVisual.set_data` computes from the index (and from
+    the coarse ``levels`` it will be given, packed for a visual of ``max_gpu_levels``),
+    without GL.
 
     Safe in a worker thread (the numba kernels release the GIL and take
     :func:`napari_volume_puzzle._numba.parallel_section`); pass the result as
@@ -102,14 +112,31 @@ def prepare_geometry(index: np.ndarray) -> PreparedGeometry:
     """
     index = tx.check_index(index, "index")
     blocks = tx.block_segments(index)
+    n_ids = int(index.max())
+    checked = tx.check_levels(levels, index.shape, n_ids)[:max_gpu_levels]
+    packed_levels = _pack_levels(checked)
     return PreparedGeometry(
         index=index,
-        n_ids=int(index.max()),
+        n_ids=n_ids,
         packed=tx.pack_rgb8(index),
         blocks=blocks,
         uniform_levels=tx.uniform_run_levels(blocks.uniform),
         block_rgb=tx.pack_rgb8(blocks.uniform),
+        packed_levels=tuple(packed_levels),
+        level_ids=tuple(ids for ids, _, _ in checked),
     )
+
+
+def _pack_levels(checked: list) -> list[tx.PackedLevel]:
+    """Texture images of validated levels, finest first, stopping at one too wide for a texture."""
+    packed = []
+    for ids, weights, factor in checked:
+        try:
+            packed.append(tx.pack_level(ids, weights, factor))
+        except ValueError as exc:  # too wide for a texture: stop at the finer levels
+            logger.warning("%s; coarse levels from factor %d on are not uploaded", exc, factor)
+            break
+    return packed
 
 
 def _level_uniforms(max_levels: int) -> str:
@@ -535,13 +562,10 @@ class LabelVolumeVisual(Visual):
             table = self._table
         if len(checked) > self._max_gpu_levels:
             logger.info("uploading %d of %d coarse levels (max_gpu_levels)", self._max_gpu_levels, len(checked))
-        packed = []
-        for ids, weights, factor in checked[: self._max_gpu_levels]:
-            try:
-                packed.append(tx.pack_level(ids, weights, factor))
-            except ValueError as exc:  # too wide for a texture: stop at the finer levels
-                logger.warning("%s; coarse levels from factor %d on are not uploaded", exc, factor)
-                break
+        checked = checked[: self._max_gpu_levels]
+        pre = prepared.level_ids  # the levels prepare_geometry packed (these very arrays)?
+        same = bool(pre) and len(pre) == len(checked) and all(a is b for a, (b, _, _) in zip(pre, checked, strict=True))
+        packed = list(prepared.packed_levels) if same else _pack_levels(checked)
 
         # geometry textures
         self._index_tex.set_data(prepared.packed)

@@ -215,6 +215,7 @@ class VolumePuzzleWidget(QWidget):
         self._closed = False  # a job that ends after the widget closed applies nothing
         self._docked = False
         self._puzzle: Any = None
+        self._pending_view: Any = None  # a PendingPuzzleVolume under preparation
         self._colors: tuple[np.ndarray, np.ndarray] | None = None
         self._pending_recompute = False
         self._cmap_1d_custom: Any = None
@@ -278,6 +279,7 @@ class VolumePuzzleWidget(QWidget):
         layers = self.viewer.layers
         for emitter in (layers.events.inserted, layers.events.removed, layers.events.reordered):
             emitter.connect(self._refresh_layers)
+        self.viewer.dims.events.ndisplay.connect(self._on_ndisplay)
         self._refresh_layers()
 
     def changeEvent(self, event: Any) -> None:
@@ -297,6 +299,8 @@ class VolumePuzzleWidget(QWidget):
         for emitter in (layers.events.inserted, layers.events.removed, layers.events.reordered):
             with contextlib.suppress(TypeError, ValueError, RuntimeError):
                 emitter.disconnect(self._refresh_layers)
+        with contextlib.suppress(TypeError, ValueError, RuntimeError):
+            self.viewer.dims.events.ndisplay.disconnect(self._on_ndisplay)
         self._recompute_timer.stop()
         self._preview_timer.stop()
         self._drop_puzzle()
@@ -338,9 +342,10 @@ class VolumePuzzleWidget(QWidget):
         form.addRow(row)
         self.renderer_check = QCheckBox("custom 3D renderer")
         self.renderer_check.setToolTip(
-            "Show the layer with the plugin's label-volume ray caster "
-            "(falls back to napari's Labels rendering on failure)"
+            "In 3D, show the layer with the plugin's label-volume ray caster, prepared in the "
+            "background (napari's Labels rendering meanwhile, and on failure)"
         )
+        self.renderer_check.setChecked(True)  # on by default: it takes over once the viewer is 3D
         self.renderer_check.toggled.connect(self._on_renderer_toggled)
         form.addRow(self.renderer_check)
         return box
@@ -627,6 +632,7 @@ class VolumePuzzleWidget(QWidget):
             self._result_layer = None
         self._load_layer_table()
         self._update_auto_controls()
+        self._sync_view()
 
     def _follow_features(self, layer: Any, on: bool) -> None:
         emitter = getattr(getattr(layer, "events", None), "features", None)
@@ -1626,14 +1632,59 @@ class VolumePuzzleWidget(QWidget):
             self._notify("warning", "custom 3D renderer: no Labels layer selected")
             self._uncheck_renderer()
             return
-        try:
-            from ..puzzle_layer import add_puzzle_volume
+        self._sync_view()
 
-            handle = add_puzzle_volume(self.viewer, self._layer, colors=self._colors)
+    def _on_ndisplay(self, event: Any = None) -> None:
+        self._sync_view()
+
+    def _wants_view(self) -> bool:
+        """The box is ticked, the viewer is 3D and the layer a 3D one without a view yet."""
+        return (
+            not self._closed
+            and self.renderer_check.isChecked()
+            and self._layer is not None
+            and getattr(self._layer, "ndim", 0) == 3
+            and int(self.viewer.dims.ndisplay) == 3
+            and self._puzzle is None
+            and self._pending_view is None
+        )
+
+    def _sync_view(self) -> None:
+        """Start preparing the custom view in the background when it is wanted (see
+        :meth:`_wants_view`); napari's rendering shows the layer until it is ready."""
+        if not self._wants_view():
+            return
+        layer = self._layer
+        try:
+            from ..puzzle_layer import add_puzzle_volume_async
+
+            self._pending_view = add_puzzle_volume_async(
+                self.viewer,
+                layer,
+                colors=self._colors,
+                done=lambda handle: self._on_view_ready(layer, handle),
+                failed=lambda exc: self._on_view_failed(layer, exc),
+                progress=self._on_view_progress,
+            )
         except Exception as exc:
             logger.debug("custom renderer unavailable", exc_info=True)
+            self._pending_view = None
             self._notify("warning", f"custom 3D renderer unavailable ({exc}); using napari's Labels rendering")
             self._uncheck_renderer()
+            return
+        if self._pending_view is not None and not self._pending_view.pending:
+            self._pending_view = None  # done at once (no Qt application, or a fallback)
+
+    def _on_view_progress(self, stage: str, fraction: float) -> None:
+        if not self._closed and not self.busy:  # a running job owns the progress bar
+            self._on_progress(f"3D view: {stage}", fraction)
+
+    def _on_view_ready(self, layer: Any, handle: Any) -> None:
+        """The background preparation is shown (main thread)."""
+        self._pending_view = None
+        if self._closed or layer is not self._layer or not self.renderer_check.isChecked():
+            with contextlib.suppress(Exception):
+                handle.remove()
             return
         reason = getattr(handle, "fallback_reason", None) or getattr(handle, "gl_failure", None)
         if reason:
@@ -1643,6 +1694,15 @@ class VolumePuzzleWidget(QWidget):
         failed = getattr(getattr(handle.layer, "events", None), "custom_3d_failed", None)
         if failed is not None:  # e.g. GL_OUT_OF_MEMORY on the first 3D draw: napari's rendering takes over
             failed.connect(lambda event: QTimer.singleShot(0, lambda: self._on_puzzle_failed(handle)))
+        if self._colors is not None:  # colours chosen while it was prepared
+            self._apply_colors(*self._colors)
+
+    def _on_view_failed(self, layer: Any, exc: BaseException) -> None:
+        self._pending_view = None
+        if self._closed or layer is not self._layer:
+            return
+        self._notify("warning", f"custom 3D renderer unavailable ({exc}); using napari's Labels rendering")
+        self._uncheck_renderer()
 
     def _fall_back_from(self, handle: Any, reason: str) -> None:
         """Give the view up: napari's Labels rendering of the user's layer shows the colours."""
@@ -1667,11 +1727,14 @@ class VolumePuzzleWidget(QWidget):
         self.renderer_check.blockSignals(False)
 
     def _drop_puzzle(self, uncheck: bool = False) -> None:
+        pending, self._pending_view = self._pending_view, None
+        if pending is not None:
+            pending.cancel()
         handle, self._puzzle = self._puzzle, None
         if handle is not None:
             try:
                 handle.remove()
             except Exception:
                 logger.debug("removing the puzzle volume failed", exc_info=True)
-        if uncheck or handle is not None:
+        if uncheck:
             self._uncheck_renderer()
