@@ -225,3 +225,32 @@ def test_raw_to_displayed_is_where_napari_converts_slices():
     layer._custom_3d_draws = lambda: False
     layer._custom_3d_real_texture()
     assert not layer._custom_3d_placeholder and layer._data_view.all()
+
+
+def test_release_hidden_volume_texture_and_napari_uploads_it_again(shown_viewer):
+    """A hidden layer's 3D texture shrinks to one voxel; showing the layer re-uploads it
+    (napari refreshes a layer made visible) and napari draws it as before."""
+    from conftest import canvas_pixels
+    from napari_volume_puzzle._napari._private import release_hidden_volume_texture, vispy_layer_of
+
+    viewer = shown_viewer
+    data = np.zeros((32, 40, 48), np.uint32)
+    data[4:20, 5:30, 6:40] = 70000
+    layer = viewer.add_labels(data, opacity=1.0)
+    viewer.dims.ndisplay = 3
+    before = canvas_pixels(viewer)
+    node = vispy_layer_of(viewer, layer).node
+    assert tuple(node._texture.shape[:3]) == data.shape
+    assert not release_hidden_volume_texture(viewer, layer)  # shown: kept
+    layer.visible = False
+    assert release_hidden_volume_texture(viewer, layer)
+    assert tuple(node._texture.shape[:3]) == (1, 1, 1)
+    assert not release_hidden_volume_texture(viewer, layer)  # nothing left to free
+    layer.visible = True
+    after = canvas_pixels(viewer)
+    assert tuple(vispy_layer_of(viewer, layer).node._texture.shape[:3]) == data.shape
+    assert before[..., :3].max(axis=2).astype(bool).mean() > 0.05
+    np.testing.assert_array_equal(after, before)
+    viewer.dims.ndisplay = 2
+    layer.visible = False
+    assert not release_hidden_volume_texture(viewer, layer)  # 2D: a slice, nothing to free

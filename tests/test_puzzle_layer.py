@@ -811,3 +811,21 @@ def test_napari_builds_no_3d_texture_while_the_custom_node_draws(shown_viewer):
     pv.layer._custom_3d_real_texture()  # the custom node is given up: napari's texture is real
     assert not pv.layer._custom_3d_placeholder and pv.layer._data_view.any()
     pv.remove()
+
+
+def test_the_hidden_source_layer_gives_its_3d_texture_back(shown_viewer):
+    """Attached in 3D, the user's hidden layer holds no volume texture (one voxel);
+    ``remove()`` shows it again, napari uploads its texture anew and draws it as before."""
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    before = canvas_pixels(viewer)
+    node = _vispy_node(viewer, layer)
+    assert tuple(node._texture.shape[:3]) == layer.data.shape
+    pv = vp.add_puzzle_volume(viewer, layer)
+    assert not layer.visible and tuple(node._texture.shape[:3]) == (1, 1, 1)
+    pv.remove()
+    assert layer.visible
+    assert tuple(_vispy_node(viewer, layer)._texture.shape[:3]) == layer.data.shape
+    np.testing.assert_array_equal(canvas_pixels(viewer), before)

@@ -20,6 +20,7 @@ __all__ = [
     "labels_vispy_layer_class",
     "layer_ndisplay",
     "register_layer_visual",
+    "release_hidden_volume_texture",
     "resize_window",
     "scene_canvas_of",
     "unwrap_viewer",
@@ -79,6 +80,26 @@ def vispy_layer_of(viewer, layer):
     if window is None:
         return None
     return window._qt_viewer.canvas.layer_to_visual.get(layer)
+
+
+def release_hidden_volume_texture(viewer, layer) -> bool:
+    """Give back the 3D texture napari keeps for a hidden layer; True if one was freed.
+
+    napari keeps a hidden layer's vispy volume (and its texture, as large as the data on
+    a software driver) until the layer is shown again; then ``Layer.visible`` refreshes
+    the layer, which uploads the texture anew. Here the node's volume becomes one voxel.
+    """
+    if layer.visible or layer_ndisplay(layer) != 3:
+        return False
+    node = getattr(vispy_layer_of(viewer, layer), "node", None)
+    texture = getattr(node, "_texture", None)
+    last = getattr(node, "_last_data", None)
+    if node is None or texture is None or last is None or not callable(getattr(node, "set_data", None)):
+        return False
+    if int(np.prod(texture.shape[:3])) <= 1:
+        return False
+    node.set_data(np.zeros((1, 1, 1), np.asarray(last).dtype))
+    return True
 
 
 def scene_canvas_of(viewer):

@@ -668,6 +668,8 @@ class PuzzleVolume:
             if ids is None or rgba is None:
                 raise ValueError("a PuzzleLabels layer needs its segment colours: pass ids and rgba")
             source.visible = False
+            if _private.release_hidden_volume_texture(viewer, source):
+                logger.info("freed the 3D texture of the hidden layer %r", source.name)
             viewer.dims.events.ndisplay.connect(self._on_ndisplay)
             viewer.layers.events.removed.connect(self._on_layer_removed)
             source.events.data.connect(self._on_source_data)
