@@ -405,6 +405,36 @@ def test_painting_the_users_layer_is_followed(shown_viewer, qtbot):
     assert 99 not in pv.dense.ids and dominant_mask(img, 1).sum() == 0
 
 
+def test_edits_of_a_big_volume_rebuild_in_the_background(shown_viewer, qtbot, monkeypatch):
+    """Above BACKGROUND_VOXELS an edit is rebuilt in a worker: the last build draws until
+    the new one is ready; edits made meanwhile are rebuilt once more, ending on the data
+    as it is (the dense index equals a fresh one, the picture shows the last paint)."""
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari import puzzle_layer as pl
+    from napari_volume_puzzle.render.mixture import dense_index
+
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(np.array([SPARSE[0], 99, 98]), np.array([RED, GREEN, BLUE])))
+    qtbot.waitUntil(lambda: pv.layer.puzzle_levels_ready, timeout=10000)
+    monkeypatch.setattr(pl, "BACKGROUND_VOXELS", 0)
+    started = []
+    real = pl._rebuild_geometry
+    monkeypatch.setattr(pl, "_rebuild_geometry", lambda *a: started.append(1) or real(*a))
+    before = pv.dense
+    pv.layer.data_setitem(np.nonzero(data == SPARSE[2]), 99)
+    canvas_pixels(viewer)  # a frame while the worker runs: the last build draws
+    pv.layer.data_setitem(np.nonzero(data == SPARSE[1]), 98)  # another edit meanwhile
+    qtbot.waitUntil(lambda: not pv.layer._pz_rebuilding and 98 in pv.dense.ids, timeout=20000)
+    assert pv.dense is not before and 1 <= len(started) <= 2
+    fresh = dense_index(pv.layer.data)
+    np.testing.assert_array_equal(pv.dense.ids, fresh.ids)
+    np.testing.assert_array_equal(pv.dense.index, fresh.index)
+    img = canvas_pixels(viewer)
+    assert dominant_mask(img, 1).sum() > 200 and dominant_mask(img, 2).sum() > 200
+
+
 def test_a_second_view_of_one_layer_is_the_first(shown_viewer):
     import napari_volume_puzzle as vp
 

@@ -34,6 +34,7 @@ returns a handle whose colours go to the user's layer itself through
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import threading
 import time
@@ -113,6 +114,15 @@ def _dense_level0(data: Any, factor: int) -> DenseLabels:
         time.perf_counter() - t0,
     )
     return dense
+
+
+def _rebuild_geometry(data: Any, factor: int, build_pyramid: bool) -> tuple[DenseLabels, list, PreparedGeometry | None]:
+    """Worker: dense index, pyramid levels and the node's packed geometry of ``data``."""
+    dense = _dense_level0(data, factor)
+    if dense.n > MAX_DENSE_ID:
+        return dense, [], None
+    levels = list(build_mixture_pyramid(dense).levels) if build_pyramid else []
+    return dense, levels, prepare_geometry(dense.index, levels)
 
 
 def _reduction_notice(name: str, shape: tuple[int, ...], factor: int, reason: str | None) -> str:
@@ -258,6 +268,8 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_prepared: PreparedGeometry | None = None
         self._pz_factor = v.as_int(puzzle_factor, "puzzle_factor", low=1)  # level 0 reduction
         self._pz_reduced: str | None = None  # the notice shown for the current reduction
+        self._pz_rebuilding = False  # a background rebuild runs
+        self._pz_rebuild_again = False  # the data changed while it ran
         super().__init__(data, **kwargs)
         # custom_3d: the node must be brought up to date; custom_3d_failed(reason=...): the
         # GL side could not build or update it, napari's own rendering took over
@@ -472,7 +484,12 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         return None
 
     def _pz_ensure_built(self) -> None:
-        """Rebuild the dense index (and pyramid) if the data changed since the last build."""
+        """Rebuild the dense index (and pyramid) if the data changed since the last build.
+
+        A big volume that is already drawn (``BACKGROUND_VOXELS`` and more; an edit, say)
+        is rebuilt in a worker: the node keeps drawing the last build until the new one is
+        ready, and edits made meanwhile start one more rebuild when it is done.
+        """
         if not self._pz_stale:
             return
         reason = self._pz_unusable()
@@ -482,6 +499,18 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
                 factor, why = _reduction(shape)
             except ValueError as exc:
                 reason = str(exc)
+        if reason is None and self._pz_dense is not None and int(np.prod(shape)) >= BACKGROUND_VOXELS:
+            if self._pz_rebuilding:
+                self._pz_rebuild_again = True
+                self._pz_stale = False
+                return
+            data = self.data
+            job = functools.partial(_rebuild_geometry, data, factor, self._pz_build_pyramid)
+            if _start_worker(job, done=lambda result: self._pz_rebuild_done(data, factor, why, *result)):
+                self._pz_rebuilding = True
+                self._pz_rebuild_again = False
+                self._pz_stale = False  # the last build draws meanwhile
+                return
         if reason is None:
             self._pz_set_reduction(factor, why)
             dense = _dense_level0(self.data, factor)
@@ -503,6 +532,26 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             return
         self._pz_disabled = None
         self._pz_adopt(dense, None if self._pz_build_pyramid else [])
+
+    def _pz_rebuild_done(
+        self,
+        data: Any,
+        factor: int,
+        why: str | None,
+        dense: DenseLabels,
+        levels: list,
+        prepared: PreparedGeometry | None,
+    ) -> None:
+        """A background rebuild is ready (main thread): adopt it unless it is out of date."""
+        self._pz_rebuilding = False
+        again = self._pz_rebuild_again or self.data is not data
+        self._pz_rebuild_again = False
+        if self.data is data and self._pz_disabled is None and dense.n <= MAX_DENSE_ID:
+            self._pz_set_reduction(factor, why)
+            self._pz_adopt(dense, levels, prepared)
+            self.events.custom_3d()
+        if again:  # edited while it ran: once more, from the data as it is now
+            self._pz_invalidate()
 
     def _pz_set_reduction(self, factor: int, why: str | None) -> None:
         """Take the level-0 reduction of the current data; a new one is announced once."""
