@@ -10,7 +10,11 @@ label layer, in 3D:
   upload is drawn);
 * ``attach async``: ``add_puzzle_volume_async``, until the view is drawn;
 * ``widget on`` / ``widget off``: ticking and unticking the dock widget's "custom 3D
-  renderer" box;
+  renderer" box (ticked by default: the bench unticks it first);
+* ``colours``: ``PuzzleVolume.set_colors`` of the widget's view, a third of the segments
+  made invisible (the block textures change: a peak opacity dragged to 0);
+* ``paint``: a 9^3 brush written into the hidden user layer (``data_setitem``), until the
+  view shows the rebuilt geometry;
 * ``remove``: ``PuzzleVolume.remove()`` of a shown view.
 
 The volume: the real connectomics labels at 512^3 (``benchmarks/realdata.py``; 2,523
@@ -170,6 +174,7 @@ def run(quick: bool, repeats: int, res: Results) -> None:
         )
 
     widget = VolumePuzzleWidget(viewer)
+    widget.renderer_check.setChecked(False)  # ticked by default: the API scenarios come first
     viewer.window.add_dock_widget(widget, name="Volume Puzzle")
     viewer.layers.selection.active = layer
     for rep in range(repeats):
@@ -202,6 +207,24 @@ def run(quick: bool, repeats: int, res: Results) -> None:
                 canvas,
                 lambda: widget.renderer_check.setChecked(True),
                 lambda: not widget.busy and widget._puzzle is not None,
+            ),
+        )
+        view = widget._puzzle
+        ids = view.dense.ids
+        rng = np.random.default_rng(rep)
+        rgba = rng.random((ids.size, 4)).astype(np.float32)
+        rgba[rng.random(ids.size) < 1 / 3, 3] = 0.0
+        record("colours", measure(meter, canvas, lambda: view.set_colors(ids, rgba), lambda: True))
+        before = view.dense
+        z, y, x = (s // 2 for s in labels.shape)
+        brush = tuple(a.ravel() for a in np.mgrid[z - 4 : z + 5, y - 4 : y + 5, x - 4 : x + 5])
+        record(
+            "paint",
+            measure(
+                meter,
+                canvas,
+                lambda: layer.data_setitem(brush, int(ids[0])),
+                lambda: view.dense is not before and not view.layer._pz_rebuilding,
             ),
         )
         record(

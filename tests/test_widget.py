@@ -773,6 +773,15 @@ def test_preparation_preview_overrides_and_the_run_that_uses_them(measured_like,
     view.transform_combo("shape").setCurrentText("auto")  # the global choice: no override
     qtbot.waitUntil(lambda: view.cell("shape", "Used") == "yes", timeout=5000)
     assert view.note.text() == ""
+    # per attribute scaling: z-score for one attribute under the global robust, then back
+    assert view.cell("size", "Scale as") == "robust" and view.scaling_combo("kind") is None
+    view.scaling_combo("size").setCurrentText("zscore")
+    qtbot.waitUntil(lambda: view.cell("size", "Scaling") == "zscore", timeout=5000)
+    assert view.cell("shape", "Scaling") == "robust"
+    assert widget.auto_parameters().scalings == {"size": "zscore"}
+    view.scaling_combo("size").setCurrentText("robust")  # the global choice: no override
+    qtbot.waitUntil(lambda: view.cell("size", "Scaling") == "robust", timeout=5000)
+    assert widget.auto_parameters().scalings == {}
     expected_params = vp.AutoParams(
         method="pca",
         grid_size=64,

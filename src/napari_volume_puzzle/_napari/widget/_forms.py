@@ -6,7 +6,7 @@ its choices and bounds taken from the constants the numerics check against (``ME
 ``GRID_SIZE_RANGE``, ``BANDWIDTH_RULES``, ``INTERPOLATIONS``, ``TRANSFORMS``,
 ``SCALINGS``), so the form cannot offer a value the pipeline refuses.
 
-Fields the form does not show (``nan_policy``, ``categorical``, ``scalings``, projection
+Fields the form does not show (``nan_policy``, ``categorical``, projection
 parameters other than perplexity and n_neighbors) keep the values of the last
 :meth:`AutoParamsForm.set_params` (a loaded result's), else the defaults.
 """
@@ -57,9 +57,9 @@ class AutoParamsForm:
     transform, standardize, exclude_positions, duplicate_threshold, keep_duplicates
         The attribute preparation's global controls (``keep_duplicates`` checked means
         ``duplicate_threshold=None``).
-    transforms : dict
-        Per-attribute transform overrides (``AutoParams.transforms``); the widget's
-        preparation table edits them.
+    transforms, scalings : dict
+        Per-attribute transform and scaling overrides (``AutoParams.transforms`` and
+        ``AutoParams.scalings``); the widget's preparation table edits them.
     """
 
     def __init__(self) -> None:
@@ -70,6 +70,7 @@ class AutoParamsForm:
         d = AutoParams()
         self._base = d
         self.transforms: dict[str, str] = dict(d.transforms)
+        self.scalings: dict[str, str | None] = dict(d.scalings)
         self.method = mw.ComboBox(label="Projection", choices=list(projection_methods()), value=d.method)
         self.perplexity = mw.FloatSpinBox(
             label="Perplexity (t-SNE)", min=_AUTO_PERPLEXITY, max=10_000.0, step=1.0, value=_AUTO_PERPLEXITY
@@ -177,6 +178,17 @@ class AutoParamsForm:
         """The transform asked for attribute ``name``: its override, else the global one."""
         return self.transforms.get(name, self.transform.value)
 
+    def set_scaling(self, name: str, kind: str | None) -> None:
+        """Override the scaling of attribute ``name``; the global scaling removes the override."""
+        if kind == self.standardize.value:
+            self.scalings.pop(name, None)
+        else:
+            self.scalings[name] = kind
+
+    def scaling_choice(self, name: str) -> str | None:
+        """The scaling asked for attribute ``name``: its override, else the global one."""
+        return self.scalings.get(name, self.standardize.value)
+
     def _projection_params(self, method: str) -> dict[str, Any]:
         base = self._base
         pp = {k: v for k, v in base.projection_params.items() if k not in ("perplexity", "n_neighbors")}
@@ -207,6 +219,7 @@ class AutoParamsForm:
             "transform": self.transform.value,
             "transforms": dict(self.transforms),
             "standardize": self.standardize.value,
+            "scalings": dict(self.scalings),
             "exclude_positions": exclude,
             "duplicate_threshold": None if self.keep_duplicates.value else float(self.duplicate_threshold.value),
             "projection_params": self._projection_params(method),
@@ -246,6 +259,7 @@ class AutoParamsForm:
             self.transform.value = p.transform
             self.transforms = dict(p.transforms)
             self.standardize.value = p.standardize
+            self.scalings = dict(p.scalings)
             self.exclude_positions.value = bool(p.exclude_positions)
             self.keep_duplicates.value = p.duplicate_threshold is None
             if p.duplicate_threshold is not None:

@@ -351,7 +351,7 @@ class VolumePuzzleWidget(QWidget):
         return box
 
     def _build_auto_tab(self) -> QWidget:
-        from ...data.prepare import TRANSFORMS
+        from ...data.prepare import SCALINGS, TRANSFORMS
 
         page = QWidget()
         lay = QVBoxLayout(page)
@@ -374,8 +374,9 @@ class VolumePuzzleWidget(QWidget):
             w.currentIndexChanged.connect(self._schedule_recompute)
         for w in f.preparation_widgets:
             w.changed.connect(self._schedule_preview)
-        self.prep_view = PreparationView(TRANSFORMS)
+        self.prep_view = PreparationView(TRANSFORMS, SCALINGS)
         self.prep_view.transform_chosen.connect(self._on_transform_chosen)
+        self.prep_view.scaling_chosen.connect(self._on_scaling_chosen)
         lay.addWidget(self.prep_view)
         self.run_button = QPushButton("Run")
         self.run_button.clicked.connect(self.run)
@@ -1033,8 +1034,15 @@ class VolumePuzzleWidget(QWidget):
         self.auto_form.set_transform(name, kind)
         self._schedule_preview()
 
+    def _on_scaling_chosen(self, name: str, label: str) -> None:
+        self.auto_form.set_scaling(name, None if label == "none" else label)
+        self._schedule_preview()
+
     def _transform_choices(self, names: Sequence[str]) -> dict[str, str]:
         return {n: self.auto_form.transform_choice(n) for n in names}
+
+    def _scaling_choices(self, names: Sequence[str]) -> dict[str, str | None]:
+        return {n: self.auto_form.scaling_choice(n) for n in names}
 
     def update_preparation(self) -> None:
         """Show what the attribute preparation decides for the selected attributes with the
@@ -1058,9 +1066,10 @@ class VolumePuzzleWidget(QWidget):
             return
         numeric = set(table.numeric_columns)
         choices = self._transform_choices([n for n in names if n in numeric])
+        scales = self._scaling_choices([n for n in names if n in numeric])
         if not _preview_allowed(len(table), len(names)):
             view.show_rows(
-                rows_pending(names, choices, numeric, "decided when the run starts"),
+                rows_pending(names, choices, numeric, "decided when the run starts", scales),
                 "Preparation",
                 f"no preview for {len(table)} segments x {len(names)} attributes: the decisions show after Run",
             )
@@ -1075,10 +1084,10 @@ class VolumePuzzleWidget(QWidget):
         except Exception as exc:  # a preview never breaks the widget; the run reports its errors
             logger.debug("preparation preview failed", exc_info=True)
             view.show_rows(
-                rows_pending(names, choices, numeric, str(exc)), "Preparation (preview)", str(exc), warn=True
+                rows_pending(names, choices, numeric, str(exc), scales), "Preparation (preview)", str(exc), warn=True
             )
             return
-        view.show_rows(rows_from_preparation(prep, choices, numeric), "Preparation (preview)")
+        view.show_rows(rows_from_preparation(prep, choices, numeric, scales), "Preparation (preview)")
 
     def _show_result_preparation(self, result: Any) -> None:
         self._preview_timer.stop()
@@ -1095,7 +1104,8 @@ class VolumePuzzleWidget(QWidget):
         else:
             numeric = {d.name for d in prep.decisions if d.scaling not in ("onehot", "ordinal")}
         names = [d.name for d in prep.decisions if d.name in numeric]
-        self.prep_view.show_rows(rows_from_preparation(prep, self._transform_choices(names), numeric), title)
+        choices, scales = self._transform_choices(names), self._scaling_choices(names)
+        self.prep_view.show_rows(rows_from_preparation(prep, choices, numeric, scales), title)
 
     def _schedule_recompute(self, *args: Any) -> None:
         if self._result is not None:

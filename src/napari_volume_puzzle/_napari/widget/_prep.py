@@ -2,8 +2,8 @@
 
 Each row shows what :func:`~napari_volume_puzzle.data.prepare.prepare_attributes` decided
 (used or not, the transform formula as applied to ``x``, the scaling, and why: the reason is a column and
-every cell's tooltip) and offers a transform choice per numeric attribute, which the
-widget turns into ``AutoParams.transforms``.
+every cell's tooltip) and offers a transform and a scaling choice per numeric attribute,
+which the widget turns into ``AutoParams.transforms`` and ``AutoParams.scalings``.
 """
 
 from __future__ import annotations
@@ -26,12 +26,20 @@ from qtpy.QtWidgets import (
 __all__ = ["COLUMNS", "PreparationRow", "PreparationView", "rows_from_preparation", "rows_pending"]
 
 #: the table's columns, in order
-COLUMNS: tuple[str, ...] = ("Attribute", "Used", "Transform", "Formula", "Scaling", "Reason")
+COLUMNS: tuple[str, ...] = ("Attribute", "Used", "Transform", "Formula", "Scale as", "Scaling", "Reason")
+
+#: column of each choice combo, by kind
+_CHOICE_COLUMN = {"transform": 2, "scaling": 4}
+
+
+def _scaling_label(s: str | None) -> str:
+    return "none" if s is None else str(s)
 
 
 @dataclass(frozen=True)
 class PreparationRow:
-    """One row: ``choice`` is the transform asked for (None for a categorical attribute);
+    """One row: ``choice`` is the transform asked for and ``scale_choice`` the scaling
+    (both None for a categorical attribute; a scaling asked for may be ``"none"``);
     ``used`` None while the decision is not known yet."""
 
     name: str
@@ -40,12 +48,16 @@ class PreparationRow:
     formula: str = ""
     scaling: str = ""
     reason: str = ""
+    scale_choice: str | None = None
 
 
-def rows_from_preparation(prep: object, choice_of: dict[str, str], numeric: Iterable[str]) -> list[PreparationRow]:
+def rows_from_preparation(
+    prep: object, choice_of: dict[str, str], numeric: Iterable[str], scale_of: dict[str, str | None] | None = None
+) -> list[PreparationRow]:
     """Rows of a :class:`~napari_volume_puzzle.data.prepare.Preparation`; ``choice_of``
-    maps every numeric attribute to its transform choice."""
+    and ``scale_of`` map every numeric attribute to its transform and scaling choice."""
     num = set(numeric)
+    scale_of = scale_of or {}
     rows = []
     for d in getattr(prep, "decisions", ()):
         rows.append(
@@ -56,30 +68,52 @@ def rows_from_preparation(prep: object, choice_of: dict[str, str], numeric: Iter
                 d.formula if d.used and d.name in num else "",
                 d.scaling,
                 d.reason,
+                _scaling_label(scale_of.get(d.name, "auto")) if d.name in num else None,
             )
         )
     return rows
 
 
 def rows_pending(
-    names: Sequence[str], choice_of: dict[str, str], numeric: Iterable[str], reason: str
+    names: Sequence[str],
+    choice_of: dict[str, str],
+    numeric: Iterable[str],
+    reason: str,
+    scale_of: dict[str, str | None] | None = None,
 ) -> list[PreparationRow]:
-    """Rows of attributes whose decisions are not known (yet): only the transform choice."""
+    """Rows of attributes whose decisions are not known (yet): only the choices."""
     num = set(numeric)
-    return [PreparationRow(n, choice_of.get(n, "auto") if n in num else None, None, "", "", reason) for n in names]
+    scale_of = scale_of or {}
+    return [
+        PreparationRow(
+            n,
+            choice_of.get(n, "auto") if n in num else None,
+            None,
+            "",
+            "",
+            reason,
+            _scaling_label(scale_of.get(n, "auto")) if n in num else None,
+        )
+        for n in names
+    ]
 
 
 class PreparationView(QWidget):
     """A title, a note line and the table of :class:`PreparationRow`.
 
-    Signals: ``transform_chosen(name, kind)`` when the user picks a transform in a row.
+    Signals: ``transform_chosen(name, kind)`` and ``scaling_chosen(name, kind)`` (the
+    label: ``"none"`` for no scaling) when the user picks one in a row.
     """
 
     transform_chosen = Signal(str, str)
+    scaling_chosen = Signal(str, str)
 
-    def __init__(self, transforms: Sequence[str], parent: QWidget | None = None) -> None:
+    def __init__(
+        self, transforms: Sequence[str], scalings: Sequence[str | None] = (), parent: QWidget | None = None
+    ) -> None:
         super().__init__(parent)
         self._transforms = list(transforms)
+        self._scalings = [_scaling_label(x) for x in scalings]
         self._rows: list[PreparationRow] = []
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
@@ -116,21 +150,33 @@ class PreparationView(QWidget):
         t.setRowCount(len(rows))
         for r, row in enumerate(rows):
             used = "" if row.used is None else ("yes" if row.used else "no")
-            texts = (row.name, used, "", row.formula, row.scaling, row.reason)
+            texts = (row.name, used, "", row.formula, "", row.scaling, row.reason)
             for c, text in enumerate(texts):
                 item = QTableWidgetItem(text)
                 item.setToolTip(row.reason)
                 t.setItem(r, c, item)
-            if row.choice is None:
-                t.removeCellWidget(r, 2)
-                t.item(r, 2).setText("-")  # type: ignore[union-attr]
-                continue
-            combo = QComboBox()
-            combo.addItems(self._transforms)
-            combo.setCurrentText(row.choice)
-            combo.setToolTip(f"transform of {row.name} (auto: log/asinh of a heavy tail)")
-            combo.currentTextChanged.connect(lambda kind, name=row.name: self.transform_chosen.emit(name, kind))
-            t.setCellWidget(r, 2, combo)
+            choices = (
+                ("transform", row.choice, self._transforms, self.transform_chosen, "auto: log/asinh of a heavy tail"),
+                (
+                    "scaling",
+                    row.scale_choice,
+                    self._scalings,
+                    self.scaling_chosen,
+                    "auto: robust where outliers dominate",
+                ),
+            )
+            for kind, chosen, options, signal, hint in choices:
+                c = _CHOICE_COLUMN[kind]
+                if chosen is None or not options:
+                    t.removeCellWidget(r, c)
+                    t.item(r, c).setText("-")  # type: ignore[union-attr]
+                    continue
+                combo = QComboBox()
+                combo.addItems(options)
+                combo.setCurrentText(chosen)
+                combo.setToolTip(f"{kind} of {row.name} ({hint})")
+                combo.currentTextChanged.connect(lambda value, name=row.name, sig=signal: sig.emit(name, value))
+                t.setCellWidget(r, c, combo)
 
     def clear_rows(self, title: str = "Preparation", note: str = "") -> None:
         self.show_rows([], title, note)
@@ -160,4 +206,9 @@ class PreparationView(QWidget):
     def transform_combo(self, name: str) -> QComboBox | None:
         """The transform choice of attribute ``name`` (None for a categorical one)."""
         w = self.table.cellWidget(self.row_of(name), COLUMNS.index("Transform"))
+        return w if isinstance(w, QComboBox) else None
+
+    def scaling_combo(self, name: str) -> QComboBox | None:
+        """The scaling choice of attribute ``name`` (None for a categorical one)."""
+        w = self.table.cellWidget(self.row_of(name), COLUMNS.index("Scale as"))
         return w if isinstance(w, QComboBox) else None
