@@ -223,7 +223,7 @@ def run(quick: bool, repeats: int, res: Results) -> None:
             measure(
                 meter,
                 canvas,
-                lambda: layer.data_setitem(brush, int(ids[0])),
+                lambda: layer.data_setitem(brush, int(ids[rep + 1])),  # a new value each repeat
                 lambda: view.dense is not before and not view.layer._pz_rebuilding,
             ),
         )

@@ -254,3 +254,27 @@ def test_release_hidden_volume_texture_and_napari_uploads_it_again(shown_viewer)
     viewer.dims.ndisplay = 2
     layer.visible = False
     assert not release_hidden_volume_texture(viewer, layer)  # 2D: a slice, nothing to free
+
+
+def test_layer_controls_registry_is_honoured(shown_viewer):
+    """napari builds a layer's controls from ``layer_to_controls`` along the class's MRO."""
+    from napari.layers import Labels
+
+    from napari_volume_puzzle._napari._private import labels_controls_class, layer_controls_of, register_layer_controls
+
+    base = labels_controls_class()
+
+    class MyControls(base):
+        pass
+
+    class MyLabels(Labels):
+        pass
+
+    register_layer_controls(MyLabels, MyControls)
+    layer = shown_viewer.add_layer(MyLabels(np.zeros((4, 5, 6), np.uint8)))
+    plain = shown_viewer.add_labels(np.zeros((4, 5, 6), np.uint8))
+    assert type(layer_controls_of(shown_viewer, layer)) is MyControls
+    assert type(layer_controls_of(shown_viewer, plain)) is base
+    controls = layer_controls_of(shown_viewer, layer)
+    controls._render_control._on_display_change_hide()  # the rows the puzzle controls hide
+    assert not controls._render_control.render_combobox.isVisible()

@@ -17,8 +17,11 @@ __all__ = [
     "PrivateAPIError",
     "custom_3d_labels_vispy_layer",
     "label_feature_row",
+    "labels_controls_class",
     "labels_vispy_layer_class",
+    "layer_controls_of",
     "layer_ndisplay",
+    "register_layer_controls",
     "register_layer_visual",
     "release_hidden_volume_texture",
     "resize_window",
@@ -72,6 +75,44 @@ def register_layer_visual(layer_cls: type, vispy_cls: type) -> None:
     if not callable(getattr(_visual, "create_vispy_layer", None)):
         raise PrivateAPIError("napari._vispy.utils.visual.create_vispy_layer is gone")
     registry[layer_cls] = vispy_cls
+
+
+def labels_controls_class() -> type:
+    """napari's layer-controls class of Labels layers (``QtLabelsControls``).
+
+    Its instances have ``layout()`` (a form layout, one row per control),
+    ``_on_ndisplay_changed()`` and ``_render_control`` with ``_on_display_change_hide()``
+    / ``_on_display_change_show()`` (the 3D rendering and iso-gradient rows).
+    """
+    try:
+        from napari._qt.layer_controls.qt_labels_controls import QtLabelsControls
+    except ImportError as exc:  # pragma: no cover
+        raise PrivateAPIError(f"napari._qt.layer_controls.qt_labels_controls.QtLabelsControls is gone: {exc}") from exc
+    for name in ("_on_ndisplay_changed", "_add_widget_controls"):
+        if not callable(getattr(QtLabelsControls, name, None)):
+            raise PrivateAPIError(f"QtLabelsControls.{name} is gone")
+    return QtLabelsControls
+
+
+def register_layer_controls(layer_cls: type, controls_cls: type) -> None:
+    """Make napari's layer list show ``controls_cls`` for layers of ``layer_cls``.
+
+    napari picks the controls of a layer along its class's MRO in
+    ``napari._qt.layer_controls.qt_layer_controls_container.layer_to_controls``.
+    """
+    try:
+        from napari._qt.layer_controls import qt_layer_controls_container as _container
+    except ImportError as exc:  # pragma: no cover
+        raise PrivateAPIError(f"napari's layer controls container is gone: {exc}") from exc
+    registry = getattr(_container, "layer_to_controls", None)
+    if not isinstance(registry, dict):
+        raise PrivateAPIError("napari's layer_to_controls is not a dict of layer classes")
+    registry[layer_cls] = controls_cls
+
+
+def layer_controls_of(viewer, layer):
+    """The controls widget napari shows for ``layer`` (None if none)."""
+    return viewer.window._qt_viewer.controls.widgets.get(layer)
 
 
 def vispy_layer_of(viewer, layer):

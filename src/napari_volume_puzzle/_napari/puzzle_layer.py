@@ -1107,6 +1107,12 @@ def _probe(labels_layer: Labels, viewer: Any = None) -> str | None:
         _private.register_layer_visual(PuzzleLabels, _private.custom_3d_labels_vispy_layer())
     except (_private.PrivateAPIError, ImportError, AttributeError, TypeError) as exc:
         return f"napari's private rendering API is not usable ({exc})"
+    try:  # the layer controls that act on the view; napari's own Labels controls without them
+        from .layer_controls import puzzle_labels_controls
+
+        _private.register_layer_controls(PuzzleLabels, puzzle_labels_controls())
+    except (_private.PrivateAPIError, ImportError, AttributeError, TypeError) as exc:
+        logger.warning("puzzle layer controls not available (%s): napari's Labels controls are shown", exc)
     if labels_layer.multiscale:
         return "multiscale data"
     if labels_layer.ndim != 3:
