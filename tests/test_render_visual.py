@@ -1071,3 +1071,37 @@ def test_reduced_level_0_draws_in_data_coordinates(canvas_factory, mode, shading
     with pytest.raises(ValueError, match="voxel_factor"):
         vis.set_data(reduced, voxel_factor=0)
     vis.parent = None
+
+
+# --------------------------------------------------------------------------- opacity unit
+@pytest.mark.parametrize("depth", [128, 512])
+def test_faint_context_stays_faint_at_any_depth_with_the_volume_unit(canvas_factory, depth):
+    """One segment at opacity 1 behind a dense crowd of others at 0.02, three quarters of
+    the volume deep. Per *voxel* (the default unit) the crowd's haze hides the segment at
+    512 voxels; per reference thickness of an eighth of the volume (``opacity_unit=
+    "volume"``) the whole depth is 8 thicknesses, so the crowd keeps at least 0.98^8 = 85 %
+    of what lies behind it at every depth. Threshold: a highlighted pixel "keeps its own
+    colour" when it is within 0.2 (RGB, max channel) of it: at most a fifth of haze, which
+    the bound leaves room for (15 % and the crowd's own colours)."""
+    from napari_volume_puzzle.render._limits import length_scale
+
+    rng = np.random.default_rng(depth)
+    coarse = rng.integers(2, 60, size=(depth // 4, 6, 6))
+    index = np.kron(coarse, np.ones((4, 4, 4), int)).astype(np.uint16)  # dense: no background
+    index[3 * depth // 4 :, 6:18, 6:18] = 1  # the highlighted segment, far behind the crowd
+    colors = random_colors(60, seed=7, alpha=(0.02, 0.02))
+    colors[1] = (1.0, 0.0, 0.0, 1.0)
+    colors[2:, 0] *= 0.5  # the crowd is less red than the segment
+    own = np.zeros((24, 24), bool)
+    own[6:18, 6:18] = True
+    near = {}
+    for unit in ("voxel", "volume"):
+        scale = length_scale(unit, index.shape, (1.0, 1.0, 1.0))
+        crop, _, vis, _ = render_axis(canvas_factory, index, colors, s=4, length_scale=scale)
+        px = crop.reshape(24, 4, 24, 4, 4)[:, 2, :, 2, :]  # one pixel per voxel column
+        rgb = px[..., :3] / np.maximum(px[..., 3:4], 1e-6)  # straight colour of the composite
+        near[unit] = float((np.abs(rgb[own] - colors[1, :3]).max(axis=1) <= 0.2).mean())
+        vis.parent = None
+    assert near["volume"] >= 0.9, near
+    if depth == 512:
+        assert near["voxel"] <= 0.1, near  # the haze the unit exists for
