@@ -762,15 +762,16 @@ def test_prepared_levels_are_packed_once_and_only_for_their_arrays(monkeypatch):
         np.testing.assert_array_equal(pl.ids, own.ids)
         np.testing.assert_array_equal(pl.weights, own.weights)
     again = visual.prepare_geometry(dense.index, levels)
-    calls = []
-    real = tx.pack_level
+    calls, checks = [], []
+    real, real_check = tx.pack_level, tx.check_levels
     monkeypatch.setattr(tx, "pack_level", lambda *a: calls.append(a[2]) or real(*a))
+    monkeypatch.setattr(tx, "check_levels", lambda *a: checks.append(1) or real_check(*a))
     table = np.ones((dense.n + 1, 4), np.float32)
     node = visual.LabelVolumeVisual(dense.index, table, levels, prepared=prepared)
-    assert calls == [] and node.n_levels == len(levels)  # nothing packed on the GL side
+    assert calls == [] and checks == [] and node.n_levels == len(levels)  # nothing packed or checked again
     copies = [(lv.ids.copy(), lv.weights, lv.factor) for lv in levels]
     node.set_data(dense.index, levels=copies, prepared=again)
-    assert calls == [lv.factor for lv in levels]  # other arrays: packed anew
+    assert calls == [lv.factor for lv in levels] and checks == [1]  # other arrays: checked, packed anew
 
 
 @pytest.mark.parametrize("how", ["cancel", "remove the layer", "new data"])

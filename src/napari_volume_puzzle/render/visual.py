@@ -83,6 +83,9 @@ class PreparedGeometry:
         The validated ``ids`` arrays of the levels (up to ``max_gpu_levels``) they were
         packed from: ``set_data`` takes the packed images only for levels holding these
         very arrays, as many.
+    levels_checked : tuple of (ids, weights, factor)
+        All the levels as validated here: ``set_data`` given levels with these very ids
+        arrays skips validating them again (a pass over every coarse voxel).
     """
 
     index: np.ndarray
@@ -93,6 +96,7 @@ class PreparedGeometry:
     block_rgb: np.ndarray
     packed_levels: tuple[tx.PackedLevel, ...] = ()
     level_ids: tuple[np.ndarray, ...] = ()
+    levels_checked: tuple[tuple[np.ndarray, np.ndarray, int], ...] = ()
 
 
 def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int = 3) -> PreparedGeometry:
@@ -113,7 +117,8 @@ def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int 
     index = tx.check_index(index, "index")
     blocks = tx.block_segments(index)
     n_ids = int(index.max())
-    checked = tx.check_levels(levels, index.shape, n_ids)[:max_gpu_levels]
+    checked_all = tx.check_levels(levels, index.shape, n_ids)
+    checked = checked_all[:max_gpu_levels]
     packed_levels = _pack_levels(checked)
     return PreparedGeometry(
         index=index,
@@ -124,7 +129,22 @@ def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int 
         block_rgb=tx.pack_rgb8(blocks.uniform),
         packed_levels=tuple(packed_levels),
         level_ids=tuple(ids for ids, _, _ in checked),
+        levels_checked=tuple(checked_all),
     )
+
+
+def _validated_before(levels: Any, prepared: PreparedGeometry) -> bool:
+    """Whether ``levels`` hold the very ids arrays ``prepared`` validated (nothing to check again)."""
+    done = prepared.levels_checked
+    if not done or levels is None:
+        return False
+    if hasattr(levels, "levels") and not isinstance(levels, (list, tuple)):
+        levels = levels.levels
+    try:
+        raw = [lv.ids if hasattr(lv, "ids") else lv[0] for lv in levels]
+    except (TypeError, IndexError, KeyError):
+        return False
+    return len(raw) == len(done) and all(a is b for a, (b, _, _) in zip(raw, done, strict=True))
 
 
 def _pack_levels(checked: list) -> list[tx.PackedLevel]:
@@ -550,7 +570,9 @@ class LabelVolumeVisual(Visual):
         else:
             prepared = prepare_geometry(index)
             index, n_ids = prepared.index, prepared.n_ids
-        checked = tx.check_levels(levels, index.shape, n_ids)
+        checked = list(prepared.levels_checked) if _validated_before(levels, prepared) else None
+        if checked is None:
+            checked = tx.check_levels(levels, index.shape, n_ids)
         if colors is not None:
             table = tx.check_colors(colors, n_ids, "colors")
         elif self._table is None or self._table_rows < n_ids + 1:
