@@ -864,38 +864,40 @@ def test_the_hidden_source_layer_gives_its_3d_texture_back(shown_viewer):
 
 def test_layer_controls_are_the_ones_that_act(shown_viewer):
     """napari's layer panel shows the view's own settings for a puzzle layer in 3D (its
-    rendering and iso-gradient rows, which do not reach the custom node, are hidden), both
-    ways: a choice there changes the node and its picture, a change from a script shows."""
+    rendering and iso-gradient rows, which do not reach the custom node, are hidden; the
+    canvas keeps its size), both ways: a choice there changes the node and its picture, a
+    change from a script shows."""
     import napari_volume_puzzle as vp
     from napari_volume_puzzle._napari._private import layer_controls_of
 
     viewer = shown_viewer
     layer = _add(viewer, _boxes(SPARSE))
+    size = canvas_pixels(viewer).shape
     pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE, np.array([RED, GREEN, BLUE]) * [1, 1, 1, 0.3]))
     controls = layer_controls_of(viewer, pv.layer)
     assert type(controls).__name__ == "QtPuzzleLabelsControls"
-    assert controls.puzzle_mode_combo.isVisible() and not controls._render_control.render_combobox.isVisible()
+    assert controls.puzzle_render_combo.isVisible() and not controls._render_control.render_combobox.isVisible()
     node = _vispy_node(viewer, pv.layer)
     before = canvas_pixels(viewer)
-    controls.puzzle_mode_combo.setCurrentText("first_hit")
+    assert before.shape == size  # the panel did not grow
+    controls.puzzle_render_combo.setCurrentText("first hit")
     assert pv.layer.puzzle_mode == "first_hit" and node.mode == "first_hit"
     assert np.abs(canvas_pixels(viewer).astype(int) - before.astype(int)).max() > 50  # the picture changed
+    controls.puzzle_render_combo.setCurrentText("translucent shaded")
     controls.puzzle_level_combo.setCurrentText("1")
     controls.puzzle_unit_combo.setCurrentText("volume")
-    controls.puzzle_shading_combo.setCurrentText("boundary")
-    controls.puzzle_outline_check.setChecked(True)
     canvas_pixels(viewer)
-    assert (node.level, node.shading, node.outline) == (1, "boundary", True)
+    assert (node.mode, node.shading, node.level) == ("translucent", "boundary", 1)
     assert pv.layer.puzzle_opacity_unit == "volume" and node.length_scale == pv.layer._pz_length_scale()
     # from a script: the rows follow
-    pv.layer.puzzle_mode = "translucent"
+    pv.layer.puzzle_mode = "first_hit"
     pv.layer.puzzle_level = None
     pv.layer.puzzle_opacity_unit = 4.0
-    assert controls.puzzle_mode_combo.currentText() == "translucent"
+    assert controls.puzzle_render_combo.currentText() == "first hit"
     assert controls.puzzle_level_combo.currentText() == "auto"
     assert controls.puzzle_unit_combo.currentText() == "4"
     # in 2D napari's own rows, not the view's
     viewer.dims.ndisplay = 2
-    assert not controls.puzzle_mode_combo.isVisible()
+    assert not controls.puzzle_render_combo.isVisible()
     viewer.dims.ndisplay = 3
-    assert controls.puzzle_mode_combo.isVisible()
+    assert controls.puzzle_render_combo.isVisible()
