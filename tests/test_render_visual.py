@@ -840,6 +840,20 @@ def test_block_run_levels_against_brute_force():
         assert out[z, y, x] == best, (z, y, x)
 
 
+@pytest.mark.parametrize("shape", [(1, 1, 1), (9, 12, 7), (5, 3, 17), (33, 64, 65)])
+def test_invisible_run_levels_kernel_equals_the_numpy_pyramid(shape):
+    """The numba kernel of the colour-dependent run levels against the numpy pyramid
+    (itself checked against brute force above), over sparse to full visibility."""
+    rng = np.random.default_rng(len(shape) + shape[0])
+    for p in (0.0, 0.001, 0.03, 0.5, 1.0):
+        inv = rng.random(shape) >= p
+        inv[: shape[0] // 2, : shape[1] // 2] = True
+        expected = tx._pyramid_levels(inv, tx.MAX_RUN_LEVEL, tx._all_invisible)
+        got = tx._invisible_levels(np.ascontiguousarray(inv), tx.MAX_RUN_LEVEL)
+        assert got.dtype == np.uint8
+        np.testing.assert_array_equal(got, expected)
+
+
 def test_invisible_column_runs_against_brute_force():
     rng = np.random.default_rng(1)
     vis = rng.random((6, 30, 9)) < 0.08

@@ -488,6 +488,26 @@ def _pyramid_levels(value: np.ndarray, max_level: int, combine) -> np.ndarray:
     return code
 
 
+def _invisible_levels(inv: np.ndarray, max_level: int) -> np.ndarray:
+    """``_pyramid_levels(inv, max_level, _all_invisible)`` with numba kernels (each colour
+    edit that changes the visible blocks runs it: about 5 ms for the 2M blocks of 512^3)."""
+    from ._textures_kernels import expand_levels, halve_all
+
+    pyramid = [inv]
+    for _ in range(max_level):
+        nxt = np.empty(tuple(-(-d // 2) for d in pyramid[-1].shape), bool)
+        halve_all(pyramid[-1], nxt)
+        if not nxt.any():
+            break
+        pyramid.append(nxt)
+    code = np.where(pyramid[-1], np.uint8(len(pyramid) - 1), np.uint8(0))
+    for s in range(len(pyramid) - 2, -1, -1):
+        out = np.empty(pyramid[s].shape, np.uint8)
+        expand_levels(code, pyramid[s], np.uint8(s), out)
+        code = out
+    return code
+
+
 def _halve(level: np.ndarray, pad: Any) -> np.ndarray:
     shp = tuple(-(-d // 2) * 2 for d in level.shape)
     if shp != level.shape:
@@ -558,8 +578,8 @@ def block_run_levels(
     np.ndarray
         ``(bz, by, bx)`` uint8.
     """
-    inv = np.asarray(visible) == 0
-    inv_levels = _pyramid_levels(inv, max_level, _all_invisible)
+    inv = np.ascontiguousarray(np.asarray(visible) == 0)
+    inv_levels = _invisible_levels(inv, max_level)
     out = np.full(inv.shape, MIXED, np.uint8)
     single = np.asarray(uniform) != 0
     out[single] = uniform_levels[single]

@@ -65,3 +65,29 @@ def invisible_column_runs(vis, bz, by, bx, cap, out):
         _line_runs(vis, by, cap, z * by * bx + x, bx, out, 1, 3)
     for line in prange(by * bx):  # along z: channel 2
         _line_runs(vis, bz, cap, line, by * bx, out, 2, 3)
+
+
+@njit(cache=True, parallel=True)
+def halve_all(src, dst):
+    """``dst[c] = all(src[2c : 2c + 2])`` over each 2x2x2 group (cells beyond ``src`` count as True)."""
+    nz, ny, nx = src.shape
+    for z in prange(dst.shape[0]):
+        for y in range(dst.shape[1]):
+            for x in range(dst.shape[2]):
+                v = True
+                for zz in range(2 * z, min(2 * z + 2, nz)):
+                    for yy in range(2 * y, min(2 * y + 2, ny)):
+                        for xx in range(2 * x, min(2 * x + 2, nx)):
+                            if not src[zz, yy, xx]:
+                                v = False
+                dst[z, y, x] = v
+
+
+@njit(cache=True, parallel=True)
+def expand_levels(coarse, fine, level, out):
+    """One step down the run-level pyramid: a cell inherits its parent's level, else ``level`` where ``fine``."""
+    for z in prange(out.shape[0]):
+        for y in range(out.shape[1]):
+            for x in range(out.shape[2]):
+                up = coarse[z >> 1, y >> 1, x >> 1]
+                out[z, y, x] = up if up > 0 else (level if fine[z, y, x] else 0)
