@@ -183,3 +183,18 @@ def test_without_a_display_egl_and_xvfb_give_the_same_picture(gala, tmp_path, qa
         last = osmesa.stderr.strip().splitlines()[-1]
         assert last.startswith("volume-puzzle: error: no OpenGL context for off-screen rendering: osmesa:")
         assert "Traceback" not in osmesa.stderr
+
+
+def test_a_volume_longer_than_the_gpu_allows_is_drawn_reduced(gala, tmp_path, qapp, caplog):
+    """2,100 slices (each of the fly volume's repeated 42 times): longer than llvmpipe's
+    2,048 per axis, so the picture is drawn at 1/2 resolution with a warning; before, the
+    command refused such a volume. It covers about what the original volume covers."""
+    import logging
+
+    _, labels, _, result = gala
+    long = tmp_path / "long.npy"
+    np.save(long, np.repeat(labels, 42, axis=0))
+    with caplog.at_level(logging.WARNING, logger="napari_volume_puzzle"):
+        img = _render(tmp_path, long, result, "long", "--size=200,150")
+    assert any("1/2 resolution" in r.getMessage() for r in caplog.records), [r.getMessage() for r in caplog.records]
+    assert _coloured(img) > 0.05

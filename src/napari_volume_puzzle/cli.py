@@ -27,6 +27,7 @@ success, 2 bad input (a message, no traceback), 1 internal error (a traceback).
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 import time
@@ -499,9 +500,10 @@ def _render(args: argparse.Namespace) -> int:
         raise UsageError(f"--opacity must be in [0, 1], got {args.opacity}")
     steps = _Steps(args.quiet)
     labels, _, spacing = _open_volumes(args, steps, ndims=(3,))
-    if max(labels.shape) > MAX_3D_EXTENT:
+    if max(labels.shape) > 16 * MAX_3D_EXTENT:
         raise UsageError(
-            f"labels {labels.describe()}: the renderer draws volumes up to {MAX_3D_EXTENT} voxels per axis"
+            f"labels {labels.describe()}: the renderer draws volumes up to {16 * MAX_3D_EXTENT} voxels per axis "
+            f"(longer than the GPU's limit, about {MAX_3D_EXTENT}, they are drawn at a reduced resolution)"
         )
     res = _timed(steps, f"read {result_path}", load_result, result_path)
     rgba = res.rgba
@@ -519,7 +521,9 @@ def _render(args: argparse.Namespace) -> int:
             + (f"at opacity {others}" if mode == "translucent" else "hidden (first-hit mode)")
         )
 
-    from .render.mixture import build_mixture_pyramid, dense_index
+    from .render import gpu
+    from .render.mixture import build_mixture_pyramid, dense_index, mode_downsample
+    from .render.offscreen import OffscreenRenderer, fit_view, turntable_views, use_offscreen_backend
 
     data = _timed(steps, "read the labels", np.asarray, labels.data)
     dense = _timed(steps, "dense index", dense_index, data)
@@ -533,12 +537,21 @@ def _render(args: argparse.Namespace) -> int:
         )
     if coloured < dense.n:
         steps.note(f"  {dense.n - coloured} of {dense.n} segments are not in the result: drawn transparent")
-    levels = _timed(steps, "mixture pyramid", build_mixture_pyramid, dense).levels
-
-    from .render.offscreen import OffscreenRenderer, fit_view, turntable_views, use_offscreen_backend
-
     backend = _timed(steps, "OpenGL context", use_offscreen_backend, args.backend)
     steps.note(f"  off-screen rendering: {backend}")
+    factor, why = gpu.reduction_factor(labels.shape, gpu.gl_limits())
+    if factor > 1:  # over the GPU's limits: level 0 reduced (the checks above are on the full volume)
+        logging.getLogger(__name__).warning(
+            "labels %s are drawn at 1/%d resolution: %s; segments thinner than %d voxels may not show",
+            labels.describe(),
+            factor,
+            why,
+            factor,
+        )
+        reduced = _timed(steps, f"reduce to 1/{factor} to fit the GPU", mode_downsample, data, factor)
+        dense = _timed(steps, "dense index of the reduced volume", dense_index, reduced)
+        table = dense.color_table(res.segment_ids, rgba)
+    levels = _timed(steps, "mixture pyramid", build_mixture_pyramid, dense).levels
     sp = tuple(spacing) if spacing is not None else (1.0, 1.0, 1.0)
     if args.turntable is not None:
         views = turntable_views(labels.shape, sp, args.angles, args.size, args.turntable, margin=args.margin)
@@ -562,6 +575,7 @@ def _render(args: argparse.Namespace) -> int:
         opacity_unit=args.opacity_unit,
         shading=args.shading,
         outline=args.outline,
+        voxel_factor=factor,
     )
     try:
         for k, (view, path) in enumerate(zip(views, paths)):
