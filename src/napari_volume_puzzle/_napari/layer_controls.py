@@ -12,10 +12,10 @@ node draws, those two rows are hidden and the node's own settings are shown inst
 
 The outline (``puzzle_outline``) is the layer's and the handle's, not a row here. Two
 narrow rows in place of napari's two keep the panel's size (and the canvas's) when the
-view takes over. A physical opacity thickness set from a script shows as its number and can be chosen
-again. The rows follow the layer (a change from a script shows here) and napari's own rows
-come back in 2D or when napari's rendering took the layer over. The private napari
-access (the controls class and its registry) is in ``_private``.
+view takes over. A physical opacity thickness set from a script shows as its number and
+can be chosen again. The rows follow the layer (a change from a script shows here) and
+napari's own rows come back in 2D or when napari's rendering took the layer over. The
+private napari access (the controls class and its registry) is in ``_private``.
 """
 
 from __future__ import annotations
