@@ -476,3 +476,18 @@ def test_bad_chunk_arguments():
         a.merge(SegmentMoments.from_chunk(labels.astype(np.int32)))
     with pytest.raises(ValueError, match="intensity"):
         a.merge(SegmentMoments.from_chunk(labels, np.ones((4, 4, 4))))
+
+
+def test_unit_names_the_physical_columns():
+    """``unit=`` records each physical column's unit in ``attrs["units"]``: the spacing's
+    unit to the power of the column's dimension; counts, ratios and directions have none."""
+    labels = np.zeros((6, 7, 8), np.uint16)
+    labels[1:4, 2:6, 1:7] = 5
+    df = measure_segments(labels, spacing=(2.0, 1.0, 1.0), unit="nm")
+    units = df.attrs["units"]
+    assert units["volume"] == "nm³" and units["surface_area"] == "nm²"
+    assert units["length"] == units["diameter"] == units["extent_z"] == units["centroid_x"] == "nm"
+    assert not {"voxel_count", "sphericity", "elongation", "flatness", "orientation_z", "label"} & set(units)
+    assert "units" not in measure_segments(labels).attrs
+    with pytest.raises(ValueError, match="unit"):
+        measure_segments(labels, unit=" ")

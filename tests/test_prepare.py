@@ -348,6 +348,37 @@ def test_axes_method_uses_the_two_attributes_as_they_are(rng):
     assert vp.auto_transfer_function(df, method="pca").axes == ("PCA 1", "PCA 2")
 
 
+def test_axes_are_labelled_in_the_units_the_table_records(rng, tmp_path):
+    """Units from a measured frame's attrs reach the decisions, the axis labels (inside the
+    transform), a saved result and back; a table without units labels as before."""
+    df, _g = clusters_with_positions(rng)
+    df.attrs["units"] = {"volume": "um³", "centroid_x": "um", "nothere": "m"}
+    table = vp.SegmentTable.from_dataframe(df)
+    assert table.units == {"volume": "um³", "centroid_x": "um"}  # only columns it has
+    res = vp.auto_transfer_function(table, ["volume", "centroid_x"], method="axes", seed=0)
+    assert res.axes == ("log10(volume [um³])", "centroid_x [um]")
+    assert res.preparation["volume"].unit == "um³" and res.preparation["centroid_x"].unit == "um"
+    path = tmp_path / "r.json"
+    res.save(path)
+    again = vp.load_result(path)
+    assert again.axes == res.axes
+    # a result saved before decisions had a unit (no "unit" key) loads, without units
+    import json
+
+    doc = json.loads(path.read_text())
+    for d in doc["preparation"]:
+        d.pop("unit")
+    path.write_text(json.dumps(doc))
+    assert vp.load_result(path).axes == ("log10(volume)", "centroid_x")
+    bare = df.copy()
+    bare.attrs = {}
+    assert vp.SegmentTable.from_dataframe(bare).units == {}
+    assert vp.auto_transfer_function(bare, ["volume", "centroid_x"], method="axes").axes == (
+        "log10(volume)",
+        "centroid_x",
+    )
+
+
 @pytest.mark.parametrize(
     "attributes,match",
     [(None, "exactly two attributes"), (["shape"], "exactly two"), (["shape", "volume", "voxel_count"], "exactly two")],

@@ -976,3 +976,18 @@ def test_cancel_keeps_the_previous_result_and_colours(setup, qtbot):
     # and the next run works
     again = run_pca(widget, qtbot, grid_size=32)
     assert again is not first and again.params.interpolation == "linear"
+
+
+def test_the_unit_of_a_layer_is_its_scale_unit():
+    """Measuring in the widget records the layer's unit (napari's ``units``), not napari's
+    default ``pixel``, nor mixed units."""
+    from napari.layers import Labels
+
+    from napari_volume_puzzle._napari.widget._main import _layer_unit
+
+    data = np.zeros((3, 4, 5), np.uint8)
+    assert _layer_unit(Labels(data, units="nm"), 3) == "nm"
+    assert _layer_unit(Labels(data, units="micrometer"), 3) == "µm"
+    assert _layer_unit(Labels(data), 3) is None
+    assert _layer_unit(Labels(data, units=("s", "nm", "nm")), 3) is None
+    assert _layer_unit(Labels(data, units=("s", "nm", "nm")), 2) == "nm"

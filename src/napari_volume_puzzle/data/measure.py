@@ -655,6 +655,7 @@ def measure_segments(
     spacing: Sequence[float] | None = None,
     *,
     n_threads: int | None = None,
+    unit: str | None = None,
 ) -> pd.DataFrame:
     """Measure per-segment attributes of a label volume in one pass over its voxels.
 
@@ -671,6 +672,11 @@ def measure_segments(
     spacing : sequence of float, optional
         Physical voxel size ``(sz, sy, sx)`` (``(sy, sx)`` for 2D); default ``(1, 1, 1)``.
         Every physical quantity below is in these units.
+    unit : str, optional
+        Name of the spacing's unit (``"um"``, ``"nm"``): the frame's ``attrs["units"]``
+        then names the unit of each physical column (``volume``: ``"um³"``, lengths
+        ``"um"``, ``surface_area``: ``"um²"``), which tables keep and plot axes show.
+        Default: no units recorded.
     n_threads : int, optional
         Worker threads (default: the CPUs this process may use). The volume is measured
         as a fixed set of z slabs merged in a fixed order, so the result does not depend
@@ -776,7 +782,32 @@ def measure_segments(
         labels = labels[None]
         image = None if image is None else image[None]
     moments = _measure_slabs(labels, image, sp, int(n_threads))
-    return moments.to_dataframe()
+    df = moments.to_dataframe()
+    if unit is not None:
+        if not isinstance(unit, str) or not unit.strip():
+            raise ValueError(f"unit must be a non-empty string such as 'um', got {unit!r}")
+        df.attrs["units"] = physical_units([str(c) for c in df.columns], unit.strip())
+    return df
+
+
+#: the physical dimension of each measured column: its power of the spacing's unit
+_UNIT_POWERS = {"volume": 3, "surface_area": 2, "length": 1, "diameter": 1}
+
+
+def physical_units(columns: Sequence[str], unit: str) -> dict[str, str]:
+    """The unit of each physical column of :func:`measure_segments` for a spacing in ``unit``.
+
+    Examples
+    --------
+    >>> physical_units(["voxel_count", "volume", "extent_z", "surface_area", "sphericity"], "um")
+    {'volume': 'um³', 'extent_z': 'um', 'surface_area': 'um²'}
+    """
+    out = {}
+    for c in columns:
+        power = _UNIT_POWERS.get(c, 1 if c.startswith(("centroid_", "extent_")) else 0)
+        if power:
+            out[c] = unit + {1: "", 2: "²", 3: "³"}[power]
+    return out
 
 
 def _available_cpus() -> int:

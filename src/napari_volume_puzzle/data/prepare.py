@@ -162,6 +162,8 @@ class AttributeDecision:
         ``"asinh(x / 3.2)"`` or ``"x"``.
     skew, skew_after : float or None
         Sample skewness before and after the transform (None for categorical columns).
+    unit : str
+        The column's unit as the table records it (``""``: none), shown in axis labels.
     """
 
     name: str
@@ -172,6 +174,7 @@ class AttributeDecision:
     formula: str = "x"
     skew: float | None = None
     skew_after: float | None = None
+    unit: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -223,9 +226,11 @@ class Preparation:
         raise KeyError(name)
 
     def axis_label(self, name: str) -> str:
-        """The axis label of a used column: its name inside the transform formula."""
+        """The axis label of a used column: its name (and unit) inside the transform formula,
+        e.g. ``"log10(volume [um³])"``."""
         d = self[name]
-        return d.formula.replace("x", name, 1) if d.formula != "x" else name
+        label = f"{name} [{d.unit}]" if d.unit else name
+        return d.formula.replace("x", label, 1) if d.formula != "x" else label
 
     def to_frame(self) -> pd.DataFrame:
         return pd.DataFrame(
@@ -626,5 +631,8 @@ def prepare_attributes(
             AttributeDecision(c, False, "none", "", f"not an attribute: {why}")
             for c, why in table.excluded_columns.items()
         ]
+    units = table.units
+    if units:
+        listed = [dataclasses.replace(d, unit=units.get(d.name, "")) for d in listed]
     prep = Preparation(tuple(listed))
     return fm, prep

@@ -1068,6 +1068,15 @@ class SegmentTable:
         """All attribute column names, in table order."""
         return [str(c) for c in self.frame.columns]
 
+    @property
+    def units(self) -> dict[str, str]:
+        """The unit of each column that has one (from the source frame's ``attrs["units"]``,
+        as :func:`~napari_volume_puzzle.data.measure.measure_segments` records them)."""
+        units = self.frame.attrs.get("units", {})
+        if not isinstance(units, dict):
+            return {}
+        return {str(k): str(u) for k, u in units.items() if k in self.frame.columns and str(u)}
+
     def _check_column(self, name: Any, argument: str) -> str:
         if not isinstance(name, str) or name not in self.frame.columns:
             raise SegmentTableError(f"{argument}: unknown column {name!r}; available columns: {self.columns}")

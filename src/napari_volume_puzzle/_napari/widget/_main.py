@@ -170,6 +170,22 @@ def _fit_peaks(tf: Any, n_peaks: int) -> Any:
     return tf.replace(peak_colors=colors, peak_opacity=alphas)
 
 
+def _layer_unit(layer: Any, ndim: int) -> str | None:
+    """The short name of the unit of a layer's scale (``"nm"``), if it has one unit that is
+    a length (napari's default ``pixel`` is not)."""
+    units = getattr(layer, "units", None)
+    if units is None:
+        return None
+    try:
+        names = {format(u, "~") for u in list(units)[-ndim:]}
+    except (TypeError, ValueError):
+        return None
+    if len(names) != 1:
+        return None
+    name = names.pop()
+    return None if name in ("pixel", "px", "", "dimensionless") else name
+
+
 class VolumePuzzleWidget(QWidget):
     """The plugin's dock widget.
 
@@ -786,6 +802,7 @@ class VolumePuzzleWidget(QWidget):
                 )
                 return
         spacing = tuple(float(s) for s in layer.scale[-data.ndim :])
+        unit = _layer_unit(layer, data.ndim)
 
         def job(progress: Callable[[str, float], None]) -> Any:
             from ...data.measure import measure_segments
@@ -793,7 +810,7 @@ class VolumePuzzleWidget(QWidget):
             progress("measure", 0.1)
             # a lazy (e.g. dask) array is read here, in the worker, not in the GUI thread
             return measure_segments(
-                np.asarray(data), image=None if image is None else np.asarray(image), spacing=spacing
+                np.asarray(data), image=None if image is None else np.asarray(image), spacing=spacing, unit=unit
             )
 
         def done(df: Any) -> None:
