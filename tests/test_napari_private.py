@@ -53,10 +53,10 @@ def test_register_layer_visual_is_honoured_by_create_vispy_layer():
     assert all(isinstance(k, type) for k in visual.layer_to_visual)
 
     class MyLabels(Labels):
-        pass
+        """A plugin's Labels subclass."""
 
     class MySubLabels(MyLabels):
-        pass
+        """A subclass of it: found along the MRO."""
 
     class FakeView:
         def __init__(self, layer, **kwargs):
@@ -111,7 +111,7 @@ def test_labels_type_string():
     from napari_volume_puzzle._napari._private import LabelsTypeString
 
     class Sub(LabelsTypeString, Labels):
-        pass
+        """A Labels subclass napari should still call "labels"."""
 
     plain = Labels(np.zeros((2, 2), np.uint8))
     assert plain._type_string == "labels"
@@ -265,10 +265,10 @@ def test_layer_controls_registry_is_honoured(shown_viewer):
     base = labels_controls_class()
 
     class MyControls(base):
-        pass
+        """A plugin's controls class."""
 
     class MyLabels(Labels):
-        pass
+        """A plugin's Labels subclass."""
 
     register_layer_controls(MyLabels, MyControls)
     layer = shown_viewer.add_layer(MyLabels(np.zeros((4, 5, 6), np.uint8)))

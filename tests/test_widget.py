@@ -478,8 +478,9 @@ def test_colour_edits_during_a_recompute_are_kept(setup, qtbot):
     widget._recompute()  # what the debounce timer calls
     assert widget.busy
     widget.set_peak_color(0, (1.0, 1.0, 0.0))  # edited while the worker runs
-    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS):
-        pass
+    with qtbot.waitSignal(widget.result_ready, timeout=TIMEOUT_MS) as blocker:
+        assert widget.busy  # the recompute still runs: its result is what is awaited
+    assert blocker.signal_triggered
     new = widget.result
     assert new.params.persistence == 0.01
     np.testing.assert_array_equal(new.transfer.peak_colors[0], [1.0, 1.0, 0.0])
