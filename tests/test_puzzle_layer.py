@@ -420,8 +420,8 @@ def test_edits_of_a_big_volume_rebuild_in_the_background(shown_viewer, qtbot, mo
     qtbot.waitUntil(lambda: pv.layer.puzzle_levels_ready, timeout=10000)
     monkeypatch.setattr(pl, "BACKGROUND_VOXELS", 0)
     started = []
-    real = pl._rebuild_geometry
-    monkeypatch.setattr(pl, "_rebuild_geometry", lambda *a: started.append(1) or real(*a))
+    real = pl.prepare_puzzle_volume
+    monkeypatch.setattr(pl, "prepare_puzzle_volume", lambda *a, **k: started.append(1) or real(*a, **k))
     before = pv.dense
     pv.layer.data_setitem(np.nonzero(data == SPARSE[2]), 99)
     canvas_pixels(viewer)  # a frame while the worker runs: the last build draws

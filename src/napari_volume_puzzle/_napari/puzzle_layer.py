@@ -116,15 +116,6 @@ def _dense_level0(data: Any, factor: int) -> DenseLabels:
     return dense
 
 
-def _rebuild_geometry(data: Any, factor: int, build_pyramid: bool) -> tuple[DenseLabels, list, PreparedGeometry | None]:
-    """Worker: dense index, pyramid levels and the node's packed geometry of ``data``."""
-    dense = _dense_level0(data, factor)
-    if dense.n > MAX_DENSE_ID:
-        return dense, [], None
-    levels = list(build_mixture_pyramid(dense).levels) if build_pyramid else []
-    return dense, levels, prepare_geometry(dense.index, levels)
-
-
 def _reduction_notice(name: str, shape: tuple[int, ...], factor: int, reason: str | None) -> str:
     return (
         f"{name!r} {shape} is shown at 1/{factor} resolution in 3D: {reason}. Segments thinner "
@@ -505,8 +496,10 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
                 self._pz_stale = False
                 return
             data = self.data
-            job = functools.partial(_rebuild_geometry, data, factor, self._pz_build_pyramid)
-            if _start_worker(job, done=lambda result: self._pz_rebuild_done(data, factor, why, *result)):
+            job = functools.partial(
+                prepare_puzzle_volume, data, build_pyramid=self._pz_build_pyramid, reduction=(factor, why)
+            )
+            if _start_worker(job, done=self._pz_rebuild_done):
                 self._pz_rebuilding = True
                 self._pz_rebuild_again = False
                 self._pz_stale = False  # the last build draws meanwhile
@@ -533,22 +526,15 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_disabled = None
         self._pz_adopt(dense, None if self._pz_build_pyramid else [])
 
-    def _pz_rebuild_done(
-        self,
-        data: Any,
-        factor: int,
-        why: str | None,
-        dense: DenseLabels,
-        levels: list,
-        prepared: PreparedGeometry | None,
-    ) -> None:
+    def _pz_rebuild_done(self, built: PreparedVolume) -> None:
         """A background rebuild is ready (main thread): adopt it unless it is out of date."""
         self._pz_rebuilding = False
-        again = self._pz_rebuild_again or self.data is not data
+        again = self._pz_rebuild_again or self.data is not built.data
         self._pz_rebuild_again = False
-        if self.data is data and self._pz_disabled is None and dense.n <= MAX_DENSE_ID:
-            self._pz_set_reduction(factor, why)
-            self._pz_adopt(dense, levels, prepared)
+        if self.data is built.data and self._pz_disabled is None and built.dense.n <= MAX_DENSE_ID:
+            self._pz_set_reduction(built.factor, built.reason)
+            levels = list(built.pyramid.levels) if built.pyramid is not None else []
+            self._pz_adopt(built.dense, levels, built.geometry)
             self.events.custom_3d()
         if again:  # edited while it ran: once more, from the data as it is now
             self._pz_invalidate()
