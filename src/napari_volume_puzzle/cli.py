@@ -541,13 +541,7 @@ def _render(args: argparse.Namespace) -> int:
     steps.note(f"  off-screen rendering: {backend}")
     factor, why = gpu.reduction_factor(labels.shape, gpu.gl_limits())
     if factor > 1:  # over the GPU's limits: level 0 reduced (the checks above are on the full volume)
-        logging.getLogger(__name__).warning(
-            "labels %s are drawn at 1/%d resolution: %s; segments thinner than %d voxels may not show",
-            labels.describe(),
-            factor,
-            why,
-            factor,
-        )
+        logging.getLogger(__name__).warning("%s", gpu.reduction_notice(f"labels {labels.describe()}", factor, why))
         reduced = _timed(steps, f"reduce to 1/{factor} to fit the GPU", mode_downsample, data, factor)
         dense = _timed(steps, "dense index of the reduced volume", dense_index, reduced)
         table = dense.color_table(res.segment_ids, rgba)

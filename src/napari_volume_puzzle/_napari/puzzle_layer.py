@@ -117,10 +117,7 @@ def _dense_level0(data: Any, factor: int) -> DenseLabels:
 
 
 def _reduction_notice(name: str, shape: tuple[int, ...], factor: int, reason: str | None) -> str:
-    return (
-        f"{name!r} {shape} is shown at 1/{factor} resolution in 3D: {reason}. Segments thinner "
-        f"than {factor} voxels may not show; the data is unchanged"
-    )
+    return gpu.reduction_notice(f"{name!r} {shape} in 3D", factor, reason) + "; the data is unchanged"
 
 
 def _notify_reduction(text: str) -> None:

@@ -40,6 +40,7 @@ __all__ = [
     "query_gl_limits",
     "reduced_shape",
     "reduction_factor",
+    "reduction_notice",
     "volume_textures",
 ]
 
@@ -236,6 +237,17 @@ def reduction_factor(
         if _fits(volume_textures(reduced_shape(shape, f), n_levels), limits, budget) is None:
             return f, first
     raise ValueError(f"a {tuple(shape)} volume does not fit the GPU even reduced {MAX_FACTOR} times: {first}")
+
+
+def reduction_notice(what: str, factor: int, reason: str | None) -> str:
+    """What to tell the user when ``what`` (a volume) is drawn reduced ``factor`` times.
+
+    Examples
+    --------
+    >>> reduction_notice("labels (2048, 512, 512)", 2, "the index texture is too large")
+    'labels (2048, 512, 512) is drawn at 1/2 resolution: the index texture is too large; segments thinner than 2 voxels may not show'
+    """
+    return f"{what} is drawn at 1/{factor} resolution: {reason}; segments thinner than {factor} voxels may not show"
 
 
 # --------------------------------------------------------------------------- GL queries

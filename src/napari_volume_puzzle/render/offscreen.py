@@ -598,13 +598,7 @@ def render_labels(
     use_offscreen_backend(backend)
     factor, why = gpu.reduction_factor(np.shape(labels), gpu.gl_limits())
     if factor > 1:
-        logger.warning(
-            "labels %s are drawn at 1/%d resolution: %s; segments thinner than %d voxels may not show",
-            np.shape(labels),
-            factor,
-            why,
-            factor,
-        )
+        logger.warning("%s", gpu.reduction_notice(f"labels {np.shape(labels)}", factor, why))
         labels = mode_downsample(labels, factor)
     dense = dense_index(labels)
     pyramid = build_mixture_pyramid(dense)
