@@ -78,14 +78,14 @@ class PreparedGeometry:
     block_rgb : np.ndarray
         ``(bz, by, bx, 3)`` uint8: the packed ids of the single-id blocks.
     packed_levels : tuple of _textures.PackedLevel
-        The coarse levels' texture images, if ``levels`` were given (else empty).
-    level_ids : tuple of np.ndarray
-        The validated ``ids`` arrays of the levels (up to ``max_gpu_levels``) they were
-        packed from: ``set_data`` takes the packed images only for levels holding these
-        very arrays, as many.
+        The coarse levels' texture images, if ``levels`` were given (else empty), packed
+        from the first ``max_gpu_levels`` of them.
     levels_checked : tuple of (ids, weights, factor)
         All the levels as validated here: ``set_data`` given levels with these very ids
-        arrays skips validating them again (a pass over every coarse voxel).
+        arrays neither validates them again (a pass over every coarse voxel) nor, if it
+        uploads as many, packs them again.
+    max_gpu_levels : int
+        How many levels the packed images are for.
     """
 
     index: np.ndarray
@@ -95,8 +95,13 @@ class PreparedGeometry:
     uniform_levels: np.ndarray
     block_rgb: np.ndarray
     packed_levels: tuple[tx.PackedLevel, ...] = ()
-    level_ids: tuple[np.ndarray, ...] = ()
     levels_checked: tuple[tuple[np.ndarray, np.ndarray, int], ...] = ()
+    max_gpu_levels: int = 0
+
+    @property
+    def level_ids(self) -> tuple[np.ndarray, ...]:
+        """The ``ids`` arrays of the levels the packed images were made from."""
+        return tuple(ids for ids, _, _ in self.levels_checked[: self.max_gpu_levels])
 
 
 def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int = 3) -> PreparedGeometry:
@@ -128,8 +133,8 @@ def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int 
         uniform_levels=tx.uniform_run_levels(blocks.uniform),
         block_rgb=tx.pack_rgb8(blocks.uniform),
         packed_levels=tuple(packed_levels),
-        level_ids=tuple(ids for ids, _, _ in checked),
         levels_checked=tuple(checked_all),
+        max_gpu_levels=int(max_gpu_levels),
     )
 
 
@@ -570,9 +575,8 @@ class LabelVolumeVisual(Visual):
         else:
             prepared = prepare_geometry(index)
             index, n_ids = prepared.index, prepared.n_ids
-        checked = list(prepared.levels_checked) if _validated_before(levels, prepared) else None
-        if checked is None:
-            checked = tx.check_levels(levels, index.shape, n_ids)
+        validated = _validated_before(levels, prepared)
+        checked = list(prepared.levels_checked) if validated else tx.check_levels(levels, index.shape, n_ids)
         if colors is not None:
             table = tx.check_colors(colors, n_ids, "colors")
         elif self._table is None or self._table_rows < n_ids + 1:
@@ -585,8 +589,8 @@ class LabelVolumeVisual(Visual):
         if len(checked) > self._max_gpu_levels:
             logger.info("uploading %d of %d coarse levels (max_gpu_levels)", self._max_gpu_levels, len(checked))
         checked = checked[: self._max_gpu_levels]
-        pre = prepared.level_ids  # the levels prepare_geometry packed (these very arrays)?
-        same = bool(pre) and len(pre) == len(checked) and all(a is b for a, (b, _, _) in zip(pre, checked, strict=True))
+        # the levels prepare_geometry packed, as many as uploaded here: its images
+        same = validated and len(checked) == len(prepared.level_ids)
         packed = list(prepared.packed_levels) if same else _pack_levels(checked)
 
         # geometry textures

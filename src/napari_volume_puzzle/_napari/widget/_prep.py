@@ -23,6 +23,8 @@ from qtpy.QtWidgets import (
     QWidget,
 )
 
+from ._forms import _scaling_label
+
 __all__ = ["COLUMNS", "PreparationRow", "PreparationView", "rows_from_preparation", "rows_pending"]
 
 #: the table's columns, in order
@@ -30,10 +32,6 @@ COLUMNS: tuple[str, ...] = ("Attribute", "Used", "Transform", "Formula", "Scale 
 
 #: column of each choice combo, by kind
 _CHOICE_COLUMN = {"transform": 2, "scaling": 4}
-
-
-def _scaling_label(s: str | None) -> str:
-    return "none" if s is None else str(s)
 
 
 @dataclass(frozen=True)
