@@ -210,12 +210,12 @@ def run(quick: bool, repeats: int, res: Results) -> None:
             ),
         )
         view = widget._puzzle
-        ids = view.dense.ids
+        ids = view.segment_ids
         rng = np.random.default_rng(rep)
         rgba = rng.random((ids.size, 4)).astype(np.float32)
         rgba[rng.random(ids.size) < 1 / 3, 3] = 0.0
         record("colours", measure(meter, canvas, lambda: view.set_colors(ids, rgba), lambda: True))
-        before = view.dense
+        before = view.segment_ids
         z, y, x = (s // 2 for s in labels.shape)
         brush = tuple(a.ravel() for a in np.mgrid[z - 4 : z + 5, y - 4 : y + 5, x - 4 : x + 5])
         record(
@@ -224,7 +224,7 @@ def run(quick: bool, repeats: int, res: Results) -> None:
                 meter,
                 canvas,
                 lambda: layer.data_setitem(brush, int(ids[rep + 1])),  # a new value each repeat
-                lambda: view.dense is not before and not view.layer._pz_rebuilding,
+                lambda: view.segment_ids is not before and not view.layer._pz_rebuilding,
             ),
         )
         record(

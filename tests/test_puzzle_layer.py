@@ -595,6 +595,14 @@ def test_big_volume_builds_the_pyramid_in_the_background(shown_viewer, qtbot, mo
     from napari_volume_puzzle.render.mixture import build_mixture_pyramid
 
     monkeypatch.setattr(puzzle_layer, "BACKGROUND_VOXELS", 1)
+    uploaded = []
+    set_data = vp.render.visual.LabelVolumeVisual.set_data
+
+    def spy(self, index, levels=None, *args, **kwargs):
+        uploaded.append(levels)
+        return set_data(self, index, levels, *args, **kwargs)
+
+    monkeypatch.setattr(vp.render.visual.LabelVolumeVisual, "set_data", spy)
     viewer = shown_viewer
     data = _boxes(SPARSE)
     layer = _add(viewer, data)
@@ -606,7 +614,10 @@ def test_big_volume_builds_the_pyramid_in_the_background(shown_viewer, qtbot, mo
     node = _vispy_node(viewer, pv.layer)
     want = build_mixture_pyramid(data)
     assert node.n_levels == min(3, len(want.levels)) > 0
-    for got, ref in zip(pv.layer._pz_levels, want.levels):
+    # the node got the levels; the layer kept no CPU copy of them nor of the index
+    assert pv.layer._pz_levels is None and pv.layer._pz_dense is None
+    np.testing.assert_array_equal(pv.layer.puzzle_dense.index, want.dense.index)  # computed again
+    for got, ref in zip(uploaded[-1], want.levels):
         np.testing.assert_array_equal(got.ids, ref.ids)
         np.testing.assert_array_equal(got.weights, ref.weights)
 
@@ -739,7 +750,7 @@ def test_prepared_geometry_is_what_set_data_packs():
     index = dense_index(_boxes(SPARSE)).index
     prepared = prepare_geometry(index)
     assert prepared.index is index and prepared.n_ids == int(index.max())
-    np.testing.assert_array_equal(prepared.packed, tx.pack_rgb8(index))
+    np.testing.assert_array_equal(tx.unpack_ids(prepared.packed), index)
     blocks = tx.block_segments(index)
     np.testing.assert_array_equal(prepared.blocks.uniform, blocks.uniform)
     np.testing.assert_array_equal(prepared.blocks.ids, blocks.ids)

@@ -570,6 +570,24 @@ def test_uint64_ids_and_many_segments(canvas_factory):
     for r, c in np.argwhere(dense > 65536)[:5]:
         assert np.allclose(crop[r, c, :3], colour_of(uniq[dense[r, c] - 1])[:3], atol=1 / 255)
 
+    # the same node, given a few-segment volume (two-byte ids) and back: same picture as new
+    few = np.where(index % 7 == 0, 0, index % 700).astype(np.uint32)
+    few_colors = colors[:701]
+    vis.set_data(few, levels=[brute_mixture(few, 2)], colors=few_colors)
+    assert vis._index_tex.format == "rg" and vis._level_tex[0][0].format == "rg"
+    switched = canvas.render()
+    vis.parent = None
+    fresh = LabelVolume(few, few_colors, levels=[brute_mixture(few, 2)], parent=canvas.scene)
+    fresh.transform = vis.transform
+    fresh.set_gl_state(
+        "translucent", cull_face=False, blend_func=("src_alpha", "one_minus_src_alpha", "one", "one_minus_src_alpha")
+    )
+    np.testing.assert_array_equal(switched, canvas.render())
+    fresh.set_data(index, colors=colors)
+    assert fresh._index_tex.format == "rgb"
+    crop = canvas.render().astype(np.float64)[8:80, 8:80] / 255.0
+    assert np.abs(crop[..., :3] - expected[..., :3]).max() <= 1 / 255 + 1e-9
+
 
 # --------------------------------------------------------------------------- uploads
 def test_set_colors_uploads_only_the_table(canvas_factory, monkeypatch):
@@ -753,6 +771,13 @@ def test_texture_packing_against_brute_force():
     rgb = tx.pack_rgb8(index)
     back = rgb[..., 0].astype(np.int64) + 256 * rgb[..., 1].astype(np.int64) + 65536 * rgb[..., 2].astype(np.int64)
     np.testing.assert_array_equal(back, index)
+    # two bytes per id up to 65535 (a byte view of a uint16 index), three above
+    small = (index % 65536).astype(np.uint16)
+    rg = tx.pack_ids(small, 65535)
+    assert rg.shape == small.shape + (2,) and np.shares_memory(rg, small)
+    np.testing.assert_array_equal(rg[..., 0] + 256 * rg[..., 1].astype(np.int64), small)
+    np.testing.assert_array_equal(tx.unpack_ids(tx.pack_ids(small.astype(np.int32), 65535)), small)
+    np.testing.assert_array_equal(tx.pack_ids(index, 2**24 - 1), rgb)
     # occupancy against a triple loop
     occ = tx.occupancy(index, block=4)
     for bz in range(2):
@@ -765,13 +790,14 @@ def test_texture_packing_against_brute_force():
     img = tx.table_image(table)
     for d in (0, 1, 4095, 4096, 9999):
         np.testing.assert_array_equal(img[d // tx.TABLE_WIDTH, d % tx.TABLE_WIDTH], table[d])
-    # mixture slot layout
+    # mixture slot layout (two bytes per id: at most 65535 ids)
     ids, wts, f = brute_mixture(rng.integers(0, 9, size=(6, 6, 6)), 2, k=3)
     pl = tx.pack_level(ids, wts, f)
-    assert pl.groups == 1 and pl.ids.shape == (3, 3, 12, 3) and pl.weights.shape == (3, 3, 3, 4)
+    assert pl.groups == 1 and pl.ids.shape == (3, 3, 12, 2) and pl.weights.shape == (3, 3, 3, 4)
     cz, cy, cx, k = 1, 2, 1, 2
     col = cx * 4 + k
-    assert tx.pack_rgb8(np.array(ids[cz, cy, cx, k]))[0] == pl.ids[cz, cy, col, 0]
+    assert int(pl.ids[cz, cy, col, 0]) + 256 * int(pl.ids[cz, cy, col, 1]) == ids[cz, cy, cx, k]
+    assert tx.pack_level(ids, wts, f, n_ids=70000).ids.shape == (3, 3, 12, 3)
     assert pl.weights[cz, cy, cx, k] == wts[cz, cy, cx, k]
     assert pl.weights[cz, cy, cx, 3] == 0  # padded slot
 

@@ -50,7 +50,14 @@ from napari.utils.events import Event
 from .. import _validate as v
 from ..render import gpu
 from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, SHADINGS, length_scale
-from ..render.mixture import DenseLabels, MixturePyramid, build_mixture_pyramid, dense_index, mode_downsample
+from ..render.mixture import (
+    DenseLabels,
+    MixturePyramid,
+    build_mixture_pyramid,
+    color_table,
+    dense_index,
+    mode_downsample,
+)
 from ..render.visual import PreparedGeometry, prepare_geometry
 from . import _private
 from .colors import apply_segment_colors
@@ -179,13 +186,17 @@ def _check_segment_colors(segment_ids: Any, rgba: Any) -> tuple[np.ndarray, np.n
 
 
 def _colors_argument(
-    colors: Any, labels_layer: Labels, dense: DenseLabels | None
+    colors: Any, labels_layer: Labels, dense_ids: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """``colors=`` of :func:`add_puzzle_volume` as (segment_ids, rgba); None: leave the colormap."""
+    """``colors=`` of :func:`add_puzzle_volume` as (segment_ids, rgba); None: leave the colormap.
+
+    ``dense_ids``: the segment ids of the view (:attr:`DenseLabels.ids`), coloured by the
+    layer's colormap when ``colors`` is None; None in the fallback.
+    """
     if colors is None:
-        if dense is None:
+        if dense_ids is None:
             return None  # fallback: the layer keeps its own colormap
-        ids = dense.ids
+        ids = dense_ids
         rgba = np.asarray(labels_layer.colormap.map(ids), dtype=np.float32) if ids.size else np.zeros((0, 4))
         return _check_segment_colors(ids, rgba)
     if hasattr(colors, "segment_ids") and hasattr(colors, "rgba"):
@@ -206,9 +217,9 @@ def _colors_argument(
     )
 
 
-def _table_from(dense: DenseLabels, ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
+def _table_from(dense_ids: np.ndarray, ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
     """``(n + 1, 4)`` float32 colour table over dense ids; unlisted segments transparent."""
-    return dense.color_table(ids, rgba)  # the off-screen renderer builds the same table
+    return color_table(dense_ids, ids, rgba)  # the off-screen renderer builds the same table
 
 
 @dataclass
@@ -268,8 +279,12 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_shading = v.as_choice(puzzle_shading, "puzzle_shading", SHADINGS)
         self._pz_outline = _check_outline(puzzle_outline, "puzzle_outline")
         self._pz_build_pyramid = bool(build_pyramid)
+        # the CPU side of the current build, held only until the node has uploaded it
+        # (host memory: the GPU copy is the one drawn; see puzzle_dense)
         self._pz_dense: DenseLabels | None = None
         self._pz_levels: list | None = None
+        self._pz_dense_ids: np.ndarray | None = None  # DenseLabels.ids of the build; None: none
+        self._pz_has_levels = False  # the build's mixture levels are done
         self._pz_geometry = 0  # generation of dense index + levels
         self._pz_table_gen = 0
         self._pz_stale = True
@@ -305,8 +320,20 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
     # ------------------------------------------------------------------ state
     @property
     def puzzle_dense(self) -> DenseLabels | None:
-        """Dense index of the data as last built (None before the first build)."""
-        return self._pz_dense
+        """Dense index of the data as last built (None before the first build).
+
+        The layer gives its copy of the index up once the GPU holds it (at 512^3 it is
+        256 MB of host memory); this property then computes it again from the data (a
+        full pass over the volume). :attr:`puzzle_segment_ids` costs nothing.
+        """
+        if self._pz_dense is not None or self._pz_dense_ids is None:
+            return self._pz_dense
+        return _dense_level0(self.data, self._pz_factor)
+
+    @property
+    def puzzle_segment_ids(self) -> np.ndarray | None:
+        """``(n,)`` uint64 label ids of dense ids ``1..n`` as last built (None before a build)."""
+        return self._pz_dense_ids
 
     @property
     def puzzle_gl_failure(self) -> str | None:
@@ -433,7 +460,9 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             levels, _ = self._pz_pyramid_levels(dense)
         self._pz_prepared = prepared if prepared is not None and prepared.index is dense.index else None
         self._pz_dense = dense
+        self._pz_dense_ids = dense.ids
         self._pz_levels = levels or []  # level 0 only until a background pyramid is done
+        self._pz_has_levels = levels is not None
         self._pz_geometry += 1
         self._pz_stale = False
         self._pz_remap()
@@ -448,9 +477,11 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
 
     def _pz_pyramid_done(self, dense: DenseLabels, levels: list, prepared: PreparedGeometry | None = None) -> None:
         """A background pyramid is ready (main thread); dropped if the data changed meanwhile."""
-        if self._pz_dense is not dense or self._pz_stale:
+        if self._pz_dense_ids is not dense.ids or self._pz_stale:
             return
+        self._pz_dense = dense  # for the node's upload of the levels with it
         self._pz_levels = levels
+        self._pz_has_levels = True
         if prepared is not None:
             self._pz_prepared = prepared
         self._pz_geometry += 1
@@ -459,7 +490,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
     @property
     def puzzle_levels_ready(self) -> bool:
         """Whether the mixture levels of the current data are built (or not wanted)."""
-        return not self._pz_build_pyramid or bool(self._pz_levels) or self._pz_dense is None
+        return not self._pz_build_pyramid or self._pz_has_levels or self._pz_dense_ids is None
 
     def _pz_unusable(self) -> str | None:
         """Why the current data cannot go to the custom visual, or None."""
@@ -487,7 +518,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
                 factor, why = _reduction(shape)
             except ValueError as exc:
                 reason = str(exc)
-        if reason is None and self._pz_dense is not None and int(np.prod(shape)) >= BACKGROUND_VOXELS:
+        if reason is None and self._pz_dense_ids is not None and int(np.prod(shape)) >= BACKGROUND_VOXELS:
             if self._pz_rebuilding:
                 self._pz_rebuild_again = True
                 self._pz_stale = False
@@ -516,7 +547,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
                 )
             self._pz_disabled = reason
             self._pz_stale = False
-            self._pz_dense = None
+            self._pz_drop_build()
             apply_segment_colors(self, self._pz_ids, self._pz_rgba)
             self._custom_3d_real_texture()
             return
@@ -544,9 +575,15 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             _notify_reduction(notice)
         self._pz_reduced = notice
 
+    def _pz_drop_build(self) -> None:
+        self._pz_dense = None
+        self._pz_levels = None
+        self._pz_dense_ids = None
+        self._pz_has_levels = False
+
     def _pz_remap(self) -> None:
-        if self._pz_dense is not None:
-            self._pz_table = _table_from(self._pz_dense, self._pz_ids, self._pz_rgba)
+        if self._pz_dense_ids is not None:
+            self._pz_table = _table_from(self._pz_dense_ids, self._pz_ids, self._pz_rgba)
             self._pz_table_gen += 1
 
     def _pz_set_colors(self, ids: np.ndarray, rgba: np.ndarray, *, colormap_2d: bool) -> None:
@@ -568,7 +605,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         Returns ``None`` when napari's own rendering must draw the layer.
         """
         self._pz_ensure_built()
-        if self._pz_disabled is not None or self._pz_dense is None:
+        if self._pz_disabled is not None or self._pz_dense_ids is None:
             return None
         try:
             return self._pz_sync_node(state)
@@ -576,8 +613,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             reason = f"the GL side could not build the label volume ({exc})"
             logger.warning("puzzle volume %r: %s; napari's labels rendering shows the colours", self.name, reason)
             self._pz_disabled = self._pz_gl_failed = reason
-            self._pz_dense = None
-            self._pz_levels = None
+            self._pz_drop_build()
             apply_segment_colors(self, self._pz_ids, self._pz_rgba)
             self._custom_3d_real_texture()
             self.events.custom_3d_failed(reason=reason)
@@ -589,11 +625,25 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         return prepared if prepared is not None and prepared.index is index else None
 
     def _pz_sync_node(self, state: _NodeState | None) -> _NodeState:
-        assert self._pz_dense is not None
-        index = self._pz_dense.index
-        levels = self._pz_levels or None
+        if self._pz_dense is None and (state is None or state.geometry != self._pz_geometry):
+            # an earlier node took the build (a new vispy view of the layer): build it again
+            self._pz_adopt(_dense_level0(self.data, self._pz_factor), None if self._pz_build_pyramid else [])
+        try:
+            return self._pz_update_node(state)
+        finally:
+            # uploaded (vispy's command queue holds the arrays until the next draw): the
+            # layer keeps no copy; a background pyramid brings its index back with it
+            self._pz_dense = None
+            self._pz_levels = None
+
+    def _pz_update_node(self, state: _NodeState | None) -> _NodeState:
+        assert self._pz_dense is not None or (state is not None and state.geometry == self._pz_geometry)
         if state is None:
             from ..render import LabelVolume
+
+            assert self._pz_dense is not None
+            index = self._pz_dense.index
+            levels = self._pz_levels or None
 
             t0 = time.perf_counter()
             node = LabelVolume(
@@ -612,9 +662,11 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             return _NodeState(node, self._pz_geometry, self._pz_table_gen)
         node = state.node
         if state.geometry != self._pz_geometry:
+            assert self._pz_dense is not None
+            index = self._pz_dense.index
             node.set_data(
                 index,
-                levels=levels,
+                levels=self._pz_levels or None,
                 colors=self._pz_table,
                 prepared=self._pz_take_prepared(index),
                 voxel_factor=self._pz_factor,
@@ -728,8 +780,17 @@ class PuzzleVolume:
 
     @property
     def dense(self) -> DenseLabels | None:
-        """The dense index the custom visual draws (None in the fallback)."""
+        """The dense index the custom visual draws (None in the fallback).
+
+        Computed again from the data once the GPU holds it (see
+        :attr:`PuzzleLabels.puzzle_dense`); :attr:`segment_ids` is free.
+        """
         return self._layer.puzzle_dense if isinstance(self._layer, PuzzleLabels) else None
+
+    @property
+    def segment_ids(self) -> np.ndarray | None:
+        """``(n,)`` uint64 label ids the custom visual draws, sorted (None in the fallback)."""
+        return self._layer.puzzle_segment_ids if isinstance(self._layer, PuzzleLabels) else None
 
     @property
     def mode(self) -> str:
@@ -948,7 +1009,7 @@ def _existing_view(
         return None
     # one view per layer: a second call returns it (so one remove() restores the layer)
     if colors is not None:
-        parsed = _colors_argument(colors, labels_layer, existing.dense)
+        parsed = _colors_argument(colors, labels_layer, existing.segment_ids)
         if parsed is not None:
             existing.set_colors(*parsed)
     existing.mode = mode
@@ -1131,7 +1192,7 @@ def _attach(
         probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
     if probe is not None:
         dense = None
-    parsed = _colors_argument(colors, labels_layer, dense)
+    parsed = _colors_argument(colors, labels_layer, None if dense is None else dense.ids)
     ids, rgba = parsed if parsed is not None else (None, None)
     if probe is not None:
         logger.warning(

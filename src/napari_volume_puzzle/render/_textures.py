@@ -2,13 +2,16 @@
 
 Everything the GPU sees is prepared here, so it can be tested without a context:
 
-* the dense index volume as three bytes per voxel (RGB8, exact ids up to 2**24 - 1);
+* the dense index volume as two bytes per voxel (RG8) for up to 65535 dense ids, else
+  three (RGB8, exact ids up to 2**24 - 1; drivers store RGB8 padded to four bytes, so the
+  two-byte layout halves the index texture);
 * the colour table as a row-major 2D RGBA32F image of fixed width :data:`TABLE_WIDTH`;
 * per block of ``OCCUPANCY_BLOCK**3`` voxels, the list of its dense ids (CSR) and its
   single id, if it has one (geometry, computed once per volume), from which each
   colour edit derives the block visibility and the run levels of the block texture;
 * a geometric occupancy grid (any non-background voxel per block);
-* each coarse mixture level as one RGB8 id texture and one RGBA8 weight texture,
+* each coarse mixture level as one id texture (RG8 or RGB8, as the index) and one RGBA8
+  weight texture,
   with the ``K`` slots of a coarse voxel laid side by side along the x axis.
 """
 
@@ -102,6 +105,65 @@ def pack_rgb8(index: np.ndarray) -> np.ndarray:
         with parallel_section():
             K.pack_rgb8(np.ascontiguousarray(a).reshape(-1), out.reshape(-1, 3))
     return out
+
+
+#: largest dense id of the two-byte (RG8) id textures
+MAX_RG8_ID: int = 2**16 - 1
+
+
+def pack_ids(index: np.ndarray, n_ids: int) -> np.ndarray:
+    """Pack validated dense ids into the fewest bytes a texture can hold them in.
+
+    Two bytes per id (RG8, ``id = r + 256 g``) when ``n_ids <= 65535``, else three
+    (:func:`pack_rgb8`). Either decodes in GLSL as ``r + 256 g + 65536 b``: an RG
+    texture samples with ``b = 0``. A C-contiguous uint16 index is returned as a byte
+    view of itself (little-endian byte order is the texture's), without a copy.
+
+    Parameters
+    ----------
+    index : np.ndarray
+        Integer array of any shape ``(...)`` with values in ``[0, n_ids]`` (validated by
+        the caller, :func:`check_index`).
+    n_ids : int
+        Largest dense id ``index`` may hold.
+
+    Returns
+    -------
+    np.ndarray
+        ``(..., 2)`` or ``(..., 3)`` uint8, C-contiguous; read-only if it is a view of a
+        read-only ``index``.
+
+    Examples
+    --------
+    >>> pack_ids(np.array([1, 258], np.uint16), 258)
+    array([[1, 0],
+           [2, 1]], dtype=uint8)
+    >>> pack_ids(np.array([70000]), 70000).shape
+    (1, 3)
+    """
+    if int(n_ids) > MAX_RG8_ID:
+        return pack_rgb8(index)
+    a = np.asarray(index)
+    if a.dtype != np.dtype("<u2") or not a.flags.c_contiguous:
+        a = np.ascontiguousarray(a, dtype="<u2")
+    return a.view(np.uint8).reshape(a.shape + (2,))
+
+
+def unpack_ids(packed: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`pack_ids`: ``(..., 2)`` or ``(..., 3)`` uint8 -> ``(...)`` uint32.
+
+    Examples
+    --------
+    >>> int(unpack_ids(pack_ids(np.array([513]), 513))[0])
+    513
+    """
+    a = np.asarray(packed)
+    if a.dtype != np.uint8 or a.ndim < 1 or a.shape[-1] not in (2, 3):
+        raise ValueError(f"packed must be a (..., 2) or (..., 3) uint8 array, got {a.dtype} {a.shape}")
+    if a.shape[-1] == 3:
+        return unpack_rgb8(a)
+    u = a.astype(np.uint32)
+    return u[..., 0] | (u[..., 1] << 8)
 
 
 def unpack_rgb8(rgb: np.ndarray) -> np.ndarray:
@@ -219,8 +281,9 @@ class PackedLevel:
     Attributes
     ----------
     ids : np.ndarray
-        ``(z, y, x * Kp, 3)`` uint8: slot ``k`` of coarse voxel ``(cz, cy, cx)`` at
-        column ``cx * Kp + k``; ``Kp`` = K rounded up to a multiple of 4.
+        ``(z, y, x * Kp, c)`` uint8 (:func:`pack_ids`: ``c`` = 2 up to 65535 dense ids,
+        else 3): slot ``k`` of coarse voxel ``(cz, cy, cx)`` at column ``cx * Kp + k``;
+        ``Kp`` = K rounded up to a multiple of 4.
     weights : np.ndarray
         ``(z, y, x * Kp / 4, 4)`` uint8: slots ``4g .. 4g + 3`` in the RGBA texel at
         column ``cx * Kp / 4 + g``.
@@ -305,7 +368,7 @@ def check_levels(
     return out
 
 
-def pack_level(ids: np.ndarray, weights: np.ndarray, factor: int) -> PackedLevel:
+def pack_level(ids: np.ndarray, weights: np.ndarray, factor: int, n_ids: int | None = None) -> PackedLevel:
     """Pack one validated mixture level into its two texture images.
 
     Parameters
@@ -316,6 +379,9 @@ def pack_level(ids: np.ndarray, weights: np.ndarray, factor: int) -> PackedLevel
         ``(z, y, x, K)`` uint8 weights (255 = the whole coarse voxel).
     factor : int
         Level factor.
+    n_ids : int, optional
+        Largest dense id of the volume (the id image is RG8 up to 65535, see
+        :func:`pack_ids`); default: the largest id in ``ids``.
 
     Returns
     -------
@@ -330,7 +396,8 @@ def pack_level(ids: np.ndarray, weights: np.ndarray, factor: int) -> PackedLevel
         raise ValueError(
             f"mixture level with factor {factor} is too wide for a texture: {x} x {kp} slots > {MAX_3D_EXTENT}"
         )
-    id_img = pack_rgb8(ids.reshape(z, y, x * kp))
+    top = (int(ids.max()) if ids.size else 0) if n_ids is None else int(n_ids)
+    id_img = pack_ids(ids.reshape(z, y, x * kp), top)
     w_img = np.ascontiguousarray(weights.reshape(z, y, x * kp // 4, 4))
     return PackedLevel(ids=id_img, weights=w_img, factor=int(factor), shape=(z, y, x), groups=kp // 4)
 

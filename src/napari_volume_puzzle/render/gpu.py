@@ -12,7 +12,9 @@ draws a reduced volume says so.
 Conventions
 -----------
 * Shapes are ``(z, y, x)`` in voxels; bytes are counted as the driver stores the texels:
-  4 bytes per RGB8 or RGBA8 texel (drivers pad RGB8 to 4 bytes; llvmpipe does).
+  4 bytes per texel, as drivers store RGB8 and RGBA8 (RGB8 padded; llvmpipe does). The
+  id textures are RG8 (2 bytes) for up to 65535 segments, so the budget errs on the safe
+  side there.
 * :class:`GLLimits` is what :func:`query_gl_limits` reads from the *current* GL context:
   ``GL_MAX_3D_TEXTURE_SIZE``; the largest 3D texture the driver accepts, probed with
   proxy textures (``GL_PROXY_TEXTURE_3D``: the driver answers without allocating;

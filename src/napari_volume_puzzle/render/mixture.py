@@ -7,7 +7,8 @@ thin and small segments at coarse levels.  This module prepares two things:
 * :func:`dense_index` maps the label ids of a volume to consecutive *dense ids*
   ``1..n`` (0 stays background) and keeps the sorted original ids, so a
   per-segment table of ``n`` rows (colour, opacity) indexes the volume directly.
-  ``render._textures.pack_rgb8`` packs dense ids into three bytes for an RGB8 texture.
+  ``render._textures.pack_ids`` packs dense ids into two bytes (RG8, up to 65535 ids) or
+  three (RGB8) for a texture.
 * :func:`build_mixture_pyramid` builds, for every coarse level ``l >= 1``, the
   ``K`` most frequent non-background dense ids of each ``2^l x 2^l x 2^l``
   block of level-0 voxels together with their fractions of the block (a
@@ -57,6 +58,7 @@ __all__ = [
     "MixtureLevel",
     "MixturePyramid",
     "build_mixture_pyramid",
+    "color_table",
     "default_n_levels",
     "dense_index",
     "mode_downsample",
@@ -115,8 +117,8 @@ class DenseLabels:
 
     Notes
     -----
-    For the GPU the dense index is packed into three bytes (``render._textures.pack_rgb8``),
-    exact up to ``2**24 - 1`` dense ids.
+    For the GPU the dense index is packed into two bytes up to 65535 dense ids, else
+    three (``render._textures.pack_ids``), exact up to ``2**24 - 1`` dense ids.
     """
 
     index: np.ndarray
@@ -166,25 +168,7 @@ class DenseLabels:
             Same shape, dtype of :attr:`index`: the dense id of each label, 0 for
             background, for negative values and for ids absent from the volume.
         """
-        a = np.asarray(label_ids)
-        if a.dtype == np.bool_:
-            a = a.astype(np.uint8)
-        if not np.issubdtype(a.dtype, np.integer):
-            raise ValueError(f"label_ids must have an integer dtype, got {a.dtype}")
-        out = np.zeros(a.shape, dtype=self.index.dtype)
-        if self.n == 0 or a.size == 0:
-            return out
-        if np.issubdtype(a.dtype, np.signedinteger):
-            valid = a > 0
-            u = np.where(valid, a, 0).astype(np.uint64)
-        else:
-            u = a.astype(np.uint64)
-            valid = u != 0
-        pos = np.searchsorted(self.ids, u)
-        pos_c = np.minimum(pos, self.n - 1)
-        hit = valid & (self.ids[pos_c] == u)
-        out[hit] = (pos_c[hit] + 1).astype(self.index.dtype)
-        return out
+        return _lookup(self.ids, label_ids)
 
     def labels(self, dense: np.ndarray) -> np.ndarray:
         """Map dense ids back to original label ids (uint64; 0 stays 0)."""
@@ -220,17 +204,67 @@ class DenseLabels:
                [0., 0., 0., 0.],
                [1., 0., 0., 1.]], dtype=float32)
         """
-        ids = np.asarray(segment_ids)
-        col = np.asarray(rgba, dtype=np.float32)
-        if col.shape != (ids.shape[0], 4) or ids.ndim != 1:
-            raise ValueError(f"rgba must have shape (m, 4) for m = {ids.shape[0]} segment ids, got {col.shape}")
-        table = np.zeros((self.n + 1, 4), np.float32)
-        if ids.size:
-            d = self.lookup(ids)
-            hit = d > 0
-            table[d[hit]] = col[hit]
-        table[0] = 0.0
-        return table
+        return color_table(self.ids, segment_ids, rgba)
+
+
+def _lookup(dense_ids: np.ndarray, label_ids: np.ndarray) -> np.ndarray:
+    """:meth:`DenseLabels.lookup` for the sorted ids ``dense_ids`` alone."""
+    n = int(dense_ids.shape[0])
+    a = np.asarray(label_ids)
+    if a.dtype == np.bool_:
+        a = a.astype(np.uint8)
+    if not np.issubdtype(a.dtype, np.integer):
+        raise ValueError(f"label_ids must have an integer dtype, got {a.dtype}")
+    dtype = _index_dtype(n)
+    out = np.zeros(a.shape, dtype=dtype)
+    if n == 0 or a.size == 0:
+        return out
+    if np.issubdtype(a.dtype, np.signedinteger):
+        valid = a > 0
+        u = np.where(valid, a, 0).astype(np.uint64)
+    else:
+        u = a.astype(np.uint64)
+        valid = u != 0
+    pos = np.searchsorted(dense_ids, u)
+    pos_c = np.minimum(pos, n - 1)
+    hit = valid & (dense_ids[pos_c] == u)
+    out[hit] = (pos_c[hit] + 1).astype(dtype)
+    return out
+
+
+def color_table(dense_ids: np.ndarray, segment_ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
+    """:meth:`DenseLabels.color_table` from the sorted label ids of the dense ids alone.
+
+    Parameters
+    ----------
+    dense_ids : np.ndarray
+        ``(n,)`` uint64 :attr:`DenseLabels.ids` (dense id ``k`` is ``dense_ids[k - 1]``).
+    segment_ids, rgba : np.ndarray
+        As :meth:`DenseLabels.color_table`.
+
+    Returns
+    -------
+    np.ndarray
+        ``(n + 1, 4)`` float32; row 0 and unlisted segments transparent.
+
+    Examples
+    --------
+    >>> color_table(np.array([4, 9], np.uint64), np.array([9]), np.array([[1, 0, 0, 1]]))
+    array([[0., 0., 0., 0.],
+           [0., 0., 0., 0.],
+           [1., 0., 0., 1.]], dtype=float32)
+    """
+    ids = np.asarray(segment_ids)
+    col = np.asarray(rgba, dtype=np.float32)
+    if col.shape != (ids.shape[0], 4) or ids.ndim != 1:
+        raise ValueError(f"rgba must have shape (m, 4) for m = {ids.shape[0]} segment ids, got {col.shape}")
+    table = np.zeros((int(dense_ids.shape[0]) + 1, 4), np.float32)
+    if ids.size:
+        d = _lookup(dense_ids, ids)
+        hit = d > 0
+        table[d[hit]] = col[hit]
+    table[0] = 0.0
+    return table
 
 
 def dense_index(labels: np.ndarray) -> DenseLabels:

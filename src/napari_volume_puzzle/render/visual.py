@@ -3,9 +3,10 @@
 The visual keeps the kinds of GPU data apart, so that a transfer-function edit
 costs small uploads only:
 
-* geometry (never changes with colours): the dense index volume (RGB8, three bytes
-  per voxel, nearest sampling) and, per coarse level, the label mixtures (one RGB8
-  id texture + one RGBA8 weight texture);
+* geometry (never changes with colours): the dense index volume (nearest sampling;
+  RG8, two bytes per voxel, for up to 65535 segments, else RGB8, which drivers store in
+  four) and, per coarse level, the label mixtures (one id texture of the same format +
+  one RGBA8 weight texture);
 * the colour table (``(n + 1, 4)`` RGBA32F, row-major, 4096 texels wide);
 * the block textures (one texel per 4^3-voxel block): RGBA8 with the id of a
   single-id block and a run level, RGB8 with the invisible column runs along each
@@ -70,7 +71,8 @@ class PreparedGeometry:
     n_ids : int
         Largest dense id of ``index``.
     packed : np.ndarray
-        ``(Z, Y, X, 3)`` uint8: the index texture (:func:`._textures.pack_rgb8`).
+        ``(Z, Y, X, c)`` uint8: the index texture (:func:`._textures.pack_ids`: ``c`` = 2,
+        a byte view of a uint16 ``index``, up to 65535 dense ids, else 3).
     blocks : _textures.BlockSegments
         Which ids each occupancy block holds.
     uniform_levels : np.ndarray
@@ -124,11 +126,11 @@ def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int 
     n_ids = int(index.max())
     checked_all = tx.check_levels(levels, index.shape, n_ids)
     checked = checked_all[:max_gpu_levels]
-    packed_levels = _pack_levels(checked)
+    packed_levels = _pack_levels(checked, n_ids)
     return PreparedGeometry(
         index=index,
         n_ids=n_ids,
-        packed=tx.pack_rgb8(index),
+        packed=tx.pack_ids(index, n_ids),
         blocks=blocks,
         uniform_levels=tx.uniform_run_levels(blocks.uniform),
         block_rgb=tx.pack_rgb8(blocks.uniform),
@@ -152,16 +154,30 @@ def _validated_before(levels: Any, prepared: PreparedGeometry) -> bool:
     return len(raw) == len(done) and all(a is b for a, (b, _, _) in zip(raw, done, strict=True))
 
 
-def _pack_levels(checked: list) -> list[tx.PackedLevel]:
+def _pack_levels(checked: list, n_ids: int) -> list[tx.PackedLevel]:
     """Texture images of validated levels, finest first, stopping at one too wide for a texture."""
     packed = []
     for ids, weights, factor in checked:
         try:
-            packed.append(tx.pack_level(ids, weights, factor))
+            packed.append(tx.pack_level(ids, weights, factor, n_ids))
         except ValueError as exc:  # too wide for a texture: stop at the finer levels
             logger.warning("%s; coarse levels from factor %d on are not uploaded", exc, factor)
             break
     return packed
+
+
+#: texture (format, internal format) of the packed id images by bytes per id; RG8 goes as
+#: the unsized GL_RG (with unsigned bytes, stored as RG8): vispy 0.17 maps "rg8" to a
+#: wrong GL enum (GL_INVALID_VALUE)
+_ID_FORMATS = {2: ("rg", None), 3: ("rgb", "rgb8")}
+
+
+def _set_id_texture(texture: Texture3D, image: np.ndarray) -> None:
+    """Upload a packed id image (:func:`._textures.pack_ids`), switching the format if needed."""
+    fmt, internal = _ID_FORMATS[image.shape[-1]]
+    if texture.format != fmt:
+        texture.resize(image.shape, format=fmt, internalformat=internal)
+    texture.set_data(image)
 
 
 def _level_uniforms(max_levels: int) -> str:
@@ -397,10 +413,11 @@ class LabelVolumeVisual(Visual):
 
     Notes
     -----
-    GPU layout: index volume RGB8 3D texture (3 bytes / voxel); block texture
+    GPU layout: index volume RG8 3D texture (2 bytes / voxel; RGB8 above 65535
+    dense ids, stored in 4 bytes / voxel); block texture
     RGBA8 3D, one texel per 4^3-voxel block (rgb = id of a single-id block, a =
     run level, see ``_textures.block_run_levels``); colour table RGBA32F 2D
-    texture 4096 wide (16 bytes / segment); per coarse level one RGB8 texture
+    texture 4096 wide (16 bytes / segment); per coarse level one RG8 / RGB8 texture
     with the K slots side by side along x and one RGBA8 weight texture.  Only
     :meth:`set_colors` runs on a transfer-function edit: it uploads the table and,
     when the set of visible blocks changed, the block textures (4 + 3 bytes /
@@ -591,10 +608,10 @@ class LabelVolumeVisual(Visual):
         checked = checked[: self._max_gpu_levels]
         # the levels prepare_geometry packed, as many as uploaded here: its images
         same = validated and len(checked) == len(prepared.level_ids)
-        packed = list(prepared.packed_levels) if same else _pack_levels(checked)
+        packed = list(prepared.packed_levels) if same else _pack_levels(checked, n_ids)
 
         # geometry textures
-        self._index_tex.set_data(prepared.packed)
+        _set_id_texture(self._index_tex, prepared.packed)
         blocks = prepared.blocks
         self._blocks = blocks
         self._uniform_levels = prepared.uniform_levels
@@ -610,7 +627,7 @@ class LabelVolumeVisual(Visual):
         self._block_vis = None
         for lv, pl in enumerate(packed, start=1):
             ids_tex, wts_tex = self._level_tex[lv - 1]
-            ids_tex.set_data(pl.ids)
+            _set_id_texture(ids_tex, pl.ids)
             wts_tex.set_data(pl.weights)
             self.shared_program[f"u_lshape_{lv}"] = (float(pl.shape[2]), float(pl.shape[1]), float(pl.shape[0]))
             self.shared_program[f"u_groups_{lv}"] = float(pl.groups)

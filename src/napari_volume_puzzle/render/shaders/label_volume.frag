@@ -4,8 +4,9 @@
 // -----------
 // * "data coordinates" are level-0 voxel units with x = last array axis;
 //   voxel (x, y, z) has its centre at (x, y, z), the box spans -0.5 .. shape - 0.5.
-// * Dense ids travel as three bytes (RGB8, nearest sampling) and are decoded
-//   exactly: id = r + 256 g + 65536 b with each byte = floor(255 v + 0.5).
+// * Dense ids travel as two bytes (RG8: b samples as 0) up to 65535 dense ids, else
+//   three (RGB8), with nearest sampling, and are decoded exactly:
+//   id = r + 256 g + 65536 b with each byte = floor(255 v + 0.5).
 // * The colour table is a row-major RGBA32F image; dense id d is texel
 //   (d mod W, d div W) with W a power of two, so the division is exact.
 // * Colours are straight alpha in the table; "alpha" is opacity per unit
@@ -29,7 +30,7 @@
 // $to_camera is vispy's own template variable: vispy fills it with the view's
 // transform function when it compiles the program.
 
-uniform sampler3D u_index;        // RGB8 dense ids, nearest
+uniform sampler3D u_index;        // RG8 / RGB8 dense ids, nearest
 uniform vec3 u_shape;             // (X, Y, Z) level-0 voxels
 uniform sampler2D u_table;        // RGBA32F colour table, nearest
 uniform vec2 u_table_size;        // (W, rows) texels of the table image
