@@ -215,6 +215,7 @@ def test_raw_to_displayed_is_where_napari_converts_slices():
     from napari_volume_puzzle._napari import _private
 
     _private.check_raw_to_displayed()
+    _private.check_show_kept_slice()
     # the placeholder mixin comes before Labels in the MRO, so its override is the one used
     cls = type("Probe", (_private.Custom3DTexturePlaceholder, Labels), {"_custom_3d_draws": lambda self: True})
     from napari.components import ViewerModel

@@ -492,6 +492,66 @@ def test_shares_data_never_modifies_and_remove_restores(shown_viewer):
     assert img[..., :3].max() > 50
 
 
+def test_remove_shows_the_kept_slice_unless_edited(shown_viewer, monkeypatch):
+    """An unedited user layer is shown again from napari's kept slice (no conversion of the
+    volume on the main thread) and looks as before; after an edit napari slices it anew."""
+    from napari.layers import Labels
+
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data, name="cells")
+    before = canvas_pixels(viewer)
+    assert before[..., :3].max(axis=2).astype(bool).mean() > 0.05
+    converted = []
+    own = Labels._raw_to_displayed
+
+    def spy(self, raw, data_slice=None):
+        if self is layer and data_slice is None:
+            converted.append(raw.shape)
+        return own(self, raw, data_slice)
+
+    monkeypatch.setattr(Labels, "_raw_to_displayed", spy)
+    pv = vp.add_puzzle_volume(viewer, layer)
+    canvas_pixels(viewer)
+    pv.remove()
+    assert layer.visible and converted == []
+    np.testing.assert_array_equal(canvas_pixels(viewer), before)
+
+    # a round trip through 2D while hidden: napari may drop its kept slice; either way
+    # the layer looks as before
+    pv = vp.add_puzzle_volume(viewer, layer)
+    canvas_pixels(viewer)
+    viewer.dims.ndisplay = 2
+    viewer.dims.ndisplay = 3
+    canvas_pixels(viewer)
+    pv.remove()
+    shown = canvas_pixels(viewer)  # (the round trip may leave the canvas another size)
+    layer.visible = False
+    layer.visible = True  # napari's own refresh: sliced and drawn anew
+    np.testing.assert_array_equal(shown, canvas_pixels(viewer))
+    converted.clear()
+
+    # an edit through the view: napari converts the edited volume once, and shows it
+    pv = vp.add_puzzle_volume(viewer, layer)
+    canvas_pixels(viewer)
+    pv.layer.data_setitem(tuple(a.ravel() for a in np.mgrid[0:24, 0:40, 0:4]), 1000)
+    pv.remove()
+    assert converted == [data.shape]
+    assert layer._data_view[:, :, :4].all()  # napari's new slice holds the painted slab
+    assert not np.array_equal(canvas_pixels(viewer), before)
+
+    # a colormap change of the hidden layer: sliced anew too
+    pv = vp.add_puzzle_volume(viewer, layer)
+    canvas_pixels(viewer)
+    from napari.utils.colormaps import DirectLabelColormap
+
+    layer.colormap = DirectLabelColormap(color_dict={None: (0, 0, 0, 0), 1000: RED})
+    pv.remove()
+    assert converted == [data.shape] * 2
+
+
 def test_source_data_replacement_follows(shown_viewer):
     import napari_volume_puzzle as vp
 

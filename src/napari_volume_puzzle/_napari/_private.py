@@ -143,6 +143,46 @@ def release_hidden_volume_texture(viewer, layer) -> bool:
     return True
 
 
+def show_kept_slice(layer) -> bool:
+    """Show a hidden layer from the slice napari kept for it, without slicing; True if done.
+
+    ``Layer.visible = True`` refreshes the layer: the whole slice is sliced and converted
+    to napari's texture again (``Labels._raw_to_displayed``: 0.5 s at 512^3 on the main
+    thread, in a numba kernel that holds the GIL). A hidden layer keeps its last slice
+    (``layer._slice``); when that slice is for the layer's current slice input and the
+    caller knows that nothing it depends on changed while hidden (data, colormap,
+    contour), this shows the layer and hands napari's vispy layer the kept slice
+    (``events.set_data``), which it uploads at the next draw. False, with nothing done,
+    when the kept slice is empty or for another slice input.
+    """
+    kept = getattr(layer, "_slice", None)
+    if layer.visible or kept is None or getattr(kept, "empty", True):
+        return False
+    if getattr(kept, "slice_input", None) != layer._slice_input:
+        return False  # the dims changed while hidden: napari slices anew
+    layer._visible = True
+    layer._on_visible_changed()
+    layer.events.set_data()  # the vispy layer takes layer._data_view, the kept slice
+    layer.events.visible()
+    return True
+
+
+def check_show_kept_slice() -> None:
+    """Raise :class:`PrivateAPIError` unless napari keeps what :func:`show_kept_slice` needs."""
+    import dataclasses
+
+    from napari.layers import Labels
+    from napari.layers._scalar_field._slice import _ScalarFieldSliceResponse
+
+    fields = {f.name for f in dataclasses.fields(_ScalarFieldSliceResponse)}
+    if not {"image", "slice_input", "empty"} <= fields:
+        raise PrivateAPIError(f"napari's slice response lost image / slice_input / empty: {sorted(fields)}")
+    if not callable(getattr(Labels, "_on_visible_changed", None)):
+        raise PrivateAPIError("napari's Layer._on_visible_changed is gone")
+    if not isinstance(getattr(Labels, "visible", None), property):
+        raise PrivateAPIError("napari's Layer.visible is no longer a property")
+
+
 def scene_canvas_of(viewer):
     """The vispy ``SceneCanvas`` of a shown viewer (its GL context, for upload spies)."""
     return viewer.window._qt_viewer.canvas._scene_canvas

@@ -269,6 +269,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_reduced: str | None = None  # the notice shown for the current reduction
         self._pz_rebuilding = False  # a background rebuild runs
         self._pz_rebuild_again = False  # the data changed while it ran
+        self._pz_edits = 0  # edits and invalidations of the data (see PuzzleVolume.remove)
         super().__init__(data, **kwargs)
         # custom_3d: the node must be brought up to date; custom_3d_failed(reason=...): the
         # GL side could not build or update it, napari's own rendering took over
@@ -428,9 +429,11 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
 
     def _pz_mark_stale(self, event: Any = None) -> None:
         self._pz_stale = True
+        self._pz_edits += 1
 
     def _pz_invalidate(self, event: Any = None) -> None:
         self._pz_stale = True
+        self._pz_edits += 1
         self.events.custom_3d()
 
     def undo(self) -> None:
@@ -748,10 +751,18 @@ class PuzzleVolume:
         self._source_colormap = source.colormap if fallback_reason is not None else None
         self._ids, self._rgba = ids, rgba
         self._cmap_stale = True
+        # whether napari's kept slice of the hidden source is still its picture (remove())
+        self._source_changed = False
+        self._edits_at_hide = 0
         if isinstance(layer, PuzzleLabels):
             if ids is None or rgba is None:
                 raise ValueError("a PuzzleLabels layer needs its segment colours: pass ids and rgba")
             source.visible = False
+            self._edits_at_hide = layer._pz_edits
+            for name in _SLICE_INPUTS:
+                emitter = getattr(source.events, name, None)
+                if emitter is not None:
+                    emitter.connect(self._on_source_changed)
             if _private.release_hidden_volume_texture(viewer, source):
                 logger.info("freed the 3D texture of the hidden layer %r", source.name)
             viewer.dims.events.ndisplay.connect(self._on_ndisplay)
@@ -896,12 +907,19 @@ class PuzzleVolume:
             source.events.data.disconnect(self._on_source_data)
             source.events.paint.disconnect(self._on_source_paint)
             source.events.labels_update.disconnect(self._on_source_written)
+            for name in _SLICE_INPUTS:
+                emitter = getattr(source.events, name, None)
+                if emitter is not None:
+                    emitter.disconnect(self._on_source_changed)
+            edited = self._source_changed or self._layer._pz_edits != self._edits_at_hide
             if self._layer in self._viewer.layers:
                 self._viewer.layers.remove(self._layer)
             # showing the layer again re-slices it (napari refreshes a layer that becomes
-            # visible), which also shows what was painted through the puzzle layer; a layer
-            # that stays hidden is re-sliced when it is shown
-            source.visible = self._source_visible
+            # visible: 0.5 s at 512^3), which also shows what was painted through the
+            # puzzle layer; unedited, napari's kept slice is shown as it is; a layer that
+            # stays hidden is re-sliced when it is shown
+            if not (self._source_visible and not edited and _private.show_kept_slice(source)):
+                source.visible = self._source_visible
             if source in self._viewer.layers:
                 try:
                     self._viewer.layers.selection.active = source
@@ -917,6 +935,9 @@ class PuzzleVolume:
 
     def _in_2d(self) -> bool:
         return int(self._viewer.dims.ndisplay) == 2
+
+    def _on_source_changed(self, event: Any = None) -> None:
+        self._source_changed = True
 
     def _on_ndisplay(self, event: Any = None) -> None:
         if self._cmap_stale and self._in_2d() and isinstance(self._layer, PuzzleLabels):
@@ -945,6 +966,9 @@ class PuzzleVolume:
         self._layer._pz_invalidate()
         self._layer.refresh()  # the 2D slice shows the shared array too
 
+
+#: events of the user's layer after which napari's kept 3D slice of it is out of date
+_SLICE_INPUTS = ("data", "paint", "labels_update", "colormap", "contour", "selected_label", "show_selected_label")
 
 #: the live view of each user layer (weak: a deleted layer drops its entry)
 _VIEWS: weakref.WeakKeyDictionary[Labels, PuzzleVolume] = weakref.WeakKeyDictionary()
