@@ -533,14 +533,32 @@ def test_remove_shows_the_kept_slice_unless_edited(shown_viewer, monkeypatch):
     np.testing.assert_array_equal(shown, canvas_pixels(viewer))
     converted.clear()
 
-    # an edit through the view: napari converts the edited volume once, and shows it
+    # an edit through the view: napari's kept slice is converted again where it was
+    # painted only, and shows the edit as napari's own full refresh does
     pv = vp.add_puzzle_volume(viewer, layer)
     canvas_pixels(viewer)
     pv.layer.data_setitem(tuple(a.ravel() for a in np.mgrid[0:24, 0:40, 0:4]), 1000)
     pv.remove()
+    assert converted == []
+    assert layer._data_view[:, :, :4].all()  # the kept slice holds the painted slab
+    painted = canvas_pixels(viewer)
+    assert not np.array_equal(painted, before)
+    layer.visible = False
+    layer.visible = True
     assert converted == [data.shape]
-    assert layer._data_view[:, :, :4].all()  # napari's new slice holds the painted slab
-    assert not np.array_equal(canvas_pixels(viewer), before)
+    np.testing.assert_array_equal(canvas_pixels(viewer), painted)
+    converted.clear()
+
+    # an edit napari reports without its region (undo): sliced anew on remove
+    pv = vp.add_puzzle_volume(viewer, layer)
+    canvas_pixels(viewer)
+    kept = data.copy()
+    pv.layer.data_setitem(tuple(a.ravel() for a in np.mgrid[0:24, 0:40, 40:48]), 3)
+    pv.layer.undo()
+    np.testing.assert_array_equal(data, kept)
+    pv.remove()
+    assert converted == [data.shape]
+    np.testing.assert_array_equal(canvas_pixels(viewer), painted)
 
     # a colormap change of the hidden layer: sliced anew too
     pv = vp.add_puzzle_volume(viewer, layer)

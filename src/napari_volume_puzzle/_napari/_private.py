@@ -167,6 +167,32 @@ def show_kept_slice(layer) -> bool:
     return True
 
 
+def refresh_kept_region(layer, offset, shape) -> bool:
+    """Convert one region of a hidden layer's kept 3D slice again; True if done.
+
+    For edits of the data made through another layer that shares the array: napari's
+    own conversion (``Labels._raw_to_displayed(raw, data_slice=region)``, as in its
+    partial refresh) of the region ``offset .. offset + shape`` is written into the kept
+    slice, so that :func:`show_kept_slice` shows the edit. False, with nothing done,
+    unless the kept slice is the whole 3D volume and its raw array is the data itself.
+    """
+    kept = getattr(layer, "_slice", None)
+    if kept is None or getattr(kept, "empty", True) or len(offset) != 3 or len(shape) != 3:
+        return False
+    raw, view = kept.image.raw, kept.image.view
+    data = layer.data
+    if not (
+        isinstance(raw, np.ndarray)
+        and isinstance(data, np.ndarray)
+        and raw.shape == view.shape == data.shape
+        and np.shares_memory(raw, data)
+    ):
+        return False
+    region = tuple(slice(int(o), int(o) + int(n)) for o, n in zip(offset, shape, strict=True))
+    view[region] = layer._raw_to_displayed(raw, data_slice=region)
+    return True
+
+
 def check_show_kept_slice() -> None:
     """Raise :class:`PrivateAPIError` unless napari keeps what :func:`show_kept_slice` needs."""
     import dataclasses

@@ -269,7 +269,9 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_reduced: str | None = None  # the notice shown for the current reduction
         self._pz_rebuilding = False  # a background rebuild runs
         self._pz_rebuild_again = False  # the data changed while it ran
-        self._pz_edits = 0  # edits and invalidations of the data (see PuzzleVolume.remove)
+        # edits of the data that napari reports without their region (data replaced, undo,
+        # redo, rebuild()); painted regions come with labels_update (see PuzzleVolume.remove)
+        self._pz_edits = 0
         super().__init__(data, **kwargs)
         # custom_3d: the node must be brought up to date; custom_3d_failed(reason=...): the
         # GL side could not build or update it, napari's own rendering took over
@@ -310,7 +312,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             self._pz_adopt(puzzle_pyramid.dense, list(puzzle_pyramid.levels), puzzle_prepared)
         elif isinstance(puzzle_pyramid, DenseLabels):
             self._pz_adopt(puzzle_pyramid, None if self._pz_build_pyramid else [], puzzle_prepared)
-        self.events.data.connect(self._pz_invalidate)
+        self.events.data.connect(self._pz_data_replaced)
         self.events.scale.connect(lambda event=None: self.events.custom_3d())  # the opacity unit
         # napari emits `paint` before it writes an unblocked edit (data_setitem) and after
         # the writes of a stroke, and `labels_update` after every write it displays: mark
@@ -429,20 +431,24 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
 
     def _pz_mark_stale(self, event: Any = None) -> None:
         self._pz_stale = True
-        self._pz_edits += 1
 
     def _pz_invalidate(self, event: Any = None) -> None:
         self._pz_stale = True
-        self._pz_edits += 1
         self.events.custom_3d()
+
+    def _pz_data_replaced(self, event: Any = None) -> None:
+        self._pz_edits += 1
+        self._pz_invalidate()
 
     def undo(self) -> None:
         self._pz_stale = True  # before napari's refresh, which redraws
+        self._pz_edits += 1
         super().undo()
         self._pz_invalidate()
 
     def redo(self) -> None:
         self._pz_stale = True
+        self._pz_edits += 1
         super().redo()
         self._pz_invalidate()
 
@@ -773,6 +779,7 @@ class PuzzleVolume:
             # write is done (the next event-loop turn), and at once for a stroke's end
             source.events.paint.connect(self._on_source_paint)
             source.events.labels_update.connect(self._on_source_written)
+            layer.events.labels_update.connect(self._on_view_written)
             layer._pz_set_colors(ids, rgba, colormap_2d=self._in_2d())
             self._cmap_stale = not self._in_2d()
         elif ids is not None and rgba is not None:
@@ -890,7 +897,7 @@ class PuzzleVolume:
         """Rebuild the dense index and pyramid (after in-place edits napari did not see)."""
         self._check_alive()
         if isinstance(self._layer, PuzzleLabels):
-            self._layer._pz_invalidate()
+            self._layer._pz_data_replaced()
 
     def remove(self) -> None:
         """Take the puzzle view out and restore the user's layer as it was (idempotent).
@@ -907,6 +914,7 @@ class PuzzleVolume:
             source.events.data.disconnect(self._on_source_data)
             source.events.paint.disconnect(self._on_source_paint)
             source.events.labels_update.disconnect(self._on_source_written)
+            self._layer.events.labels_update.disconnect(self._on_view_written)
             for name in _SLICE_INPUTS:
                 emitter = getattr(source.events, name, None)
                 if emitter is not None:
@@ -938,6 +946,19 @@ class PuzzleVolume:
 
     def _on_source_changed(self, event: Any = None) -> None:
         self._source_changed = True
+
+    def _on_view_written(self, event: Any = None) -> None:
+        """A region of the shared data was painted through the puzzle layer: bring napari's
+        kept slice of the hidden user layer up to date there (else it is sliced anew on remove)."""
+        if self._source_changed:
+            return
+        data, offset = getattr(event, "data", None), getattr(event, "offset", None)
+        if (
+            data is None
+            or offset is None
+            or not _private.refresh_kept_region(self.source_layer, offset, np.shape(data))
+        ):
+            self._source_changed = True
 
     def _on_ndisplay(self, event: Any = None) -> None:
         if self._cmap_stale and self._in_2d() and isinstance(self._layer, PuzzleLabels):
