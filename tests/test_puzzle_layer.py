@@ -492,7 +492,7 @@ def test_shares_data_never_modifies_and_remove_restores(shown_viewer):
     assert img[..., :3].max() > 50
 
 
-def test_remove_shows_the_kept_slice_unless_edited(shown_viewer, monkeypatch):
+def test_remove_shows_the_kept_slice_unless_edited(shown_viewer, qtbot, monkeypatch):
     """An unedited user layer is shown again from napari's kept slice (no conversion of the
     volume on the main thread) and looks as before; after an edit napari slices it anew."""
     from napari.layers import Labels
@@ -560,6 +560,24 @@ def test_remove_shows_the_kept_slice_unless_edited(shown_viewer, monkeypatch):
     assert converted == [data.shape]
     np.testing.assert_array_equal(canvas_pixels(viewer), painted)
 
+    # a paint of the hidden user layer itself (napari patches its kept slice), then its
+    # undo (napari refreshes nothing while it is hidden, and tells nobody)
+    for undo in (False, True):
+        converted.clear()
+        pv = vp.add_puzzle_volume(viewer, layer)
+        canvas_pixels(viewer)
+        layer.data_setitem(tuple(a.ravel() for a in np.mgrid[0:24, 0:40, 20:24]), 70000)
+        if undo:
+            layer.undo()
+        qtbot.wait(50)  # the view rebuilds after an edit of the user's layer
+        pv.remove()
+        assert converted == ([data.shape] if undo else [])
+        shown = canvas_pixels(viewer)
+        layer.visible = False
+        layer.visible = True
+        np.testing.assert_array_equal(shown, canvas_pixels(viewer))
+    converted.clear()
+
     # a colormap change of the hidden layer: sliced anew too
     pv = vp.add_puzzle_volume(viewer, layer)
     canvas_pixels(viewer)
@@ -567,7 +585,7 @@ def test_remove_shows_the_kept_slice_unless_edited(shown_viewer, monkeypatch):
 
     layer.colormap = DirectLabelColormap(color_dict={None: (0, 0, 0, 0), 1000: RED})
     pv.remove()
-    assert converted == [data.shape] * 2
+    assert converted == [data.shape]
 
 
 def test_source_data_replacement_follows(shown_viewer):

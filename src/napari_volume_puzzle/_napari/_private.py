@@ -167,6 +167,19 @@ def show_kept_slice(layer) -> bool:
     return True
 
 
+def history_lengths(layer) -> tuple[int, int] | None:
+    """Lengths of a Labels layer's undo and redo histories (None if napari keeps none).
+
+    napari's ``Labels.undo`` / ``redo`` write the data and refresh the layer, which does
+    nothing while it is hidden, and emit no event: these lengths are how a caller tells
+    that one ran.
+    """
+    undo, redo = getattr(layer, "_undo_history", None), getattr(layer, "_redo_history", None)
+    if undo is None or redo is None:
+        return None
+    return len(undo), len(redo)
+
+
 def refresh_kept_region(layer, offset, shape) -> bool:
     """Convert one region of a hidden layer's kept 3D slice again; True if done.
 

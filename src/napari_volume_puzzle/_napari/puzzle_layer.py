@@ -760,11 +760,13 @@ class PuzzleVolume:
         # whether napari's kept slice of the hidden source is still its picture (remove())
         self._source_changed = False
         self._edits_at_hide = 0
+        self._history_at_hide: tuple[int, int] | None = None
         if isinstance(layer, PuzzleLabels):
             if ids is None or rgba is None:
                 raise ValueError("a PuzzleLabels layer needs its segment colours: pass ids and rgba")
             source.visible = False
             self._edits_at_hide = layer._pz_edits
+            self._history_at_hide = _private.history_lengths(source)
             for name in _SLICE_INPUTS:
                 emitter = getattr(source.events, name, None)
                 if emitter is not None:
@@ -919,7 +921,7 @@ class PuzzleVolume:
                 emitter = getattr(source.events, name, None)
                 if emitter is not None:
                     emitter.disconnect(self._on_source_changed)
-            edited = self._source_changed or self._layer._pz_edits != self._edits_at_hide
+            edited = self._source_changed or self._layer._pz_edits != self._edits_at_hide or self._source_undone()
             if self._layer in self._viewer.layers:
                 self._viewer.layers.remove(self._layer)
             # showing the layer again re-slices it (napari refreshes a layer that becomes
@@ -946,6 +948,18 @@ class PuzzleVolume:
 
     def _on_source_changed(self, event: Any = None) -> None:
         self._source_changed = True
+
+    def _source_undone(self) -> bool:
+        """Whether the user's layer may have run undo or redo while hidden (no event tells).
+
+        Its own paints keep napari's kept slice current (napari patches it); an undo or
+        redo changes the redo history, or shortens the undo history. A paint right after an
+        undo looks the same, and counts too.
+        """
+        now, then = _private.history_lengths(self.source_layer), self._history_at_hide
+        if now is None or then is None:
+            return True
+        return now[1] != then[1] or now[0] < then[0]
 
     def _on_view_written(self, event: Any = None) -> None:
         """A region of the shared data was painted through the puzzle layer: bring napari's
@@ -988,8 +1002,9 @@ class PuzzleVolume:
         self._layer.refresh()  # the 2D slice shows the shared array too
 
 
-#: events of the user's layer after which napari's kept 3D slice of it is out of date
-_SLICE_INPUTS = ("data", "paint", "labels_update", "colormap", "contour", "selected_label", "show_selected_label")
+#: events of the user's layer after which napari's kept 3D slice of it is out of date (its
+#: own paints are not among them: napari patches the kept slice where it paints)
+_SLICE_INPUTS = ("data", "colormap", "contour", "selected_label", "show_selected_label")
 
 #: the live view of each user layer (weak: a deleted layer drops its entry)
 _VIEWS: weakref.WeakKeyDictionary[Labels, PuzzleVolume] = weakref.WeakKeyDictionary()
