@@ -17,6 +17,11 @@ label layer, in 3D:
   view shows the rebuilt geometry;
 * ``remove``: ``PuzzleVolume.remove()`` of a shown view.
 
+Baselines, napari alone in the same viewer: ``napari add layer`` and ``napari remove
+layer`` (a small 64^3 Labels layer: napari's fixed cost of a layer coming and going,
+which the view's attach and remove include) and ``napari show layer`` (the user's
+volume made visible again, eye icon: napari slices and converts it anew).
+
 The volume: the real connectomics labels at 512^3 (``benchmarks/realdata.py``; 2,523
 segments), or with ``--quick`` a 128^3 synthetic one. Figures are medians of
 ``--repeats`` runs; the results JSON comes from ``_bench.Results``.
@@ -180,6 +185,26 @@ def run(quick: bool, repeats: int, res: Results) -> None:
     for rep in range(repeats):
         print(f"repeat {rep + 1}/{repeats} ({what})", flush=True)
         box: dict[str, Any] = {}
+
+        small = np.zeros((64, 64, 64), np.uint32)
+        small[8:40, 8:40, 8:40] = 70000
+        record(
+            "napari add layer",
+            measure(meter, canvas, lambda: box.update(small=viewer.add_labels(small)), lambda: "small" in box),
+        )
+        record(
+            "napari remove layer",
+            measure(meter, canvas, lambda: viewer.layers.remove(box.pop("small")), lambda: "small" not in box),
+        )
+        layer.visible = False
+        run_until(lambda: True)
+
+        def show() -> None:
+            layer.visible = True
+            box["shown"] = True
+
+        record("napari show layer", measure(meter, canvas, show, lambda: box.pop("shown", False)))
+        viewer.layers.selection.active = layer
 
         def attach_sync() -> None:
             box["pv"] = add_puzzle_volume(viewer, layer)
