@@ -763,6 +763,90 @@ def test_bad_arguments_raise_value_error(canvas_factory):
         vis.set_data(big)
 
 
+# --------------------------------------------------------------------------- faint context
+def _highlight(n, seed, bright=(6, 9)):
+    """A highlight table: segments ``bright`` at alpha 1, the crowd at 0.02 and a few at 0."""
+    colors = random_colors(n, seed=seed)
+    colors[1:, 3] = 0.02
+    colors[2:4, 3] = 0.0
+    colors[list(bright), 3] = 1.0
+    return colors
+
+
+def test_block_context_against_plain_reference():
+    from napari_volume_puzzle.render.reference import _context_media
+
+    index = random_volume((13, 18, 22), n=30, seed=2, empty_fraction=0.2)
+    index[2:9, 3:11, 4:12] = 9
+    colors = _highlight(30, seed=1)
+    img = tx.block_context(tx.block_segments(index), tx.check_colors(colors, 30), 0.05)
+    media = _context_media(index, colors, 0.05)
+    faint = img[..., 3] > 0
+    assert faint.sum() > 20 and (~faint).sum() > 5  # both kinds occur
+    np.testing.assert_array_equal(faint, media[..., 3] > 0)
+    a = img[..., 3] / 255.0 * 0.05
+    np.testing.assert_allclose(a[faint], media[..., 3][faint], rtol=1e-6)
+    np.testing.assert_allclose(img[..., :3][faint] / 255.0 * a[faint, None], media[..., :3][faint], atol=1e-7)
+    # nothing is faint context without a brighter segment, or when switched off
+    dim = colors.copy()
+    dim[[6, 9], 3] = 0.02
+    assert not tx.block_context(tx.block_segments(index), tx.check_colors(dim, 30), 0.05).any()
+    assert not tx.block_context(tx.block_segments(index), tx.check_colors(colors, 30), 0.0).any()
+
+
+@pytest.mark.parametrize(
+    ("shading", "axis", "reverse", "level"),
+    [
+        ("none", 0, False, 0),
+        ("none", 2, True, 0),
+        ("boundary", 1, False, 0),
+        ("none", 0, True, 1),
+        ("none", 1, False, 2),
+    ],
+)
+def test_faint_context_matches_reference(canvas_factory, shading, axis, reverse, level):
+    """One run per faint block (its mean medium), at level 0 and at the coarse levels
+    nested in blocks: the GL image is the reference's, and differs from the exact one."""
+    index = random_volume((14, 15, 17), n=30, seed=5 + axis, empty_fraction=0.2)
+    index[3:11, 4:12, 4:12] = 9  # a highlighted segment inside the crowd
+    colors = _highlight(30, seed=3)
+    levels = [brute_mixture(index, 2), brute_mixture(index, 4)]
+    kw = dict(axis=axis, reverse=reverse, shading=shading, level=level, levels=levels)
+    crop, _, vis, _ = render_axis(canvas_factory, index, colors, **kw)
+    assert vis._shader_key[5]  # compiled in
+    ref = raycast_reference(index, colors, **kw)
+    mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
+    assert np.all(mad <= TOL), mad
+    exact = raycast_reference(index, colors, context_alpha=0.0, **kw)
+    assert np.abs(ref - exact).max() > 0.02  # the context path draws something else
+    crop0, _, vis0, _ = render_axis(canvas_factory, index, colors, context_alpha=0.0, **kw)
+    assert not vis0._shader_key[5]
+    assert np.all(np.abs(crop0 - upsample(exact, 8)).mean(axis=(0, 1)) <= TOL)
+    # the highlighted segment keeps its colour where it is in front
+    front = (ref[..., 3] > 0.9) & (np.abs(ref[..., :3] - colors[9, :3]).max(axis=2) < 0.15)
+    assert front.sum() > (10 if level == 0 else 2)
+
+
+def test_faint_context_follows_the_table_and_mode(canvas_factory):
+    index = random_volume((12, 12, 12), n=20, seed=4, empty_fraction=0.2)
+    colors = _highlight(20, seed=2)
+    _, _, vis, canvas = render_axis(canvas_factory, index, colors)
+    assert vis._shader_key[5]
+    vis.set_colors(np.where(np.arange(4) == 3, 0.02, colors))  # nothing bright: exact again
+    canvas.render()
+    assert not vis._shader_key[5]
+    vis.set_colors(colors)
+    vis.mode = "first_hit"  # first hit takes the first visible voxel, faint or not
+    canvas.render()
+    assert not vis._shader_key[5]
+    vis.mode = "translucent"
+    vis.context_alpha = 0.0
+    canvas.render()
+    assert not vis._shader_key[5]
+    with pytest.raises(ValueError, match="context_alpha"):
+        vis.context_alpha = 1.5
+
+
 # --------------------------------------------------------------------------- packing (no GL)
 def test_texture_packing_against_brute_force():
     rng = np.random.default_rng(0)
@@ -978,7 +1062,7 @@ def test_shading_and_outline_match_reference(canvas_factory, mode, shading, outl
     levels = [brute_mixture(index, 2)]
     kw = dict(axis=axis, reverse=reverse, mode=mode, shading=shading, outline=outline)
     crop, _, vis, _ = render_axis(canvas_factory, index, colors, levels=levels, level=level, **kw)
-    assert vis._shader_key[3:] == (mode == "translucent" and shading == "boundary", outline)
+    assert vis._shader_key[3:5] == (mode == "translucent" and shading == "boundary", outline)
     ref = raycast_reference(index, colors, level=level, levels=levels, **kw)
     mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
     assert np.all(mad <= TOL), mad
@@ -1050,12 +1134,12 @@ def test_shading_and_outline_arguments(canvas_factory):
     colors = np.array([[0, 0, 0, 0], [1, 0, 0, 0.5]], np.float32)
     vis = LabelVolume(index, colors)
     assert (vis.shading, vis.outline) == ("none", False)
-    assert vis._shader_key[3:] == (False, False)
+    assert vis._shader_key[3:5] == (False, False)
     vis.shading = "boundary"
     vis.outline = True
-    assert vis._shader_key[3:] == (True, True)
+    assert vis._shader_key[3:5] == (True, True)
     vis.mode = "first_hit"  # first hit always shades: the key does not carry it
-    assert vis._shader_key[3:] == (False, True)
+    assert vis._shader_key[3:5] == (False, True)
     with pytest.raises(ValueError, match="shading"):
         vis.shading = "phong"
     with pytest.raises(ValueError, match="outline"):

@@ -110,11 +110,16 @@ def test_every_shader_file_is_used_and_every_placeholder_is_filled():
     used = {"label_volume.vert", "label_volume.frag", "label_volume_level_uniforms.glsl"}
     used |= {"label_volume_march.glsl", "label_volume_march0.glsl", "label_volume_skip.glsl"}
     used |= {f"label_volume_{kind}_{mode}.glsl" for kind in ("composite", "finish") for mode in MODES}
-    used |= {"label_volume_shade_translucent.glsl"}
+    used |= {"label_volume_shade_translucent.glsl", "label_volume_context.glsl"}
     assert files == used
     for mode, n, skip in VARIANTS:
-        for shading, outline in [(False, False), (True, False), (False, True), (True, True)]:
-            code = _fragment_source(mode, n, skip, MAX_LEVELS, shading=shading, outline=outline)
+        for shading, outline, context in [
+            (False, False, False),
+            (True, False, True),
+            (False, True, False),
+            (True, True, True),
+        ]:
+            code = _fragment_source(mode, n, skip, MAX_LEVELS, shading=shading, outline=outline, context=context)
             assert "{{" not in code and "}}" not in code
             # what is left for vispy: its transform hook only
             assert set(re.findall(r"\$(\w+)", code)) == {"to_camera"}
@@ -133,6 +138,11 @@ def test_variant_structure(mode, n, skip):
     # level 0 runs block-wise only with skipping; coarse levels sample their own textures
     assert ("binfo = texture3D(u_blocks" in body) == skip
     assert body.count("smp = sample_level0(p);") == (0 if skip else 1)
+    assert "texture3D(u_context" not in body
+    # faint context (translucent): level 0 runs block-wise and fetches the block's medium
+    ctx = re.sub(r"//[^\n]*", "", _fragment_source(mode, n, skip, MAX_LEVELS, context=True))
+    assert ("texture3D(u_context" in ctx) == (mode == "translucent")
+    assert ("binfo = texture3D(u_blocks" in ctx) == (skip or mode == "translucent")
     for lv in range(1, n + 1):
         assert f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {2**lv}.0, u_groups_{lv}, p)" in body
     # skipping at the coarse levels whose voxels nest inside one block
@@ -214,7 +224,7 @@ def test_every_variant_compiles_and_links(canvas):
         assert img[..., :3].max() > 50
         if n in (0, MAX_LEVELS):  # with boundary shading and outlines too
             vis.shading, vis.outline = "boundary", True
-            assert vis._shader_key[3:] == (mode == "translucent", True)
+            assert vis._shader_key[3:5] == (mode == "translucent", True)
             img = canvas.render()
             assert vis._program.shaders[1].code.count("boundary_factor(") >= 2
             assert img[..., :3].max() > 50
@@ -230,7 +240,8 @@ def test_boundary_factor_is_compiled_in_only_where_used(mode, n, skip):
         code = re.sub(r"//[^\n]*", "", _fragment_source(mode, n, skip, MAX_LEVELS, shading=shading, outline=outline))
         calls[shading, outline] = code.count("boundary_factor(p, ")
         # with per-sample shading, visible samples leave the level-0 runs
-        assert ("m = smp.a > 0.0 ? 1.0 : m;" in code) == (mode == "translucent" and skip and (shading or outline))
+        guard = "m = smp.a > 0.0 && smp_flat < 0.5 ? 1.0 : m;"
+        assert (guard in code) == (mode == "translucent" and skip and (shading or outline))
     if mode == "translucent":
         assert calls == {(False, False): 0, (True, False): n + 1, (False, True): n + 1}
     else:

@@ -420,6 +420,10 @@ class BlockSegments:
         non-background id, else 0.
     block : int
         Block edge in voxels.
+    counts : np.ndarray
+        ``(nnz,)`` uint16: how many voxels of its block carry ``ids[j]``.
+    volume_shape : tuple of int
+        ``(Z, Y, X)`` of the index (blocks at the far faces hold fewer voxels).
     """
 
     shape: tuple[int, int, int]
@@ -427,6 +431,8 @@ class BlockSegments:
     ids: np.ndarray
     uniform: np.ndarray
     block: int
+    counts: np.ndarray
+    volume_shape: tuple[int, int, int]
 
 
 def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegments:
@@ -452,6 +458,7 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
     counts = np.zeros(bz * by * bx, np.int64)
     uniform = np.zeros(bz * by * bx, np.uint32)
     chunks = []
+    count_chunks = []
     slab = np.zeros((block, by * block, bx * block), np.uint32)
     for k in range(bz):  # one slab of blocks per iteration (bz <= 256 slabs)
         part = index[k * block : (k + 1) * block]
@@ -468,32 +475,104 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
         cnt = (uni != 0).astype(np.int64)
         vals = np.empty(0, np.uint32)
         owner = np.empty(0, np.int64)
+        nvox = np.empty(0, np.int64)
         if mixed.size:
             srt = np.sort(rows[mixed], axis=1)
-            keep = np.empty(srt.shape, bool)
-            keep[:, 0] = srt[:, 0] != 0
-            np.not_equal(srt[:, 1:], srt[:, :-1], out=keep[:, 1:])
-            keep[:, 1:] &= srt[:, 1:] != 0
-            cnt[mixed] = keep.sum(axis=1)
-            r, c = np.nonzero(keep)
+            # runs of equal values in each sorted row: starts, and their lengths
+            start = np.empty(srt.shape, bool)
+            start[:, 0] = True
+            np.not_equal(srt[:, 1:], srt[:, :-1], out=start[:, 1:])
+            flat_starts = np.flatnonzero(start)
+            lengths = np.diff(np.append(flat_starts, srt.size))
+            r, c = np.divmod(flat_starts, srt.shape[1])
             vals = srt[r, c]
+            nonzero = vals != 0
+            vals, r, nvox = vals[nonzero], r[nonzero], lengths[nonzero]
+            cnt[mixed] = np.bincount(r, minlength=mixed.size)
             owner = mixed[r]
         singles = np.flatnonzero(uni)
         allv = np.concatenate([vals, uni[singles]])
         allo = np.concatenate([owner, singles])
+        alln = np.concatenate([nvox, np.full(singles.size, block**3, np.int64)])
         order = np.argsort(allo, kind="stable")
         chunks.append(allv[order])
+        count_chunks.append(alln[order].astype(np.uint16))
         counts[k * nper : (k + 1) * nper] = cnt
     indptr = np.zeros(counts.size + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
     ids = np.concatenate(chunks) if chunks else np.empty(0, np.uint32)
+    nvox = np.concatenate(count_chunks) if count_chunks else np.empty(0, np.uint16)
     return BlockSegments(
         shape=(bz, by, bx),
         indptr=indptr,
         ids=ids.astype(np.uint32, copy=False),
         uniform=uniform.reshape(bz, by, bx),
         block=int(block),
+        counts=nvox,
+        volume_shape=(int(z), int(y), int(x)),
     )
+
+
+#: default table alpha (per reference thickness) at or below which a segment is faint
+#: context in a highlight: see :func:`block_context`
+CONTEXT_ALPHA: float = 0.05
+
+
+def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: float = CONTEXT_ALPHA) -> np.ndarray:
+    """Per block: the mean medium of a block of faint segments, or nothing.
+
+    A block is *faint context* when it holds several ids, some visible, and every one of
+    its segments has ``0 <= alpha <= context_alpha`` (table alpha, per reference
+    thickness), while some segment of the table is brighter (something is highlighted).
+    The renderer then takes the ray's samples in the block as equal samples of the
+    block's mean medium: the voxel-weighted mean optical depth per reference thickness
+    ``s = sum_i n_i (-ln(1 - a_i)) / n`` (``n`` voxels of the block inside the volume,
+    background counting 0), i.e. alpha ``1 - exp(-s)``, and the colour weighted by each
+    segment's optical depth. A faint haze is drawn at block resolution, in one step per
+    block instead of one per sample; brighter segments stay exact.
+
+    Parameters
+    ----------
+    blocks : BlockSegments
+        From :func:`block_segments`.
+    colors : np.ndarray
+        ``(m, 4)`` validated straight-alpha colour table, ``m`` above every id in ``blocks``.
+    context_alpha : float
+        The faint limit; ``0`` turns faint context off.
+
+    Returns
+    -------
+    np.ndarray
+        ``(bz, by, bx, 4)`` uint8: for a faint block ``rgb`` = its mean colour (straight,
+        ``round(255 c)``) and ``a = max(1, round(255 alpha / context_alpha))``; zeros for
+        every other block (all of them when no table alpha exceeds ``context_alpha``).
+        The GLSL side decodes ``alpha = a / 255 * context_alpha``.
+    """
+    from ._textures_kernels import block_context as kernel
+
+    out = np.zeros(blocks.shape + (4,), np.uint8)
+    tau = float(context_alpha)
+    alpha = np.asarray(colors[:, 3], np.float64)
+    if not 0.0 < tau < 1.0 or alpha.size < 2 or not np.any(alpha[1:] > tau):
+        return out
+    depth = -np.log1p(-np.clip(alpha, 0.0, 1.0 - 1e-12))
+    depth[0] = 0.0
+    rgb = np.ascontiguousarray(colors[:, :3], np.float64)
+    kernel(
+        blocks.indptr,
+        blocks.ids,
+        blocks.counts,
+        blocks.uniform.reshape(-1),
+        np.asarray(blocks.shape, np.int64),
+        np.asarray(blocks.volume_shape, np.int64),
+        blocks.block,
+        alpha,
+        depth,
+        rgb,
+        tau,
+        out.reshape(-1, 4),
+    )
+    return out
 
 
 def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:

@@ -5,6 +5,7 @@ Convention: ``@njit(cache=True)`` kernels, imported lazily by ``_textures`` insi
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit, prange
 
 
@@ -33,6 +34,41 @@ def block_visibility(indptr, ids, visible, out):
                 v = 255
                 break
         out[b] = v
+
+
+@njit(cache=True, parallel=True)
+def block_context(indptr, ids, counts, uniform, bshape, vshape, block, alpha, depth, rgb, tau, out):
+    """``out[b]`` (RGBA bytes): the mean medium of a faint block, see ``_textures.block_context``."""
+    bz, by, bx = bshape[0], bshape[1], bshape[2]
+    for b in prange(bz * by * bx):
+        if uniform[b] != 0:
+            continue  # single-id blocks are exact runs already
+        lo, hi = indptr[b], indptr[b + 1]
+        s = 0.0
+        cr = 0.0
+        cg = 0.0
+        cb = 0.0
+        faint = hi - lo > 0
+        for j in range(lo, hi):
+            d = ids[j]
+            if alpha[d] > tau:
+                faint = False
+                break
+            w = counts[j] * depth[d]
+            s += w
+            cr += w * rgb[d, 0]
+            cg += w * rgb[d, 1]
+            cb += w * rgb[d, 2]
+        if not faint or s <= 0.0:
+            continue
+        z, rem = b // (by * bx), b % (by * bx)
+        y, x = rem // bx, rem % bx
+        n = min(block, vshape[0] - z * block) * min(block, vshape[1] - y * block) * min(block, vshape[2] - x * block)
+        a = 1.0 - np.exp(-s / n)
+        out[b, 0] = np.uint8(min(255.0, np.floor(255.0 * cr / s + 0.5)))
+        out[b, 1] = np.uint8(min(255.0, np.floor(255.0 * cg / s + 0.5)))
+        out[b, 2] = np.uint8(min(255.0, np.floor(255.0 * cb / s + 0.5)))
+        out[b, 3] = np.uint8(max(1.0, min(255.0, np.floor(255.0 * a / tau + 0.5))))
 
 
 @njit(cache=True)

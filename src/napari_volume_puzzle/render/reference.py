@@ -28,6 +28,15 @@ Rendering rule (shared with the shader)
   colour times the boundary factor (shading always, outline if asked); alpha 1.
 * Translucent with ``shading="boundary"`` or ``outline``: each sample's
   premultiplied colour is scaled by the boundary factor before compositing.
+* Faint context (translucent, levels 0 to 2, ``context_alpha > 0``, and some table
+  alpha above it): a 4^3 block (``block**3`` voxels from the origin, those inside the
+  volume) that holds at least two distinct values or fewer than 64 voxels, some
+  visible, and only segments with alpha ``<= context_alpha``, is one medium: every
+  sample in it takes the block's mean, alpha ``1 - exp(-s)`` with ``s`` the mean over
+  its voxels of ``-ln(1 - a)`` (background 0) and colour the ``-ln(1 - a)``-weighted
+  mean colour, quantised as the shader's RGBA8 texel (colour ``round(255 c) / 255``,
+  alpha ``max(1, round(255 alpha / context_alpha)) / 255 * context_alpha``); no
+  boundary shading or outline there.
 """
 
 from __future__ import annotations
@@ -87,6 +96,33 @@ class _Sampler:
         return np.where(inside[:, None], rgba, 0.0)
 
 
+def _context_media(index: np.ndarray, colors: np.ndarray, tau: float, block: int = 4) -> np.ndarray | None:
+    """``(bz, by, bx, 4)`` premultiplied mean medium of each faint block (0 elsewhere), or
+    None when faint context is off (see the module notes); one block at a time."""
+    alpha = np.clip(np.asarray(colors, np.float32)[:, 3].astype(np.float64), 0.0, 1.0)
+    rgb = np.clip(np.asarray(colors, np.float32)[:, :3].astype(np.float64), 0.0, 1.0)
+    if not 0.0 < tau < 1.0 or not np.any(alpha[1:] > tau):
+        return None
+    shape = tuple(-(-s // block) for s in index.shape)
+    media = np.zeros(shape + (4,))
+    for bz, by, bx in np.ndindex(*shape):
+        blk = index[bz * block : (bz + 1) * block, by * block : (by + 1) * block, bx * block : (bx + 1) * block]
+        ids, n = np.unique(blk, return_counts=True)
+        if (ids.size == 1 and ids[0] != 0 and blk.size == block**3) or np.any(alpha[ids[ids != 0]] > tau):
+            continue  # a single-id block, or a bright segment
+        keep = ids != 0
+        depth = -np.log1p(-alpha[ids[keep]]) * n[keep]
+        s = depth.sum()
+        if s <= 0.0:
+            continue
+        colour = np.floor(255.0 * (depth @ rgb[ids[keep]]) / s + 0.5) / 255.0
+        a = 1.0 - np.exp(-s / blk.size)
+        a = max(1.0, min(255.0, np.floor(255.0 * a / tau + 0.5))) / 255.0 * tau
+        media[bz, by, bx, :3] = colour * a
+        media[bz, by, bx, 3] = a
+    return media
+
+
 def _ids_at(index: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Level-0 ids at ``pts`` (N, 3) (z, y, x); 0 outside the box."""
     shape = np.array(index.shape)
@@ -136,6 +172,7 @@ def raycast_reference(
     length_scale: Any = (1.0, 1.0, 1.0),
     shading: str = "none",
     outline: bool = False,
+    context_alpha: float = 0.05,
 ) -> np.ndarray:
     """Orthographic reference rendering of a dense label volume along one axis.
 
@@ -168,6 +205,8 @@ def raycast_reference(
         Translucent mode: boundary shading of every sample (first hit always shades).
     outline : bool
         Darken samples / hits next to another segment across a lateral axis.
+    context_alpha : float
+        Faint-context limit (see the module notes; the visual's default); 0: off.
 
     Returns
     -------
@@ -191,6 +230,7 @@ def raycast_reference(
     pm = _premultiplied(colors)
     sampler = _Sampler(index, pm, level, levels)
     f = sampler.factor
+    media = _context_media(index, colors, float(context_alpha)) if mode == "translucent" and f <= 4 else None
     per_sample = mode == "translucent" and (shading == "boundary" or bool(outline))
 
     depth = index.shape[axis]
@@ -215,13 +255,20 @@ def raycast_reference(
         pts = base.copy()
         pts[:, axis] = (depth - 0.5 - t) if reverse else (-0.5 + t)
         smp = sampler(pts)
+        flat = np.zeros(len(pts), bool)
+        if media is not None:
+            vox = np.clip(np.floor(pts + 0.5).astype(np.int64), 0, np.array(index.shape) - 1) // 4
+            medium = media[vox[:, 0], vox[:, 1], vox[:, 2]]
+            flat = medium[:, 3] > 0.0
+            smp[flat] = medium[flat]
         a = smp[:, 3]
         if mode == "translucent":
             live = (acc[:, 3] <= OPAQUE) & (a > 0.0)
-            if per_sample and np.any(live):
-                smp[live, :3] *= _boundary_factor(index, pts[live], f, ray, axis, shading == "boundary", bool(outline))[
-                    :, None
-                ]
+            shaded = live & ~flat
+            if per_sample and np.any(shaded):
+                smp[shaded, :3] *= _boundary_factor(
+                    index, pts[shaded], f, ray, axis, shading == "boundary", bool(outline)
+                )[:, None]
             seg = m * h0 * per_voxel
             a_step = np.where(a >= 1.0, 1.0, 1.0 - np.power(np.clip(1.0 - a, 0.0, 1.0), seg))
             scale = np.divide(a_step, a, out=np.zeros_like(a), where=a > 0)

@@ -187,7 +187,12 @@ def _level_uniforms(max_levels: int) -> str:
 
 
 def _march_source(
-    n_levels: int, mode: str, skip_empty: bool = True, shading: bool = False, outline: bool = False
+    n_levels: int,
+    mode: str,
+    skip_empty: bool = True,
+    shading: bool = False,
+    outline: bool = False,
+    context: bool = False,
 ) -> str:
     """One marching loop per level ``0..n_levels`` with the compositing of ``mode``.
 
@@ -200,6 +205,10 @@ def _march_source(
     ``shading`` / ``outline`` (translucent only): each visible sample's colour is
     scaled by the boundary factor (label_volume_shade_translucent.glsl), and visible
     single-id blocks are no longer taken as runs.
+    ``context`` (translucent only): level 0, and each coarse level whose voxels nest
+    inside blocks, takes each block of faint context as one run of its mean medium
+    (:func:`._textures.block_context`; label_volume_context.glsl), with the block tests
+    on at level 0.
     """
     per_sample = mode == "translucent" and (shading or outline)
     if mode == "translucent":
@@ -211,22 +220,40 @@ def _march_source(
         composite = expand(load("label_volume_composite_translucent.glsl"), shade=shade)
     else:
         composite = expand(load(f"label_volume_composite_{mode}.glsl"))
-    run_guard = "m = smp.a > 0.0 ? 1.0 : m;" if per_sample else ""
+    run_guard = "m = smp.a > 0.0 && smp_flat < 0.5 ? 1.0 : m;" if per_sample else ""
+    context = context and mode == "translucent"
+    fetch = (
+        "vec4 ctx = texture3D(u_context, btc);\nfloat faint = float(ctx.a > 0.0);"
+        if context
+        else "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;"
+    )
     skip = expand(load("label_volume_skip.glsl"))
     march = load("label_volume_march.glsl")
+    off = "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;\nfloat ctx_a = 0.0;\nfloat c_n = 1.0;"
     loops = []
     for lv in range(n_levels + 1):
         factor = 2**lv
-        if lv == 0 and skip_empty:
-            loops.append(expand(load("label_volume_march0.glsl"), composite=composite, run_guard=run_guard))
+        if lv == 0 and (skip_empty or context):
+            loops.append(
+                expand(load("label_volume_march0.glsl"), composite=composite, run_guard=run_guard, context=fetch)
+            )
             continue
         if lv == 0:
             sample = "sample_level0(p)"
         else:
             sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
-        nested = skip_empty and 1 < factor <= tx.OCCUPANCY_BLOCK  # the level's voxels nest inside blocks
+        nests = 1 < factor <= tx.OCCUPANCY_BLOCK  # the level's voxels nest inside blocks
+        faint = expand(load("label_volume_context.glsl"), level=lv) if context and nests else off
         loops.append(
-            expand(march, level=lv, factor=factor, sample=sample, skip=skip if nested else "", composite=composite)
+            expand(
+                march,
+                level=lv,
+                factor=factor,
+                sample=sample,
+                skip=skip if skip_empty and nests else "",
+                composite=composite,
+                context=faint,
+            )
         )
     return "".join(loops)
 
@@ -237,7 +264,13 @@ def _flag(value: bool) -> str:
 
 
 def _fragment_source(
-    mode: str, n_levels: int, skip_empty: bool, max_levels: int, shading: bool = False, outline: bool = False
+    mode: str,
+    n_levels: int,
+    skip_empty: bool,
+    max_levels: int,
+    shading: bool = False,
+    outline: bool = False,
+    context: bool = False,
 ) -> str:
     """The fragment shader of one variant, as handed to vispy.
 
@@ -256,6 +289,8 @@ def _fragment_source(
     outline : bool
         Darken samples (translucent) or hits (first hit) at a lateral boundary
         between two segments.
+    context : bool
+        Translucent mode: blocks of faint context as one run of their mean medium.
 
     Returns
     -------
@@ -273,7 +308,7 @@ def _fragment_source(
     return expand(
         load("label_volume.frag"),
         level_uniforms=_level_uniforms(max_levels),
-        level_march=_march_source(n_levels, mode, skip_empty, shading, outline),
+        level_march=_march_source(n_levels, mode, skip_empty, shading, outline, context),
         finish=finish,
     )
 
@@ -455,6 +490,7 @@ class LabelVolumeVisual(Visual):
         shading: str = "none",
         outline: bool = False,
         voxel_factor: int = 1,
+        context_alpha: float = tx.CONTEXT_ALPHA,
     ) -> None:
         try:
             max_gpu_levels = int(max_gpu_levels)
@@ -478,9 +514,13 @@ class LabelVolumeVisual(Visual):
         self._drawn_levels = 0  # coarse levels with a marching loop in the shader
         self._shading = "none"
         self._outline = False
-        # (mode, n_levels, skip_empty, shading, outline) the fragment shader is specialised for
-        self._shader_key: tuple[str, int, bool, bool, bool] = ("translucent", 0, True, False, False)
+        # (mode, n_levels, skip_empty, shading, outline, context) the fragment shader is
+        # specialised for
+        self._shader_key: tuple[str, int, bool, bool, bool, bool] = ("translucent", 0, True, False, False, False)
         self._skip_empty = True
+        self._context_alpha = v.as_float(context_alpha, "context_alpha", low=0.0, high=1.0)
+        self._context: np.ndarray | None = None  # the uploaded block_context image
+        self._context_any = False  # some block is faint context
         self._geometric_runs = True
 
         self._table_len = 0
@@ -494,6 +534,9 @@ class LabelVolumeVisual(Visual):
         )
         self._column_tex = Texture3D(
             np.zeros((1, 1, 1, 3), np.uint8), interpolation="nearest", wrapping="clamp_to_edge", internalformat="rgb8"
+        )
+        self._context_tex = Texture3D(
+            np.zeros((1, 1, 1, 4), np.uint8), interpolation="nearest", wrapping="clamp_to_edge", internalformat="rgba8"
         )
         self._blocks: tx.BlockSegments | None = None
         self._block_rgba: np.ndarray | None = None  # (bz, by, bx, 4): single id bytes, visibility
@@ -526,6 +569,8 @@ class LabelVolumeVisual(Visual):
         prog["u_index"] = self._index_tex
         prog["u_blocks"] = self._block_tex
         prog["u_columns"] = self._column_tex
+        prog["u_context"] = self._context_tex
+        prog["u_context_alpha"] = max(self._context_alpha, 1e-6)
         prog["u_table"] = self._table_tex
         prog["u_block"] = float(tx.OCCUPANCY_BLOCK)
         for lv, (ids, wts) in enumerate(self._level_tex, start=1):
@@ -625,6 +670,7 @@ class LabelVolumeVisual(Visual):
         self._geometric_runs = bool(n_runs >= SKIP_MIN_EMPTY_FRACTION * empty.size)
         self._skip_empty = self._geometric_runs
         self._block_vis = None
+        self._context = None  # the new blocks' context image comes with the table
         for lv, pl in enumerate(packed, start=1):
             ids_tex, wts_tex = self._level_tex[lv - 1]
             _set_id_texture(ids_tex, pl.ids)
@@ -706,8 +752,40 @@ class LabelVolumeVisual(Visual):
                 if want != self._skip_empty:
                     self._skip_empty = want
                     self._update_shader()
+        self._upload_context(table)
+
+    def _upload_context(self, table: np.ndarray) -> None:
+        """Faint context (``_textures.block_context``): upload its image when it changed."""
+        assert self._blocks is not None
+        ctx = tx.block_context(self._blocks, table, self._context_alpha)
+        faint = bool(ctx[..., 3].any())
+        # with no faint block now nor before, the texture is not sampled: nothing to upload
+        if (faint or self._context_any) and (self._context is None or not np.array_equal(ctx, self._context)):
+            self._context_tex.set_data(ctx)
+            self._context = ctx
+        if faint != self._context_any:
+            self._context_any = faint
+            self._update_shader()
 
     # ------------------------------------------------------------ properties
+    @property
+    def context_alpha(self) -> float:
+        """Table alpha at or below which segments are faint context (0: off).
+
+        In translucent mode, while some segment is brighter, a block whose segments
+        are all faint is drawn as one run of its mean medium
+        (:func:`._textures.block_context`): one step per block through a faint haze.
+        """
+        return self._context_alpha
+
+    @context_alpha.setter
+    def context_alpha(self, value: float) -> None:
+        self._context_alpha = v.as_float(value, "context_alpha", low=0.0, high=1.0)
+        self.shared_program["u_context_alpha"] = max(self._context_alpha, 1e-6)
+        if self._table is not None:
+            self._upload_context(self._table)
+        self.update()
+
     @property
     def mode(self) -> str:
         """``"translucent"`` (front-to-back accumulation) or ``"first_hit"``."""
@@ -752,15 +830,18 @@ class LabelVolumeVisual(Visual):
         self._outline = bool(value)
         self._update_shader()
 
-    def _fragment_code(self, key: tuple[str, int, bool, bool, bool]) -> str:
-        mode, n_levels, skip_empty, shading, outline = key
-        return _fragment_source(mode, n_levels, skip_empty, self._max_gpu_levels, shading=shading, outline=outline)
+    def _fragment_code(self, key: tuple[str, int, bool, bool, bool, bool]) -> str:
+        mode, n_levels, skip_empty, shading, outline, context = key
+        return _fragment_source(
+            mode, n_levels, skip_empty, self._max_gpu_levels, shading=shading, outline=outline, context=context
+        )
 
     def _update_shader(self, redraw: bool = True) -> None:
         """Specialise the fragment shader for the mode, drawn level count, skipping, shading
         and outline (``redraw=False`` from within a draw)."""
         shading = self._mode == "translucent" and self._shading == "boundary"
-        key = (self._mode, self._drawn_levels, self._skip_empty, shading, self._outline)
+        context = self._mode == "translucent" and self._context_any
+        key = (self._mode, self._drawn_levels, self._skip_empty, shading, self._outline, context)
         if key == self._shader_key:
             return
         self._shader_key = key

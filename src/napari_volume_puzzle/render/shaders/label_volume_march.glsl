@@ -7,6 +7,10 @@
 //                  where the level's voxels nest inside blocks, else nothing
 //   {{composite}}  block: the mode's compositing step
 //                  (label_volume_composite_<mode>.glsl)
+//   {{context}}    block: with faint context where the level's voxels nest
+//                  inside blocks, the fetch of the block's context texel and
+//                  the run through it (label_volume_context.glsl), else the
+//                  constants that switch it off
 
 // ---- level {{level}} (factor {{factor}}) ----
 float end_{{level}} = level_end({{level}}.0, fp_a, fp_b, nsteps);
@@ -18,11 +22,15 @@ for (int it = 0; it < MAX_ITER; it++) {
     float t = (i + 0.5 * m) * h0;
     vec3 p = entry + ray * t;
     {{skip}}
+    {{context}}
     vec4 smp = {{sample}};
-    float smp_n = 1.0;              // one sample (runs are a level-0 thing)
-    float smp_len = m * h0 * len_unit;  // interval length, reference thicknesses
+    // one sample, or a faint block's run of c_n samples of its mean medium
+    smp = faint > 0.5 ? vec4(ctx.rgb * ctx_a, ctx_a) : smp;
+    float smp_n = faint > 0.5 ? c_n : 1.0;
+    float smp_len = smp_n * m * h0 * len_unit;  // interval length, reference thicknesses
     float smp_level = {{level}}.0;
+    float smp_flat = faint;
     // mode-specific compositing (translucent or first hit)
     {{composite}}
-    i += m;
+    i += smp_n * m;
 }

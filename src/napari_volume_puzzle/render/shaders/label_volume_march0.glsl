@@ -3,7 +3,13 @@
 // Placeholders (syntax: render/_shaders.py): {{composite}}, block: the mode's
 // compositing step (label_volume_composite_<mode>.glsl); {{run_guard}}, block:
 // with per-sample shading, the line that keeps visible samples out of runs
-// (their shading varies inside a single-id block), else nothing.
+// (their shading varies inside a single-id block), else nothing; {{context}},
+// block: with faint context (translucent), the fetch of the block's context
+// texel, else the constants that switch it off.
+//
+// Faint context: a block of faint segments only (_textures.block_context) is one
+// run through the block of equal samples of its mean medium, neither shaded nor
+// outlined.
 //
 // Block-wise runs: the ray visits the occupancy block of each sample.  When
 // the block has no visible segment (empty, or all its segments have alpha 0
@@ -27,7 +33,8 @@ for (int it = 0; it < MAX_ITER; it++) {
     vec3 blk = clamp(floor(vox / u_block), vec3(0.0), u_occ_shape - 1.0);
     vec3 btc = (blk + 0.5) / u_occ_shape;
     vec4 binfo = texture3D(u_blocks, btc);
-    float run = float(binfo.a < 0.999);
+    {{context}}
+    float run = max(float(binfo.a < 0.999), faint);
     float uid = decode_id(binfo.rgb);
     float id = uid > 0.5 ? uid : decode_id(texture3D(u_index, (vox + 0.5) / u_shape).rgb);
     // samples i .. i_out - 1 have their midpoints inside the run's cube
@@ -38,6 +45,9 @@ for (int it = 0; it < MAX_ITER; it++) {
     float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
     // (in an invisible block every id has alpha 0)
     vec4 smp = id < 0.5 ? vec4(0.0) : table_color(id);
+    float ctx_a = ctx.a * u_context_alpha;
+    smp = faint > 0.5 ? vec4(ctx.rgb * ctx_a, ctx_a) : smp;
+    float smp_flat = faint;         // no boundary shading of a context sample
     {{run_guard}}
     float smp_n = m;                // equal samples in this run
     float smp_len = m * h0 * len_unit;  // run length, reference thicknesses
