@@ -784,7 +784,8 @@ def test_block_context_against_plain_reference():
     faint = img[..., 3] > 0
     assert faint.sum() > 20 and (~faint).sum() > 5  # both kinds occur
     np.testing.assert_array_equal(faint, media[..., 3] > 0)
-    a = img[..., 3] / 255.0 * 0.05
+    assert len(np.unique(img[..., 3][faint] % 4)) > 1  # cubes of several sizes
+    a = (img[..., 3] // 4) / 63.0 * 0.05
     np.testing.assert_allclose(a[faint], media[..., 3][faint], rtol=1e-6)
     np.testing.assert_allclose(img[..., :3][faint] / 255.0 * a[faint, None], media[..., :3][faint], atol=1e-7)
     # nothing is faint context without a brighter segment, or when switched off

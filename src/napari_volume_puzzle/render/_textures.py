@@ -517,19 +517,29 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
 #: context in a highlight: see :func:`block_context`
 CONTEXT_ALPHA: float = 0.05
 
+#: largest faint-context cube: aligned cubes of up to ``2**MAX_CONTEXT_LEVEL`` blocks
+MAX_CONTEXT_LEVEL: int = 2
+
+#: faint-context alpha steps of a context texel (6 bits; the low 2 bits hold the cube level)
+CONTEXT_STEPS: int = 63
+
 
 def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: float = CONTEXT_ALPHA) -> np.ndarray:
-    """Per block: the mean medium of a block of faint segments, or nothing.
+    """Per block: the mean medium of the faint-context cube that holds it, or nothing.
 
-    A block is *faint context* when it holds several ids, some visible, and every one of
-    its segments has ``0 <= alpha <= context_alpha`` (table alpha, per reference
-    thickness), while some segment of the table is brighter (something is highlighted).
-    The renderer then takes the ray's samples in the block as equal samples of the
-    block's mean medium: the voxel-weighted mean optical depth per reference thickness
-    ``s = sum_i n_i (-ln(1 - a_i)) / n`` (``n`` voxels of the block inside the volume,
-    background counting 0), i.e. alpha ``1 - exp(-s)``, and the colour weighted by each
-    segment's optical depth. A faint haze is drawn at block resolution, in one step per
-    block instead of one per sample; brighter segments stay exact.
+    While some segment of the table has alpha above ``context_alpha`` (something is
+    highlighted), a block is *faint* when every one of its segments has alpha at most
+    ``context_alpha`` (table alpha, per reference thickness; empty and invisible blocks
+    count as faint). A block takes the largest aligned cube of ``2**s`` blocks
+    (``s <= MAX_CONTEXT_LEVEL``) whose blocks are all faint and that holds a visible
+    voxel, unless it is a single-id block or an invisible one with no such cube (those
+    runs are exact already); the renderer then takes the ray's samples in that cube as
+    equal samples of the cube's mean medium: the mean optical depth per reference
+    thickness over its voxels inside the volume ``s = sum_i n_i (-ln(1 - a_i)) / n``
+    (background counting 0), i.e. alpha ``1 - exp(-s)``, and the colour weighted by each
+    segment's optical depth. A faint haze is drawn at the resolution of those cubes
+    (4 to 16 voxels), in one step per cube; brighter segments, and the blocks that hold
+    them, stay exact.
 
     Parameters
     ----------
@@ -543,12 +553,13 @@ def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: floa
     Returns
     -------
     np.ndarray
-        ``(bz, by, bx, 4)`` uint8: for a faint block ``rgb`` = its mean colour (straight,
-        ``round(255 c)``) and ``a = max(1, round(255 alpha / context_alpha))``; zeros for
-        every other block (all of them when no table alpha exceeds ``context_alpha``).
-        The GLSL side decodes ``alpha = a / 255 * context_alpha``.
+        ``(bz, by, bx, 4)`` uint8: for a block in a faint cube of level ``s``: ``rgb`` the
+        cube's mean colour (straight, ``round(255 c)``) and ``a = 4 q + s`` with
+        ``q = max(1, round(63 alpha / context_alpha))``; zeros for every other block (all
+        of them when no table alpha exceeds ``context_alpha``). The GLSL side decodes
+        ``alpha = floor(a / 4) / 63 * context_alpha`` and the cube edge ``4 * 2**s`` voxels.
     """
-    from ._textures_kernels import block_context as kernel
+    from . import _textures_kernels as K
 
     out = np.zeros(blocks.shape + (4,), np.uint8)
     tau = float(context_alpha)
@@ -558,11 +569,13 @@ def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: floa
     depth = -np.log1p(-np.clip(alpha, 0.0, 1.0 - 1e-12))
     depth[0] = 0.0
     rgb = np.ascontiguousarray(colors[:, :3], np.float64)
-    kernel(
+    nb = int(np.prod(blocks.shape))
+    faint = np.empty(nb, np.uint8)
+    sums = np.empty((nb, 5), np.float64)  # optical depth, its colour-weighted sums, voxels
+    K.block_media(
         blocks.indptr,
         blocks.ids,
         blocks.counts,
-        blocks.uniform.reshape(-1),
         np.asarray(blocks.shape, np.int64),
         np.asarray(blocks.volume_shape, np.int64),
         blocks.block,
@@ -570,7 +583,30 @@ def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: floa
         depth,
         rgb,
         tau,
-        out.reshape(-1, 4),
+        faint,
+        sums,
+    )
+    levels_faint = [faint.reshape(blocks.shape)]
+    levels_sums = [sums.reshape(blocks.shape + (5,))]
+    for _ in range(MAX_CONTEXT_LEVEL):
+        src_f, src_s = levels_faint[-1], levels_sums[-1]
+        shape = tuple(-(-n // 2) for n in src_f.shape)
+        dst_f = np.empty(shape, np.uint8)
+        dst_s = np.empty(shape + (5,), np.float64)
+        K.halve_media(src_f, src_s, dst_f, dst_s)
+        levels_faint.append(dst_f)
+        levels_sums.append(dst_s)
+    K.context_texels(
+        blocks.uniform,
+        levels_faint[0],
+        levels_sums[0],
+        levels_faint[1],
+        levels_sums[1],
+        levels_faint[2],
+        levels_sums[2],
+        tau,
+        CONTEXT_STEPS,
+        out,
     )
     return out
 

@@ -37,38 +37,79 @@ def block_visibility(indptr, ids, visible, out):
 
 
 @njit(cache=True, parallel=True)
-def block_context(indptr, ids, counts, uniform, bshape, vshape, block, alpha, depth, rgb, tau, out):
-    """``out[b]`` (RGBA bytes): the mean medium of a faint block, see ``_textures.block_context``."""
-    bz, by, bx = bshape[0], bshape[1], bshape[2]
-    for b in prange(bz * by * bx):
-        if uniform[b] != 0:
-            continue  # single-id blocks are exact runs already
-        lo, hi = indptr[b], indptr[b + 1]
-        s = 0.0
+def block_media(indptr, ids, counts, bshape, vshape, block, alpha, depth, rgb, tau, faint, sums):
+    """Per block: ``faint[b]`` (all its segments at alpha <= tau) and ``sums[b]`` = (optical
+    depth, its red / green / blue weighted sums, voxels inside the volume)."""
+    by, bx = bshape[1], bshape[2]
+    for b in prange(faint.shape[0]):
+        f = 1
+        sd = 0.0
         cr = 0.0
         cg = 0.0
         cb = 0.0
-        faint = hi - lo > 0
-        for j in range(lo, hi):
+        for j in range(indptr[b], indptr[b + 1]):
             d = ids[j]
             if alpha[d] > tau:
-                faint = False
-                break
+                f = 0
             w = counts[j] * depth[d]
-            s += w
+            sd += w
             cr += w * rgb[d, 0]
             cg += w * rgb[d, 1]
             cb += w * rgb[d, 2]
-        if not faint or s <= 0.0:
-            continue
         z, rem = b // (by * bx), b % (by * bx)
         y, x = rem // bx, rem % bx
         n = min(block, vshape[0] - z * block) * min(block, vshape[1] - y * block) * min(block, vshape[2] - x * block)
-        a = 1.0 - np.exp(-s / n)
-        out[b, 0] = np.uint8(min(255.0, np.floor(255.0 * cr / s + 0.5)))
-        out[b, 1] = np.uint8(min(255.0, np.floor(255.0 * cg / s + 0.5)))
-        out[b, 2] = np.uint8(min(255.0, np.floor(255.0 * cb / s + 0.5)))
-        out[b, 3] = np.uint8(max(1.0, min(255.0, np.floor(255.0 * a / tau + 0.5))))
+        faint[b] = f
+        sums[b, 0] = sd
+        sums[b, 1] = cr
+        sums[b, 2] = cg
+        sums[b, 3] = cb
+        sums[b, 4] = n
+
+
+@njit(cache=True, parallel=True)
+def halve_media(src_f, src_s, dst_f, dst_s):
+    """Faint flags (all) and media sums (total) over each 2x2x2 group (cells beyond ``src``: none)."""
+    nz, ny, nx = src_f.shape
+    for z in prange(dst_f.shape[0]):
+        for y in range(dst_f.shape[1]):
+            for x in range(dst_f.shape[2]):
+                f = 1
+                acc = np.zeros(5)
+                for zz in range(2 * z, min(2 * z + 2, nz)):
+                    for yy in range(2 * y, min(2 * y + 2, ny)):
+                        for xx in range(2 * x, min(2 * x + 2, nx)):
+                            f &= src_f[zz, yy, xx]
+                            for c in range(5):
+                                acc[c] += src_s[zz, yy, xx, c]
+                dst_f[z, y, x] = f
+                for c in range(5):
+                    dst_s[z, y, x, c] = acc[c]
+
+
+@njit(cache=True)
+def _texel(out, z, y, x, sums, level, tau, steps):
+    sd = sums[0]
+    a = 1.0 - np.exp(-sd / sums[4])
+    for c in range(3):
+        out[z, y, x, c] = np.uint8(min(255.0, np.floor(255.0 * sums[1 + c] / sd + 0.5)))
+    q = max(1.0, min(float(steps), np.floor(steps * a / tau + 0.5)))
+    out[z, y, x, 3] = np.uint8(4 * int(q) + level)
+
+
+@njit(cache=True, parallel=True)
+def context_texels(uniform, f0, s0, f1, s1, f2, s2, tau, steps, out):
+    """``out[b]``: the context texel of block ``b`` (see ``_textures.block_context``)."""
+    nz, ny, nx = f0.shape
+    for z in prange(nz):
+        for y in range(ny):
+            for x in range(nx):
+                if f2[z >> 2, y >> 2, x >> 2] and s2[z >> 2, y >> 2, x >> 2, 0] > 0.0:
+                    _texel(out, z, y, x, s2[z >> 2, y >> 2, x >> 2], 2, tau, steps)
+                elif f1[z >> 1, y >> 1, x >> 1] and s1[z >> 1, y >> 1, x >> 1, 0] > 0.0:
+                    _texel(out, z, y, x, s1[z >> 1, y >> 1, x >> 1], 1, tau, steps)
+                elif f0[z, y, x] and s0[z, y, x, 0] > 0.0 and uniform[z, y, x] == 0:
+                    _texel(out, z, y, x, s0[z, y, x], 0, tau, steps)
 
 
 @njit(cache=True)

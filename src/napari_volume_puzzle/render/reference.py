@@ -29,14 +29,14 @@ Rendering rule (shared with the shader)
 * Translucent with ``shading="boundary"`` or ``outline``: each sample's
   premultiplied colour is scaled by the boundary factor before compositing.
 * Faint context (translucent, levels 0 to 2, ``context_alpha > 0``, and some table
-  alpha above it): a 4^3 block (``block**3`` voxels from the origin, those inside the
-  volume) that holds at least two distinct values or fewer than 64 voxels, some
-  visible, and only segments with alpha ``<= context_alpha``, is one medium: every
-  sample in it takes the block's mean, alpha ``1 - exp(-s)`` with ``s`` the mean over
-  its voxels of ``-ln(1 - a)`` (background 0) and colour the ``-ln(1 - a)``-weighted
-  mean colour, quantised as the shader's RGBA8 texel (colour ``round(255 c) / 255``,
-  alpha ``max(1, round(255 alpha / context_alpha)) / 255 * context_alpha``); no
-  boundary shading or outline there.
+  alpha above it): the aligned cube of ``4 * 2**s`` voxels (``s`` = 2, else 1, else 0;
+  its voxels inside the volume) around a sample whose segments all have alpha
+  ``<= context_alpha`` and that holds a visible voxel (at ``s = 0``: not a single-id
+  4^3 block) is one medium: the sample takes its mean, alpha ``1 - exp(-s)`` with ``s``
+  the mean over the cube's voxels of ``-ln(1 - a)`` (background 0) and colour the
+  ``-ln(1 - a)``-weighted mean colour, quantised as the shader's RGBA8 texel (colour
+  ``round(255 c) / 255``, alpha ``max(1, round(63 alpha / context_alpha)) / 63 *
+  context_alpha``); no boundary shading or outline there.
 """
 
 from __future__ import annotations
@@ -97,29 +97,41 @@ class _Sampler:
 
 
 def _context_media(index: np.ndarray, colors: np.ndarray, tau: float, block: int = 4) -> np.ndarray | None:
-    """``(bz, by, bx, 4)`` premultiplied mean medium of each faint block (0 elsewhere), or
-    None when faint context is off (see the module notes); one block at a time."""
+    """``(bz, by, bx, 4)`` premultiplied medium of each block's faint cube (0 elsewhere), or
+    None when faint context is off (see the module notes); block by block, cube by cube."""
     alpha = np.clip(np.asarray(colors, np.float32)[:, 3].astype(np.float64), 0.0, 1.0)
     rgb = np.clip(np.asarray(colors, np.float32)[:, :3].astype(np.float64), 0.0, 1.0)
     if not 0.0 < tau < 1.0 or not np.any(alpha[1:] > tau):
         return None
     shape = tuple(-(-s // block) for s in index.shape)
     media = np.zeros(shape + (4,))
-    for bz, by, bx in np.ndindex(*shape):
-        blk = index[bz * block : (bz + 1) * block, by * block : (by + 1) * block, bx * block : (bx + 1) * block]
-        ids, n = np.unique(blk, return_counts=True)
-        if (ids.size == 1 and ids[0] != 0 and blk.size == block**3) or np.any(alpha[ids[ids != 0]] > tau):
-            continue  # a single-id block, or a bright segment
+
+    def medium(lo: tuple[int, ...], edge: int) -> tuple[bool, float, np.ndarray, float]:
+        """(all faint, optical depth, its colour sum, voxels) of the voxels of a cube."""
+        sub = index[tuple(slice(a, a + edge) for a in lo)]
+        ids, n = np.unique(sub, return_counts=True)
         keep = ids != 0
+        if np.any(alpha[ids[keep]] > tau):
+            return False, 0.0, np.zeros(3), float(sub.size)
         depth = -np.log1p(-alpha[ids[keep]]) * n[keep]
-        s = depth.sum()
-        if s <= 0.0:
-            continue
-        colour = np.floor(255.0 * (depth @ rgb[ids[keep]]) / s + 0.5) / 255.0
-        a = 1.0 - np.exp(-s / blk.size)
-        a = max(1.0, min(255.0, np.floor(255.0 * a / tau + 0.5))) / 255.0 * tau
-        media[bz, by, bx, :3] = colour * a
-        media[bz, by, bx, 3] = a
+        return True, float(depth.sum()), depth @ rgb[ids[keep]], float(sub.size)
+
+    for b in np.ndindex(*shape):
+        for level in (2, 1, 0):
+            cube = 2**level
+            lo = tuple((c // cube) * cube * block for c in b)
+            faint, s, colour, n = medium(lo, cube * block)
+            if not faint or s <= 0.0:
+                continue
+            if level == 0:
+                blk = index[tuple(slice(a, a + block) for a in lo)]
+                if blk.size == block**3 and np.all(blk == blk.flat[0]):
+                    break  # a single-id block: an exact run already
+            q = max(1.0, min(63.0, np.floor(63.0 * (1.0 - np.exp(-s / n)) / tau + 0.5)))
+            a = q / 63.0 * tau
+            media[b][:3] = np.floor(255.0 * colour / s + 0.5) / 255.0 * a
+            media[b][3] = a
+            break
     return media
 
 

@@ -180,6 +180,14 @@ def _set_id_texture(texture: Texture3D, image: np.ndarray) -> None:
     texture.set_data(image)
 
 
+#: GLSL decoding a context texel ``ctx`` (``_textures.block_context``): whether the block
+#: is faint context, the edge of its cube in voxels, and the cube's alpha
+_CONTEXT_DECODE = """float ctx_code = floor(ctx.a * 255.0 + 0.5);
+float faint = float(ctx_code > 3.5);
+float ctx_size = u_block * exp2(ctx_code - 4.0 * floor(ctx_code / 4.0));
+float ctx_a = floor(ctx_code / 4.0) / u_context_steps * u_context_alpha;"""
+
+
 def _level_uniforms(max_levels: int) -> str:
     """Declarations of the samplers and shapes of coarse levels ``1..max_levels``."""
     template = load("label_volume_level_uniforms.glsl")
@@ -223,10 +231,11 @@ def _march_source(
     run_guard = "m = smp.a > 0.0 && smp_flat < 0.5 ? 1.0 : m;" if per_sample else ""
     context = context and mode == "translucent"
     fetch = (
-        "vec4 ctx = texture3D(u_context, btc);\nfloat faint = float(ctx.a > 0.0);"
+        "vec4 ctx = texture3D(u_context, btc);\nCONTEXT_DECODE"
         if context
-        else "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;"
+        else "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;\nfloat ctx_size = u_block;\nfloat ctx_a = 0.0;"
     )
+    fetch = fetch.replace("CONTEXT_DECODE", _CONTEXT_DECODE)
     skip = expand(load("label_volume_skip.glsl"))
     march = load("label_volume_march.glsl")
     off = "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;\nfloat ctx_a = 0.0;\nfloat c_n = 1.0;"
@@ -243,7 +252,9 @@ def _march_source(
         else:
             sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
         nests = 1 < factor <= tx.OCCUPANCY_BLOCK  # the level's voxels nest inside blocks
-        faint = expand(load("label_volume_context.glsl"), level=lv) if context and nests else off
+        faint = (
+            expand(load("label_volume_context.glsl"), level=lv, decode=_CONTEXT_DECODE) if context and nests else off
+        )
         loops.append(
             expand(
                 march,
@@ -571,6 +582,7 @@ class LabelVolumeVisual(Visual):
         prog["u_columns"] = self._column_tex
         prog["u_context"] = self._context_tex
         prog["u_context_alpha"] = max(self._context_alpha, 1e-6)
+        prog["u_context_steps"] = float(tx.CONTEXT_STEPS)
         prog["u_table"] = self._table_tex
         prog["u_block"] = float(tx.OCCUPANCY_BLOCK)
         for lv, (ids, wts) in enumerate(self._level_tex, start=1):

@@ -38,9 +38,10 @@ uniform sampler3D u_blocks;       // RGBA8 per block: rgb = the id of a single-i
                                   // (else 0); a = run level s (see run_size) or 255
 uniform sampler3D u_columns;      // RGB8 per block: invisible column runs along x, y, z
                                   // (low nibble: towards +, high nibble: towards -)
-uniform sampler3D u_context;      // RGBA8 per block: a faint block's mean medium (rgb
-                                  // straight colour, a = alpha / u_context_alpha), else 0
+uniform sampler3D u_context;      // RGBA8 per block: the mean medium of its faint cube
+                                  // (rgb straight colour, a = 4 q + cube level), else 0
 uniform float u_context_alpha;    // table alpha at or below which a segment is faint
+uniform float u_context_steps;    // alpha steps of a context texel (a = 4 q + cube level)
 uniform vec3 u_occ_shape;         // (x, y, z) blocks
 uniform float u_block;            // block edge in level-0 voxels
 uniform float u_relative_step_size;

@@ -21,8 +21,8 @@ for (int it = 0; it < MAX_ITER; it++) {
     float m = min({{factor}}.0, nsteps - i);
     float t = (i + 0.5 * m) * h0;
     vec3 p = entry + ray * t;
-    {{skip}}
     {{context}}
+    {{skip}}
     vec4 smp = {{sample}};
     // one sample, or a faint block's run of c_n samples of its mean medium
     smp = faint > 0.5 ? vec4(ctx.rgb * ctx_a, ctx_a) : smp;

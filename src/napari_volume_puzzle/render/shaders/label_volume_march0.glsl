@@ -7,9 +7,9 @@
 // block: with faint context (translucent), the fetch of the block's context
 // texel, else the constants that switch it off.
 //
-// Faint context: a block of faint segments only (_textures.block_context) is one
-// run through the block of equal samples of its mean medium, neither shaded nor
-// outlined.
+// Faint context: a block in a cube of faint segments only (_textures.block_context)
+// is one run through the cube of equal samples of its mean medium, neither shaded
+// nor outlined.
 //
 // Block-wise runs: the ray visits the occupancy block of each sample.  When
 // the block has no visible segment (empty, or all its segments have alpha 0
@@ -39,13 +39,14 @@ for (int it = 0; it < MAX_ITER; it++) {
     float id = uid > 0.5 ? uid : decode_id(texture3D(u_index, (vox + 0.5) / u_shape).rgb);
     // samples i .. i_out - 1 have their midpoints inside the run's cube
     // (or, when invisible, inside its column of invisible blocks if that is longer)
-    float t_out = t + max(cube_exit(p, vox, ray, inv_ray, run_size(binfo.a)),
-                          column_exit(p, blk, ray, inv_ray, dom_axis, texture3D(u_columns, btc).rgb));
+    // (a faint cube: its own edge, and no invisible column beyond it)
+    float t_out = t + max(cube_exit(p, vox, ray, inv_ray, faint > 0.5 ? ctx_size : run_size(binfo.a)),
+                          column_exit(p, blk, ray, inv_ray, dom_axis,
+                                      faint > 0.5 ? vec3(0.0) : texture3D(u_columns, btc).rgb));
     float i_out = max(ceil(t_out / h0 - 0.5), i + 1.0);
     float m = run > 0.5 ? min(i_out, end_0) - i : 1.0;
     // (in an invisible block every id has alpha 0)
     vec4 smp = id < 0.5 ? vec4(0.0) : table_color(id);
-    float ctx_a = ctx.a * u_context_alpha;
     smp = faint > 0.5 ? vec4(ctx.rgb * ctx_a, ctx_a) : smp;
     float smp_flat = faint;         // no boundary shading of a context sample
     {{run_guard}}
