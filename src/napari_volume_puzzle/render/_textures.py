@@ -586,11 +586,11 @@ def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: floa
         faint,
         sums,
     )
-    levels_faint = [faint.reshape(blocks.shape)]
-    levels_sums = [sums.reshape(blocks.shape + (5,))]
+    levels_faint: list[np.ndarray] = [faint.reshape(blocks.shape)]
+    levels_sums: list[np.ndarray] = [sums.reshape(blocks.shape + (5,))]
     for _ in range(MAX_CONTEXT_LEVEL):
         src_f, src_s = levels_faint[-1], levels_sums[-1]
-        shape = tuple(-(-n // 2) for n in src_f.shape)
+        shape = tuple(-(-int(n) // 2) for n in src_f.shape)
         dst_f = np.empty(shape, np.uint8)
         dst_s = np.empty(shape + (5,), np.float64)
         K.halve_media(src_f, src_s, dst_f, dst_s)
