@@ -524,7 +524,12 @@ MAX_CONTEXT_LEVEL: int = 2
 CONTEXT_STEPS: int = 63
 
 
-def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: float = CONTEXT_ALPHA) -> np.ndarray:
+def block_context(
+    blocks: BlockSegments,
+    colors: np.ndarray,
+    context_alpha: float = CONTEXT_ALPHA,
+    scratch: dict[str, np.ndarray] | None = None,
+) -> np.ndarray:
     """Per block: the mean medium of the faint-context cube that holds it, or nothing.
 
     While some segment of the table has alpha above ``context_alpha`` (something is
@@ -549,6 +554,9 @@ def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: floa
         ``(m, 4)`` validated straight-alpha colour table, ``m`` above every id in ``blocks``.
     context_alpha : float
         The faint limit; ``0`` turns faint context off.
+    scratch : dict, optional
+        Work arrays kept between calls for the same ``blocks`` (a caller that recolours
+        often saves their allocation, 20 bytes per block; filled on first use).
 
     Returns
     -------
@@ -570,8 +578,11 @@ def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: floa
     depth[0] = 0.0
     rgb = np.ascontiguousarray(colors[:, :3], np.float64)
     nb = int(np.prod(blocks.shape))
-    faint = np.empty(nb, np.uint8)
-    sums = np.empty((nb, 5), np.float64)  # optical depth, its colour-weighted sums, voxels
+    work = {} if scratch is None else scratch
+    if work.get("faint") is None or work["faint"].shape != (nb,):
+        work["faint"] = np.empty(nb, np.uint8)
+        work["sums"] = np.empty((nb, 5), np.float32)  # optical depth, colour sums, voxels
+    faint, sums = work["faint"], work["sums"]
     K.block_media(
         blocks.indptr,
         blocks.ids,
@@ -592,7 +603,7 @@ def block_context(blocks: BlockSegments, colors: np.ndarray, context_alpha: floa
         src_f, src_s = levels_faint[-1], levels_sums[-1]
         shape = tuple(-(-int(n) // 2) for n in src_f.shape)
         dst_f = np.empty(shape, np.uint8)
-        dst_s = np.empty(shape + (5,), np.float64)
+        dst_s = np.empty(shape + (5,), np.float32)
         K.halve_media(src_f, src_s, dst_f, dst_s)
         levels_faint.append(dst_f)
         levels_sums.append(dst_s)

@@ -50,7 +50,8 @@ def block_media(indptr, ids, counts, bshape, vshape, block, alpha, depth, rgb, t
         for j in range(indptr[b], indptr[b + 1]):
             d = ids[j]
             if alpha[d] > tau:
-                f = 0
+                f = 0  # its media sums are never used
+                break
             w = counts[j] * depth[d]
             sd += w
             cr += w * rgb[d, 0]
@@ -75,16 +76,15 @@ def halve_media(src_f, src_s, dst_f, dst_s):
         for y in range(dst_f.shape[1]):
             for x in range(dst_f.shape[2]):
                 f = 1
-                acc = np.zeros(5)
+                for c in range(5):
+                    dst_s[z, y, x, c] = 0.0
                 for zz in range(2 * z, min(2 * z + 2, nz)):
                     for yy in range(2 * y, min(2 * y + 2, ny)):
                         for xx in range(2 * x, min(2 * x + 2, nx)):
                             f &= src_f[zz, yy, xx]
                             for c in range(5):
-                                acc[c] += src_s[zz, yy, xx, c]
+                                dst_s[z, y, x, c] += src_s[zz, yy, xx, c]
                 dst_f[z, y, x] = f
-                for c in range(5):
-                    dst_s[z, y, x, c] = acc[c]
 
 
 @njit(cache=True)

@@ -531,6 +531,7 @@ class LabelVolumeVisual(Visual):
         self._skip_empty = True
         self._context_alpha = v.as_float(context_alpha, "context_alpha", low=0.0, high=1.0)
         self._context: np.ndarray | None = None  # the uploaded block_context image
+        self._context_scratch: dict[str, np.ndarray] = {}  # block_context's work arrays
         self._context_any = False  # some block is faint context
         self._geometric_runs = True
 
@@ -683,6 +684,7 @@ class LabelVolumeVisual(Visual):
         self._skip_empty = self._geometric_runs
         self._block_vis = None
         self._context = None  # the new blocks' context image comes with the table
+        self._context_scratch = {}
         for lv, pl in enumerate(packed, start=1):
             ids_tex, wts_tex = self._level_tex[lv - 1]
             _set_id_texture(ids_tex, pl.ids)
@@ -769,7 +771,7 @@ class LabelVolumeVisual(Visual):
     def _upload_context(self, table: np.ndarray) -> None:
         """Faint context (``_textures.block_context``): upload its image when it changed."""
         assert self._blocks is not None
-        ctx = tx.block_context(self._blocks, table, self._context_alpha)
+        ctx = tx.block_context(self._blocks, table, self._context_alpha, self._context_scratch)
         faint = bool(ctx[..., 3].any())
         # with no faint block now nor before, the texture is not sampled: nothing to upload
         if (faint or self._context_any) and (self._context is None or not np.array_equal(ctx, self._context)):
