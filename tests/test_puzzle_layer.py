@@ -838,6 +838,56 @@ def test_async_attach_gives_the_sync_node(shown_viewer, qtbot):
     assert layer.visible and len(viewer.layers) == 1
 
 
+def test_block_data_of_the_colours_is_made_in_the_worker(shown_viewer, qtbot, monkeypatch):
+    """The async attach and the background rebuild after a paint make the colour table and
+    the node's block data (visibility, runs, columns, faint context) in the worker: the
+    main thread only uploads them, and the picture is the synchronous path's."""
+    import threading
+
+    from napari_volume_puzzle._napari import puzzle_layer as pl
+    from napari_volume_puzzle.render import _textures as tx
+
+    monkeypatch.setattr(pl, "BACKGROUND_VOXELS", 1)
+    on_main = []
+    kernels = {name: getattr(tx, name) for name in ("block_visibility", "block_run_levels", "block_context")}
+
+    def spy(name):
+        def call(*args, **kwargs):
+            on_main.append((name, threading.current_thread() is threading.main_thread()))
+            return kernels[name](*args, **kwargs)
+
+        return call
+
+    for name in kernels:
+        monkeypatch.setattr(tx, name, spy(name))
+    viewer = shown_viewer
+    data = _boxes(SPARSE)
+    layer = _add(viewer, data)
+    colors = (SPARSE, np.array([RED, (0.0, 1.0, 0.0, 0.03), BLUE], np.float32))  # one faint
+    sync = pl.add_puzzle_volume(viewer, layer, colors=colors)
+    qtbot.waitUntil(lambda: sync.layer.puzzle_levels_ready, timeout=20000)
+    sync_pixels = canvas_pixels(viewer)
+    sync.remove()
+    on_main.clear()
+    pending = pl.add_puzzle_volume_async(viewer, layer, colors=colors)
+    _wait_pending(qtbot, pending)
+    np.testing.assert_array_equal(canvas_pixels(viewer), sync_pixels)
+    assert {name for name, _ in on_main} == set(kernels)
+    assert not [name for name, main in on_main if main]  # none in the main thread
+    # a paint: the rebuild makes them with the geometry, in the worker
+    handle = pending.handle
+    on_main.clear()
+    handle.layer.data_setitem(tuple(a.ravel() for a in np.mgrid[0:2, 0:2, 0:2]), 70000)
+    qtbot.waitUntil(lambda: not handle.layer._pz_rebuilding and not handle.layer._pz_stale, timeout=20000)
+    canvas_pixels(viewer)
+    assert on_main and not [name for name, main in on_main if main]
+    # new colours: computed in the main thread (no worker involved)
+    on_main.clear()
+    handle.set_colors(SPARSE, np.array([BLUE, RED, GREEN], np.float32))
+    canvas_pixels(viewer)
+    assert on_main and all(main for _, main in on_main)
+
+
 def test_prepared_geometry_is_what_set_data_packs():
     from napari_volume_puzzle.render import _textures as tx
     from napari_volume_puzzle.render.mixture import dense_index

@@ -287,6 +287,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_dense: DenseLabels | None = None
         self._pz_levels: list | None = None
         self._pz_dense_ids: np.ndarray | None = None  # DenseLabels.ids of the build; None: none
+        self._pz_colored: _Colored | None = None  # a table made in a worker for this build
         self._pz_has_levels = False  # the build's mixture levels are done
         self._pz_geometry = 0  # generation of dense index + levels
         self._pz_table_gen = 0
@@ -452,7 +453,13 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         super().redo()
         self._pz_invalidate()
 
-    def _pz_adopt(self, dense: DenseLabels, levels: list | None, prepared: PreparedGeometry | None = None) -> None:
+    def _pz_adopt(
+        self,
+        dense: DenseLabels,
+        levels: list | None,
+        prepared: PreparedGeometry | None = None,
+        colored: _Colored | None = None,
+    ) -> None:
         """Use ``dense`` (and ``levels``; None: build the pyramid, in the background if big).
 
         ``prepared``: :func:`~napari_volume_puzzle.render.visual.prepare_geometry` of
@@ -470,6 +477,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_prepared = prepared if prepared is not None and prepared.index is dense.index else None
         self._pz_dense = dense
         self._pz_dense_ids = dense.ids
+        self._pz_colored = colored
         self._pz_levels = levels or []  # level 0 only until a background pyramid is done
         self._pz_has_levels = levels is not None
         self._pz_geometry += 1
@@ -534,7 +542,11 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
                 return
             data = self.data
             job = functools.partial(
-                prepare_puzzle_volume, data, build_pyramid=self._pz_build_pyramid, reduction=(factor, why)
+                prepare_puzzle_volume,
+                data,
+                build_pyramid=self._pz_build_pyramid,
+                reduction=(factor, why),
+                colors=(self._pz_ids, self._pz_rgba),
             )
             if _start_worker(job, done=self._pz_rebuild_done):
                 self._pz_rebuilding = True
@@ -571,7 +583,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         if self.data is built.data and self._pz_disabled is None and built.dense.n <= MAX_DENSE_ID:
             self._pz_set_reduction(built.factor, built.reason)
             levels = list(built.pyramid.levels) if built.pyramid is not None else []
-            self._pz_adopt(built.dense, levels, built.geometry)
+            self._pz_adopt(built.dense, levels, built.geometry, built.colors)
             self.events.custom_3d()
         if again:  # edited while it ran: once more, from the data as it is now
             self._pz_invalidate()
@@ -585,6 +597,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_reduced = notice
 
     def _pz_drop_build(self) -> None:
+        self._pz_colored = None
         self._pz_dense = None
         self._pz_levels = None
         self._pz_dense_ids = None
@@ -592,7 +605,11 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
 
     def _pz_remap(self) -> None:
         if self._pz_dense_ids is not None:
-            self._pz_table = _table_from(self._pz_dense_ids, self._pz_ids, self._pz_rgba)
+            pre = self._pz_colored
+            if pre is not None and pre.matches(self._pz_dense_ids, self._pz_ids, self._pz_rgba):
+                self._pz_table = pre.table  # the node takes the block data made with it
+            else:
+                self._pz_table = _table_from(self._pz_dense_ids, self._pz_ids, self._pz_rgba)
             self._pz_table_gen += 1
 
     def _pz_set_colors(self, ids: np.ndarray, rgba: np.ndarray, *, colormap_2d: bool) -> None:
@@ -1244,9 +1261,11 @@ def _attach(
     pyramid: MixturePyramid | None = None,
     prepared: PreparedGeometry | None = None,
     reduction: tuple[int, str | None] = (1, None),
+    colored: _Colored | None = None,
 ) -> PuzzleVolume:
     """Insert the puzzle layer (or make the fallback handle) from a dense index built before
-    (of level 0 reduced ``reduction[0]`` times, for the reason ``reduction[1]``)."""
+    (of level 0 reduced ``reduction[0]`` times, for the reason ``reduction[1]``; ``colored``:
+    the colour table a worker made with ``prepared``)."""
     layers = viewer.layers
     if probe is None and dense is not None and dense.n > MAX_DENSE_ID:
         probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
@@ -1280,6 +1299,7 @@ def _attach(
         **_copy_layer_kwargs(labels_layer),
     )
     puzzle._pz_set_reduction(*reduction)
+    puzzle._pz_colored = colored  # the table (and block data) a worker made for these colours
     handle = PuzzleVolume(viewer, labels_layer, puzzle, ids=ids, rgba=rgba, mode=mode, level=level)
     _VIEWS[labels_layer] = handle
     layers.insert(list(layers).index(labels_layer) + 1, puzzle)
@@ -1350,7 +1370,16 @@ class PendingPuzzleVolume:
 
     def _prepare(self) -> Any:
         """The worker: one yield per step (napari's progress bar), then the PreparedVolume."""
-        return (yield from _prepare_steps(self._data, self._kwargs["build_pyramid"], self._cancel, self._reduction))
+        colors, layer = self._kwargs["colors"], self._layer
+
+        def parsed(dense_ids: np.ndarray) -> Any:  # the colours _attach will give the view
+            return _colors_argument(colors, layer, dense_ids)
+
+        return (
+            yield from _prepare_steps(
+                self._data, self._kwargs["build_pyramid"], self._cancel, self._reduction, colors=parsed
+            )
+        )
 
     def _on_returned(self, result: Any) -> None:
         if self._finished or self._stale():
@@ -1390,6 +1419,27 @@ class PreparedVolume:
     geometry: PreparedGeometry | None
     factor: int = 1  # level 0 reduced this many times along each axis (to fit the GPU)
     reason: str | None = None  # why it was reduced
+    colors: _Colored | None = None  # the colour table made with the geometry, if colours were given
+
+
+@dataclass(frozen=True)
+class _Colored:
+    """A colour table made in a worker for segment colours (``ids``, ``rgba``) over the dense
+    ids ``dense_ids`` of one build; the layer takes ``table`` when its colours are equal."""
+
+    dense_ids: np.ndarray
+    ids: np.ndarray
+    rgba: np.ndarray
+    table: np.ndarray
+
+    def matches(self, dense_ids: np.ndarray | None, ids: np.ndarray, rgba: np.ndarray) -> bool:
+        return (
+            dense_ids is self.dense_ids
+            and ids.shape == self.ids.shape
+            and rgba.shape == self.rgba.shape
+            and bool(np.array_equal(ids, self.ids))
+            and bool(np.array_equal(rgba, self.rgba))
+        )
 
 
 def _prepare_steps(
@@ -1397,8 +1447,13 @@ def _prepare_steps(
     build_pyramid: bool,
     cancel: threading.Event | None = None,
     reduction: tuple[int, str | None] = (1, None),
+    colors: Any = None,
 ) -> Any:
-    """Generator of :func:`prepare_puzzle_volume`: yields ``(stage, fraction)`` after each step."""
+    """Generator of :func:`prepare_puzzle_volume`: yields ``(stage, fraction)`` after each step.
+
+    ``colors``: None, or ``colors(dense_ids)`` -> ``(segment ids, rgba)`` or None, the colours
+    the view will get; their table and the node's block data are then made here too.
+    """
     factor, reason = reduction
     dense = _dense_level0(data, factor)
     yield "dense index", 1 / 3
@@ -1409,7 +1464,13 @@ def _prepare_steps(
     if cancel is not None and cancel.is_set():
         return PreparedVolume(data, dense, None, None, factor, reason)
     levels = pyramid.levels if pyramid is not None else None
-    return PreparedVolume(data, dense, pyramid, prepare_geometry(dense.index, levels), factor, reason)
+    parsed = colors(dense.ids) if colors is not None else None
+    colored = None
+    if parsed is not None:
+        ids, rgba = parsed
+        colored = _Colored(dense.ids, ids, rgba, _table_from(dense.ids, ids, rgba))
+    geometry = prepare_geometry(dense.index, levels, colors=None if colored is None else colored.table)
+    return PreparedVolume(data, dense, pyramid, geometry, factor, reason, colored)
 
 
 def prepare_puzzle_volume(
@@ -1418,6 +1479,7 @@ def prepare_puzzle_volume(
     build_pyramid: bool = True,
     progress: Any = None,
     reduction: tuple[int, str | None] = (1, None),
+    colors: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> PreparedVolume:
     """The heavy part of :func:`add_puzzle_volume`, for a worker thread (no napari, no GL).
 
@@ -1427,8 +1489,11 @@ def prepare_puzzle_volume(
     in the main thread. ``reduction``: ``(factor, reason)``, level 0 reduced ``factor``
     times to fit the GPU (ask in the main thread with
     :func:`~napari_volume_puzzle.render.gpu.reduction_factor`); default full resolution.
+    ``colors``: validated ``(segment ids, rgba)`` the view will show; the colour table and
+    the node's block data for them are then made here too.
     """
-    gen = _prepare_steps(data, build_pyramid, reduction=reduction)
+    given = None if colors is None else (lambda dense_ids: colors)
+    gen = _prepare_steps(data, build_pyramid, reduction=reduction, colors=given)
     try:
         while True:
             stage, fraction = next(gen)
@@ -1484,6 +1549,7 @@ def add_prepared_puzzle_volume(
         pyramid=prepared.pyramid,
         prepared=prepared.geometry,
         reduction=(prepared.factor, prepared.reason),
+        colored=prepared.colors,
     )
 
 

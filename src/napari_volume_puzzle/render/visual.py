@@ -43,6 +43,7 @@ __all__ = [
     "SHADINGS",
     "LabelVolume",
     "LabelVolumeVisual",
+    "PreparedColors",
     "PreparedGeometry",
     "levels_in_view",
     "prepare_geometry",
@@ -57,6 +58,33 @@ SKIP_MIN_EMPTY_FRACTION: float = 0.05
 #: block runs switched on by colours (not geometry) are switched off again below this
 #: fraction of invisible blocks
 SKIP_OFF_INVISIBLE_FRACTION: float = 0.01
+
+
+@dataclass(frozen=True)
+class PreparedColors:
+    """The block textures of one colour table, made with the geometry (see :func:`prepare_geometry`).
+
+    Attributes
+    ----------
+    source : np.ndarray
+        The colour table given (``set_data`` uses the rest only with this very array).
+    table : np.ndarray
+        ``source`` validated (:func:`._textures.check_colors`).
+    block_vis, run_levels, columns, context : np.ndarray
+        :func:`._textures.block_visibility`, the run levels of
+        :func:`._textures.block_run_levels`, :func:`._textures.invisible_column_runs` and
+        :func:`._textures.block_context` (for ``context_alpha``) of ``table``.
+    context_alpha : float
+        The faint limit ``context`` was made for.
+    """
+
+    source: np.ndarray
+    table: np.ndarray
+    block_vis: np.ndarray
+    run_levels: np.ndarray
+    columns: np.ndarray
+    context: np.ndarray
+    context_alpha: float
 
 
 @dataclass(frozen=True)
@@ -88,6 +116,8 @@ class PreparedGeometry:
         uploads as many, packs them again.
     max_gpu_levels : int
         How many levels the packed images are for.
+    colors : PreparedColors or None
+        The block textures of the colour table given, if one was.
     """
 
     index: np.ndarray
@@ -99,6 +129,7 @@ class PreparedGeometry:
     packed_levels: tuple[tx.PackedLevel, ...] = ()
     levels_checked: tuple[tuple[np.ndarray, np.ndarray, int], ...] = ()
     max_gpu_levels: int = 0
+    colors: PreparedColors | None = None
 
     @property
     def level_ids(self) -> tuple[np.ndarray, ...]:
@@ -106,10 +137,17 @@ class PreparedGeometry:
         return tuple(ids for ids, _, _ in self.levels_checked[: self.max_gpu_levels])
 
 
-def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int = 3) -> PreparedGeometry:
+def prepare_geometry(
+    index: np.ndarray,
+    levels: Any = None,
+    max_gpu_levels: int = 3,
+    colors: np.ndarray | None = None,
+    context_alpha: float = tx.CONTEXT_ALPHA,
+) -> PreparedGeometry:
     """Everything :meth:`LabelVolumeVisual.set_data` computes from the index (and from
-    the coarse ``levels`` it will be given, packed for a visual of ``max_gpu_levels``),
-    without GL.
+    the coarse ``levels`` it will be given, packed for a visual of ``max_gpu_levels``,
+    and from the colour table ``colors`` it will be given, for a visual of
+    ``context_alpha``), without GL.
 
     Safe in a worker thread (the numba kernels release the GIL and take
     :func:`napari_volume_puzzle._numba.parallel_section`); pass the result as
@@ -127,16 +165,31 @@ def prepare_geometry(index: np.ndarray, levels: Any = None, max_gpu_levels: int 
     checked_all = tx.check_levels(levels, index.shape, n_ids)
     checked = checked_all[:max_gpu_levels]
     packed_levels = _pack_levels(checked, n_ids)
+    uniform_levels = tx.uniform_run_levels(blocks.uniform)
+    prepared_colors = None
+    if colors is not None:
+        table = tx.check_colors(colors, n_ids, "colors")
+        vis = tx.block_visibility(blocks, table)
+        prepared_colors = PreparedColors(
+            source=colors,
+            table=table,
+            block_vis=vis,
+            run_levels=tx.block_run_levels(vis, blocks.uniform, uniform_levels),
+            columns=tx.invisible_column_runs(vis),
+            context=tx.block_context(blocks, table, context_alpha),
+            context_alpha=float(context_alpha),
+        )
     return PreparedGeometry(
         index=index,
         n_ids=n_ids,
         packed=tx.pack_ids(index, n_ids),
         blocks=blocks,
-        uniform_levels=tx.uniform_run_levels(blocks.uniform),
+        uniform_levels=uniform_levels,
         block_rgb=tx.pack_rgb8(blocks.uniform),
         packed_levels=tuple(packed_levels),
         levels_checked=tuple(checked_all),
         max_gpu_levels=int(max_gpu_levels),
+        colors=prepared_colors,
     )
 
 
@@ -652,7 +705,12 @@ class LabelVolumeVisual(Visual):
             index, n_ids = prepared.index, prepared.n_ids
         validated = _validated_before(levels, prepared)
         checked = list(prepared.levels_checked) if validated else tx.check_levels(levels, index.shape, n_ids)
-        if colors is not None:
+        pre = prepared.colors
+        if pre is not None and not (colors is pre.source and pre.context_alpha == self._context_alpha):
+            pre = None  # made for another table (or faint limit): computed here
+        if pre is not None:
+            table = pre.table
+        elif colors is not None:
             table = tx.check_colors(colors, n_ids, "colors")
         elif self._table is None or self._table_rows < n_ids + 1:
             raise ValueError(
@@ -708,7 +766,7 @@ class LabelVolumeVisual(Visual):
             self._set_voxel_factor(vfactor)
             for view in list(self._vshare.views):  # the transforms are set once per view
                 self._prepare_transforms(view)
-        self._upload_table(table)
+        self._upload_table(table, pre)
         self.update()
 
     def _set_voxel_factor(self, factor: int) -> None:
@@ -741,7 +799,7 @@ class LabelVolumeVisual(Visual):
         self._upload_table(tx.check_colors(colors, self._n_ids, "colors"))
         self.update()
 
-    def _upload_table(self, table: np.ndarray) -> None:
+    def _upload_table(self, table: np.ndarray, pre: PreparedColors | None = None) -> None:
         img = tx.table_image(table)
         self._table_tex.set_data(img)
         self.shared_program["u_table_size"] = (float(img.shape[1]), float(img.shape[0]))
@@ -751,11 +809,13 @@ class LabelVolumeVisual(Visual):
         blocks, block_rgba, uniform_levels = self._blocks, self._block_rgba, self._uniform_levels
         # set_data (run by __init__) computes all three before any table is uploaded
         assert blocks is not None and block_rgba is not None and uniform_levels is not None
-        vis = tx.block_visibility(blocks, table)
+        vis = pre.block_vis if pre is not None else tx.block_visibility(blocks, table)
         if self._block_vis is None or not np.array_equal(vis, self._block_vis):
-            block_rgba[..., 3] = tx.block_run_levels(vis, blocks.uniform, uniform_levels)
+            block_rgba[..., 3] = (
+                pre.run_levels if pre is not None else tx.block_run_levels(vis, blocks.uniform, uniform_levels)
+            )
             self._block_tex.set_data(block_rgba)
-            self._column_tex.set_data(tx.invisible_column_runs(vis))
+            self._column_tex.set_data(pre.columns if pre is not None else tx.invisible_column_runs(vis))
             self._block_vis = vis
             # volumes without geometric runs: the block tests pay only while enough
             # blocks are invisible (hysteresis: on at 5 %, off below 1 %, so that
@@ -766,12 +826,14 @@ class LabelVolumeVisual(Visual):
                 if want != self._skip_empty:
                     self._skip_empty = want
                     self._update_shader()
-        self._upload_context(table)
+        self._upload_context(table, None if pre is None else pre.context)
 
-    def _upload_context(self, table: np.ndarray) -> None:
-        """Faint context (``_textures.block_context``): upload its image when it changed."""
+    def _upload_context(self, table: np.ndarray, ctx: np.ndarray | None = None) -> None:
+        """Faint context (``_textures.block_context``, or ``ctx`` made before): upload its
+        image when it changed."""
         assert self._blocks is not None
-        ctx = tx.block_context(self._blocks, table, self._context_alpha, self._context_scratch)
+        if ctx is None:
+            ctx = tx.block_context(self._blocks, table, self._context_alpha, self._context_scratch)
         faint = bool(ctx[..., 3].any())
         # with no faint block now nor before, the texture is not sampled: nothing to upload
         if (faint or self._context_any) and (self._context is None or not np.array_equal(ctx, self._context)):
