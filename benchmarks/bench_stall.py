@@ -13,6 +13,9 @@ label layer, in 3D:
   renderer" box (ticked by default: the bench unticks it first);
 * ``colours``: ``PuzzleVolume.set_colors`` of the widget's view, a third of the segments
   made invisible (the block textures change: a peak opacity dragged to 0);
+* ``measure done`` / ``run done``: the dock widget measures the segments, then runs the
+  automatic transfer function (its default parameters), each in a worker, the view shown,
+  until the table is in / the colours are applied;
 * ``paint``: a 9^3 brush written into the hidden user layer (``data_setitem``), until the
   view shows the rebuilt geometry;
 * ``remove``: ``PuzzleVolume.remove()`` of a shown view.
@@ -235,6 +238,16 @@ def run(quick: bool, repeats: int, res: Results) -> None:
             ),
         )
         view = widget._puzzle
+
+        # the dock widget's own work, the view shown: measuring the segments (worker), then a
+        # Run of the automatic transfer function (PCA, worker) until its colours are applied
+        record(
+            "measure done",
+            measure(meter, canvas, widget.measure, lambda: not widget.busy and widget._table is not None),
+        )
+        applied = []
+        widget.colors_applied.connect(lambda: applied.append(1))
+        record("run done", measure(meter, canvas, widget.run, lambda: not widget.busy and bool(applied)))
         ids = view.segment_ids
         rng = np.random.default_rng(rep)
         rgba = rng.random((ids.size, 4)).astype(np.float32)

@@ -888,6 +888,24 @@ def test_block_data_of_the_colours_is_made_in_the_worker(shown_viewer, qtbot, mo
     assert on_main and all(main for _, main in on_main)
 
 
+def test_context_alpha_reaches_the_node(shown_viewer):
+    """Faint context is on by default for a highlight and the view's setting turns it off."""
+    import napari_volume_puzzle as vp
+
+    viewer = shown_viewer
+    layer = _add(viewer, _boxes(SPARSE))
+    faint = (0.0, 1.0, 0.0, 0.02)
+    pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE, np.array([RED, faint, faint], np.float32)))
+    canvas_pixels(viewer)
+    node = _vispy_node(viewer, pv.layer)
+    assert pv.context_alpha == node.context_alpha == 0.05 and node._shader_key[5]
+    pv.context_alpha = 0.0
+    canvas_pixels(viewer)
+    assert pv.layer.puzzle_context_alpha == node.context_alpha == 0.0 and not node._shader_key[5]
+    with pytest.raises(ValueError, match="context_alpha"):
+        pv.context_alpha = -1
+
+
 def test_prepared_geometry_is_what_set_data_packs():
     from napari_volume_puzzle.render import _textures as tx
     from napari_volume_puzzle.render.mixture import dense_index

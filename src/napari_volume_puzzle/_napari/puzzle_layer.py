@@ -50,6 +50,7 @@ from napari.utils.events import Event
 from .. import _validate as v
 from ..render import gpu
 from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, SHADINGS, length_scale
+from ..render._textures import CONTEXT_ALPHA
 from ..render.mixture import (
     DenseLabels,
     MixturePyramid,
@@ -255,6 +256,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         puzzle_opacity_unit: str | float = "voxel",
         puzzle_shading: str = "none",
         puzzle_outline: bool = False,
+        puzzle_context_alpha: float = CONTEXT_ALPHA,
         build_pyramid: bool = True,
         puzzle_pyramid: MixturePyramid | DenseLabels | None = None,
         puzzle_prepared: PreparedGeometry | None = None,
@@ -281,6 +283,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_opacity_unit = _check_opacity_unit(puzzle_opacity_unit)
         self._pz_shading = v.as_choice(puzzle_shading, "puzzle_shading", SHADINGS)
         self._pz_outline = _check_outline(puzzle_outline, "puzzle_outline")
+        self._pz_context_alpha = v.as_float(puzzle_context_alpha, "puzzle_context_alpha", low=0.0, high=1.0)
         self._pz_build_pyramid = bool(build_pyramid)
         # the CPU side of the current build, held only until the node has uploaded it
         # (host memory: the GPU copy is the one drawn; see puzzle_dense)
@@ -390,6 +393,18 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
     @puzzle_outline.setter
     def puzzle_outline(self, value: bool) -> None:
         self._pz_outline = _check_outline(value, "puzzle_outline")
+        self.events.custom_3d()
+
+    @property
+    def puzzle_context_alpha(self) -> float:
+        """Alpha at or below which segments are faint context, drawn in cubes while some
+        segment is brighter (translucent mode; 0: off; see
+        :attr:`~napari_volume_puzzle.render.visual.LabelVolumeVisual.context_alpha`)."""
+        return self._pz_context_alpha
+
+    @puzzle_context_alpha.setter
+    def puzzle_context_alpha(self, value: float) -> None:
+        self._pz_context_alpha = v.as_float(value, "puzzle_context_alpha", low=0.0, high=1.0)
         self.events.custom_3d()
 
     def _pz_length_scale(self) -> tuple[float, float, float]:
@@ -683,6 +698,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
                 shading=self._pz_shading,
                 outline=self._pz_outline,
                 voxel_factor=self._pz_factor,
+                context_alpha=self._pz_context_alpha,
             )
             logger.info("label volume node for %s: %.3f s", index.shape, time.perf_counter() - t0)
             return _NodeState(node, self._pz_geometry, self._pz_table_gen)
@@ -707,6 +723,8 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
             node.shading = self._pz_shading
         if node.outline != self._pz_outline:
             node.outline = self._pz_outline
+        if node.context_alpha != self._pz_context_alpha:
+            node.context_alpha = self._pz_context_alpha
         if node.length_scale != self._pz_length_scale():
             node.length_scale = self._pz_length_scale()
         if node.level != self._pz_level:
@@ -861,6 +879,17 @@ class PuzzleVolume:
         outline = _check_outline(value)
         if isinstance(self._layer, PuzzleLabels):
             self._layer.puzzle_outline = outline
+
+    @property
+    def context_alpha(self) -> float:
+        """Faint-context limit of the view (see :attr:`PuzzleLabels.puzzle_context_alpha`)."""
+        return self._layer.puzzle_context_alpha if isinstance(self._layer, PuzzleLabels) else 0.0
+
+    @context_alpha.setter
+    def context_alpha(self, value: float) -> None:
+        alpha = v.as_float(value, "context_alpha", low=0.0, high=1.0)
+        if isinstance(self._layer, PuzzleLabels):
+            self._layer.puzzle_context_alpha = alpha
 
     @property
     def opacity_unit(self) -> str | float:
