@@ -13,9 +13,10 @@ label layer, in 3D:
   renderer" box (ticked by default: the bench unticks it first);
 * ``colours``: ``PuzzleVolume.set_colors`` of the widget's view, a third of the segments
   made invisible (the block textures change: a peak opacity dragged to 0);
-* ``measure done`` / ``run done``: the dock widget measures the segments, then runs the
-  automatic transfer function (its default parameters), each in a worker, the view shown,
-  until the table is in / the colours are applied;
+* ``measure done`` / ``run done`` / ``widget off after a Run`` (once, at the end): the
+  dock widget measures the segments, then runs the automatic transfer function (its
+  default parameters), each in a worker, the view shown, until the table is in / the
+  colours are applied; then the box is unticked (the user's layer gets the colours);
 * ``paint``: a 9^3 brush written into the hidden user layer (``data_setitem``), until the
   view shows the rebuilt geometry;
 * ``remove``: ``PuzzleVolume.remove()`` of a shown view.
@@ -155,7 +156,7 @@ def _volume(quick: bool) -> tuple[np.ndarray, str]:
     return labels, f"{'x'.join(map(str, labels.shape))} connectomics, {len(np.unique(labels)) - 1} segments"
 
 
-def run(quick: bool, repeats: int, res: Results) -> None:
+def run(quick: bool, repeats: int, res: Results) -> tuple[Any, Any]:
     import napari
 
     from napari_volume_puzzle._napari import _private
@@ -238,16 +239,6 @@ def run(quick: bool, repeats: int, res: Results) -> None:
             ),
         )
         view = widget._puzzle
-
-        # the dock widget's own work, the view shown: measuring the segments (worker), then a
-        # Run of the automatic transfer function (PCA, worker) until its colours are applied
-        record(
-            "measure done",
-            measure(meter, canvas, widget.measure, lambda: not widget.busy and widget._table is not None),
-        )
-        applied = []
-        widget.colors_applied.connect(lambda: applied.append(1))
-        record("run done", measure(meter, canvas, widget.run, lambda: not widget.busy and bool(applied)))
         ids = view.segment_ids
         rng = np.random.default_rng(rep)
         rgba = rng.random((ids.size, 4)).astype(np.float32)
@@ -269,6 +260,34 @@ def run(quick: bool, repeats: int, res: Results) -> None:
             "widget off",
             measure(meter, canvas, lambda: widget.renderer_check.setChecked(False), lambda: widget._puzzle is None),
         )
+
+    # once, last: the dock widget's own work with the view shown (measuring the segments,
+    # then a Run of the automatic transfer function, each in a worker, until the table is
+    # in / the colours are applied), and unticking after that Run, which gives the user's
+    # layer the colours (ids above 65535: napari's DirectLabelColormap, converted in the
+    # main thread). Last because napari 0.9 under llvmpipe segfaults in a later draw once a
+    # layer is added and removed after that (seen with this 512^3 volume, also without the
+    # plugin: not at 256^3 or with 100 colours); the results are written before closing.
+    print("once: the widget's measure and Run, then unticking", flush=True)
+    record(
+        "widget on",
+        measure(
+            meter,
+            canvas,
+            lambda: widget.renderer_check.setChecked(True),
+            lambda: not widget.busy and widget._puzzle is not None,
+        ),
+    )
+    record(
+        "measure done", measure(meter, canvas, widget.measure, lambda: not widget.busy and widget._table is not None)
+    )
+    applied: list[int] = []
+    widget.colors_applied.connect(lambda: applied.append(1))
+    record("run done", measure(meter, canvas, widget.run, lambda: not widget.busy and bool(applied)))
+    record(
+        "widget off after a Run",
+        measure(meter, canvas, lambda: widget.renderer_check.setChecked(False), lambda: widget._puzzle is None),
+    )
     for name, figs in figures.items():
         med = {k: statistics.median(f[k] for f in figs) for k in figs[0]}
         res.add(
@@ -280,8 +299,7 @@ def run(quick: bool, repeats: int, res: Results) -> None:
             total_s=med["total"],
             all_gaps_s=[f["gap"] for f in figs],
         )
-    widget.close()
-    viewer.close()
+    return viewer, widget
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -292,8 +310,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     res = Results("bench_stall", extra_packages=("napari", "vispy"))
-    run(args.quick, args.repeats, res)
+    viewer, widget = run(args.quick, args.repeats, res)
     res.write(args)
+    widget.close()
+    viewer.close()
 
 
 if __name__ == "__main__":
