@@ -992,3 +992,29 @@ def test_the_unit_of_a_layer_is_its_scale_unit():
     assert _layer_unit(Labels(data), 3) is None
     assert _layer_unit(Labels(data, units=("s", "nm", "nm")), 3) is None
     assert _layer_unit(Labels(data, units=("s", "nm", "nm")), 2) == "nm"
+
+
+def test_preparation_rows_keep_their_combos_across_runs(qtbot):
+    """Showing the same attributes again (a second Run) keeps each row's combos and sets
+    their choices without emitting; other attributes get new combos; a pick still emits."""
+    from qtpy.QtWidgets import QComboBox
+
+    from napari_volume_puzzle._napari.widget._prep import COLUMNS, PreparationRow, PreparationView
+
+    view = PreparationView(["auto", "none", "log"], ["auto", None, "robust"])
+    qtbot.addWidget(view)
+    picked = []
+    view.transform_chosen.connect(lambda name, kind: picked.append((name, kind)))
+    col = COLUMNS.index("Transform")
+    view.show_rows([PreparationRow("a", "auto", scale_choice="auto"), PreparationRow("b", "log")], "first")
+    combo_a = view.table.cellWidget(0, col)
+    assert isinstance(combo_a, QComboBox) and combo_a.currentText() == "auto"
+    view.show_rows([PreparationRow("a", "none", True, "x", scale_choice="robust"), PreparationRow("b", None)], "again")
+    assert view.table.cellWidget(0, col) is combo_a and combo_a.currentText() == "none" and picked == []
+    assert view.cell("a", "Scale as") == "robust" and view.cell("a", "Used") == "yes"
+    assert view.table.cellWidget(1, col) is None and view.cell("b", "Transform") == "-"
+    view.show_rows([PreparationRow("c", "log")], "other")
+    assert view.table.rowCount() == 1 and view.table.cellWidget(0, col) is not combo_a
+    assert view.cell("c", "Transform") == "log"
+    view.table.cellWidget(0, col).setCurrentText("none")
+    assert picked == [("c", "none")]

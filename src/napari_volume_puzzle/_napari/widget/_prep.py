@@ -145,14 +145,38 @@ class PreparationView(QWidget):
         self.note.setText(note)
         self.note.setStyleSheet("color: #f0c674;" if warn and note else "")
         t = self.table
+        # one layout pass for the whole fill (the header sizes columns to their contents),
+        # and the combos of a row that keeps its attribute and options are kept: a Run
+        # that shows the same attributes again changes texts and choices only
+        t.setUpdatesEnabled(False)
+        header = t.horizontalHeader()
+        modes = []
+        if header is not None:
+            modes = [header.sectionResizeMode(c) for c in range(len(COLUMNS))]
+            for c in range(len(COLUMNS)):
+                header.setSectionResizeMode(c, QHeaderView.ResizeMode.Fixed)
+        try:
+            self._fill(rows)
+        finally:
+            if header is not None:
+                for c, mode in enumerate(modes):
+                    header.setSectionResizeMode(c, mode)
+            t.setUpdatesEnabled(True)
+
+    def _fill(self, rows: Sequence[PreparationRow]) -> None:
+        t = self.table
         t.setRowCount(len(rows))
         for r, row in enumerate(rows):
             used = "" if row.used is None else ("yes" if row.used else "no")
             texts = (row.name, used, "", row.formula, "", row.scaling, row.reason)
             for c, text in enumerate(texts):
-                item = QTableWidgetItem(text)
+                item = t.item(r, c)
+                if item is None:
+                    item = QTableWidgetItem(text)
+                    t.setItem(r, c, item)
+                else:
+                    item.setText(text)
                 item.setToolTip(row.reason)
-                t.setItem(r, c, item)
             choices = (
                 ("transform", row.choice, self._transforms, self.transform_chosen, "auto: log/asinh of a heavy tail"),
                 (
@@ -169,10 +193,21 @@ class PreparationView(QWidget):
                     t.removeCellWidget(r, c)
                     t.item(r, c).setText("-")  # type: ignore[union-attr]
                     continue
+                tip = f"{kind} of {row.name} ({hint})"
+                old = t.cellWidget(r, c)
+                if (
+                    isinstance(old, QComboBox)
+                    and old.toolTip() == tip
+                    and [old.itemText(i) for i in range(old.count())] == list(options)
+                ):
+                    old.blockSignals(True)  # the row's attribute and options: only the choice
+                    old.setCurrentText(chosen)
+                    old.blockSignals(False)
+                    continue
                 combo = QComboBox()
                 combo.addItems(options)
                 combo.setCurrentText(chosen)
-                combo.setToolTip(f"{kind} of {row.name} ({hint})")
+                combo.setToolTip(tip)
                 combo.currentTextChanged.connect(lambda value, name=row.name, sig=signal: sig.emit(name, value))
                 t.setCellWidget(r, c, combo)
 
