@@ -994,27 +994,40 @@ def test_the_unit_of_a_layer_is_its_scale_unit():
     assert _layer_unit(Labels(data, units=("s", "nm", "nm")), 2) == "nm"
 
 
-def test_preparation_rows_keep_their_combos_across_runs(qtbot):
-    """Showing the same attributes again (a second Run) keeps each row's combos and sets
-    their choices without emitting; other attributes get new combos; a pick still emits."""
+def test_preparation_choices_are_cells_with_a_combo_on_click(qtbot):
+    """The choices are text cells (no combo widget per row: a Run's result shows fast); a
+    combo opens on a cell, and a pick in it writes the cell and emits; showing rows again
+    sets the choices without emitting."""
     from qtpy.QtWidgets import QComboBox
 
     from napari_volume_puzzle._napari.widget._prep import COLUMNS, PreparationRow, PreparationView
 
     view = PreparationView(["auto", "none", "log"], ["auto", None, "robust"])
     qtbot.addWidget(view)
+    view.show()
     picked = []
-    view.transform_chosen.connect(lambda name, kind: picked.append((name, kind)))
+    view.transform_chosen.connect(lambda name, kind: picked.append(("t", name, kind)))
+    view.scaling_chosen.connect(lambda name, kind: picked.append(("s", name, kind)))
     col = COLUMNS.index("Transform")
     view.show_rows([PreparationRow("a", "auto", scale_choice="auto"), PreparationRow("b", "log")], "first")
-    combo_a = view.table.cellWidget(0, col)
-    assert isinstance(combo_a, QComboBox) and combo_a.currentText() == "auto"
+    assert view.table.findChildren(QComboBox) == []  # none until a cell is opened
+    assert view.cell("a", "Transform") == "auto" and view.cell("b", "Scale as") == "-"
     view.show_rows([PreparationRow("a", "none", True, "x", scale_choice="robust"), PreparationRow("b", None)], "again")
-    assert view.table.cellWidget(0, col) is combo_a and combo_a.currentText() == "none" and picked == []
-    assert view.cell("a", "Scale as") == "robust" and view.cell("a", "Used") == "yes"
-    assert view.table.cellWidget(1, col) is None and view.cell("b", "Transform") == "-"
+    assert view.cell("a", "Transform") == "none" and view.cell("a", "Scale as") == "robust" and picked == []
+    assert view.cell("a", "Used") == "yes" and view.cell("b", "Transform") == "-"
+    assert view.transform_combo("b") is None  # categorical: nothing to choose
+    # a click on the cell opens the combo (the view's edit triggers), a pick emits
+    item = view.table.item(0, col)
+    view.table.setCurrentItem(item)
+    view.table.editItem(item)
+    qtbot.waitUntil(lambda: bool(view.table.findChildren(QComboBox)), timeout=2000)
+    editor = view.table.findChildren(QComboBox)[0]
+    assert editor.currentText() == "none" and picked == []
+    editor.setCurrentText("log")
+    assert picked == [("t", "a", "log")] and view.cell("a", "Transform") == "log"
+    combo = view.scaling_combo("a")
+    assert isinstance(combo, QComboBox) and combo.currentText() == "robust"
+    combo.setCurrentText("none")
+    assert picked[-1] == ("s", "a", "none") and view.cell("a", "Scale as") == "none"
     view.show_rows([PreparationRow("c", "log")], "other")
-    assert view.table.rowCount() == 1 and view.table.cellWidget(0, col) is not combo_a
-    assert view.cell("c", "Transform") == "log"
-    view.table.cellWidget(0, col).setCurrentText("none")
-    assert picked == [("c", "none")]
+    assert view.table.rowCount() == 1 and view.cell("c", "Transform") == "log" and len(picked) == 2

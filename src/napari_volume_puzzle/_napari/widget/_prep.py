@@ -4,19 +4,25 @@ Each row shows what :func:`~napari_volume_puzzle.data.prepare.prepare_attributes
 (used or not, the transform formula as applied to ``x``, the scaling, and why: the reason is a column and
 every cell's tooltip) and offers a transform and a scaling choice per numeric attribute,
 which the widget turns into ``AutoParams.transforms`` and ``AutoParams.scalings``.
+
+The choices are text cells that open a combo box when clicked (an item delegate): a combo
+widget in every row cost napari's style sheet about 3 ms each, 100 ms for a table of 25
+attributes each time a Run showed its result.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
-from qtpy.QtCore import Signal
+from qtpy.QtCore import Qt, Signal
 from qtpy.QtWidgets import (
     QAbstractItemView,
     QComboBox,
     QHeaderView,
     QLabel,
+    QStyledItemDelegate,
     QTableWidget,
     QTableWidgetItem,
     QVBoxLayout,
@@ -32,6 +38,8 @@ COLUMNS: tuple[str, ...] = ("Attribute", "Used", "Transform", "Formula", "Scale 
 
 #: column of each choice combo, by kind
 _CHOICE_COLUMN = {"transform": 2, "scaling": 4}
+_KIND_OF_COLUMN = {c: kind for kind, c in _CHOICE_COLUMN.items()}
+_HINTS = {"transform": "auto: log/asinh of a heavy tail", "scaling": "auto: robust where outliers dominate"}
 
 
 @dataclass(frozen=True)
@@ -96,6 +104,33 @@ def rows_pending(
     ]
 
 
+class _ChoiceDelegate(QStyledItemDelegate):
+    """A combo box over the options of its column, opened on a choice cell; a pick is
+    written to the cell and reported to the view at once."""
+
+    def __init__(self, view: PreparationView) -> None:
+        super().__init__(view.table)
+        self._view = view
+
+    def createEditor(self, parent: Any, option: Any, index: Any) -> QComboBox:
+        combo = QComboBox(parent)
+        combo.addItems(self._view._options_of(index.column()))
+        combo.setToolTip(str(index.data(Qt.ItemDataRole.ToolTipRole) or ""))
+        combo.currentTextChanged.connect(lambda _text, c=combo: self.commitData.emit(c))
+        return combo
+
+    def setEditorData(self, editor: Any, index: Any) -> None:
+        editor.blockSignals(True)  # showing the cell's value is not a pick
+        editor.setCurrentText(str(index.data() or ""))
+        editor.blockSignals(False)
+
+    def setModelData(self, editor: Any, model: Any, index: Any) -> None:
+        value = editor.currentText()
+        if value and value != index.data():
+            model.setData(index, value)
+            self._view._picked(index.row(), index.column(), value)
+
+
 class PreparationView(QWidget):
     """A title, a note line and the table of :class:`PreparationRow`.
 
@@ -122,7 +157,11 @@ class PreparationView(QWidget):
         vheader = self.table.verticalHeader()
         if vheader is not None:
             vheader.setVisible(False)
-        self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
+        # only the choice cells are editable (their items' flags): a click opens the combo
+        self.table.setEditTriggers(QAbstractItemView.EditTrigger.AllEditTriggers)
+        self._delegate = _ChoiceDelegate(self)
+        for c in _CHOICE_COLUMN.values():
+            self.table.setItemDelegateForColumn(c, self._delegate)
         self.table.setSelectionMode(QAbstractItemView.SelectionMode.NoSelection)
         self.table.setWordWrap(False)
         header = self.table.horizontalHeader()
@@ -165,51 +204,39 @@ class PreparationView(QWidget):
 
     def _fill(self, rows: Sequence[PreparationRow]) -> None:
         t = self.table
+        for r in range(t.rowCount()):  # an open combo shows another row's choice after this
+            for c in _CHOICE_COLUMN.values():
+                item = t.item(r, c)
+                if item is not None and t.isPersistentEditorOpen(item):
+                    t.closePersistentEditor(item)
         t.setRowCount(len(rows))
         for r, row in enumerate(rows):
             used = "" if row.used is None else ("yes" if row.used else "no")
-            texts = (row.name, used, "", row.formula, "", row.scaling, row.reason)
+            texts = (row.name, used, row.choice, row.formula, row.scale_choice, row.scaling, row.reason)
             for c, text in enumerate(texts):
+                kind = _KIND_OF_COLUMN.get(c)
+                editable = kind is not None and text is not None and bool(self._options_of(c))
                 item = t.item(r, c)
                 if item is None:
-                    item = QTableWidgetItem(text)
+                    item = QTableWidgetItem()
                     t.setItem(r, c, item)
-                else:
-                    item.setText(text)
-                item.setToolTip(row.reason)
-            choices = (
-                ("transform", row.choice, self._transforms, self.transform_chosen, "auto: log/asinh of a heavy tail"),
-                (
-                    "scaling",
-                    row.scale_choice,
-                    self._scalings,
-                    self.scaling_chosen,
-                    "auto: robust where outliers dominate",
-                ),
-            )
-            for kind, chosen, options, signal, hint in choices:
-                c = _CHOICE_COLUMN[kind]
-                if chosen is None or not options:
-                    t.removeCellWidget(r, c)
-                    t.item(r, c).setText("-")  # type: ignore[union-attr]
-                    continue
-                tip = f"{kind} of {row.name} ({hint})"
-                old = t.cellWidget(r, c)
-                if (
-                    isinstance(old, QComboBox)
-                    and old.toolTip() == tip
-                    and [old.itemText(i) for i in range(old.count())] == list(options)
-                ):
-                    old.blockSignals(True)  # the row's attribute and options: only the choice
-                    old.setCurrentText(chosen)
-                    old.blockSignals(False)
-                    continue
-                combo = QComboBox()
-                combo.addItems(options)
-                combo.setCurrentText(chosen)
-                combo.setToolTip(tip)
-                combo.currentTextChanged.connect(lambda value, name=row.name, sig=signal: sig.emit(name, value))
-                t.setCellWidget(r, c, combo)
+                item.setText(text if text is not None else "-" if kind is not None else "")
+                flags = Qt.ItemFlag.ItemIsEnabled | (
+                    Qt.ItemFlag.ItemIsEditable if editable else Qt.ItemFlag.NoItemFlags
+                )
+                item.setFlags(flags)
+                hint = _HINTS.get(kind or "", "")
+                item.setToolTip(f"{kind} of {row.name} ({hint}); click to choose" if editable else row.reason)
+
+    def _options_of(self, column: int) -> list[str]:
+        return self._transforms if _KIND_OF_COLUMN.get(column) == "transform" else self._scalings
+
+    def _picked(self, r: int, column: int, value: str) -> None:
+        """A choice made in the combo of row ``r`` (the delegate wrote it to the cell)."""
+        if not 0 <= r < len(self._rows):
+            return
+        signal = self.transform_chosen if _KIND_OF_COLUMN.get(column) == "transform" else self.scaling_chosen
+        signal.emit(self._rows[r].name, value)
 
     def clear_rows(self, title: str = "Preparation", note: str = "") -> None:
         self.show_rows([], title, note)
@@ -228,20 +255,24 @@ class PreparationView(QWidget):
 
     def cell(self, name: str, column: str) -> str:
         """The text of ``column`` (one of :data:`COLUMNS`) in the row of attribute ``name``
-        (the Transform column: the choice of its combo)."""
-        r, c = self.row_of(name), COLUMNS.index(column)
-        combo = self.table.cellWidget(r, c)
-        if isinstance(combo, QComboBox):
-            return combo.currentText()
-        item = self.table.item(r, c)
+        (the Transform and Scale as columns: the choice)."""
+        item = self.table.item(self.row_of(name), COLUMNS.index(column))
         return "" if item is None else item.text()
 
-    def transform_combo(self, name: str) -> QComboBox | None:
-        """The transform choice of attribute ``name`` (None for a categorical one)."""
-        w = self.table.cellWidget(self.row_of(name), COLUMNS.index("Transform"))
+    def _combo(self, name: str, column: str) -> QComboBox | None:
+        item = self.table.item(self.row_of(name), COLUMNS.index(column))
+        if item is None or not item.flags() & Qt.ItemFlag.ItemIsEditable:
+            return None
+        self.table.openPersistentEditor(item)
+        w = self.table.indexWidget(self.table.indexFromItem(item))
         return w if isinstance(w, QComboBox) else None
 
+    def transform_combo(self, name: str) -> QComboBox | None:
+        """The combo of attribute ``name``'s transform, opened as a click opens it (None
+        for a categorical attribute): a choice in it is the user's."""
+        return self._combo(name, "Transform")
+
     def scaling_combo(self, name: str) -> QComboBox | None:
-        """The scaling choice of attribute ``name`` (None for a categorical one)."""
-        w = self.table.cellWidget(self.row_of(name), COLUMNS.index("Scale as"))
-        return w if isinstance(w, QComboBox) else None
+        """The combo of attribute ``name``'s scaling, opened as a click opens it (None for a
+        categorical attribute)."""
+        return self._combo(name, "Scale as")
