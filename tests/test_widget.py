@@ -37,7 +37,10 @@ def setup(shown_viewer, puzzle, qtbot):
     shown_viewer.window.add_dock_widget(widget, name="Volume Puzzle")
     yield shown_viewer, layer, widget
     qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
-    pd.testing.assert_frame_equal(layer.features, features_before)
+    from napari_volume_puzzle.data.features import without_result_columns
+
+    # a run adds its own prefixed columns after the user's; the user's are as they were
+    pd.testing.assert_frame_equal(without_result_columns(layer.features), features_before)
     np.testing.assert_array_equal(layer.data, data_before)
     assert layer.data.dtype == data_before.dtype
 
@@ -724,7 +727,9 @@ def measured_like(shown_viewer, qtbot):
     shown_viewer.window.add_dock_widget(widget, name="Volume Puzzle")
     yield layer, widget
     qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
-    pd.testing.assert_frame_equal(layer.features, before)
+    from napari_volume_puzzle.data.features import without_result_columns
+
+    pd.testing.assert_frame_equal(without_result_columns(layer.features), before)  # runs add vp_ columns only
     np.testing.assert_array_equal(layer.data, np.arange(1, n + 1, dtype=np.uint16).reshape(3, 10, 10))
     assert dict(layer.metadata) == {}
     widget.close()
@@ -1031,3 +1036,34 @@ def test_preparation_choices_are_cells_with_a_combo_on_click(qtbot):
     assert picked[-1] == ("s", "a", "none") and view.cell("a", "Scale as") == "none"
     view.show_rows([PreparationRow("c", "log")], "other")
     assert view.table.rowCount() == 1 and view.cell("c", "Transform") == "log" and len(picked) == 2
+
+
+def test_a_run_writes_its_results_into_the_layer_features(setup, qtbot):
+    """After a Run the layer's features hold the embedding, peak, valley, sigma and used of
+    each segment (prefix vp_), after the user's columns, row by label id; a re-run replaces
+    them; they never become attributes, and the result stays."""
+    from napari_volume_puzzle.data.features import RESULT_PREFIX
+
+    viewer, layer, widget = setup
+    viewer.layers.selection.active = layer
+    qtbot.waitUntil(lambda: widget._table is not None, timeout=TIMEOUT_MS)
+    user_columns = list(layer.features.columns)
+    attributes = [widget.attribute_list.item(i).text() for i in range(widget.attribute_list.count())]
+    res = run_pca(widget, qtbot)
+    qtbot.wait(50)  # a features event would reload the table at the next turn
+    feats = layer.features
+    ours = [c for c in feats.columns if str(c).startswith(RESULT_PREFIX)]
+    assert list(feats.columns) == user_columns + ours
+    assert ours == [f"{RESULT_PREFIX}{n}" for n in ("x", "y", "peak", "valley", "sigma", "used")]
+    row_of = {int(v): i for i, v in enumerate(feats["index"])} if "index" in feats else None
+    for k in range(0, len(res.segment_ids), 37):  # each checked row against the result
+        sid = int(res.segment_ids[k])
+        row = row_of[sid] if row_of is not None else sid
+        assert feats[f"{RESULT_PREFIX}peak"].iloc[row] == res.peak[k]
+        np.testing.assert_equal(feats[f"{RESULT_PREFIX}sigma"].iloc[row], res.sigma[k])
+        np.testing.assert_equal(feats[f"{RESULT_PREFIX}x"].iloc[row], res.embedding[k, 0])
+    assert widget.result is res
+    assert [widget.attribute_list.item(i).text() for i in range(widget.attribute_list.count())] == attributes
+    run_pca(widget, qtbot, grid_size=48)
+    qtbot.wait(50)
+    assert list(layer.features.columns) == user_columns + ours  # replaced, not added again

@@ -11,7 +11,9 @@
 * :mod:`.synthetic`: the paper's sphere puzzle (a hidden word) and a fibre puzzle, with
   their ground truth and :func:`best_peak_f1`;
 * :mod:`.dense`: dense synthetic segmentations (weighted Voronoi cells with heavy-tailed
-  sizes, fibres, anisotropic voxels, large ids) for rendering and measuring at scale.
+  sizes, fibres, anisotropic voxels, large ids) for rendering and measuring at scale;
+* :mod:`.features`: a run's per-segment results as prefixed columns of a napari layer's
+  ``features`` table.
 
 Nothing here imports Qt, napari or vispy; names load lazily.
 """

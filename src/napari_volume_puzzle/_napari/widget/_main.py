@@ -150,6 +150,9 @@ def _matches_features(table: Any, features: Any) -> bool:
     """
     if features is None or len(features) != len(table):
         return False
+    from ...data.features import without_result_columns
+
+    features = without_result_columns(features)  # a run's own columns are not the table's
     if [str(c) for c in features.columns] != ["index"] + list(table.columns):
         return False
     try:
@@ -222,6 +225,7 @@ class VolumePuzzleWidget(QWidget):
         self._layer_choices: list = []
         self._image_choices: list = []
         self._own_tables: dict[int, tuple[Any, Any]] = {}
+        self._writing_features = False  # the features event of our own result columns
         self._table: Any = None
         self._table_source = ""
         self._result: Any = None
@@ -663,6 +667,8 @@ class VolumePuzzleWidget(QWidget):
     def _on_features_changed(self, event: Any = None) -> None:
         # e.g. the table reader attached a table: it sets features, then metadata, so look
         # again once control returns to the event loop
+        if self._writing_features:
+            return  # the result columns this widget wrote: the attribute table is the same
         layer = self._layer
         if layer is not None:
             self._own_tables.pop(id(layer), None)
@@ -696,7 +702,11 @@ class VolumePuzzleWidget(QWidget):
         features = getattr(layer, "features", None)
         if isinstance(stored, SegmentTable) and _matches_features(stored, features):
             return stored, "layer metadata (table reader)"
-        if features is None or len(features) == 0 or len(features.columns) == 0:
+        if features is not None:
+            from ...data.features import without_result_columns
+
+            features = without_result_columns(features)  # a run's results are no attributes
+        if features is None or len(features) == 0 or len(features.columns) <= ("index" in features.columns):
             return None, ""
         # napari's features need no id column (row i describes label i): not worth a warning
         table = self._with_table_warnings(SegmentTable.from_dataframe, features, row_ids_ok=True)
@@ -1175,11 +1185,40 @@ class VolumePuzzleWidget(QWidget):
             self.tabs.setCurrentIndex(0)
             self.tabs.blockSignals(False)
         self._apply_colors(result.segment_ids, result.rgba)
+        self._write_result_features(layer, result)
         used = int(np.count_nonzero(result.used))
         on = f" on the axes {result.axes[0]} and {result.axes[1]}" if result.params.method == AXES else " projected"
         self._status(f"{result.n_peaks} peaks, {used} of {len(result.segment_ids)} segments{on}")
         self.progress.setValue(100)
         self.result_ready.emit()
+
+    def _write_result_features(self, layer: Any, result: Any) -> None:
+        """The run's per-segment results into ``layer.features`` (prefix ``vp_``: the embedding
+        ``x`` / ``y``, ``peak``, ``valley``, ``sigma``, ``used``), after the user's columns;
+        a re-run replaces them."""
+        from ...data.features import RESULT_PREFIX, merge_result_columns
+
+        columns = {
+            "x": result.embedding[:, 0],
+            "y": result.embedding[:, 1],
+            "peak": result.peak,
+            "valley": result.valley,
+            "sigma": result.sigma,
+            "used": result.used,
+        }
+        try:
+            merged = merge_result_columns(getattr(layer, "features", None), result.segment_ids, columns)
+        except ValueError as exc:
+            self._notify("warning", f"the results were not written to the layer's features: {exc}")
+            return
+        self._writing_features = True
+        try:
+            layer.features = merged
+        except Exception as exc:  # napari refused the table: the result itself stands
+            self._notify("warning", f"the results were not written to the layer's features: {exc}")
+        finally:
+            self._writing_features = False
+        logger.info("wrote %d result columns (%s*) to %r's features", len(columns), RESULT_PREFIX, layer.name)
 
     def _rebuild_peak_editor(self) -> None:
         while self._peak_grid.count():
