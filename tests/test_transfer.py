@@ -35,11 +35,31 @@ def test_gray_colormap_is_the_identity_ramp():
 
 
 def test_named_colormaps_hit_their_control_colours():
-    for name, hexes in COLORMAPS.items():
+    for name, controls in COLORMAPS.items():
         cm = Colormap.make(name)
-        pos = np.linspace(0, 1, len(hexes))
-        expected = np.array([[int(h[k : k + 2], 16) / 255 for k in (1, 3, 5)] for h in hexes])
+        pos = np.linspace(0, 1, len(controls))
+        expected = np.array(
+            [[int(c[k : k + 2], 16) / 255 for k in (1, 3, 5)] if isinstance(c, str) else list(c) for c in controls]
+        )
         np.testing.assert_allclose(cm(pos), expected, atol=1e-12)
+
+
+def test_perceptual_colormaps_are_napari_s_own():
+    """The published maps are whole (256 colours), not a few samples: within 1/255 of
+    napari's own colormaps of the same name everywhere (10 samples were 15/255 off)."""
+    from napari.utils.colormaps import AVAILABLE_COLORMAPS, ensure_colormap
+
+    t = np.linspace(0, 1, 1001)
+    compared = []
+    for name in ("viridis", "magma", "inferno", "plasma", "cividis"):
+        try:
+            theirs = (AVAILABLE_COLORMAPS.get(name) or ensure_colormap(name)).map(t)[:, :3]
+        except (KeyError, ValueError):
+            continue
+        np.testing.assert_allclose(Colormap.make(name)(t), theirs, atol=1 / 255, err_msg=name)
+        assert len(COLORMAPS[name]) == 256
+        compared.append(name)
+    assert {"viridis", "magma", "inferno", "plasma"} <= set(compared)
 
 
 def test_1d_matches_formula(frame):

@@ -171,7 +171,12 @@ def _montage(puzzle, res, truth, args):
                 apply_segment_colors(layer, ids, rgba)
 
         paint(res.segment_ids, res.rgba)
-        panels.append((viewer.screenshot(canvas_only=True, flash=False), f"automatic TF: {res.n_peaks} peaks"))
+        panels.append(
+            (
+                viewer.screenshot(canvas_only=True, flash=False),
+                f"automatic TF: {res.n_peaks} peak{'' if res.n_peaks == 1 else 's'}",
+            )
+        )
         for p in order:
             alphas = np.where(np.arange(res.n_peaks) == p, 1.0, args.background_opacity)
             shown = res.recolor(peak_opacity=alphas)
@@ -467,7 +472,10 @@ def _solve(args: argparse.Namespace) -> int:
     if table_out is not None:
         _timed(steps, f"write {table_out}", _write_table, result_table(res, table), table_out)
     steps.total()
-    print(f"{len(res.segment_ids)} segments, {res.n_peaks} peaks -> {args.output}", flush=True)
+    print(
+        f"{len(res.segment_ids)} segments, {res.n_peaks} peak{'' if res.n_peaks == 1 else 's'} -> {args.output}",
+        flush=True,
+    )
     return 0
 
 

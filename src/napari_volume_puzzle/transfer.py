@@ -42,76 +42,54 @@ __all__ = [
     "transfer_function_from_dict",
 ]
 
-# Named colormaps as evenly spaced control colours (hex), interpolated linearly in RGB.
-# The perceptual maps are sampled at a few points of the published maps (viridis family
-# by van der Walt & Smith, CC0); the interpolation between samples is ours.
-COLORMAPS: dict[str, tuple[str, ...]] = {
-    "viridis": (
-        "#440154",
-        "#482878",
-        "#3e4989",
-        "#31688e",
-        "#26828e",
-        "#1f9e89",
-        "#35b779",
-        "#6ece58",
-        "#b5de2b",
-        "#fde725",
-    ),
-    "magma": (
-        "#000004",
-        "#180f3d",
-        "#440f76",
-        "#721f81",
-        "#9e2f7f",
-        "#cd4071",
-        "#f1605d",
-        "#fd9668",
-        "#feca8d",
-        "#fcfdbf",
-    ),
-    "inferno": (
-        "#000004",
-        "#1b0c41",
-        "#4a0c6b",
-        "#781c6d",
-        "#a52c60",
-        "#cf4446",
-        "#ed6925",
-        "#fb9b06",
-        "#f7d13d",
-        "#fcffa4",
-    ),
-    "plasma": (
-        "#0d0887",
-        "#46039f",
-        "#7201a8",
-        "#9c179e",
-        "#bd3786",
-        "#d8576b",
-        "#ed7953",
-        "#fb9f3a",
-        "#fdca26",
-        "#f0f921",
-    ),
-    "cividis": (
-        "#00224e",
-        "#123570",
-        "#3b496c",
-        "#575d6d",
-        "#707173",
-        "#8a8779",
-        "#a69d75",
-        "#c4b56c",
-        "#e4cf5b",
-        "#fee838",
-    ),
+# Named colormaps as evenly spaced control colours, interpolated linearly in RGB. The
+# published perceptual maps (viridis family by van der Walt & Smith; Moreland's coolwarm as
+# matplotlib has it) are read whole from the ``cmap`` package (256 colours: napari's own
+# viridis to 1e-5) on first use; the ramps are two colours.
+_RAMPS: dict[str, tuple[str, ...]] = {
     "gray": ("#000000", "#ffffff"),
-    "coolwarm": ("#3b4cc0", "#7092f3", "#aac7fd", "#dddddd", "#f7b89c", "#e7745b", "#b40426"),
     "red": ("#000000", "#ff0000"),
     "green": ("#000000", "#00ff00"),
     "blue": ("#000000", "#0000ff"),
 }
+_PUBLISHED: dict[str, str] = {
+    "viridis": "viridis",
+    "magma": "magma",
+    "inferno": "inferno",
+    "plasma": "plasma",
+    "cividis": "cividis",
+    "coolwarm": "matplotlib:coolwarm",
+}
+_ORDER = ("viridis", "magma", "inferno", "plasma", "cividis", "gray", "coolwarm", "red", "green", "blue")
+
+
+class _Colormaps(Mapping[str, tuple]):
+    """Name -> control colours (hex strings or RGB triples in [0, 1])."""
+
+    def __init__(self) -> None:
+        self._published: dict[str, tuple[tuple[float, float, float], ...]] = {}
+
+    def __getitem__(self, name: str) -> tuple:
+        if name in _RAMPS:
+            return _RAMPS[name]
+        if name not in _PUBLISHED:
+            raise KeyError(name)
+        if name not in self._published:
+            import cmap  # lazily: the package's catalogue loads on first use
+
+            lut = np.asarray(cmap.Colormap(_PUBLISHED[name]).lut(256), dtype=np.float64)[:, :3]
+            self._published[name] = tuple((float(r), float(g), float(b)) for r, g, b in lut)
+        return self._published[name]
+
+    def __iter__(self) -> Any:
+        return iter(_ORDER)
+
+    def __len__(self) -> int:
+        return len(_ORDER)
+
+
+#: the named colormaps (see :class:`Colormap`): name -> control colours
+COLORMAPS: Mapping[str, tuple] = _Colormaps()
 
 _NAMED = {
     "black": "#000000",

@@ -1188,7 +1188,8 @@ class VolumePuzzleWidget(QWidget):
         self._write_result_features(layer, result)
         used = int(np.count_nonzero(result.used))
         on = f" on the axes {result.axes[0]} and {result.axes[1]}" if result.params.method == AXES else " projected"
-        self._status(f"{result.n_peaks} peaks, {used} of {len(result.segment_ids)} segments{on}")
+        peaks = f"{result.n_peaks} peak" + ("" if result.n_peaks == 1 else "s")
+        self._status(f"{peaks}, {used} of {len(result.segment_ids)} segments{on}")
         self.progress.setValue(100)
         self.result_ready.emit()
 
@@ -1447,7 +1448,7 @@ class VolumePuzzleWidget(QWidget):
             if tf.n_peaks != self._result.n_peaks:
                 self._notify(
                     "warning",
-                    f"Load transfer function: it has {tf.n_peaks} peaks, the result "
+                    f"Load transfer function: it has {tf.n_peaks} peak{'' if tf.n_peaks == 1 else 's'}, the result "
                     f"{self._result.n_peaks}; extra peaks dropped / missing ones default",
                 )
                 tf = _fit_peaks(tf, self._result.n_peaks)
