@@ -183,6 +183,16 @@ def run(quick: bool, repeats: int, res: Results) -> tuple[Any, Any]:
         )
 
     widget = VolumePuzzleWidget(viewer)
+
+    def tick_on() -> dict[str, float]:
+        """Tick the widget's renderer box; measured until the view is shown."""
+        return measure(
+            meter,
+            canvas,
+            lambda: widget.renderer_check.setChecked(True),
+            lambda: not widget.busy and widget._puzzle is not None,
+        )
+
     widget.renderer_check.setChecked(False)  # ticked by default: the API scenarios come first
     viewer.window.add_dock_widget(widget, name="Volume Puzzle")
     viewer.layers.selection.active = layer
@@ -229,15 +239,7 @@ def run(quick: bool, repeats: int, res: Results) -> tuple[Any, Any]:
         box.pop("pending").handle.remove()
         run_until(lambda: True)
 
-        record(
-            "widget on",
-            measure(
-                meter,
-                canvas,
-                lambda: widget.renderer_check.setChecked(True),
-                lambda: not widget.busy and widget._puzzle is not None,
-            ),
-        )
+        record("widget on", tick_on())
         view = widget._puzzle
         ids = view.segment_ids
         rng = np.random.default_rng(rep)
@@ -269,15 +271,7 @@ def run(quick: bool, repeats: int, res: Results) -> tuple[Any, Any]:
     # layer is added and removed after that (seen with this 512^3 volume, also without the
     # plugin: not at 256^3 or with 100 colours); the results are written before closing.
     print("once: the widget's measure and Run, then unticking", flush=True)
-    record(
-        "widget on",
-        measure(
-            meter,
-            canvas,
-            lambda: widget.renderer_check.setChecked(True),
-            lambda: not widget.busy and widget._puzzle is not None,
-        ),
-    )
+    record("widget on", tick_on())
     record(
         "measure done", measure(meter, canvas, widget.measure, lambda: not widget.busy and widget._table is not None)
     )

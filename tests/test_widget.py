@@ -203,8 +203,9 @@ def test_1d_tab_applies_the_expected_colours(setup):
     expected = TransferFunction1D("attr_2", "magma", [(0, 0), (0.5, 0.5), (1, 1)]).evaluate(table)
     np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)
     # the colour really follows the attribute: the largest value gets magma's last colour
+    # (the published map's last entry, 0.987053 0.991438 0.749504)
     top = int(np.argmax(table.column("attr_2")))
-    np.testing.assert_allclose(layer_rgba(layer, table.ids)[top], [0xFC / 255, 0xFD / 255, 0xBF / 255, 1], atol=1e-6)
+    np.testing.assert_allclose(layer_rgba(layer, table.ids)[top], [0.987053, 0.991438, 0.749504, 1], atol=1e-6)
     assert widget.plot_1d.image is not None
 
 
