@@ -1068,3 +1068,27 @@ def test_a_run_writes_its_results_into_the_layer_features(setup, qtbot):
     run_pca(widget, qtbot, grid_size=48)
     qtbot.wait(50)
     assert list(layer.features.columns) == user_columns + ours  # replaced, not added again
+
+
+def test_plot_markers_and_labels_stay_inside_and_apart():
+    """Markers at the very edges are drawn whole inside the plot area (not under the
+    title, not cut); labels stay on the canvas, below the title and apart."""
+    from napari_volume_puzzle._napari.widget._plot import MARKER_SIZE, Marker, layout_markers
+
+    w, h, top, bottom = 200.0, 160.0, 18.0, 18.0
+    markers = [Marker(0.0, 1.0, text="min 0"), Marker(1.0, 0.0, text="peak 1"), Marker(1.0, 1.0, shape="x")]
+    markers += [Marker(0.5, 0.5, text=f"peak {k}") for k in range(4)]  # four peaks at one spot
+    sizes = [(6.0 * len(m.text) + 2, 12.0) for m in markers]
+    centres, rects = layout_markers(w, h, markers, sizes, top=top, bottom=bottom)
+    s = MARKER_SIZE
+    for x, y in centres:
+        assert s <= x <= w - 1 - s and top + s <= y <= h - bottom - s
+    boxes = [r for r in rects if r is not None]
+    assert rects[2] is None and len(boxes) == 6
+    for x, y, bw, bh in boxes:
+        assert 0 <= x and x + bw <= w and top <= y and y + bh <= h - bottom
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1 :]:
+            apart = a[0] + a[2] <= b[0] or b[0] + b[2] <= a[0] or a[1] + a[3] <= b[1] or b[1] + b[3] <= a[1]
+            assert apart, (a, b)
+    assert rects[1][0] + rects[1][2] <= centres[1][0]  # at the right edge the label goes left

@@ -18,7 +18,7 @@ from qtpy.QtCore import QPointF, QRectF, QSize, Qt
 from qtpy.QtGui import QColor, QImage, QPainter, QPen, QPolygonF
 from qtpy.QtWidgets import QSizePolicy, QWidget
 
-__all__ = ["Line", "Marker", "PlotCanvas", "bar_image", "grid_image", "scatter_image", "to_unit"]
+__all__ = ["Line", "Marker", "PlotCanvas", "bar_image", "grid_image", "layout_markers", "scatter_image", "to_unit"]
 
 BACKGROUND = (24, 24, 28)
 
@@ -168,6 +168,72 @@ def bar_image(
     return np.ascontiguousarray(np.repeat(img, bar, axis=1))
 
 
+#: half-size of a marker in pixels, and the gap between a marker and its label
+MARKER_SIZE = 5.0
+_LABEL_GAP = 2.0
+#: heights of the title band (top) and the axis-label band (bottom), in pixels
+_BAND = 18.0
+
+
+def layout_markers(
+    width: float,
+    height: float,
+    markers: Sequence[Marker],
+    text_size: Sequence[tuple[float, float]],
+    top: float = _BAND,
+    bottom: float = 0.0,
+) -> tuple[list[tuple[float, float]], list[tuple[float, float, float, float] | None]]:
+    """Where each marker and its label go on a ``width x height`` pixel canvas.
+
+    A marker is drawn whole inside the plot area (below the ``top`` band of the title,
+    above the ``bottom`` band of an axis label): its centre is clamped ``MARKER_SIZE``
+    pixels from every edge. Its label (``text_size[i]`` = (w, h) pixels) goes to the
+    right of it, or to the left where it would leave the canvas, inside the plot area,
+    and moves down (then up) past labels placed before it until it overlaps none.
+
+    Returns
+    -------
+    centres : list of (x, y)
+        Pixel centres of the markers, in order.
+    labels : list of (x, y, w, h) or None
+        The label rectangles (top-left corner and size); None for a marker without text.
+    """
+    s = MARKER_SIZE
+    lo_y, hi_y = top + s, max(top + s, height - bottom - s)
+    centres = []
+    labels: list[tuple[float, float, float, float] | None] = []
+    placed: list[tuple[float, float, float, float]] = []
+
+    def overlaps(a: tuple[float, float, float, float]) -> bool:
+        return any(
+            a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3] for b in placed
+        )
+
+    for m, (tw, th) in zip(markers, text_size, strict=True):
+        x = min(max(m.u * (width - 1), s), max(s, width - 1 - s))
+        y = min(max((1 - m.v) * (height - 1), lo_y), hi_y)
+        centres.append((x, y))
+        if not m.text:
+            labels.append(None)
+            continue
+        lx = x + s + _LABEL_GAP
+        if lx + tw > width:
+            lx = max(0.0, x - s - _LABEL_GAP - tw)
+        y_min, y_max = top, max(top, height - bottom - th)
+        base = min(max(y - th / 2, y_min), y_max)
+        rect = (lx, base, tw, th)
+        for k in range(1, 2 * int(height / max(th, 1.0)) + 2):
+            if not overlaps(rect):
+                break
+            step = (k + 1) // 2 * th * (1 if k % 2 else -1)  # down, up, further down, ...
+            ly = base + step
+            if y_min <= ly <= y_max:
+                rect = (lx, ly, tw, th)
+        placed.append(rect)
+        labels.append(rect)
+    return centres, labels
+
+
 @dataclass
 class _Content:
     image: np.ndarray | None = None
@@ -253,9 +319,14 @@ class PlotCanvas(QWidget):
                     continue
                 p.setPen(QPen(QColor.fromRgbF(*line.color), line.width))
                 p.drawPolyline(QPolygonF([xy(a, b) for a, b in pts]))
-            s = 5.0
-            for m in self._content.markers:
-                c = xy(m.u, m.v)
+            s = MARKER_SIZE
+            metrics = p.fontMetrics()
+            markers = self._content.markers
+            sizes = [(float(metrics.horizontalAdvance(m.text)) + 2.0, float(metrics.height())) for m in markers]
+            xlabel, ylabel = self.axis_labels
+            centres, rects = layout_markers(w, h, markers, sizes, top=_BAND, bottom=_BAND if xlabel else 0.0)
+            for m, (cx, cy), rect in zip(markers, centres, rects, strict=True):
+                c = QPointF(cx, cy)
                 p.setPen(QPen(QColor(0, 0, 0), 1.5))
                 p.setBrush(QColor.fromRgbF(*m.color))
                 if m.shape == "x":
@@ -273,15 +344,14 @@ class PlotCanvas(QWidget):
                             ]
                         )
                     )
-                if m.text:
+                if rect is not None:
                     p.setPen(QColor(255, 255, 255))
-                    p.drawText(c + QPointF(s + 2, -s), m.text)
+                    p.drawText(QRectF(*rect), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter, m.text)
             if self._content.title:
                 p.setPen(QColor(220, 220, 220))
                 p.drawText(
                     QRectF(4, 2, w - 8, 16), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, self._content.title
                 )
-            xlabel, ylabel = self.axis_labels
             p.setPen(QColor(200, 200, 200))
             if xlabel:
                 p.drawText(
