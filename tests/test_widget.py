@@ -1086,7 +1086,7 @@ def test_plot_markers_and_labels_stay_inside_and_apart():
     boxes = [r for r in rects if r is not None]
     assert rects[2] is None and len(boxes) == 6
     for x, y, bw, bh in boxes:
-        assert 0 <= x and x + bw <= w and top <= y and y + bh <= h - bottom
+        assert x >= 0 and x + bw <= w and top <= y and y + bh <= h - bottom
     for i, a in enumerate(boxes):
         for b in boxes[i + 1 :]:
             apart = a[0] + a[2] <= b[0] or b[0] + b[2] <= a[0] or a[1] + a[3] <= b[1] or b[1] + b[3] <= a[1]
