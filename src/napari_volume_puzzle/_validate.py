@@ -91,6 +91,17 @@ def _int(value: Any, name: str, low: int | None, high: int | None, or_none: bool
     return v
 
 
+def counted(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural unless ``n`` is 1 (for messages).
+
+    Examples
+    --------
+    >>> counted(1, "peak"), counted(4, "peak")
+    ('1 peak', '4 peaks')
+    """
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def as_int(value: Any, name: str, low: int | None = None, high: int | None = None) -> int:
     """An integer argument, optionally within ``[low, high]``.
 
@@ -259,7 +270,7 @@ def _check_shape(arr: np.ndarray, name: str, ndim: int | None, shape: Shape | No
     elif ndim is not None and arr.ndim != ndim:
         raise ValueError(f"{name} must be {ndim}D, got shape {arr.shape}")
     if arr.ndim and arr.shape[0] < min_rows:
-        raise ValueError(f"{name} needs at least {min_rows} row{'' if min_rows == 1 else 's'}, got {arr.shape[0]}")
+        raise ValueError(f"{name} needs at least {counted(min_rows, 'row')}, got {arr.shape[0]}")
 
 
 def as_float_array(

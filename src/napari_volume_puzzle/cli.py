@@ -144,6 +144,7 @@ def _montage(puzzle, res, truth, args):
     from napari_volume_puzzle._napari._private import resize_window
     from napari_volume_puzzle._napari.colors import apply_segment_colors
     from napari_volume_puzzle._napari.puzzle_layer import add_puzzle_volume
+    from napari_volume_puzzle._validate import counted
 
     counts = np.bincount(res.peak[res.peak >= 0], minlength=res.n_peaks)
     order = np.argsort(-counts)[: args.max_panels - 1]
@@ -174,7 +175,7 @@ def _montage(puzzle, res, truth, args):
         panels.append(
             (
                 viewer.screenshot(canvas_only=True, flash=False),
-                f"automatic TF: {res.n_peaks} peak{'' if res.n_peaks == 1 else 's'}",
+                f"automatic TF: {counted(res.n_peaks, 'peak')}",
             )
         )
         for p in order:
@@ -415,6 +416,7 @@ def _measure(args: argparse.Namespace) -> int:
 def _solve(args: argparse.Namespace) -> int:
     import napari_volume_puzzle as vp
 
+    from ._validate import counted
     from .auto.export import result_table
 
     check_output(args.output, "--output")
@@ -473,7 +475,7 @@ def _solve(args: argparse.Namespace) -> int:
         _timed(steps, f"write {table_out}", _write_table, result_table(res, table), table_out)
     steps.total()
     print(
-        f"{len(res.segment_ids)} segments, {res.n_peaks} peak{'' if res.n_peaks == 1 else 's'} -> {args.output}",
+        f"{len(res.segment_ids)} segments, {counted(res.n_peaks, 'peak')} -> {args.output}",
         flush=True,
     )
     return 0
@@ -508,9 +510,11 @@ def _render(args: argparse.Namespace) -> int:
         raise UsageError(f"--opacity must be in [0, 1], got {args.opacity}")
     steps = _Steps(args.quiet)
     labels, _, spacing = _open_volumes(args, steps, ndims=(3,))
-    if max(labels.shape) > 16 * MAX_3D_EXTENT:
+    from .render.gpu import MAX_FACTOR
+
+    if max(labels.shape) > MAX_FACTOR * MAX_3D_EXTENT:
         raise UsageError(
-            f"labels {labels.describe()}: the renderer draws volumes up to {16 * MAX_3D_EXTENT} voxels per axis "
+            f"labels {labels.describe()}: the renderer draws volumes up to {MAX_FACTOR * MAX_3D_EXTENT} voxels per axis "
             f"(longer than the GPU's limit, about {MAX_3D_EXTENT}, they are drawn at a reduced resolution)"
         )
     res = _timed(steps, f"read {result_path}", load_result, result_path)

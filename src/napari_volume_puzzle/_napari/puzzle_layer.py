@@ -802,10 +802,7 @@ class PuzzleVolume:
             source.visible = False
             self._edits_at_hide = layer._pz_edits
             self._history_at_hide = _private.history_lengths(source)
-            for name in _SLICE_INPUTS:
-                emitter = getattr(source.events, name, None)
-                if emitter is not None:
-                    emitter.connect(self._on_source_changed)
+            self._follow_slice_inputs(True)
             if _private.release_hidden_volume_texture(viewer, source):
                 logger.info("freed the 3D texture of the hidden layer %r", source.name)
             viewer.dims.events.ndisplay.connect(self._on_ndisplay)
@@ -963,10 +960,7 @@ class PuzzleVolume:
             source.events.paint.disconnect(self._on_source_paint)
             source.events.labels_update.disconnect(self._on_source_written)
             self._layer.events.labels_update.disconnect(self._on_view_written)
-            for name in _SLICE_INPUTS:
-                emitter = getattr(source.events, name, None)
-                if emitter is not None:
-                    emitter.disconnect(self._on_source_changed)
+            self._follow_slice_inputs(False)
             edited = self._source_changed or self._layer._pz_edits != self._edits_at_hide or self._source_undone()
             if self._layer in self._viewer.layers:
                 self._viewer.layers.remove(self._layer)
@@ -991,6 +985,13 @@ class PuzzleVolume:
 
     def _in_2d(self) -> bool:
         return int(self._viewer.dims.ndisplay) == 2
+
+    def _follow_slice_inputs(self, on: bool) -> None:
+        """(Dis)connect the events of the user's layer that outdate napari's kept slice of it."""
+        for name in _SLICE_INPUTS:
+            emitter = getattr(self.source_layer.events, name, None)
+            if emitter is not None:
+                (emitter.connect if on else emitter.disconnect)(self._on_source_changed)
 
     def _on_source_changed(self, event: Any = None) -> None:
         self._source_changed = True
@@ -1462,13 +1463,7 @@ class _Colored:
     table: np.ndarray
 
     def matches(self, dense_ids: np.ndarray | None, ids: np.ndarray, rgba: np.ndarray) -> bool:
-        return (
-            dense_ids is self.dense_ids
-            and ids.shape == self.ids.shape
-            and rgba.shape == self.rgba.shape
-            and bool(np.array_equal(ids, self.ids))
-            and bool(np.array_equal(rgba, self.rgba))
-        )
+        return dense_ids is self.dense_ids and np.array_equal(ids, self.ids) and np.array_equal(rgba, self.rgba)
 
 
 def _prepare_steps(

@@ -517,7 +517,8 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
 #: context in a highlight: see :func:`block_context`
 CONTEXT_ALPHA: float = 0.05
 
-#: largest faint-context cube: aligned cubes of up to ``2**MAX_CONTEXT_LEVEL`` blocks
+#: largest faint-context cube: aligned cubes of up to ``2**MAX_CONTEXT_LEVEL`` blocks (the
+#: texel kernel, ``_textures_kernels.context_texels``, takes exactly these three levels)
 MAX_CONTEXT_LEVEL: int = 2
 
 #: faint-context alpha steps of a context texel (6 bits; the low 2 bits hold the cube level)

@@ -240,6 +240,12 @@ float faint = float(ctx_code > 3.5);
 float ctx_size = u_block * exp2(ctx_code - 4.0 * floor(ctx_code / 4.0));
 float ctx_a = floor(ctx_code / 4.0) / u_context_steps * u_context_alpha;"""
 
+#: the same variables in a loop without faint context (constants the compiler folds away;
+#: ``c_n`` is the run length of a coarse level's context sample, label_volume_context.glsl)
+_CONTEXT_OFF = (
+    "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;\nfloat ctx_size = u_block;\nfloat ctx_a = 0.0;\nfloat c_n = 1.0;"
+)
+
 
 def _level_uniforms(max_levels: int) -> str:
     """Declarations of the samplers and shapes of coarse levels ``1..max_levels``."""
@@ -283,15 +289,9 @@ def _march_source(
         composite = expand(load(f"label_volume_composite_{mode}.glsl"))
     run_guard = "m = smp.a > 0.0 && smp_flat < 0.5 ? 1.0 : m;" if per_sample else ""
     context = context and mode == "translucent"
-    fetch = (
-        "vec4 ctx = texture3D(u_context, btc);\nCONTEXT_DECODE"
-        if context
-        else "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;\nfloat ctx_size = u_block;\nfloat ctx_a = 0.0;"
-    )
-    fetch = fetch.replace("CONTEXT_DECODE", _CONTEXT_DECODE)
+    fetch = "vec4 ctx = texture3D(u_context, btc);\n" + _CONTEXT_DECODE if context else _CONTEXT_OFF
     skip = expand(load("label_volume_skip.glsl"))
     march = load("label_volume_march.glsl")
-    off = "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;\nfloat ctx_a = 0.0;\nfloat c_n = 1.0;"
     loops = []
     for lv in range(n_levels + 1):
         factor = 2**lv
@@ -306,7 +306,9 @@ def _march_source(
             sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
         nests = 1 < factor <= tx.OCCUPANCY_BLOCK  # the level's voxels nest inside blocks
         faint = (
-            expand(load("label_volume_context.glsl"), level=lv, decode=_CONTEXT_DECODE) if context and nests else off
+            expand(load("label_volume_context.glsl"), level=lv, decode=_CONTEXT_DECODE)
+            if context and nests
+            else _CONTEXT_OFF
         )
         loops.append(
             expand(

@@ -70,6 +70,7 @@ from qtpy.QtWidgets import (
     QWidget,
 )
 
+from ..._validate import counted
 from ..reader import METADATA_KEY
 from ._forms import AXES, AutoParamsForm
 from ._plot import Line, Marker, PlotCanvas, bar_image, grid_image, scatter_image, to_unit
@@ -1188,8 +1189,7 @@ class VolumePuzzleWidget(QWidget):
         self._write_result_features(layer, result)
         used = int(np.count_nonzero(result.used))
         on = f" on the axes {result.axes[0]} and {result.axes[1]}" if result.params.method == AXES else " projected"
-        peaks = f"{result.n_peaks} peak" + ("" if result.n_peaks == 1 else "s")
-        self._status(f"{peaks}, {used} of {len(result.segment_ids)} segments{on}")
+        self._status(f"{counted(result.n_peaks, 'peak')}, {used} of {len(result.segment_ids)} segments{on}")
         self.progress.setValue(100)
         self.result_ready.emit()
 
@@ -1217,6 +1217,7 @@ class VolumePuzzleWidget(QWidget):
             layer.features = merged
         except Exception as exc:  # napari refused the table: the result itself stands
             self._notify("warning", f"the results were not written to the layer's features: {exc}")
+            return
         finally:
             self._writing_features = False
         logger.info("wrote %d result columns (%s*) to %r's features", len(columns), RESULT_PREFIX, layer.name)
@@ -1448,7 +1449,7 @@ class VolumePuzzleWidget(QWidget):
             if tf.n_peaks != self._result.n_peaks:
                 self._notify(
                     "warning",
-                    f"Load transfer function: it has {tf.n_peaks} peak{'' if tf.n_peaks == 1 else 's'}, the result "
+                    f"Load transfer function: it has {counted(tf.n_peaks, 'peak')}, the result "
                     f"{self._result.n_peaks}; extra peaks dropped / missing ones default",
                 )
                 tf = _fit_peaks(tf, self._result.n_peaks)

@@ -37,7 +37,7 @@ __all__ = ["COLUMNS", "PreparationRow", "PreparationView", "rows_from_preparatio
 COLUMNS: tuple[str, ...] = ("Attribute", "Used", "Transform", "Formula", "Scale as", "Scaling", "Reason")
 
 #: column of each choice combo, by kind
-_CHOICE_COLUMN = {"transform": 2, "scaling": 4}
+_CHOICE_COLUMN = {"transform": COLUMNS.index("Transform"), "scaling": COLUMNS.index("Scale as")}
 _KIND_OF_COLUMN = {c: kind for kind, c in _CHOICE_COLUMN.items()}
 _HINTS = {"transform": "auto: log/asinh of a heavy tail", "scaling": "auto: robust where outliers dominate"}
 
@@ -184,9 +184,7 @@ class PreparationView(QWidget):
         self.note.setText(note)
         self.note.setStyleSheet("color: #f0c674;" if warn and note else "")
         t = self.table
-        # one layout pass for the whole fill (the header sizes columns to their contents),
-        # and the combos of a row that keeps its attribute and options are kept: a Run
-        # that shows the same attributes again changes texts and choices only
+        # one layout pass for the whole fill (the header sizes columns to their contents)
         t.setUpdatesEnabled(False)
         header = t.horizontalHeader()
         modes = []
