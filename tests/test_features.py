@@ -40,6 +40,13 @@ def test_merge_matches_rows_by_label_exactly(with_index):
     again = merge_result_columns(out, ids, {"peak": peak + 1})
     assert list(again.columns) == list(features.columns) + [f"{RESULT_PREFIX}peak"]
     pd.testing.assert_frame_equal(without_result_columns(again), features)
+    # a column written beside the run's keeps them, and replaces only itself
+    cls = merge_result_columns(out, ids, {"class": peak % 3}, replace_all=False)
+    assert list(cls.columns) == list(out.columns) + [f"{RESULT_PREFIX}class"]
+    pd.testing.assert_frame_equal(cls[list(out.columns)], out)
+    cls2 = merge_result_columns(cls, ids, {"class": peak % 2}, replace_all=False)
+    assert list(cls2.columns) == list(cls.columns)
+    assert cls2[f"{RESULT_PREFIX}class"].tolist() == _reference(features, ids, (peak % 2).tolist(), -1)
 
 
 def test_empty_features_become_one_row_per_segment():

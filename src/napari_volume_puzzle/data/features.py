@@ -56,6 +56,7 @@ def merge_result_columns(
     segment_ids: Any,
     columns: Mapping[str, Any],
     prefix: str = RESULT_PREFIX,
+    replace_all: bool = True,
 ) -> pd.DataFrame:
     """A copy of ``features`` with the per-segment ``columns`` added under ``prefix``.
 
@@ -70,6 +71,9 @@ def merge_result_columns(
         Column name (without the prefix) to its values, aligned with ``segment_ids``.
     prefix : str
         Prefix of every result column.
+    replace_all : bool
+        Drop every column with the prefix first (a new run), or only the ones written
+        (False: e.g. the selection classes beside a run's columns).
 
     Returns
     -------
@@ -104,7 +108,10 @@ def merge_result_columns(
         values[prefix + name] = arr
     if features is None or (len(features) == 0 and len(features.columns) == 0):
         return pd.DataFrame({"index": ids, **values})
-    out = without_result_columns(features, prefix).copy()
+    if replace_all:
+        out = without_result_columns(features, prefix).copy()
+    else:
+        out = features.drop(columns=[c for c in values if c in features.columns]).copy()
     rows = _row_labels(out)
     if rows is None:
         raise ValueError("the layer's features have an 'index' column that is not non-negative integer label ids")
