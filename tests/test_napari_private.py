@@ -279,3 +279,27 @@ def test_layer_controls_registry_is_honoured(shown_viewer):
     controls = layer_controls_of(shown_viewer, layer)
     controls._render_control._on_display_change_hide()  # the rows the puzzle controls hide
     assert not controls._render_control.render_combobox.isVisible()
+
+
+def test_ensure_cursor_ray_lets_a_labels_layer_with_features_become_active_in_3d():
+    import pandas as pd
+    from napari.components import ViewerModel
+
+    from napari_volume_puzzle._napari._private import ensure_cursor_ray
+
+    vm = ViewerModel()
+    data = np.zeros((8, 8, 8), np.uint32)
+    data[2:5, 2:5, 2:5] = 7
+    first = vm.add_labels(data, features=pd.DataFrame({"index": [7], "size": [27.0]}))
+    vm.dims.ndisplay = 3
+    vm.mouse_over_canvas = True  # the pointer rests over the canvas (a window opened under it)
+    assert vm.cursor._view_direction is None  # no mouse move yet
+    with pytest.raises(TypeError):  # napari's own failure that ensure_cursor_ray works around
+        vm.add_labels(data.copy(), features=pd.DataFrame({"index": [7], "size": [27.0]}))
+    second = vm.layers[-1]
+    assert ensure_cursor_ray(vm) is True
+    camera = vm.scene.camera if hasattr(vm, "scene") else vm.camera
+    np.testing.assert_allclose(vm.cursor._view_direction, camera.view_direction)
+    vm.layers.selection.active = second
+    vm.layers.selection.active = first  # no error now
+    assert ensure_cursor_ray(vm) is False  # already set: left alone

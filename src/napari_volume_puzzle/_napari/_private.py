@@ -16,6 +16,7 @@ __all__ = [
     "LabelsTypeString",
     "PrivateAPIError",
     "custom_3d_labels_vispy_layer",
+    "ensure_cursor_ray",
     "label_feature_row",
     "labels_controls_class",
     "labels_vispy_layer_class",
@@ -417,3 +418,20 @@ def label_feature_row(layer, label: int) -> int | None:
     """
     row = layer._label_index.get(int(label))
     return None if row is None else int(row)
+
+
+def ensure_cursor_ray(viewer) -> bool:
+    """Give the cursor the camera's view direction when it has none yet (True if set).
+
+    napari sets ``viewer.cursor._view_direction`` on the first mouse move over the canvas.
+    Before that it is None, and in 3D a Labels layer with features that becomes the active
+    layer raises in napari's status update (``Labels._get_properties`` turns the None into
+    a 0-d array): a script or notebook that goes 3D before the mouse moved could not show
+    the view. The camera's direction is what the first mouse move would set.
+    """
+    cursor = viewer.cursor
+    if getattr(cursor, "_view_direction", None) is not None or int(viewer.dims.ndisplay) != 3:
+        return False
+    camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera
+    cursor._view_direction = np.asarray(camera.view_direction, np.float64)
+    return True

@@ -1332,6 +1332,7 @@ def _attach(
     puzzle._pz_colored = colored  # the table (and block data) a worker made for these colours
     handle = PuzzleVolume(viewer, labels_layer, puzzle, ids=ids, rgba=rgba, mode=mode, level=level)
     _VIEWS[labels_layer] = handle
+    _private.ensure_cursor_ray(viewer)  # napari's status update fails in 3D before the first mouse move
     layers.insert(list(layers).index(labels_layer) + 1, puzzle)
     layers.selection.active = puzzle
     return handle
