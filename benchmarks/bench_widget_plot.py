@@ -7,6 +7,11 @@ a ``QPainter.fillRect`` per point onto a QImage of the same size. Also reported:
 peak-opacity edit of the automatic tab without the layer update (``AutoResult.recolor``
 plus the scatter re-rasterisation), i.e. the plot part of the widget's edit latency.
 
+Selection: a 200-vertex lasso over the points (``selection.points_in_polygon``, a numba
+kernel), against the same even-odd test written as numpy over the lasso's edges; and the
+whole brush without the GL frame: the lasso, the highlighted colour table
+(``selection.highlight``) and the re-rasterised scatter.
+
 Prints the median of a few repeats per size and the ratio baseline / ours.
 
 Usage::
@@ -43,6 +48,25 @@ def _qpainter_scatter(u, v, rgba, size, point):
     return img
 
 
+def _numpy_in_polygon(x, y, poly):
+    """Even-odd rule, vectorised over the points, one numpy pass per edge."""
+    inside = np.zeros(x.shape, bool)
+    px, py = poly[:, 0], poly[:, 1]
+    qx, qy = np.roll(px, 1), np.roll(py, 1)
+    for ax, ay, bx, by in zip(px, py, qx, qy):
+        crosses = (ay > y) != (by > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = ax + (y - ay) * (bx - ax) / (by - ay)
+        inside ^= crosses & (x < xc)
+    return inside
+
+
+def _lasso(rng, k=200):
+    ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+    r = 0.35 * (1 + 0.3 * np.sin(5 * ang))
+    return np.column_stack([0.5 + r * np.cos(ang), 0.5 + r * np.sin(ang)])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes, fewer repeats")
@@ -53,6 +77,7 @@ def main() -> None:
     from qtpy.QtWidgets import QApplication
 
     from napari_volume_puzzle._napari.widget._plot import scatter_image
+    from napari_volume_puzzle.selection import highlight, points_in_polygon
     from napari_volume_puzzle.transfer import AutoTransferFunction
 
     app = QApplication.instance() or QApplication([])  # noqa: F841 (keeps Qt alive)
@@ -88,6 +113,30 @@ def main() -> None:
         res.add(f"scatter_image, {n} points", t_ours, baseline="QPainter.fillRect per point", baseline_value=t_base)
         res.add(f"peak-opacity edit (recolor + scatter), {n} points", edit_t)
         print(f"{n:>10} {ours * 1e3:>12.1f} {base * 1e3:>14.1f} {base / ours:>7.1f} {t_edit * 1e3:>10.1f}")
+    print(f"\nlasso selection (200 vertices); median of {repeats}")
+    print(f"{'points':>10} {'lasso (ms)':>11} {'numpy (ms)':>11} {'ratio':>7} {'brush (ms)':>11}")
+    for n in sizes:
+        u, v = rng.random(n), rng.random(n)
+        rgba = rng.random((n, 4))
+        ids = rng.choice(2**40, n, replace=False).astype(np.uint64)
+        poly = _lasso(rng)
+        assert np.array_equal(points_in_polygon(u, v, poly), _numpy_in_polygon(u, v, poly))
+        t_lasso = median_time(lambda: points_in_polygon(u, v, poly), repeats)
+        t_np = median_time(lambda: _numpy_in_polygon(u, v, poly), repeats)
+
+        def brush():
+            sel = ids[points_in_polygon(u, v, poly)]
+            scatter_image(u, v, highlight(ids, rgba, sel, 0.1), size=size, point=point)
+
+        t_brush = median_time(brush, repeats)
+        res.add(
+            f"lasso points_in_polygon, {n} points", t_lasso, baseline="numpy even-odd per edge", baseline_value=t_np
+        )
+        res.add(f"brush (lasso + highlight + scatter), {n} points", t_brush)
+        print(
+            f"{n:>10} {t_lasso.wall * 1e3:>11.1f} {t_np.wall * 1e3:>11.1f} {t_np.wall / t_lasso.wall:>7.1f}"
+            f" {t_brush.wall * 1e3:>11.1f}"
+        )
     res.write(args)
 
 

@@ -162,8 +162,7 @@ def test_peak_colour_valley_colour_and_alpha_sigma(setup, qtbot):
     result = run_pca(widget, qtbot)
     widget.set_peak_color(0, (1.0, 0.0, 0.0))
     widget.set_valley_color((0.0, 0.0, 1.0))
-    for slider, a in zip(widget.sigma_sliders, (0.2, 0.2, 0.6, 1.0, 1.0)):
-        slider.setValue(int(a * 100))
+    widget.sigma_editor.value = [(0, 0.2), (0.25, 0.2), (0.5, 0.6), (0.75, 1.0), (1, 1.0)]
     got = layer_rgba(layer, result.segment_ids)
     ok = (result.peak >= 0) & np.isfinite(result.sigma)
     s = np.where(ok, result.sigma, 0)
@@ -197,8 +196,7 @@ def test_1d_tab_applies_the_expected_colours(setup):
     widget.tabs.setCurrentIndex(1)
     widget.attr1d_combo.setCurrentText("attr_2")
     widget.cmap1d_combo.setCurrentText("magma")
-    for slider, v in zip(widget.ramp1d_sliders, (0, 50, 100)):
-        slider.setValue(v)
+    widget.opacity1d.value = [(0, 0), (0.5, 0.5), (1, 1)]
     table = table_of(layer)
     expected = TransferFunction1D("attr_2", "magma", [(0, 0), (0.5, 0.5), (1, 1)]).evaluate(table)
     np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)
@@ -218,10 +216,8 @@ def test_2d_tab_applies_the_expected_colours(setup):
     widget.attr2d_combos[1].setCurrentText("attr_3")
     widget.cmap2d_combos[0].setCurrentText("green")
     widget.cmap2d_combos[1].setCurrentText("blue")
-    for slider, v in zip(widget.ramp2d_sliders[0], (20, 100, 100)):
-        slider.setValue(v)
-    for slider, v in zip(widget.ramp2d_sliders[1], (100, 100, 40)):
-        slider.setValue(v)
+    widget.opacity2d[0].value = [(0, 0.2), (0.5, 1), (1, 1)]
+    widget.opacity2d[1].value = [(0, 1), (0.5, 1), (1, 0.4)]
     widget.mix_slider.setValue(25)
     table = table_of(layer)
     a, b = table.column("attr_0"), table.column("attr_3")
@@ -1092,3 +1088,249 @@ def test_plot_markers_and_labels_stay_inside_and_apart():
             apart = a[0] + a[2] <= b[0] or b[0] + b[2] <= a[0] or a[1] + a[3] <= b[1] or b[1] + b[3] <= a[1]
             assert apart, (a, b)
     assert rects[1][0] + rects[1][2] <= centres[1][0]  # at the right edge the label goes left
+
+
+# ------------------------------------------------------------------ selection linked both ways
+def _mouse(widget, kind, xy, button, buttons, modifiers):
+    from qtpy.QtCore import QPoint, QPointF
+    from qtpy.QtGui import QMouseEvent
+    from qtpy.QtWidgets import QApplication
+
+    local = QPointF(float(xy[0]), float(xy[1]))
+    glob = QPointF(widget.mapToGlobal(QPoint(int(round(xy[0])), int(round(xy[1])))))
+    QApplication.sendEvent(widget, QMouseEvent(kind, local, glob, button, buttons, modifiers))
+
+
+def drag(widget, pixels, modifiers=None):
+    """A left-button drag through the pixel path (press, moves with the button held, release)."""
+    from qtpy.QtCore import QEvent, Qt
+
+    mods = Qt.KeyboardModifier.NoModifier if modifiers is None else modifiers
+    left, none = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
+    _mouse(widget, QEvent.Type.MouseButtonPress, pixels[0], left, left, mods)
+    for xy in pixels[1:]:
+        _mouse(widget, QEvent.Type.MouseMove, xy, none, left, mods)
+    _mouse(widget, QEvent.Type.MouseButtonRelease, pixels[-1], left, none, mods)
+
+
+def _plot_pixels(canvas, u, v):
+    return u * (canvas.width() - 1), (1 - v) * (canvas.height() - 1)
+
+
+def _expected_shown(rgba, selected_mask, dim):
+    out = np.array(rgba, np.float64)
+    out[:, 3] = np.where(selected_mask, 1.0, out[:, 3] * dim)
+    return out
+
+
+def test_brushing_the_embedding_highlights_exactly_the_enclosed_segments(setup, qtbot):
+    from qtpy.QtCore import Qt
+
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    canvas = widget.embedding_plot
+    qtbot.waitExposed(canvas)
+    x0, x1, y0, y1 = result.density.extent
+    u = (result.embedding[:, 0] - x0) / (x1 - x0)
+    v = (result.embedding[:, 1] - y0) / (y1 - y0)
+    px, py = _plot_pixels(canvas, u, v)
+    # a convex lasso (hexagon around the plot's middle): inside = on the left of every edge
+    w, h = canvas.width(), canvas.height()
+    ang = np.linspace(0, 2 * np.pi, 7)[:-1]
+    hexagon = np.column_stack([w * (0.5 + 0.3 * np.cos(ang)), h * (0.5 + 0.3 * np.sin(ang))])
+    path = [tuple(p) for p in np.repeat(hexagon, 1, axis=0)]
+    drag(canvas, path)
+    edges = np.roll(hexagon, -1, axis=0) - hexagon
+    # pixels are y-down: with increasing angles the interior is on the edges' positive cross side
+    cross = edges[None, :, 0] * (py[:, None] - hexagon[None, :, 1]) - edges[None, :, 1] * (
+        px[:, None] - hexagon[None, :, 0]
+    )
+    want = np.all(cross > 0, axis=1) & np.isfinite(px)
+    assert 0 < want.sum() < len(want)
+    sel = widget.selection
+    assert sel is not None
+    assert sel.tolist() == sorted(int(i) for i in result.segment_ids[want])
+    dim = widget.select_panel.dim
+    np.testing.assert_allclose(
+        layer_rgba(layer, result.segment_ids), _expected_shown(result.rgba, want, dim), atol=1e-6
+    )
+
+    # a rectangle with Shift adds, one with Ctrl subtracts
+    widget.select_panel.tool_combo.setCurrentText("rectangle")
+    box = [(0.05 * w, 0.05 * h), (0.4 * w, 0.3 * h), (0.45 * w, 0.45 * h)]
+    drag(canvas, box, Qt.KeyboardModifier.ShiftModifier)
+    in_box = (px > 0.05 * w) & (px < 0.45 * w) & (py > 0.05 * h) & (py < 0.45 * h)
+    assert widget.selection.tolist() == sorted(int(i) for i in result.segment_ids[want | in_box])
+    drag(canvas, box, Qt.KeyboardModifier.ControlModifier)
+    assert widget.selection.tolist() == sorted(int(i) for i in result.segment_ids[want & ~in_box])
+    # the dimming factor acts at once; Escape restores the transfer function's colours
+    widget.select_panel.dim_spin.setValue(0.0)
+    got = layer_rgba(layer, result.segment_ids)
+    np.testing.assert_allclose(got[:, 3], np.where(want & ~in_box, 1.0, 0.0), atol=1e-6)
+    canvas.setFocus()
+    qtbot.keyClick(canvas, Qt.Key.Key_Escape)
+    assert widget.selection is None
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
+
+
+def test_brushing_the_1d_histogram_selects_a_value_range(setup, qtbot):
+    _, layer, widget = setup
+    widget.tabs.setCurrentIndex(1)
+    widget.attr1d_combo.setCurrentText("attr_1")
+    canvas = widget.plot_1d
+    qtbot.waitExposed(canvas)
+    w, h = canvas.width(), canvas.height()
+    widget.select_panel.tool_combo.setCurrentText("rectangle")
+    drag(canvas, [(0.25 * (w - 1), 0.9 * h), (0.6 * (w - 1), 0.1 * h)])
+    table = table_of(layer)
+    a = table.column("attr_1")
+    t = (a - a.min()) / (a.max() - a.min())
+    want = (t >= 0.25 - 1e-9) & (t <= 0.6 + 1e-9)
+    assert widget.selection.tolist() == sorted(int(i) for i in table.ids[want])
+
+
+def test_classes_go_to_the_features_and_export_as_an_exact_labels_layer(setup, qtbot):
+    viewer, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    ids = result.segment_ids
+    first, second = ids[::3], ids[1::4]
+    widget.select_ids(first)
+    assert widget.select_panel.keep() is not None
+    widget.select_ids(second)
+    widget.select_panel.keep("second")
+    feats = layer.features
+    rows = np.asarray(feats["index"], np.uint64) if "index" in feats else np.arange(len(feats), dtype=np.uint64)
+    want = np.where(np.isin(rows, second), 2, np.where(np.isin(rows, first), 1, 0))
+    np.testing.assert_array_equal(np.asarray(feats["vp_class"]), want)
+    assert {"vp_x", "vp_peak", "vp_sigma"} <= set(feats.columns)  # the run's columns stay
+    before = len(viewer.layers)
+    widget.select_panel.class_combo.setCurrentIndex(0)
+    widget.select_panel.export_button.click()
+    qtbot.waitUntil(lambda: len(viewer.layers) == before + 1, timeout=TIMEOUT_MS)
+    new = viewer.layers[-1]
+    assert new.data.dtype == layer.data.dtype
+    np.testing.assert_array_equal(new.data, np.where(np.isin(layer.data, first), layer.data, 0))
+    np.testing.assert_array_equal(new.scale, layer.scale)
+    assert widget.select_panel.classes[1].name == "second"
+    widget.select_panel.select_class_button.click()  # the combo shows class 1 again
+    assert widget.selection.tolist() == sorted(int(i) for i in first)
+
+
+def test_a_point_click_picks_its_segment_and_centres_the_camera(setup, qtbot):
+    from qtpy.QtCore import QEvent, Qt
+
+    viewer, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    canvas = widget.embedding_plot
+    qtbot.waitExposed(canvas)
+    x0, x1, y0, y1 = result.density.extent
+    k = int(np.flatnonzero(result.used)[len(result.segment_ids) // 3])
+    u = (result.embedding[k, 0] - x0) / (x1 - x0)
+    v = (result.embedding[k, 1] - y0) / (y1 - y0)
+    xy = _plot_pixels(canvas, u, v)
+    picked = []
+    widget.segment_picked.connect(picked.append)
+    left, none = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
+    mods = Qt.KeyboardModifier.NoModifier
+    _mouse(canvas, QEvent.Type.MouseButtonPress, xy, left, left, mods)
+    _mouse(canvas, QEvent.Type.MouseButtonRelease, xy, left, none, mods)
+    # the nearest point to the click may be another one that lies on top: it is within the hit radius
+    seg = picked[-1]
+    j = int(np.flatnonzero(result.segment_ids == np.uint64(seg))[0])
+    pu = (result.embedding[j] - [x0, y0]) / [x1 - x0, y1 - y0]
+    assert np.hypot(*(np.array(_plot_pixels(canvas, *pu)) - xy)) <= 6.0
+    assert f"segment {seg}" in widget.select_panel.picked_label.text()
+    assert any(m.shape == "o" for m in canvas.markers)
+    where = np.argwhere(np.asarray(layer.data) == seg).mean(axis=0)
+    world = np.asarray(layer.data_to_world(where))
+    disp = list(viewer.dims.displayed)
+    camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera
+    qtbot.waitUntil(lambda: np.allclose(camera.center[-len(disp) :], world[disp], atol=1e-6), timeout=TIMEOUT_MS)
+    assert viewer.dims.point[0] == pytest.approx(world[0], abs=max(layer.scale[0], 1e-9))
+
+
+def test_a_click_in_the_3d_view_picks_the_first_segment_shown(setup, qtbot):
+    from qtpy.QtCore import QPoint, Qt
+
+    viewer, layer, widget = setup
+    widget.renderer_check.setChecked(False)
+    result = run_pca(widget, qtbot)
+    viewer.dims.ndisplay = 3
+    camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera
+    camera.angles = (0, 0, 90)
+    # look at the middle of the most opaque segment: the centre ray goes through it
+    top = result.segment_ids[int(np.argmax(result.rgba[:, 3]))]
+    camera.center = tuple(layer.data_to_world(np.argwhere(np.asarray(layer.data) == top).mean(axis=0)))
+    picked = []
+    widget.segment_picked.connect(picked.append)
+    native = viewer.window._qt_viewer.canvas.native
+    qtbot.waitExposed(native)
+    centre = QPoint(native.width() // 2, native.height() // 2)
+    qtbot.mouseMove(native, centre)
+    qtbot.mousePress(native, Qt.MouseButton.LeftButton, pos=centre)
+    qtbot.mouseRelease(native, Qt.MouseButton.LeftButton, pos=centre)
+    qtbot.waitUntil(lambda: len(picked) > 0, timeout=10_000)
+    # reference: napari's own ray through the cursor, walked voxel by voxel in the data
+    start, end = layer.get_ray_intersections(
+        viewer.cursor.position, camera.view_direction, list(viewer.dims.displayed), world=True
+    )
+    n = int(np.ceil(np.linalg.norm(end - start) * 8)) + 2
+    pts = np.round(start + np.linspace(0, 1, n)[:, None] * (end - start)).astype(int)
+    pts = pts[np.all((pts >= 0) & (pts < layer.data.shape), axis=1)]
+    values = layer.data[tuple(pts.T)]
+
+    def first_shown() -> int:
+        r = widget.result
+        alpha = dict(zip(r.segment_ids.tolist(), r.rgba[:, 3].tolist()))
+        seen = [int(x) for x in values if x and alpha.get(int(x), 0.0) >= 0.1]
+        assert seen, "the centre ray meets a shown segment"
+        return seen[0]
+
+    assert picked[-1] == first_shown()
+    # hide the picked segment's peak: the same click now looks through it
+    hidden = picked[-1]
+    widget.set_peak_opacity(int(result.peak[result.segment_ids == np.uint64(hidden)][0]), 0.0)
+    qtbot.mousePress(native, Qt.MouseButton.LeftButton, pos=centre)
+    qtbot.mouseRelease(native, Qt.MouseButton.LeftButton, pos=centre)
+    qtbot.waitUntil(lambda: len(picked) > 1, timeout=10_000)
+    assert picked[-1] != hidden
+    assert picked[-1] == first_shown()
+
+
+def test_opacity_curves_edited_with_the_mouse_recolour_the_layer(setup, qtbot):
+    from qtpy.QtCore import QPoint, Qt
+
+    from napari_volume_puzzle._napari.widget._curve import curve_rect, from_pixels, to_pixels
+    from napari_volume_puzzle.transfer import TransferFunction1D
+
+    _, layer, widget = setup
+    widget.tabs.setCurrentIndex(1)
+    widget.attr1d_combo.setCurrentText("attr_2")
+    ed = widget.opacity1d
+    ed.parentWidget().parentWidget().setMinimumHeight(600)
+    qtbot.waitExposed(ed)
+    rect = curve_rect(ed.width(), ed.height(), title=True)
+    table = table_of(layer)
+    # double-click on the flat curve adds a point; drag it down; drag the end point at x = 1 down
+    x, y = to_pixels([(0.5, 1.0)], rect)[0]
+    at = QPoint(int(round(x)), int(round(y)))
+    qtbot.mouseDClick(ed, Qt.MouseButton.LeftButton, pos=at)
+    assert len(ed.points) == 3
+    target = to_pixels([(0.4, 0.25)], rect)[0]
+    drag(ed, [(at.x(), at.y()), (at.x() - 3, at.y() + 10), tuple(target)])
+    end = to_pixels([(1.0, 1.0)], rect)[0]
+    end_target = to_pixels([(1.0, 0.6)], rect)[0] + [15, 0]  # sideways too: the end point keeps x = 1
+    drag(ed, [tuple(end), tuple(end_target)])
+    want = np.array([[0, 1], from_pixels([target], rect)[0], [1, from_pixels([end_target], rect)[0, 1]]])
+    np.testing.assert_allclose(ed.points, want, atol=1e-9)
+    expected = TransferFunction1D("attr_2", "viridis", want).evaluate(table)
+    np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)
+    # a right-click on the middle point deletes it
+    mx, my = to_pixels([want[1]], rect)[0]
+    qtbot.mouseClick(ed, Qt.MouseButton.RightButton, pos=QPoint(int(round(mx)), int(round(my))))
+    assert len(ed.points) == 2
+    expected = TransferFunction1D("attr_2", "viridis", ed.points).evaluate(table)
+    np.testing.assert_allclose(layer_rgba(layer, table.ids), expected, atol=1e-6)
+    # the editor shows the attribute's histogram and the colormap
+    assert ed.histogram is not None and ed.histogram.size > 0
+    np.testing.assert_allclose(ed.colormap[-1], TransferFunction1D("attr_2", "viridis").colormap(np.array([1.0]))[0])

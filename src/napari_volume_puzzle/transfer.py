@@ -247,7 +247,7 @@ class PiecewiseLinear:
     points: np.ndarray
 
     @classmethod
-    def make(cls, spec: Sequence[Sequence[float]] | PiecewiseLinear | float) -> PiecewiseLinear:
+    def make(cls, spec: OpacityLike) -> PiecewiseLinear:
         if isinstance(spec, PiecewiseLinear):
             return spec
         if isinstance(spec, str):
@@ -360,8 +360,9 @@ def _normalise(values: np.ndarray, value_range: RangeLike) -> tuple[np.ndarray, 
 
 #: what a colormap argument accepts: a name in :data:`COLORMAPS`, a list of colours, or a Colormap
 ColormapLike = str | Sequence[Any] | Colormap
-#: what an opacity argument accepts: one opacity, (x, alpha) control points, or a PiecewiseLinear
-OpacityLike = float | Sequence[Sequence[float]] | PiecewiseLinear
+#: what an opacity argument accepts: one opacity, (x, alpha) control points (a list or a (k, 2)
+#: array), or a PiecewiseLinear
+OpacityLike = float | Sequence[Sequence[float]] | np.ndarray | PiecewiseLinear
 #: what a value range accepts: (lo, hi), or None for the finite min and max of the values
 RangeLike = Sequence[float] | None
 

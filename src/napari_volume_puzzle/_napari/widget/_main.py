@@ -9,8 +9,9 @@ Three ways to colour the segments of a napari Labels layer, one tab each:
   and alpha(sigma) are edited with cheap :meth:`AutoResult.recolor` calls; bandwidth,
   grid size, persistence and interpolation changes call :meth:`AutoResult.recompute` in
   the background (the projection is kept).
-* **1D** - one attribute through a colormap and a three-point opacity ramp.
-* **2D** - two attributes, two colormaps, per-axis opacity ramps and a mix weight; "Automatic
+* **1D** - one attribute through a colormap and a piecewise-linear opacity curve (a
+  :class:`~._curve.CurveEditor` over the attribute's histogram and the colormap).
+* **2D** - two attributes, two colormaps, per-axis opacity curves and a mix weight; "Automatic
   on these axes" runs the automatic transfer function with the two attributes as the
   density's axes (``method="axes"``) and shows it in the Automatic tab.
 
@@ -72,26 +73,49 @@ from qtpy.QtWidgets import (
 
 from ..._validate import counted
 from ..reader import METADATA_KEY
+from ._curve import CurveEditor
 from ._forms import AXES, AutoParamsForm
 from ._plot import Line, Marker, PlotCanvas, bar_image, grid_image, scatter_image, to_unit
 from ._prep import PreparationView, rows_from_preparation, rows_pending
+from ._select import SelectionPanel
 
-__all__ = ["PREVIEW_MAX_ROWS", "PREVIEW_MAX_WORK", "RAMP_POINTS", "SIGMA_POINTS", "VolumePuzzleWidget"]
+__all__ = ["PREVIEW_MAX_ROWS", "PREVIEW_MAX_WORK", "SIGMA_POINTS", "VolumePuzzleWidget"]
 
 logger = logging.getLogger(__name__)
 #: the logger hierarchy whose warnings during a job become notifications
 _PACKAGE_LOGGER = __name__.split(".")[0]
 
-#: sigma positions of the alpha(sigma) control points
+#: sigma positions that :meth:`VolumePuzzleWidget.set_sigma_opacity` takes one value each for
 SIGMA_POINTS: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
-#: attribute positions (0 = range start, 1 = range end) of the 1D / 2D opacity control points
-RAMP_POINTS: tuple[float, ...] = (0.0, 0.5, 1.0)
+#: colours sampled from a colormap for a curve editor's ramp
+_RAMP_SAMPLES = 64
 _HIST_BINS = 64
+#: peak rows the peak list shows without scrolling
+_PEAK_ROWS_SHOWN = 6
+#: pixels around a peak's marker that a click in the density plot selects it from
+MARKER_PICK = 8.0
 #: the preparation preview is computed in the GUI thread only for tables with fewer rows ...
 PREVIEW_MAX_ROWS = 200_000
 #: ... and at most this many rows x selected attributes (its cost grows with both: about
 #: 0.2 s at this size on two shared cores); larger tables show the decisions after Run
 PREVIEW_MAX_WORK = 1_000_000
+
+
+#: how the curve editors are used
+_CURVE_TIP = "drag a point; double-click to add one; right-click or Del removes one"
+
+
+def _on_unit_range(points: Any) -> np.ndarray:
+    """Control points spanning exactly x = 0 .. 1, the same piecewise-linear function
+    (``np.interp`` is constant beyond the end points, so they are repeated at 0 and 1)."""
+    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    if pts[0, 0] > 0:
+        pts = np.vstack([[0.0, pts[0, 1]], pts])
+    if pts[-1, 0] < 1:
+        pts = np.vstack([pts, [1.0, pts[-1, 1]]])
+    if len(pts) < 2:
+        pts = np.array([[0.0, pts[0, 1]], [1.0, pts[0, 1]]])
+    return pts
 
 
 def _preview_allowed(n_rows: int, n_attributes: int) -> bool:
@@ -203,7 +227,12 @@ class VolumePuzzleWidget(QWidget):
     Signals: ``result_ready`` after an automatic result (run, recompute or load) is
     shown; ``colors_applied`` after segment colours reached the layer; ``busy_changed``
     when a background job starts or ends; ``message(level, text)`` for every
-    notification.
+    notification; ``segment_picked(id)`` when a segment is picked (clicked in the viewer or
+    as a point of a plot; None when a click met no segment).
+
+    Selection: a lasso or rectangle in any plot selects its points' segments
+    (:class:`~._select.SelectionPanel`): they show at full opacity in their colour, the
+    others' opacity times the panel's dimming factor, in the 3D view and in the plots.
     """
 
     progress_changed = Signal(str, float)
@@ -211,6 +240,7 @@ class VolumePuzzleWidget(QWidget):
     colors_applied = Signal()
     busy_changed = Signal(bool)
     message = Signal(str, str)
+    segment_picked = Signal(object)
 
     def __init__(self, napari_viewer: Any, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -273,6 +303,20 @@ class VolumePuzzleWidget(QWidget):
         self.tabs.addTab(self._build_2d_tab(), "2D")
         self.tabs.currentChanged.connect(self._on_tab_changed)
         outer.addWidget(self.tabs, 1)
+        self.select_panel = SelectionPanel()
+        self.select_panel.changed.connect(self._on_selection_changed)
+        self.select_panel.classes_changed.connect(self._write_class_features)
+        self.select_panel.export_requested.connect(self.export_class)
+        self.select_panel.tool_changed.connect(self._set_tool)
+        outer.addWidget(self.select_panel)
+        self._picked: int | None = None
+        self.selected_peak: int | None = None
+        for canvas in self._plots():
+            canvas.selectable = True
+            canvas.brushed.connect(lambda poly, mode, c=canvas: self._on_brushed(c, poly, mode))
+            canvas.cleared.connect(self.clear_selection)
+            canvas.point_clicked.connect(lambda k, c=canvas: self._on_point_clicked(c, k))
+        self.density_plot.clicked.connect(self._on_density_clicked)
         row = QHBoxLayout()
         self.save_tf_button = QPushButton("Save transfer function...")
         self.load_tf_button = QPushButton("Load transfer function...")
@@ -301,6 +345,7 @@ class VolumePuzzleWidget(QWidget):
         for emitter in (layers.events.inserted, layers.events.removed, layers.events.reordered):
             emitter.connect(self._refresh_layers)
         self.viewer.dims.events.ndisplay.connect(self._on_ndisplay)
+        self.viewer.mouse_drag_callbacks.append(self._on_viewer_click)
         self._refresh_layers()
 
     def changeEvent(self, event: Any) -> None:
@@ -322,6 +367,8 @@ class VolumePuzzleWidget(QWidget):
                 emitter.disconnect(self._refresh_layers)
         with contextlib.suppress(TypeError, ValueError, RuntimeError):
             self.viewer.dims.events.ndisplay.disconnect(self._on_ndisplay)
+        with contextlib.suppress(ValueError):
+            self.viewer.mouse_drag_callbacks.remove(self._on_viewer_click)
         self._recompute_timer.stop()
         self._preview_timer.stop()
         self._drop_puzzle()
@@ -428,17 +475,10 @@ class VolumePuzzleWidget(QWidget):
         row.addStretch(1)
         lay.addLayout(row)
 
-        sig = QGroupBox("alpha(sigma)")
-        grid = QGridLayout(sig)
-        self.sigma_sliders: list[QSlider] = []
-        for k, s in enumerate(SIGMA_POINTS):
-            sl = _slider(int(round(100 * s)), Qt.Orientation.Vertical)
-            sl.setMinimumHeight(50)
-            sl.valueChanged.connect(self._on_sigma_opacity)
-            self.sigma_sliders.append(sl)
-            grid.addWidget(sl, 0, k, Qt.AlignmentFlag.AlignHCenter)
-            grid.addWidget(QLabel(f"{s:g}"), 1, k, Qt.AlignmentFlag.AlignHCenter)
-        lay.addWidget(sig)
+        self.sigma_editor = CurveEditor(((0.0, 0.0), (1.0, 1.0)), title="alpha(sigma): valley 0 .. peak 1")
+        self.sigma_editor.setToolTip(_CURVE_TIP)
+        self.sigma_editor.changed.connect(self._on_sigma_opacity)
+        lay.addWidget(self.sigma_editor)
 
         row = QHBoxLayout()
         self.save_result_button = QPushButton("Save result...")
@@ -458,18 +498,11 @@ class VolumePuzzleWidget(QWidget):
             c.setCurrentText(default)
         return c
 
-    def _ramp(self, values: tuple[int, ...], callback: Callable) -> tuple[QWidget, list[QSlider]]:
-        w = QWidget()
-        lay = QHBoxLayout(w)
-        lay.setContentsMargins(0, 0, 0, 0)
-        sliders = []
-        for x, v in zip(RAMP_POINTS, values):
-            sl = _slider(v)
-            sl.setToolTip(f"opacity at {x:g} of the range")
-            sl.valueChanged.connect(callback)
-            lay.addWidget(sl)
-            sliders.append(sl)
-        return w, sliders
+    def _curve(self, title: str, callback: Callable) -> CurveEditor:
+        editor = CurveEditor(title=title)
+        editor.setToolTip(_CURVE_TIP)
+        editor.changed.connect(callback)
+        return editor
 
     def _build_1d_tab(self) -> QWidget:
         page = QWidget()
@@ -481,9 +514,9 @@ class VolumePuzzleWidget(QWidget):
         self.cmap1d_combo = self._colormap_combo("viridis")
         self.cmap1d_combo.currentIndexChanged.connect(self._on_1d_edit)
         form.addRow("Colormap", self.cmap1d_combo)
-        ramp, self.ramp1d_sliders = self._ramp((100, 100, 100), self._on_1d_edit)
-        form.addRow("Opacity (low, mid, high)", ramp)
         lay.addLayout(form)
+        self.opacity1d = self._curve("opacity over the attribute's range", self._on_1d_edit)
+        lay.addWidget(self.opacity1d)
         self.plot_1d = PlotCanvas(side=200)
         lay.addWidget(self.plot_1d, 1)
         return page
@@ -494,15 +527,15 @@ class VolumePuzzleWidget(QWidget):
         form = QFormLayout()
         self.attr2d_combos = [QComboBox(), QComboBox()]
         self.cmap2d_combos = [self._colormap_combo("blue"), self._colormap_combo("red")]
-        self.ramp2d_sliders: list[list[QSlider]] = []
+        self.opacity2d: list[CurveEditor] = []
         for axis, name in enumerate(("x", "y")):
             self.attr2d_combos[axis].currentIndexChanged.connect(lambda _i, a=axis: self._on_attr2d_changed(a))
             self.cmap2d_combos[axis].currentIndexChanged.connect(self._on_2d_edit)
             form.addRow(f"Attribute {name}", self.attr2d_combos[axis])
             form.addRow(f"Colormap {name}", self.cmap2d_combos[axis])
-            ramp, sliders = self._ramp((100, 100, 100), self._on_2d_edit)
-            self.ramp2d_sliders.append(sliders)
-            form.addRow(f"Opacity {name}", ramp)
+            editor = self._curve(f"opacity over {name}'s range", self._on_2d_edit)
+            self.opacity2d.append(editor)
+            form.addRow(editor)
         self.mix_slider = _slider(50)
         self.mix_slider.valueChanged.connect(self._on_2d_edit)
         form.addRow("Mix (x .. y)", self.mix_slider)
@@ -649,6 +682,11 @@ class VolumePuzzleWidget(QWidget):
         self._layer = layer
         self._follow_features(layer, True)
         self._colors = None
+        self._picked = None
+        self.select_panel.blockSignals(True)
+        self.select_panel.clear()
+        self.select_panel.forget_classes()
+        self.select_panel.blockSignals(False)
         if self._result_layer is not layer:
             self._result = None
             self._result_layer = None
@@ -1247,11 +1285,18 @@ class VolumePuzzleWidget(QWidget):
             self._peak_grid.addWidget(s, k, 2)
             self.peak_color_buttons.append(b)
             self.peak_opacity_sliders.append(s)
+        if not self.peak_color_buttons:
+            return
+        # up to _PEAK_ROWS_SHOWN rows without scrolling
+        row = max(b.sizeHint().height() for b in self.peak_color_buttons) + self._peak_grid.spacing()
+        margins = self._peak_grid.contentsMargins()
+        shown = min(r.n_peaks, _PEAK_ROWS_SHOWN)
+        self.peak_area.setMinimumHeight(shown * row + margins.top() + margins.bottom() + 4)
 
     def _update_auto_controls(self) -> None:
         r = self._result
         tf = None if r is None else r.transfer
-        for w in [self.valley_button, self.save_result_button] + self.sigma_sliders:
+        for w in (self.valley_button, self.save_result_button, self.sigma_editor):
             w.setEnabled(tf is not None)
         if tf is None:
             self._rebuild_peak_editor()
@@ -1260,11 +1305,11 @@ class VolumePuzzleWidget(QWidget):
             self.valley_button.setStyleSheet("")
             return
         self.valley_button.setStyleSheet(_swatch_style(tf.valley_color))
-        alpha = tf.sigma_opacity(np.asarray(SIGMA_POINTS))
-        for sl, a in zip(self.sigma_sliders, alpha):
-            sl.blockSignals(True)
-            sl.setValue(int(round(100 * a)))
-            sl.blockSignals(False)
+        self.sigma_editor.set_points(_on_unit_range(tf.sigma_opacity.points))
+        sigma = r.sigma[np.isfinite(r.sigma)]
+        self.sigma_editor.set_histogram(np.histogram(sigma, bins=_HIST_BINS, range=(0, 1))[0] if sigma.size else None)
+        ramp = np.linspace(0, 1, _RAMP_SAMPLES)[:, None]
+        self.sigma_editor.set_colormap(np.repeat(ramp * 0.9 + (1 - ramp) * 0.25, 3, axis=1))  # grey: valley .. peak
         for k, (b, s) in enumerate(zip(self.peak_color_buttons, self.peak_opacity_sliders)):
             b.setStyleSheet(_swatch_style(tf.peak_colors[k]))
             s.blockSignals(True)
@@ -1291,12 +1336,19 @@ class VolumePuzzleWidget(QWidget):
         u = to_unit(r.embedding[:, 0], x0, x1)
         v = to_unit(r.embedding[:, 1], y0, y1)
         self.embedding_plot.set_content(
-            scatter_image(u, v, r.rgba, size=256, point=3),
-            [m for m in markers if m.shape == "^"],
+            scatter_image(u, v, self._shown(r.segment_ids, r.rgba), size=256, point=3),
+            [m for m in markers if m.shape == "^"] + self._picked_markers(r.segment_ids, u, v),
             title="embedding",
             xlabel=xlabel,
             ylabel=ylabel,
         )
+        ids = r.segment_ids
+
+        def tip(k: int) -> str:
+            return self.segment_text(int(ids[k]))
+
+        for canvas in (self.density_plot, self.embedding_plot):
+            canvas.set_points(u, v, tip)
 
     # ------------------------------------------------------------- cheap edits
     def _recolor(self, **changes: Any) -> None:
@@ -1336,15 +1388,20 @@ class VolumePuzzleWidget(QWidget):
         self._recolor(valley_color=np.asarray(rgb, float)[:3])
 
     def set_sigma_opacity(self, alphas: Any) -> None:
-        """Set alpha(sigma) at :data:`SIGMA_POINTS` (one value in [0, 1] each) and repaint."""
+        """Set alpha(sigma) and repaint: ``(k, 2)`` control points ``(sigma, alpha)``, or one
+        value in [0, 1] at each of :data:`SIGMA_POINTS`."""
         a = np.asarray(alphas, float)
-        if a.shape != (len(SIGMA_POINTS),):
-            self._notify("error", f"alpha(sigma) needs {len(SIGMA_POINTS)} values, got {a.shape}")
+        if a.shape == (len(SIGMA_POINTS),):
+            a = np.column_stack([SIGMA_POINTS, a])
+        if a.ndim != 2 or a.shape[1] != 2:
+            self._notify(
+                "error", f"alpha(sigma) needs (sigma, alpha) points or {len(SIGMA_POINTS)} values, got {a.shape}"
+            )
             return
-        self._recolor(sigma_opacity=np.column_stack([SIGMA_POINTS, a]))
+        self._recolor(sigma_opacity=a)
 
-    def _on_sigma_opacity(self, *args: Any) -> None:
-        self.set_sigma_opacity([s.value() / 100.0 for s in self.sigma_sliders])
+    def _on_sigma_opacity(self, points: Any = None) -> None:
+        self.set_sigma_opacity(self.sigma_editor.points)
 
     def _pick_color(self, rgb: Any, title: str) -> Any:
         r, g, b = (int(round(255 * c)) for c in np.clip(np.asarray(rgb, float), 0, 1))
@@ -1474,9 +1531,6 @@ class VolumePuzzleWidget(QWidget):
             return custom
         return combo.currentText()
 
-    def _ramp_points(self, sliders: list[QSlider]) -> list[tuple[float, float]]:
-        return [(x, s.value() / 100.0) for x, s in zip(RAMP_POINTS, sliders)]
-
     def transfer_1d(self) -> Any:
         """The 1D tab's :class:`~napari_volume_puzzle.transfer.TransferFunction1D` (None without attributes)."""
         from ...transfer import TransferFunction1D
@@ -1487,7 +1541,7 @@ class VolumePuzzleWidget(QWidget):
         return TransferFunction1D(
             attr,
             self._colormap_of(self.cmap1d_combo, self._cmap_1d_custom),
-            self._ramp_points(self.ramp1d_sliders),
+            self.opacity1d.points,
             self._range_1d,
         )
 
@@ -1501,7 +1555,7 @@ class VolumePuzzleWidget(QWidget):
         return TransferFunction2D(
             (ax, ay),
             tuple(c.currentText() for c in self.cmap2d_combos),
-            tuple(self._ramp_points(s) for s in self.ramp2d_sliders),
+            tuple(e.points for e in self.opacity2d),
             tuple(self._ranges_2d),
             self.mix_slider.value() / 100.0,
         )
@@ -1526,6 +1580,11 @@ class VolumePuzzleWidget(QWidget):
 
     def _on_tab_changed(self, index: int) -> None:
         self._apply_tab(index)
+        self._update_tab_plots(index)
+
+    def _update_tab_plots(self, index: int) -> None:
+        """Redraw the plots of tab ``index`` (the others are redrawn when their tab is shown)."""
+        (self._update_auto_plots, self._update_1d_plot, self._update_2d_plot)[index]()
 
     def _apply_tab(self, index: int) -> None:
         """Colour the layer with the transfer function of tab ``index``."""
@@ -1570,6 +1629,8 @@ class VolumePuzzleWidget(QWidget):
             lines=[Line(curve, (1.0, 1.0, 1.0))],
             title=f"{tf.attribute}  [{lo:.4g}, {hi:.4g}]",
         )
+        self.opacity1d.set_histogram(heights)
+        self.opacity1d.set_colormap(tf.colormap(np.linspace(0, 1, _RAMP_SAMPLES)))
 
     def _update_2d_plot(self) -> None:
         if not hasattr(self, "plot_2d"):
@@ -1590,10 +1651,20 @@ class VolumePuzzleWidget(QWidget):
                 rng = (float(f.min()), float(f.max())) if f.size else (0.0, 1.0)
             return to_unit(vals, *rng)
 
+        u, v = unit(a, tf.ranges[0]), unit(b, tf.ranges[1])
+        ids = self._table.ids
+        for editor, t, cmap in zip(self.opacity2d, (u, v), tf.colormaps, strict=True):
+            counts = np.histogram(t[np.isfinite(t)], bins=_HIST_BINS, range=(0, 1))[0]
+            editor.set_histogram(np.sqrt(counts / max(counts.max(), 1)))
+            editor.set_colormap(cmap(np.linspace(0, 1, _RAMP_SAMPLES)))
         self.plot_2d.set_content(
-            scatter_image(unit(a, tf.ranges[0]), unit(b, tf.ranges[1]), rgba, size=256, point=3),
+            scatter_image(u, v, self._shown(ids, rgba), size=256, point=3),
+            self._picked_markers(ids, u, v),
             title=f"{tf.attributes[0]} vs {tf.attributes[1]}",
+            xlabel=tf.attributes[0],
+            ylabel=tf.attributes[1],
         )
+        self.plot_2d.set_points(u, v, lambda k: self.segment_text(int(ids[k])))
 
     def _set_1d_controls(self, tf: Any) -> None:
         from ...transfer import COLORMAPS
@@ -1603,7 +1674,7 @@ class VolumePuzzleWidget(QWidget):
                 "error", f"Load transfer function: attribute {tf.attribute!r} is not a numeric attribute of the table"
             )
             return
-        widgets = [self.attr1d_combo, self.cmap1d_combo] + self.ramp1d_sliders
+        widgets = [self.attr1d_combo, self.cmap1d_combo, self.opacity1d]
         for w in widgets:
             w.blockSignals(True)
         try:
@@ -1618,14 +1689,11 @@ class VolumePuzzleWidget(QWidget):
                 self._cmap_1d_custom = tf.colormap
                 self.cmap1d_combo.addItem("custom (loaded)")
                 self.cmap1d_combo.setCurrentIndex(self.cmap1d_combo.count() - 1)
-            for s, a in zip(self.ramp1d_sliders, tf.opacity(np.asarray(RAMP_POINTS))):
-                s.setValue(int(round(100 * a)))
+            self.opacity1d.set_points(_on_unit_range(tf.opacity.points))
             self._range_1d = tf.range
         finally:
             for w in widgets:
                 w.blockSignals(False)
-        if len(tf.opacity.points) != len(RAMP_POINTS) or not np.allclose(tf.opacity.points[:, 0], RAMP_POINTS):
-            self._notify("warning", f"opacity resampled at {RAMP_POINTS} of the range")
         if self.tabs.currentIndex() != 1:
             self.tabs.setCurrentIndex(1)  # applies
         else:
@@ -1642,9 +1710,7 @@ class VolumePuzzleWidget(QWidget):
         bad = [c.name for c in tf.colormaps if c.name not in self._colormap_names]
         if bad:
             self._notify("warning", "Load transfer function: custom 2D colormaps are shown as 'gray'")
-        widgets = (
-            self.attr2d_combos + self.cmap2d_combos + [self.mix_slider] + [s for ss in self.ramp2d_sliders for s in ss]
-        )
+        widgets = self.attr2d_combos + self.cmap2d_combos + [self.mix_slider] + self.opacity2d
         for w in widgets:
             w.blockSignals(True)
         try:
@@ -1652,8 +1718,7 @@ class VolumePuzzleWidget(QWidget):
                 self.attr2d_combos[axis].setCurrentText(tf.attributes[axis])
                 name = tf.colormaps[axis].name
                 self.cmap2d_combos[axis].setCurrentText(name if name in self._colormap_names else "gray")
-                for s, a in zip(self.ramp2d_sliders[axis], tf.opacities[axis](np.asarray(RAMP_POINTS))):
-                    s.setValue(int(round(100 * a)))
+                self.opacity2d[axis].set_points(_on_unit_range(tf.opacities[axis].points))
             self.mix_slider.setValue(int(round(100 * tf.mix)))
             self._ranges_2d = list(tf.ranges)
         finally:
@@ -1665,6 +1730,275 @@ class VolumePuzzleWidget(QWidget):
             self._on_2d_edit()
         self._update_2d_plot()
 
+    # ================================================================== selection
+    def _plots(self) -> tuple[PlotCanvas, ...]:
+        return (self.density_plot, self.embedding_plot, self.plot_1d, self.plot_2d)
+
+    @property
+    def selection(self) -> np.ndarray | None:
+        """The selected segment ids (sorted uint64), or None."""
+        return self.select_panel.selection
+
+    def select_ids(self, ids: Any, mode: str = "replace") -> None:
+        """Select segments by id (``mode``: ``"replace"``, ``"add"`` or ``"subtract"``)."""
+        self._guard("Selection", self.select_panel.apply, ids, mode)
+
+    def clear_selection(self) -> None:
+        """No selection: the view as the transfer function makes it."""
+        self.select_panel.clear()
+
+    def _shown(self, segment_ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
+        """The colours shown: ``rgba`` with the selection highlighted (see the class docstring)."""
+        sel = self.select_panel.selection
+        if sel is None:
+            return np.asarray(rgba, np.float32)
+        from ...selection import highlight
+
+        return highlight(segment_ids, rgba, sel, self.select_panel.dim)
+
+    def _on_selection_changed(self) -> None:
+        if self._colors is not None:
+            self._apply_colors(*self._colors)
+        self._update_tab_plots(self.tabs.currentIndex())
+        sel = self.select_panel.selection
+        self._status("no selection" if sel is None else f"{counted(sel.size, 'segment')} selected")
+
+    def _set_tool(self, tool: str) -> None:
+        for canvas in self._plots():
+            canvas.tool = tool
+
+    def _plot_points(self, canvas: PlotCanvas) -> tuple[np.ndarray, np.ndarray, np.ndarray | None] | None:
+        """The segment ids and plot coordinates ``(u, v)`` of a plot's points (``v`` None for
+        the 1D histogram, whose points are attribute values along ``u``)."""
+        if canvas in (self.density_plot, self.embedding_plot):
+            r = self._result
+            if r is None:
+                return None
+            x0, x1, y0, y1 = r.density.extent
+            return r.segment_ids, to_unit(r.embedding[:, 0], x0, x1), to_unit(r.embedding[:, 1], y0, y1)
+        if self._table is None:
+            return None
+        if canvas is self.plot_1d:
+            tf = self._guard("1D transfer function", self.transfer_1d)
+            if tf is None:
+                return None
+            values = self._table.column(tf.attribute)
+            lo, hi = tf.range if tf.range is not None else (np.nanmin(values), np.nanmax(values))
+            return self._table.ids, to_unit(values, lo, hi), None
+        tf = self._guard("2D transfer function", self.transfer_2d)
+        if tf is None:
+            return None
+        uv = []
+        for axis in range(2):
+            vals = self._table.column(tf.attributes[axis])
+            rng = tf.ranges[axis]
+            lo, hi = rng if rng is not None else (np.nanmin(vals), np.nanmax(vals))
+            uv.append(to_unit(vals, lo, hi))
+        return self._table.ids, uv[0], uv[1]
+
+    def _on_brushed(self, canvas: PlotCanvas, polygon: np.ndarray, mode: str) -> None:
+        from ...selection import points_in_polygon
+
+        pts = self._plot_points(canvas)
+        if pts is None:
+            return
+        ids, u, v = pts
+        if v is None:  # the histogram: the brushed range of values
+            lo, hi = float(polygon[:, 0].min()), float(polygon[:, 0].max())
+            inside = (u >= lo) & (u <= hi)
+        else:
+            inside = points_in_polygon(u, v, polygon)
+        self.select_ids(ids[inside], mode)
+
+    def segment_text(self, segment_id: int) -> str:
+        """One line about a segment: its id and attribute values (and a run's peak and sigma)."""
+        parts = [f"segment {segment_id}"]
+        t = self._table
+        if t is not None:
+            row = int(np.searchsorted(t.ids, np.uint64(segment_id)))
+            if row < len(t) and int(t.ids[row]) == segment_id:
+                for name in list(t.frame.columns)[:8]:
+                    value = t.frame[name].iloc[row]
+                    parts.append(f"{name}={value:.4g}" if isinstance(value, float | np.floating) else f"{name}={value}")
+        r = self._result
+        if r is not None:
+            k = np.flatnonzero(r.segment_ids == np.uint64(segment_id))
+            if k.size and r.used[k[0]]:
+                parts.append(f"peak {int(r.peak[k[0]])}, sigma={float(r.sigma[k[0]]):.2f}")
+        return ", ".join(parts)
+
+    def _picked_markers(self, segment_ids: np.ndarray, u: np.ndarray, v: np.ndarray) -> list[Marker]:
+        if self._picked is None:
+            return []
+        k = np.flatnonzero(np.asarray(segment_ids) == np.uint64(self._picked))
+        if not k.size or not (np.isfinite(u[k[0]]) and np.isfinite(v[k[0]])):
+            return []
+        return [Marker(float(u[k[0]]), float(v[k[0]]), (1.0, 1.0, 1.0), "o")]
+
+    def pick_segment(self, segment_id: int | None) -> None:
+        """Show a segment's attributes and ring its point in the plots (None: nothing picked)."""
+        self._picked = None if segment_id is None else int(segment_id)
+        self.select_panel.picked_label.setText(
+            "no segment under the cursor" if segment_id is None else self.segment_text(int(segment_id))
+        )
+        self._update_tab_plots(self.tabs.currentIndex())
+        self.segment_picked.emit(self._picked)
+
+    def _on_point_clicked(self, canvas: PlotCanvas, index: int) -> None:
+        pts = self._plot_points(canvas)
+        if pts is None or not 0 <= index < len(pts[0]):
+            return
+        segment = int(pts[0][index])
+        self.pick_segment(segment)
+        self.focus_segment(segment)
+
+    def _on_density_clicked(self, u: float, v: float) -> None:
+        """A click near a peak's marker of the density plot selects that peak in the list."""
+        r = self._result
+        if r is None or not self.density_plot.markers:
+            return
+        x, y = self.density_plot.to_pixel(u, v)
+        best, best_d = None, 2 * MARKER_PICK
+        for k, m in enumerate(m for m in self.density_plot.markers if m.shape == "^"):
+            mx, my = self.density_plot.to_pixel(m.u, m.v)
+            d = float(np.hypot(mx - x, my - y))
+            if d < best_d:
+                best, best_d = k, d
+        if best is not None:
+            self.select_peak(best)
+
+    def select_peak(self, peak: int) -> None:
+        """Bring peak ``peak``'s row of the peak list into view and give its opacity slider the focus."""
+        if not 0 <= peak < len(self.peak_opacity_sliders):
+            return
+        self.selected_peak = peak
+        slider = self.peak_opacity_sliders[peak]
+        self.peak_area.ensureWidgetVisible(slider)
+        slider.setFocus()
+        self._status(f"peak {peak} selected")
+
+    def focus_segment(self, segment_id: int) -> None:
+        """Centre the camera on a segment (its voxels' mean, found in a background thread)."""
+        layer = self._layer
+        if layer is None or getattr(layer, "ndim", 0) != 3:
+            return
+        from napari.qt.threading import thread_worker
+
+        data = layer.data
+
+        def centre() -> Any:
+            where = np.nonzero(np.asarray(data == segment_id))
+            return None if where[0].size == 0 else np.array([w.mean() for w in where])
+
+        def done(c: Any) -> None:
+            if self._closed or c is None or layer is not self._layer:
+                return
+            world = np.asarray(layer.data_to_world(c), np.float64)
+            dims = self.viewer.dims
+            displayed = list(dims.displayed)
+            for axis in dims.not_displayed:  # in 2D: the segment's middle slice
+                dims.set_point(axis, float(world[axis]))
+            viewer = self.viewer
+            camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera  # napari >= 0.9: scene
+            camera.center = tuple(world[displayed])
+
+        worker = thread_worker(centre, start_thread=False)()
+        worker.returned.connect(done)
+        worker.start()
+
+    def _on_viewer_click(self, viewer: Any, event: Any) -> Any:
+        """A click (no drag) in the viewer picks the segment under the cursor: in 3D the first
+        segment along the ray that the colours show (``pick_on_ray``), in 2D the voxel's."""
+        if self._closed or self._layer is None:
+            return
+        active = viewer.layers.selection.active
+        if getattr(active, "mode", "pan_zoom") not in ("pan_zoom", "transform"):
+            return  # painting, filling, ...: the click is the tool's
+        press = tuple(event.position)
+        yield
+        moved = False
+        while event.type == "mouse_move":
+            moved = True
+            yield
+        if moved and np.linalg.norm(np.subtract(event.position, press)) > 0:
+            return
+        self._guard("Pick", self._pick_at, event)
+
+    def _pick_at(self, event: Any) -> None:
+        layer = self._layer
+        if len(event.dims_displayed) == 3 and getattr(layer, "ndim", 0) == 3:
+            from ...selection import pick_on_ray
+
+            start, end = layer.get_ray_intersections(
+                event.position, event.view_direction, event.dims_displayed, world=True
+            )
+            if start is None or end is None:
+                self.pick_segment(None)
+                return
+            if self._colors is not None:
+                ids, rgba = self._colors
+                shown = self._shown(ids, rgba)
+                segment = pick_on_ray(layer.data, start, end, ids, shown[:, 3])
+            else:
+                segment = pick_on_ray(layer.data, start, end)
+        else:
+            value = layer.get_value(event.position, world=True)
+            segment = int(value) if value is not None and int(value) != 0 else None
+        self.pick_segment(segment)
+
+    def _write_class_features(self) -> None:
+        """The kept classes as the ``vp_class`` column of the layer's features (0: none)."""
+        from ...data.features import merge_result_columns
+
+        layer = self._layer
+        ids = self._table.ids if self._table is not None else None
+        if layer is None or ids is None:
+            return
+        try:
+            merged = merge_result_columns(
+                getattr(layer, "features", None),
+                ids,
+                {"class": self.select_panel.class_numbers(ids)},
+                replace_all=False,
+            )
+        except ValueError as exc:
+            self._notify("warning", f"the classes were not written to the layer's features: {exc}")
+            return
+        self._writing_features = True
+        try:
+            layer.features = merged
+        except Exception as exc:
+            self._notify("warning", f"the classes were not written to the layer's features: {exc}")
+        finally:
+            self._writing_features = False
+        cls = self.select_panel.classes[-1]
+        self._status(f"kept {cls.name}: {counted(cls.ids.size, 'segment')} (features column vp_class)")
+
+    def export_class(self, number: int) -> None:
+        """Class ``number`` as a new Labels layer: the same ids and voxels, every other segment 0
+        (computed in the background; scale and translate as the source layer)."""
+        layer = self._layer
+        classes = {c.number: c for c in self.select_panel.classes}
+        if layer is None or number not in classes or self._busy_refuse():
+            return
+        cls = classes[number]
+        data = layer.data
+        meta = {"scale": layer.scale, "translate": layer.translate, "name": f"{layer.name} {cls.name}"}
+
+        def job(progress: Callable[[str, float], None]) -> Any:
+            from ...selection import keep_segments
+
+            progress("export", 0.0)
+            out = keep_segments(data, cls.ids)
+            progress("export", 1.0)
+            return out
+
+        def done(out: Any) -> None:
+            self.viewer.add_labels(out, **meta)
+            self._status(f"{cls.name} added as the layer {meta['name']!r}")
+
+        self._start(job, done, f"Export {cls.name}", kept="no layer was added")
+
     # ================================================================== colours
     def _apply_colors(self, segment_ids: np.ndarray, rgba: np.ndarray) -> None:
         """Colour the segments: through the custom renderer when on, else the layer's colormap."""
@@ -1672,6 +2006,7 @@ class VolumePuzzleWidget(QWidget):
         if layer is None:
             return
         self._colors = (np.asarray(segment_ids), np.asarray(rgba, np.float32))
+        rgba = self._shown(*self._colors)
         if self._puzzle is not None:
             try:
                 self._puzzle.set_colors(segment_ids, rgba)

@@ -5,27 +5,48 @@ a million points is one fancy-indexed assignment per pixel offset of the marker,
 loop over points), scaled to the widget by Qt, plus a handful of vector overlays
 (markers for peaks and valleys, polylines for opacity curves) drawn with ``QPainter``.
 
-Plot coordinates: ``(u, v)`` in [0, 1], ``u`` to the right and ``v`` upwards.
+Plot coordinates: ``(u, v)`` in [0, 1], ``u`` to the right and ``v`` upwards; pixel
+``(x, y)`` of a ``w x h`` canvas is ``u = x / (w - 1)``, ``v = 1 - y / (h - 1)``.
+
+Interaction (:class:`PlotCanvas` with ``selectable`` on): a left drag draws a lasso (or a
+rectangle, ``tool = "rectangle"``) and emits :attr:`PlotCanvas.brushed` with the polygon in
+plot coordinates and a mode: ``"replace"``, ``"add"`` with Shift held, ``"subtract"`` with
+Ctrl (or Alt). A click without a drag emits :attr:`PlotCanvas.clicked`, and Escape
+:attr:`PlotCanvas.cleared`. With points given (:meth:`PlotCanvas.set_points`) a hover
+shows the nearest point's tooltip text, and a click on a point emits
+:attr:`PlotCanvas.point_clicked` with its index.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from qtpy.QtCore import QPointF, QRectF, QSize, Qt
+from qtpy.QtCore import QPointF, QRectF, QSize, Qt, Signal
 from qtpy.QtGui import QColor, QImage, QPainter, QPen, QPolygonF
-from qtpy.QtWidgets import QSizePolicy, QWidget
+from qtpy.QtWidgets import QSizePolicy, QToolTip, QWidget
 
-__all__ = ["Line", "Marker", "PlotCanvas", "bar_image", "grid_image", "layout_markers", "scatter_image", "to_unit"]
+__all__ = [
+    "TOOLS",
+    "Line",
+    "Marker",
+    "PlotCanvas",
+    "bar_image",
+    "brush_mode",
+    "grid_image",
+    "layout_markers",
+    "scatter_image",
+    "to_unit",
+]
 
 BACKGROUND = (24, 24, 28)
 
 
 @dataclass
 class Marker:
-    """A vector marker at ``(u, v)`` in [0, 1]; ``shape`` is ``"^"``, ``"v"`` or ``"x"``."""
+    """A vector marker at ``(u, v)`` in [0, 1]; ``shape`` is ``"^"``, ``"v"``, ``"x"`` or
+    ``"o"`` (a ring, for a picked point)."""
 
     u: float
     v: float
@@ -244,16 +265,160 @@ class _Content:
     ylabel: str = ""
 
 
+#: pixels a press may move and still count as a click; pixel radius of a point's hit area
+CLICK_SLOP = 3.0
+HIT_RADIUS = 6.0
+#: selection tools
+TOOLS: tuple[str, ...] = ("lasso", "rectangle")
+
+
+def brush_mode(modifiers: Qt.KeyboardModifier) -> str:
+    """``"add"`` with Shift, ``"subtract"`` with Ctrl or Alt, else ``"replace"``."""
+    if modifiers & Qt.KeyboardModifier.ShiftModifier:
+        return "add"
+    if modifiers & (Qt.KeyboardModifier.ControlModifier | Qt.KeyboardModifier.AltModifier):
+        return "subtract"
+    return "replace"
+
+
+def _event_xy(event) -> tuple[float, float]:
+    """The position of a mouse event in widget pixels (Qt 6 ``position``, Qt 5 ``pos``)."""
+    pos = event.position() if hasattr(event, "position") else event.pos()
+    return float(pos.x()), float(pos.y())
+
+
 class PlotCanvas(QWidget):
-    """Shows an RGBA image scaled to the widget, with markers and lines on top."""
+    """Shows an RGBA image scaled to the widget, with markers and lines on top; with
+    ``selectable`` on, lassos, rectangles, clicks and hovers (see the module docstring).
+
+    Signals
+    -------
+    brushed(polygon, mode)
+        ``(k, 2)`` float64 polygon in plot coordinates, and ``"replace"``, ``"add"`` or
+        ``"subtract"``.
+    clicked(u, v)
+        A click without a drag, in plot coordinates.
+    point_clicked(index)
+        A click within :data:`HIT_RADIUS` pixels of a point given to :meth:`set_points`.
+    cleared()
+        Escape pressed.
+    """
+
+    brushed = Signal(object, str)
+    clicked = Signal(float, float)
+    point_clicked = Signal(int)
+    cleared = Signal()
 
     def __init__(self, parent: QWidget | None = None, side: int = 200) -> None:
         super().__init__(parent)
         self._side = side
         self._content = _Content()
         self._qimage: QImage | None = None
+        self.selectable = False
+        self.tool = "lasso"
+        self._path: list[tuple[float, float]] = []  # pixels of the drag in progress
+        self._press: tuple[float, float] | None = None
+        self._mode = "replace"
+        self._points: tuple[np.ndarray, np.ndarray] | None = None
+        self._tooltip: Callable[[int], str] | None = None
         self.setMinimumSize(120, 120)
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
+        self.setFocusPolicy(Qt.FocusPolicy.ClickFocus)
+
+    # ------------------------------------------------------------------ coordinates
+    def to_plot(self, x: float, y: float) -> tuple[float, float]:
+        """Plot coordinates ``(u, v)`` of the widget pixel ``(x, y)``."""
+        w, h = max(self.width() - 1, 1), max(self.height() - 1, 1)
+        return x / w, 1.0 - y / h
+
+    def to_pixel(self, u: float, v: float) -> tuple[float, float]:
+        """Widget pixel ``(x, y)`` of the plot point ``(u, v)``."""
+        return u * (self.width() - 1), (1.0 - v) * (self.height() - 1)
+
+    def set_points(
+        self, u: np.ndarray | None, v: np.ndarray | None = None, tooltip: Callable[[int], str] | None = None
+    ) -> None:
+        """The points that hover and :attr:`point_clicked` look at (plot coordinates; None
+        for none), and ``tooltip(index)`` giving a point's hover text."""
+        if u is None or v is None:
+            self._points = None
+        else:
+            self._points = (np.asarray(u, np.float64).ravel(), np.asarray(v, np.float64).ravel())
+        self._tooltip = tooltip
+
+    def nearest_point(self, x: float, y: float, radius: float = HIT_RADIUS) -> int | None:
+        """Index of the point nearest the pixel ``(x, y)`` within ``radius`` pixels, else None."""
+        if self._points is None or self._points[0].size == 0:
+            return None
+        u, v = self._points
+        px = u * (self.width() - 1)
+        py = (1.0 - v) * (self.height() - 1)
+        d2 = (px - x) ** 2 + (py - y) ** 2
+        d2 = np.where(np.isfinite(d2), d2, np.inf)
+        k = int(np.argmin(d2))
+        return k if d2[k] <= radius * radius else None
+
+    # ------------------------------------------------------------------ mouse
+    def mousePressEvent(self, event) -> None:
+        if not self.selectable or event.button() != Qt.MouseButton.LeftButton:
+            super().mousePressEvent(event)
+            return
+        self._press = _event_xy(event)
+        self._path = [self._press]
+        self._mode = brush_mode(event.modifiers())
+        event.accept()
+
+    def mouseMoveEvent(self, event) -> None:
+        xy = _event_xy(event)
+        if self._press is not None and event.buttons() & Qt.MouseButton.LeftButton:
+            if self.tool == "rectangle":
+                self._path = [self._press, xy]
+            elif np.hypot(xy[0] - self._path[-1][0], xy[1] - self._path[-1][1]) >= 1.0:
+                self._path.append(xy)
+            self.update()
+            event.accept()
+            return
+        if self._points is not None and self._tooltip is not None:
+            k = self.nearest_point(*xy)
+            if k is not None:
+                pos = event.globalPosition().toPoint() if hasattr(event, "globalPosition") else event.globalPos()
+                QToolTip.showText(pos, self._tooltip(k), self)
+            else:
+                QToolTip.hideText()
+        super().mouseMoveEvent(event)
+
+    def mouseReleaseEvent(self, event) -> None:
+        if self._press is None or event.button() != Qt.MouseButton.LeftButton:
+            super().mouseReleaseEvent(event)
+            return
+        xy = _event_xy(event)
+        press, path, self._press, self._path = self._press, self._path, None, []
+        self.update()
+        event.accept()
+        if np.hypot(xy[0] - press[0], xy[1] - press[1]) <= CLICK_SLOP and len(path) <= 3:
+            k = self.nearest_point(*xy)
+            if k is not None:
+                self.point_clicked.emit(k)
+            self.clicked.emit(*self.to_plot(*xy))
+            return
+        if self.tool == "rectangle":
+            (x0, y0), (x1, y1) = press, xy
+            pixels = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+        else:
+            pixels = path + [xy]
+        if len(pixels) < 3:
+            return
+        poly = np.array([self.to_plot(x, y) for x, y in pixels], np.float64)
+        self.brushed.emit(poly, self._mode)
+
+    def keyPressEvent(self, event) -> None:
+        if event.key() == Qt.Key.Key_Escape:
+            self._press, self._path = None, []
+            self.update()
+            self.cleared.emit()
+            event.accept()
+            return
+        super().keyPressEvent(event)
 
     def sizeHint(self) -> QSize:
         return QSize(self._side, self._side)
@@ -329,7 +494,11 @@ class PlotCanvas(QWidget):
                 c = QPointF(cx, cy)
                 p.setPen(QPen(QColor(0, 0, 0), 1.5))
                 p.setBrush(QColor.fromRgbF(*m.color))
-                if m.shape == "x":
+                if m.shape == "o":
+                    p.setPen(QPen(QColor.fromRgbF(*m.color), 2))
+                    p.setBrush(Qt.BrushStyle.NoBrush)
+                    p.drawEllipse(c, s + 1, s + 1)
+                elif m.shape == "x":
                     p.setPen(QPen(QColor.fromRgbF(*m.color), 2))
                     p.drawLine(c + QPointF(-s, -s), c + QPointF(s, s))
                     p.drawLine(c + QPointF(-s, s), c + QPointF(s, -s))
@@ -365,5 +534,13 @@ class PlotCanvas(QWidget):
                     QRectF(-h / 2 + 4, 0, h - 8, 16), Qt.AlignmentFlag.AlignHCenter | Qt.AlignmentFlag.AlignTop, ylabel
                 )
                 p.restore()
+            if len(self._path) >= 2:  # the lasso or rectangle being drawn
+                p.setPen(QPen(QColor(255, 255, 255), 1, Qt.PenStyle.DashLine))
+                p.setBrush(Qt.BrushStyle.NoBrush)
+                if self.tool == "rectangle":
+                    (x0, y0), (x1, y1) = self._path[0], self._path[-1]
+                    p.drawRect(QRectF(QPointF(x0, y0), QPointF(x1, y1)).normalized())
+                else:
+                    p.drawPolygon(QPolygonF([QPointF(x, y) for x, y in self._path]))
         finally:
             p.end()

@@ -1,0 +1,197 @@
+"""The selection panel of the dock widget: the brushed segments, kept classes, the picked segment.
+
+:class:`SelectionPanel` holds the state and its controls; the main widget turns plot
+brushes into :meth:`SelectionPanel.apply` calls and follows :attr:`SelectionPanel.changed`
+(recolour the 3D view and the plots). A selection is a sorted array of unique uint64 ids
+(:func:`napari_volume_puzzle.selection.combine`); None is no selection (the view as the
+transfer function makes it). Classes are numbered from 1 in the order they were kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from qtpy.QtCore import Signal
+from qtpy.QtWidgets import (
+    QComboBox,
+    QDoubleSpinBox,
+    QGridLayout,
+    QGroupBox,
+    QLabel,
+    QPushButton,
+    QWidget,
+)
+
+from ._plot import TOOLS
+
+__all__ = ["DEFAULT_DIM", "SegmentClass", "SelectionPanel"]
+
+#: default factor on the opacity of the segments outside a selection
+DEFAULT_DIM = 0.1
+
+
+@dataclass(frozen=True)
+class SegmentClass:
+    """A kept selection: its number (from 1), name and sorted uint64 ids."""
+
+    number: int
+    name: str
+    ids: np.ndarray
+
+
+class SelectionPanel(QGroupBox):
+    """Controls of the selection: tool, dimming, clear, classes, export, picked segment.
+
+    Attributes
+    ----------
+    tool_combo, dim_spin, clear_button, keep_button, class_combo, select_class_button, export_button, picked_label
+        The controls (Qt widgets).
+
+    Signals
+    -------
+    changed()
+        The selection or the dimming factor changed.
+    classes_changed()
+        A class was kept.
+    export_requested(int)
+        The user asked for class ``number`` as a new Labels layer.
+    tool_changed(str)
+        ``"lasso"`` or ``"rectangle"``.
+    """
+
+    changed = Signal()
+    classes_changed = Signal()
+    export_requested = Signal(int)
+    tool_changed = Signal(str)
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__("Selection", parent)
+        self._selection: np.ndarray | None = None
+        self._classes: list[SegmentClass] = []
+        grid = QGridLayout(self)
+        self.tool_combo = QComboBox()
+        self.tool_combo.addItems(list(TOOLS))
+        self.tool_combo.setToolTip(
+            "drag in a plot to select its points: Shift adds to the selection, Ctrl or Alt subtracts, Escape clears"
+        )
+        self.tool_combo.currentTextChanged.connect(self.tool_changed.emit)
+        self.dim_spin = QDoubleSpinBox()
+        self.dim_spin.setRange(0.0, 1.0)
+        self.dim_spin.setSingleStep(0.05)
+        self.dim_spin.setDecimals(2)
+        self.dim_spin.setValue(DEFAULT_DIM)
+        self.dim_spin.setToolTip("factor on the opacity of the segments outside the selection")
+        self.dim_spin.valueChanged.connect(self._on_dim)
+        self.clear_button = QPushButton("Clear")
+        self.clear_button.clicked.connect(self.clear)
+        self.keep_button = QPushButton("Keep as class")
+        self.keep_button.setToolTip("keep the selection as a numbered class (a layer.features column)")
+        self.keep_button.clicked.connect(lambda: self.keep())
+        self.class_combo = QComboBox()
+        self.select_class_button = QPushButton("Select")
+        self.select_class_button.setToolTip("select the segments of this class again")
+        self.select_class_button.clicked.connect(self._select_current_class)
+        self.export_button = QPushButton("As layer")
+        self.export_button.setToolTip("this class as a new Labels layer (the same ids, the others 0)")
+        self.export_button.clicked.connect(self._export_current_class)
+        self.picked_label = QLabel("click a segment in the viewer or a point in a plot")
+        self.picked_label.setWordWrap(True)
+        grid.addWidget(QLabel("Tool"), 0, 0)
+        grid.addWidget(self.tool_combo, 0, 1)
+        grid.addWidget(QLabel("Dim others"), 0, 2)
+        grid.addWidget(self.dim_spin, 0, 3)
+        grid.addWidget(self.clear_button, 0, 4)
+        grid.addWidget(self.keep_button, 1, 0, 1, 2)
+        grid.addWidget(self.class_combo, 1, 2)
+        grid.addWidget(self.select_class_button, 1, 3)
+        grid.addWidget(self.export_button, 1, 4)
+        grid.addWidget(self.picked_label, 2, 0, 1, 5)
+        self._update_controls()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def selection(self) -> np.ndarray | None:
+        """The selected ids (sorted, unique uint64), or None."""
+        return None if self._selection is None else self._selection.copy()
+
+    @property
+    def dim(self) -> float:
+        return float(self.dim_spin.value())
+
+    @property
+    def classes(self) -> list[SegmentClass]:
+        return list(self._classes)
+
+    def apply(self, ids: Any, mode: str = "replace") -> np.ndarray | None:
+        """Meet the selection with ``ids`` (``mode`` as :func:`~napari_volume_puzzle.selection.combine`);
+        an empty result is no selection. Emits :attr:`changed` when it changed."""
+        from ...selection import combine
+
+        new = combine(self._selection, ids, mode)
+        new_sel = new if new.size else None
+        same = (new_sel is None and self._selection is None) or (
+            new_sel is not None and self._selection is not None and np.array_equal(new_sel, self._selection)
+        )
+        self._selection = new_sel
+        self._update_controls()
+        if not same:
+            self.changed.emit()
+        return self.selection
+
+    def clear(self) -> None:
+        """No selection: the view as the transfer function makes it."""
+        if self._selection is not None:
+            self._selection = None
+            self._update_controls()
+            self.changed.emit()
+
+    def keep(self, name: str | None = None) -> SegmentClass | None:
+        """Keep the selection as the next class (None when nothing is selected)."""
+        if self._selection is None:
+            return None
+        number = len(self._classes) + 1
+        cls = SegmentClass(number, name or f"class {number}", self._selection.copy())
+        self._classes.append(cls)
+        self.class_combo.addItem(f"{number}: {cls.name} ({cls.ids.size})")
+        self.class_combo.setCurrentIndex(self.class_combo.count() - 1)
+        self._update_controls()
+        self.classes_changed.emit()
+        return cls
+
+    def forget_classes(self) -> None:
+        """Drop the kept classes (a new layer)."""
+        self._classes = []
+        self.class_combo.clear()
+        self._update_controls()
+
+    def class_numbers(self, segment_ids: Any) -> np.ndarray:
+        """The class of each segment (int32, 0 for none; a later class wins)."""
+        ids = np.asarray(segment_ids).astype(np.uint64, copy=False)
+        out = np.zeros(ids.shape, np.int32)
+        for cls in self._classes:
+            out[np.isin(ids, cls.ids)] = cls.number
+        return out
+
+    def _on_dim(self, *args: Any) -> None:
+        if self._selection is not None:
+            self.changed.emit()
+
+    def _select_current_class(self) -> None:
+        k = self.class_combo.currentIndex()
+        if 0 <= k < len(self._classes):
+            self.apply(self._classes[k].ids, "replace")
+
+    def _export_current_class(self) -> None:
+        k = self.class_combo.currentIndex()
+        if 0 <= k < len(self._classes):
+            self.export_requested.emit(self._classes[k].number)
+
+    def _update_controls(self) -> None:
+        sel = self._selection
+        self.clear_button.setEnabled(sel is not None)
+        self.keep_button.setEnabled(sel is not None)
+        self.keep_button.setText("Keep as class" if sel is None else f"Keep as class ({sel.size})")
+        for w in (self.class_combo, self.select_class_button, self.export_button):
+            w.setEnabled(bool(self._classes))
