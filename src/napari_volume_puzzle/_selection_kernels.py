@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def even_odd(x, y, px, py):
     """``out[i]``: the point ``(x[i], y[i])`` crosses the polygon ``(px, py)`` an odd number of times.
 
@@ -19,7 +19,7 @@ def even_odd(x, y, px, py):
     n = x.shape[0]
     k = px.shape[0]
     out = np.zeros(n, np.bool_)
-    for i in range(n):
+    for i in prange(n):
         xi = x[i]
         yi = y[i]
         inside = False

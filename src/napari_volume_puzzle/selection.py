@@ -58,8 +58,9 @@ def points_in_polygon(x: np.ndarray, y: np.ndarray, polygon: np.ndarray) -> np.n
 
     Notes
     -----
-    A point exactly on an edge may fall on either side. Cost: O(n k) in a compiled loop
-    after a bounding-box test (1e5 points and a 200-vertex lasso: a few milliseconds).
+    A point exactly on an edge may fall on either side. Cost: O(n k) in a compiled loop,
+    parallel over the points, after a bounding-box test (see
+    ``benchmarks/bench_widget_plot.py`` for figures).
 
     Examples
     --------
@@ -80,9 +81,11 @@ def points_in_polygon(x: np.ndarray, y: np.ndarray, polygon: np.ndarray) -> np.n
     lo, hi = poly.min(axis=0), poly.max(axis=0)
     cand = np.flatnonzero((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]))
     if cand.size:
+        from ._numba import parallel_section
         from ._selection_kernels import even_odd
 
-        out[cand] = even_odd(x[cand], y[cand], np.ascontiguousarray(poly[:, 0]), np.ascontiguousarray(poly[:, 1]))
+        with parallel_section():
+            out[cand] = even_odd(x[cand], y[cand], np.ascontiguousarray(poly[:, 0]), np.ascontiguousarray(poly[:, 1]))
     return out
 
 
@@ -93,6 +96,14 @@ def _as_ids(ids: Any) -> np.ndarray:
     if a.size and a.dtype.kind == "i" and int(a.min()) < 0:
         raise ValueError("segment ids must not be negative")
     return np.unique(a.astype(np.uint64, copy=False).ravel())
+
+
+def _member(ids: np.ndarray, sorted_unique: np.ndarray) -> np.ndarray:
+    """``np.isin(ids, sorted_unique)`` by binary search (the selection is sorted already)."""
+    if sorted_unique.size == 0:
+        return np.zeros(ids.shape, bool)
+    pos = np.minimum(np.searchsorted(sorted_unique, ids), sorted_unique.size - 1)
+    return sorted_unique[pos] == ids
 
 
 def combine(previous: Any, new: Any, mode: str = "replace") -> np.ndarray:
@@ -154,7 +165,7 @@ def highlight(segment_ids: Any, rgba: Any, selected: Any, dim: float) -> np.ndar
     out = np.array(rgba, dtype=np.float32, copy=True).reshape(-1, 4)
     if out.shape[0] != ids.shape[0]:
         raise ValueError(f"rgba has {out.shape[0]} rows for {ids.shape[0]} segment ids")
-    chosen = np.isin(ids, _as_ids(selected))
+    chosen = _member(ids, _as_ids(selected))
     out[:, 3] = np.where(chosen, np.float32(1.0), out[:, 3] * np.float32(dim))
     return out
 
