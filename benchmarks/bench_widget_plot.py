@@ -12,6 +12,9 @@ kernel), against the same even-odd test written as numpy over the lasso's edges;
 whole brush without the GL frame: the lasso, the highlighted colour table
 (``selection.highlight``) and the re-rasterised scatter.
 
+Redraws: a zoom or pan step of a ``PlotCanvas`` holding the points (re-rasterised at the
+new view), and the 2D histogram mode's image (``histogram_image``).
+
 Prints the median of a few repeats per size and the ratio baseline / ours.
 
 Usage::
@@ -76,7 +79,7 @@ def main() -> None:
         os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     from qtpy.QtWidgets import QApplication
 
-    from napari_volume_puzzle._napari.widget._plot import scatter_image
+    from napari_volume_puzzle._napari.widget._plot import PlotCanvas, Scatter, histogram_image, scatter_image
     from napari_volume_puzzle.selection import highlight, points_in_polygon
     from napari_volume_puzzle.transfer import AutoTransferFunction
 
@@ -137,6 +140,21 @@ def main() -> None:
             f"{n:>10} {t_lasso.wall * 1e3:>11.1f} {t_np.wall * 1e3:>11.1f} {t_np.wall / t_lasso.wall:>7.1f}"
             f" {t_brush.wall * 1e3:>11.1f}"
         )
+    print(f"\nredraws; median of {repeats}")
+    print(f"{'points':>10} {'zoom step (ms)':>15} {'2D histogram (ms)':>18}")
+    canvas = PlotCanvas()
+    canvas.resize(300, 300)
+    for n in sizes:
+        u, v = rng.random(n), rng.random(n)
+        rgba = rng.random((n, 4))
+        mine = rng.random(n) < 0.2
+        canvas.set_content(None, scatter=Scatter(u, v, rgba, mine))
+        windows = iter([(0.1 + 0.01 * k, 0.6 + 0.01 * k, 0.2, 0.7) for k in range(1000)])
+        t_zoom = median_time(lambda: canvas.set_view(*next(windows)), repeats)
+        t_hist = median_time(lambda: histogram_image(u, v, mine), repeats)
+        res.add(f"zoom/pan redraw, {n} points", t_zoom)
+        res.add(f"2D histogram image, {n} points", t_hist)
+        print(f"{n:>10} {t_zoom.wall * 1e3:>15.1f} {t_hist.wall * 1e3:>18.1f}")
     res.write(args)
 
 

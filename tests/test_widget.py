@@ -1334,3 +1334,31 @@ def test_opacity_curves_edited_with_the_mouse_recolour_the_layer(setup, qtbot):
     # the editor shows the attribute's histogram and the colormap
     assert ed.histogram is not None and ed.histogram.size > 0
     np.testing.assert_allclose(ed.colormap[-1], TransferFunction1D("attr_2", "viridis").colormap(np.array([1.0]))[0])
+
+
+def test_points_coloured_by_an_attribute_and_as_a_2d_histogram(setup, qtbot):
+    from napari_volume_puzzle._napari.widget._plot import HISTOGRAM_BINS
+    from napari_volume_puzzle.transfer import Colormap
+
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    panel = widget.select_panel
+    panel.color_combo.setCurrentText("attr_1")
+    table = table_of(layer)
+    pos = np.searchsorted(table.ids, result.segment_ids)
+    a = table.column("attr_1")[pos]
+    want = Colormap.make("viridis")((a - a.min()) / (a.max() - a.min()))
+    sc = widget.embedding_plot.scatter
+    np.testing.assert_allclose(sc.rgba[:, :3], want, atol=1e-6)
+    np.testing.assert_allclose(sc.rgba[:, 3], 1.0)
+    # the layer's colours stay the transfer function's
+    np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), result.rgba, atol=1e-6)
+    # a selection dims the other points, and the histogram mode highlights it
+    widget.select_ids(result.segment_ids[:50])
+    sc = widget.embedding_plot.scatter
+    assert sc.highlight.sum() == 50
+    np.testing.assert_allclose(sc.rgba[50:, 3], panel.dim)
+    panel.histogram_check.setChecked(True)
+    assert widget.embedding_plot.image.shape == (HISTOGRAM_BINS, HISTOGRAM_BINS, 4)
+    panel.color_combo.setCurrentIndex(0)  # the transfer function again
+    np.testing.assert_allclose(widget.embedding_plot.scatter.rgba[50:, 3], result.rgba[50:, 3] * panel.dim, atol=1e-6)

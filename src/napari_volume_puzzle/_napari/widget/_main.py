@@ -75,7 +75,7 @@ from ..._validate import counted
 from ..reader import METADATA_KEY
 from ._curve import CurveEditor
 from ._forms import AXES, AutoParamsForm
-from ._plot import Line, Marker, PlotCanvas, bar_image, grid_image, scatter_image, to_unit
+from ._plot import Line, Marker, PlotCanvas, Scatter, bar_image, grid_image, to_unit
 from ._prep import PreparationView, rows_from_preparation, rows_pending
 from ._select import SelectionPanel
 
@@ -308,6 +308,7 @@ class VolumePuzzleWidget(QWidget):
         self.select_panel.classes_changed.connect(self._write_class_features)
         self.select_panel.export_requested.connect(self.export_class)
         self.select_panel.tool_changed.connect(self._set_tool)
+        self.select_panel.points_changed.connect(self._on_points_changed)
         outer.addWidget(self.select_panel)
         self._picked: int | None = None
         self.selected_peak: int | None = None
@@ -783,6 +784,7 @@ class VolumePuzzleWidget(QWidget):
             combo.blockSignals(False)
         self._range_1d = None
         self._ranges_2d = [None, None]
+        self.select_panel.set_attributes(names_numeric)
         self._update_1d_plot()
         self._update_2d_plot()
         self.update_preparation()
@@ -1336,11 +1338,12 @@ class VolumePuzzleWidget(QWidget):
         u = to_unit(r.embedding[:, 0], x0, x1)
         v = to_unit(r.embedding[:, 1], y0, y1)
         self.embedding_plot.set_content(
-            scatter_image(u, v, self._shown(r.segment_ids, r.rgba), size=256, point=3),
+            None,
             [m for m in markers if m.shape == "^"] + self._picked_markers(r.segment_ids, u, v),
             title="embedding",
             xlabel=xlabel,
             ylabel=ylabel,
+            scatter=self._scatter(r.segment_ids, u, v, r.rgba),
         )
         ids = r.segment_ids
 
@@ -1658,11 +1661,12 @@ class VolumePuzzleWidget(QWidget):
             editor.set_histogram(np.sqrt(counts / max(counts.max(), 1)))
             editor.set_colormap(cmap(np.linspace(0, 1, _RAMP_SAMPLES)))
         self.plot_2d.set_content(
-            scatter_image(u, v, self._shown(ids, rgba), size=256, point=3),
+            None,
             self._picked_markers(ids, u, v),
             title=f"{tf.attributes[0]} vs {tf.attributes[1]}",
             xlabel=tf.attributes[0],
             ylabel=tf.attributes[1],
+            scatter=self._scatter(ids, u, v, rgba),
         )
         self.plot_2d.set_points(u, v, lambda k: self.segment_text(int(ids[k])))
 
@@ -1762,6 +1766,37 @@ class VolumePuzzleWidget(QWidget):
         self._update_tab_plots(self.tabs.currentIndex())
         sel = self.select_panel.selection
         self._status("no selection" if sel is None else f"{counted(sel.size, 'segment')} selected")
+
+    def _scatter(self, ids: np.ndarray, u: np.ndarray, v: np.ndarray, rgba: np.ndarray) -> Scatter:
+        """A plot's points: coloured as the segments are shown (selection included), or by
+        the panel's attribute (viridis over its finite range; the selection still dims the
+        others), with the selection as the histogram mode's highlight."""
+        sel = self.select_panel.selection
+        mine = None
+        if sel is not None:
+            mine = np.isin(np.asarray(ids).astype(np.uint64), sel)
+        attr = self.select_panel.color_by
+        if attr is None or self._table is None or attr not in self._table.numeric_columns:
+            return Scatter(u, v, self._shown(ids, rgba), mine)
+        from ...transfer import Colormap
+
+        t = self._table
+        pos = np.minimum(np.searchsorted(t.ids, np.asarray(ids).astype(np.uint64)), max(len(t) - 1, 0))
+        known = t.ids[pos] == np.asarray(ids).astype(np.uint64) if len(t) else np.zeros(len(ids), bool)
+        values = np.where(known, t.column(attr)[pos], np.nan)
+        finite = values[np.isfinite(values)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        out = np.ones((len(ids), 4), np.float32)
+        out[:, :3] = Colormap.make("viridis")(to_unit(values, lo, hi))
+        out[~np.isfinite(values), :3] = 0.5
+        if mine is not None:
+            out[:, 3] = np.where(mine, 1.0, self.select_panel.dim)
+        return Scatter(u, v, out, mine)
+
+    def _on_points_changed(self) -> None:
+        for canvas in (self.embedding_plot, self.plot_2d):
+            canvas.histogram = self.select_panel.histogram
+        self._update_tab_plots(self.tabs.currentIndex())
 
     def _set_tool(self, tool: str) -> None:
         for canvas in self._plots():

@@ -5,8 +5,15 @@ a million points is one fancy-indexed assignment per pixel offset of the marker,
 loop over points), scaled to the widget by Qt, plus a handful of vector overlays
 (markers for peaks and valleys, polylines for opacity curves) drawn with ``QPainter``.
 
-Plot coordinates: ``(u, v)`` in [0, 1], ``u`` to the right and ``v`` upwards; pixel
-``(x, y)`` of a ``w x h`` canvas is ``u = x / (w - 1)``, ``v = 1 - y / (h - 1)``.
+Plot coordinates: ``(u, v)`` in [0, 1], ``u`` to the right and ``v`` upwards; unzoomed,
+pixel ``(x, y)`` of a ``w x h`` canvas is ``u = x / (w - 1)``, ``v = 1 - y / (h - 1)``.
+
+A canvas shows an image (a density grid, a histogram) or a scatter of points
+(:class:`Scatter`) that it rasterises itself, as points or, with ``histogram`` on, as a
+2D histogram (:func:`histogram_image`, for 1e5 points and more). The view is a window
+``(u0, u1, v0, v1)`` of plot coordinates: the mouse wheel zooms around the cursor, a
+right or middle drag pans, Home or R shows everything again. Plot coordinates of a pixel
+follow the view: ``u = u0 + x / (w - 1) * (u1 - u0)``.
 
 Interaction (:class:`PlotCanvas` with ``selectable`` on): a left drag draws a lasso (or a
 rectangle, ``tool = "rectangle"``) and emits :attr:`PlotCanvas.brushed` with the polygon in
@@ -32,9 +39,11 @@ __all__ = [
     "Line",
     "Marker",
     "PlotCanvas",
+    "Scatter",
     "bar_image",
     "brush_mode",
     "grid_image",
+    "histogram_image",
     "layout_markers",
     "scatter_image",
     "to_unit",
@@ -255,6 +264,75 @@ def layout_markers(
     return centres, labels
 
 
+def histogram_image(u: np.ndarray, v: np.ndarray, highlight: np.ndarray | None = None, size: int = 128) -> np.ndarray:
+    """A 2D histogram of points as an image: log counts in grey, the ``highlight`` points' own
+    log counts in orange over it.
+
+    Parameters
+    ----------
+    u, v : (n,) float
+        Positions in [0, 1] (others and NaN are left out).
+    highlight : (n,) bool, optional
+        The points to show in colour (a selection).
+    size : int
+        Bins per axis (image side in pixels).
+
+    Returns
+    -------
+    (size, size, 4) uint8
+    """
+    u = np.asarray(u, np.float64)
+    v = np.asarray(v, np.float64)
+    ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
+    # bin k holds [k / size, (k + 1) / size), the last one also 1.0 (numpy's histogram2d bins);
+    # the image row of v bin j is size - 1 - j
+    col = np.minimum((np.where(ok, u, 0.0) * size).astype(np.int64), size - 1)
+    row = size - 1 - np.minimum((np.where(ok, v, 0.0) * size).astype(np.int64), size - 1)
+    flat = row * size + col
+
+    def counts(mask: np.ndarray) -> np.ndarray:
+        c = np.bincount(flat[mask], minlength=size * size).reshape(size, size)
+        return np.log1p(c.astype(np.float64))
+
+    every = counts(ok)
+    top = max(float(every.max()), 1e-12)
+    bg = np.asarray(BACKGROUND, np.float64) / 255.0
+    grey = np.clip(every / top, 0, 1)[..., None]
+    rgb = bg + grey * (np.array([0.85, 0.85, 0.85]) - bg)
+    if highlight is not None:
+        mine = counts(ok & np.asarray(highlight, bool))
+        t = np.clip(mine / top, 0, 1)[..., None]
+        t = np.where(t > 0, 0.35 + 0.65 * t, 0.0)
+        rgb = (1 - t) * rgb + t * np.array([1.0, 0.62, 0.15])
+    img = np.empty((size, size, 4), np.uint8)
+    img[..., :3] = np.round(np.clip(rgb, 0, 1) * 255)
+    img[..., 3] = 255
+    return img
+
+
+@dataclass
+class Scatter:
+    """Points for a :class:`PlotCanvas` to rasterise at its view.
+
+    ``u, v`` (n,) in [0, 1] plot coordinates; ``rgba`` (n, 4) straight colours; ``highlight``
+    (n,) bool, the points shown in colour in histogram mode (None: no selection).
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    rgba: np.ndarray
+    highlight: np.ndarray | None = None
+    point: int = 3
+
+
+#: side in pixels of a rasterised scatter, and bins per axis of the 2D histogram mode
+SCATTER_SIZE = 256
+HISTOGRAM_BINS = 128
+#: zoom per wheel notch; the narrowest view (plot units)
+ZOOM_STEP = 1.25
+MIN_VIEW = 1e-3
+
+
 @dataclass
 class _Content:
     image: np.ndarray | None = None
@@ -263,6 +341,7 @@ class _Content:
     title: str = ""
     xlabel: str = ""
     ylabel: str = ""
+    scatter: Scatter | None = None
 
 
 #: pixels a press may move and still count as a click; pixel radius of a point's hit area
@@ -321,19 +400,68 @@ class PlotCanvas(QWidget):
         self._mode = "replace"
         self._points: tuple[np.ndarray, np.ndarray] | None = None
         self._tooltip: Callable[[int], str] | None = None
+        self._view = (0.0, 1.0, 0.0, 1.0)
+        self._pan: tuple[float, float, tuple[float, float, float, float]] | None = None
+        self._histogram = False
         self.setMinimumSize(120, 120)
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
         self.setFocusPolicy(Qt.FocusPolicy.ClickFocus)
 
     # ------------------------------------------------------------------ coordinates
     def to_plot(self, x: float, y: float) -> tuple[float, float]:
-        """Plot coordinates ``(u, v)`` of the widget pixel ``(x, y)``."""
+        """Plot coordinates ``(u, v)`` of the widget pixel ``(x, y)`` (at the current view)."""
         w, h = max(self.width() - 1, 1), max(self.height() - 1, 1)
-        return x / w, 1.0 - y / h
+        u0, u1, v0, v1 = self._view
+        return u0 + x / w * (u1 - u0), v0 + (1.0 - y / h) * (v1 - v0)
 
     def to_pixel(self, u: float, v: float) -> tuple[float, float]:
-        """Widget pixel ``(x, y)`` of the plot point ``(u, v)``."""
-        return u * (self.width() - 1), (1.0 - v) * (self.height() - 1)
+        """Widget pixel ``(x, y)`` of the plot point ``(u, v)`` (at the current view)."""
+        u0, u1, v0, v1 = self._view
+        return (u - u0) / (u1 - u0) * (self.width() - 1), (1.0 - (v - v0) / (v1 - v0)) * (self.height() - 1)
+
+    # ------------------------------------------------------------------ view
+    @property
+    def view(self) -> tuple[float, float, float, float]:
+        """The window ``(u0, u1, v0, v1)`` of plot coordinates shown."""
+        return self._view
+
+    def set_view(self, u0: float, u1: float, v0: float, v1: float) -> None:
+        """Show the window ``[u0, u1] x [v0, v1]`` (clamped to the unit square, at least
+        :data:`MIN_VIEW` wide)."""
+
+        def axis(lo: float, hi: float) -> tuple[float, float]:
+            span = min(max(hi - lo, MIN_VIEW), 1.0)
+            lo = min(max(lo, 0.0), 1.0 - span)
+            return lo, lo + span
+
+        (a, b), (c, d) = axis(float(u0), float(u1)), axis(float(v0), float(v1))
+        if (a, b, c, d) != self._view:
+            self._view = (a, b, c, d)
+            self._rasterise()
+            self.update()
+
+    def reset_view(self) -> None:
+        """Show the whole plot."""
+        self.set_view(0.0, 1.0, 0.0, 1.0)
+
+    def zoom(self, factor: float, x: float, y: float) -> None:
+        """Zoom by ``factor`` (> 1: in) keeping the plot point under pixel ``(x, y)`` in place."""
+        u, v = self.to_plot(x, y)
+        u0, u1, v0, v1 = self._view
+        f = 1.0 / float(factor)
+        self.set_view(u + (u0 - u) * f, u + (u1 - u) * f, v + (v0 - v) * f, v + (v1 - v) * f)
+
+    @property
+    def histogram(self) -> bool:
+        """Scatters drawn as 2D histograms (for very many points)."""
+        return self._histogram
+
+    @histogram.setter
+    def histogram(self, on: bool) -> None:
+        if bool(on) != self._histogram:
+            self._histogram = bool(on)
+            self._rasterise()
+            self.update()
 
     def set_points(
         self, u: np.ndarray | None, v: np.ndarray | None = None, tooltip: Callable[[int], str] | None = None
@@ -350,9 +478,10 @@ class PlotCanvas(QWidget):
         """Index of the point nearest the pixel ``(x, y)`` within ``radius`` pixels, else None."""
         if self._points is None or self._points[0].size == 0:
             return None
+        u0, u1, v0, v1 = self._view
         u, v = self._points
-        px = u * (self.width() - 1)
-        py = (1.0 - v) * (self.height() - 1)
+        px = (u - u0) / (u1 - u0) * (self.width() - 1)
+        py = (1.0 - (v - v0) / (v1 - v0)) * (self.height() - 1)
         d2 = (px - x) ** 2 + (py - y) ** 2
         d2 = np.where(np.isfinite(d2), d2, np.inf)
         k = int(np.argmin(d2))
@@ -360,6 +489,10 @@ class PlotCanvas(QWidget):
 
     # ------------------------------------------------------------------ mouse
     def mousePressEvent(self, event) -> None:
+        if event.button() in (Qt.MouseButton.RightButton, Qt.MouseButton.MiddleButton):
+            self._pan = (*_event_xy(event), self._view)
+            event.accept()
+            return
         if not self.selectable or event.button() != Qt.MouseButton.LeftButton:
             super().mousePressEvent(event)
             return
@@ -370,6 +503,13 @@ class PlotCanvas(QWidget):
 
     def mouseMoveEvent(self, event) -> None:
         xy = _event_xy(event)
+        if self._pan is not None:
+            x0, y0, (u0, u1, v0, v1) = self._pan
+            du = -(xy[0] - x0) / max(self.width() - 1, 1) * (u1 - u0)
+            dv = (xy[1] - y0) / max(self.height() - 1, 1) * (v1 - v0)
+            self.set_view(u0 + du, u1 + du, v0 + dv, v1 + dv)
+            event.accept()
+            return
         if self._press is not None and event.buttons() & Qt.MouseButton.LeftButton:
             if self.tool == "rectangle":
                 self._path = [self._press, xy]
@@ -388,6 +528,10 @@ class PlotCanvas(QWidget):
         super().mouseMoveEvent(event)
 
     def mouseReleaseEvent(self, event) -> None:
+        if self._pan is not None and event.button() in (Qt.MouseButton.RightButton, Qt.MouseButton.MiddleButton):
+            self._pan = None
+            event.accept()
+            return
         if self._press is None or event.button() != Qt.MouseButton.LeftButton:
             super().mouseReleaseEvent(event)
             return
@@ -411,7 +555,17 @@ class PlotCanvas(QWidget):
         poly = np.array([self.to_plot(x, y) for x, y in pixels], np.float64)
         self.brushed.emit(poly, self._mode)
 
+    def wheelEvent(self, event) -> None:
+        steps = event.angleDelta().y() / 120.0
+        if steps:
+            self.zoom(ZOOM_STEP**steps, *_event_xy(event))
+        event.accept()
+
     def keyPressEvent(self, event) -> None:
+        if event.key() in (Qt.Key.Key_Home, Qt.Key.Key_R):
+            self.reset_view()
+            event.accept()
+            return
         if event.key() == Qt.Key.Key_Escape:
             self._press, self._path = None, []
             self.update()
@@ -427,6 +581,11 @@ class PlotCanvas(QWidget):
     def image(self) -> np.ndarray | None:
         """The last image shown, ``(h, w, 4)`` uint8 (read-only use)."""
         return self._content.image
+
+    @property
+    def scatter(self) -> Scatter | None:
+        """The points shown (None for an image plot)."""
+        return self._content.scatter
 
     @property
     def markers(self) -> list:
@@ -445,10 +604,20 @@ class PlotCanvas(QWidget):
         title: str = "",
         xlabel: str = "",
         ylabel: str = "",
+        scatter: Scatter | None = None,
     ) -> None:
-        """Replace what is shown: an ``(h, w, 4)`` uint8 image, markers, lines, a title and
-        axis labels (the horizontal one along the bottom edge, the vertical one along the
-        left edge, read bottom to top)."""
+        """Replace what is shown: an ``(h, w, 4)`` uint8 image covering the unit square (or
+        a :class:`Scatter` the canvas rasterises at its view, ``image`` then None), markers,
+        lines, a title and axis labels (the horizontal one along the bottom edge, the
+        vertical one along the left edge, read bottom to top). The view is kept."""
+        self._content = _Content(None, list(markers), list(lines), title, xlabel, ylabel, scatter)
+        if scatter is not None:
+            self._rasterise()
+        else:
+            self._set_image(image)
+        self.update()
+
+    def _set_image(self, image: np.ndarray | None) -> None:
         if image is not None:
             image = np.ascontiguousarray(image, dtype=np.uint8)
             if image.ndim != 3 or image.shape[2] != 4:
@@ -458,8 +627,20 @@ class PlotCanvas(QWidget):
             self._qimage = QImage(image.data, w, h, 4 * w, QImage.Format.Format_RGBA8888)  # type: ignore[call-overload]
         else:
             self._qimage = None
-        self._content = _Content(image, list(markers), list(lines), title, xlabel, ylabel)
-        self.update()
+        self._content.image = image
+
+    def _rasterise(self) -> None:
+        """Draw the scatter (if any) at the current view, as points or as a 2D histogram."""
+        sc = self._content.scatter
+        if sc is None:
+            return
+        u0, u1, v0, v1 = self._view
+        u = (np.asarray(sc.u, np.float64) - u0) / (u1 - u0)
+        v = (np.asarray(sc.v, np.float64) - v0) / (v1 - v0)
+        if self._histogram:
+            self._set_image(histogram_image(u, v, sc.highlight, size=HISTOGRAM_BINS))
+        else:
+            self._set_image(scatter_image(u, v, sc.rgba, size=SCATTER_SIZE, point=sc.point))
 
     def clear(self) -> None:
         self.set_content(None)
@@ -469,9 +650,15 @@ class PlotCanvas(QWidget):
         try:
             r = QRectF(self.rect())
             p.fillRect(r, QColor(*BACKGROUND))
+            u0, u1, v0, v1 = self._view
             if self._qimage is not None:
                 p.setRenderHint(QPainter.RenderHint.SmoothPixmapTransform, False)
-                p.drawImage(r, self._qimage)
+                if self._content.scatter is not None:  # rasterised at the view already
+                    p.drawImage(r, self._qimage)
+                else:
+                    iw, ih = self._qimage.width(), self._qimage.height()
+                    src = QRectF(u0 * iw, (1 - v1) * ih, (u1 - u0) * iw, (v1 - v0) * ih)
+                    p.drawImage(r, self._qimage, src)
             p.setRenderHint(QPainter.RenderHint.Antialiasing, True)
             w, h = r.width(), r.height()
 
@@ -482,11 +669,16 @@ class PlotCanvas(QWidget):
                 pts = np.asarray(line.points, np.float64)
                 if len(pts) < 2:
                     continue
+                pts = (pts - [u0, v0]) / [u1 - u0, v1 - v0]
                 p.setPen(QPen(QColor.fromRgbF(*line.color), line.width))
                 p.drawPolyline(QPolygonF([xy(a, b) for a, b in pts]))
             s = MARKER_SIZE
             metrics = p.fontMetrics()
-            markers = self._content.markers
+            markers = [  # at the view; those outside it are not drawn
+                Marker((m.u - u0) / (u1 - u0), (m.v - v0) / (v1 - v0), m.color, m.shape, m.text)
+                for m in self._content.markers
+                if u0 <= m.u <= u1 and v0 <= m.v <= v1
+            ]
             sizes = [(float(metrics.horizontalAdvance(m.text)) + 2.0, float(metrics.height())) for m in markers]
             xlabel, ylabel = self.axis_labels
             centres, rects = layout_markers(w, h, markers, sizes, top=_BAND, bottom=_BAND if xlabel else 0.0)
@@ -516,6 +708,14 @@ class PlotCanvas(QWidget):
                 if rect is not None:
                     p.setPen(QColor(255, 255, 255))
                     p.drawText(QRectF(*rect), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter, m.text)
+            if (u0, u1, v0, v1) != (0.0, 1.0, 0.0, 1.0):
+                p.setPen(QColor(200, 200, 120))
+                zoom = 1.0 / max(u1 - u0, v1 - v0)
+                p.drawText(
+                    QRectF(4, 2, w - 8, 16),
+                    Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignTop,
+                    f"x{zoom:.3g} (Home: all)",
+                )
             if self._content.title:
                 p.setPen(QColor(220, 220, 220))
                 p.drawText(

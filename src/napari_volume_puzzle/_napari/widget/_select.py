@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from qtpy.QtCore import Signal
 from qtpy.QtWidgets import (
+    QCheckBox,
     QComboBox,
     QDoubleSpinBox,
     QGridLayout,
@@ -26,10 +27,12 @@ from qtpy.QtWidgets import (
 
 from ._plot import TOOLS
 
-__all__ = ["DEFAULT_DIM", "SegmentClass", "SelectionPanel"]
+__all__ = ["DEFAULT_DIM", "TRANSFER_COLORS", "SegmentClass", "SelectionPanel"]
 
 #: default factor on the opacity of the segments outside a selection
 DEFAULT_DIM = 0.1
+#: the point-colour choice that means "as the transfer function colours the segments"
+TRANSFER_COLORS = "transfer function"
 
 
 @dataclass(frozen=True)
@@ -59,12 +62,15 @@ class SelectionPanel(QGroupBox):
         The user asked for class ``number`` as a new Labels layer.
     tool_changed(str)
         ``"lasso"`` or ``"rectangle"``.
+    points_changed()
+        How the plots draw their points changed (:attr:`color_by`, :attr:`histogram`).
     """
 
     changed = Signal()
     classes_changed = Signal()
     export_requested = Signal(int)
     tool_changed = Signal(str)
+    points_changed = Signal()
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__("Selection", parent)
@@ -96,6 +102,13 @@ class SelectionPanel(QGroupBox):
         self.export_button = QPushButton("As layer")
         self.export_button.setToolTip("this class as a new Labels layer (the same ids, the others 0)")
         self.export_button.clicked.connect(self._export_current_class)
+        self.color_combo = QComboBox()
+        self.color_combo.addItem(TRANSFER_COLORS)
+        self.color_combo.setToolTip("colour the plots' points by the transfer function or by an attribute (viridis)")
+        self.color_combo.currentIndexChanged.connect(lambda _i: self.points_changed.emit())
+        self.histogram_check = QCheckBox("2D histogram")
+        self.histogram_check.setToolTip("draw the points as a 2D histogram (log counts; the selection in orange)")
+        self.histogram_check.toggled.connect(lambda _on: self.points_changed.emit())
         self.picked_label = QLabel("click a segment in the viewer or a point in a plot")
         self.picked_label.setWordWrap(True)
         grid.addWidget(QLabel("Tool"), 0, 0)
@@ -107,7 +120,10 @@ class SelectionPanel(QGroupBox):
         grid.addWidget(self.class_combo, 1, 2)
         grid.addWidget(self.select_class_button, 1, 3)
         grid.addWidget(self.export_button, 1, 4)
-        grid.addWidget(self.picked_label, 2, 0, 1, 5)
+        grid.addWidget(QLabel("Points by"), 2, 0)
+        grid.addWidget(self.color_combo, 2, 1, 1, 2)
+        grid.addWidget(self.histogram_check, 2, 3, 1, 2)
+        grid.addWidget(self.picked_label, 3, 0, 1, 5)
         self._update_controls()
 
     # ------------------------------------------------------------------ state
@@ -123,6 +139,28 @@ class SelectionPanel(QGroupBox):
     @property
     def classes(self) -> list[SegmentClass]:
         return list(self._classes)
+
+    @property
+    def color_by(self) -> str | None:
+        """The attribute the plots' points are coloured by (None: the transfer function)."""
+        text = self.color_combo.currentText()
+        return None if not text or text == TRANSFER_COLORS else text
+
+    @property
+    def histogram(self) -> bool:
+        return self.histogram_check.isChecked()
+
+    def set_attributes(self, names: list[str]) -> None:
+        """The attributes offered for point colours (the current one kept if still there)."""
+        current = self.color_combo.currentText()
+        self.color_combo.blockSignals(True)
+        self.color_combo.clear()
+        self.color_combo.addItems([TRANSFER_COLORS, *names])
+        if current in names:
+            self.color_combo.setCurrentText(current)
+        self.color_combo.blockSignals(False)
+        if current != self.color_combo.currentText():
+            self.points_changed.emit()
 
     def apply(self, ids: Any, mode: str = "replace") -> np.ndarray | None:
         """Meet the selection with ``ids`` (``mode`` as :func:`~napari_volume_puzzle.selection.combine`);

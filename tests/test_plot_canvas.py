@@ -1,0 +1,156 @@
+"""The dock's plot canvas: view (zoom and pan) against the analytic mapping, brushing while
+zoomed, the 2D histogram mode against numpy's histogram, and pixels read back."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def canvas(qtbot):
+    if not os.environ.get("DISPLAY"):
+        pytest.fail("Qt widget test needs an X display: run it through `make test`", pytrace=False)
+    from napari_volume_puzzle._napari.widget._plot import PlotCanvas
+
+    c = PlotCanvas()
+    c.selectable = True
+    qtbot.addWidget(c)
+    c.resize(301, 201)
+    c.show()
+    qtbot.waitExposed(c)
+    return c
+
+
+def _send(widget, kind, xy, button, buttons, modifiers=None, delta=0):
+    from qtpy.QtCore import QPoint, QPointF, Qt
+    from qtpy.QtGui import QMouseEvent, QWheelEvent
+    from qtpy.QtWidgets import QApplication
+
+    mods = Qt.KeyboardModifier.NoModifier if modifiers is None else modifiers
+    local = QPointF(float(xy[0]), float(xy[1]))
+    glob = QPointF(widget.mapToGlobal(QPoint(int(xy[0]), int(xy[1]))))
+    if kind == "wheel":
+        ev = QWheelEvent(
+            local,
+            glob,
+            QPoint(0, 0),
+            QPoint(0, int(delta)),
+            Qt.MouseButton.NoButton,
+            mods,
+            Qt.ScrollPhase.NoScrollPhase,
+            False,
+        )
+    else:
+        ev = QMouseEvent(kind, local, glob, button, buttons, mods)
+    QApplication.sendEvent(widget, ev)
+
+
+def _drag(widget, pixels, button=None):
+    from qtpy.QtCore import QEvent, Qt
+
+    b = Qt.MouseButton.LeftButton if button is None else button
+    _send(widget, QEvent.Type.MouseButtonPress, pixels[0], b, b)
+    for xy in pixels[1:]:
+        _send(widget, QEvent.Type.MouseMove, xy, Qt.MouseButton.NoButton, b)
+    _send(widget, QEvent.Type.MouseButtonRelease, pixels[-1], b, Qt.MouseButton.NoButton)
+
+
+def test_wheel_zoom_keeps_the_point_under_the_cursor(canvas):
+    assert canvas.view == (0.0, 1.0, 0.0, 1.0)
+    x, y = 90.0, 50.0
+    before = canvas.to_plot(x, y)
+    _send(canvas, "wheel", (x, y), None, None, delta=240)  # two notches in
+    u0, u1, v0, v1 = canvas.view
+    assert u1 - u0 == pytest.approx(1 / 1.25**2) and v1 - v0 == pytest.approx(1 / 1.25**2)
+    np.testing.assert_allclose(canvas.to_plot(x, y), before, atol=1e-12)
+    # analytic mapping of the view
+    w, h = canvas.width() - 1, canvas.height() - 1
+    assert canvas.to_plot(0, 0) == pytest.approx((u0, v1))
+    assert canvas.to_plot(w, h) == pytest.approx((u0 + (u1 - u0), v0))
+    np.testing.assert_allclose(canvas.to_pixel(*canvas.to_plot(123.0, 77.0)), (123.0, 77.0), atol=1e-9)
+    # out again past the whole plot: clamped to the unit square
+    _send(canvas, "wheel", (x, y), None, None, delta=-1200)
+    assert canvas.view == (0.0, 1.0, 0.0, 1.0)
+
+
+def test_right_drag_pans_by_the_dragged_distance_and_home_resets(canvas, qtbot):
+    from qtpy.QtCore import Qt
+
+    canvas.set_view(0.2, 0.4, 0.5, 0.7)
+    w, h = canvas.width() - 1, canvas.height() - 1
+    _drag(canvas, [(100, 100), (130, 90), (160, 80)], Qt.MouseButton.RightButton)
+    du = -60 / w * 0.2
+    dv = -20 / h * 0.2
+    np.testing.assert_allclose(canvas.view, (0.2 + du, 0.4 + du, 0.5 + dv, 0.7 + dv), atol=1e-12)
+    canvas.setFocus()
+    qtbot.keyClick(canvas, Qt.Key.Key_Home)
+    assert canvas.view == (0.0, 1.0, 0.0, 1.0)
+
+
+def test_a_brush_while_zoomed_is_in_plot_coordinates(canvas):
+    polys = []
+    canvas.brushed.connect(lambda poly, mode: polys.append((poly, mode)))
+    canvas.set_view(0.5, 0.75, 0.25, 0.5)
+    canvas.tool = "rectangle"
+    _drag(canvas, [(30, 40), (200, 150), (250, 180)])
+    ((poly, mode),) = polys
+    assert mode == "replace"
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    np.testing.assert_allclose([lo[0], hi[0]], [canvas.to_plot(30, 0)[0], canvas.to_plot(250, 0)[0]], atol=1e-12)
+    np.testing.assert_allclose([lo[1], hi[1]], [canvas.to_plot(0, 180)[1], canvas.to_plot(0, 40)[1]], atol=1e-12)
+    assert 0.5 <= lo[0] < hi[0] <= 0.75 and 0.25 <= lo[1] < hi[1] <= 0.5
+
+
+def test_a_zoomed_scatter_puts_a_point_where_the_view_says(canvas):
+    from napari_volume_puzzle._napari.widget._plot import BACKGROUND, SCATTER_SIZE, Scatter
+
+    u, v = np.array([0.6]), np.array([0.3])
+    canvas.set_content(None, scatter=Scatter(u, v, np.array([[1.0, 0.0, 0.0, 1.0]]), point=3))
+    canvas.set_view(0.5, 0.7, 0.2, 0.4)
+    img = canvas.image
+    assert img.shape == (SCATTER_SIZE, SCATTER_SIZE, 4)
+    # in the rasterised view the point sits at ((u - u0) / (u1 - u0), (v - v0) / (v1 - v0)), about (0.5, 0.5)
+    col = int(np.round((0.6 - 0.5) / (0.7 - 0.5) * (SCATTER_SIZE - 1)))
+    row = int(np.round((1 - (0.3 - 0.2) / (0.4 - 0.2)) * (SCATTER_SIZE - 1)))
+    red = np.argwhere((img[..., 0] == 255) & (img[..., 1] == 0))
+    assert red.tolist() == [[r, c] for r in (row - 1, row, row + 1) for c in (col - 1, col, col + 1)]
+    # and on the screen too
+    shot = canvas.grab().toImage()
+    x, y = canvas.to_pixel(0.6, 0.3)
+    px = shot.pixelColor(int(round(x)), int(round(y)))
+    assert px.red() > 200 and px.green() < 60
+    far = shot.pixelColor(10, canvas.height() - 10)
+    assert (far.red(), far.green(), far.blue()) == BACKGROUND
+    # outside the view: not drawn
+    canvas.set_view(0.0, 0.2, 0.0, 0.2)
+    assert not ((canvas.image[..., 0] == 255) & (canvas.image[..., 1] == 0)).any()
+
+
+def test_histogram_mode_counts_the_points_like_numpy(canvas):
+    from napari_volume_puzzle._napari.widget._plot import HISTOGRAM_BINS, Scatter, histogram_image
+
+    rng = np.random.default_rng(3)
+    u, v = rng.beta(2, 5, 20000), rng.beta(5, 2, 20000)
+    mine = u > 0.5
+    canvas.histogram = True
+    canvas.set_content(None, scatter=Scatter(u, v, np.ones((u.size, 4)), mine))
+    img = canvas.image
+    assert img.shape == (HISTOGRAM_BINS, HISTOGRAM_BINS, 4)
+    counts = np.histogram2d(u, v, bins=HISTOGRAM_BINS, range=[[0, 1], [0, 1]])[0].T[::-1]
+    grey = img[..., 0].astype(int)
+    # brighter where more points (log counts are monotone): compare ranks on the grey cells
+    plain = (counts > 0) & ~np.histogram2d(u[mine], v[mine], bins=HISTOGRAM_BINS, range=[[0, 1], [0, 1]])[0].T[
+        ::-1
+    ].astype(bool)
+    a, b = counts[plain], grey[plain]
+    order = np.argsort(a, kind="stable")
+    assert np.all(np.diff(b[order]) >= -1)  # rounding only
+    assert (grey[counts == 0] == grey[counts == 0][0]).all()  # empty bins: the background
+    # the selected points' bins are orange (red > blue), the others grey (red == blue)
+    orange = img[..., 0].astype(int) - img[..., 2].astype(int) > 30
+    sel_bins = np.histogram2d(u[mine], v[mine], bins=HISTOGRAM_BINS, range=[[0, 1], [0, 1]])[0].T[::-1] > 0
+    np.testing.assert_array_equal(orange, sel_bins)
+    np.testing.assert_array_equal(histogram_image(u, v, mine, size=HISTOGRAM_BINS), img)
