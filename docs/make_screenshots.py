@@ -7,6 +7,8 @@ the synthetic puzzle, each peak highlighted in turn) and ``docs/images/widget.pn
 (the dock widget after a run on the sample data) and ``docs/images/levels.png`` (the
 fibre puzzle through the custom visual at full resolution, at a coarse mixture level, and
 mode-downsampled to the same level: thin fibres vanish from the mode volume only).
+``tabs`` writes ``docs/images/tab_automatic.png``, ``tab_1d.png`` and ``tab_2d.png``: the
+dock on each tab after a run on the sample, with a lasso selection and a picked segment.
 
 ``cli``, ``scripting`` and ``cluster`` run the examples of ``docs/cli.md``,
 ``docs/scripting.md`` and ``docs/cluster.md`` on the vendored volumes of ``tests/data``
@@ -70,6 +72,64 @@ def widget() -> None:
             QApplication.processEvents()
             time.sleep(0.05)
         iio.imwrite(IMAGES / "widget.png", viewer.screenshot(canvas_only=False, flash=False))
+    finally:
+        viewer.close()
+
+
+def _settle(seconds: float) -> None:
+    from qtpy.QtWidgets import QApplication
+
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        QApplication.processEvents()
+        time.sleep(0.02)
+
+
+def tabs() -> None:
+    import napari
+    import numpy as np
+    from qtpy.QtWidgets import QApplication, QScrollArea
+
+    from napari_volume_puzzle._napari._private import resize_window
+    from napari_volume_puzzle._napari.sample_data import sphere_puzzle_sample
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
+    from napari_volume_puzzle.selection import points_in_polygon
+
+    viewer = napari.Viewer(show=True, title="Volume Puzzle")
+    try:
+        resize_window(viewer, 1500, 950)
+        ((data, kwargs, _),) = sphere_puzzle_sample()
+        layer = viewer.add_labels(data, **kwargs)
+        w = VolumePuzzleWidget(viewer)
+        viewer.window.add_dock_widget(w, name="Volume Puzzle", area="right")
+        w.select_layer(layer)
+        w.method_combo.setCurrentText("pca")
+        w.run()
+        t0 = time.perf_counter()
+        while (w.busy or w.result is None) and time.perf_counter() - t0 < 300:
+            QApplication.processEvents()
+            time.sleep(0.05)
+        r = w.result
+        # a lasso around the largest peak's points, as a user would draw it
+        x0, x1, y0, y1 = r.density.extent
+        u, v = (r.embedding[:, 0] - x0) / (x1 - x0), (r.embedding[:, 1] - y0) / (y1 - y0)
+        big = int(np.argmax(np.bincount(r.peak[r.peak >= 0])))
+        cu, cv = np.nanmedian(u[r.peak == big]), np.nanmedian(v[r.peak == big])
+        ang = np.linspace(0, 2 * np.pi, 40)
+        lasso = np.column_stack([cu + 0.12 * np.cos(ang), cv + 0.1 * np.sin(ang)])
+        w.select_ids(r.segment_ids[points_in_polygon(u, v, lasso)])
+        w.pick_segment(int(r.segment_ids[np.flatnonzero(r.peak == big)[0]]))
+        w.sigma_editor.value = [(0, 0.05), (0.5, 0.35), (1, 1)]
+        w.opacity1d.value = [(0, 0.2), (0.45, 1.0), (0.7, 0.1), (1, 0.6)]
+        scroll = w.findChild(QScrollArea)
+        scroll.setWidgetResizable(False)  # the page at its own height, as a user scrolls it
+        content = scroll.widget()
+        for index, name in ((0, "automatic"), (1, "1d"), (2, "2d")):
+            w.tabs.setCurrentIndex(index)
+            _settle(1.0)
+            content.resize(content.width(), content.sizeHint().height())
+            _settle(0.5)
+            content.grab().save(str(IMAGES / f"tab_{name}.png"))
     finally:
         viewer.close()
 
@@ -217,7 +277,7 @@ def scripting() -> None:
 
 if __name__ == "__main__":
     IMAGES.mkdir(exist_ok=True)
-    which = sys.argv[1:] or ["puzzle", "widget", "levels", "cli", "scripting", "cluster"]
+    which = sys.argv[1:] or ["puzzle", "widget", "tabs", "levels", "cli", "scripting", "cluster"]
     for name in which:
         globals()[name]()
         if not name.startswith("_"):

@@ -90,6 +90,8 @@ SIGMA_POINTS: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: colours sampled from a colormap for a curve editor's ramp
 _RAMP_SAMPLES = 64
 _HIST_BINS = 64
+#: the tallest the 1D and 2D plots grow (pixels)
+_PLOT_MAX_HEIGHT = 320
 #: peak rows the peak list shows without scrolling
 _PEAK_ROWS_SHOWN = 6
 #: pixels around a peak's marker that a click in the density plot selects it from
@@ -519,7 +521,9 @@ class VolumePuzzleWidget(QWidget):
         self.opacity1d = self._curve("opacity over the attribute's range", self._on_1d_edit)
         lay.addWidget(self.opacity1d)
         self.plot_1d = PlotCanvas(side=200)
+        self.plot_1d.setMaximumHeight(_PLOT_MAX_HEIGHT)  # not stretched thin in a tall dock
         lay.addWidget(self.plot_1d, 1)
+        lay.addStretch(0)
         return page
 
     def _build_2d_tab(self) -> QWidget:
@@ -549,7 +553,9 @@ class VolumePuzzleWidget(QWidget):
         self.axes_button.clicked.connect(self.run_on_axes)
         lay.addWidget(self.axes_button)
         self.plot_2d = PlotCanvas(side=200)
+        self.plot_2d.setMaximumHeight(_PLOT_MAX_HEIGHT)  # not stretched thin in a tall dock
         lay.addWidget(self.plot_2d, 1)
+        lay.addStretch(0)
         return page
 
     # ================================================================== messages
