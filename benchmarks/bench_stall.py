@@ -13,10 +13,12 @@ label layer, in 3D:
   renderer" box (ticked by default: the bench unticks it first);
 * ``colours``: ``PuzzleVolume.set_colors`` of the widget's view, a third of the segments
   made invisible (the block textures change: a peak opacity dragged to 0);
-* ``measure done`` / ``run done`` / ``widget off after a Run`` (once, at the end): the
-  dock widget measures the segments, then runs the automatic transfer function (its
-  default parameters), each in a worker, the view shown, until the table is in / the
-  colours are applied; then the box is unticked (the user's layer gets the colours);
+* ``measure done`` / ``run done`` / ``brush`` / ``pick`` / ``widget off after a Run``
+  (once, at the end): the dock widget measures the segments, then runs the automatic
+  transfer function (its default parameters), each in a worker, the view shown, until the
+  table is in / the colours are applied; a lasso in the embedding plot, until the
+  highlighted colours are applied; a click in the middle of the 3D view, until the picked
+  segment shows; then the box is unticked (the user's layer gets the colours);
 * ``paint``: a 9^3 brush written into the hidden user layer (``data_setitem``), until the
   view shows the rebuilt geometry;
 * ``remove``: ``PuzzleVolume.remove()`` of a shown view.
@@ -278,6 +280,38 @@ def run(quick: bool, repeats: int, res: Results) -> tuple[Any, Any]:
     applied: list[int] = []
     widget.colors_applied.connect(lambda: applied.append(1))
     record("run done", measure(meter, canvas, widget.run, lambda: not widget.busy and bool(applied)))
+    # a lasso in the embedding plot (a circle around the plot's middle, 64 vertices), until
+    # the highlighted colours are applied to the view
+    ang = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    lasso = np.column_stack([0.5 + 0.3 * np.cos(ang), 0.5 + 0.3 * np.sin(ang)])
+    n_applied = len(applied)
+    record(
+        "brush",
+        measure(
+            meter,
+            canvas,
+            lambda: widget.embedding_plot.brushed.emit(lasso, "replace"),
+            lambda: len(applied) > n_applied,
+        ),
+    )
+    # a click in the middle of the 3D view, until the picked segment is shown
+    from qtpy.QtCore import QPoint, Qt
+    from qtpy.QtTest import QTest
+
+    picked: list[Any] = []
+    widget.segment_picked.connect(picked.append)
+    native = canvas.native
+    centre = QPoint(native.width() // 2, native.height() // 2)
+    QTest.mouseMove(native, centre)
+    record(
+        "pick",
+        measure(
+            meter,
+            canvas,
+            lambda: QTest.mouseClick(native, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, centre),
+            lambda: bool(picked),
+        ),
+    )
     record(
         "widget off after a Run",
         measure(meter, canvas, lambda: widget.renderer_check.setChecked(False), lambda: widget._puzzle is None),

@@ -1362,3 +1362,33 @@ def test_points_coloured_by_an_attribute_and_as_a_2d_histogram(setup, qtbot):
     assert widget.embedding_plot.image.shape == (HISTOGRAM_BINS, HISTOGRAM_BINS, 4)
     panel.color_combo.setCurrentIndex(0)  # the transfer function again
     np.testing.assert_allclose(widget.embedding_plot.scatter.rgba[50:, 3], result.rgba[50:, 3] * panel.dim, atol=1e-6)
+
+
+def test_each_layers_result_selection_and_classes_survive_switching_layers(setup, qtbot):
+    viewer, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    chosen = result.segment_ids[::5]
+    widget.select_ids(chosen)
+    widget.select_panel.keep("mine")
+    widget.pick_segment(int(chosen[0]))
+    other = viewer.add_labels(np.asarray(layer.data)[:, ::-1].copy(), name="other", features=layer.features.copy())
+    widget.select_layer(other)
+    assert widget.result is None and widget.selection is None and widget.select_panel.classes == []
+    assert not widget.density_plot.markers
+    widget.select_layer(layer)
+    assert widget.result is result
+    assert widget.selection.tolist() == sorted(int(i) for i in chosen)
+    assert [c.name for c in widget.select_panel.classes] == ["mine"]
+    assert len(widget.peak_opacity_sliders) == result.n_peaks
+    assert f"segment {int(chosen[0])}" in widget.segment_text(int(chosen[0]))
+    assert any(m.shape == "o" for m in widget.embedding_plot.markers)
+    # the shown colours are the highlighted ones, as before the switch
+    np.testing.assert_allclose(
+        layer_rgba(layer, result.segment_ids),
+        _expected_shown(result.rgba, np.isin(result.segment_ids, chosen), widget.select_panel.dim),
+        atol=1e-6,
+    )
+    # a removed layer's state is forgotten
+    widget.select_layer(other)
+    viewer.layers.remove(layer)
+    assert all(ly is not layer for ly, _ in widget._layer_states.values())

@@ -146,6 +146,17 @@ class _ThreadRecords(logging.Handler):
 
 
 @dataclass
+class _LayerState:
+    """What the widget shows for one layer, kept while another layer is chosen."""
+
+    result: Any = None
+    colors: tuple[np.ndarray, np.ndarray] | None = None
+    selection: np.ndarray | None = None
+    classes: list = field(default_factory=list)
+    picked: int | None = None
+
+
+@dataclass
 class _Job:
     """One background job: its name, cancel flag and what it warned."""
 
@@ -258,6 +269,7 @@ class VolumePuzzleWidget(QWidget):
         self._layer_choices: list = []
         self._image_choices: list = []
         self._own_tables: dict[int, tuple[Any, Any]] = {}
+        self._layer_states: dict[int, tuple[Any, _LayerState]] = {}
         self._writing_features = False  # the features event of our own result columns
         self._table: Any = None
         self._table_source = ""
@@ -616,6 +628,7 @@ class VolumePuzzleWidget(QWidget):
         return type(layer).__name__ == "PuzzleLabels"
 
     def _refresh_layers(self, event: Any = None) -> None:
+        self._forget_removed_layers()
         try:
             self._refresh_layer_choices()
         except RuntimeError:  # the Qt side of this widget is already deleted
@@ -685,21 +698,46 @@ class VolumePuzzleWidget(QWidget):
         if layer is self._layer:
             return
         self._drop_puzzle()
+        self._keep_layer_state()
         self._follow_features(self._layer, False)
         self._layer = layer
         self._follow_features(layer, True)
-        self._colors = None
-        self._picked = None
-        self.select_panel.blockSignals(True)
-        self.select_panel.clear()
-        self.select_panel.forget_classes()
-        self.select_panel.blockSignals(False)
-        if self._result_layer is not layer:
-            self._result = None
-            self._result_layer = None
+        kept = self._layer_states.pop(id(layer), None)
+        state = kept[1] if kept is not None and kept[0] is layer else _LayerState()
+        self._colors = state.colors
+        self._picked = state.picked
+        self._result, self._result_layer = (state.result, layer) if state.result is not None else (None, None)
+        self.select_panel.restore(state.selection, state.classes)
         self._load_layer_table()
+        self._rebuild_peak_editor()
         self._update_auto_controls()
+        self._update_auto_plots()
         self._sync_view()
+
+    def _forget_removed_layers(self) -> None:
+        layers = list(self.viewer.layers)
+        for key, (ly, _) in list(self._layer_states.items()):
+            if not any(ly is other for other in layers):
+                del self._layer_states[key]
+
+    def _keep_layer_state(self) -> None:
+        """Remember the current layer's result, colours, selection and classes, to show them
+        again when it is chosen again (layers no longer in the viewer are forgotten)."""
+        self._forget_removed_layers()
+        layers = list(self.viewer.layers)
+        layer = self._layer
+        if layer is None or not any(layer is other for other in layers):
+            return
+        self._layer_states[id(layer)] = (
+            layer,
+            _LayerState(
+                result=self._result if self._result_layer is layer else None,
+                colors=self._colors,
+                selection=self.select_panel.selection,
+                classes=self.select_panel.classes,
+                picked=self._picked,
+            ),
+        )
 
     def _follow_features(self, layer: Any, on: bool) -> None:
         emitter = getattr(getattr(layer, "events", None), "features", None)

@@ -198,6 +198,16 @@ class SelectionPanel(QGroupBox):
         self.classes_changed.emit()
         return cls
 
+    def restore(self, selection: np.ndarray | None, classes: list[SegmentClass]) -> None:
+        """Put back a selection and classes kept earlier (another layer's, shown again);
+        emits nothing."""
+        self._selection = None if selection is None else np.array(selection, np.uint64)
+        self._classes = list(classes)
+        self.class_combo.clear()
+        for cls in self._classes:
+            self.class_combo.addItem(f"{cls.number}: {cls.name} ({cls.ids.size})")
+        self._update_controls()
+
     def forget_classes(self) -> None:
         """Drop the kept classes (a new layer)."""
         self._classes = []
