@@ -40,23 +40,30 @@ def puzzle() -> None:
     (IMAGES / "puzzle.json").unlink(missing_ok=True)
 
 
-def widget() -> None:
-    import imageio.v3 as iio
+def _sample_viewer():
+    """A shown viewer (1500 x 950) with the sphere puzzle sample and the dock widget on it."""
     import napari
-    from qtpy.QtWidgets import QApplication
 
     from napari_volume_puzzle._napari._private import resize_window
     from napari_volume_puzzle._napari.sample_data import sphere_puzzle_sample
     from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     viewer = napari.Viewer(show=True, title="Volume Puzzle")
+    resize_window(viewer, 1500, 950)
+    ((data, kwargs, _),) = sphere_puzzle_sample()
+    layer = viewer.add_labels(data, **kwargs)
+    w = VolumePuzzleWidget(viewer)
+    viewer.window.add_dock_widget(w, name="Volume Puzzle", area="right")
+    w.select_layer(layer)
+    return viewer, w
+
+
+def widget() -> None:
+    import imageio.v3 as iio
+    from qtpy.QtWidgets import QApplication
+
+    viewer, w = _sample_viewer()
     try:
-        resize_window(viewer, 1500, 950)
-        ((data, kwargs, _),) = sphere_puzzle_sample()
-        layer = viewer.add_labels(data, **kwargs)
-        w = VolumePuzzleWidget(viewer)
-        viewer.window.add_dock_widget(w, name="Volume Puzzle", area="right")
-        w.select_layer(layer)
         w.renderer_check.setChecked(True)  # the plugin's label-volume renderer
         w.run()
         t0 = time.perf_counter()
@@ -86,23 +93,13 @@ def _settle(seconds: float) -> None:
 
 
 def tabs() -> None:
-    import napari
     import numpy as np
     from qtpy.QtWidgets import QApplication, QScrollArea
 
-    from napari_volume_puzzle._napari._private import resize_window
-    from napari_volume_puzzle._napari.sample_data import sphere_puzzle_sample
-    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
     from napari_volume_puzzle.selection import points_in_polygon
 
-    viewer = napari.Viewer(show=True, title="Volume Puzzle")
+    viewer, w = _sample_viewer()
     try:
-        resize_window(viewer, 1500, 950)
-        ((data, kwargs, _),) = sphere_puzzle_sample()
-        layer = viewer.add_labels(data, **kwargs)
-        w = VolumePuzzleWidget(viewer)
-        viewer.window.add_dock_widget(w, name="Volume Puzzle", area="right")
-        w.select_layer(layer)
         w.method_combo.setCurrentText("pca")
         w.run()
         t0 = time.perf_counter()

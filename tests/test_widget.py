@@ -1203,6 +1203,8 @@ def test_classes_go_to_the_features_and_export_as_an_exact_labels_layer(setup, q
     want = np.where(np.isin(rows, second), 2, np.where(np.isin(rows, first), 1, 0))
     np.testing.assert_array_equal(np.asarray(feats["vp_class"]), want)
     assert {"vp_x", "vp_peak", "vp_sigma"} <= set(feats.columns)  # the run's columns stay
+    run_pca(widget, qtbot)  # a re-run replaces the result columns, and writes the classes again
+    np.testing.assert_array_equal(np.asarray(layer.features["vp_class"]), want)
     before = len(viewer.layers)
     widget.select_panel.class_combo.setCurrentIndex(0)
     widget.select_panel.export_button.click()

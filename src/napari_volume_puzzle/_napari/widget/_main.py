@@ -1281,7 +1281,7 @@ class VolumePuzzleWidget(QWidget):
         """The run's per-segment results into ``layer.features`` (prefix ``vp_``: the embedding
         ``x`` / ``y``, ``peak``, ``valley``, ``sigma``, ``used``), after the user's columns;
         a re-run replaces them."""
-        from ...data.features import RESULT_PREFIX, merge_result_columns
+        from ...data.features import RESULT_PREFIX
 
         columns = {
             "x": result.embedding[:, 0],
@@ -1291,20 +1291,32 @@ class VolumePuzzleWidget(QWidget):
             "sigma": result.sigma,
             "used": result.used,
         }
-        try:
-            merged = merge_result_columns(getattr(layer, "features", None), result.segment_ids, columns)
-        except ValueError as exc:
-            self._notify("warning", f"the results were not written to the layer's features: {exc}")
+        if not self._write_features(layer, result.segment_ids, columns, "results", replace_all=True):
             return
+        logger.info("wrote %d result columns (%s*) to %r's features", len(columns), RESULT_PREFIX, layer.name)
+        if self.select_panel.classes:  # a run replaces every result column: the classes again
+            self._write_class_features()
+
+    def _write_features(self, layer: Any, ids: Any, columns: dict, what: str, replace_all: bool) -> bool:
+        """Per-segment ``columns`` into ``layer.features`` (prefixed, after the user's
+        columns, :func:`~napari_volume_puzzle.data.features.merge_result_columns`); a
+        warning instead when they cannot be written (the result itself stands)."""
+        from ...data.features import merge_result_columns
+
+        try:
+            merged = merge_result_columns(getattr(layer, "features", None), ids, columns, replace_all=replace_all)
+        except ValueError as exc:
+            self._notify("warning", f"the {what} were not written to the layer's features: {exc}")
+            return False
         self._writing_features = True
         try:
             layer.features = merged
-        except Exception as exc:  # napari refused the table: the result itself stands
-            self._notify("warning", f"the results were not written to the layer's features: {exc}")
-            return
+        except Exception as exc:  # napari refused the table
+            self._notify("warning", f"the {what} were not written to the layer's features: {exc}")
+            return False
         finally:
             self._writing_features = False
-        logger.info("wrote %d result columns (%s*) to %r's features", len(columns), RESULT_PREFIX, layer.name)
+        return True
 
     def _rebuild_peak_editor(self) -> None:
         while self._peak_grid.count():
@@ -2027,29 +2039,13 @@ class VolumePuzzleWidget(QWidget):
 
     def _write_class_features(self) -> None:
         """The kept classes as the ``vp_class`` column of the layer's features (0: none)."""
-        from ...data.features import merge_result_columns
-
         layer = self._layer
         ids = self._table.ids if self._table is not None else None
         if layer is None or ids is None:
             return
-        try:
-            merged = merge_result_columns(
-                getattr(layer, "features", None),
-                ids,
-                {"class": self.select_panel.class_numbers(ids)},
-                replace_all=False,
-            )
-        except ValueError as exc:
-            self._notify("warning", f"the classes were not written to the layer's features: {exc}")
+        columns = {"class": self.select_panel.class_numbers(ids)}
+        if not self._write_features(layer, ids, columns, "classes", replace_all=False):
             return
-        self._writing_features = True
-        try:
-            layer.features = merged
-        except Exception as exc:
-            self._notify("warning", f"the classes were not written to the layer's features: {exc}")
-        finally:
-            self._writing_features = False
         cls = self.select_panel.classes[-1]
         self._status(f"kept {cls.name}: {counted(cls.ids.size, 'segment')} (features column vp_class)")
 
