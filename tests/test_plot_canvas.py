@@ -154,3 +154,29 @@ def test_histogram_mode_counts_the_points_like_numpy(canvas):
     sel_bins = np.histogram2d(u[mine], v[mine], bins=HISTOGRAM_BINS, range=[[0, 1], [0, 1]])[0].T[::-1] > 0
     np.testing.assert_array_equal(orange, sel_bins)
     np.testing.assert_array_equal(histogram_image(u, v, mine, size=HISTOGRAM_BINS), img)
+
+
+def test_hover_shows_the_nearest_points_text_and_a_click_names_it(canvas, qtbot):
+    from qtpy.QtCore import QEvent, Qt
+    from qtpy.QtWidgets import QToolTip
+
+    u = np.array([0.2, 0.5, 0.8])
+    v = np.array([0.3, 0.6, 0.9])
+    canvas.set_points(u, v, lambda k: f"point {k}")
+    canvas.set_view(0.4, 0.9, 0.5, 1.0)  # zoomed: the mapping follows the view
+    x, y = canvas.to_pixel(0.8, 0.9)
+    _send(canvas, QEvent.Type.MouseMove, (x + 2, y - 2), Qt.MouseButton.NoButton, Qt.MouseButton.NoButton)
+    qtbot.waitUntil(lambda: QToolTip.isVisible() and QToolTip.text() == "point 2", timeout=3000)
+    clicked = []
+    canvas.point_clicked.connect(clicked.append)
+    x, y = canvas.to_pixel(0.5, 0.6)
+    left, none = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
+    _send(canvas, QEvent.Type.MouseButtonPress, (x, y), left, left)
+    _send(canvas, QEvent.Type.MouseButtonRelease, (x, y), left, none)
+    assert clicked == [1]
+    # far from every point: no tooltip, no point click
+    _send(canvas, QEvent.Type.MouseMove, (3, canvas.height() - 3), none, none)
+    qtbot.waitUntil(lambda: not QToolTip.isVisible(), timeout=3000)
+    _send(canvas, QEvent.Type.MouseButtonPress, (3, canvas.height() - 3), left, left)
+    _send(canvas, QEvent.Type.MouseButtonRelease, (3, canvas.height() - 3), left, none)
+    assert clicked == [1]

@@ -406,6 +406,7 @@ class PlotCanvas(QWidget):
         self.setMinimumSize(120, 120)
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
         self.setFocusPolicy(Qt.FocusPolicy.ClickFocus)
+        self.setMouseTracking(True)  # moves without a button held: the hover tooltips
 
     # ------------------------------------------------------------------ coordinates
     def to_plot(self, x: float, y: float) -> tuple[float, float]:
