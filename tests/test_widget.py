@@ -1394,3 +1394,31 @@ def test_each_layers_result_selection_and_classes_survive_switching_layers(setup
     widget.select_layer(other)
     viewer.layers.remove(layer)
     assert all(ly is not layer for ly, _ in widget._layer_states.values())
+
+
+def test_a_click_in_the_2d_view_picks_the_voxel_under_the_cursor(setup, qtbot):
+    from qtpy.QtCore import QPoint, Qt
+
+    viewer, layer, widget = setup
+    assert viewer.dims.ndisplay == 2
+    z = int(np.argmax((np.asarray(layer.data) != 0).sum(axis=(1, 2))))  # the slice with most segment voxels
+    viewer.dims.set_point(0, float(layer.data_to_world((z, 0, 0))[0]))
+    picked: list = []
+    seen: set = set()
+    widget.segment_picked.connect(picked.append)
+    native = viewer.window._qt_viewer.canvas.native
+    qtbot.waitExposed(native)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        at = QPoint(int(native.width() * rng.uniform(0.3, 0.7)), int(native.height() * rng.uniform(0.3, 0.7)))
+        n = len(picked)
+        qtbot.mouseMove(native, at)
+        qtbot.mousePress(native, Qt.MouseButton.LeftButton, pos=at)
+        qtbot.mouseRelease(native, Qt.MouseButton.LeftButton, pos=at)
+        qtbot.waitUntil(lambda n=n: len(picked) > n, timeout=10_000)
+        voxel = np.round(layer.world_to_data(viewer.cursor.position)).astype(int)
+        inside = np.all((voxel >= 0) & (voxel < layer.data.shape))
+        value = int(layer.data[tuple(voxel)]) if inside else 0
+        assert picked[-1] == (value or None)
+        seen.add(picked[-1])
+    assert len(seen - {None}) >= 2  # segments were met, not only background
