@@ -343,6 +343,7 @@ def test_value_setter_emits_changed_and_set_points_only_when_asked(make_editor):
     assert w.changes == []
     w.value = [(0, 0), (0.5, 1), (1, 1)]
     assert len(w.changes) == 1
+    assert len(w.finished) == 1  # a programmatic set is a finished edit
     np.testing.assert_array_equal(w.changes[0], [(0, 0), (0.5, 1), (1, 1)])
     assert w.changes[0].dtype == np.float64
     np.testing.assert_array_equal(w.value, w.points)

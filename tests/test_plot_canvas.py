@@ -180,3 +180,24 @@ def test_hover_shows_the_nearest_points_text_and_a_click_names_it(canvas, qtbot)
     _send(canvas, QEvent.Type.MouseButtonPress, (3, canvas.height() - 3), left, left)
     _send(canvas, QEvent.Type.MouseButtonRelease, (3, canvas.height() - 3), left, none)
     assert clicked == [1]
+
+
+def test_partition_image_colours_basins_and_draws_their_boundaries():
+    from napari_volume_puzzle._napari.widget._plot import partition_image
+
+    rng = np.random.default_rng(4)
+    g0, g1 = 30, 20
+    seeds = rng.uniform(0, [g0, g1], (3, 2))
+    ii, jj = np.meshgrid(np.arange(g0), np.arange(g1), indexing="ij")
+    basins = np.argmin(((ii[..., None] - seeds[:, 0]) ** 2 + (jj[..., None] - seeds[:, 1]) ** 2), axis=-1)
+    values = rng.random((g0, g1))
+    colors = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    img = partition_image(values, basins, colors)
+    assert img.shape == (g1, g0, 4)
+    t = (values - values.min()) / (values.max() - values.min())
+    for i in range(g0):  # node by node: its pixel is (row g1 - 1 - j, column i)
+        for j in range(g1):
+            nbrs = [(i + di, j + dj) for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1))]
+            edge = any(0 <= a < g0 and 0 <= b < g1 and basins[a, b] != basins[i, j] for a, b in nbrs)
+            want = np.full(3, 0.92) if edge else colors[basins[i, j]] * (0.2 + 0.8 * t[i, j])
+            np.testing.assert_allclose(img[g1 - 1 - j, i, :3], np.round(want * 255), atol=0.51)

@@ -1422,3 +1422,87 @@ def test_a_click_in_the_2d_view_picks_the_voxel_under_the_cursor(setup, qtbot):
         assert picked[-1] == (value or None)
         seen.add(picked[-1])
     assert len(seen - {None}) >= 2  # segments were met, not only background
+
+
+@pytest.fixture
+def big_id_layer(shown_viewer):
+    """Boxes with ids above 2**60 (no two equal as float64 would be), an anisotropic scale and
+    a translate; the attribute 'a' holds an infinity, 'b' a NaN."""
+    rng = np.random.default_rng(11)
+    data = np.zeros((24, 20, 16), np.uint64)
+    ids = (np.uint64(2**60) + np.arange(1, 25, dtype=np.uint64) * np.uint64(2)).astype(np.uint64)
+    for k, v in enumerate(ids):
+        z, y, x = 4 * (k // 8) + 1, 4 * ((k // 2) % 4) + 1, 8 * (k % 2) + 1
+        data[z : z + 3, y : y + 3, x : x + 6] = v
+    a = rng.normal(size=ids.size)
+    a[3] = np.inf
+    b = rng.normal(size=ids.size)
+    b[5] = np.nan
+    features = pd.DataFrame({"index": ids, "a": a, "b": b})
+    layer = shown_viewer.add_labels(data, scale=(2.0, 1.0, 0.5), translate=(10.0, -5.0, 3.0), features=features)
+    return layer, ids, a, b
+
+
+def test_brushing_exports_and_centring_with_ids_above_2_to_the_60_and_an_anisotropic_scale(
+    shown_viewer, big_id_layer, qtbot
+):
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
+
+    layer, ids, a, _ = big_id_layer
+    widget = VolumePuzzleWidget(shown_viewer)
+    shown_viewer.window.add_dock_widget(widget, name="Volume Puzzle")
+    widget.select_layer(layer)
+    widget.tabs.setCurrentIndex(1)
+    widget.attr1d_combo.setCurrentText("a")
+    canvas = widget.plot_1d
+    qtbot.waitExposed(canvas)
+    widget.select_panel.tool_combo.setCurrentText("rectangle")
+    w, h = canvas.width(), canvas.height()
+    drag(canvas, [(0.3 * (w - 1), 0.9 * h), (0.8 * (w - 1), 0.1 * h)])
+    finite = a[np.isfinite(a)]
+    t = (a - finite.min()) / (finite.max() - finite.min())  # the infinity is off the plot
+    want = ids[(t >= 0.3 - 1e-9) & (t <= 0.8 + 1e-9)]
+    assert 0 < want.size < ids.size
+    assert widget.selection.dtype == np.uint64
+    assert widget.selection.tolist() == sorted(int(i) for i in want)
+    # export: exact ids, the source's placement
+    widget.select_panel.keep()
+    before = len(shown_viewer.layers)
+    widget.export_class(1)
+    qtbot.waitUntil(lambda: len(shown_viewer.layers) == before + 1, timeout=TIMEOUT_MS)
+    new = shown_viewer.layers[-1]
+    expected = np.where(np.isin(layer.data, want), layer.data, np.uint64(0))
+    assert new.data.dtype == np.uint64 and np.array_equal(new.data, expected)
+    np.testing.assert_array_equal(new.scale, [2.0, 1.0, 0.5])
+    np.testing.assert_array_equal(new.translate, [10.0, -5.0, 3.0])
+    # centring: world = translate + scale * (mean voxel index), computed here by hand
+    target = int(want[0])
+    centre_idx = np.argwhere(layer.data == np.uint64(target)).mean(axis=0)
+    world = np.array([10.0, -5.0, 3.0]) + np.array([2.0, 1.0, 0.5]) * centre_idx
+    widget.focus_segment(target)
+    camera = shown_viewer.scene.camera if hasattr(shown_viewer, "scene") else shown_viewer.camera
+    qtbot.waitUntil(lambda: np.allclose(camera.center[-2:], world[1:], atol=1e-9), timeout=TIMEOUT_MS)
+    assert shown_viewer.dims.point[0] == pytest.approx(world[0], abs=2.0)
+    assert f"segment {target}" in widget.segment_text(target)
+    widget.close()
+
+
+def test_a_click_on_a_peak_marker_selects_the_peak_and_picks_no_segment(setup, qtbot):
+    from qtpy.QtCore import QEvent, Qt
+
+    _, _, widget = setup
+    result = run_pca(widget, qtbot)
+    canvas = widget.density_plot
+    qtbot.waitExposed(canvas)
+    picked = []
+    widget.segment_picked.connect(picked.append)
+    for marker, (x, y) in canvas.drawn_markers():
+        if marker.shape != "^":
+            continue
+        left, none = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
+        mods = Qt.KeyboardModifier.NoModifier
+        _mouse(canvas, QEvent.Type.MouseButtonPress, (x + 1, y + 1), left, left, mods)
+        _mouse(canvas, QEvent.Type.MouseButtonRelease, (x + 1, y + 1), left, none, mods)
+        assert widget.selected_peak == int(marker.text)
+    assert widget.selected_peak is not None and result.n_peaks >= 2
+    assert picked == []

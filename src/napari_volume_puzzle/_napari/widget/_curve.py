@@ -170,7 +170,8 @@ class CurveEditor(QWidget):
         ``set_points(..., emit=True)`` or setting :attr:`value`.
     edit_finished(points)
         A copy of the points when an edit is complete: on release after a drag that
-        changed them, and after a point was added or deleted.
+        changed them, after a point was added or deleted, and after
+        ``set_points(..., emit=True)`` or setting :attr:`value`.
     """
 
     changed = Signal(object)
@@ -222,12 +223,13 @@ class CurveEditor(QWidget):
         self._dragging = None
         self._press = None
         self.update()
-        if emit:
+        if emit:  # a complete edit: both signals
             self.changed.emit(self.points)
+            self.edit_finished.emit(self.points)
 
     @property
     def value(self) -> np.ndarray:
-        """The control points; setting them emits :attr:`changed`."""
+        """The control points; setting them emits :attr:`changed` and :attr:`edit_finished`."""
         return self.points
 
     @value.setter

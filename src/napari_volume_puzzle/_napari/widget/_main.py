@@ -75,7 +75,7 @@ from ..._validate import counted
 from ..reader import METADATA_KEY
 from ._curve import CurveEditor
 from ._forms import AXES, AutoParamsForm
-from ._plot import Line, Marker, PlotCanvas, Scatter, bar_image, grid_image, to_unit
+from ._plot import Line, Marker, PlotCanvas, Scatter, bar_image, partition_image, to_unit
 from ._prep import PreparationView, rows_from_preparation, rows_pending
 from ._select import SelectionPanel
 
@@ -90,12 +90,14 @@ SIGMA_POINTS: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: colours sampled from a colormap for a curve editor's ramp
 _RAMP_SAMPLES = 64
 _HIST_BINS = 64
+#: the shortest interval between two recolourings while a curve's point is dragged (ms)
+_DRAG_MS = 80
 #: the tallest the 1D and 2D plots grow (pixels)
 _PLOT_MAX_HEIGHT = 320
 #: peak rows the peak list shows without scrolling
 _PEAK_ROWS_SHOWN = 6
-#: pixels around a peak's marker that a click in the density plot selects it from
-MARKER_PICK = 8.0
+#: pixels from a peak's drawn marker within which a click in the density plot selects it
+MARKER_PICK = 10.0
 #: the preparation preview is computed in the GUI thread only for tables with fewer rows ...
 PREVIEW_MAX_ROWS = 200_000
 #: ... and at most this many rows x selected attributes (its cost grows with both: about
@@ -118,6 +120,15 @@ def _on_unit_range(points: Any) -> np.ndarray:
     if len(pts) < 2:
         pts = np.array([[0.0, pts[0, 1]], [1.0, pts[0, 1]]])
     return pts
+
+
+def _finite_range(values: np.ndarray, rng: Any = None) -> tuple[float, float]:
+    """The range a plot maps to [0, 1]: ``rng`` if given, else the finite min and max
+    (NaN and +-inf left out; (0, 1) without finite values)."""
+    if rng is not None:
+        return float(rng[0]), float(rng[1])
+    finite = values[np.isfinite(values)]
+    return (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
 
 
 def _preview_allowed(n_rows: int, n_attributes: int) -> bool:
@@ -299,6 +310,11 @@ class VolumePuzzleWidget(QWidget):
         self._preview_timer.setInterval(150)
         self._preview_timer.timeout.connect(self.update_preparation)
         self._pending_preview = False
+        self._drag_timer = QTimer(self)
+        self._drag_timer.setSingleShot(True)
+        self._drag_timer.setInterval(_DRAG_MS)
+        self._drag_timer.timeout.connect(self._on_drag_timer)
+        self._drag_pending: Callable | None = None
 
         # everything in a scroll area: the dock may be shorter than the widget
         scroll = QScrollArea()
@@ -326,11 +342,13 @@ class VolumePuzzleWidget(QWidget):
         outer.addWidget(self.select_panel)
         self._picked: int | None = None
         self.selected_peak: int | None = None
+        self._focus_token = 0
         for canvas in self._plots():
             canvas.selectable = True
             canvas.brushed.connect(lambda poly, mode, c=canvas: self._on_brushed(c, poly, mode))
             canvas.cleared.connect(self.clear_selection)
-            canvas.point_clicked.connect(lambda k, c=canvas: self._on_point_clicked(c, k))
+            if canvas is not self.density_plot:  # a click there selects a peak
+                canvas.point_clicked.connect(lambda k, c=canvas: self._on_point_clicked(c, k))
         self.density_plot.clicked.connect(self._on_density_clicked)
         row = QHBoxLayout()
         self.save_tf_button = QPushButton("Save transfer function...")
@@ -386,6 +404,7 @@ class VolumePuzzleWidget(QWidget):
             self.viewer.mouse_drag_callbacks.remove(self._on_viewer_click)
         self._recompute_timer.stop()
         self._preview_timer.stop()
+        self._drag_timer.stop()
         self._drop_puzzle()
         self._follow_features(self._layer, False)
         super().closeEvent(event)
@@ -492,7 +511,7 @@ class VolumePuzzleWidget(QWidget):
 
         self.sigma_editor = CurveEditor(((0.0, 0.0), (1.0, 1.0)), title="alpha(sigma): valley 0 .. peak 1")
         self.sigma_editor.setToolTip(_CURVE_TIP)
-        self.sigma_editor.changed.connect(self._on_sigma_opacity)
+        self._follow_curve(self.sigma_editor, self._on_sigma_opacity)
         lay.addWidget(self.sigma_editor)
 
         row = QHBoxLayout()
@@ -516,8 +535,33 @@ class VolumePuzzleWidget(QWidget):
     def _curve(self, title: str, callback: Callable) -> CurveEditor:
         editor = CurveEditor(title=title)
         editor.setToolTip(_CURVE_TIP)
-        editor.changed.connect(callback)
+        self._follow_curve(editor, callback)
         return editor
+
+    def _follow_curve(self, editor: CurveEditor, callback: Callable) -> None:
+        """Recolour as a curve is edited: at most every :data:`_DRAG_MS` during a drag (the
+        first move at once, the latest one when the interval ends), at once when the edit
+        is finished (release, add, delete, a script setting ``value``)."""
+        editor.changed.connect(lambda _points: self._throttled(callback))
+        editor.edit_finished.connect(lambda _points: self._finish_drag(callback))
+
+    def _throttled(self, callback: Callable) -> None:
+        if self._drag_timer.isActive():
+            self._drag_pending = callback
+            return
+        callback()
+        self._drag_timer.start()
+
+    def _on_drag_timer(self) -> None:
+        callback, self._drag_pending = self._drag_pending, None
+        if callback is not None:
+            callback()
+            self._drag_timer.start()
+
+    def _finish_drag(self, callback: Callable) -> None:
+        self._drag_timer.stop()
+        self._drag_pending = None
+        callback()
 
     def _build_1d_tab(self) -> QWidget:
         page = QWidget()
@@ -1295,7 +1339,7 @@ class VolumePuzzleWidget(QWidget):
             return
         logger.info("wrote %d result columns (%s*) to %r's features", len(columns), RESULT_PREFIX, layer.name)
         if self.select_panel.classes:  # a run replaces every result column: the classes again
-            self._write_class_features()
+            self._write_class_features(announce=False)
 
     def _write_features(self, layer: Any, ids: Any, columns: dict, what: str, replace_all: bool) -> bool:
         """Per-segment ``columns`` into ``layer.features`` (prefixed, after the user's
@@ -1389,8 +1433,11 @@ class VolumePuzzleWidget(QWidget):
             for k, (i, j) in enumerate(maxima.tolist())
         ]
         markers += [Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), (0.8, 0.8, 0.8), "x") for i, j in minima.tolist()]
+        saddles = np.asarray(r.complex.saddles).reshape(-1, 2)
+        markers += [Marker(i / max(g0 - 1, 1), j / max(g1 - 1, 1), (0.95, 0.85, 0.3), "+") for i, j in saddles.tolist()]
         xlabel, ylabel = r.axes
-        self.density_plot.set_content(grid_image(d.values), markers, title="density", xlabel=xlabel, ylabel=ylabel)
+        image = partition_image(d.values, r.complex.ascending, tf.peak_colors)  # the paper's figure 3
+        self.density_plot.set_content(image, markers, title="density", xlabel=xlabel, ylabel=ylabel)
         u = to_unit(r.embedding[:, 0], x0, x1)
         v = to_unit(r.embedding[:, 1], y0, y1)
         self.embedding_plot.set_content(
@@ -1675,7 +1722,7 @@ class VolumePuzzleWidget(QWidget):
         if finite.size == 0:
             self.plot_1d.set_content(None, title=f"{tf.attribute}: no values")
             return
-        lo, hi = tf.range if tf.range is not None else (float(finite.min()), float(finite.max()))
+        lo, hi = _finite_range(values, tf.range)
         edges = np.linspace(lo, hi if hi > lo else lo + 1.0, _HIST_BINS + 1)
         counts, _ = np.histogram(np.clip(finite, edges[0], edges[-1]), bins=edges)
         centres = 0.5 * (edges[:-1] + edges[1:])
@@ -1705,10 +1752,7 @@ class VolumePuzzleWidget(QWidget):
             return
 
         def unit(vals: np.ndarray, rng: Any) -> np.ndarray:
-            f = vals[np.isfinite(vals)]
-            if rng is None:
-                rng = (float(f.min()), float(f.max())) if f.size else (0.0, 1.0)
-            return to_unit(vals, *rng)
+            return to_unit(vals, *_finite_range(vals, rng))
 
         u, v = unit(a, tf.ranges[0]), unit(b, tf.ranges[1])
         ids = self._table.ids
@@ -1837,9 +1881,11 @@ class VolumePuzzleWidget(QWidget):
         from ...transfer import Colormap
 
         t = self._table
-        pos = np.minimum(np.searchsorted(t.ids, np.asarray(ids).astype(np.uint64)), max(len(t) - 1, 0))
-        known = t.ids[pos] == np.asarray(ids).astype(np.uint64) if len(t) else np.zeros(len(ids), bool)
-        values = np.where(known, t.column(attr)[pos], np.nan)
+        if len(t) == 0:
+            return Scatter(u, v, self._shown(ids, rgba), mine)
+        ids_u = np.asarray(ids).astype(np.uint64)
+        pos = np.minimum(np.searchsorted(t.ids, ids_u), len(t) - 1)
+        values = np.where(t.ids[pos] == ids_u, t.column(attr)[pos], np.nan)
         finite = values[np.isfinite(values)]
         lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
         out = np.ones((len(ids), 4), np.float32)
@@ -1874,18 +1920,15 @@ class VolumePuzzleWidget(QWidget):
             if tf is None:
                 return None
             values = self._table.column(tf.attribute)
-            lo, hi = tf.range if tf.range is not None else (np.nanmin(values), np.nanmax(values))
-            return self._table.ids, to_unit(values, lo, hi), None
+            return self._table.ids, to_unit(values, *_finite_range(values, tf.range)), None
         tf = self._guard("2D transfer function", self.transfer_2d)
         if tf is None:
             return None
-        uv = []
-        for axis in range(2):
-            vals = self._table.column(tf.attributes[axis])
-            rng = tf.ranges[axis]
-            lo, hi = rng if rng is not None else (np.nanmin(vals), np.nanmax(vals))
-            uv.append(to_unit(vals, lo, hi))
+        uv = [to_unit(v, *_finite_range(v, r)) for v, r in zip(self._table_columns(tf.attributes), tf.ranges)]
         return self._table.ids, uv[0], uv[1]
+
+    def _table_columns(self, names: Sequence[str]) -> list[np.ndarray]:
+        return [self._table.column(n) for n in names]
 
     def _on_brushed(self, canvas: PlotCanvas, polygon: np.ndarray, mode: str) -> None:
         from ...selection import points_in_polygon
@@ -1945,16 +1988,14 @@ class VolumePuzzleWidget(QWidget):
 
     def _on_density_clicked(self, u: float, v: float) -> None:
         """A click near a peak's marker of the density plot selects that peak in the list."""
-        r = self._result
-        if r is None or not self.density_plot.markers:
+        if self._result is None:
             return
         x, y = self.density_plot.to_pixel(u, v)
-        best, best_d = None, 2 * MARKER_PICK
-        for k, m in enumerate(m for m in self.density_plot.markers if m.shape == "^"):
-            mx, my = self.density_plot.to_pixel(m.u, m.v)
+        best, best_d = None, MARKER_PICK
+        for m, (mx, my) in self.density_plot.drawn_markers():  # where they are drawn (clamped, in view)
             d = float(np.hypot(mx - x, my - y))
-            if d < best_d:
-                best, best_d = k, d
+            if m.shape == "^" and m.text.isdigit() and d <= best_d:
+                best, best_d = int(m.text), d
         if best is not None:
             self.select_peak(best)
 
@@ -1975,26 +2016,37 @@ class VolumePuzzleWidget(QWidget):
             return
         from napari.qt.threading import thread_worker
 
-        data = layer.data
+        data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data
+        self._focus_token += 1
+        token = self._focus_token
 
         def centre() -> Any:
-            where = np.nonzero(np.asarray(data == segment_id))
+            where = np.nonzero(np.asarray(data == np.uint64(segment_id)))
             return None if where[0].size == 0 else np.array([w.mean() for w in where])
 
         def done(c: Any) -> None:
-            if self._closed or c is None or layer is not self._layer:
+            # only the latest request moves the camera, and only on the layer it was for
+            if self._closed or c is None or layer is not self._layer or token != self._focus_token:
                 return
-            world = np.asarray(layer.data_to_world(c), np.float64)
-            dims = self.viewer.dims
-            displayed = list(dims.displayed)
-            for axis in dims.not_displayed:  # in 2D: the segment's middle slice
-                dims.set_point(axis, float(world[axis]))
+            world = np.asarray(layer.data_to_world(c), np.float64)  # the layer's own world axes
             viewer = self.viewer
+            dims = viewer.dims
+            offset = int(dims.ndim) - world.size  # the viewer may have more axes than the layer
+            for axis in dims.not_displayed:  # in 2D: the segment's middle slice
+                if axis - offset >= 0:
+                    dims.set_point(axis, float(world[axis - offset]))
             camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera  # napari >= 0.9: scene
-            camera.center = tuple(world[displayed])
+            centre_world = [float(world[a - offset]) if a - offset >= 0 else 0.0 for a in dims.displayed]
+            camera.center = tuple(centre_world)
+
+        def failed(exc: BaseException) -> None:
+            logger.debug("centring on a segment failed", exc_info=exc)
+            if not self._closed:
+                self._notify("warning", f"could not centre the camera on segment {segment_id}: {exc}")
 
         worker = thread_worker(centre, start_thread=False)()
         worker.returned.connect(done)
+        worker.errored.connect(failed)
         worker.start()
 
     def _on_viewer_click(self, viewer: Any, event: Any) -> Any:
@@ -2013,10 +2065,15 @@ class VolumePuzzleWidget(QWidget):
             yield
         if moved and np.linalg.norm(np.subtract(event.position, press)) > 0:
             return
-        self._guard("Pick", self._pick_at, event)
+        try:
+            self._pick_at(event)
+        except Exception as exc:  # inside napari's mouse callback: never a traceback
+            logger.debug("pick failed", exc_info=True)
+            self._notify("warning", f"Pick: {exc}")
 
     def _pick_at(self, event: Any) -> None:
         layer = self._layer
+        data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data  # level 0: data coordinates
         if len(event.dims_displayed) == 3 and getattr(layer, "ndim", 0) == 3:
             from ...selection import pick_on_ray
 
@@ -2029,22 +2086,24 @@ class VolumePuzzleWidget(QWidget):
             if self._colors is not None:
                 ids, rgba = self._colors
                 shown = self._shown(ids, rgba)
-                segment = pick_on_ray(layer.data, start, end, ids, shown[:, 3])
+                segment = pick_on_ray(data, start, end, ids, shown[:, 3])
             else:
-                segment = pick_on_ray(layer.data, start, end)
+                segment = pick_on_ray(data, start, end)
         else:
             value = layer.get_value(event.position, world=True)
+            if isinstance(value, tuple):  # multiscale: (level, value)
+                value = value[1]
             segment = int(value) if value is not None and int(value) != 0 else None
         self.pick_segment(segment)
 
-    def _write_class_features(self) -> None:
+    def _write_class_features(self, announce: bool = True) -> None:
         """The kept classes as the ``vp_class`` column of the layer's features (0: none)."""
         layer = self._layer
         ids = self._table.ids if self._table is not None else None
         if layer is None or ids is None:
             return
         columns = {"class": self.select_panel.class_numbers(ids)}
-        if not self._write_features(layer, ids, columns, "classes", replace_all=False):
+        if not self._write_features(layer, ids, columns, "classes", replace_all=False) or not announce:
             return
         cls = self.select_panel.classes[-1]
         self._status(f"kept {cls.name}: {counted(cls.ids.size, 'segment')} (features column vp_class)")
@@ -2057,8 +2116,17 @@ class VolumePuzzleWidget(QWidget):
         if layer is None or number not in classes or self._busy_refuse():
             return
         cls = classes[number]
-        data = layer.data
-        meta = {"scale": layer.scale, "translate": layer.translate, "name": f"{layer.name} {cls.name}"}
+        data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data
+        meta = {
+            "scale": layer.scale,
+            "translate": layer.translate,
+            "rotate": layer.rotate,
+            "shear": layer.shear,
+            "affine": layer.affine,
+            "units": layer.units,
+            "axis_labels": layer.axis_labels,
+            "name": f"{layer.name} {cls.name}",
+        }
 
         def job(progress: Callable[[str, float], None]) -> Any:
             from ...selection import keep_segments

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from qtpy.QtCore import QPointF, QRectF, QSize, Qt, Signal
-from qtpy.QtGui import QColor, QImage, QPainter, QPen, QPolygonF
+from qtpy.QtGui import QColor, QFontMetrics, QImage, QPainter, QPen, QPolygonF
 from qtpy.QtWidgets import QSizePolicy, QToolTip, QWidget
 
 __all__ = [
@@ -45,6 +45,7 @@ __all__ = [
     "grid_image",
     "histogram_image",
     "layout_markers",
+    "partition_image",
     "scatter_image",
     "to_unit",
 ]
@@ -55,7 +56,7 @@ BACKGROUND = (24, 24, 28)
 @dataclass
 class Marker:
     """A vector marker at ``(u, v)`` in [0, 1]; ``shape`` is ``"^"``, ``"v"``, ``"x"`` or
-    ``"o"`` (a ring, for a picked point)."""
+    ``"o"`` (a ring, for a picked point) or ``"+"`` (a saddle)."""
 
     u: float
     v: float
@@ -165,6 +166,54 @@ def grid_image(values: np.ndarray, colors: np.ndarray | None = None) -> np.ndarr
     img = np.empty(t.shape + (4,), np.uint8)
     for c in range(3):
         img[..., c] = np.round(np.interp(t, pos, colors[:, c]) * 255).astype(np.uint8)
+    img[..., 3] = 255
+    return np.ascontiguousarray(img)
+
+
+def partition_image(
+    values: np.ndarray, basins: np.ndarray, colors: np.ndarray, boundary: Sequence[float] = (0.92, 0.92, 0.92)
+) -> np.ndarray:
+    """A density over a partition into basins, as in the paper's figure 3.
+
+    Each grid node takes its basin's colour (the transfer function's peak colour), darker
+    where the density is low (brightness ``0.2 + 0.8 * t``, ``t`` the density scaled to
+    [0, 1]); nodes with a 4-neighbour in another basin are drawn in ``boundary``.
+
+    Parameters
+    ----------
+    values : (G0, G1) float
+        The density ``values[i, j]`` at ``(x[i], y[j])``.
+    basins : (G0, G1) int
+        The basin (peak index) of each node; negative: none (drawn grey).
+    colors : (k, 3) float
+        The colour of each basin, RGB in [0, 1].
+
+    Returns
+    -------
+    (G1, G0, 4) uint8
+        x to the right, y up (the orientation of :func:`grid_image`).
+    """
+    vals = np.asarray(values, np.float64)
+    lab = np.asarray(basins)
+    if vals.shape != lab.shape or vals.ndim != 2:
+        raise ValueError(f"values and basins must be the same 2D shape, got {vals.shape} and {lab.shape}")
+    cols = np.asarray(colors, np.float64).reshape(-1, 3)
+    finite = vals[np.isfinite(vals)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    t = np.clip(np.nan_to_num(to_unit(vals, lo, hi)), 0, 1)
+    known = (lab >= 0) & (lab < len(cols))
+    rgb = np.where(known[..., None], cols[np.clip(lab, 0, max(len(cols) - 1, 0))] if len(cols) else 0.5, 0.5)
+    rgb = rgb * (0.2 + 0.8 * t)[..., None]
+    edge = np.zeros(lab.shape, bool)
+    diff0 = lab[1:, :] != lab[:-1, :]
+    diff1 = lab[:, 1:] != lab[:, :-1]
+    edge[1:, :] |= diff0
+    edge[:-1, :] |= diff0
+    edge[:, 1:] |= diff1
+    edge[:, :-1] |= diff1
+    rgb[edge] = np.asarray(boundary, np.float64)
+    img = np.empty(lab.shape[::-1] + (4,), np.uint8)
+    img[..., :3] = np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8).transpose(1, 0, 2)[::-1]
     img[..., 3] = 255
     return np.ascontiguousarray(img)
 
@@ -644,7 +693,26 @@ class PlotCanvas(QWidget):
             self._set_image(scatter_image(u, v, sc.rgba, size=SCATTER_SIZE, point=sc.point))
 
     def clear(self) -> None:
+        """Show nothing; hover and point clicks look at no points."""
         self.set_content(None)
+        self.set_points(None)
+
+    def _marker_layout(self, metrics: QFontMetrics) -> tuple[list, list, list, list]:
+        """The markers inside the view, at view coordinates, with the markers they come
+        from, their drawn pixel centres and their label rectangles (:func:`layout_markers`)."""
+        u0, u1, v0, v1 = self._view
+        source = [m for m in self._content.markers if u0 <= m.u <= u1 and v0 <= m.v <= v1]
+        markers = [Marker((m.u - u0) / (u1 - u0), (m.v - v0) / (v1 - v0), m.color, m.shape, m.text) for m in source]
+        sizes = [(float(metrics.horizontalAdvance(m.text)) + 2.0, float(metrics.height())) for m in markers]
+        bottom = _BAND if self._content.xlabel else 0.0
+        centres, rects = layout_markers(self.width(), self.height(), markers, sizes, top=_BAND, bottom=bottom)
+        return markers, source, centres, rects
+
+    def drawn_markers(self) -> list[tuple[Marker, tuple[float, float]]]:
+        """Each marker drawn at the current view with the pixel centre it is drawn at
+        (clamped inside the plot area; markers outside the view are left out)."""
+        _, source, centres, _ = self._marker_layout(QFontMetrics(self.font()))
+        return list(zip(source, centres, strict=True))
 
     def paintEvent(self, event) -> None:
         p = QPainter(self)
@@ -674,20 +742,17 @@ class PlotCanvas(QWidget):
                 p.setPen(QPen(QColor.fromRgbF(*line.color), line.width))
                 p.drawPolyline(QPolygonF([xy(a, b) for a, b in pts]))
             s = MARKER_SIZE
-            metrics = p.fontMetrics()
-            markers = [  # at the view; those outside it are not drawn
-                Marker((m.u - u0) / (u1 - u0), (m.v - v0) / (v1 - v0), m.color, m.shape, m.text)
-                for m in self._content.markers
-                if u0 <= m.u <= u1 and v0 <= m.v <= v1
-            ]
-            sizes = [(float(metrics.horizontalAdvance(m.text)) + 2.0, float(metrics.height())) for m in markers]
             xlabel, ylabel = self.axis_labels
-            centres, rects = layout_markers(w, h, markers, sizes, top=_BAND, bottom=_BAND if xlabel else 0.0)
+            markers, _, centres, rects = self._marker_layout(p.fontMetrics())
             for m, (cx, cy), rect in zip(markers, centres, rects, strict=True):
                 c = QPointF(cx, cy)
                 p.setPen(QPen(QColor(0, 0, 0), 1.5))
                 p.setBrush(QColor.fromRgbF(*m.color))
-                if m.shape == "o":
+                if m.shape == "+":
+                    p.setPen(QPen(QColor.fromRgbF(*m.color), 2))
+                    p.drawLine(c + QPointF(-s, 0), c + QPointF(s, 0))
+                    p.drawLine(c + QPointF(0, -s), c + QPointF(0, s))
+                elif m.shape == "o":
                     p.setPen(QPen(QColor.fromRgbF(*m.color), 2))
                     p.setBrush(Qt.BrushStyle.NoBrush)
                     p.drawEllipse(c, s + 1, s + 1)
