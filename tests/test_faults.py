@@ -134,6 +134,27 @@ def test_a_failing_worker_keeps_the_previous_result_and_colours(setup, qtbot, mo
     assert again is not result and again.params.persistence == pytest.approx(0.2)
 
 
+def test_a_failure_while_showing_a_result_is_a_notification_not_a_traceback(setup, qtbot, monkeypatch):
+    _, _, widget = setup
+    result = run_pca(widget, qtbot)
+    start = notification_count()
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("simulated failure while showing")
+
+    monkeypatch.setattr(widget, "_update_auto_plots", broken)
+    widget.persistence_spin.blockSignals(True)
+    widget.persistence_spin.setValue(0.2)
+    widget.persistence_spin.blockSignals(False)
+    widget.run()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    assert_error_shown(widget, start, "simulated failure while showing")
+    monkeypatch.undo()
+    assert widget.run_button.isEnabled()
+    again = run_pca(widget, qtbot)
+    assert again is not result
+
+
 # --------------------------------------------------------------------------- gone during a run
 def test_layer_removed_during_a_run_gets_nothing(setup, qtbot, monkeypatch):
     viewer, layer, widget = setup

@@ -1113,6 +1113,17 @@ def drag(widget, pixels, modifiers=None):
     _mouse(widget, QEvent.Type.MouseButtonRelease, pixels[-1], left, none, mods)
 
 
+def _viewer_canvas(viewer, qtbot):
+    """The viewer's GL canvas widget, with room beside the dock (a big window, a real size)."""
+    from napari_volume_puzzle._napari._private import resize_window
+
+    resize_window(viewer, 1600, 1000)
+    native = viewer.window._qt_viewer.canvas.native
+    qtbot.waitExposed(native)
+    qtbot.waitUntil(lambda: native.width() > 300 and native.height() > 300, timeout=10_000)
+    return native
+
+
 def _plot_pixels(canvas, u, v):
     return u * (canvas.width() - 1), (1 - v) * (canvas.height() - 1)
 
@@ -1265,8 +1276,7 @@ def test_a_click_in_the_3d_view_picks_the_first_segment_shown(setup, qtbot):
     camera.center = tuple(layer.data_to_world(np.argwhere(np.asarray(layer.data) == top).mean(axis=0)))
     picked = []
     widget.segment_picked.connect(picked.append)
-    native = viewer.window._qt_viewer.canvas.native
-    qtbot.waitExposed(native)
+    native = _viewer_canvas(viewer, qtbot)
     centre = QPoint(native.width() // 2, native.height() // 2)
     qtbot.mouseMove(native, centre)
     qtbot.mousePress(native, Qt.MouseButton.LeftButton, pos=centre)
@@ -1406,8 +1416,7 @@ def test_a_click_in_the_2d_view_picks_the_voxel_under_the_cursor(setup, qtbot):
     picked: list = []
     seen: set = set()
     widget.segment_picked.connect(picked.append)
-    native = viewer.window._qt_viewer.canvas.native
-    qtbot.waitExposed(native)
+    native = _viewer_canvas(viewer, qtbot)
     rng = np.random.default_rng(0)
     for _ in range(6):
         at = QPoint(int(native.width() * rng.uniform(0.3, 0.7)), int(native.height() * rng.uniform(0.3, 0.7)))

@@ -1029,7 +1029,11 @@ class VolumePuzzleWidget(QWidget):
                     self._on_cancelled(state)
                     return
                 self._show_warnings(state.warnings, state.logged)
-                done(value)
+                try:
+                    done(value)
+                except Exception as exc:  # showing the value failed: a notification, never a traceback
+                    logger.debug("%s: showing the result failed", what, exc_info=True)
+                    self._notify("error", f"{what}: {exc}")
             finally:
                 self._on_worker_finished(worker)
 
