@@ -171,3 +171,17 @@ def test_keep_segments_is_isin_exactly(dtype):
     da = pytest.importorskip("dask.array")
     lazy = keep_segments(da.from_array(vol, chunks=4), keep)
     np.testing.assert_array_equal(lazy.compute(), want)
+
+
+def test_member_is_isin_on_exact_ids():
+    from napari_volume_puzzle.selection import member
+
+    rng = np.random.default_rng(9)
+    base = np.uint64(2**62)
+    ids = base + rng.choice(10_000, 500, replace=False).astype(np.uint64)
+    chosen = combine(None, rng.choice(ids, 120, replace=False))
+    extra = np.array([base + np.uint64(20_001)], np.uint64)  # not a segment of ids
+    got = member(ids, np.concatenate([chosen, extra]))
+    np.testing.assert_array_equal(got, np.isin(ids, chosen))
+    np.testing.assert_array_equal(member(ids, chosen), np.isin(ids, chosen))
+    assert not member(ids, []).any()

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["MODES", "combine", "highlight", "keep_segments", "pick_on_ray", "points_in_polygon", "rectangle"]
+__all__ = ["MODES", "combine", "highlight", "keep_segments", "member", "pick_on_ray", "points_in_polygon", "rectangle"]
 
 #: how a new selection meets the last one
 MODES: tuple[str, ...] = ("replace", "add", "subtract")
@@ -90,12 +90,30 @@ def points_in_polygon(x: np.ndarray, y: np.ndarray, polygon: np.ndarray) -> np.n
 
 
 def _as_ids(ids: Any) -> np.ndarray:
+    """Sorted unique uint64 ids (a selection already is one: returned as it is, O(n) check)."""
     a = np.asarray(ids)
+    if a.dtype == np.uint64 and a.ndim == 1 and (a.size < 2 or bool(np.all(a[1:] > a[:-1]))):
+        return a
     if a.size and a.dtype.kind not in "ui":
         raise ValueError(f"segment ids must be integers, got dtype {a.dtype}")
     if a.size and a.dtype.kind == "i" and int(a.min()) < 0:
         raise ValueError("segment ids must not be negative")
     return np.unique(a.astype(np.uint64, copy=False).ravel())
+
+
+def member(segment_ids: Any, selected: Any) -> np.ndarray:
+    """Which of ``segment_ids`` are in the selection ``selected`` (exact uint64 ids).
+
+    ``np.isin`` by binary search on the sorted selection (a selection made by
+    :func:`combine` is used as it is).
+
+    Examples
+    --------
+    >>> member(np.array([5, 2**60 + 1, 7], np.uint64), [2**60 + 1, 5]).tolist()
+    [True, True, False]
+    """
+    ids = np.asarray(segment_ids).astype(np.uint64, copy=False)
+    return _member(ids, _as_ids(selected))
 
 
 def _member(ids: np.ndarray, sorted_unique: np.ndarray) -> np.ndarray:

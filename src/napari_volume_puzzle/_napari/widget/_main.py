@@ -343,6 +343,7 @@ class VolumePuzzleWidget(QWidget):
         self._picked: int | None = None
         self.selected_peak: int | None = None
         self._focus_token = 0
+        self._shown_cache: tuple | None = None  # (ids, rgba, selection, dim) -> shown rgba
         for canvas in self._plots():
             canvas.selectable = True
             canvas.brushed.connect(lambda poly, mode, c=canvas: self._on_brushed(c, poly, mode))
@@ -1860,9 +1861,15 @@ class VolumePuzzleWidget(QWidget):
         sel = self.select_panel.selection
         if sel is None:
             return np.asarray(rgba, np.float32)
+        key = (segment_ids, rgba, sel, self.select_panel.dim)
+        cached = self._shown_cache
+        if cached is not None and all(a is b for a, b in zip(cached[0][:3], key[:3])) and cached[0][3] == key[3]:
+            return cached[1]  # the same table and selection: the view and the plots share one
         from ...selection import highlight
 
-        return highlight(segment_ids, rgba, sel, self.select_panel.dim)
+        out = highlight(segment_ids, rgba, sel, self.select_panel.dim)
+        self._shown_cache = (key, out)
+        return out
 
     def _on_selection_changed(self) -> None:
         if self._colors is not None:
@@ -1878,7 +1885,9 @@ class VolumePuzzleWidget(QWidget):
         sel = self.select_panel.selection
         mine = None
         if sel is not None:
-            mine = np.isin(np.asarray(ids).astype(np.uint64), sel)
+            from ...selection import member
+
+            mine = member(ids, sel)
         attr = self.select_panel.color_by
         if attr is None or self._table is None or attr not in self._table.numeric_columns:
             return Scatter(u, v, self._shown(ids, rgba), mine)
@@ -2152,7 +2161,7 @@ class VolumePuzzleWidget(QWidget):
         layer = self._layer
         if layer is None:
             return
-        self._colors = (np.asarray(segment_ids), np.asarray(rgba, np.float32))
+        self._colors = (np.asarray(segment_ids), np.asarray(rgba))  # the caller's arrays: _shown caches on them
         rgba = self._shown(*self._colors)
         if self._puzzle is not None:
             try:

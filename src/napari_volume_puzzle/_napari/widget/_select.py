@@ -129,8 +129,9 @@ class SelectionPanel(QGroupBox):
     # ------------------------------------------------------------------ state
     @property
     def selection(self) -> np.ndarray | None:
-        """The selected ids (sorted, unique uint64), or None."""
-        return None if self._selection is None else self._selection.copy()
+        """The selected ids (sorted, unique uint64; read-only, the same array until the
+        selection changes), or None."""
+        return self._selection
 
     @property
     def dim(self) -> float:
@@ -169,6 +170,9 @@ class SelectionPanel(QGroupBox):
 
         new = combine(self._selection, ids, mode)
         new_sel = new if new.size else None
+        if new_sel is not None:
+            new_sel = np.array(new_sel, np.uint64)  # our own copy, read-only
+            new_sel.setflags(write=False)
         same = (new_sel is None and self._selection is None) or (
             new_sel is not None and self._selection is not None and np.array_equal(new_sel, self._selection)
         )
@@ -202,6 +206,8 @@ class SelectionPanel(QGroupBox):
         """Put back a selection and classes kept earlier (another layer's, shown again);
         emits nothing."""
         self._selection = None if selection is None else np.array(selection, np.uint64)
+        if self._selection is not None:
+            self._selection.setflags(write=False)
         self._classes = list(classes)
         self.class_combo.clear()
         for cls in self._classes:
