@@ -1515,3 +1515,30 @@ def test_a_click_on_a_peak_marker_selects_the_peak_and_picks_no_segment(setup, q
         assert widget.selected_peak == int(marker.text)
     assert widget.selected_peak is not None and result.n_peaks >= 2
     assert picked == []
+
+
+def test_kept_classes_show_in_their_own_colours(setup, qtbot):
+    from napari_volume_puzzle._napari.widget._select import class_color
+
+    _, layer, widget = setup
+    result = run_pca(widget, qtbot)
+    ids = result.segment_ids
+    first, second = ids[::3], ids[1::4]
+    widget.select_ids(first)
+    widget.select_panel.keep()
+    widget.select_ids(second)
+    widget.select_panel.keep()
+    widget.clear_selection()
+    np.testing.assert_allclose(layer_rgba(layer, ids), result.rgba, atol=1e-6)  # not shown yet
+    widget.select_panel.classes_check.setChecked(True)
+    c1, c2 = np.array(class_color(1)), np.array(class_color(2))
+    assert not np.allclose(c1, c2)
+    in1, in2 = np.isin(ids, first), np.isin(ids, second)
+    want = result.rgba.astype(np.float64).copy()
+    want[in1, :3] = c1
+    want[in2, :3] = c2  # the later class wins
+    want[:, 3] = np.where(in1 | in2, 1.0, result.rgba[:, 3] * widget.select_panel.dim)
+    np.testing.assert_allclose(layer_rgba(layer, ids), want, atol=1e-6)
+    assert widget.select_panel.classes[1].color == class_color(2)
+    widget.select_panel.classes_check.setChecked(False)
+    np.testing.assert_allclose(layer_rgba(layer, ids), result.rgba, atol=1e-6)

@@ -96,10 +96,12 @@ def counted(n: int, noun: str) -> str:
 
     Examples
     --------
-    >>> counted(1, "peak"), counted(4, "peak")
-    ('1 peak', '4 peaks')
+    >>> counted(1, "peak"), counted(4, "peak"), counted(2, "class")
+    ('1 peak', '4 peaks', '2 classes')
     """
-    return f"{n} {noun}{'' if n == 1 else 's'}"
+    if n == 1:
+        return f"{n} {noun}"
+    return f"{n} {noun}{'es' if noun.endswith(('s', 'x', 'ch', 'sh')) else 's'}"
 
 
 def as_int(value: Any, name: str, low: int | None = None, high: int | None = None) -> int:

@@ -257,6 +257,8 @@ class VolumePuzzleWidget(QWidget):
     Selection: a lasso or rectangle in any plot selects its points' segments
     (:class:`~._select.SelectionPanel`): they show at full opacity in their colour, the
     others' opacity times the panel's dimming factor, in the 3D view and in the plots.
+    With *Show classes* the kept classes show in their colours instead (opaque, the other
+    segments dimmed the same way).
     """
 
     progress_changed = Signal(str, float)
@@ -1858,16 +1860,24 @@ class VolumePuzzleWidget(QWidget):
 
     def _shown(self, segment_ids: np.ndarray, rgba: np.ndarray) -> np.ndarray:
         """The colours shown: ``rgba`` with the selection highlighted (see the class docstring)."""
-        sel = self.select_panel.selection
-        if sel is None:
+        panel = self.select_panel
+        sel = panel.selection
+        classes = panel.classes if panel.show_classes else None
+        if sel is None and classes is None:
             return np.asarray(rgba, np.float32)
-        key = (segment_ids, rgba, sel, self.select_panel.dim)
+        key = (segment_ids, rgba, sel, (panel.dim, None if classes is None else len(classes)))
         cached = self._shown_cache
         if cached is not None and all(a is b for a, b in zip(cached[0][:3], key[:3])) and cached[0][3] == key[3]:
             return cached[1]  # the same table and selection: the view and the plots share one
-        from ...selection import highlight
+        if classes is not None:  # the classes in their colours, opaque; the others dimmed
+            out = np.array(rgba, np.float32, copy=True).reshape(-1, 4)
+            rgb, has = panel.class_colors(segment_ids)
+            out[has, :3] = rgb[has]
+            out[:, 3] = np.where(has, np.float32(1.0), out[:, 3] * np.float32(panel.dim))
+        else:
+            from ...selection import highlight
 
-        out = highlight(segment_ids, rgba, sel, self.select_panel.dim)
+            out = highlight(segment_ids, rgba, sel, panel.dim)
         self._shown_cache = (key, out)
         return out
 
@@ -1876,7 +1886,10 @@ class VolumePuzzleWidget(QWidget):
             self._apply_colors(*self._colors)
         self._update_tab_plots(self.tabs.currentIndex())
         sel = self.select_panel.selection
-        self._status("no selection" if sel is None else f"{counted(sel.size, 'segment')} selected")
+        if self.select_panel.show_classes:
+            self._status(f"{counted(len(self.select_panel.classes), 'class')} shown in their colours")
+        else:
+            self._status("no selection" if sel is None else f"{counted(sel.size, 'segment')} selected")
 
     def _scatter(self, ids: np.ndarray, u: np.ndarray, v: np.ndarray, rgba: np.ndarray) -> Scatter:
         """A plot's points: coloured as the segments are shown (selection included), or by

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from qtpy.QtCore import Signal
+from qtpy.QtGui import QColor, QIcon, QPixmap
 from qtpy.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -27,7 +28,7 @@ from qtpy.QtWidgets import (
 
 from ._plot import TOOLS
 
-__all__ = ["DEFAULT_DIM", "TRANSFER_COLORS", "SegmentClass", "SelectionPanel"]
+__all__ = ["DEFAULT_DIM", "TRANSFER_COLORS", "SegmentClass", "SelectionPanel", "class_color"]
 
 #: default factor on the opacity of the segments outside a selection
 DEFAULT_DIM = 0.1
@@ -37,11 +38,28 @@ TRANSFER_COLORS = "transfer function"
 
 @dataclass(frozen=True)
 class SegmentClass:
-    """A kept selection: its number (from 1), name and sorted uint64 ids."""
+    """A kept selection: its number (from 1), name, sorted uint64 ids and colour (RGB in [0, 1])."""
 
     number: int
     name: str
     ids: np.ndarray
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+def class_color(number: int) -> tuple[float, float, float]:
+    """The colour of class ``number`` (from 1): matplotlib's ``tab10`` (from the ``cmap``
+    package), repeating after 10."""
+    from cmap import Colormap
+
+    stops = Colormap("tab10").color_stops.color_array
+    r, g, b = (float(c) for c in stops[(int(number) - 1) % len(stops), :3])
+    return r, g, b
+
+
+def _swatch(rgb: tuple[float, float, float]) -> QIcon:
+    pix = QPixmap(12, 12)
+    pix.fill(QColor.fromRgbF(*rgb))
+    return QIcon(pix)
 
 
 class SelectionPanel(QGroupBox):
@@ -55,7 +73,7 @@ class SelectionPanel(QGroupBox):
     Signals
     -------
     changed()
-        The selection or the dimming factor changed.
+        The selection, the dimming factor, or the classes shown changed.
     classes_changed()
         A class was kept.
     export_requested(int)
@@ -106,6 +124,9 @@ class SelectionPanel(QGroupBox):
         self.color_combo.addItem(TRANSFER_COLORS)
         self.color_combo.setToolTip("colour the plots' points by the transfer function or by an attribute (viridis)")
         self.color_combo.currentIndexChanged.connect(lambda _i: self.points_changed.emit())
+        self.classes_check = QCheckBox("Show classes")
+        self.classes_check.setToolTip("colour the kept classes in their colours (opaque) and dim the other segments")
+        self.classes_check.toggled.connect(lambda _on: self.changed.emit() if self._classes else None)
         self.histogram_check = QCheckBox("2D histogram")
         self.histogram_check.setToolTip("draw the points as a 2D histogram (log counts; the selection in orange)")
         self.histogram_check.toggled.connect(lambda _on: self.points_changed.emit())
@@ -120,10 +141,11 @@ class SelectionPanel(QGroupBox):
         grid.addWidget(self.class_combo, 1, 2)
         grid.addWidget(self.select_class_button, 1, 3)
         grid.addWidget(self.export_button, 1, 4)
+        grid.addWidget(self.classes_check, 4, 0, 1, 2)
         grid.addWidget(QLabel("Points by"), 2, 0)
         grid.addWidget(self.color_combo, 2, 1, 1, 2)
         grid.addWidget(self.histogram_check, 2, 3, 1, 2)
-        grid.addWidget(self.picked_label, 3, 0, 1, 5)
+        grid.addWidget(self.picked_label, 5, 0, 1, 5)
         self._update_controls()
 
     # ------------------------------------------------------------------ state
@@ -150,6 +172,24 @@ class SelectionPanel(QGroupBox):
     @property
     def histogram(self) -> bool:
         return self.histogram_check.isChecked()
+
+    @property
+    def show_classes(self) -> bool:
+        """The kept classes shown in their colours (when there are any)."""
+        return self.classes_check.isChecked() and bool(self._classes)
+
+    def class_colors(self, segment_ids: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The class colour of each segment and whether it has a class (a later class wins)."""
+        from ...selection import member
+
+        ids = np.asarray(segment_ids).astype(np.uint64, copy=False)
+        rgb = np.zeros((ids.size, 3), np.float32)
+        has = np.zeros(ids.size, bool)
+        for cls in self._classes:
+            mine = member(ids, cls.ids)
+            rgb[mine] = cls.color
+            has |= mine
+        return rgb, has
 
     def set_attributes(self, names: list[str]) -> None:
         """The attributes offered for point colours (the current one kept if still there)."""
@@ -194,12 +234,14 @@ class SelectionPanel(QGroupBox):
         if self._selection is None:
             return None
         number = len(self._classes) + 1
-        cls = SegmentClass(number, name or f"class {number}", self._selection.copy())
+        cls = SegmentClass(number, name or f"class {number}", self._selection.copy(), class_color(number))
         self._classes.append(cls)
-        self.class_combo.addItem(f"{number}: {cls.name} ({cls.ids.size})")
+        self.class_combo.addItem(_swatch(cls.color), f"{number}: {cls.name} ({cls.ids.size})")
         self.class_combo.setCurrentIndex(self.class_combo.count() - 1)
         self._update_controls()
         self.classes_changed.emit()
+        if self.classes_check.isChecked():
+            self.changed.emit()
         return cls
 
     def restore(self, selection: np.ndarray | None, classes: list[SegmentClass]) -> None:
@@ -211,7 +253,7 @@ class SelectionPanel(QGroupBox):
         self._classes = list(classes)
         self.class_combo.clear()
         for cls in self._classes:
-            self.class_combo.addItem(f"{cls.number}: {cls.name} ({cls.ids.size})")
+            self.class_combo.addItem(_swatch(cls.color), f"{cls.number}: {cls.name} ({cls.ids.size})")
         self._update_controls()
 
     def forget_classes(self) -> None:
