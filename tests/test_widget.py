@@ -1542,3 +1542,24 @@ def test_kept_classes_show_in_their_own_colours(setup, qtbot):
     assert widget.select_panel.classes[1].color == class_color(2)
     widget.select_panel.classes_check.setChecked(False)
     np.testing.assert_allclose(layer_rgba(layer, ids), result.rgba, atol=1e-6)
+
+
+def test_the_progress_bar_cancel_and_status_stay_in_view_in_a_short_dock(shown_viewer, qtbot):
+    from qtpy.QtCore import QPoint
+    from qtpy.QtWidgets import QScrollArea
+
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
+
+    widget = VolumePuzzleWidget(shown_viewer)
+    qtbot.addWidget(widget)
+    widget.resize(460, 600)  # shorter than its content: the middle scrolls
+    widget.show()
+    qtbot.waitExposed(widget)
+    widget._status("a message")
+    for part in (widget.progress, widget.cancel_button, widget.status):
+        qtbot.waitUntil(part.isVisible, timeout=3000)
+        top = part.mapTo(widget, QPoint(0, 0)).y()
+        assert top >= 0 and top + part.height() <= widget.height(), part
+    scroll = widget.findChild(QScrollArea)
+    assert scroll.widget().height() > scroll.viewport().height()  # the rest scrolls
+    widget.close()

@@ -372,10 +372,15 @@ class VolumePuzzleWidget(QWidget):
         self.cancel_button.setEnabled(False)
         self.cancel_button.clicked.connect(self.cancel)
         row.addWidget(self.cancel_button)
-        outer.addLayout(row)
+        # the progress bar, Cancel and the status line stay in view below the scrolled part
+        jobs = QWidget()
+        bottom = QVBoxLayout(jobs)
+        bottom.setContentsMargins(9, 4, 9, 6)
+        bottom.addLayout(row)
         self.status = QLabel("")
         self.status.setWordWrap(True)
-        outer.addWidget(self.status)
+        bottom.addWidget(self.status)
+        root.addWidget(jobs)
 
         layers = self.viewer.layers
         for emitter in (layers.events.inserted, layers.events.removed, layers.events.reordered):
