@@ -38,6 +38,7 @@ __all__ = [
     "TransferFunction1D",
     "TransferFunction2D",
     "categorical_palette",
+    "finite_range",
     "load_transfer_function",
     "transfer_function_from_dict",
 ]
@@ -342,13 +343,23 @@ def _table_column(table: Any, name: str) -> np.ndarray:
     raise TypeError("table must be a SegmentTable or a pandas DataFrame")
 
 
+def finite_range(values: np.ndarray) -> tuple[float, float]:
+    """The finite min and max of ``values`` (NaN and +-inf left out); (0, 1) without any.
+
+    The default range of a transfer function's attribute, and of the widget's plots.
+
+    Examples
+    --------
+    >>> finite_range(np.array([2.0, np.nan, -np.inf, 5.0])), finite_range(np.array([np.nan]))
+    ((2.0, 5.0), (0.0, 1.0))
+    """
+    finite = np.asarray(values)[np.isfinite(values)]
+    return (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+
+
 def _normalise(values: np.ndarray, value_range: RangeLike) -> tuple[np.ndarray, tuple[float, float]]:
-    finite = values[np.isfinite(values)]
     if value_range is None:
-        if finite.size == 0:
-            lo, hi = 0.0, 1.0
-        else:
-            lo, hi = float(finite.min()), float(finite.max())
+        lo, hi = finite_range(values)
     else:
         lo, hi = (float(v) for v in value_range)
         if not (math.isfinite(lo) and math.isfinite(hi)) or hi < lo:

@@ -72,6 +72,7 @@ __all__ = [
     "add_prepared_puzzle_volume",
     "add_puzzle_volume",
     "add_puzzle_volume_async",
+    "layer_placement",
     "prepare_puzzle_volume",
 ]
 
@@ -1057,8 +1058,9 @@ _SLICE_INPUTS = ("data", "colormap", "contour", "selected_label", "show_selected
 _VIEWS: weakref.WeakKeyDictionary[Labels, PuzzleVolume] = weakref.WeakKeyDictionary()
 
 
-def _copy_layer_kwargs(layer: Labels) -> dict[str, Any]:
-    """Constructor arguments that reproduce a layer's placement and look."""
+def layer_placement(layer: Labels) -> dict[str, Any]:
+    """Constructor arguments that put a new layer where ``layer`` is: its transforms, units
+    and axis labels."""
     return dict(
         scale=layer.scale,
         translate=layer.translate,
@@ -1067,6 +1069,13 @@ def _copy_layer_kwargs(layer: Labels) -> dict[str, Any]:
         affine=layer.affine,
         units=layer.units,
         axis_labels=layer.axis_labels,
+    )
+
+
+def _copy_layer_kwargs(layer: Labels) -> dict[str, Any]:
+    """Constructor arguments that reproduce a layer's placement and look."""
+    return dict(
+        **layer_placement(layer),
         opacity=layer.opacity,
         blending=layer.blending,
         name=f"{layer.name} (puzzle)",

@@ -122,13 +122,17 @@ def _on_unit_range(points: Any) -> np.ndarray:
     return pts
 
 
-def _finite_range(values: np.ndarray, rng: Any = None) -> tuple[float, float]:
-    """The range a plot maps to [0, 1]: ``rng`` if given, else the finite min and max
-    (NaN and +-inf left out; (0, 1) without finite values)."""
-    if rng is not None:
-        return float(rng[0]), float(rng[1])
-    finite = values[np.isfinite(values)]
-    return (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+def _unit(values: np.ndarray, rng: Any = None) -> np.ndarray:
+    """``values`` mapped to [0, 1] as a transfer function maps them: over ``rng`` if given,
+    else over their finite min and max (:func:`~napari_volume_puzzle.transfer.finite_range`)."""
+    from ...transfer import finite_range
+
+    return to_unit(values, *(finite_range(values) if rng is None else rng))
+
+
+def _level0(layer: Any) -> Any:
+    """A Labels layer's full-resolution array (level 0 of a multiscale one: data coordinates)."""
+    return layer.data[0] if getattr(layer, "multiscale", False) else layer.data
 
 
 def _preview_allowed(n_rows: int, n_attributes: int) -> bool:
@@ -1734,7 +1738,9 @@ class VolumePuzzleWidget(QWidget):
         if finite.size == 0:
             self.plot_1d.set_content(None, title=f"{tf.attribute}: no values")
             return
-        lo, hi = _finite_range(values, tf.range)
+        from ...transfer import finite_range
+
+        lo, hi = finite_range(values) if tf.range is None else tf.range
         edges = np.linspace(lo, hi if hi > lo else lo + 1.0, _HIST_BINS + 1)
         counts, _ = np.histogram(np.clip(finite, edges[0], edges[-1]), bins=edges)
         centres = 0.5 * (edges[:-1] + edges[1:])
@@ -1757,16 +1763,10 @@ class VolumePuzzleWidget(QWidget):
         if tf is None:
             self.plot_2d.clear()
             return
-        a = self._table.column(tf.attributes[0])
-        b = self._table.column(tf.attributes[1])
         rgba = self._guard("2D transfer function", tf.evaluate, self._table)
         if rgba is None:
             return
-
-        def unit(vals: np.ndarray, rng: Any) -> np.ndarray:
-            return to_unit(vals, *_finite_range(vals, rng))
-
-        u, v = unit(a, tf.ranges[0]), unit(b, tf.ranges[1])
+        u, v = self._unit_attributes(tf.attributes, tf.ranges)
         ids = self._table.ids
         for editor, t, cmap in zip(self.opacity2d, (u, v), tf.colormaps, strict=True):
             counts = np.histogram(t[np.isfinite(t)], bins=_HIST_BINS, range=(0, 1))[0]
@@ -1917,10 +1917,8 @@ class VolumePuzzleWidget(QWidget):
         ids_u = np.asarray(ids).astype(np.uint64)
         pos = np.minimum(np.searchsorted(t.ids, ids_u), len(t) - 1)
         values = np.where(t.ids[pos] == ids_u, t.column(attr)[pos], np.nan)
-        finite = values[np.isfinite(values)]
-        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
         out = np.ones((len(ids), 4), np.float32)
-        out[:, :3] = Colormap.make("viridis")(to_unit(values, lo, hi))
+        out[:, :3] = Colormap.make("viridis")(_unit(values))
         out[~np.isfinite(values), :3] = 0.5
         if mine is not None:
             out[:, 3] = np.where(mine, 1.0, self.select_panel.dim)
@@ -1950,16 +1948,18 @@ class VolumePuzzleWidget(QWidget):
             tf = self._guard("1D transfer function", self.transfer_1d)
             if tf is None:
                 return None
-            values = self._table.column(tf.attribute)
-            return self._table.ids, to_unit(values, *_finite_range(values, tf.range)), None
+            (u,) = self._unit_attributes([tf.attribute], [tf.range])
+            return self._table.ids, u, None
         tf = self._guard("2D transfer function", self.transfer_2d)
         if tf is None:
             return None
-        uv = [to_unit(v, *_finite_range(v, r)) for v, r in zip(self._table_columns(tf.attributes), tf.ranges)]
-        return self._table.ids, uv[0], uv[1]
+        u, v = self._unit_attributes(tf.attributes, tf.ranges)
+        return self._table.ids, u, v
 
-    def _table_columns(self, names: Sequence[str]) -> list[np.ndarray]:
-        return [self._table.column(n) for n in names]
+    def _unit_attributes(self, names: Sequence[str], ranges: Sequence[Any]) -> list[np.ndarray]:
+        """The table's attributes in [0, 1] as the plots draw them (and the transfer
+        functions map them): over each given range, else the finite min and max."""
+        return [_unit(self._table.column(n), r) for n, r in zip(names, ranges, strict=True)]
 
     def _on_brushed(self, canvas: PlotCanvas, polygon: np.ndarray, mode: str) -> None:
         from ...selection import points_in_polygon
@@ -2047,7 +2047,7 @@ class VolumePuzzleWidget(QWidget):
             return
         from napari.qt.threading import thread_worker
 
-        data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data
+        data = _level0(layer)
         self._focus_token += 1
         token = self._focus_token
 
@@ -2104,7 +2104,7 @@ class VolumePuzzleWidget(QWidget):
 
     def _pick_at(self, event: Any) -> None:
         layer = self._layer
-        data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data  # level 0: data coordinates
+        data = _level0(layer)
         if len(event.dims_displayed) == 3 and getattr(layer, "ndim", 0) == 3:
             from ...selection import pick_on_ray
 
@@ -2146,18 +2146,11 @@ class VolumePuzzleWidget(QWidget):
         classes = {c.number: c for c in self.select_panel.classes}
         if layer is None or number not in classes or self._busy_refuse():
             return
+        from ..puzzle_layer import layer_placement
+
         cls = classes[number]
-        data = layer.data[0] if getattr(layer, "multiscale", False) else layer.data
-        meta = {
-            "scale": layer.scale,
-            "translate": layer.translate,
-            "rotate": layer.rotate,
-            "shear": layer.shear,
-            "affine": layer.affine,
-            "units": layer.units,
-            "axis_labels": layer.axis_labels,
-            "name": f"{layer.name} {cls.name}",
-        }
+        data = _level0(layer)
+        meta = {**layer_placement(layer), "name": f"{layer.name} {cls.name}"}
 
         def job(progress: Callable[[str, float], None]) -> Any:
             from ...selection import keep_segments

@@ -28,11 +28,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from qtpy.QtCore import QPointF, QRectF, QSize, Qt, Signal
 from qtpy.QtGui import QColor, QFontMetrics, QImage, QPainter, QPen, QPolygonF
 from qtpy.QtWidgets import QSizePolicy, QToolTip, QWidget
+
+from ...transfer import finite_range
 
 __all__ = [
     "TOOLS",
@@ -156,9 +159,7 @@ def grid_image(values: np.ndarray, colors: np.ndarray | None = None) -> np.ndarr
     (G1, G0, 4) uint8
     """
     vals = np.asarray(values, dtype=np.float64)
-    finite = vals[np.isfinite(vals)]
-    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    t = np.clip(np.nan_to_num(to_unit(vals, lo, hi)), 0, 1).T[::-1]
+    t = np.clip(np.nan_to_num(to_unit(vals, *finite_range(vals))), 0, 1).T[::-1]
     if colors is None:
         colors = np.array([[0.05, 0.05, 0.07], [0.9, 0.9, 0.9]])
     colors = np.asarray(colors, np.float64)
@@ -198,9 +199,7 @@ def partition_image(
     if vals.shape != lab.shape or vals.ndim != 2:
         raise ValueError(f"values and basins must be the same 2D shape, got {vals.shape} and {lab.shape}")
     cols = np.asarray(colors, np.float64).reshape(-1, 3)
-    finite = vals[np.isfinite(vals)]
-    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    t = np.clip(np.nan_to_num(to_unit(vals, lo, hi)), 0, 1)
+    t = np.clip(np.nan_to_num(to_unit(vals, *finite_range(vals))), 0, 1)
     known = (lab >= 0) & (lab < len(cols))
     rgb = np.where(known[..., None], cols[np.clip(lab, 0, max(len(cols) - 1, 0))] if len(cols) else 0.5, 0.5)
     rgb = rgb * (0.2 + 0.8 * t)[..., None]
@@ -464,8 +463,9 @@ class PlotCanvas(QWidget):
         u0, u1, v0, v1 = self._view
         return u0 + x / w * (u1 - u0), v0 + (1.0 - y / h) * (v1 - v0)
 
-    def to_pixel(self, u: float, v: float) -> tuple[float, float]:
-        """Widget pixel ``(x, y)`` of the plot point ``(u, v)`` (at the current view)."""
+    def to_pixel(self, u: Any, v: Any) -> tuple[Any, Any]:
+        """Widget pixel ``(x, y)`` of the plot point ``(u, v)`` (at the current view; floats
+        or arrays)."""
         u0, u1, v0, v1 = self._view
         return (u - u0) / (u1 - u0) * (self.width() - 1), (1.0 - (v - v0) / (v1 - v0)) * (self.height() - 1)
 
@@ -528,10 +528,7 @@ class PlotCanvas(QWidget):
         """Index of the point nearest the pixel ``(x, y)`` within ``radius`` pixels, else None."""
         if self._points is None or self._points[0].size == 0:
             return None
-        u0, u1, v0, v1 = self._view
-        u, v = self._points
-        px = (u - u0) / (u1 - u0) * (self.width() - 1)
-        py = (1.0 - (v - v0) / (v1 - v0)) * (self.height() - 1)
+        px, py = self.to_pixel(*self._points)  # elementwise over the points
         d2 = (px - x) ** 2 + (py - y) ** 2
         d2 = np.where(np.isfinite(d2), d2, np.inf)
         k = int(np.argmin(d2))
