@@ -29,11 +29,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _bench import Results, add_json_arguments, gl_info
-from bench_stall import GapMeter, measure, run_until
+from bench_stall import GapMeter, SelectionActions, measure, run_until
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -73,24 +71,13 @@ def main(argv: list[str] | None = None) -> None:
     run_until(lambda: widget._puzzle is not None, timeout=600)
     widget.measure()
     run_until(lambda: not widget.busy and widget.table is not None, timeout=600)
-    applied: list[int] = []
-    widget.colors_applied.connect(lambda: applied.append(1))
     widget.method_combo.setCurrentText("pca")
     widget.run()
     run_until(lambda: not widget.busy and widget.result is not None, timeout=900)
     result = widget.result
     print(f"measured and run: {result.n_peaks} peaks", flush=True)
 
-    ang = np.linspace(0, 2 * np.pi, 64, endpoint=False)
-    lasso = np.column_stack([0.5 + 0.3 * np.cos(ang), 0.5 + 0.3 * np.sin(ang)])
-    from qtpy.QtCore import QPoint, Qt
-    from qtpy.QtTest import QTest
-
-    picked: list[Any] = []
-    widget.segment_picked.connect(picked.append)
-    native = canvas.native
-    centre = QPoint(native.width() // 2, native.height() // 2)
-    QTest.mouseMove(native, centre)
+    actions = SelectionActions(widget, canvas)
     figures: dict[str, list[dict[str, float]]] = {}
 
     def record(name: str, fig: dict[str, float]) -> None:
@@ -99,29 +86,10 @@ def main(argv: list[str] | None = None) -> None:
 
     for rep in range(args.repeats):
         print(f"repeat {rep + 1}/{args.repeats}", flush=True)
-        n = len(applied)
-        record(
-            "brush",
-            measure(
-                meter,
-                canvas,
-                lambda: widget.embedding_plot.brushed.emit(lasso, "replace"),
-                lambda n=n: len(applied) > n,
-            ),
-        )
+        record("brush", actions.brush(meter))
         selected = widget.selection
-        n = len(applied)
-        record("clear", measure(meter, canvas, widget.clear_selection, lambda n=n: len(applied) > n))
-        k = len(picked)
-        record(
-            "pick",
-            measure(
-                meter,
-                canvas,
-                lambda: QTest.mouseClick(native, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, centre),
-                lambda k=k: len(picked) > k,
-            ),
-        )
+        record("clear", actions.clear(meter))
+        record("pick", actions.pick(meter))
 
     # napari alone: the highlighted colours as a DirectLabelColormap on the layer, shown in 3D
     widget.renderer_check.setChecked(False)

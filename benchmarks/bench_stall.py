@@ -144,6 +144,50 @@ def measure(meter: GapMeter, canvas: Any, action: Any, ready: Any) -> dict[str, 
     return {"gap": meter.gap, "gap_no_gl": meter.gap_no_gl, "gl": meter.gl, "total": time.perf_counter() - t0}
 
 
+class SelectionActions:
+    """The dock widget's selection scenarios, each measured until it shows: a lasso in the
+    embedding plot (a circle around the plot's middle, 64 vertices) until the highlighted
+    colours are applied, Escape's clear, and a click in the middle of the 3D view until the
+    picked segment is shown."""
+
+    def __init__(self, widget: Any, canvas: Any) -> None:
+        from qtpy.QtCore import QPoint
+        from qtpy.QtTest import QTest
+
+        self.widget, self.canvas = widget, canvas
+        self.applied: list[int] = []
+        self.picked: list[Any] = []
+        widget.colors_applied.connect(lambda: self.applied.append(1))
+        widget.segment_picked.connect(self.picked.append)
+        ang = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+        self.lasso = np.column_stack([0.5 + 0.3 * np.cos(ang), 0.5 + 0.3 * np.sin(ang)])
+        native = canvas.native
+        self._centre = QPoint(native.width() // 2, native.height() // 2)
+        QTest.mouseMove(native, self._centre)
+
+    def _recoloured(self, meter: GapMeter, action: Any) -> dict[str, float]:
+        n = len(self.applied)
+        return measure(meter, self.canvas, action, lambda: len(self.applied) > n)
+
+    def brush(self, meter: GapMeter) -> dict[str, float]:
+        return self._recoloured(meter, lambda: self.widget.embedding_plot.brushed.emit(self.lasso, "replace"))
+
+    def clear(self, meter: GapMeter) -> dict[str, float]:
+        return self._recoloured(meter, self.widget.clear_selection)
+
+    def pick(self, meter: GapMeter) -> dict[str, float]:
+        from qtpy.QtCore import Qt
+        from qtpy.QtTest import QTest
+
+        k = len(self.picked)
+        native = self.canvas.native
+
+        def click() -> None:
+            QTest.mouseClick(native, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, self._centre)
+
+        return measure(meter, self.canvas, click, lambda: len(self.picked) > k)
+
+
 def _volume(quick: bool) -> tuple[np.ndarray, str]:
     if quick:
         rng = np.random.default_rng(0)
@@ -280,38 +324,9 @@ def run(quick: bool, repeats: int, res: Results) -> tuple[Any, Any]:
     applied: list[int] = []
     widget.colors_applied.connect(lambda: applied.append(1))
     record("run done", measure(meter, canvas, widget.run, lambda: not widget.busy and bool(applied)))
-    # a lasso in the embedding plot (a circle around the plot's middle, 64 vertices), until
-    # the highlighted colours are applied to the view
-    ang = np.linspace(0, 2 * np.pi, 64, endpoint=False)
-    lasso = np.column_stack([0.5 + 0.3 * np.cos(ang), 0.5 + 0.3 * np.sin(ang)])
-    n_applied = len(applied)
-    record(
-        "brush",
-        measure(
-            meter,
-            canvas,
-            lambda: widget.embedding_plot.brushed.emit(lasso, "replace"),
-            lambda: len(applied) > n_applied,
-        ),
-    )
-    # a click in the middle of the 3D view, until the picked segment is shown
-    from qtpy.QtCore import QPoint, Qt
-    from qtpy.QtTest import QTest
-
-    picked: list[Any] = []
-    widget.segment_picked.connect(picked.append)
-    native = canvas.native
-    centre = QPoint(native.width() // 2, native.height() // 2)
-    QTest.mouseMove(native, centre)
-    record(
-        "pick",
-        measure(
-            meter,
-            canvas,
-            lambda: QTest.mouseClick(native, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, centre),
-            lambda: bool(picked),
-        ),
-    )
+    actions = SelectionActions(widget, canvas)
+    record("brush", actions.brush(meter))
+    record("pick", actions.pick(meter))
     record(
         "widget off after a Run",
         measure(meter, canvas, lambda: widget.renderer_check.setChecked(False), lambda: widget._puzzle is None),
