@@ -57,6 +57,15 @@ def run_pca(widget, qtbot):
     return widget.result
 
 
+def run_with_persistence(widget, qtbot, persistence: float) -> None:
+    """Set the persistence without a recompute, Run, and wait for the job to end."""
+    widget.persistence_spin.blockSignals(True)
+    widget.persistence_spin.setValue(persistence)
+    widget.persistence_spin.blockSignals(False)
+    widget.run()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+
+
 def notifications_since(start: int) -> list[tuple[str, str]]:
     """``(severity, message)`` of napari's notifications after the first ``start``."""
     from napari.utils.notifications import notification_manager
@@ -114,11 +123,7 @@ def test_a_failing_worker_keeps_the_previous_result_and_colours(setup, qtbot, mo
         raise error
 
     monkeypatch.setattr(pipeline, "auto_transfer_function", broken)
-    widget.persistence_spin.blockSignals(True)
-    widget.persistence_spin.setValue(0.2)
-    widget.persistence_spin.blockSignals(False)
-    widget.run()
-    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    run_with_persistence(widget, qtbot, 0.2)
     assert_error_shown(widget, start, "simulated failure")
     assert widget.result is result
     np.testing.assert_array_equal(layer_rgba(layer, result.segment_ids), colours)
@@ -143,11 +148,7 @@ def test_a_failure_while_showing_a_result_is_a_notification_not_a_traceback(setu
         raise RuntimeError("simulated failure while showing")
 
     monkeypatch.setattr(widget, "_update_auto_plots", broken)
-    widget.persistence_spin.blockSignals(True)
-    widget.persistence_spin.setValue(0.2)
-    widget.persistence_spin.blockSignals(False)
-    widget.run()
-    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    run_with_persistence(widget, qtbot, 0.2)
     assert_error_shown(widget, start, "simulated failure while showing")
     monkeypatch.undo()
     assert widget.run_button.isEnabled()

@@ -1124,6 +1124,25 @@ def _viewer_canvas(viewer, qtbot):
     return native
 
 
+def click(widget, xy):
+    """A left click (press and release, no move) at the pixel ``xy``."""
+    from qtpy.QtCore import QEvent, Qt
+
+    left, none, mods = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton, Qt.KeyboardModifier.NoModifier
+    _mouse(widget, QEvent.Type.MouseButtonPress, xy, left, left, mods)
+    _mouse(widget, QEvent.Type.MouseButtonRelease, xy, left, none, mods)
+
+
+def _embedding_unit(result):
+    """The embedding in the plot's coordinates: [0, 1] over the density's extent."""
+    x0, x1, y0, y1 = result.density.extent
+    return (result.embedding - [x0, y0]) / [x1 - x0, y1 - y0]
+
+
+def _camera(viewer):
+    return viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera  # napari >= 0.9: scene
+
+
 def _plot_pixels(canvas, u, v):
     return u * (canvas.width() - 1), (1 - v) * (canvas.height() - 1)
 
@@ -1141,9 +1160,7 @@ def test_brushing_the_embedding_highlights_exactly_the_enclosed_segments(setup, 
     result = run_pca(widget, qtbot)
     canvas = widget.embedding_plot
     qtbot.waitExposed(canvas)
-    x0, x1, y0, y1 = result.density.extent
-    u = (result.embedding[:, 0] - x0) / (x1 - x0)
-    v = (result.embedding[:, 1] - y0) / (y1 - y0)
+    u, v = _embedding_unit(result).T
     px, py = _plot_pixels(canvas, u, v)
     # a convex lasso (hexagon around the plot's middle): inside = on the left of every edge
     w, h = canvas.width(), canvas.height()
@@ -1230,34 +1247,26 @@ def test_classes_go_to_the_features_and_export_as_an_exact_labels_layer(setup, q
 
 
 def test_a_point_click_picks_its_segment_and_centres_the_camera(setup, qtbot):
-    from qtpy.QtCore import QEvent, Qt
-
     viewer, layer, widget = setup
     result = run_pca(widget, qtbot)
     canvas = widget.embedding_plot
     qtbot.waitExposed(canvas)
-    x0, x1, y0, y1 = result.density.extent
+    uv = _embedding_unit(result)
     k = int(np.flatnonzero(result.used)[len(result.segment_ids) // 3])
-    u = (result.embedding[k, 0] - x0) / (x1 - x0)
-    v = (result.embedding[k, 1] - y0) / (y1 - y0)
-    xy = _plot_pixels(canvas, u, v)
+    xy = _plot_pixels(canvas, *uv[k])
     picked = []
     widget.segment_picked.connect(picked.append)
-    left, none = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
-    mods = Qt.KeyboardModifier.NoModifier
-    _mouse(canvas, QEvent.Type.MouseButtonPress, xy, left, left, mods)
-    _mouse(canvas, QEvent.Type.MouseButtonRelease, xy, left, none, mods)
+    click(canvas, xy)
     # the nearest point to the click may be another one that lies on top: it is within the hit radius
     seg = picked[-1]
     j = int(np.flatnonzero(result.segment_ids == np.uint64(seg))[0])
-    pu = (result.embedding[j] - [x0, y0]) / [x1 - x0, y1 - y0]
-    assert np.hypot(*(np.array(_plot_pixels(canvas, *pu)) - xy)) <= 6.0
+    assert np.hypot(*(np.array(_plot_pixels(canvas, *uv[j])) - xy)) <= 6.0
     assert f"segment {seg}" in widget.select_panel.picked_label.text()
     assert any(m.shape == "o" for m in canvas.markers)
     where = np.argwhere(np.asarray(layer.data) == seg).mean(axis=0)
     world = np.asarray(layer.data_to_world(where))
     disp = list(viewer.dims.displayed)
-    camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera
+    camera = _camera(viewer)
     qtbot.waitUntil(lambda: np.allclose(camera.center[-len(disp) :], world[disp], atol=1e-6), timeout=TIMEOUT_MS)
     assert viewer.dims.point[0] == pytest.approx(world[0], abs=max(layer.scale[0], 1e-9))
 
@@ -1269,7 +1278,7 @@ def test_a_click_in_the_3d_view_picks_the_first_segment_shown(setup, qtbot):
     widget.renderer_check.setChecked(False)
     result = run_pca(widget, qtbot)
     viewer.dims.ndisplay = 3
-    camera = viewer.scene.camera if hasattr(viewer, "scene") else viewer.camera
+    camera = _camera(viewer)
     camera.angles = (0, 0, 90)
     # look at the middle of the most opaque segment: the centre ray goes through it
     top = result.segment_ids[int(np.argmax(result.rgba[:, 3]))]
@@ -1489,7 +1498,7 @@ def test_brushing_exports_and_centring_with_ids_above_2_to_the_60_and_an_anisotr
     centre_idx = np.argwhere(layer.data == np.uint64(target)).mean(axis=0)
     world = np.array([10.0, -5.0, 3.0]) + np.array([2.0, 1.0, 0.5]) * centre_idx
     widget.focus_segment(target)
-    camera = shown_viewer.scene.camera if hasattr(shown_viewer, "scene") else shown_viewer.camera
+    camera = _camera(shown_viewer)
     qtbot.waitUntil(lambda: np.allclose(camera.center[-2:], world[1:], atol=1e-9), timeout=TIMEOUT_MS)
     assert shown_viewer.dims.point[0] == pytest.approx(world[0], abs=2.0)
     assert f"segment {target}" in widget.segment_text(target)
@@ -1497,8 +1506,6 @@ def test_brushing_exports_and_centring_with_ids_above_2_to_the_60_and_an_anisotr
 
 
 def test_a_click_on_a_peak_marker_selects_the_peak_and_picks_no_segment(setup, qtbot):
-    from qtpy.QtCore import QEvent, Qt
-
     _, _, widget = setup
     result = run_pca(widget, qtbot)
     canvas = widget.density_plot
@@ -1508,10 +1515,7 @@ def test_a_click_on_a_peak_marker_selects_the_peak_and_picks_no_segment(setup, q
     for marker, (x, y) in canvas.drawn_markers():
         if marker.shape != "^":
             continue
-        left, none = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
-        mods = Qt.KeyboardModifier.NoModifier
-        _mouse(canvas, QEvent.Type.MouseButtonPress, (x + 1, y + 1), left, left, mods)
-        _mouse(canvas, QEvent.Type.MouseButtonRelease, (x + 1, y + 1), left, none, mods)
+        click(canvas, (x + 1, y + 1))
         assert widget.selected_peak == int(marker.text)
     assert widget.selected_peak is not None and result.n_peaks >= 2
     assert picked == []
