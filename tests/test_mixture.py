@@ -542,3 +542,26 @@ def test_big_endian_labels_give_the_native_result():
     np.testing.assert_array_equal(a.ids, b.ids)
     np.testing.assert_array_equal(a.index, b.index)
     np.testing.assert_array_equal(mode_downsample(a.index, 2), mode_downsample(a.index.astype(">u2"), 2))
+
+
+def test_color_table_against_a_per_id_reference():
+    from napari_volume_puzzle.render.mixture import color_table
+
+    rng = np.random.default_rng(2)
+    dense_ids = np.unique(np.r_[rng.choice(2**62, 500, replace=False), 2**53 + 1, 2**53 + 2]).astype(np.uint64)
+
+    def reference(ids, rgba):
+        row = {int(d): k + 1 for k, d in enumerate(dense_ids)}
+        want = np.zeros((dense_ids.size + 1, 4), np.float32)
+        for i, c in zip(ids.tolist(), rgba, strict=True):
+            if int(i) in row:
+                want[row[int(i)]] = c
+        return want
+
+    every = dense_ids.copy()  # the volume's own ids in order
+    perm = rng.permutation(dense_ids)
+    some = np.r_[rng.choice(dense_ids, 50, replace=False), np.uint64(7), np.uint64(2**63)]  # two unknown
+    near = np.array([2**53 + 2, 2**53 + 1], np.uint64)  # differ only above float64's integers
+    for ids in (every, perm, some, near, every.astype(np.int64)):
+        rgba = rng.random((ids.size, 4)).astype(np.float32)
+        np.testing.assert_array_equal(color_table(dense_ids, ids, rgba), reference(ids, rgba))

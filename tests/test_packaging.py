@@ -102,7 +102,8 @@ def test_numba_kernels_live_in_kernel_modules():
     jitted = sorted(
         p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py") if re.search(r"\bnjit\b", p.read_text())
     )
-    own = {"auto/_umap.py", "auto/_tsne.py"}
+    # the UMAP and t-SNE implementations; _numba.py compiles kernels (twins) and defines none
+    own = {"auto/_umap.py", "auto/_tsne.py", "_numba.py"}
     assert "data/_measure_kernels.py" in jitted and "render/_mixture_kernels.py" in jitted
     for rel in jitted:
         if rel in own:

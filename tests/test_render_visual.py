@@ -795,6 +795,30 @@ def test_block_context_against_plain_reference():
     assert not tx.block_context(tx.block_segments(index), tx.check_colors(colors, 30), 0.0).any()
 
 
+def test_colour_edit_kernels_give_the_same_textures_serial_and_parallel(monkeypatch):
+    """Each colour-edit kernel runs serially on small work and in parallel on large work
+    (``_numba.twins``): both versions give the same textures, on one volume."""
+    from napari_volume_puzzle import _numba
+
+    index = random_volume((70, 61, 83), n=400, seed=7, empty_fraction=0.3)
+    index[10:40, 5:50, 20:70] = 17  # single-id runs
+    colors = _highlight(400, seed=3, bright=(5, 17, 60))
+    colors[100:180, 3] = 0.0  # invisible segments: visibility and column runs change
+    blocks = tx.block_segments(index)
+    table = tx.check_colors(colors, 400)
+
+    def textures():
+        vis = tx.block_visibility(blocks, table)
+        levels = tx.block_run_levels(vis, blocks.uniform, tx.uniform_run_levels(blocks.uniform))
+        return vis, levels, tx.invisible_column_runs(vis), tx.block_context(blocks, table, 0.05)
+
+    serial = textures()
+    monkeypatch.setattr(_numba, "PARALLEL_MIN_WORK", 0)  # every kernel in parallel
+    for a, b in zip(serial, textures(), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert (serial[0] == 0).any() and (serial[3][..., 3] > 0).any()  # all the paths were taken
+
+
 @pytest.mark.parametrize(
     ("shading", "axis", "reverse", "level"),
     [
@@ -846,6 +870,31 @@ def test_faint_context_follows_the_table_and_mode(canvas_factory):
     assert not vis._shader_key[5]
     with pytest.raises(ValueError, match="context_alpha"):
         vis.context_alpha = 1.5
+
+
+def test_first_hit_edits_make_no_context_and_translucent_gets_the_right_one(canvas_factory, monkeypatch):
+    """First hit never samples the faint context: its colour edits skip making it, and the
+    switch back to translucent shows what a visual made translucent from the start shows."""
+    from napari_volume_puzzle.render import _textures as tx_mod
+
+    index = random_volume((12, 12, 12), n=20, seed=4, empty_fraction=0.2)
+    first = _highlight(20, seed=2)
+    last = _highlight(20, seed=2, bright=(3, 11))
+    _, _, vis, canvas = render_axis(canvas_factory, index, first)
+    calls = []
+    real = tx_mod.block_context
+    monkeypatch.setattr(tx_mod, "block_context", lambda *a, **k: calls.append(1) or real(*a, **k))
+    vis.mode = "first_hit"
+    for colors in (first, last, first, last):
+        vis.set_colors(colors)
+        canvas.render()
+    assert calls == []
+    vis.mode = "translucent"
+    assert calls == [1]
+    shown = canvas.render().astype(np.float64) / 255.0
+    assert vis._shader_key[5]  # the faint-context path is on again
+    _, fresh, _, _ = render_axis(canvas_factory, index, last)
+    np.testing.assert_array_equal(shown, fresh)
 
 
 # --------------------------------------------------------------------------- packing (no GL)

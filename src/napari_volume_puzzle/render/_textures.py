@@ -585,6 +585,7 @@ def block_context(
         work["sums"] = np.empty((nb, 5), np.float32)  # optical depth, colour sums, voxels
     faint, sums = work["faint"], work["sums"]
     K.block_media(
+        blocks.ids.size,  # the work: one step per CSR entry
         blocks.indptr,
         blocks.ids,
         blocks.counts,
@@ -605,10 +606,11 @@ def block_context(
         shape = tuple(-(-int(n) // 2) for n in src_f.shape)
         dst_f = np.empty(shape, np.uint8)
         dst_s = np.empty(shape + (5,), np.float32)
-        K.halve_media(src_f, src_s, dst_f, dst_s)
+        K.halve_media(src_f.size, src_f, src_s, dst_f, dst_s)
         levels_faint.append(dst_f)
         levels_sums.append(dst_s)
     K.context_texels(
+        blocks.uniform.size,
         blocks.uniform,
         levels_faint[0],
         levels_sums[0],
@@ -647,7 +649,7 @@ def block_visibility(blocks: BlockSegments, colors: np.ndarray) -> np.ndarray:
 
     vis = np.ascontiguousarray((colors[:, 3] > 0.0).view(np.uint8))
     out = np.empty(blocks.indptr.size - 1, np.uint8)
-    kernel(blocks.indptr, blocks.ids, vis, out)
+    kernel(blocks.ids.size, blocks.indptr, blocks.ids, vis, out)
     return out.reshape(blocks.shape)
 
 
@@ -690,14 +692,14 @@ def _invisible_levels(inv: np.ndarray, max_level: int) -> np.ndarray:
     pyramid = [inv]
     for _ in range(max_level):
         nxt = np.empty(tuple(-(-d // 2) for d in pyramid[-1].shape), bool)
-        halve_all(pyramid[-1], nxt)
+        halve_all(pyramid[-1].size, pyramid[-1], nxt)
         if not nxt.any():
             break
         pyramid.append(nxt)
     code = np.where(pyramid[-1], np.uint8(len(pyramid) - 1), np.uint8(0))
     for s in range(len(pyramid) - 2, -1, -1):
         out = np.empty(pyramid[s].shape, np.uint8)
-        expand_levels(code, pyramid[s], np.uint8(s), out)
+        expand_levels(out.size, code, pyramid[s], np.uint8(s), out)
         code = out
     return code
 
@@ -813,5 +815,5 @@ def invisible_column_runs(visible: np.ndarray, cap: int = MAX_COLUMN_RUN) -> np.
         raise ValueError(f"cap must be in 0..{MAX_COLUMN_RUN}, got {cap}")
     bz, by, bx = vis.shape
     out = np.zeros(vis.shape + (3,), np.uint8)
-    kernel(vis.ravel(), bz, by, bx, int(cap), out.reshape(-1))
+    kernel(3 * vis.size, vis.ravel(), bz, by, bx, int(cap), out.reshape(-1))
     return out

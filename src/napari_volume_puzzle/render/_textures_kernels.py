@@ -1,12 +1,16 @@
 """Numba kernels of :mod:`napari_volume_puzzle.render._textures`: packing dense ids into bytes.
 
 Convention: ``@njit(cache=True)`` kernels, imported lazily by ``_textures`` inside the functions that call them.
+The ones a colour edit runs are :func:`~napari_volume_puzzle._numba.twins` (parallel and
+serial), called with their work first: ``block_visibility(n_entries, indptr, ...)``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
+
+from .._numba import twins
 
 
 @njit(cache=True, parallel=True)
@@ -24,7 +28,7 @@ def pack_rgb8(flat, out):
             out[i, 2] = (u >> 16) & 0xFF
 
 
-@njit(cache=True, parallel=True)
+@twins
 def block_visibility(indptr, ids, visible, out):
     """``out[b] = 255`` if a segment of block ``b`` (CSR ``indptr`` / ``ids``) is visible, else 0."""
     for b in prange(out.shape[0]):
@@ -36,7 +40,7 @@ def block_visibility(indptr, ids, visible, out):
         out[b] = v
 
 
-@njit(cache=True, parallel=True)
+@twins
 def block_media(indptr, ids, counts, bshape, vshape, block, alpha, depth, rgb, tau, faint, sums):
     """Per block: ``faint[b]`` (all its segments at alpha <= tau) and ``sums[b]`` = (optical
     depth, its red / green / blue weighted sums, voxels inside the volume)."""
@@ -68,7 +72,7 @@ def block_media(indptr, ids, counts, bshape, vshape, block, alpha, depth, rgb, t
         sums[b, 4] = n
 
 
-@njit(cache=True, parallel=True)
+@twins
 def halve_media(src_f, src_s, dst_f, dst_s):
     """Faint flags (all) and media sums (total) over each 2x2x2 group (cells beyond ``src``: none)."""
     nz, ny, nx = src_f.shape
@@ -97,7 +101,7 @@ def _texel(out, z, y, x, sums, level, tau, steps):
     out[z, y, x, 3] = np.uint8(4 * int(q) + level)
 
 
-@njit(cache=True, parallel=True)
+@twins
 def context_texels(uniform, f0, s0, f1, s1, f2, s2, tau, steps, out):
     """``out[b]``: the context texel of block ``b`` (see ``_textures.block_context``)."""
     nz, ny, nx = f0.shape
@@ -132,7 +136,7 @@ def _line_runs(vis, n, cap, base, stride, out, channel, width):
             out[k * width + channel] += 16 * min(i - prv_vis - 1, cap)
 
 
-@njit(cache=True, parallel=True)
+@twins
 def invisible_column_runs(vis, bz, by, bx, cap, out):
     """``out`` (flat, 3 channels per block): see ``_textures.invisible_column_runs``."""
     for line in prange(bz * by):  # along x: channel 0
@@ -144,7 +148,7 @@ def invisible_column_runs(vis, bz, by, bx, cap, out):
         _line_runs(vis, bz, cap, line, by * bx, out, 2, 3)
 
 
-@njit(cache=True, parallel=True)
+@twins
 def halve_all(src, dst):
     """``dst[c] = all(src[2c : 2c + 2])`` over each 2x2x2 group (cells beyond ``src`` count as True)."""
     nz, ny, nx = src.shape
@@ -160,7 +164,7 @@ def halve_all(src, dst):
                 dst[z, y, x] = v
 
 
-@njit(cache=True, parallel=True)
+@twins
 def expand_levels(coarse, fine, level, out):
     """One step down the run-level pyramid: a cell inherits its parent's level, else ``level`` where ``fine``."""
     for z in prange(out.shape[0]):

@@ -259,7 +259,9 @@ def color_table(dense_ids: np.ndarray, segment_ids: np.ndarray, rgba: np.ndarray
     if col.shape != (ids.shape[0], 4) or ids.ndim != 1:
         raise ValueError(f"rgba must have shape (m, 4) for m = {ids.shape[0]} segment ids, got {col.shape}")
     table = np.zeros((int(dense_ids.shape[0]) + 1, 4), np.float32)
-    if ids.size:
+    if ids.dtype == np.uint64 and ids.shape == dense_ids.shape and np.array_equal(ids, dense_ids):
+        table[1:] = col  # the volume's own ids in order (a result over every segment): no lookup
+    elif ids.size:
         d = _lookup(dense_ids, ids)
         hit = d > 0
         table[d[hit]] = col[hit]

@@ -588,6 +588,7 @@ class LabelVolumeVisual(Visual):
         self._context: np.ndarray | None = None  # the uploaded block_context image
         self._context_scratch: dict[str, np.ndarray] = {}  # block_context's work arrays
         self._context_any = False  # some block is faint context
+        self._context_stale = False  # a first-hit table's context is not made yet
         self._geometric_runs = True
 
         self._table_len = 0
@@ -835,7 +836,11 @@ class LabelVolumeVisual(Visual):
         image when it changed."""
         assert self._blocks is not None
         if ctx is None:
+            if self._mode == "first_hit":  # never sampled there: made when translucent comes back
+                self._context_stale = True
+                return
             ctx = tx.block_context(self._blocks, table, self._context_alpha, self._context_scratch)
+        self._context_stale = False
         faint = bool(ctx[..., 3].any())
         # with no faint block now nor before, the texture is not sampled: nothing to upload
         if (faint or self._context_any) and (self._context is None or not np.array_equal(ctx, self._context)):
@@ -872,6 +877,8 @@ class LabelVolumeVisual(Visual):
     @mode.setter
     def mode(self, value: str) -> None:
         self._mode = v.as_choice(value, "mode", MODES)
+        if self._mode == "translucent" and self._context_stale and self._table is not None:
+            self._upload_context(self._table)
         self._update_shader()
 
     @property
