@@ -183,6 +183,47 @@ def test_chunked_measurement_equals_the_whole_volume(gala, chunks):
     assert calls[-1] == (n_blocks, n_blocks) and len(calls) == n_blocks
 
 
+class _Reads:
+    """An array-like that records the size of every read dask makes of it (a store)."""
+
+    def __init__(self, a: np.ndarray) -> None:
+        self.a, self.shape, self.dtype, self.ndim = a, a.shape, a.dtype, a.ndim
+        self.sizes: list[int] = []
+
+    def __getitem__(self, key):
+        out = self.a[key]
+        self.sizes.append(int(np.size(out)))
+        return out
+
+
+def test_measure_segments_reads_a_lazy_volume_block_by_block(gala):
+    import dask.array as da
+    import zarr
+
+    labels, image = gala
+    rng = np.random.default_rng(0)
+    ids = np.sort(rng.choice(2**40, 300, replace=False).astype(np.uint64)) + np.uint64(2**33)
+    coarse = rng.integers(0, 301, size=(32, 16, 16))
+    vol = np.concatenate([[0], ids]).astype(np.uint64)[np.repeat(np.repeat(np.repeat(coarse, 8, 0), 8, 1), 8, 2)]
+    reads = _Reads(vol)  # 256 x 128 x 128: two blocks of MIN_BLOCK_VOXELS
+    lazy = da.from_array(reads, chunks=(64, 128, 128))
+    got = measure_segments(lazy, spacing=(2.0, 1.0, 1.0), unit="um")
+    want = measure_segments(vol, spacing=(2.0, 1.0, 1.0), unit="um")
+    assert got.equals(want) and got.attrs == want.attrs
+    assert max(reads.sizes) <= 64 * 128 * 128  # the store's chunks, never the whole volume
+    # a zarr array and a lazy image alone take the same path
+    z = zarr.create_array(store={}, shape=labels.shape, chunks=(25, 50, 50), dtype=labels.dtype)
+    z[...] = labels
+    whole = measure_segments(labels, image)
+    geometry = [c for c in whole.columns if c not in INTENSITY_COLUMNS]
+    assert measure_segments(z)[geometry].equals(measure_segments(labels)[geometry])
+    lazy_image = measure_segments(labels, da.from_array(image, chunks=(20, 20, 20)))
+    assert lazy_image[geometry].equals(whole[geometry])
+    np.testing.assert_allclose(lazy_image[list(INTENSITY_COLUMNS)], whole[list(INTENSITY_COLUMNS)], rtol=1e-12)
+    with pytest.raises(ValueError, match="unit"):
+        measure_segments(lazy, unit=" ")
+
+
 def test_chunked_measurement_merges_tiny_chunks_and_takes_numpy_and_2d(gala):
     import dask.array as da
 

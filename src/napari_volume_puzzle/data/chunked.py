@@ -37,7 +37,7 @@ import pandas as pd
 from .. import _validate as v
 from .measure import SegmentMoments, _empty_frame
 
-__all__ = ["MIN_BLOCK_VOXELS", "block_bounds", "measure_chunked"]
+__all__ = ["MIN_BLOCK_VOXELS", "block_bounds", "halo_blocks", "measure_chunked"]
 
 #: blocks smaller than this (on average) are merged into larger ones first: each block
 #: costs a task and a merge, so many tiny zarr / HDF5 chunks would make the overhead dominate
@@ -73,6 +73,14 @@ def _as_dask(a: Any, chunks: Any) -> Any:
     if hasattr(a, "__dask_graph__"):
         return a if chunks is None else a.rechunk(chunks)
     return da.from_array(a, chunks="auto" if chunks is None else chunks)
+
+
+def halo_blocks(lab: Any) -> list:
+    """The blocks of the dask array ``lab`` as delayed arrays, each with a one-voxel halo
+    where the volume continues (none at its faces), in the order of :func:`block_bounds`."""
+    import dask.array as da
+
+    return list(da.overlap.overlap(lab, depth=1, boundary="none").to_delayed().ravel())
 
 
 def measure_chunked(
@@ -115,7 +123,6 @@ def measure_chunked(
         dtype, bad ``spacing``.
     """
     import dask
-    import dask.array as da
 
     lab = _as_dask(labels, chunks)
     kind = np.dtype(lab.dtype).kind
@@ -146,15 +153,8 @@ def measure_chunked(
     if lab.size == 0:
         return _empty_frame(np.dtype(lab.dtype) if kind != "b" else np.dtype(np.uint8), img is not None)
 
-    # each block with its one-voxel halo where the volume continues (dask's overlap adds
-    # nothing at the volume's faces with boundary="none")
-    depth = {0: 1, 1: 1, 2: 1}
-    lab_blocks = da.overlap.overlap(lab, depth=depth, boundary="none").to_delayed().ravel()
-    img_blocks = (
-        da.overlap.overlap(img, depth=depth, boundary="none").to_delayed().ravel()
-        if img is not None
-        else [None] * len(lab_blocks)
-    )
+    lab_blocks = halo_blocks(lab)
+    img_blocks = halo_blocks(img) if img is not None else [None] * len(lab_blocks)
     tasks = []
     for bounds, lab_block, img_block in zip(block_bounds(lab.chunks), lab_blocks, img_blocks):
         lo = tuple(max(a - 1, 0) for a, _ in bounds)

@@ -67,13 +67,14 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from .. import _validate as v
 
-__all__ = ["GEOMETRY_COLUMNS", "INTENSITY_COLUMNS", "SegmentMoments", "measure_segments"]
+__all__ = ["GEOMETRY_COLUMNS", "INTENSITY_COLUMNS", "SegmentMoments", "is_lazy", "measure_segments"]
 
 logger = logging.getLogger(__name__)
 
@@ -656,6 +657,7 @@ def measure_segments(
     *,
     n_threads: int | None = None,
     unit: str | None = None,
+    progress: Any = None,
 ) -> pd.DataFrame:
     """Measure per-segment attributes of a label volume in one pass over its voxels.
 
@@ -666,7 +668,10 @@ def measure_segments(
         not be consecutive; negative ids are measured as ordinary segments here, but
         :class:`~napari_volume_puzzle.data.table.SegmentTable` and the renderer reject them,
         so relabel them before the automatic transfer function); 0 is background. A 2D
-        array is one z slice (a slab one voxel thick). bool is read as 0/1.
+        array is one z slice (a slab one voxel thick). bool is read as 0/1. A lazy array
+        (dask, zarr, an HDF5 dataset: :func:`is_lazy`), or a lazy ``image``, is measured
+        block by block on dask's current scheduler (:func:`~.chunked.measure_chunked`, a
+        ``dask.distributed`` cluster included), never read whole; the table is the same.
     image : numpy.ndarray, same shape as ``labels``, optional
         Intensity image, any real dtype (values are read as float64).
     spacing : sequence of float, optional
@@ -680,7 +685,10 @@ def measure_segments(
     n_threads : int, optional
         Worker threads (default: the CPUs this process may use). The volume is measured
         as a fixed set of z slabs merged in a fixed order, so the result does not depend
-        on ``n_threads``.
+        on ``n_threads``. Not used for a lazy array (dask's scheduler runs the blocks).
+    progress : callable(done, total), optional
+        For a lazy array: called as its blocks finish (:func:`~.chunked.measure_chunked`);
+        an exception it raises stops the measurement. Not called for a NumPy array.
 
     Returns
     -------
@@ -764,6 +772,13 @@ def measure_segments(
     >>> round(float(df.loc[0, "length"]), 6), round(4 * (5 / 3) ** 0.5, 6)
     (5.163978, 5.163978)
     """
+    if unit is not None and (not isinstance(unit, str) or not unit.strip()):
+        raise ValueError(f"unit must be a non-empty string such as 'um', got {unit!r}")
+    if is_lazy(labels) or is_lazy(image):
+        from .chunked import measure_chunked
+
+        df = measure_chunked(labels, image, spacing, progress=progress)  # block by block, never whole
+        return _with_units(df, unit)
     labels = v.as_label_volume(labels, "labels", ndims=(2, 3))
     if spacing is not None and not all(v.is_number(x) for x in np.asarray(spacing, dtype=object).reshape(-1)):
         raise ValueError(f"spacing entries must be numbers (not strings or booleans), got {spacing!r}")
@@ -782,12 +797,29 @@ def measure_segments(
         labels = labels[None]
         image = None if image is None else image[None]
     moments = _measure_slabs(labels, image, sp, int(n_threads))
-    df = moments.to_dataframe()
+    return _with_units(moments.to_dataframe(), unit)
+
+
+def _with_units(df: pd.DataFrame, unit: str | None) -> pd.DataFrame:
+    """``df`` with its columns' units in ``attrs["units"]`` (``unit`` checked by the caller)."""
     if unit is not None:
-        if not isinstance(unit, str) or not unit.strip():
-            raise ValueError(f"unit must be a non-empty string such as 'um', got {unit!r}")
         df.attrs["units"] = physical_units([str(c) for c in df.columns], unit.strip())
     return df
+
+
+def is_lazy(a: Any) -> bool:
+    """Whether ``a`` is an array read on demand (dask, zarr, an HDF5 dataset): not a NumPy
+    array, with a shape, a dtype and chunks (or dask's blocks).
+
+    Examples
+    --------
+    >>> import dask.array as da
+    >>> is_lazy(np.zeros(3)), is_lazy(da.zeros(3)), is_lazy(None)
+    (False, True, False)
+    """
+    if a is None or isinstance(a, np.ndarray):
+        return False
+    return all(hasattr(a, k) for k in ("shape", "dtype")) and (hasattr(a, "chunks") or hasattr(a, "blocks"))
 
 
 #: the physical dimension of each measured column: its power of the spacing's unit
