@@ -13,6 +13,7 @@ nav:
   - Scripting (a notebook): scripting.md
   - Batch on a cluster: cluster.md
   - Attribute preparation: attributes.md
+  - Finding patterns: patterns.md
   - Rendering: render.md
   - Test data: data.md
   - Compatibility: compat.md

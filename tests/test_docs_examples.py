@@ -1,4 +1,4 @@
-"""The examples of the command-line, scripting and cluster pages run, and print what the pages show.
+"""The examples of the command-line, scripting, cluster and pattern-finder pages run, and print what the pages show.
 
 ``docs/examples.py`` runs a page like a notebook (python blocks in order, each checked
 against the ``text`` block under it; ``$ volume-puzzle`` lines through the command). The
@@ -15,7 +15,7 @@ import pytest
 
 from conftest import REPO
 
-PAGES = ("scripting.md", "cli.md", "cluster.md")
+PAGES = ("scripting.md", "cli.md", "cluster.md", "patterns.md")
 sys.path.insert(0, str(REPO / "docs"))
 
 import examples  # noqa: E402 (docs/examples.py)
@@ -57,9 +57,8 @@ def test_the_page_runs(page, tmp_path, request):
     folder = examples.workdir_with_data(tmp_path, REPO)
     results = examples.run_page(REPO / "docs" / page, folder)  # raises on a wrong output or a failed command
     assert results
-    for picture in {"scripting.md": ["cells.png"], "cli.md": ["cells.png", "neurons.png"], "cluster.md": ["cells.png"]}[
-        page
-    ]:
+    pictures = {"scripting.md": ["cells.png"], "cli.md": ["cells.png", "neurons.png"], "cluster.md": ["cells.png"]}
+    for picture in pictures.get(page, []):
         assert (folder / picture).stat().st_size > 1000
 
 

@@ -191,3 +191,18 @@ def test_bad_arguments():
         raycast_reference(index, colors, mode="mip")
     with pytest.raises(ValueError, match="level"):
         raycast_reference(index, colors, level=1)
+
+
+def test_thumbnail_reads_a_lazy_volume_at_its_samples_and_matches_numpy():
+    import dask.array as da
+
+    from napari_volume_puzzle.render.reference import thumbnail
+
+    rng = np.random.default_rng(0)
+    labels = np.repeat(rng.integers(0, 6, size=(10, 12, 14)), 4, axis=0).astype(np.uint64) * np.uint64(2**40)
+    ids = np.unique(labels[labels > 0])
+    rgba = np.c_[rng.random((len(ids), 3)), np.full(len(ids), 0.4)]
+    want = thumbnail(labels, ids, rgba, size=16)
+    assert want.shape == (4, 5, 3)  # every third voxel of 12 x 14 (step ceil(40 / 16) = 3)
+    assert np.array_equal(thumbnail(da.from_array(labels, chunks=(8, 6, 7)), ids, rgba, size=16), want)
+    assert want.any()

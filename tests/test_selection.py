@@ -10,6 +10,7 @@ from napari_volume_puzzle.selection import (
     combine,
     highlight,
     keep_segments,
+    member,
     pick_on_ray,
     points_in_polygon,
     rectangle,
@@ -101,6 +102,13 @@ def test_highlight_keeps_colours_and_dims_the_others():
     assert highlight(ids, rgba, [], 0.0)[:, 3].tolist() == [0, 0, 0]
     with pytest.raises(ValueError, match="dim"):
         highlight(ids, rgba, [5], 1.5)
+    # a member mask the caller has already gives the same table
+    sel = np.array([2**40 + 3, 5], np.uint64)
+    np.testing.assert_array_equal(
+        highlight(ids, rgba, sel, 0.25, chosen=member(ids, sel)), highlight(ids, rgba, sel, 0.25)
+    )
+    with pytest.raises(ValueError, match="chosen"):
+        highlight(ids, rgba, sel, 0.25, chosen=np.ones(2, bool))
 
 
 def _brute_first_seen(vol, start, end, ids, alpha, min_alpha):

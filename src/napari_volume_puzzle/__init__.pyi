@@ -6,6 +6,7 @@ from .auto.density import kde_grid
 from .auto.geodesic import geodesic_sigma
 from .auto.morse import morse_smale
 from .auto.params import AutoParams
+from .auto.patterns import Pattern, find_patterns, spatial_coherence
 from .auto.pipeline import AutoResult, auto_transfer_function, load_result
 from .auto.projection import project
 from .data.measure import measure_segments
@@ -22,6 +23,7 @@ __all__ = [
     "AutoParams",
     "AutoResult",
     "AutoTransferFunction",
+    "Pattern",
     "Puzzle",
     "PuzzleVolume",
     "SegmentTable",
@@ -35,6 +37,7 @@ __all__ = [
     "auto",
     "auto_transfer_function",
     "data",
+    "find_patterns",
     "geodesic_sigma",
     "kde_grid",
     "label_ids",
@@ -47,5 +50,6 @@ __all__ = [
     "project",
     "read_table",
     "render",
+    "spatial_coherence",
     "transfer",
 ]

@@ -36,25 +36,32 @@ def even_odd(x, y, px, py):
     return out
 
 
+@njit(cache=True, inline="always")
+def find_sorted(sorted_ids, v):
+    """Position of ``v`` in ``sorted_ids`` (ascending; binary search), or -1."""
+    lo = 0
+    hi = sorted_ids.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if sorted_ids[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < sorted_ids.shape[0] and sorted_ids[lo] == v:
+        return lo
+    return -1
+
+
 @njit(cache=True, parallel=True)
 def keep_sorted(flat, sorted_ids, out):
     """``out[i] = flat[i]`` where ``flat[i]`` is in ``sorted_ids`` (binary search), else 0."""
     n = flat.shape[0]
-    k = sorted_ids.shape[0]
     chunk = 1 << 16
     for c in prange((n + chunk - 1) // chunk):
         lo_i = c * chunk
         hi_i = min(n, lo_i + chunk)
         for i in range(lo_i, hi_i):
             v = flat[i]
-            lo = 0
-            hi = k
-            while lo < hi:
-                mid = (lo + hi) >> 1
-                if sorted_ids[mid] < v:
-                    lo = mid + 1
-                else:
-                    hi = mid
             out[i] = 0  # assigned apart: a conditional expression would unify uint64 and int to float64
-            if lo < k and sorted_ids[lo] == v:
+            if find_sorted(sorted_ids, v) >= 0:
                 out[i] = v

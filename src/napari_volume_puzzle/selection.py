@@ -151,7 +151,9 @@ def combine(previous: Any, new: Any, mode: str = "replace") -> np.ndarray:
     return np.union1d(a, b) if mode == "add" else np.setdiff1d(a, b, assume_unique=True)
 
 
-def highlight(segment_ids: Any, rgba: Any, selected: Any, dim: float) -> np.ndarray:
+def highlight(
+    segment_ids: Any, rgba: Any, selected: Any, dim: float, *, chosen: np.ndarray | None = None
+) -> np.ndarray:
     """The colour table with a selection highlighted.
 
     Parameters
@@ -164,6 +166,8 @@ def highlight(segment_ids: Any, rgba: Any, selected: Any, dim: float) -> np.ndar
         Selected ids (ids that are not in the table are ignored).
     dim : float in [0, 1]
         Factor on the opacity of the segments that are not selected (0 hides them).
+    chosen : (n,) bool, optional
+        ``member(segment_ids, selected)`` when the caller has it already (not checked).
 
     Returns
     -------
@@ -183,7 +187,10 @@ def highlight(segment_ids: Any, rgba: Any, selected: Any, dim: float) -> np.ndar
     out = np.array(rgba, dtype=np.float32, copy=True).reshape(-1, 4)
     if out.shape[0] != ids.shape[0]:
         raise ValueError(f"rgba has {out.shape[0]} rows for {ids.shape[0]} segment ids")
-    chosen = _member(ids, _as_ids(selected))
+    if chosen is None:
+        chosen = _member(ids, _as_ids(selected))
+    elif chosen.shape != ids.shape:
+        raise ValueError(f"chosen has {chosen.shape[0]} entries for {ids.shape[0]} segment ids")
     out[:, 3] = np.where(chosen, np.float32(1.0), out[:, 3] * np.float32(dim))
     return out
 

@@ -32,6 +32,8 @@ from . import _validate as v
 
 __all__ = [
     "COLORMAPS",
+    "DEFAULT_COLORMAP",
+    "DEFAULT_COLORMAPS_2D",
     "AutoTransferFunction",
     "Colormap",
     "PiecewiseLinear",
@@ -91,6 +93,10 @@ class _Colormaps(Mapping[str, tuple]):
 
 #: the named colormaps (see :class:`Colormap`): name -> control colours
 COLORMAPS: Mapping[str, tuple] = _Colormaps()
+#: the colormap of a :class:`TransferFunction1D` that names none
+DEFAULT_COLORMAP = "viridis"
+#: the colormaps (x, y) of a :class:`TransferFunction2D` that names none
+DEFAULT_COLORMAPS_2D: tuple[str, str] = ("blue", "red")
 
 _NAMED = {
     "black": "#000000",
@@ -419,7 +425,7 @@ class TransferFunction1D(_JsonMixin):
     """
 
     attribute: str
-    colormap: ColormapLike = field(default_factory=lambda: Colormap.make("viridis"))
+    colormap: ColormapLike = field(default_factory=lambda: Colormap.make(DEFAULT_COLORMAP))
     opacity: OpacityLike = field(default_factory=lambda: PiecewiseLinear.make(1.0))
     range: RangeLike = None
 
@@ -498,7 +504,9 @@ class TransferFunction2D(_JsonMixin):
     """
 
     attributes: Sequence[str]
-    colormaps: Sequence[ColormapLike] = field(default_factory=lambda: (Colormap.make("blue"), Colormap.make("red")))
+    colormaps: Sequence[ColormapLike] = field(
+        default_factory=lambda: tuple(Colormap.make(name) for name in DEFAULT_COLORMAPS_2D)
+    )
     opacities: Sequence[OpacityLike] = field(
         default_factory=lambda: (PiecewiseLinear.make(1.0), PiecewiseLinear.make(1.0))
     )

@@ -9,7 +9,9 @@
 * :mod:`.morse`: Morse-Smale complex of the density, persistence simplification;
 * :mod:`.geodesic`: RK4 gradient streamlines, arc lengths to peak and valley, sigma;
 * :mod:`.params`: :class:`AutoParams`, the frozen parameters of a run;
-* :mod:`.pipeline`: :func:`auto_transfer_function` and its :class:`AutoResult`.
+* :mod:`.pipeline`: :func:`auto_transfer_function` and its :class:`AutoResult`;
+* :mod:`.patterns`: :func:`find_patterns`, the attribute subsets whose transfer function
+  organises space the most, scored by :func:`spatial_coherence`.
 
 Numba kernels live in the ``_<stage>_kernels`` modules beside each stage and are imported
 lazily, so this package imports without compiling anything.

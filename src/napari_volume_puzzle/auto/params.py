@@ -34,7 +34,7 @@ from ..data.table import CATEGORICAL, NAN_POLICIES
 from .density import BANDWIDTH_RULES, GRID_SIZE_RANGE
 from .projection import METHODS as PROJECTIONS
 
-__all__ = ["INTERPOLATIONS", "METHODS", "AutoParams"]
+__all__ = ["INTERPOLATIONS", "METHODS", "RECOMPUTE_PARAMETERS", "AutoParams"]
 
 #: ``method`` values: a projection, or ``"axes"`` (two attributes, prepared, not projected)
 METHODS: tuple[str, ...] = (*PROJECTIONS, "axes")
@@ -45,6 +45,10 @@ LEGACY_PREPARATION: dict[str, Any] = {"transform": "none", "exclude_positions": 
 
 #: how sigma is measured: along RK4 gradient streamlines (the paper's) or straight lines
 INTERPOLATIONS: tuple[str, ...] = ("geodesic", "linear")
+
+#: the fields :meth:`AutoResult.recompute <napari_volume_puzzle.auto.pipeline.AutoResult.recompute>`
+#: changes, reusing the projection (from the density on, or from the complex on)
+RECOMPUTE_PARAMETERS: tuple[str, ...] = ("bandwidth", "grid_size", "persistence", "interpolation")
 
 
 def _check_bandwidth(bandwidth: Any) -> str | float | tuple[float, float]:

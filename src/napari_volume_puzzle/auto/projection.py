@@ -86,7 +86,7 @@ from .. import _validate as v
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CACHE_SIZE", "METHODS", "SUBSAMPLE_DEFAULTS", "clear_cache", "project"]
+__all__ = ["CACHE_SIZE", "METHODS", "PARAMETERS", "SUBSAMPLE_DEFAULTS", "clear_cache", "project"]
 
 METHODS: tuple[str, ...] = ("pca", "umap", "tsne", "umap-learn")
 
@@ -126,6 +126,8 @@ _PARAM_DEFAULTS: dict[str, dict[str, Any]] = {
     "tsne": _TSNE_DEFAULTS,
     "umap-learn": {k: v for k, v in _UMAP_DEFAULTS.items() if k != "refine"},
 }
+#: the parameters each method takes (``project(..., **params)``), by method
+PARAMETERS: dict[str, tuple[str, ...]] = {m: tuple(d) for m, d in _PARAM_DEFAULTS.items()}
 
 _cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
 _cache_lock = threading.Lock()

@@ -279,6 +279,7 @@ def make_sphere_puzzle(
     seed: int = 0,
     dtype: Any = np.uint32,
     consecutive_ids: bool = False,
+    decoys: int = 0,
 ) -> Puzzle:
     """Identical spheres on a jittered grid; a word hidden in a combination of attributes.
 
@@ -313,6 +314,13 @@ def make_sphere_puzzle(
         ``True``: ids ``1..K`` in grid raster order. ``False`` (default): distinct random
         ids drawn uniformly from ``[1, iinfo(dtype).max]`` (for uint64 almost all above
         2^53).
+    decoys : int
+        Extra attributes ``decoy_0 ..`` after the others that all split the spheres into
+        the same two random halves, 8 standard deviations apart (plus private noise),
+        independently of position and of the other attributes: clusters much stronger
+        than the word's that carry no spatial pattern. They
+        are drawn after the rest, so a puzzle with decoys is the puzzle without them plus
+        these columns.
 
     Returns
     -------
@@ -356,6 +364,7 @@ def make_sphere_puzzle(
     shp = v.as_int_triple(shape, "shape")
     dt = _int_dtype(dtype)
     n_attr = v.as_int(n_attributes, "n_attributes", 3, 1024)
+    n_decoys = v.as_int(decoys, "decoys", 0, 1024)
     jit = v.as_float(jitter, "jitter", 0.0, 0.5, high_open=True)
     if not isinstance(consecutive_ids, (bool, np.bool_)):
         raise ValueError(f"consecutive_ids must be a bool, got {consecutive_ids!r}")
@@ -433,9 +442,13 @@ def make_sphere_puzzle(
         "n_hidden": int(truth.sum()),
         "informative_attributes": informative,
         "latent_axis": latent_axis,
+        "decoys": [f"decoy_{j}" for j in range(n_decoys)],
         "grid_positions": pos.tolist(),
         "centres": centres.tolist(),
     }
+    mode = rng.integers(0, 2, size=n) * 8.0 if n_decoys else np.zeros(n)
+    for j in range(n_decoys):  # loop over the few decoy columns, vectorised over segments
+        features[f"decoy_{j}"] = rng.uniform(-50.0, 50.0) + rng.uniform(0.5, 5.0) * (mode + rng.normal(size=n))
     return Puzzle(labels=labels, features=features, truth=truth, meta=meta)
 
 

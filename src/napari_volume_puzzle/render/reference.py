@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AMBIENT", "DIFFUSE", "OPAQUE", "OUTLINE", "raycast_reference"]
+__all__ = ["AMBIENT", "DIFFUSE", "OPAQUE", "OUTLINE", "raycast_reference", "thumbnail"]
 
 #: accumulated alpha above which a ray stops
 OPAQUE: float = 0.99
@@ -298,3 +298,66 @@ def raycast_reference(
         i += m
     acc *= opacity
     return acc.reshape(hh, ww, 4)
+
+
+def thumbnail(
+    labels: Any,
+    segment_ids: Any,
+    rgba: Any,
+    *,
+    size: int = 96,
+    axis: int = 0,
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> np.ndarray:
+    """A small picture of a recoloured label volume: :func:`raycast_reference` (translucent,
+    opacity per voxel of the picture) of the volume sampled every ``ceil(max(shape) / size)``
+    voxels, over ``background``.
+
+    Parameters
+    ----------
+    labels : (Z, Y, X) integer array
+        The label volume (0 = background), NumPy or lazy (dask, zarr); read at the sampled
+        voxels only.
+    segment_ids : (n,) integer
+        Segments of ``rgba``; other segments are transparent.
+    rgba : (n, 4) float
+        Straight-alpha colours in [0, 1].
+    size : int
+        Longest side of the sampled volume, in [8, 1024].
+    axis : int
+        The axis the picture looks along.
+    background : (r, g, b)
+        In [0, 1].
+
+    Returns
+    -------
+    (H, W, 3) uint8
+        ``H, W`` the sampled sizes of the two other axes.
+
+    Examples
+    --------
+    A red box in front of a faint green one, seen along z:
+
+    >>> lab = np.zeros((8, 8, 8), np.uint32); lab[:4, 2:6, 2:6] = 70000; lab[4:, :, :] = 3
+    >>> img = thumbnail(lab, [3, 70000], [[0, 1, 0, 0.05], [1, 0, 0, 1]], size=8)
+    >>> img.shape, img[4, 4].tolist(), int(img[0, 0, 1]) > 0, int(img[0, 0, 0])
+    ((8, 8, 3), [255, 0, 0], True, 0)
+    """
+    from .mixture import color_table, dense_index
+
+    shape = tuple(int(n) for n in np.shape(labels))
+    if len(shape) != 3:
+        raise ValueError(f"labels must be 3D, got shape {shape}")
+    size = int(size)
+    if not 8 <= size <= 1024:
+        raise ValueError(f"size must be in [8, 1024], got {size}")
+    step = max(1, -(-max(shape) // size))
+    # sliced before it is read: a lazy (dask, zarr) volume is read at the samples only
+    sampled = np.ascontiguousarray(np.asarray(labels[::step, ::step, ::step]))
+    if sampled.dtype.kind == "i":
+        sampled = sampled.astype(np.uint64)
+    dense = dense_index(sampled)
+    colors = color_table(dense.ids, np.asarray(segment_ids).astype(np.uint64), np.asarray(rgba, np.float32))
+    img = raycast_reference(dense.index, colors, axis=axis, context_alpha=0.0)
+    rgb = img[..., :3] + (1.0 - img[..., 3:4]) * np.asarray(background, float)
+    return np.clip(np.round(255 * rgb), 0, 255).astype(np.uint8)
