@@ -9,6 +9,8 @@ fibre puzzle through the custom visual at full resolution, at a coarse mixture l
 mode-downsampled to the same level: thin fibres vanish from the mode volume only).
 ``tabs`` writes ``docs/images/tab_automatic.png``, ``tab_1d.png`` and ``tab_2d.png``: the
 dock on each tab after a run on the sample, with a lasso selection and a picked segment.
+``patterns`` writes ``docs/images/patterns.png``: the pattern finder's list on a sphere
+puzzle with decoys, its first pattern applied and highlighted in 3D.
 
 ``cli``, ``scripting`` and ``cluster`` run the examples of ``docs/cli.md``,
 ``docs/scripting.md`` and ``docs/cluster.md`` on the vendored volumes of ``tests/data``
@@ -40,8 +42,9 @@ def puzzle() -> None:
     (IMAGES / "puzzle.json").unlink(missing_ok=True)
 
 
-def _sample_viewer():
-    """A shown viewer (1500 x 950) with the sphere puzzle sample and the dock widget on it."""
+def _sample_viewer(layer_data=None, size=(1500, 950)):
+    """A shown viewer with a Labels layer (``layer_data``: napari's ``(data, kwargs, kind)``;
+    default the sphere puzzle sample) and the dock widget on it."""
     import napari
 
     from napari_volume_puzzle._napari._private import resize_window
@@ -49,8 +52,8 @@ def _sample_viewer():
     from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     viewer = napari.Viewer(show=True, title="Volume Puzzle")
-    resize_window(viewer, 1500, 950)
-    ((data, kwargs, _),) = sphere_puzzle_sample()
+    resize_window(viewer, *size)
+    data, kwargs, _ = layer_data or sphere_puzzle_sample()[0]
     layer = viewer.add_labels(data, **kwargs)
     w = VolumePuzzleWidget(viewer)
     viewer.window.add_dock_widget(w, name="Volume Puzzle", area="right")
@@ -127,6 +130,46 @@ def tabs() -> None:
             content.resize(content.width(), content.sizeHint().height())
             _settle(0.5)
             content.grab().save(str(IMAGES / f"tab_{name}.png"))
+    finally:
+        viewer.close()
+
+
+def patterns() -> None:
+    """The pattern finder on a sphere puzzle whose strongest clusters (two decoys) carry no
+    pattern: the list of patterns found, the first applied, its peak highlighted in 3D."""
+    import imageio.v3 as iio
+    from qtpy.QtCore import QPoint
+    from qtpy.QtWidgets import QScrollArea
+
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle._napari.sample_data import puzzle_layer_data
+
+    pz = vp.make_sphere_puzzle(grid=16, shape=128, n_attributes=6, decoys=2, seed=0)
+    viewer, w = _sample_viewer(puzzle_layer_data(pz, "spheres with decoys")[0], size=(1500, 1000))
+    try:
+        w.method.value = "pca"
+        w.find_patterns()
+        t0 = time.perf_counter()
+        while (w.busy or not w.patterns) and time.perf_counter() - t0 < 300:
+            _settle(0.05)
+        w.apply_pattern(0)
+        best = w.patterns[0]
+        for k in range(best.result.n_peaks):
+            if k != best.peak:
+                w.set_peak_opacity(k, 0.02)
+        ready: list[bool] = []
+        w._view.ready.connect(lambda *_: ready.append(True))
+        viewer.dims.ndisplay = 3
+        t0 = time.perf_counter()
+        while not ready and time.perf_counter() - t0 < 120:  # the custom view is prepared in a worker
+            _settle(0.1)
+        _settle(2.0)
+        scroll = w.findChild(QScrollArea)
+        top = w.auto.patterns.mapTo(scroll.widget(), QPoint(0, 0)).y()
+        scroll.verticalScrollBar().setValue(top - 40)  # the list in view, as a user scrolls to it
+        scroll.horizontalScrollBar().setValue(0)
+        _settle(0.5)
+        iio.imwrite(IMAGES / "patterns.png", viewer.screenshot(canvas_only=False, flash=False))
     finally:
         viewer.close()
 
@@ -274,7 +317,7 @@ def scripting() -> None:
 
 if __name__ == "__main__":
     IMAGES.mkdir(exist_ok=True)
-    which = sys.argv[1:] or ["puzzle", "widget", "tabs", "levels", "cli", "scripting", "cluster"]
+    which = sys.argv[1:] or ["puzzle", "widget", "tabs", "patterns", "levels", "cli", "scripting", "cluster"]
     for name in which:
         globals()[name]()
         if not name.startswith("_"):

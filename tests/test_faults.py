@@ -305,6 +305,41 @@ def test_cancel_during_measuring_drops_the_table_when_it_arrives(setup, qtbot, m
     assert widget.measure_button.isEnabled()
 
 
+def test_a_lazy_layer_is_measured_block_by_block_and_cancel_stops_between_blocks(shown_viewer, qtbot, monkeypatch):
+    import dask.array as da
+
+    from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
+    from napari_volume_puzzle.data import chunked
+    from napari_volume_puzzle.data.measure import measure_segments
+
+    rng = np.random.default_rng(1)
+    coarse = rng.integers(0, 200, size=(32, 16, 16)).astype(np.uint32) * 70001  # ids above 65535
+    vol = np.repeat(np.repeat(np.repeat(coarse, 8, 0), 8, 1), 8, 2)  # 256 x 128 x 128: two blocks
+    layer = shown_viewer.add_labels(da.from_array(vol, chunks=(64, 128, 128)), name="lazy")
+    widget = VolumePuzzleWidget(shown_viewer)
+    shown_viewer.window.add_dock_widget(widget, name="Volume Puzzle")
+    widget.select_layer(layer)
+    stages = []
+    widget.progress_changed.connect(lambda stage, f: stages.append(f))
+    with qtbot.waitSignal(widget.busy_changed, timeout=TIMEOUT_MS, check_params_cb=lambda b: not b):
+        widget.measure()
+    expected = measure_segments(vol)
+    np.testing.assert_array_equal(widget.table.ids, expected["label"].to_numpy().astype(np.uint64))
+    np.testing.assert_array_equal(widget.table.column("voxel_count"), expected["voxel_count"].to_numpy(float))
+    assert stages[-1] == pytest.approx(1.0) and len(stages) >= 3  # a step per block
+    table = widget.table
+    gate = StageGate(monkeypatch, chunked, "_block_moments")
+    widget.measure()
+    qtbot.waitUntil(gate.entered.is_set, timeout=TIMEOUT_MS)
+    start = notification_count()
+    widget.cancel()
+    gate.release.set()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    phrase = "Measure attributes cancelled: the attribute table is unchanged"
+    assert widget.table is table and ("info", phrase) in notifications_since(start)
+    assert not [m for m in notifications_since(start) if m[0] == "error"]
+
+
 # --------------------------------------------------------------------------- GL
 GL_OUT_OF_MEMORY = "OpenGL got errors (Check before draw): GL_OUT_OF_MEMORY"
 
@@ -395,14 +430,14 @@ def _read_only(*args, **kwargs):
 @pytest.mark.parametrize("what", ["result", "transfer function"])
 def test_a_save_that_fails_keeps_the_previous_file(setup, qtbot, monkeypatch, tmp_path, target, fault, phrase, what):
     from napari_volume_puzzle import _serialize
-    from napari_volume_puzzle._napari.widget import _main
+    from napari_volume_puzzle._napari.widget import _controls
     from napari_volume_puzzle.auto.pipeline import load_result
     from napari_volume_puzzle.transfer import load_transfer_function
 
     _, layer, widget = setup
     result = run_pca(widget, qtbot)
     path = tmp_path / "saved.json"
-    monkeypatch.setattr(_main.QFileDialog, "getSaveFileName", staticmethod(lambda *a, **k: (str(path), "JSON")))
+    monkeypatch.setattr(_controls.QFileDialog, "getSaveFileName", staticmethod(lambda *a, **k: (str(path), "JSON")))
     button = widget.save_result_button if what == "result" else widget.save_tf_button
     button.click()  # through the dialog: a first save that works
     before = path.read_bytes()

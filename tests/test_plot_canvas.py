@@ -29,6 +29,8 @@ def _send(widget, kind, xy, button, buttons, modifiers=None, delta=0):
     from qtpy.QtGui import QMouseEvent, QWheelEvent
     from qtpy.QtWidgets import QApplication
 
+    # a plot canvas takes the user's events on its vispy canvas's widget: send them there
+    widget = getattr(widget, "native", widget)
     mods = Qt.KeyboardModifier.NoModifier if modifiers is None else modifiers
     local = QPointF(float(xy[0]), float(xy[1]))
     glob = QPointF(widget.mapToGlobal(QPoint(int(xy[0]), int(xy[1]))))
@@ -117,13 +119,13 @@ def test_a_zoomed_scatter_puts_a_point_where_the_view_says(canvas):
     row = int(np.round((1 - (0.3 - 0.2) / (0.4 - 0.2)) * (SCATTER_SIZE - 1)))
     red = np.argwhere((img[..., 0] == 255) & (img[..., 1] == 0))
     assert red.tolist() == [[r, c] for r in (row - 1, row, row + 1) for c in (col - 1, col, col + 1)]
-    # and on the screen too
-    shot = canvas.grab().toImage()
+    # and on the screen too: read back from the GL canvas
+    shot = canvas.rendered()
+    assert shot.shape == (canvas.height(), canvas.width(), 4)
     x, y = canvas.to_pixel(0.6, 0.3)
-    px = shot.pixelColor(int(round(x)), int(round(y)))
-    assert px.red() > 200 and px.green() < 60
-    far = shot.pixelColor(10, canvas.height() - 10)
-    assert (far.red(), far.green(), far.blue()) == BACKGROUND
+    px = shot[int(round(y)), int(round(x))]
+    assert px[0] > 200 and px[1] < 60
+    assert tuple(shot[canvas.height() - 10, 10, :3]) == BACKGROUND
     # outside the view: not drawn
     canvas.set_view(0.0, 0.2, 0.0, 0.2)
     assert not ((canvas.image[..., 0] == 255) & (canvas.image[..., 1] == 0)).any()
@@ -201,3 +203,134 @@ def test_partition_image_colours_basins_and_draws_their_boundaries():
             edge = any(0 <= a < g0 and 0 <= b < g1 and basins[a, b] != basins[i, j] for a, b in nbrs)
             want = np.full(3, 0.92) if edge else colors[basins[i, j]] * (0.2 + 0.8 * t[i, j])
             np.testing.assert_allclose(img[g1 - 1 - j, i, :3], np.round(want * 255), atol=0.51)
+
+
+def _image_colour_at(canvas, img, x, y):
+    """The colour of ``img`` (covering the unit square, row 0 at the top) at the plot point
+    under canvas pixel ``(x, y)``, and how far that point is from an image pixel's edge (in
+    image pixels)."""
+    u, v = canvas.to_plot(x, y)
+    h, w = img.shape[:2]
+    fx, fy = u * w, (1 - v) * h
+    col, row = min(int(fx), w - 1), min(int(fy), h - 1)
+    edge = min(fx - np.floor(fx), np.ceil(fx) - fx, fy - np.floor(fy), np.ceil(fy) - fy)
+    return img[row, col, :3], edge
+
+
+def test_gl_pixels_show_the_image_through_the_view_and_the_markers_at_their_centres(canvas):
+    from napari_volume_puzzle._napari.widget._plot import Marker
+
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (12, 16, 4), dtype=np.uint8)
+    img[..., 3] = 255
+    peak = Marker(0.3, 0.6, (1.0, 0.0, 1.0), "^", "")
+    for view in ((0.0, 1.0, 0.0, 1.0), (0.2, 0.6, 0.3, 0.9)):
+        canvas.reset_view()
+        canvas.set_content(img, [peak])
+        canvas.set_view(*view)
+        shot = canvas.rendered()
+        ((_, (cx, cy)),) = canvas.drawn_markers()
+        checked = 0
+        for y in range(30, canvas.height() - 30, 7):  # away from the title and label bands
+            for x in range(3, canvas.width() - 3, 7):
+                if abs(x - cx) < 10 and abs(y - cy) < 10:
+                    continue  # the marker
+                want, edge = _image_colour_at(canvas, img, x, y)
+                if edge < 0.05:
+                    continue  # on an image pixel's border: either neighbour is right
+                np.testing.assert_array_equal(shot[y, x, :3], want, err_msg=f"pixel {(x, y)} at view {view}")
+                checked += 1
+        assert checked > 400
+        # the marker's face colour at its centre, where the view puts it
+        np.testing.assert_allclose(canvas.to_pixel(0.3, 0.6), (cx, cy), atol=1e-9)
+        r, g, b = shot[int(round(cy)), int(round(cx)), :3]
+        assert r > 220 and g < 40 and b > 220
+
+
+def test_gl_pixels_show_lines_labels_and_the_lasso_being_drawn(canvas):
+    from qtpy.QtCore import QEvent, Qt
+
+    from napari_volume_puzzle._napari.widget._plot import BACKGROUND, Line, Marker
+
+    canvas.set_content(
+        None,
+        [Marker(0.5, 0.5, (0.0, 1.0, 0.0), "v", "valley"), Marker(0.5, 0.5, (1.0, 0.0, 0.0), "^", "peak 1")],
+        [Line(np.array([[0.0, 0.2], [1.0, 0.2]]), (1.0, 1.0, 0.0), width=1.0)],
+        title="density",
+    )
+    shot = canvas.rendered()
+    # the line: yellow pixels on the row of v = 0.2, across the canvas
+    _, y = canvas.to_pixel(0.0, 0.2)
+    rows = shot[int(np.floor(y)) - 1 : int(np.ceil(y)) + 2, 20:-20, :3].astype(int)
+    yellow = (rows[..., 0] > 180) & (rows[..., 1] > 180) & (rows[..., 2] < 80)
+    assert yellow.any(axis=0).mean() > 0.95
+    # two labels at one spot: laid apart, each drawn as bright text in its own rectangle
+    _, _, _, rects = canvas._marker_layout()
+    (_, y0, _, h0), (_, y1, _, h1) = rects
+    assert y0 + h0 <= y1 or y1 + h1 <= y0  # apart
+    for x, y, w, h in rects:
+        box = shot[int(y) : int(y + h), int(x) : int(x + w), :3].astype(int)
+        assert (box.min(axis=-1) > 150).sum() >= 10  # white text
+    # the title in the top band
+    assert (shot[:18, :80, :3].astype(int).min(axis=-1) > 150).sum() >= 10
+    # and no text anywhere else: the text stays inside the rectangles laid out apart
+    white = shot[..., :3].astype(int).min(axis=-1) > 150
+    inside = np.zeros_like(white)
+    inside[:18, :] = True
+    for x, y, w, h in rects:
+        inside[max(int(y) - 1, 0) : int(np.ceil(y + h)) + 1, max(int(x) - 1, 0) : int(np.ceil(x + w)) + 1] = True
+    assert not (white & ~inside).any(), np.argwhere(white & ~inside)[:5]
+    # a lasso being drawn shows; on release it is gone
+    left, none = Qt.MouseButton.LeftButton, Qt.MouseButton.NoButton
+    path = [(40, 150), (260, 150), (260, 180)]
+    _send(canvas, QEvent.Type.MouseButtonPress, path[0], left, left)
+    for xy in path[1:]:
+        _send(canvas, QEvent.Type.MouseMove, xy, none, left)
+    shot = canvas.rendered()
+    row = shot[148:153, 60:240, :3].astype(int)
+    assert ((row.min(axis=-1) > 200).any(axis=0)).mean() > 0.5  # the white (dashed) edge along y = 150
+    _send(canvas, QEvent.Type.MouseButtonRelease, path[-1], left, none)
+    shot = canvas.rendered()
+    assert (shot[148:153, 60:240, :3] == np.asarray(BACKGROUND, np.uint8)).all()
+
+
+def _reference_scatter(u, v, rgba, size, point, min_alpha, background):
+    """One point at a time, in Python: the scatter rasteriser's specification."""
+    img = np.zeros((size, size, 4), np.uint8)
+    img[..., :3] = background
+    img[..., 3] = 255
+    bg = np.asarray(background, float) / 255
+
+    def alpha(i):
+        a = rgba[i, 3]
+        return min_alpha if not a >= min_alpha else min(a, 1.0)
+
+    shown = [i for i in range(len(u)) if 0 <= u[i] <= 1 and 0 <= v[i] <= 1]
+    shown.sort(key=lambda i: int(np.floor(alpha(i) * 255 + 0.5)))  # stable
+    for i in shown:
+        a = alpha(i)
+        rgb = np.clip(np.nan_to_num(rgba[i, :3]), 0, 1)
+        col = np.floor((a * rgb + (1 - a) * bg) * 255 + 0.5).astype(np.uint8)
+        x = min(max(int(np.floor(u[i] * (size - 1) + 0.5)) - point // 2, 0), size - point)
+        y = min(max(int(np.floor((1 - v[i]) * (size - 1) + 0.5)) - point // 2, 0), size - point)
+        img[y : y + point, x : x + point, :3] = col
+    return img
+
+
+@pytest.mark.parametrize("point", [1, 2, 3, 4])
+def test_scatter_image_matches_a_point_by_point_reference(point):
+    from napari_volume_puzzle._napari.widget._plot import BACKGROUND, scatter_image
+
+    rng = np.random.default_rng(point)
+    n = 3000
+    u = rng.uniform(-0.05, 1.05, n)  # some outside
+    v = rng.uniform(-0.05, 1.05, n)
+    u[:5] = [np.nan, 0.0, 1.0, 0.5, 0.25]
+    v[:5] = [0.5, 0.0, 1.0, np.nan, 0.75]
+    rgba = rng.random((n, 4))
+    rgba[::7, 3] = 1.0  # many opaque ties: the stable order decides
+    rgba[3::11, 3] = np.nan
+    rgba[5::13, :3] = rng.uniform(-0.5, 1.5, (len(rgba[5::13]), 3))  # out of range: clipped
+    got = scatter_image(u, v, rgba, size=64, point=point, min_alpha=0.15)
+    want = _reference_scatter(u, v, rgba, 64, point, 0.15, BACKGROUND)
+    np.testing.assert_array_equal(got, want)

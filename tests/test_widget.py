@@ -745,7 +745,7 @@ def assert_rows_show(view, prep) -> None:
 
 def test_preparation_preview_overrides_and_the_run_that_uses_them(measured_like, qtbot, monkeypatch):
     import napari_volume_puzzle as vp
-    from napari_volume_puzzle._napari.widget import _main
+    from napari_volume_puzzle._napari.widget import _auto
     from napari_volume_puzzle.data.prepare import prepare_attributes
 
     layer, widget = measured_like
@@ -812,7 +812,7 @@ def test_preparation_preview_overrides_and_the_run_that_uses_them(measured_like,
     expected = vp.auto_transfer_function(table, names, params=expected_params)
     np.testing.assert_allclose(layer_rgba(layer, result.segment_ids), expected.rgba, atol=1e-6)
     # a table too large for a preview in the GUI thread: the choices, no decisions
-    monkeypatch.setattr(_main, "PREVIEW_MAX_WORK", 100)
+    monkeypatch.setattr(_auto, "PREVIEW_MAX_WORK", 100)
     widget.update_preparation()
     assert "no preview" in view.note.text()
     assert view.cell("size", "Used") == "" and view.cell("size", "Transform") == "none"
@@ -854,10 +854,11 @@ def test_loading_a_result_restores_its_parameters_and_preparation(setup, qtbot, 
     assert view.cell("attr_0", "Transform") == "none"
 
 
-def test_perplexity_and_neighbours_reach_the_pipeline(setup, qtbot, monkeypatch):
+@pytest.fixture
+def recorded_runs(monkeypatch):
+    """The parameters of each run, recorded instead of computed (the run then fails)."""
     from napari_volume_puzzle.auto import pipeline
 
-    _, _layer, widget = setup
     passed = []
 
     def recording(table, attributes, params, progress):
@@ -865,6 +866,12 @@ def test_perplexity_and_neighbours_reach_the_pipeline(setup, qtbot, monkeypatch)
         raise ValueError("recorded, not computed")
 
     monkeypatch.setattr(pipeline, "auto_transfer_function", recording)
+    return passed
+
+
+def test_perplexity_and_neighbours_reach_the_pipeline(setup, qtbot, recorded_runs):
+    _, _layer, widget = setup
+    passed = recorded_runs
     for method, spin, value, expected in [
         ("tsne", widget.perplexity_spin, None, {}),
         ("tsne", widget.perplexity_spin, 12.0, {"perplexity": 12.0}),
@@ -881,13 +888,91 @@ def test_perplexity_and_neighbours_reach_the_pipeline(setup, qtbot, monkeypatch)
         assert widget.last_message[0] == "error" and "recorded" in widget.last_message[1]
 
 
+def test_a_script_sets_every_parameter_by_name_and_the_run_gets_it(setup, qtbot, recorded_runs):
+    from napari_volume_puzzle._napari.widget._forms import SCRIPT_FIELDS
+
+    _, _layer, widget = setup
+    passed = recorded_runs
+    values = {
+        "method": "umap",
+        "n_neighbors": 9,
+        "grid_size": 48,
+        "bandwidth": "silverman",
+        "persistence": 0.125,
+        "interpolation": "linear",
+        "seed": 1234,
+    }
+    assert set(values) | {"perplexity"} == set(SCRIPT_FIELDS)
+    for name, value in values.items():
+        getattr(widget, name).value = value
+    # the dock shows them
+    assert widget.method_combo.currentText() == "umap" and widget.grid_spin.value() == 48
+    assert widget.seed_spin.value() == 1234 and widget.persistence_spin.value() == 0.125
+    widget.run()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    p = passed[-1]
+    assert (p.method, p.grid_size, p.bandwidth, p.persistence, p.interpolation, p.seed) == (
+        "umap",
+        48,
+        "silverman",
+        0.125,
+        "linear",
+        1234,
+    )
+    assert dict(p.projection_params) == {"n_neighbors": 9}
+    widget.method.value = "tsne"
+    widget.perplexity.value = 11.0
+    widget.run()
+    qtbot.waitUntil(lambda: not widget.busy, timeout=TIMEOUT_MS)
+    assert passed[-1].method == "tsne" and dict(passed[-1].projection_params) == {"perplexity": 11.0}
+
+
+def test_a_script_sets_the_other_controls_by_value(setup, qtbot):
+    """Every control of the dock has ``.value`` (magicgui's convention); setting it acts
+    as the user's edit does."""
+    _, _layer, widget = setup
+    names = widget.table.numeric_columns
+    a, b, c = names[:3]
+    widget.attributes.value = [b, c]
+    assert widget.attributes.value == [b, c] == widget.selected_attributes()
+    widget.tabs.setCurrentIndex(1)
+    widget.attribute_1d.value = b
+    widget.colormap_1d.value = "magma"
+    tf = widget.transfer_1d()
+    assert (tf.attribute, tf.colormap.name) == (b, "magma") and widget.cmap1d_combo.currentText() == "magma"
+    with pytest.raises(ValueError, match="not one of"):
+        widget.colormap_1d.value = "no such colormap"
+    assert widget.colormap_1d.value == "magma"
+    widget.tabs.setCurrentIndex(2)
+    widget.attribute_x.value, widget.attribute_y.value = c, a
+    widget.colormap_x.value, widget.colormap_y.value = "green", "red"
+    widget.mix.value = 0.25
+    tf = widget.transfer_2d()
+    assert tf.attributes == (c, a) and [m.name for m in tf.colormaps] == ["green", "red"]
+    assert tf.mix == 0.25 and widget.mix.value == 0.25 and widget.mix_slider.value() == 25
+    widget.tool.value = "rectangle"
+    assert all(p.tool == "rectangle" for p in widget._plots())
+    widget.dim.value = 0.3
+    assert widget.select_panel.dim == pytest.approx(0.3)
+    widget.points_by.value = b
+    assert widget.select_panel.color_by == b
+    widget.histogram_2d.value = True
+    assert widget.embedding_plot.histogram and widget.plot_2d.histogram
+    widget.show_classes.value = True
+    assert widget.select_panel.classes_check.isChecked()
+    widget.custom_renderer.value = False
+    assert not widget.renderer_check.isChecked()
+    widget.custom_renderer.value = True
+    assert widget.renderer_check.isChecked()
+
+
 # --------------------------------------------------------------------------- warnings
 def test_warnings_and_logged_warnings_of_a_run_become_notifications(setup, qtbot, monkeypatch):
     import logging
     import threading
     import warnings
 
-    from napari_volume_puzzle._napari.widget._main import _ThreadRecords
+    from napari_volume_puzzle._napari.widget._jobs import _ThreadRecords
     from napari_volume_puzzle.auto import pipeline
 
     _, layer, widget = setup
@@ -986,7 +1071,7 @@ def test_the_unit_of_a_layer_is_its_scale_unit():
     default ``pixel``, nor mixed units."""
     from napari.layers import Labels
 
-    from napari_volume_puzzle._napari.widget._main import _layer_unit
+    from napari_volume_puzzle._napari.widget._source import _layer_unit
 
     data = np.zeros((3, 4, 5), np.uint8)
     assert _layer_unit(Labels(data, units="nm"), 3) == "nm"
@@ -1088,6 +1173,11 @@ def test_plot_markers_and_labels_stay_inside_and_apart():
             apart = a[0] + a[2] <= b[0] or b[0] + b[2] <= a[0] or a[1] + a[3] <= b[1] or b[1] + b[3] <= a[1]
             assert apart, (a, b)
     assert rects[1][0] + rects[1][2] <= centres[1][0]  # at the right edge the label goes left
+    # with a vertical axis label along the left edge: markers and labels right of its band
+    left = 18.0
+    centres, rects = layout_markers(w, h, markers, sizes, top=top, bottom=bottom, left=left)
+    assert all(x >= left + s for x, _ in centres)
+    assert all(r[0] >= left for r in rects if r is not None)
 
 
 # ------------------------------------------------------------------ selection linked both ways

@@ -4,7 +4,8 @@
 field of :class:`~napari_volume_puzzle.auto.params.AutoParams` that the tab shows, with
 its choices and bounds taken from the constants the numerics check against (``METHODS``,
 ``GRID_SIZE_RANGE``, ``BANDWIDTH_RULES``, ``INTERPOLATIONS``, ``TRANSFORMS``,
-``SCALINGS``), so the form cannot offer a value the pipeline refuses.
+``SCALINGS``), so the form cannot offer a value the pipeline refuses; the perplexity and
+neighbours fields are enabled for the methods that take them (the projection's ``PARAMETERS``).
 
 Fields the form does not show (``nan_policy``, ``categorical``, projection
 parameters other than perplexity and n_neighbors) keep the values of the last
@@ -17,7 +18,7 @@ from typing import Any
 
 from magicgui import widgets as mw
 
-__all__ = ["AXES", "BANDWIDTH_VALUE", "AutoParamsForm", "projection_methods"]
+__all__ = ["AXES", "BANDWIDTH_VALUE", "SCRIPT_FIELDS", "AutoParamsForm", "projection_methods"]
 
 #: the bandwidth choice that enables the explicit value
 BANDWIDTH_VALUE = "value"
@@ -32,10 +33,30 @@ def projection_methods() -> tuple[str, ...]:
     return tuple(m for m in METHODS if m != AXES)
 
 
+#: the form's fields a script sets by parameter name on the dock widget itself
+#: (``widget.grid_size.value = 64``); each is the magicgui widget of that AutoParams field
+SCRIPT_FIELDS: tuple[str, ...] = (
+    "method",
+    "perplexity",
+    "n_neighbors",
+    "grid_size",
+    "bandwidth",
+    "persistence",
+    "interpolation",
+    "seed",
+)
+
 #: the value of the perplexity / n_neighbors spin boxes that means "not passed" (shown "auto")
 _AUTO_PERPLEXITY = 1.0
 _AUTO_NEIGHBORS = 1
-_UMAP_METHODS = ("umap", "umap-learn")
+
+
+def _takes(method: str, parameter: str) -> bool:
+    """Whether projection ``method`` takes ``parameter`` (``"perplexity"``: t-SNE,
+    ``"n_neighbors"``: the UMAPs)."""
+    from ...auto.projection import PARAMETERS
+
+    return parameter in PARAMETERS.get(method, ())
 
 
 def _scaling_label(s: str | None) -> str:
@@ -146,8 +167,8 @@ class AutoParamsForm:
         self.bandwidth_value.enabled = rule == BANDWIDTH_VALUE
 
     def _on_method(self, method: Any) -> None:
-        self.perplexity.enabled = method == "tsne"
-        self.n_neighbors.enabled = method in _UMAP_METHODS
+        self.perplexity.enabled = _takes(method, "perplexity")
+        self.n_neighbors.enabled = _takes(method, "n_neighbors")
 
     def _on_keep_duplicates(self, keep: Any) -> None:
         self.duplicate_threshold.enabled = not keep
@@ -194,9 +215,9 @@ class AutoParamsForm:
         pp = {k: v for k, v in base.projection_params.items() if k not in ("perplexity", "n_neighbors")}
         if base.method != method:
             pp = {}  # another method's extra parameters do not apply
-        if method == "tsne" and float(self.perplexity.value) > _AUTO_PERPLEXITY:
+        if _takes(method, "perplexity") and float(self.perplexity.value) > _AUTO_PERPLEXITY:
             pp["perplexity"] = float(self.perplexity.value)
-        if method in _UMAP_METHODS and round(self.n_neighbors.value) > _AUTO_NEIGHBORS:
+        if _takes(method, "n_neighbors") and round(self.n_neighbors.value) > _AUTO_NEIGHBORS:
             pp["n_neighbors"] = int(round(self.n_neighbors.value))
         return pp
 
@@ -241,10 +262,10 @@ class AutoParamsForm:
                 self.method.value = p.method
             pp = p.projection_params
             self.perplexity.value = (
-                float(pp.get("perplexity", _AUTO_PERPLEXITY)) if p.method == "tsne" else _AUTO_PERPLEXITY
+                float(pp.get("perplexity", _AUTO_PERPLEXITY)) if _takes(p.method, "perplexity") else _AUTO_PERPLEXITY
             )
             self.n_neighbors.value = (
-                float(pp.get("n_neighbors", _AUTO_NEIGHBORS)) if p.method in _UMAP_METHODS else _AUTO_NEIGHBORS
+                float(pp.get("n_neighbors", _AUTO_NEIGHBORS)) if _takes(p.method, "n_neighbors") else _AUTO_NEIGHBORS
             )
             self.grid_size.value = p.grid_size
             if isinstance(p.bandwidth, str):

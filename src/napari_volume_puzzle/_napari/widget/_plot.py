@@ -1,9 +1,19 @@
-"""Small, fast plots for the dock widget: numpy-rasterised images shown by a QPainter.
+"""The dock widget's plots: a vispy canvas (:class:`PlotCanvas`) showing images made on the CPU.
 
-Every plot is an RGBA ``uint8`` image made with vectorised numpy (a scatter of up to
-a million points is one fancy-indexed assignment per pixel offset of the marker, not a
-loop over points), scaled to the widget by Qt, plus a handful of vector overlays
-(markers for peaks and valleys, polylines for opacity curves) drawn with ``QPainter``.
+Every plot is an RGBA ``uint8`` image made by vectorised numpy (a density over its
+Morse-Smale partition, a histogram, a 2D histogram) or by a numba kernel (a scatter of up
+to a million points, :func:`scatter_image`), shown by a vispy ``Image`` visual under a
+``PanZoomCamera``; polylines (opacity curves) are vispy ``Line`` visuals in plot
+coordinates; the markers of peaks, valleys, saddles and the picked point, their labels, the
+title, the axis labels and the lasso being drawn are one overlay image in canvas pixels,
+painted by Qt and drawn by a second vispy ``Image`` (see :class:`_PlotScene` for why).
+
+Why the points are rasterised rather than drawn as one vispy marker each: with software GL
+(Mesa llvmpipe, the headless and remote-desktop case, 2 cores) a zoom step until drawn took
+10 ms at 1e5 points against 37 ms for vispy's ``Markers`` under a moved camera, and 33 ms
+against 299 ms at 1e6 (``bench_widget_plot``, medians); a rasterised scatter also keeps
+every point a fixed number of pixels at any zoom. Images (densities, histograms) are
+uploaded once: zoom and pan only move the camera.
 
 Plot coordinates: ``(u, v)`` in [0, 1], ``u`` to the right and ``v`` upwards; unzoomed,
 pixel ``(x, y)`` of a ``w x h`` canvas is ``u = x / (w - 1)``, ``v = 1 - y / (h - 1)``.
@@ -26,14 +36,15 @@ shows the nearest point's tooltip text, and a click on a point emits
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from qtpy.QtCore import QPointF, QRectF, QSize, Qt, Signal
+from qtpy.QtCore import QEvent, QPointF, QRectF, QSize, Qt, Signal
 from qtpy.QtGui import QColor, QFontMetrics, QImage, QPainter, QPen, QPolygonF
-from qtpy.QtWidgets import QSizePolicy, QToolTip, QWidget
+from qtpy.QtWidgets import QSizePolicy, QToolTip, QVBoxLayout, QWidget
 
 from ...transfer import finite_range
 
@@ -112,36 +123,32 @@ def scatter_image(
     Returns
     -------
     (size, size, 4) uint8
-        Opaque points drawn in order of increasing alpha (opaque points on top).
+        Opaque points drawn in order of increasing alpha (opaque points on top), each at
+        pixel ``round(u (size - 1))``, ``round((1 - v) (size - 1))`` (halves up), its
+        colour ``round(255 (a rgb + (1 - a) background))``.
+
+    Notes
+    -----
+    One serial numba pass (``_plot_kernels.splat_points``: a counting sort on the 8-bit
+    alpha, then the squares): 1e5 points in about 6 ms, a fifth of the vectorised numpy
+    version it replaced (``bench_widget_plot``).
     """
-    u = np.asarray(u, dtype=np.float64)
-    v = np.asarray(v, dtype=np.float64)
-    rgba = np.asarray(rgba)
+    from ._plot_kernels import splat_points
+
+    u = np.ascontiguousarray(u, dtype=np.float64).ravel()
+    v = np.ascontiguousarray(v, dtype=np.float64).ravel()
+    rgba = np.ascontiguousarray(rgba, dtype=np.float64).reshape(-1, 4)
+    if not u.shape == v.shape == rgba.shape[:1]:
+        raise ValueError(f"u, v and rgba must hold the same points, got {u.shape}, {v.shape} and {rgba.shape}")
+    if not 1 <= int(point) <= int(size):
+        raise ValueError(f"point must be 1 to size ({size}) pixels, got {point}")
     img = np.empty((size, size, 4), np.uint8)
     img[..., :3] = np.asarray(background, np.uint8)
     img[..., 3] = 255
-    ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
-    if not ok.all():
-        u, v, rgba = u[ok], v[ok], rgba[ok]
-    if u.size == 0:
-        return img
-    a = np.clip(np.nan_to_num(rgba[:, 3].astype(np.float32)), min_alpha, 1.0)
-    # draw order by alpha quantised to 8 bits: a stable sort of uint8 is a linear-time radix sort
-    order = np.argsort(np.round(a * 255).astype(np.uint8), kind="stable")
-    a = a[order, None]
-    bg = np.asarray(background, np.float32) / 255.0
-    col = np.empty((u.size, 4), np.uint8)
-    col[:, :3] = np.round((a * np.clip(rgba[order, :3].astype(np.float32), 0, 1) + (1 - a) * bg) * 255)
-    col[:, 3] = 255
-    packed = col.view(np.uint32).ravel()  # one 32-bit store per pixel, byte order as in img
-    half = point // 2
-    px = np.clip(np.round(u[order] * (size - 1)).astype(np.int64) - half, 0, size - point)
-    py = np.clip(np.round((1 - v[order]) * (size - 1)).astype(np.int64) - half, 0, size - point)
-    flat = img.view(np.uint32).reshape(-1)
-    base = py * size + px
-    for dy in range(point):  # loop over marker pixels only (point**2 iterations)
-        for dx in range(point):
-            flat[base + (dy * size + dx)] = packed
+    bg = np.asarray(background, np.float64) / 255.0
+    # bit positions of the R, G, B, A bytes in a uint32 view of the image
+    shifts = np.array([0, 8, 16, 24] if sys.byteorder == "little" else [24, 16, 8, 0], np.uint32)
+    splat_points(u, v, rgba, int(size), int(point), float(min_alpha), bg, shifts, img.view(np.uint32).reshape(-1))
     return img
 
 
@@ -260,11 +267,13 @@ def layout_markers(
     text_size: Sequence[tuple[float, float]],
     top: float = _BAND,
     bottom: float = 0.0,
+    left: float = 0.0,
 ) -> tuple[list[tuple[float, float]], list[tuple[float, float, float, float] | None]]:
     """Where each marker and its label go on a ``width x height`` pixel canvas.
 
     A marker is drawn whole inside the plot area (below the ``top`` band of the title,
-    above the ``bottom`` band of an axis label): its centre is clamped ``MARKER_SIZE``
+    above the ``bottom`` band of the horizontal axis label, right of the ``left`` band of
+    the vertical one; labels stay out of the bands too): its centre is clamped ``MARKER_SIZE``
     pixels from every edge. Its label (``text_size[i]`` = (w, h) pixels) goes to the
     right of it, or to the left where it would leave the canvas, inside the plot area,
     and moves down (then up) past labels placed before it until it overlaps none.
@@ -288,7 +297,7 @@ def layout_markers(
         )
 
     for m, (tw, th) in zip(markers, text_size, strict=True):
-        x = min(max(m.u * (width - 1), s), max(s, width - 1 - s))
+        x = min(max(m.u * (width - 1), left + s), max(left + s, width - 1 - s))
         y = min(max((1 - m.v) * (height - 1), lo_y), hi_y)
         centres.append((x, y))
         if not m.text:
@@ -296,7 +305,7 @@ def layout_markers(
             continue
         lx = x + s + _LABEL_GAP
         if lx + tw > width:
-            lx = max(0.0, x - s - _LABEL_GAP - tw)
+            lx = max(left, x - s - _LABEL_GAP - tw)
         y_min, y_max = top, max(top, height - bottom - th)
         base = min(max(y - th / 2, y_min), y_max)
         rect = (lx, base, tw, th)
@@ -414,9 +423,190 @@ def _event_xy(event) -> tuple[float, float]:
     return float(pos.x()), float(pos.y())
 
 
+class _PlotScene:
+    """The vispy side of a :class:`PlotCanvas`.
+
+    A ``SceneCanvas`` whose view box shows plot coordinates through a ``PanZoomCamera``
+    set to the canvas's view (``v`` upwards): the image (a density, a histogram, or the
+    scatter rasterised at the view) and the lines live there. Markers, their labels, the
+    title, the axis labels and the lasso being drawn are one overlay image in canvas
+    pixels (``y`` downwards, the coordinates of :func:`layout_markers` and of mouse
+    events), painted by Qt (its text is what ``QFontMetrics`` measured for the layout) and
+    drawn by a second vispy ``Image``.
+
+    Why not vispy's ``Text`` and ``Markers``: each visual parses its shaders and each
+    ``Text`` renders its glyphs on the CPU at its first frame; with five texts and the
+    markers a canvas's first frame took 1.5 s under llvmpipe, with the overlay image 0.2 s.
+    """
+
+    def __init__(self, parent: QWidget) -> None:
+        from vispy import scene
+        from vispy.visuals.transforms import STTransform
+
+        bg = (*(np.asarray(BACKGROUND, np.float64) / 255.0), 1.0)
+        self.canvas = scene.SceneCanvas(keys=None, bgcolor=bg, show=False, parent=parent)
+        self.native: QWidget = self.canvas.native
+        self.box = self.canvas.central_widget.add_view(margin=0, border_width=0)
+        self.camera = scene.PanZoomCamera(rect=(0.0, 0.0, 1.0, 1.0), aspect=None)
+        self.camera.interactive = False  # the view is the PlotCanvas's, set from its events
+        self.box.camera = self.camera
+        self.image = scene.visuals.Image(
+            np.zeros((1, 1, 4), np.uint8), parent=self.box.scene, interpolation="nearest", method="subdivide"
+        )
+        self.image.transform = STTransform()
+        self.image.visible = False
+        self.image.set_gl_state("translucent", depth_test=False)
+        self.lines: list[Any] = []
+        self._scene = scene
+        self.overlay = scene.visuals.Image(
+            np.zeros((1, 1, 4), np.uint8), parent=self.canvas.scene, interpolation="nearest", method="subdivide"
+        )
+        self.overlay.transform = STTransform()
+        self.overlay.order = 10  # over the view box
+        self.overlay.set_gl_state("translucent", depth_test=False)
+
+    def show_image(self, image: np.ndarray | None, rect: tuple[float, float, float, float]) -> None:
+        """Show an ``(h, w, 4)`` uint8 image over the plot window ``rect = (u0, u1, v0, v1)``
+        (row 0 at the top, ``v1``), or none."""
+        if image is None:
+            self.image.visible = False
+            return
+        h, w = image.shape[:2]
+        u0, u1, v0, v1 = rect
+        self.image.set_data(image)
+        self.image.transform.scale = ((u1 - u0) / w, -(v1 - v0) / h)
+        self.image.transform.translate = (u0, v1)
+        self.image.visible = True
+
+    def show_lines(self, lines: Sequence[Line]) -> None:
+        """The polylines, in plot coordinates (one vispy ``Line`` each)."""
+        for node in self.lines:
+            node.parent = None
+        self.lines = []
+        for k, line in enumerate(lines):
+            pts = np.asarray(line.points, np.float32)
+            if len(pts) < 2:
+                continue
+            node = self._scene.visuals.Line(
+                pts, color=(*line.color, 1.0), width=line.width, parent=self.box.scene, method="gl"
+            )
+            node.order = 1 + k
+            node.set_gl_state("translucent", depth_test=False)
+            self.lines.append(node)
+
+    def show_overlay(self, image: np.ndarray, ratio: float) -> None:
+        """The overlay: an ``(h, w, 4)`` uint8 straight-alpha image of the canvas painted at
+        ``ratio`` device pixels per canvas pixel."""
+        self.overlay.set_data(image)
+        self.overlay.transform.scale = (1.0 / ratio, 1.0 / ratio)
+
+    def set_view(self, view: tuple[float, float, float, float]) -> None:
+        u0, u1, v0, v1 = view
+        self.camera.rect = (u0, v0, u1 - u0, v1 - v0)
+
+    def update(self) -> None:
+        self.canvas.update()
+
+    def render(self) -> np.ndarray:
+        """The canvas drawn now, read back from GL: ``(h, w, 4)`` uint8."""
+        return np.asarray(self.canvas.render(alpha=True))
+
+
+@dataclass
+class _Overlay:
+    """What the overlay shows, in canvas pixels (see :func:`paint_overlay`)."""
+
+    width: int
+    height: int
+    markers: list = field(default_factory=list)
+    centres: list = field(default_factory=list)
+    rects: list = field(default_factory=list)
+    title: str = ""
+    zoom: str = ""
+    xlabel: str = ""
+    ylabel: str = ""
+    path: list = field(default_factory=list)
+    rectangle: bool = False
+
+
+def paint_overlay(o: _Overlay, font: Any, ratio: float = 1.0) -> np.ndarray:
+    """Paint the markers, their labels, the title, the zoom note, the axis labels and the
+    lasso (or rectangle) being drawn onto a transparent ``(h, w, 4)`` uint8 image (straight
+    alpha), at ``ratio`` device pixels per canvas pixel."""
+    w, h = max(int(round(o.width * ratio)), 1), max(int(round(o.height * ratio)), 1)
+    img = QImage(w, h, QImage.Format.Format_RGBA8888)
+    img.fill(QColor(0, 0, 0, 0))
+    p = QPainter(img)
+    try:
+        p.scale(ratio, ratio)
+        p.setFont(font)
+        p.setRenderHint(QPainter.RenderHint.Antialiasing, True)
+        s = MARKER_SIZE
+        for m, (cx, cy), rect in zip(o.markers, o.centres, o.rects, strict=True):
+            c = QPointF(cx, cy)
+            color = QColor.fromRgbF(*(float(x) for x in m.color))
+            if m.shape in "+xo":
+                p.setPen(QPen(color, 2))
+                p.setBrush(Qt.BrushStyle.NoBrush)
+                if m.shape == "+":
+                    p.drawLine(c + QPointF(-s, 0), c + QPointF(s, 0))
+                    p.drawLine(c + QPointF(0, -s), c + QPointF(0, s))
+                elif m.shape == "x":
+                    p.drawLine(c + QPointF(-s, -s), c + QPointF(s, s))
+                    p.drawLine(c + QPointF(-s, s), c + QPointF(s, -s))
+                else:
+                    p.drawEllipse(c, s + 1, s + 1)
+            else:  # a triangle, pointing up for a peak, down for a valley
+                p.setPen(QPen(QColor(0, 0, 0), 1.5))
+                p.setBrush(color)
+                sgn = -1.0 if m.shape == "^" else 1.0
+                tip, left, right = (QPointF(0, sgn * s * 1.2), QPointF(-s, -sgn * s * 0.8), QPointF(s, -sgn * s * 0.8))
+                p.drawPolygon(QPolygonF([c + tip, c + left, c + right]))
+            if rect is not None:
+                p.setPen(QColor(255, 255, 255))
+                p.drawText(QRectF(*rect), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter, m.text)
+        band = QRectF(4, 2, o.width - 8, _BAND - 2)
+        if o.zoom:
+            p.setPen(QColor(200, 200, 120))
+            p.drawText(band, Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignTop, o.zoom)
+        if o.title:
+            p.setPen(QColor(220, 220, 220))
+            p.drawText(band, Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, o.title)
+        p.setPen(QColor(200, 200, 200))
+        if o.xlabel:
+            bottom = QRectF(4, o.height - _BAND, o.width - 8, _BAND - 2)
+            p.drawText(bottom, Qt.AlignmentFlag.AlignHCenter | Qt.AlignmentFlag.AlignBottom, o.xlabel)
+        if o.ylabel:  # along the left edge, read bottom to top
+            p.save()
+            p.translate(2, o.height / 2)
+            p.rotate(-90)
+            p.drawText(
+                QRectF(-o.height / 2 + 4, 0, o.height - 8, _BAND - 2),
+                Qt.AlignmentFlag.AlignHCenter | Qt.AlignmentFlag.AlignTop,
+                o.ylabel,
+            )
+            p.restore()
+        if len(o.path) >= 2:  # crisp: one pixel wide, dashed
+            p.setRenderHint(QPainter.RenderHint.Antialiasing, False)
+            p.setPen(QPen(QColor(255, 255, 255), 1, Qt.PenStyle.DashLine))
+            p.setBrush(Qt.BrushStyle.NoBrush)
+            if o.rectangle:
+                (x0, y0), (x1, y1) = o.path[0], o.path[-1]
+                p.drawRect(QRectF(QPointF(x0, y0), QPointF(x1, y1)).normalized())
+            else:
+                p.drawPolygon(QPolygonF([QPointF(x, y) for x, y in o.path]))
+    finally:
+        p.end()
+    ptr: Any = img.constBits()  # a sip.voidptr over the image's rows (never None for a valid image)
+    ptr.setsize(img.sizeInBytes())
+    rows = np.frombuffer(ptr, np.uint8).reshape(h, img.bytesPerLine())
+    return rows[:, : 4 * w].reshape(h, w, 4).copy()
+
+
 class PlotCanvas(QWidget):
-    """Shows an RGBA image scaled to the widget, with markers and lines on top; with
-    ``selectable`` on, lassos, rectangles, clicks and hovers (see the module docstring).
+    """A vispy canvas that shows an RGBA image or a scatter, with markers, lines and labels on
+    top; with ``selectable`` on, lassos, rectangles, clicks and hovers (see the module
+    docstring).
 
     Signals
     -------
@@ -440,7 +630,6 @@ class PlotCanvas(QWidget):
         super().__init__(parent)
         self._side = side
         self._content = _Content()
-        self._qimage: QImage | None = None
         self.selectable = False
         self.tool = "lasso"
         self._path: list[tuple[float, float]] = []  # pixels of the drag in progress
@@ -453,8 +642,41 @@ class PlotCanvas(QWidget):
         self._histogram = False
         self.setMinimumSize(120, 120)
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
+        self._scene = _PlotScene(self)
+        native = self._scene.native
+        native.setMouseTracking(True)  # moves without a button held: the hover tooltips
+        native.setFocusPolicy(Qt.FocusPolicy.ClickFocus)
+        native.installEventFilter(self)
+        self.setFocusProxy(native)
         self.setFocusPolicy(Qt.FocusPolicy.ClickFocus)
-        self.setMouseTracking(True)  # moves without a button held: the hover tooltips
+        self.setMouseTracking(True)
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(native)
+
+    @property
+    def native(self) -> QWidget:
+        """The vispy canvas's Qt widget, where the user's mouse and key events arrive."""
+        return self._scene.native
+
+    def eventFilter(self, obj: Any, event: Any) -> bool:
+        """The vispy canvas's mouse, wheel and key events go to this widget's handlers (vispy's
+        own camera interaction is off: the view is :attr:`view`); a resize lays the
+        overlays out again."""
+        if obj is self._scene.native:
+            kind = event.type()
+            handler = _HANDLERS.get(kind)
+            if handler is not None:
+                getattr(self, handler)(event)
+                return True
+            if kind == QEvent.Type.Resize:
+                self._draw_overlays()
+        return super().eventFilter(obj, event)
+
+    def rendered(self) -> np.ndarray:
+        """What the canvas shows, drawn now by GL and read back: ``(h, w, 4)`` uint8."""
+        self._draw_overlays()
+        return self._scene.render()
 
     # ------------------------------------------------------------------ coordinates
     def to_plot(self, x: float, y: float) -> tuple[float, float]:
@@ -487,8 +709,9 @@ class PlotCanvas(QWidget):
         (a, b), (c, d) = axis(float(u0), float(u1)), axis(float(v0), float(v1))
         if (a, b, c, d) != self._view:
             self._view = (a, b, c, d)
+            self._scene.set_view(self._view)
             self._rasterise()
-            self.update()
+            self._draw_overlays()
 
     def reset_view(self) -> None:
         """Show the whole plot."""
@@ -511,7 +734,7 @@ class PlotCanvas(QWidget):
         if bool(on) != self._histogram:
             self._histogram = bool(on)
             self._rasterise()
-            self.update()
+            self._scene.update()
 
     def set_points(
         self, u: np.ndarray | None, v: np.ndarray | None = None, tooltip: Callable[[int], str] | None = None
@@ -562,7 +785,7 @@ class PlotCanvas(QWidget):
                 self._path = [self._press, xy]
             elif np.hypot(xy[0] - self._path[-1][0], xy[1] - self._path[-1][1]) >= 1.0:
                 self._path.append(xy)
-            self.update()
+            self._draw_overlays()
             event.accept()
             return
         if self._points is not None and self._tooltip is not None:
@@ -584,7 +807,7 @@ class PlotCanvas(QWidget):
             return
         xy = _event_xy(event)
         press, path, self._press, self._path = self._press, self._path, None, []
-        self.update()
+        self._draw_overlays()
         event.accept()
         if np.hypot(xy[0] - press[0], xy[1] - press[1]) <= CLICK_SLOP and len(path) <= 3:
             k = self.nearest_point(*xy)
@@ -615,7 +838,7 @@ class PlotCanvas(QWidget):
             return
         if event.key() == Qt.Key.Key_Escape:
             self._press, self._path = None, []
-            self.update()
+            self._draw_overlays()
             self.cleared.emit()
             event.accept()
             return
@@ -661,23 +884,22 @@ class PlotCanvas(QWidget):
         if scatter is not None:
             self._rasterise()
         else:
-            self._set_image(image)
-        self.update()
+            self._set_image(image, (0.0, 1.0, 0.0, 1.0))
+        self._scene.show_lines(self._content.lines)
+        self._draw_overlays()
 
-    def _set_image(self, image: np.ndarray | None) -> None:
+    def _set_image(self, image: np.ndarray | None, rect: tuple[float, float, float, float]) -> None:
+        """Show ``image`` over the plot window ``rect``."""
         if image is not None:
             image = np.ascontiguousarray(image, dtype=np.uint8)
             if image.ndim != 3 or image.shape[2] != 4:
                 raise ValueError(f"image must be (h, w, 4) uint8, got {image.shape}")
-            h, w = image.shape[:2]
-            # QImage does not own the buffer: keep the array alive in _content
-            self._qimage = QImage(image.data, w, h, 4 * w, QImage.Format.Format_RGBA8888)  # type: ignore[call-overload]
-        else:
-            self._qimage = None
         self._content.image = image
+        self._scene.show_image(image, rect)  # vispy uploads it at the next frame (none while hidden)
 
     def _rasterise(self) -> None:
-        """Draw the scatter (if any) at the current view, as points or as a 2D histogram."""
+        """Draw the scatter (if any) at the current view, as points or as a 2D histogram: an
+        image over the view, so that points keep their size in pixels at any zoom."""
         sc = self._content.scatter
         if sc is None:
             return
@@ -685,125 +907,57 @@ class PlotCanvas(QWidget):
         u = (np.asarray(sc.u, np.float64) - u0) / (u1 - u0)
         v = (np.asarray(sc.v, np.float64) - v0) / (v1 - v0)
         if self._histogram:
-            self._set_image(histogram_image(u, v, sc.highlight, size=HISTOGRAM_BINS))
+            image = histogram_image(u, v, sc.highlight, size=HISTOGRAM_BINS)
         else:
-            self._set_image(scatter_image(u, v, sc.rgba, size=SCATTER_SIZE, point=sc.point))
+            image = scatter_image(u, v, sc.rgba, size=SCATTER_SIZE, point=sc.point)
+        self._set_image(image, self._view)
+        self._scene.update()
 
     def clear(self) -> None:
         """Show nothing; hover and point clicks look at no points."""
         self.set_content(None)
         self.set_points(None)
 
-    def _marker_layout(self, metrics: QFontMetrics) -> tuple[list, list, list, list]:
+    def _marker_layout(self) -> tuple[list, list, list, list]:
         """The markers inside the view, at view coordinates, with the markers they come
         from, their drawn pixel centres and their label rectangles (:func:`layout_markers`)."""
+        metrics = QFontMetrics(self.font())
         u0, u1, v0, v1 = self._view
         source = [m for m in self._content.markers if u0 <= m.u <= u1 and v0 <= m.v <= v1]
         markers = [Marker((m.u - u0) / (u1 - u0), (m.v - v0) / (v1 - v0), m.color, m.shape, m.text) for m in source]
         sizes = [(float(metrics.horizontalAdvance(m.text)) + 2.0, float(metrics.height())) for m in markers]
         bottom = _BAND if self._content.xlabel else 0.0
-        centres, rects = layout_markers(self.width(), self.height(), markers, sizes, top=_BAND, bottom=bottom)
+        left = _BAND if self._content.ylabel else 0.0
+        centres, rects = layout_markers(
+            self.width(), self.height(), markers, sizes, top=_BAND, bottom=bottom, left=left
+        )
         return markers, source, centres, rects
 
     def drawn_markers(self) -> list[tuple[Marker, tuple[float, float]]]:
         """Each marker drawn at the current view with the pixel centre it is drawn at
         (clamped inside the plot area; markers outside the view are left out)."""
-        _, source, centres, _ = self._marker_layout(QFontMetrics(self.font()))
+        _, source, centres, _ = self._marker_layout()
         return list(zip(source, centres, strict=True))
 
-    def paintEvent(self, event) -> None:
-        p = QPainter(self)
-        try:
-            r = QRectF(self.rect())
-            p.fillRect(r, QColor(*BACKGROUND))
-            u0, u1, v0, v1 = self._view
-            if self._qimage is not None:
-                p.setRenderHint(QPainter.RenderHint.SmoothPixmapTransform, False)
-                if self._content.scatter is not None:  # rasterised at the view already
-                    p.drawImage(r, self._qimage)
-                else:
-                    iw, ih = self._qimage.width(), self._qimage.height()
-                    src = QRectF(u0 * iw, (1 - v1) * ih, (u1 - u0) * iw, (v1 - v0) * ih)
-                    p.drawImage(r, self._qimage, src)
-            p.setRenderHint(QPainter.RenderHint.Antialiasing, True)
-            w, h = r.width(), r.height()
+    def _draw_overlays(self) -> None:
+        """Paint the pixel overlay for the current size, view and drag, and redraw."""
+        markers, _, centres, rects = self._marker_layout()
+        u0, u1, v0, v1 = self._view
+        zoom = "" if self._view == (0.0, 1.0, 0.0, 1.0) else f"x{1.0 / max(u1 - u0, v1 - v0):.3g} (Home: all)"
+        c = self._content
+        o = _Overlay(self.width(), self.height(), markers, centres, rects, c.title, zoom, c.xlabel, c.ylabel)
+        o.path, o.rectangle = list(self._path), self.tool == "rectangle"
+        ratio = float(self._scene.native.devicePixelRatioF()) or 1.0
+        self._scene.show_overlay(paint_overlay(o, self.font(), ratio), ratio)
+        self._scene.update()
 
-            def xy(u: float, v: float) -> QPointF:
-                return QPointF(u * (w - 1), (1 - v) * (h - 1))
 
-            for line in self._content.lines:
-                pts = np.asarray(line.points, np.float64)
-                if len(pts) < 2:
-                    continue
-                pts = (pts - [u0, v0]) / [u1 - u0, v1 - v0]
-                p.setPen(QPen(QColor.fromRgbF(*line.color), line.width))
-                p.drawPolyline(QPolygonF([xy(a, b) for a, b in pts]))
-            s = MARKER_SIZE
-            xlabel, ylabel = self.axis_labels
-            markers, _, centres, rects = self._marker_layout(p.fontMetrics())
-            for m, (cx, cy), rect in zip(markers, centres, rects, strict=True):
-                c = QPointF(cx, cy)
-                p.setPen(QPen(QColor(0, 0, 0), 1.5))
-                p.setBrush(QColor.fromRgbF(*m.color))
-                if m.shape == "+":
-                    p.setPen(QPen(QColor.fromRgbF(*m.color), 2))
-                    p.drawLine(c + QPointF(-s, 0), c + QPointF(s, 0))
-                    p.drawLine(c + QPointF(0, -s), c + QPointF(0, s))
-                elif m.shape == "o":
-                    p.setPen(QPen(QColor.fromRgbF(*m.color), 2))
-                    p.setBrush(Qt.BrushStyle.NoBrush)
-                    p.drawEllipse(c, s + 1, s + 1)
-                elif m.shape == "x":
-                    p.setPen(QPen(QColor.fromRgbF(*m.color), 2))
-                    p.drawLine(c + QPointF(-s, -s), c + QPointF(s, s))
-                    p.drawLine(c + QPointF(-s, s), c + QPointF(s, -s))
-                else:
-                    sgn = -1.0 if m.shape == "^" else 1.0
-                    p.drawPolygon(
-                        QPolygonF(
-                            [
-                                c + QPointF(0, sgn * s * 1.2),
-                                c + QPointF(-s, -sgn * s * 0.8),
-                                c + QPointF(s, -sgn * s * 0.8),
-                            ]
-                        )
-                    )
-                if rect is not None:
-                    p.setPen(QColor(255, 255, 255))
-                    p.drawText(QRectF(*rect), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter, m.text)
-            if (u0, u1, v0, v1) != (0.0, 1.0, 0.0, 1.0):
-                p.setPen(QColor(200, 200, 120))
-                zoom = 1.0 / max(u1 - u0, v1 - v0)
-                p.drawText(
-                    QRectF(4, 2, w - 8, 16),
-                    Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignTop,
-                    f"x{zoom:.3g} (Home: all)",
-                )
-            if self._content.title:
-                p.setPen(QColor(220, 220, 220))
-                p.drawText(
-                    QRectF(4, 2, w - 8, 16), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop, self._content.title
-                )
-            p.setPen(QColor(200, 200, 200))
-            if xlabel:
-                p.drawText(
-                    QRectF(4, h - 18, w - 8, 16), Qt.AlignmentFlag.AlignHCenter | Qt.AlignmentFlag.AlignBottom, xlabel
-                )
-            if ylabel:
-                p.save()
-                p.translate(2, h / 2)
-                p.rotate(-90)
-                p.drawText(
-                    QRectF(-h / 2 + 4, 0, h - 8, 16), Qt.AlignmentFlag.AlignHCenter | Qt.AlignmentFlag.AlignTop, ylabel
-                )
-                p.restore()
-            if len(self._path) >= 2:  # the lasso or rectangle being drawn
-                p.setPen(QPen(QColor(255, 255, 255), 1, Qt.PenStyle.DashLine))
-                p.setBrush(Qt.BrushStyle.NoBrush)
-                if self.tool == "rectangle":
-                    (x0, y0), (x1, y1) = self._path[0], self._path[-1]
-                    p.drawRect(QRectF(QPointF(x0, y0), QPointF(x1, y1)).normalized())
-                else:
-                    p.drawPolygon(QPolygonF([QPointF(x, y) for x, y in self._path]))
-        finally:
-            p.end()
+#: the Qt events of the vispy canvas that :class:`PlotCanvas` handles itself
+_HANDLERS = {
+    QEvent.Type.MouseButtonPress: "mousePressEvent",
+    QEvent.Type.MouseButtonDblClick: "mousePressEvent",
+    QEvent.Type.MouseMove: "mouseMoveEvent",
+    QEvent.Type.MouseButtonRelease: "mouseReleaseEvent",
+    QEvent.Type.Wheel: "wheelEvent",
+    QEvent.Type.KeyPress: "keyPressEvent",
+}
