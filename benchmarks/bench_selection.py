@@ -4,12 +4,17 @@ A shown napari viewer in 3D holds a dense synthetic volume (``make_dense_segment
 Voronoi cells with heavy-tailed sizes and fibres, ids not consecutive) of ``--segments``
 segments; the dock widget has measured it and run the automatic transfer function (PCA),
 with the custom 3D renderer on. Scenarios, each timed as the longest main-thread gap
-(``bench_stall.GapMeter``: a 10 ms timer; ``without GL`` leaves vispy's draws out):
+(``bench_stall.GapMeter``: a 10 ms timer; ``without GL`` leaves vispy's draws out), and
+by the action's own main-thread time (``action``: everything the action does before the
+frame, its slots included: selection, colour table, textures, plots; the rest of the gap is
+the frames, napari's canvas and the dock's plots, drawn and composited by Qt):
 
 * ``brush``: a 64-vertex lasso in the embedding plot (``PlotCanvas.brushed``), until the
   highlighted colours are on the view (the selection, the colour table, the plots);
 * ``clear``: Escape's path (``clear_selection``), until the plain colours are back;
-* ``pick``: a click in the middle of the 3D view, until the picked segment shows.
+* ``pick``: a click in the middle of the 3D view, until the picked segment shows;
+* ``frame, plain colours`` and ``frame, highlighted``: a redraw of the view with nothing
+  changed, before a brush and after it: the frame that every action's gap holds.
 
 Baseline, same run: napari's own recolouring of the same highlighted colours, a
 ``DirectLabelColormap`` set on the user's layer shown in napari's 3D rendering (what a
@@ -31,7 +36,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _bench import Results, add_json_arguments, gl_info
-from bench_stall import GapMeter, SelectionActions, measure, run_until
+from bench_stall import SelectionActions, measure, run_until, shown_viewer
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -42,10 +47,8 @@ def main(argv: list[str] | None = None) -> None:
     add_json_arguments(ap)
     args = ap.parse_args(argv)
 
-    import napari
     from napari.utils.colormaps import DirectLabelColormap
 
-    from napari_volume_puzzle._napari import _private
     from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
     from napari_volume_puzzle.data.dense import make_dense_segmentation
     from napari_volume_puzzle.selection import highlight
@@ -59,12 +62,7 @@ def main(argv: list[str] | None = None) -> None:
         extra_packages=("napari", "vispy"),
     )
     res.machine.update(gl_info())
-    viewer = napari.Viewer(ndisplay=3, show=True)
-    _private.resize_window(viewer, 1200, 800)
-    canvas = _private.scene_canvas_of(viewer)
-    layer = viewer.add_labels(seg.labels, name="dense")
-    meter = GapMeter(canvas)
-    run_until(lambda: meter.frames > 0 or canvas.update() or False, timeout=120)
+    viewer, canvas, layer, meter = shown_viewer(seg.labels, (1200, 800), "dense")
     widget = VolumePuzzleWidget(viewer)
     viewer.window.add_dock_widget(widget, name="Volume Puzzle")
     widget.select_layer(layer)
@@ -82,12 +80,20 @@ def main(argv: list[str] | None = None) -> None:
 
     def record(name: str, fig: dict[str, float]) -> None:
         figures.setdefault(name, []).append(fig)
-        print(f"  {name:<22} gap {fig['gap']:7.3f} s  without GL {fig['gap_no_gl']:7.3f} s  GL {fig['gl']:6.3f} s")
+        print(
+            f"  {name:<22} gap {fig['gap']:7.3f} s  without GL {fig['gap_no_gl']:7.3f} s  GL {fig['gl']:6.3f} s"
+            f"  action {fig['work']:6.3f} s"
+        )
+
+    def redraw(name: str) -> None:  # a frame with nothing changed: what any redraw of the view costs
+        record(name, measure(meter, canvas, canvas.update, lambda: True))
 
     for rep in range(args.repeats):
         print(f"repeat {rep + 1}/{args.repeats}", flush=True)
+        redraw("frame, plain colours")
         record("brush", actions.brush(meter))
         selected = widget.selection
+        redraw("frame, highlighted")
         record("clear", actions.clear(meter))
         record("pick", actions.pick(meter))
 
@@ -121,6 +127,7 @@ def main(argv: list[str] | None = None) -> None:
             baseline_value=base_med,
             gap_s=med["gap"],
             gl_s=med["gl"],
+            action_s=med["work"],
             all_gaps_without_gl_s=[f["gap_no_gl"] for f in figs],
         )
     res.write(args)

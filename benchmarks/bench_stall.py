@@ -134,14 +134,27 @@ def measure(meter: GapMeter, canvas: Any, action: Any, ready: Any) -> dict[str, 
 
     meter.start()
     t0 = time.perf_counter()
-    QTimer.singleShot(0, action)
+    work: list[float] = []
+
+    def timed() -> None:  # the action's own main-thread time (its slots run inside it)
+        t = time.perf_counter()
+        action()
+        work.append(time.perf_counter() - t)
+
+    QTimer.singleShot(0, timed)
     if not run_until(ready):
         raise SystemExit("bench_stall: timed out waiting for the scenario to finish")
     frames = meter.frames
     canvas.update()
     run_until(lambda: meter.frames > frames, timeout=60)
     meter.stop()
-    return {"gap": meter.gap, "gap_no_gl": meter.gap_no_gl, "gl": meter.gl, "total": time.perf_counter() - t0}
+    return {
+        "gap": meter.gap,
+        "gap_no_gl": meter.gap_no_gl,
+        "gl": meter.gl,
+        "work": work[0] if work else float("nan"),
+        "total": time.perf_counter() - t0,
+    }
 
 
 class SelectionActions:
@@ -202,20 +215,29 @@ def _volume(quick: bool) -> tuple[np.ndarray, str]:
     return labels, f"{'x'.join(map(str, labels.shape))} connectomics, {len(np.unique(labels)) - 1} segments"
 
 
-def run(quick: bool, repeats: int, res: Results) -> tuple[Any, Any]:
+def shown_viewer(labels: Any, size: tuple[int, int], name: str = "labels", timeout: float = 120.0) -> tuple:
+    """A shown 3D viewer of ``size`` with ``labels`` as a layer, its first frame drawn:
+    ``(viewer, canvas, layer, meter)`` with a running :class:`GapMeter` on the canvas."""
     import napari
 
     from napari_volume_puzzle._napari import _private
+
+    viewer = napari.Viewer(ndisplay=3, show=True)
+    _private.resize_window(viewer, *size)
+    canvas = _private.scene_canvas_of(viewer)
+    layer = viewer.add_labels(labels, name=name)
+    meter = GapMeter(canvas)
+    run_until(lambda: meter.frames > 0 or canvas.update() or False, timeout=timeout)
+    return viewer, canvas, layer, meter
+
+
+def run(quick: bool, repeats: int, res: Results) -> tuple[Any, Any]:
+
     from napari_volume_puzzle._napari.puzzle_layer import add_puzzle_volume, add_puzzle_volume_async
     from napari_volume_puzzle._napari.widget._main import VolumePuzzleWidget
 
     labels, what = _volume(quick)
-    viewer = napari.Viewer(ndisplay=3, show=True)
-    _private.resize_window(viewer, 800, 600)
-    canvas = _private.scene_canvas_of(viewer)
-    layer = viewer.add_labels(labels, name="labels")
-    meter = GapMeter(canvas)
-    run_until(lambda: meter.frames > 0 or canvas.update() or False, timeout=120)
+    viewer, canvas, layer, meter = shown_viewer(labels, (800, 600))
     res.params.update(quick=quick, repeats=repeats, volume=what, tick_ms=TICK_MS)
     res.machine.update(gl_info())
     figures: dict[str, list[dict[str, float]]] = {}
