@@ -17,6 +17,7 @@ from napari_volume_puzzle.render.mixture import (
     build_mixture_pyramid,
     default_n_levels,
     dense_index,
+    dense_level0,
     mode_downsample,
     stride_downsample,
 )
@@ -498,6 +499,84 @@ def test_mode_downsample_matches_brute_force(shape, factor):
         mode_downsample(big, factor),
         (out.astype(np.uint64) << np.uint64(58)) | np.where(out > 0, np.uint64(3), np.uint64(0)),
     )
+
+
+class _Recording:
+    """A lazy array stand-in that records the z-extent of every read (and refuses ``__array__``)."""
+
+    def __init__(self, a, chunks=None):
+        self._a, self.shape, self.dtype, self.reads = a, a.shape, a.dtype, []
+        if chunks is not None:
+            self.chunks = chunks
+
+    def __getitem__(self, key):
+        z = key if isinstance(key, slice) else key[0]
+        start, stop, _ = z.indices(self.shape[0])
+        self.reads.append(stop - start)
+        return self._a[key].copy()
+
+    def __array__(self, *args, **kwargs):
+        raise AssertionError("the whole lazy volume was read")
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    shape=st.tuples(st.integers(1, 13), st.integers(1, 9), st.integers(1, 9)),
+    factor=st.integers(1, 4),
+    planes=st.integers(1, 6),
+    chunk=st.integers(1, 7),
+    big=st.booleans(),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_dense_level0_of_a_lazy_volume_equals_the_in_memory_one(shape, factor, planes, chunk, big, seed):
+    rng = np.random.default_rng(seed)
+    vol = rng.integers(0, 6, shape).astype(np.uint64)
+    if big:  # ids above 2**53 and far apart: the hash path, exact only in integers
+        vol = np.where(vol > 0, (vol << np.uint64(60)) | np.uint64(12345), np.uint64(0))
+    want = dense_index(mode_downsample(vol, factor))
+    plane_bytes = shape[1] * shape[2] * 8
+    lazy = _Recording(vol, chunks=(chunk, shape[1], shape[2]))
+    got = dense_level0(lazy, factor, slab_bytes=planes * factor * plane_bytes)
+    assert np.array_equal(got.ids, want.ids)
+    assert got.index.dtype == want.index.dtype and np.array_equal(got.index, want.index)
+    assert all(r % factor == 0 for r in lazy.reads[:-1])  # slabs hold whole blocks
+    assert max(lazy.reads) <= max(planes * factor, factor)  # never more than the budget
+    assert sum(lazy.reads) == shape[0]  # each plane read once
+
+
+def test_dense_level0_on_dask_and_zarr_and_many_segments(tmp_path):
+    da = pytest.importorskip("dask.array")
+    zarr = pytest.importorskip("zarr")
+    rng = np.random.default_rng(4)
+    vol = rng.integers(0, 200_000, (48, 64, 64)).astype(np.uint32) + np.uint32(100_000)  # > 65535 segments
+    vol[rng.random(vol.shape) < 0.2] = 0
+    for factor in (1, 3):
+        want = dense_index(mode_downsample(vol, factor))
+        z = zarr.create_array(tmp_path / f"v{factor}.zarr", shape=vol.shape, chunks=(5, 16, 16), dtype=vol.dtype)
+        z[:] = vol
+        for lazy in (da.from_array(vol, chunks=(7, 20, 64)), z):
+            got = dense_level0(lazy, factor, slab_bytes=6 * 64 * 64 * 4)
+            assert np.array_equal(got.ids, want.ids) and np.array_equal(got.index, want.index)
+    assert want.index.dtype == np.uint16 and dense_level0(z, 1).index.dtype == np.uint32
+    empty = dense_level0(_Recording(np.zeros((0, 4, 4), np.uint8)), 2)
+    assert empty.n == 0 and empty.index.shape == (0, 2, 2)
+    with pytest.raises(ValueError, match="3D"):
+        dense_level0(_Recording(np.zeros((4, 4), np.uint8)))
+
+
+def test_dense_level0_progress_and_cancel():
+    vol = np.arange(8 * 4 * 4, dtype=np.uint32).reshape(8, 4, 4)
+    seen = []
+    dense_level0(_Recording(vol), 1, slab_bytes=2 * 4 * 4 * 4, progress=lambda d, t: seen.append((d, t)))
+    assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
+
+    def cancel(done, total):
+        raise KeyboardInterrupt
+
+    lazy = _Recording(vol)
+    with pytest.raises(KeyboardInterrupt):
+        dense_level0(lazy, 1, slab_bytes=2 * 4 * 4 * 4, progress=cancel)
+    assert lazy.reads == [2]  # stopped after the first slab
 
 
 def test_stride_downsample_and_factor_validation():

@@ -117,6 +117,35 @@ def test_query_matches_the_drivers_own_answers(gl_canvas):
         assert reduction_factor((2048, 512, 512), limits)[0] == 2
 
 
+def test_texture_budget_caps_the_driver_and_reads_the_environment(monkeypatch):
+    from napari_volume_puzzle.render import gpu
+
+    big = GLLimits("t", 16384, 2**40, free_memory_bytes=4096 * MiB)
+    monkeypatch.delenv(gpu.BUDGET_ENV, raising=False)
+    assert gpu.texture_budget() is None and big.budget() == 2048 * MiB
+    try:
+        gpu.set_texture_budget(100 * MiB)
+        assert big.budget() == 100 * MiB and big.budget(50 * MiB) == 50 * MiB  # the smaller wins
+        assert GLLimits("t", 2048, 2**40).budget() == 100 * MiB  # no report: the cap alone
+        f, why = reduction_factor((512, 512, 512), big)
+        assert volume_textures(reduced_shape((512,) * 3, f)).total_bytes <= 100 * MiB
+        assert volume_textures(reduced_shape((512,) * 3, f - 1)).total_bytes > 100 * MiB  # the smallest f
+        assert "exceed the budget of 100 MiB" in why
+        monkeypatch.setenv(gpu.BUDGET_ENV, "1")
+        assert gpu.texture_budget() == 100 * MiB  # the call wins over the environment
+        gpu.set_texture_budget(None)
+        assert gpu.texture_budget() == 1 * MiB and big.budget() == 1 * MiB
+        monkeypatch.setenv(gpu.BUDGET_ENV, "0.5")
+        assert gpu.texture_budget() == MiB // 2
+        monkeypatch.setenv(gpu.BUDGET_ENV, "lots")
+        assert gpu.texture_budget() is None  # with a warning
+        for bad in (0, -5, True):
+            with pytest.raises(ValueError, match="texture budget"):
+                gpu.set_texture_budget(bad)
+    finally:
+        gpu.set_texture_budget(None)
+
+
 # --------------------------------------------------------------------------- in napari
 def _big_volume(shape, seed=0):
     """~1e4 segments (ids above 65535) in 8^3 blocks, a quarter of the volume empty."""

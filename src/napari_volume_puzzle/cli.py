@@ -534,11 +534,11 @@ def _render(args: argparse.Namespace) -> int:
         )
 
     from .render import gpu
-    from .render.mixture import build_mixture_pyramid, dense_index, mode_downsample
+    from .render.mixture import build_mixture_pyramid, dense_level0
     from .render.offscreen import OffscreenRenderer, fit_view, turntable_views, use_offscreen_backend
 
-    data = _timed(steps, "read the labels", np.asarray, labels.data)
-    dense = _timed(steps, "dense index", dense_index, data)
+    # a lazy volume is read in slabs, never whole (twice when it must be reduced)
+    dense = _timed(steps, "read the labels: dense index", dense_level0, labels.data)
     if dense.n > MAX_DENSE_ID:
         raise UsageError(f"{dense.n} segments: the renderer draws at most {MAX_DENSE_ID}")
     table = dense.color_table(res.segment_ids, rgba)
@@ -554,8 +554,7 @@ def _render(args: argparse.Namespace) -> int:
     factor, why = gpu.reduction_factor(labels.shape, gpu.gl_limits())
     if factor > 1:  # over the GPU's limits: level 0 reduced (the checks above are on the full volume)
         logging.getLogger(__name__).warning("%s", gpu.reduction_notice(f"labels {labels.describe()}", factor, why))
-        reduced = _timed(steps, f"reduce to 1/{factor} to fit the GPU", mode_downsample, data, factor)
-        dense = _timed(steps, "dense index of the reduced volume", dense_index, reduced)
+        dense = _timed(steps, f"reduce to 1/{factor} to fit the GPU: dense index", dense_level0, labels.data, factor)
         table = dense.color_table(res.segment_ids, rgba)
     levels = _timed(steps, "mixture pyramid", build_mixture_pyramid, dense).levels
     sp = tuple(spacing) if spacing is not None else (1.0, 1.0, 1.0)

@@ -5,6 +5,7 @@ from .mixture import (
     MixturePyramid,
     build_mixture_pyramid,
     dense_index,
+    dense_level0,
     mode_downsample,
     stride_downsample,
 )
@@ -21,6 +22,7 @@ __all__ = [
     "OffscreenRenderer",
     "build_mixture_pyramid",
     "dense_index",
+    "dense_level0",
     "gpu",
     "mixture",
     "mode_downsample",

@@ -22,7 +22,9 @@ Conventions
   extent); and the free video memory where the driver reports it
   (``GL_NVX_gpu_memory_info``, ``GL_ATI_meminfo``; software drivers do not).
 * The budget of all textures together is half the reported free memory, or
-  ``budget_bytes`` when given; with neither, only the per-texture limit applies.
+  ``budget_bytes`` when given; a budget set with :func:`set_texture_budget` (or the
+  environment variable ``NAPARI_VOLUME_PUZZLE_GPU_BUDGET_MIB``) caps it further, for a
+  GPU shared with other work; with none of them, only the per-texture limit applies.
 
 Measured under llvmpipe (Mesa 22, 2 cores): 2048 x 512 x 512 needs ``f = 2`` (its index
 texture would be 2 GiB), 1024^3 needs ``f = 2``, 512^3 fits (512 MiB index texture).
@@ -31,6 +33,7 @@ texture would be 2 GiB), 1024^3 needs ``f = 2``, 512^3 fits (512 MiB index textu
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +46,8 @@ __all__ = [
     "reduced_shape",
     "reduction_factor",
     "reduction_notice",
+    "set_texture_budget",
+    "texture_budget",
     "volume_textures",
 ]
 
@@ -85,12 +90,62 @@ class GLLimits:
     free_memory_bytes: int | None = None
 
     def budget(self, budget_bytes: int | None = None) -> int | None:
-        """Bytes all textures of one volume may take (None: no total limit)."""
+        """Bytes all textures of one volume may take (None: no total limit).
+
+        ``budget_bytes`` when given, else a share of the free memory the driver reports;
+        either capped by :func:`texture_budget`.
+        """
         if budget_bytes is not None:
-            return int(budget_bytes)
-        if self.free_memory_bytes is not None:
-            return int(self.free_memory_bytes * MEMORY_SHARE)
+            own: int | None = int(budget_bytes)
+        elif self.free_memory_bytes is not None:
+            own = int(self.free_memory_bytes * MEMORY_SHARE)
+        else:
+            own = None
+        cap = texture_budget()
+        return cap if own is None else own if cap is None else min(own, cap)
+
+
+#: environment variable with a texture budget in MiB (see :func:`texture_budget`)
+BUDGET_ENV = "NAPARI_VOLUME_PUZZLE_GPU_BUDGET_MIB"
+
+_BUDGET: list[int | None] = [None]  # set_texture_budget's value
+
+
+def set_texture_budget(nbytes: int | None) -> None:
+    """Cap the bytes the textures of one volume may take on the GPU (None: no cap).
+
+    For a GPU shared with other work, or to see how a smaller GPU would draw a volume:
+    volumes over the cap are drawn reduced, or from a coarser level of a multiscale
+    layer. Applies to views made afterwards.
+
+    Examples
+    --------
+    >>> set_texture_budget(64 * 2**20)
+    >>> reduction_factor((512, 512, 512), GLLimits("any", 2048, 2**40))[0]
+    3
+    >>> set_texture_budget(None)
+    """
+    if nbytes is not None and (isinstance(nbytes, bool) or int(nbytes) <= 0):
+        raise ValueError(f"the texture budget must be a positive number of bytes or None, got {nbytes!r}")
+    _BUDGET[0] = None if nbytes is None else int(nbytes)
+
+
+def texture_budget() -> int | None:
+    """The cap set by :func:`set_texture_budget`, else ``$NAPARI_VOLUME_PUZZLE_GPU_BUDGET_MIB``
+    (MiB; ignored with a warning when it is not a positive number), else None."""
+    if _BUDGET[0] is not None:
+        return _BUDGET[0]
+    raw = os.environ.get(BUDGET_ENV, "").strip()
+    if not raw:
         return None
+    try:
+        mib = float(raw)
+    except ValueError:
+        mib = -1.0
+    if not mib > 0:
+        logger.warning("%s=%r is not a positive number of MiB: no texture budget", BUDGET_ENV, raw)
+        return None
+    return int(mib * 2**20)
 
 
 @dataclass(frozen=True)
@@ -118,6 +173,12 @@ class VolumeTextures:
     @property
     def largest(self) -> str:
         return max(self.shapes, key=self.nbytes)
+
+
+def _mib(nbytes: float) -> str:
+    """``nbytes`` in MiB, to the MiB from 10 MiB up, else to 3 significant digits."""
+    mib = nbytes / 2**20
+    return f"{mib:.0f} MiB" if mib >= 10 else f"{mib:.3g} MiB"
 
 
 def _ceil_div(a: int, b: int) -> int:
@@ -184,7 +245,7 @@ def _fits(textures: VolumeTextures, limits: GLLimits, budget: int | None) -> str
                 f"driver accepts ({limits.max_texture_bytes / 2**20:.0f} MiB)"
             )
     if budget is not None and textures.total_bytes > budget:
-        return f"its textures ({textures.total_bytes / 2**20:.0f} MiB) exceed the budget of {budget / 2**20:.0f} MiB"
+        return f"its textures ({_mib(textures.total_bytes)}) exceed the budget of {_mib(budget)}"
     return None
 
 

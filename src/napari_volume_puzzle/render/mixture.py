@@ -43,8 +43,10 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -61,6 +63,7 @@ __all__ = [
     "color_table",
     "default_n_levels",
     "dense_index",
+    "dense_level0",
     "mode_downsample",
     "stride_downsample",
 ]
@@ -69,6 +72,9 @@ logger = logging.getLogger(__name__)
 
 #: the coarsest default level is at most this many voxels on its longest side
 DEFAULT_COARSEST_SIDE: int = 16
+
+#: bytes of a lazy volume's labels that :func:`dense_level0` reads at a time (one z-slab)
+SLAB_BYTES: int = 1 << 28
 
 # ---------------------------------------------------------------------------
 # internal utilities
@@ -312,6 +318,116 @@ def dense_index(labels: np.ndarray) -> DenseLabels:
     if int(a.max()) < _lut_limit(a.size):
         return _dense_index_lut(a)
     return _dense_index_hash(a)
+
+
+def dense_level0(
+    labels: Any,
+    factor: int = 1,
+    *,
+    slab_bytes: int = SLAB_BYTES,
+    progress: Callable[[int, int], None] | None = None,
+) -> DenseLabels:
+    """Dense index of a label volume, ``factor``-reduced, reading a lazy volume slab by slab.
+
+    The level 0 the renderer draws: :func:`dense_index` of ``labels``, after
+    :func:`mode_downsample` by ``factor`` when ``factor > 1``. A lazy volume (a dask or
+    zarr array, an HDF5 dataset: anything with ``shape``, ``dtype`` and slicing that is not
+    an ndarray) is never read whole: z-slabs of at most ``slab_bytes`` of labels (a
+    multiple of ``factor`` planes, of the z chunk size where that fits too) are read one
+    at a time, reduced and re-indexed, and the slabs' dense ids are merged at the end.
+
+    Parameters
+    ----------
+    labels : array_like
+        ``(Z, Y, X)`` non-negative integer labels (0 = background), up to uint64.
+        Not modified.
+    factor : int
+        Reduction factor (1: full resolution).
+    slab_bytes : int
+        Bytes of labels read at a time from a lazy volume (at least ``factor`` planes).
+    progress : callable, optional
+        ``progress(done, total)`` after each slab of a lazy volume; an exception it
+        raises (a cancel) stops the work.
+
+    Returns
+    -------
+    DenseLabels
+        Equal to ``dense_index(mode_downsample(np.asarray(labels), factor))``.
+
+    Notes
+    -----
+    Host memory for a lazy volume: one slab of labels, the slabs' own dense indices
+    (2 or 4 bytes per reduced voxel) and the output (2 or 4 bytes per reduced voxel).
+
+    Examples
+    --------
+    >>> import dask.array as da
+    >>> vol = np.zeros((8, 4, 4), np.uint64)
+    >>> vol[:5, :2] = 2**40
+    >>> vol[3:, 2:] = 7
+    >>> lazy = da.from_array(vol, chunks=(2, 4, 4))
+    >>> d = dense_level0(lazy, 2, slab_bytes=64)  # 2 z-planes at a time
+    >>> d.ids.tolist(), d.index[:, 0, 0].tolist()
+    ([7, 1099511627776], [2, 2, 0, 0])
+    >>> bool(np.array_equal(d.index, dense_index(mode_downsample(vol, 2)).index))
+    True
+    """
+    f = v.as_int(factor, "factor", low=1)
+    if isinstance(labels, np.ndarray) or not (hasattr(labels, "shape") and hasattr(labels, "dtype")):
+        a = v.as_label_volume(labels, "labels")
+        return dense_index(mode_downsample(a, f) if f > 1 else a)
+    shape = tuple(int(s) for s in labels.shape)
+    if len(shape) != 3:
+        raise ValueError(f"labels must be 3D (Z, Y, X), got shape {shape}")
+    if min(shape) == 0:
+        return dense_index(np.zeros(tuple(-(-s // f) for s in shape), np.uint8))
+    depth = _slab_depth(labels, shape, f, int(slab_bytes))
+    starts = list(range(0, shape[0], depth))
+    parts: list[DenseLabels] = []
+    for i, z0 in enumerate(starts):
+        block = v.as_label_volume(np.asarray(labels[z0 : z0 + depth]), "labels")
+        parts.append(dense_index(mode_downsample(block, f) if f > 1 else block))
+        del block
+        if progress is not None:
+            progress(i + 1, len(starts))
+    return _merge_slabs(parts)
+
+
+def _slab_depth(labels: Any, shape: tuple[int, ...], factor: int, slab_bytes: int) -> int:
+    """z-planes per slab: a multiple of ``factor`` (and of the z chunk where it fits) within the bytes."""
+    plane = max(1, shape[1] * shape[2] * np.dtype(labels.dtype).itemsize)
+    depth = max(1, slab_bytes // (plane * factor)) * factor
+    chunks = getattr(labels, "chunks", None)
+    cz = chunks[0] if chunks else None
+    cz = int(cz[0]) if isinstance(cz, tuple) and cz else cz  # dask: per-block sizes; zarr / h5py: one size
+    if isinstance(cz, int) and cz > 0:
+        step = math.lcm(cz, factor)
+        if step <= depth:
+            depth = depth // step * step
+    return depth
+
+
+def _merge_slabs(parts: list[DenseLabels]) -> DenseLabels:
+    """One dense index from the slabs' own dense indices (stacked along z)."""
+    ids = np.unique(np.concatenate([p.ids for p in parts]))
+    n = int(ids.shape[0])
+    _check_n(n)
+    dtype = _index_dtype(n)
+    shape = (sum(p.index.shape[0] for p in parts), *parts[0].index.shape[1:])
+    out = np.empty(shape, dtype)
+    from . import _mixture_kernels as K
+
+    z = 0
+    parts.reverse()
+    while parts:  # popped so that each slab's index is freed once copied
+        p = parts.pop()
+        lut = np.zeros(p.n + 1, dtype)
+        lut[1:] = np.searchsorted(ids, p.ids) + 1
+        with parallel_section():
+            K.apply_lut(p.index, lut, out[z : z + p.index.shape[0]])
+        z += p.index.shape[0]
+        del p
+    return DenseLabels(out, ids)
 
 
 def _lut_limit(size: int) -> int:

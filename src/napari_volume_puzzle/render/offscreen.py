@@ -573,8 +573,9 @@ def render_labels(
 
     Parameters
     ----------
-    labels : numpy.ndarray
-        ``(Z, Y, X)`` integer label volume (0 = background).
+    labels : array_like
+        ``(Z, Y, X)`` integer label volume (0 = background): numpy, or lazy (dask, zarr,
+        HDF5), then read in z-slabs, never whole.
     segment_ids, rgba : numpy.ndarray
         ``(n,)`` ids and their ``(n, 4)`` colours (e.g. an ``AutoResult``'s); unlisted
         segments are transparent.
@@ -591,7 +592,7 @@ def render_labels(
         ``(H, W, 4)`` uint8 pictures.
     """
     from . import gpu
-    from .mixture import build_mixture_pyramid, dense_index, mode_downsample
+    from .mixture import build_mixture_pyramid, dense_level0
 
     many = np.ndim(angles) == 2
     views = [tuple(a) for a in angles] if many else [tuple(angles)]  # type: ignore[arg-type]
@@ -599,8 +600,7 @@ def render_labels(
     factor, why = gpu.reduction_factor(np.shape(labels), gpu.gl_limits())
     if factor > 1:
         logger.warning("%s", gpu.reduction_notice(f"labels {np.shape(labels)}", factor, why))
-        labels = mode_downsample(labels, factor)
-    dense = dense_index(labels)
+    dense = dense_level0(labels, factor)  # a lazy volume is read in slabs
     pyramid = build_mixture_pyramid(dense)
     table = dense.color_table(segment_ids, rgba)
     with OffscreenRenderer(
