@@ -718,7 +718,7 @@ def test_big_volume_builds_the_pyramid_in_the_background(shown_viewer, qtbot, mo
         np.testing.assert_array_equal(got.weights, ref.weights)
 
 
-def test_fallback_for_too_many_segments_and_multiscale(shown_viewer, caplog, monkeypatch):
+def test_fallback_for_too_many_segments(shown_viewer, caplog, monkeypatch):
     import napari_volume_puzzle as vp
     from napari_volume_puzzle._napari import puzzle_layer
 
@@ -730,11 +730,63 @@ def test_fallback_for_too_many_segments_and_multiscale(shown_viewer, caplog, mon
         pv = vp.add_puzzle_volume(viewer, layer, colors=(SPARSE, np.array([RED, GREEN, BLUE])))
     assert pv.layer is layer and "3 segments" in pv.fallback_reason
     np.testing.assert_allclose(layer.colormap.map(SPARSE.astype(np.uint64)), [RED, GREEN, BLUE], atol=1e-6)
-    monkeypatch.undo()
-    multi = viewer.add_labels([data, data[::2, ::2, ::2]])
-    pv = vp.add_puzzle_volume(viewer, multi, colors=(SPARSE[:1], np.array([RED])))
-    assert pv.layer is multi and pv.fallback_reason == "multiscale data"
-    np.testing.assert_allclose(multi.colormap.map(SPARSE[:1].astype(np.uint64)), [RED], atol=1e-6)
+
+
+@pytest.mark.parametrize("budget", [None, "level 1"], ids=["level-0-fits", "level-0-over-budget"])
+def test_a_multiscale_layer_is_drawn_from_its_finest_level_that_fits(shown_viewer, qtbot, budget):
+    """Its own levels, not a fallback: level 0 when it fits; over the texture budget, the
+    finest that fits, placed and coloured as napari's own 3D view of that level draws it."""
+    from napari.utils.notifications import notification_manager
+
+    import napari_volume_puzzle as vp
+    from napari_volume_puzzle.render import gpu
+    from napari_volume_puzzle.render.mixture import dense_index, mode_downsample
+
+    viewer = shown_viewer
+    data = np.repeat(np.repeat(np.repeat(_boxes(SPARSE), 2, 0), 2, 1), 2, 2)  # (48, 80, 96)
+    levels = [data, mode_downsample(data, 2), mode_downsample(data, 4)]
+    multi = _add(viewer, levels, scale=(2.0, 1.0, 1.0), multiscale=True)
+    want_level = 0
+    if budget is not None:  # level 1's textures fit exactly, level 0's do not
+        gpu.set_texture_budget(gpu.volume_textures(levels[1].shape).total_bytes)
+        want_level = 1
+    colours = np.array([RED, GREEN, BLUE])
+    try:
+        start = len(notification_manager.records)
+        pv = vp.add_puzzle_volume(viewer, multi, colors=(SPARSE, colours))
+        pending = vp.add_puzzle_volume_async(
+            viewer, viewer.add_labels(levels, multiscale=True, visible=False), colors=(SPARSE, colours)
+        )
+        qtbot.waitUntil(lambda: not pending.pending, timeout=20000)
+    finally:
+        gpu.set_texture_budget(None)
+    assert pv.fallback_reason is None and pv.layer is not multi
+    assert pv.layer.data is levels[want_level] and pv.layer.puzzle_reduction[0] == 1
+    assert (
+        pending.handle.fallback_reason is None
+        and pending.handle.layer.data is pending.handle.source_layer.data[want_level]
+    )
+    np.testing.assert_array_equal(pv.dense.index, dense_index(levels[want_level]).index)
+    np.testing.assert_allclose(pv.layer.scale, np.array([2.0, 1.0, 1.0]) * 2**want_level)
+    notices = [str(n.message) for n in notification_manager.records[start:]]
+    told = [m for m in notices if "is multiscale: the 3D view draws its level 1" in m]
+    assert len(told) == (2 if budget else 0), notices  # once per view
+    assert not budget or "exceed the budget" in told[0]
+    viewer.layers.remove(pending.handle.layer)
+    img = canvas_pixels(viewer)
+    assert _vispy_node(viewer, pv.layer).__class__.__name__ == "LabelVolume"
+    # napari's own 3D view of the multiscale layer draws its coarsest level: compare with
+    # it drawing the level we draw, as a single-scale layer at napari's place for it
+    pv.layer.visible = False
+    ref = viewer.add_labels(levels[want_level], scale=multi.scale * 2**want_level, opacity=1.0)
+    ref.rendering = "translucent"
+    ref_img = _reference(viewer, ref, SPARSE, colours)
+    for k in range(3):  # red, green, blue
+        ours, theirs = dominant_mask(img, k), dominant_mask(ref_img, k)
+        assert theirs.sum() > 200 and _iou(ours, theirs) > 0.9, (k, _iou(ours, theirs))
+    viewer.layers.remove(ref)
+    pv.remove()
+    assert multi.visible and pv.layer not in viewer.layers
 
 
 def test_colour_table_against_brute_force_without_a_window():
@@ -986,7 +1038,7 @@ def test_async_attach_error_is_notified_and_the_layer_kept(shown_viewer, qtbot, 
     def broken(*args, **kwargs):
         raise ValueError("no index for you")
 
-    monkeypatch.setattr(pl, "dense_index", broken)
+    monkeypatch.setattr(pl, "dense_level0", broken)
     seen = []
     notification_manager.notification_ready.connect(seen.append)
     try:

@@ -24,8 +24,12 @@ re-upload of all geometry textures; the colour table is re-mapped from the last
 ``set_colors`` call). Clipping planes and napari's labels rendering modes do not apply
 to the custom node.
 
-Fallback: where the custom visual cannot be used (a layer that is not 3D, multiscale
-data, more than ``2**24 - 1`` segments, an axis longer than 2048 voxels, or a napari
+A multiscale layer is drawn from the finest of its own levels that fits the GPU (the
+puzzle layer is single-scale: that level, placed where napari places it; a notification
+names it); a lazy array is read slab by slab for the dense index, never whole.
+
+Fallback: where the custom visual cannot be used (a layer that is not 3D, more than
+``2**24 - 1`` segments, a volume that does not fit the GPU even reduced, or a napari
 whose private API changed), :func:`add_puzzle_volume` logs a warning with the reason and
 returns a handle whose colours go to the user's layer itself through
 ``apply_segment_colors``; :meth:`PuzzleVolume.remove` then restores its colormap.
@@ -56,8 +60,7 @@ from ..render.mixture import (
     MixturePyramid,
     build_mixture_pyramid,
     color_table,
-    dense_index,
-    mode_downsample,
+    dense_level0,
 )
 from ..render.visual import PreparedGeometry, prepare_geometry
 from . import _private
@@ -108,13 +111,17 @@ def _reduction(shape: tuple[int, ...], viewer: Any = None) -> tuple[int, str | N
     return gpu.reduction_factor(shape, limits)
 
 
-def _dense_level0(data: Any, factor: int) -> DenseLabels:
-    """Dense index of ``data``, or of its ``factor``-reduced level 0 (most frequent label per block)."""
+def _dense_level0(data: Any, factor: int, cancel: threading.Event | None = None) -> DenseLabels:
+    """Dense index of ``data``, or of its ``factor``-reduced level 0 (most frequent label per
+    block); a lazy ``data`` is read slab by slab (:func:`~..render.mixture.dense_level0`), and a
+    set ``cancel`` stops it between slabs (``RuntimeError``)."""
     t0 = time.perf_counter()
-    arr = np.asarray(data)
-    if factor > 1:
-        arr = mode_downsample(arr, factor)
-    dense = dense_index(arr)
+
+    def between_slabs(done: int, total: int) -> None:
+        if cancel is not None and cancel.is_set():
+            raise RuntimeError(f"cancelled after {done} of {total} slabs")
+
+    dense = dense_level0(data, factor, progress=between_slabs)
     logger.info(
         "dense index of %s (%d segments, reduced %dx): %.3f s",
         dense.index.shape,
@@ -127,6 +134,45 @@ def _dense_level0(data: Any, factor: int) -> DenseLabels:
 
 def _reduction_notice(name: str, shape: tuple[int, ...], factor: int, reason: str | None) -> str:
     return gpu.reduction_notice(f"{name!r} {shape} in 3D", factor, reason) + "; the data is unchanged"
+
+
+def _level_data(layer: Labels, level: int) -> Any:
+    """The array of ``layer`` at ``level`` (its only array when not multiscale)."""
+    return layer.data[level] if layer.multiscale else layer.data
+
+
+def _view_level(labels_layer: Labels, viewer: Any = None) -> tuple[int, tuple[int, str | None], str | None]:
+    """Which array of the user's layer the custom view draws: ``(level, reduction, why_not_finer)``.
+
+    Single-scale: level 0, reduced as :func:`_reduction` says. Multiscale: the finest of the
+    layer's own levels that fits the GPU as it is (``why_not_finer``: why level 0 does not),
+    else the coarsest one, reduced. Raises ``ValueError`` if even that does not fit.
+    """
+    if not labels_layer.multiscale:
+        return 0, _reduction(tuple(int(s) for s in np.shape(labels_layer.data)), viewer), None
+    shapes = [tuple(int(s) for s in shape) for shape in labels_layer.level_shapes]
+    why_not: str | None = None
+    for k, shape in enumerate(shapes):
+        try:
+            factor, why = _reduction(shape, viewer)
+        except ValueError as exc:
+            factor, why = 0, str(exc)
+        if factor == 1:
+            return k, (1, None), why_not
+        why_not = why_not or why
+    return len(shapes) - 1, _reduction(shapes[-1], viewer), why_not
+
+
+def _level_notice(layer: Labels, level: int, why: str | None) -> str:
+    """What to tell the user when the view of a multiscale layer draws one of its coarser levels."""
+    ds = np.asarray(layer.downsample_factors[level], float)[-3:]
+    shape = tuple(int(s) for s in layer.level_shapes[level])
+    coarse = "x".join(f"{d:g}" for d in ds) if len(set(ds.tolist())) > 1 else f"{ds[0]:g}x"
+    return (
+        f"{layer.name!r} is multiscale: the 3D view draws its level {level} {shape}, {coarse} coarser than "
+        f"level 0, the finest that fits the GPU (level 0: {why}); segments thinner than that may not show; "
+        "the puzzle layer shows this level in 2D too; the data is unchanged"
+    )
 
 
 def _notify_reduction(text: str) -> None:
@@ -269,6 +315,7 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_gl_failed: str | None = None  # sticky: a GL failure is not retried
         self._pz_prepared: PreparedGeometry | None = None
         self._pz_factor = v.as_int(puzzle_factor, "puzzle_factor", low=1)  # level 0 reduction
+        self._pz_source_level = 0  # the level of the user's multiscale layer this layer shows
         self._pz_reduced: str | None = None  # the notice shown for the current reduction
         self._pz_rebuilding = False  # a background rebuild runs
         self._pz_rebuild_again = False  # the data changed while it ran
@@ -1032,8 +1079,11 @@ class PuzzleVolume:
             self.remove()  # the user deleted the puzzle layer: show the original again
 
     def _on_source_data(self, event: Any = None) -> None:
-        if self.source_layer.data is not self._layer.data:
-            self._layer.data = self.source_layer.data
+        src = self.source_layer
+        level = getattr(self._layer, "_pz_source_level", 0)
+        new = _level_data(src, min(level, len(src.data) - 1) if src.multiscale else 0)
+        if new is not self._layer.data:
+            self._layer.data = new
 
     def _on_source_paint(self, event: Any = None) -> None:
         if self._removed or not isinstance(self._layer, PuzzleLabels):
@@ -1242,9 +1292,10 @@ def add_puzzle_volume(
     probe = _probe(labels_layer, viewer)
     dense = None
     reduction: tuple[int, str | None] = (1, None)
+    source_level = 0
     if probe is None:
-        reduction = _reduction(tuple(int(s) for s in np.shape(labels_layer.data)), viewer)
-        dense = _dense_level0(labels_layer.data, reduction[0])
+        source_level, reduction, _ = _view_level(labels_layer, viewer)
+        dense = _dense_level0(_level_data(labels_layer, source_level), reduction[0])
     return _attach(
         viewer,
         labels_layer,
@@ -1258,6 +1309,7 @@ def add_puzzle_volume(
         shading=shading,
         outline=outline,
         reduction=reduction,
+        source_level=source_level,
     )
 
 
@@ -1273,12 +1325,10 @@ def _probe(labels_layer: Labels, viewer: Any = None) -> str | None:
         _private.register_layer_controls(PuzzleLabels, puzzle_labels_controls())
     except (_private.PrivateAPIError, ImportError, AttributeError, TypeError) as exc:
         logger.warning("puzzle layer controls not available (%s): napari's Labels controls are shown", exc)
-    if labels_layer.multiscale:
-        return "multiscale data"
     if labels_layer.ndim != 3:
         return f"the layer is {labels_layer.ndim}D (the custom visual draws 3D volumes)"
     try:
-        _reduction(tuple(int(s) for s in np.shape(labels_layer.data)), viewer)
+        _view_level(labels_layer, viewer)
     except ValueError as exc:
         return str(exc)
     return None
@@ -1301,10 +1351,11 @@ def _attach(
     prepared: PreparedGeometry | None = None,
     reduction: tuple[int, str | None] = (1, None),
     colored: _Colored | None = None,
+    source_level: int = 0,
 ) -> PuzzleVolume:
     """Insert the puzzle layer (or make the fallback handle) from a dense index built before
-    (of level 0 reduced ``reduction[0]`` times, for the reason ``reduction[1]``; ``colored``:
-    the colour table a worker made with ``prepared``)."""
+    (of the user's ``source_level`` array, reduced ``reduction[0]`` times for the reason
+    ``reduction[1]``; ``colored``: the colour table a worker made with ``prepared``)."""
     layers = viewer.layers
     if probe is None and dense is not None and dense.n > MAX_DENSE_ID:
         probe = f"{dense.n} segments (the custom visual holds at most {MAX_DENSE_ID})"
@@ -1324,8 +1375,13 @@ def _attach(
         _VIEWS[labels_layer] = handle
         return handle
 
+    placement = _copy_layer_kwargs(labels_layer)
+    if labels_layer.multiscale:  # one of its levels, placed as napari places it (voxel k at k * ds)
+        placement["scale"] = np.asarray(labels_layer.scale) * np.asarray(labels_layer.downsample_factors[source_level])
+        if source_level > 0:
+            _notify_reduction(_level_notice(labels_layer, source_level, _view_level(labels_layer, viewer)[2]))
     puzzle = PuzzleLabels(
-        labels_layer.data,
+        _level_data(labels_layer, source_level),
         puzzle_mode=mode,
         puzzle_level=level,
         puzzle_opacity_unit=opacity_unit,
@@ -1335,8 +1391,9 @@ def _attach(
         puzzle_pyramid=pyramid if pyramid is not None and pyramid.dense is dense else dense,
         puzzle_prepared=prepared,
         puzzle_factor=reduction[0],
-        **_copy_layer_kwargs(labels_layer),
+        **placement,
     )
+    puzzle._pz_source_level = source_level
     puzzle._pz_set_reduction(*reduction)
     puzzle._pz_colored = colored  # the table (and block data) a worker made for these colours
     handle = PuzzleVolume(viewer, labels_layer, puzzle, ids=ids, rgba=rgba, mode=mode, level=level)
@@ -1367,6 +1424,7 @@ class PendingPuzzleVolume:
         self._failed = failed
         self._cancel = threading.Event()
         self._reduction: tuple[int, str | None] = (1, None)  # set in the main thread before the worker
+        self._level = 0  # the user's array the view draws (a level of a multiscale layer)
         self.handle: PuzzleVolume | None = None
         self.error: BaseException | None = None
         self.worker: Any = None
@@ -1417,7 +1475,11 @@ class PendingPuzzleVolume:
 
         return (
             yield from _prepare_steps(
-                self._data, self._kwargs["build_pyramid"], self._cancel, self._reduction, colors=parsed
+                _level_data(self._layer, self._level) if self._layer.multiscale else self._data,
+                self._kwargs["build_pyramid"],
+                self._cancel,
+                self._reduction,
+                colors=parsed,
             )
         )
 
@@ -1489,7 +1551,7 @@ def _prepare_steps(
     the view will get; their table and the node's block data are then made here too.
     """
     factor, reason = reduction
-    dense = _dense_level0(data, factor)
+    dense = _dense_level0(data, factor, cancel)
     yield "dense index", 1 / 3
     if dense.n > MAX_DENSE_ID or (cancel is not None and cancel.is_set()):
         return PreparedVolume(data, dense, None, None, factor, reason)  # the fallback needs no more
@@ -1563,8 +1625,12 @@ def add_prepared_puzzle_volume(
     mode, level, opacity_unit, shading, outline = _check_call(
         viewer, labels_layer, mode, level, opacity_unit, shading, outline
     )
-    if not isinstance(prepared, PreparedVolume) or prepared.data is not labels_layer.data:
-        raise ValueError("prepared is not prepare_puzzle_volume() of the layer's current data")
+    arrays = list(labels_layer.data) if labels_layer.multiscale else [labels_layer.data]
+    source_level = next(
+        (k for k, a in enumerate(arrays) if isinstance(prepared, PreparedVolume) and prepared.data is a), None
+    )
+    if source_level is None:
+        raise ValueError("prepared is not prepare_puzzle_volume() of the layer's current data (or one of its levels)")
     existing = _existing_view(viewer, labels_layer, colors, mode, level, opacity_unit, shading, outline)
     if existing is not None:
         return existing
@@ -1584,6 +1650,7 @@ def add_prepared_puzzle_volume(
         prepared=prepared.geometry,
         reduction=(prepared.factor, prepared.reason),
         colored=prepared.colors,
+        source_level=source_level,
     )
 
 
@@ -1657,7 +1724,7 @@ def add_puzzle_volume_async(
         if done is not None:
             done(pending.handle)
         return pending
-    pending._reduction = _reduction(tuple(int(s) for s in np.shape(labels_layer.data)), viewer)  # main thread
+    pending._level, pending._reduction, _ = _view_level(labels_layer, viewer)  # main thread: asks GL
     _PENDING[labels_layer] = pending
     try:
         from napari.qt.threading import create_worker
