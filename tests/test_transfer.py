@@ -167,6 +167,44 @@ def test_auto_extremes_and_invalid():
         tf.evaluate(np.array([0.5]), np.array([2]))
 
 
+def _auto_rgba_numpy(tf, sigma, peak):
+    """The NumPy expression of the paper's formula: the reference of the numba kernel."""
+    valid = (peak >= 0) & np.isfinite(sigma)
+    s = np.clip(np.where(valid, sigma, 0.0), 0.0, 1.0)
+    p = np.where(valid, peak, 0)
+    rgba = np.zeros((sigma.size, 4), np.float32)
+    rgba[:, :3] = s[:, None] * tf.peak_colors[p] + (1.0 - s[:, None]) * tf.valley_color
+    rgba[:, 3] = tf.peak_opacity[p] * np.interp(s, tf.sigma_opacity.points[:, 0], tf.sigma_opacity.points[:, 1])
+    rgba[~valid] = 0.0
+    return rgba
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
+def test_auto_evaluate_equals_the_numpy_expression_bit_for_bit(parallel, monkeypatch):
+    from napari_volume_puzzle import _numba
+
+    if parallel:
+        monkeypatch.setattr(_numba, "PARALLEL_MIN_WORK", 0)
+    rng = np.random.default_rng(5)
+    m, n = 4, 20_000
+    pts = [(0.0, 0.1), (0.25, 0.9), (0.5, 0.3), (1.0, 1.0)]
+    tf = AutoTransferFunction(rng.uniform(0, 1, (m, 3)), rng.uniform(0, 1, m), (0.2, 0.4, 0.6), pts)
+    sigma = rng.uniform(-0.2, 1.2, n)  # outside [0, 1] too: clipped
+    sigma[:8] = [0.0, 0.25, 0.5, 1.0, np.nan, np.inf, -np.inf, 0.5]  # on the points, not finite
+    peak = rng.integers(-1, m, n)
+    peak[:8] = [0, 1, 2, 3, 0, 1, 2, -1]
+    got = tf.evaluate(sigma, peak)
+    want = _auto_rgba_numpy(tf, sigma, peak)
+    assert got.dtype == np.float32 and got.shape == (n, 4)
+    np.testing.assert_array_equal(got, want)
+    assert np.all(got[4:8] == 0) and got[3, 3] == np.float32(tf.peak_opacity[3] * 1.0)
+    assert tf.evaluate(np.zeros(0), np.zeros(0, int)).shape == (0, 4)
+    one = AutoTransferFunction(rng.uniform(0, 1, (1, 3)), [0.7], (0, 0, 0), [(0.3, 0.5)])  # one point: constant
+    np.testing.assert_array_equal(
+        one.evaluate(sigma, np.where(peak > 0, 0, peak)), _auto_rgba_numpy(one, sigma, np.where(peak > 0, 0, peak))
+    )
+
+
 def test_with_peak_changes_only_that_peak():
     tf = AutoTransferFunction.default(4)
     tf2 = tf.with_peak(2, color="#00ff00", opacity=0.25)

@@ -670,15 +670,23 @@ class AutoTransferFunction(_JsonMixin):
             raise ValueError(f"sigma and peak must be 1D of equal length, got {sigma.shape} and {peak.shape}")
         if peak.size and peak.max(initial=-1) >= self.n_peaks:
             raise ValueError(f"peak index {int(peak.max())} out of range for {self.n_peaks} peaks")
-        valid = (peak >= 0) & np.isfinite(sigma)
-        s = np.clip(np.where(valid, sigma, 0.0), 0.0, 1.0)
-        p = np.where(valid, peak, 0)
         rgba = np.zeros((sigma.size, 4), np.float32)
         if self.n_peaks == 0:
             return rgba
-        rgba[:, :3] = s[:, None] * self.peak_colors[p] + (1.0 - s[:, None]) * self.valley_color
-        rgba[:, 3] = self.peak_opacity[p] * self.sigma_opacity(s)
-        rgba[~valid] = 0.0
+        from ._transfer_kernels import auto_rgba  # numba: one pass, 1e6 segments in a few ms
+
+        points = self.sigma_opacity.points
+        auto_rgba(
+            sigma.size,
+            np.ascontiguousarray(sigma),
+            np.ascontiguousarray(peak),
+            np.ascontiguousarray(self.peak_colors, dtype=np.float64),
+            np.ascontiguousarray(self.peak_opacity, dtype=np.float64),
+            np.ascontiguousarray(self.valley_color, dtype=np.float64),
+            np.ascontiguousarray(points[:, 0]),
+            np.ascontiguousarray(points[:, 1]),
+            rgba,
+        )
         return rgba
 
     def to_dict(self) -> dict[str, Any]:
