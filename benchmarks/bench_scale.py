@@ -135,60 +135,60 @@ def volume_path(size: int) -> Path:
     return path / "labels"
 
 
-class _OwnPeak:
-    """Samples this process's resident memory every ``every`` seconds while in the block."""
+class _Sampler:
+    """Calls ``self.sample()`` every ``every`` seconds in a thread while in the block, and once at the end."""
+
+    def __init__(self, every: float) -> None:
+        self.every = every
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def sample(self) -> None:
+        raise NotImplementedError
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.sample()
+            self._stop.wait(self.every)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.sample()
+
+
+def _rss_mib() -> float:
+    import psutil
+
+    return psutil.Process().memory_info().rss / 2**20
+
+
+class _OwnPeak(_Sampler):
+    """This process's resident memory: ``before`` the block and its ``peak`` (MiB), every 0.05 s."""
 
     def __init__(self, every: float = 0.05) -> None:
-        import psutil
+        super().__init__(every)
+        self.before = self.peak = _rss_mib()
 
-        self._proc, self.every = psutil.Process(), every
-        self.before = self.peak = self._proc.memory_info().rss / 2**20
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.peak = max(self.peak, self._proc.memory_info().rss / 2**20)
-            self._stop.wait(self.every)
-
-    def __enter__(self) -> _OwnPeak:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
-        self.peak = max(self.peak, self._proc.memory_info().rss / 2**20)
+    def sample(self) -> None:
+        self.peak = max(self.peak, _rss_mib())
 
 
-class _WorkerPeaks:
-    """Samples each worker process's resident memory every ``every`` seconds; keeps the peaks."""
+class _WorkerPeaks(_Sampler):
+    """Each worker process's peak resident memory (MiB, by worker address), every 0.2 s."""
 
     def __init__(self, client, every: float = 0.2) -> None:
-        self.client, self.every = client, every
+        super().__init__(every)
+        self.client = client
         self.peaks: dict[str, float] = {}
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
 
-    @staticmethod
-    def _rss() -> float:
-        import psutil
-
-        return psutil.Process().memory_info().rss / 2**20
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            for w, rss in self.client.run(self._rss).items():
-                self.peaks[w] = max(self.peaks.get(w, 0.0), rss)
-            self._stop.wait(self.every)
-
-    def __enter__(self) -> _WorkerPeaks:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
+    def sample(self) -> None:
+        for w, rss in self.client.run(_rss_mib).items():
+            self.peaks[w] = max(self.peaks.get(w, 0.0), rss)
 
 
 def run_mode(mode: str, path: str, out: str) -> None:
@@ -231,7 +231,7 @@ def run_mode(mode: str, path: str, out: str) -> None:
                 df = measure_segments(da.from_zarr(path))
                 fig["measure_s"] = time.perf_counter() - t0
             fig["worker_peak_rss_mib"] = sorted(peaks.peaks.values())
-            fig["worker_before_rss_mib"] = sorted(client.run(_WorkerPeaks._rss).values())
+            fig["worker_before_rss_mib"] = sorted(client.run(_rss_mib).values())
     fig["before_rss_mib"], fig["peak_rss_mib"] = own.before, own.peak
     fig["segments"] = float(len(df))
     df.to_pickle(out + ".pkl")
