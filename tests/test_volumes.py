@@ -6,6 +6,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from _volume_files import write_all_formats, write_ome_zarr, zarr_array
 from napari_volume_puzzle.data.chunked import block_bounds, measure_chunked
@@ -181,6 +183,31 @@ def test_chunked_measurement_equals_the_whole_volume(gala, chunks):
     np.testing.assert_allclose(blocks[list(INTENSITY_COLUMNS)], whole[list(INTENSITY_COLUMNS)], rtol=1e-12)
     n_blocks = len(block_bounds(da.from_array(labels, chunks=chunks).chunks))
     assert calls[-1] == (n_blocks, n_blocks) and len(calls) == n_blocks
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    shape=st.tuples(st.integers(1, 9), st.integers(1, 9), st.integers(1, 9)),
+    cuts=st.tuples(st.integers(1, 4), st.integers(1, 4), st.integers(1, 4)),
+    n_labels=st.integers(1, 3),
+    dtype=st.sampled_from(["uint8", "int32", "uint64"]),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_face_corrections_give_the_whole_volume_s_crossings(shape, cuts, n_labels, dtype, seed):
+    """Few labels in tiny random blocks: segments meet across faces, edges and corners of the
+    blocks in every direction, and each such pair must be taken back exactly once."""
+    import dask.array as da
+
+    rng = np.random.default_rng(seed)
+    vol = rng.integers(0, n_labels + 1, shape).astype(dtype)
+    if dtype == "uint64":
+        vol = np.where(vol > 0, vol.astype(np.uint64) << np.uint64(62), np.uint64(0))
+    chunks = tuple(
+        tuple(np.diff(np.unique(np.r_[0, rng.integers(1, max(n, 2), c), n])).tolist()) for n, c in zip(shape, cuts)
+    )
+    got = measure_chunked(da.from_array(vol, chunks=chunks), chunks=chunks, spacing=(1.5, 1.0, 0.7))
+    want = measure_segments(vol, spacing=(1.5, 1.0, 0.7))
+    assert got.equals(want)
 
 
 class _Reads:

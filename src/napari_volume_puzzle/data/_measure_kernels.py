@@ -239,3 +239,58 @@ def accumulate(
                         cross[k, dir27[base - 1]] += c - end_b + out_a
                         cross[k, dir27[base]] += c
                         cross[k, dir27[base + 1]] += c - end_a + out_b
+
+
+@njit(cache=True, nogil=True)
+def face_pair_runs(slab, axis, o1, o2, p_lo, p_hi, bid, restrict, out_label, out_count):
+    """Neighbour pairs across one block face, for one offset, whose two voxels hold the same segment.
+
+    ``slab`` holds two planes along ``axis`` (index 0: the last plane of the lower block,
+    1: the first of the upper one) and, along the two other axes ``a1 < a2``, the face plus
+    a one-voxel rim where the volume continues. For every ``p`` in plane 0 with its other
+    coordinates in ``[p_lo, p_hi)`` (slab indices, per axis), the pair ``(p, p + o)`` with
+    ``o[axis] = +1, o[a1] = o1, o[a2] = o2`` is counted when both voxels hold the same
+    non-zero label, unless it also crosses a block border of an axis ``k`` with
+    ``restrict[k]`` (``bid[k, i]``: the block index of slab index ``i`` along ``k``; such
+    pairs belong to the faces of that axis). Counted as runs along ``a2``: ``out_label[r]``
+    and ``out_count[r]`` (at most ``(p_hi - p_lo)[a1] * (p_hi - p_lo)[a2]`` of them).
+    Returns the number of runs.
+    """
+    shape = slab.shape
+    a1 = 1 if axis == 0 else 0
+    a2 = 1 if axis == 2 else 2
+    n = 0
+    idx = np.zeros(3, np.int64)
+    jdx = np.zeros(3, np.int64)
+    idx[axis] = 0
+    jdx[axis] = 1
+    for i1 in range(p_lo[a1], p_hi[a1]):
+        j1 = i1 + o1
+        if j1 < 0 or j1 >= shape[a1] or (restrict[a1] and bid[a1, i1] != bid[a1, j1]):
+            continue
+        idx[a1] = i1
+        jdx[a1] = j1
+        run_label = slab[0, 0, 0]
+        run = 0
+        for i2 in range(p_lo[a2], p_hi[a2]):
+            j2 = i2 + o2
+            same = False
+            lab = run_label
+            if 0 <= j2 < shape[a2] and not (restrict[a2] and bid[a2, i2] != bid[a2, j2]):
+                idx[a2] = i2
+                jdx[a2] = j2
+                lab = slab[idx[0], idx[1], idx[2]]
+                same = lab != 0 and slab[jdx[0], jdx[1], jdx[2]] == lab
+            if run > 0 and (not same or lab != run_label):
+                out_label[n] = run_label
+                out_count[n] = run
+                n += 1
+                run = 0
+            if same:
+                run_label = lab
+                run += 1
+        if run > 0:
+            out_label[n] = run_label
+            out_count[n] = run
+            n += 1
+    return n

@@ -1,16 +1,22 @@
 """Per-segment attributes of a volume that does not fit in memory: block by block on dask.
 
-:func:`measure_chunked` measures each block of a (dask) label volume with its one-voxel
-halo (:meth:`.measure.SegmentMoments.from_chunk`) as one dask task and merges the blocks'
-moments pairwise in a fixed order (:meth:`.measure.SegmentMoments.merge`). The integer
-sums are exact, so the table equals :func:`.measure.measure_segments` of the whole volume
-(geometry columns bit for bit; intensity statistics up to float rounding, as the sums are
-added in another order). Memory: a few blocks at a time per worker, plus the per-segment
-sums.
+:func:`measure_chunked` measures each block of a (dask) label volume on its own, as if the
+volume ended at the block's faces (:meth:`.measure.SegmentMoments.from_chunk` without a
+halo), and corrects the boundary crossings across the faces between blocks from thin
+slabs: for each face, the two planes that meet there (plus a one-voxel rim), in which
+every neighbour pair whose two voxels hold the same segment was counted as surface from
+both sides (``data._measure_kernels.face_pair_runs``; a pair that crosses faces of
+several axes is counted at the first of them). Each block's task reads only its own
+chunk, and the slabs are cut from the chunks as they are read, so a chunk is freed as
+soon as it is measured: memory is the chunks in flight plus two planes per face. The
+blocks' moments and the faces' corrections are merged pairwise in a fixed order
+(:meth:`.measure.SegmentMoments.merge`). The integer sums are exact, so the table equals
+:func:`.measure.measure_segments` of the whole volume (geometry columns bit for bit;
+intensity statistics up to float rounding, as the sums are added in another order).
 
 The tasks run on dask's current scheduler: the threaded one by default, or a
-``dask.distributed`` cluster when a ``Client`` is active (the blocks' moments are small
-and pickle; only the merge tree travels).
+``dask.distributed`` cluster when a ``Client`` is active (the blocks' moments and the
+faces' corrections are small and pickle; only they and the slabs travel).
 
 Examples
 --------
@@ -29,13 +35,14 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from .. import _validate as v
-from .measure import SegmentMoments, _empty_frame
+from .measure import _DIR27, N_DIRECTIONS, SegmentMoments, _empty_frame
 
 __all__ = ["MIN_BLOCK_VOXELS", "block_bounds", "halo_blocks", "measure_chunked"]
 
@@ -81,6 +88,106 @@ def halo_blocks(lab: Any) -> list:
     import dask.array as da
 
     return list(da.overlap.overlap(lab, depth=1, boundary="none").to_delayed().ravel())
+
+
+@dataclass(frozen=True)
+class _FaceCorrection:
+    """Crossings to add per segment (``delta``, negative) for neighbour pairs across block faces."""
+
+    ids: np.ndarray  # sorted labels, the volume's dtype
+    delta: np.ndarray  # (m, 13) int64
+
+    def merge(self, other: _FaceCorrection) -> _FaceCorrection:
+        if not other.ids.size:
+            return self
+        if not self.ids.size:
+            return other
+        ids, inv = np.unique(np.concatenate([self.ids, other.ids]), return_inverse=True)
+        delta = np.zeros((ids.shape[0], N_DIRECTIONS), np.int64)
+        np.add.at(delta, inv, np.concatenate([self.delta, other.delta]))
+        return _FaceCorrection(ids, delta)
+
+    def apply(self, moments: SegmentMoments) -> SegmentMoments:
+        if not self.ids.size:
+            return moments
+        rows = np.searchsorted(moments.ids, self.ids)
+        if rows.max(initial=0) >= moments.ids.shape[0] or not np.array_equal(moments.ids[rows], self.ids):
+            raise AssertionError("a face correction names a segment that no block holds")
+        cross = moments.crossings.copy()
+        cross[rows] += self.delta
+        return replace(moments, crossings=cross)
+
+
+def _face_correction(slab: np.ndarray, axis: int, p_lo, p_hi, bid, restrict) -> _FaceCorrection:
+    """The crossings that the blocks on both sides of one face counted as surface, to take back."""
+    from . import _measure_kernels as K
+
+    slab = v.as_label_volume(slab, "labels")
+    others = [k for k in range(3) if k != axis]
+    n_p = int(np.prod([max(int(p_hi[k]) - int(p_lo[k]), 0) for k in others]))
+    labels, dirs, counts = [], [], []
+    out_label = np.empty(n_p, slab.dtype)
+    out_count = np.empty(n_p, np.int64)
+    for o1, o2 in itertools.product((-1, 0, 1), repeat=2):
+        n = K.face_pair_runs(slab, axis, o1, o2, p_lo, p_hi, bid, restrict, out_label, out_count)
+        off = [0, 0, 0]
+        off[axis], off[others[0]], off[others[1]] = 1, o1, o2
+        labels.append(out_label[:n].copy())
+        counts.append(out_count[:n].copy())
+        dirs.append(np.full(n, _DIR27[(off[0] + 1) * 9 + (off[1] + 1) * 3 + (off[2] + 1)], np.int64))
+    lab = np.concatenate(labels)
+    if not lab.size:
+        return _FaceCorrection(np.zeros(0, slab.dtype), np.zeros((0, N_DIRECTIONS), np.int64))
+    ids, inv = np.unique(lab, return_inverse=True)
+    delta = np.zeros((ids.shape[0], N_DIRECTIONS), np.int64)
+    # each pair was counted once from each of its voxels, both as the same direction
+    np.add.at(delta, (inv, np.concatenate(dirs)), -2 * np.concatenate(counts))
+    return _FaceCorrection(ids, delta)
+
+
+def _face_tasks(lab: Any) -> list:
+    """One delayed :func:`_face_correction` per (block face, block of the face's plane)."""
+    import dask
+
+    shape = tuple(int(n) for n in lab.shape)
+    edges = [np.concatenate([[0], np.cumsum(c)]).astype(np.int64) for c in lab.chunks]
+    tasks = []
+    for axis in range(3):
+        others = [k for k in range(3) if k != axis]
+        restrict = np.array([k < axis for k in range(3)])
+        for b in edges[axis][1:-1].tolist():
+            for r1, r2 in itertools.product(*(itertools.pairwise(edges[k].tolist()) for k in others)):
+                sl: list[slice] = [slice(b - 1, b + 1)] * 3
+                p_lo = np.zeros(3, np.int64)
+                p_hi = np.ones(3, np.int64)
+                spans = {}
+                for k, (lo, hi) in zip(others, (r1, r2)):
+                    s0, s1 = max(lo - 1, 0), min(hi + 1, shape[k])
+                    sl[k] = slice(s0, s1)
+                    p_lo[k], p_hi[k] = lo - s0, hi - s0
+                    spans[k] = (s0, s1)
+                width = max(s1 - s0 for s0, s1 in spans.values())
+                bid = np.zeros((3, width), np.int64)
+                for k, (s0, s1) in spans.items():
+                    bid[k, : s1 - s0] = np.searchsorted(edges[k], np.arange(s0, s1), side="right") - 1
+                tasks.append(dask.delayed(_face_correction, pure=True)(lab[tuple(sl)], axis, p_lo, p_hi, bid, restrict))
+    return tasks
+
+
+def _tree(tasks: list, merge: Callable) -> Any:
+    """Pairwise merges in a fixed order: the result does not depend on the scheduler."""
+    import dask
+
+    while len(tasks) > 1:
+        tasks = [
+            dask.delayed(merge, pure=True)(tasks[i], tasks[i + 1]) if i + 1 < len(tasks) else tasks[i]
+            for i in range(0, len(tasks), 2)
+        ]
+    return tasks[0]
+
+
+def _merge_faces(a: _FaceCorrection, b: _FaceCorrection) -> _FaceCorrection:
+    return a.merge(b)
 
 
 def measure_chunked(
@@ -153,24 +260,22 @@ def measure_chunked(
     if lab.size == 0:
         return _empty_frame(np.dtype(lab.dtype) if kind != "b" else np.dtype(np.uint8), img is not None)
 
-    lab_blocks = halo_blocks(lab)
-    img_blocks = halo_blocks(img) if img is not None else [None] * len(lab_blocks)
+    lab_blocks = list(lab.to_delayed().ravel())  # each block alone: no halo, no chunk held for a neighbour
+    img_blocks = list(img.to_delayed().ravel()) if img is not None else [None] * len(lab_blocks)
     tasks = []
     for bounds, lab_block, img_block in zip(block_bounds(lab.chunks), lab_blocks, img_blocks):
-        lo = tuple(max(a - 1, 0) for a, _ in bounds)
-        core = tuple(slice(a - l, b - l) for (a, b), l in zip(bounds, lo))
-        tasks.append(dask.delayed(_block_moments, pure=True)(lab_block, img_block, lo, core, spacing))
+        lo = tuple(a for a, _ in bounds)
+        tasks.append(dask.delayed(_block_moments, pure=True)(lab_block, img_block, lo, None, spacing))
     n_blocks = len(tasks)
-    while len(tasks) > 1:  # pairwise, in a fixed order: the result does not depend on the scheduler
-        tasks = [
-            dask.delayed(_merge, pure=True)(tasks[i], tasks[i + 1]) if i + 1 < len(tasks) else tasks[i]
-            for i in range(0, len(tasks), 2)
-        ]
+    faces = _face_tasks(lab)
+    graph = (_tree(tasks, _merge), _tree(faces, _merge_faces) if faces else None)
     if progress is None:
-        (moments,) = dask.compute(tasks[0])
+        moments, correction = dask.compute(*graph)
     else:
         with _BlockProgress(progress, n_blocks):
-            (moments,) = dask.compute(tasks[0])
+            moments, correction = dask.compute(*graph)
+    if correction is not None:
+        moments = correction.apply(moments)
     return moments.to_dataframe()
 
 
