@@ -145,32 +145,82 @@ def _face_correction(slab: np.ndarray, axis: int, p_lo, p_hi, bid, restrict) -> 
     return _FaceCorrection(ids, delta)
 
 
-def _face_tasks(lab: Any) -> list:
-    """One delayed :func:`_face_correction` per (block face, block of the face's plane)."""
+def _chunk_planes(block: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The first and last plane of a block along each axis (copies: the block can be freed)."""
+    return tuple(np.ascontiguousarray(np.take(block, i, axis=a)) for a in range(3) for i in (0, -1))
+
+
+def _face_slab(axis: int, spans: dict, dtype: Any, pieces: list) -> np.ndarray:
+    """The two planes meeting at a block face, over ``spans`` (global ``[s0, s1)`` per other
+    axis), from the blocks' planes: ``pieces`` of ``(side, (lo1, lo2), planes, which)``, the
+    ``which``-th of a block's :func:`_chunk_planes`, whose block starts at ``lo1, lo2`` along
+    the other two axes; ``side`` 0 is the lower block, 1 the upper."""
+    a1, a2 = [k for k in range(3) if k != axis]
+    (u0, u1), (w0, w1) = spans[a1], spans[a2]
+    slab_shape = [0, 0, 0]
+    slab_shape[axis], slab_shape[a1], slab_shape[a2] = 2, u1 - u0, w1 - w0
+    slab = np.empty(tuple(slab_shape), dtype)
+    for side, (lo1, lo2), planes, which in pieces:
+        plane = planes[which]
+        g1a, g1b = max(lo1, u0), min(lo1 + plane.shape[0], u1)
+        g2a, g2b = max(lo2, w0), min(lo2 + plane.shape[1], w1)
+        dst: list[Any] = [slice(None)] * 3
+        dst[axis], dst[a1], dst[a2] = side, slice(g1a - u0, g1b - u0), slice(g2a - w0, g2b - w0)
+        slab[tuple(dst)] = plane[g1a - lo1 : g1b - lo1, g2a - lo2 : g2b - lo2]
+    return slab
+
+
+def _face_correction_of(axis, spans, dtype, pieces, p_lo, p_hi, bid, restrict) -> _FaceCorrection:
+    return _face_correction(_face_slab(axis, spans, dtype, pieces), axis, p_lo, p_hi, bid, restrict)
+
+
+def _face_tasks(lab: Any, blocks: list) -> list:
+    """One delayed :func:`_face_correction` per (block face, block of the face's plane).
+
+    The slabs are put together from each block's outer planes (:func:`_chunk_planes`, one
+    small task per block on the block's own data), not sliced from the dask array, which
+    would read the store's chunks again for every slab.
+    """
     import dask
 
     shape = tuple(int(n) for n in lab.shape)
+    nb = tuple(len(c) for c in lab.chunks)
     edges = [np.concatenate([[0], np.cumsum(c)]).astype(np.int64) for c in lab.chunks]
+    grid = np.arange(len(blocks)).reshape(nb)
+    planes = [dask.delayed(_chunk_planes, pure=True)(b) for b in blocks]
     tasks = []
     for axis in range(3):
-        others = [k for k in range(3) if k != axis]
+        a1, a2 = [k for k in range(3) if k != axis]
         restrict = np.array([k < axis for k in range(3)])
-        for b in edges[axis][1:-1].tolist():
-            for r1, r2 in itertools.product(*(itertools.pairwise(edges[k].tolist()) for k in others)):
-                sl: list[slice] = [slice(b - 1, b + 1)] * 3
+        for ia in range(1, nb[axis]):
+            for i1, i2 in itertools.product(range(nb[a1]), range(nb[a2])):
                 p_lo = np.zeros(3, np.int64)
                 p_hi = np.ones(3, np.int64)
                 spans = {}
-                for k, (lo, hi) in zip(others, (r1, r2)):
+                for k, i in ((a1, i1), (a2, i2)):
+                    lo, hi = int(edges[k][i]), int(edges[k][i + 1])
                     s0, s1 = max(lo - 1, 0), min(hi + 1, shape[k])
-                    sl[k] = slice(s0, s1)
-                    p_lo[k], p_hi[k] = lo - s0, hi - s0
                     spans[k] = (s0, s1)
+                    p_lo[k], p_hi[k] = lo - s0, hi - s0
                 width = max(s1 - s0 for s0, s1 in spans.values())
                 bid = np.zeros((3, width), np.int64)
                 for k, (s0, s1) in spans.items():
                     bid[k, : s1 - s0] = np.searchsorted(edges[k], np.arange(s0, s1), side="right") - 1
-                tasks.append(dask.delayed(_face_correction, pure=True)(lab[tuple(sl)], axis, p_lo, p_hi, bid, restrict))
+                pieces = []
+                for side, ja in ((0, ia - 1), (1, ia)):
+                    which = 2 * axis + (1 if side == 0 else 0)  # the lower block's last plane, the upper's first
+                    for j1, j2 in itertools.product((i1 - 1, i1, i1 + 1), (i2 - 1, i2, i2 + 1)):
+                        if not (0 <= j1 < nb[a1] and 0 <= j2 < nb[a2]):
+                            continue
+                        index = [0, 0, 0]
+                        index[axis], index[a1], index[a2] = ja, j1, j2
+                        block = int(grid[tuple(index)])
+                        pieces.append((side, (int(edges[a1][j1]), int(edges[a2][j2])), planes[block], which))
+                tasks.append(
+                    dask.delayed(_face_correction_of, pure=True)(
+                        axis, spans, lab.dtype, pieces, p_lo, p_hi, bid, restrict
+                    )
+                )
     return tasks
 
 
@@ -260,14 +310,14 @@ def measure_chunked(
     if lab.size == 0:
         return _empty_frame(np.dtype(lab.dtype) if kind != "b" else np.dtype(np.uint8), img is not None)
 
-    lab_blocks = list(lab.to_delayed().ravel())  # each block alone: no halo, no chunk held for a neighbour
+    lab_blocks = list(lab.to_delayed().ravel())  # each block alone: no halo
     img_blocks = list(img.to_delayed().ravel()) if img is not None else [None] * len(lab_blocks)
     tasks = []
     for bounds, lab_block, img_block in zip(block_bounds(lab.chunks), lab_blocks, img_blocks):
         lo = tuple(a for a, _ in bounds)
         tasks.append(dask.delayed(_block_moments, pure=True)(lab_block, img_block, lo, None, spacing))
     n_blocks = len(tasks)
-    faces = _face_tasks(lab)
+    faces = _face_tasks(lab, lab_blocks)
     graph = (_tree(tasks, _merge), _tree(faces, _merge_faces) if faces else None)
     if progress is None:
         moments, correction = dask.compute(*graph)
