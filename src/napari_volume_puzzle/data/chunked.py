@@ -123,6 +123,9 @@ def _face_correction(slab: np.ndarray, axis: int, p_lo, p_hi, bid, restrict) -> 
     from . import _measure_kernels as K
 
     slab = v.as_label_volume(slab, "labels")
+    dtype = slab.dtype
+    # two compiled kernels, not one per integer type: a slab is two planes, widening is cheap
+    slab = slab.astype(np.int64 if dtype.kind == "i" else np.uint64, copy=False)
     others = [k for k in range(3) if k != axis]
     n_p = int(np.prod([max(int(p_hi[k]) - int(p_lo[k]), 0) for k in others]))
     labels, dirs, counts = [], [], []
@@ -137,8 +140,9 @@ def _face_correction(slab: np.ndarray, axis: int, p_lo, p_hi, bid, restrict) -> 
         dirs.append(np.full(n, _DIR27[(off[0] + 1) * 9 + (off[1] + 1) * 3 + (off[2] + 1)], np.int64))
     lab = np.concatenate(labels)
     if not lab.size:
-        return _FaceCorrection(np.zeros(0, slab.dtype), np.zeros((0, N_DIRECTIONS), np.int64))
+        return _FaceCorrection(np.zeros(0, dtype), np.zeros((0, N_DIRECTIONS), np.int64))
     ids, inv = np.unique(lab, return_inverse=True)
+    ids = ids.astype(dtype)  # values of the volume: exact
     delta = np.zeros((ids.shape[0], N_DIRECTIONS), np.int64)
     # each pair was counted once from each of its voxels, both as the same direction
     np.add.at(delta, (inv, np.concatenate(dirs)), -2 * np.concatenate(counts))
