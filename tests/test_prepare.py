@@ -203,6 +203,40 @@ def test_categorical_and_constant_columns_are_listed(rng):
     assert list(frame["name"]) == ["kind", "flat", "x1"] and list(frame["used"]) == [True, False, True]
 
 
+def test_threads_give_the_serial_decisions_and_matrix(rng, monkeypatch):
+    """Long columns are judged on threads: the same decisions, skews and matrix bit for
+    bit as one column after the other, also with missing values and skipped rows."""
+    import napari_volume_puzzle.data.prepare as P
+
+    n = 3000
+    size = rng.lognormal(5.0, 2.0, n)
+    size[::97] = np.nan  # a column with missing values: transformed from its finite part
+    cols = {
+        "size": size,
+        "volume": 8.0 * rng.lognormal(5.0, 2.0, n),
+        "count": rng.poisson(0.5, n).astype(float),  # zeros: a started log
+        "signed": rng.lognormal(0.0, 1.5, n) - 1.0,  # negatives: asinh
+        "spiky": np.where(np.arange(n) < 40, np.resize([-1e3, 1e3], n), rng.normal(size=n)),  # robust scaling
+        "shape": rng.normal(size=n),
+        "twin": rng.normal(size=n),
+        "kind": rng.choice(["a", "b"], n),
+    }
+    cols["twin"] = cols["shape"] * 3.0 + 1e-4 * cols["twin"]
+    table = table_of(**cols)
+    runs = {}
+    for threaded in (False, True):
+        monkeypatch.setattr(P, "THREADED_ROWS", 0 if threaded else 10**12)
+        with pytest.warns(UserWarning, match="imputed"):
+            runs[threaded] = prepare_attributes(table, nan_policy="impute")
+    (fm0, prep0), (fm1, prep1) = runs[False], runs[True]
+    assert prep1 == prep0 and fm1.names == fm0.names
+    np.testing.assert_array_equal(fm1.X, fm0.X)
+    kinds = {d.name: (d.transform, d.scaling, d.used) for d in prep0.decisions}
+    assert kinds["size"][0] == "log" and kinds["count"][0] == "log" and kinds["signed"][0] == "asinh"
+    assert kinds["spiky"][:2] == ("none", "robust")
+    assert kinds["twin"][2] is False  # the near-duplicate rule saw the threaded columns
+
+
 # -------------------------------------------------------------------- properties
 
 

@@ -58,11 +58,12 @@ Measured on the 512^3 dense connectomics cutout (2,523 segments, the 17 attribut
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -101,6 +102,7 @@ TAIL_RATIO = 2.0
 #: |Pearson r| above which a column duplicates an earlier one.
 DUPLICATE_THRESHOLD = 0.98
 _IQR_TO_STD = 1.3489795003921634
+_T = TypeVar("_T")
 
 _POSITION_TOKENS = frozenset(
     [
@@ -268,15 +270,18 @@ def _skew(x: np.ndarray) -> float:
     """Sample skewness ``m3 / m2**1.5`` of finite ``x`` (0 for a constant column)."""
     if x.size < 3:
         return 0.0
-    top = float(np.max(np.abs(x)))
+    top = max(float(x.max()), -float(x.min()))
     if not 0 < top < np.inf:
         return 0.0
-    x = x / np.ldexp(1.0, int(np.frexp(top)[1]))  # skewness is scale-free: stay inside float64
+    e = int(np.frexp(top)[1])
+    if abs(e) > 60:  # skewness is scale-free: cubes of such values would leave float64
+        x = np.ldexp(x, -e)
     d = x - x.mean()
-    m2 = float(np.mean(d * d))
+    d2 = d * d
+    m2 = float(d2.mean())
     if not m2 > 0 or not np.isfinite(m2):
         return 0.0
-    return float(np.mean(d * d * d) / m2**1.5)
+    return float(np.dot(d2, d) / d.size / m2**1.5)
 
 
 def apply_transform(x: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
@@ -330,16 +335,38 @@ def apply_transform(x: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
     raise SegmentTableError(f"transform must be one of {TRANSFORMS[1:]}, got {kind!r}")
 
 
-def _auto_transform(fin: np.ndarray, g: float) -> tuple[str, str]:
-    """(kind, reason) of rule 2 for the finite values ``fin`` of a column of skewness ``g``."""
+def _auto_transform(fin: np.ndarray, g: float) -> tuple[str, str, tuple[np.ndarray, str] | None, float]:
+    """Rule 2 for the finite values ``fin`` of a column of skewness ``g``.
+
+    Returns ``(kind, reason, transformed, skew)``: :func:`apply_transform` of ``fin``
+    and its skewness when a transform was tried and kept (``None`` and ``g``
+    otherwise), so that the caller need not compute them again.
+    """
     if g <= SKEW_THRESHOLD:
         side = "left-skewed" if g < -SKEW_THRESHOLD else "not heavy-tailed"
-        return "none", f"skewness {g:.2f}: {side}, left as it is"
+        return "none", f"skewness {g:.2f}: {side}, left as it is", None, g
     kind = "log" if fin.min() >= 0 else "asinh"
-    after = _skew(apply_transform(fin, kind)[0])
+    tried = apply_transform(fin, kind)
+    after = _skew(tried[0])
     if abs(after) <= SKEW_THRESHOLD or abs(after) <= abs(g) / 2:
-        return kind, f"heavy right tail (skewness {g:.2f} -> {after:.2f} after {kind})"
-    return "none", f"skewness {g:.2f}, but {kind} would not lower it ({after:.2f}): left as it is"
+        return kind, f"heavy right tail (skewness {g:.2f} -> {after:.2f} after {kind})", tried, after
+    return "none", f"skewness {g:.2f}, but {kind} would not lower it ({after:.2f}): left as it is", None, g
+
+
+#: Rows from which the per-column statistics of :func:`prepare_attributes` run on threads
+#: (NumPy's reductions and partitions release the GIL; the result does not depend on it).
+THREADED_ROWS = 200_000
+
+
+def _map_columns(fn: Callable[[str], _T], columns: Sequence[str], n_rows: int) -> list[_T]:
+    """``[fn(c) for c in columns]``, on a thread per core for long columns (same order)."""
+    workers = min(len(columns), os.cpu_count() or 1)
+    if n_rows < THREADED_ROWS or workers < 2:
+        return [fn(c) for c in columns]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="prepare") as pool:
+        return list(pool.map(fn, columns))
 
 
 def _tail_ratio(x: np.ndarray) -> float:
@@ -371,15 +398,19 @@ def _abs_corr_matrix(columns: list[np.ndarray]) -> np.ndarray:
     r = np.zeros((p, p))
     complete = [j for j, x in enumerate(columns) if np.isfinite(x).all()]
     if complete:
-        Z = np.column_stack([columns[j] for j in complete])
-        top = np.max(np.abs(Z), axis=0)
-        top[~(top > 0)] = 1.0
-        Z = Z / np.ldexp(1.0, np.frexp(top)[1])  # r is scale-free: stay inside float64
-        Z = Z - Z.mean(axis=0)
-        norms = np.sqrt(np.einsum("ij,ij->j", Z, Z))
+        # one row per column, each scaled by a power of two near its largest |value| (r is
+        # scale-free: this keeps the products inside float64) and centred
+        Z = np.empty((len(complete), columns[complete[0]].size))
+        for row, j in zip(Z, complete):
+            x = columns[j]
+            top = max(float(x.max()), -float(x.min()))
+            scale = np.ldexp(1.0, -int(np.frexp(top)[1])) if top > 0 else 1.0
+            np.multiply(x, scale, out=row)
+            row -= row.mean()
+        gram = Z @ Z.T
+        norms = np.sqrt(np.diag(gram).copy())
         norms[norms == 0] = np.inf  # constant column: r = 0
-        c = np.abs(Z.T @ Z) / np.outer(norms, norms)
-        r[np.ix_(complete, complete)] = c
+        r[np.ix_(complete, complete)] = np.abs(gram) / np.outer(norms, norms)
     partial = [j for j in range(p) if j not in set(complete)]
     for j in partial:  # a loop over columns, not over segments
         for k in range(p):
@@ -528,26 +559,37 @@ def prepare_attributes(
             )
             continue
         candidates.append(c)
-        if c not in table.numeric_columns:
-            continue
+    numeric_candidates = [c for c in candidates if c in table.numeric_columns]
+
+    def decide(c: str) -> tuple[str, np.ndarray, AttributeDecision]:
         x = table.frame[c].to_numpy(dtype=np.float64, na_value=np.nan)
         xr = x if every_row else x[rows]
         fin_mask = np.isfinite(xr)
         fin = xr if fin_mask.all() else xr[fin_mask]
         g0 = _skew(fin)
         kind = per_transform.get(c, transform)
-        if kind == "auto":
-            kind, reason = _auto_transform(fin, g0) if fin.size >= 3 else ("none", "too few values to judge")
-        else:
+        tried = None
+        if kind != "auto":
             reason = f"transform {kind!r} asked for"
-        try:
-            tx, formula = apply_transform(x, kind)
-        except SegmentTableError as err:
-            raise SegmentTableError(f"column {c!r}: {err}") from None
+        elif fin.size >= 3:
+            kind, reason, tried, g1 = _auto_transform(fin, g0)
+        else:
+            kind, reason = "none", "too few values to judge"
+        if tried is not None and fin is x:  # every value finite, every row used: done already
+            tx, formula = tried
+        else:
+            try:
+                tx, formula = apply_transform(x, kind)
+            except SegmentTableError as err:
+                raise SegmentTableError(f"column {c!r}: {err}") from None
+            used = tx if every_row else tx[rows]
+            g1 = g0 if kind == "none" else _skew(used[np.isfinite(used)])
+        return c, tx, AttributeDecision(c, True, kind, "", reason, formula, g0, g1)
+
+    for c, tx, decision in _map_columns(decide, numeric_candidates, rows.size):
         values[c] = tx
         used_values[c] = tx if every_row else tx[rows]
-        g1 = g0 if kind == "none" else _skew(used_values[c][np.isfinite(used_values[c])])
-        decisions[c] = AttributeDecision(c, True, kind, "", reason, formula, g0, g1)
+        decisions[c] = decision
 
     # rule 3: near-duplicates among the numeric candidates, earlier columns win
     numeric = [c for c in candidates if c in values]
@@ -572,13 +614,19 @@ def prepare_attributes(
             candidates.remove(c)
 
     # rule 4: scaling per numeric column
+    def ratio_of(c: str) -> float:
+        tx = used_values[c]
+        fin = tx[np.isfinite(tx)]
+        return _tail_ratio(fin) if fin.size >= 3 else 1.0
+
+    auto_scaled = [c for c in kept_numeric if per_scaling.get(c, standardize) == "auto"]
+    ratios = dict(zip(auto_scaled, _map_columns(ratio_of, auto_scaled, rows.size)))
     schemes: dict[str, str | None] = {}
     for c in kept_numeric:
         scheme = per_scaling.get(c, standardize)
         note = ""
         if scheme == "auto":
-            tx = used_values[c]
-            ratio = _tail_ratio(tx[np.isfinite(tx)]) if np.isfinite(tx).sum() >= 3 else 1.0
+            ratio = ratios[c]
             scheme = "robust" if np.isfinite(ratio) and ratio > TAIL_RATIO else "zscore"
             if scheme == "robust":
                 note = f"; outliers dominate its spread (std = {ratio:.1f} x IQR/1.349): robust scaling"
