@@ -168,8 +168,20 @@ def test_smooth_knn_calibration_hits_target():
     rho, sigma = _umap.smooth_knn(dist, valid)
     np.testing.assert_allclose(rho, dist[:, 1])
     w = _umap.memberships(dist, valid, rho, sigma)
-    np.testing.assert_allclose(w.sum(axis=1), np.log2(15), rtol=1e-6)
+    np.testing.assert_allclose(w.sum(axis=1), np.log2(15), atol=_umap._SMOOTH_TOL)
     assert np.all(w[:, 0] == 0) and np.allclose(w[:, 1], 1.0)
+
+
+def test_smooth_knn_rows_without_a_positive_distance_get_the_global_floor():
+    dist = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 2.0]])
+    valid = np.ones_like(dist, dtype=bool)
+    rho, sigma = _umap.smooth_knn(dist, valid)
+    assert rho.tolist() == [0.0, 1.0]
+    # row 0: every membership is 1 whatever sigma, above log2(3): the bisection shrinks
+    # sigma to the floor, taken from the mean distance of all rows (this row has none)
+    assert sigma[0] == pytest.approx(_umap._MIN_DIST_SCALE * dist[valid].mean())
+    # row 1: two memberships of 1 already exceed log2(3): sigma falls to the row's floor
+    assert sigma[1] == pytest.approx(_umap._MIN_DIST_SCALE * 1.0)
 
 
 def test_fuzzy_graph_is_fuzzy_union():
@@ -211,6 +223,44 @@ def test_umap_place_puts_copies_next_to_originals(blobs):
     Yn = _umap.place(X[:400], Yf, X[:50] + 1e-6, refine=False)
     spread = np.ptp(Yf, axis=0).max()
     assert np.abs(Yn - Yf[:50]).max() < 0.05 * spread
+
+
+def test_umap_place_refined_copies_stay_next_to_originals(blobs):
+    X, _ = blobs
+    Yf = _umap.fit(X[:400], seed=0, n_epochs=100)
+    Yn = _umap.place(X[:400], Yf, X[:200] + 1e-6, seed=3)
+    spread = np.ptp(Yf, axis=0).max()
+    assert np.median(np.abs(Yn - Yf[:200]).max(axis=1)) < 0.05 * spread
+
+
+def test_umap_place_is_the_same_on_any_thread_count_and_in_either_twin(blobs, monkeypatch):
+    """Each placed point has its own random stream: the parallel and serial kernels, and
+    any thread count, give the same placement bit for bit."""
+    import numba
+
+    import napari_volume_puzzle._numba as N
+
+    X, _ = blobs
+    Yf = _umap.fit(X[:300], seed=0, n_epochs=60)
+    new = X[300:] + 0.01
+    runs = []
+    for min_work, threads in ((1 << 62, None), (0, 1), (0, None)):
+        monkeypatch.setattr(N, "PARALLEL_MIN_WORK", min_work)
+        before = numba.get_num_threads()
+        if threads:
+            numba.set_num_threads(threads)
+        try:
+            runs.append(_umap.place(X[:300], Yf, new, seed=1, n_epochs=60))
+        finally:
+            numba.set_num_threads(before)
+    assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
+    assert not np.array_equal(runs[0], _umap.place(X[:300], Yf, new, seed=2, n_epochs=60))
+
+
+def test_umap_place_epochs_follow_umap_learn_beyond_ten_thousand_points():
+    assert _umap.place_epochs(10_000, 20_000, None) == 66  # a third of the fit's 200
+    assert _umap.place_epochs(10_001, 20_000, None) == 30  # umap-learn's transform
+    assert _umap.place_epochs(50_000, 1_000, 90) == 30 and _umap.place_epochs(5, 100, 12) == 10
 
 
 @pytest.mark.parametrize("copies", [20, 120])

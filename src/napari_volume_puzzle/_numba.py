@@ -67,13 +67,14 @@ class Twins:
             return self.parallel(*args)
 
 
-def twins(fn: Callable) -> Twins:
+def twins(fn: Callable, **options: Any) -> Twins:
     """Compile ``fn`` (a kernel written with ``prange``) as ``njit(cache=True, parallel=True)``
-    and as ``njit(cache=True)``; the serial copy is named ``<name>_serial`` so that numba's
-    cache keeps the two apart."""
+    and as ``njit(cache=True)``, both with the further njit ``options`` (e.g.
+    ``fastmath=True``); the serial copy is named ``<name>_serial`` so that numba's cache
+    keeps the two apart."""
     from numba import njit
 
     copy = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_serial", fn.__defaults__, fn.__closure__)
     copy.__qualname__ = fn.__qualname__ + "_serial"
     copy.__doc__ = fn.__doc__
-    return Twins(njit(cache=True, parallel=True)(fn), njit(cache=True)(copy))
+    return Twins(njit(cache=True, parallel=True, **options)(fn), njit(cache=True, **options)(copy))

@@ -7,7 +7,7 @@ Projection for Dimension Reduction*, arXiv:1802.03426:
 1. exact k nearest neighbours (scipy's KD tree, fast for the ~10 attributes a segment
    table has);
 2. a fuzzy simplicial set: per point a local connectivity offset ``rho`` (distance to the
-   nearest neighbour) and a bandwidth ``sigma`` calibrated by vectorised bisection so that the
+   nearest neighbour) and a bandwidth ``sigma`` calibrated by bisection (a numba kernel, row by row) so that the
    memberships of the k-1 neighbours sum to ``log2(k)``; symmetrised by the fuzzy union
    ``A + A.T - A * A.T``;
 3. a spectral initialisation (normalised graph Laplacian) when the graph is connected, PCA
@@ -16,9 +16,12 @@ Projection for Dimension Reduction*, arXiv:1802.03426:
    the membership and negative sampling, in a numba kernel compiled with ``cache=True`` so only
    the very first process on a machine pays the compilation.
 
-Determinism: the SGD kernel runs on one thread with numba's own seeded generator, so the same
-input and seed give bit-identical output (threaded "hogwild" SGD as in umap-learn would not).
-Only the kNN search uses ``n_jobs`` threads; its result does not depend on the thread count.
+Determinism: the fit's SGD kernel runs on one thread with a seeded xorshift64* stream, so the
+same input and seed give bit-identical output (threaded "hogwild" SGD as in umap-learn would
+not). :func:`place` (rows beyond a subsample) optimises each new point against the fixed
+fitted layout with a stream of its own, so it runs on every core with the same result. The
+kNN search uses ``n_jobs`` threads (default every core); its result does not depend on the
+thread count, nor does the bandwidth calibration's, which runs row by row in parallel.
 
 Numerics only: no Qt, napari, vispy or scikit-learn; scipy is imported inside functions.
 """
@@ -30,13 +33,21 @@ import logging
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
+from .._numba import twins
 from .projection import pca_scores
 
 log = logging.getLogger(__name__)
 
-_SMOOTH_ITER = 64  # bisection steps of the bandwidth calibration
+#: Tolerance of :func:`place`'s neighbour search (``exact_knn``'s ``eps``): each neighbour
+#: found lies within 1.5 times the exact distance of its rank. It halves the search at a
+#: million rows (12 attributes, 20 000 fitted); the trustworthiness of the subsample
+#: section of ``benchmarks/bench_projection.py`` (50 000 rows) did not change against
+#: the exact search (0.9617 on blobs, 0.999 on the roll).
+PLACE_KNN_EPS = 0.5
+_SMOOTH_ITER = 64  # most bisection steps of the bandwidth calibration
+_SMOOTH_TOL = 1e-5  # ... which stops once the memberships sum to the target within this
 _MIN_DIST_SCALE = 1e-3  # sigma floor, relative to the mean neighbour distance
 
 
@@ -46,7 +57,7 @@ _MIN_DIST_SCALE = 1e-3  # sigma floor, relative to the mean neighbour distance
 
 
 def exact_knn(
-    X: np.ndarray, k: int, *, query: np.ndarray | None = None, n_jobs: int | None = None
+    X: np.ndarray, k: int, *, query: np.ndarray | None = None, n_jobs: int | None = None, eps: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact k nearest neighbours (Euclidean) with scipy's KD tree.
 
@@ -60,7 +71,10 @@ def exact_knn(
         Query points; default ``X`` itself (each point is then usually its own first
         neighbour, at distance 0).
     n_jobs : int, optional
-        Threads for the query, -1 for all (the result does not depend on it).
+        Threads for the query; None or -1: every core (the result does not depend on it).
+    eps : float
+        0 (default): exact. Larger: the tree may stop early, each returned neighbour then
+        lies within ``1 + eps`` times the distance of the true neighbour of its rank.
 
     Returns
     -------
@@ -73,13 +87,13 @@ def exact_knn(
 
     tree = cKDTree(X)
     dist, ind = tree.query(
-        X if query is None else query, k=[*range(1, k + 1)], workers=1 if n_jobs is None else int(n_jobs)
+        X if query is None else query, k=[*range(1, k + 1)], workers=-1 if n_jobs is None else int(n_jobs), eps=eps
     )
     return np.ascontiguousarray(dist, dtype=np.float64), np.ascontiguousarray(ind, dtype=np.int64)
 
 
 def smooth_knn(dist: np.ndarray, valid: np.ndarray, *, target: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Per-point connectivity offset ``rho`` and bandwidth ``sigma`` (vectorised bisection).
+    """Per-point connectivity offset ``rho`` and bandwidth ``sigma`` (bisection, row by row).
 
     For each row ``i`` find ``sigma_i`` with
     ``sum_j exp(-max(d_ij - rho_i, 0) / sigma_i) = target`` over the valid entries, where
@@ -102,29 +116,57 @@ def smooth_knn(dist: np.ndarray, valid: np.ndarray, *, target: float | None = No
     m, k = dist.shape
     if target is None:
         target = math.log2(k)
-    pos = valid & (dist > 0)
-    big = np.where(pos, dist, np.inf)
-    rho = big.min(axis=1)
-    rho[~np.isfinite(rho)] = 0.0
-    shifted = np.where(valid, np.maximum(dist - rho[:, None], 0.0), np.inf)
-    lo = np.zeros(m)
-    hi = np.full(m, np.inf)
-    mid = np.ones(m)
-    for _ in range(_SMOOTH_ITER):
-        s = np.exp(-shifted / mid[:, None]).sum(axis=1)
-        too_big = s > target
-        hi = np.where(too_big, mid, hi)
-        lo = np.where(too_big, lo, mid)
-        mid = np.where(np.isfinite(hi), 0.5 * (lo + hi), np.minimum(2.0 * mid, 1e300))
-    sigma = mid
-    vd = np.where(valid, dist, 0.0)
-    cnt = np.maximum(valid.sum(axis=1), 1)
-    mean_i = vd.sum(axis=1) / cnt
-    mean_all = float(vd.sum() / max(int(valid.sum()), 1))
-    floor = np.where(rho > 0, _MIN_DIST_SCALE * mean_i, _MIN_DIST_SCALE * mean_all)
-    floor = np.maximum(floor, 1e-12)
-    sigma = np.maximum(sigma, floor)
+    dist = np.ascontiguousarray(dist, dtype=np.float64)
+    valid = np.ascontiguousarray(valid, dtype=np.bool_)
+    n_valid = int(np.count_nonzero(valid))
+    mean_all = float(np.where(valid, dist, 0.0).sum() / max(n_valid, 1))
+    rho = np.empty(m)
+    sigma = np.empty(m)
+    _smooth_rows(m * k * _SMOOTH_ITER, dist, valid, float(target), _SMOOTH_ITER, _SMOOTH_TOL, mean_all, rho, sigma)
     return rho, sigma
+
+
+def _smooth_rows_impl(dist, valid, target, n_iter, tol, mean_all, rho, sigma):  # pragma: no cover - compiled
+    """Row by row: ``rho`` the smallest positive valid distance, ``sigma`` by at most
+    ``n_iter`` bisection steps (doubling while no upper bound is known; done once the
+    memberships sum to ``target`` within ``tol``, as umap-learn's calibration), floored at
+    ``_MIN_DIST_SCALE`` times the row's mean valid distance (the mean over all rows when
+    the row has no positive distance)."""
+    m, k = dist.shape
+    for i in prange(m):
+        r = np.inf
+        total = 0.0
+        cnt = 0
+        for j in range(k):
+            if valid[i, j]:
+                d = dist[i, j]
+                total += d
+                cnt += 1
+                if 0.0 < d < r:
+                    r = d
+        if not np.isfinite(r):
+            r = 0.0
+        lo = 0.0
+        hi = np.inf
+        mid = 1.0
+        for _ in range(n_iter):
+            s = 0.0
+            for j in range(k):
+                if valid[i, j]:
+                    s += math.exp(-max(dist[i, j] - r, 0.0) / mid)
+            if abs(s - target) < tol:
+                break
+            if s > target:
+                hi = mid
+            else:
+                lo = mid
+            mid = 0.5 * (lo + hi) if np.isfinite(hi) else min(2.0 * mid, 1e300)
+        floor = _MIN_DIST_SCALE * (total / max(cnt, 1) if r > 0 else mean_all)
+        rho[i] = r
+        sigma[i] = max(mid, floor, 1e-12)
+
+
+_smooth_rows = twins(_smooth_rows_impl, nogil=True)
 
 
 def memberships(dist: np.ndarray, valid: np.ndarray, rho: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -279,6 +321,95 @@ def _sgd_epochs(
             next_neg[e] += n_neg * eps_neg[e]
 
 
+@njit(cache=True, nogil=True)
+def _point_state(seed, j):  # pragma: no cover - compiled
+    """A non-zero xorshift64* state for point ``j`` of a run seeded ``seed`` (splitmix64)."""
+    z = np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(j + 1) * np.uint64(0xD1B54A32D192ED03)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z ^= z >> np.uint64(31)
+    return z if z != np.uint64(0) else np.uint64(1)
+
+
+def _place_epochs_impl(
+    emb, ref, indptr, tail, eps, n_epochs, a, b, gamma, lr, neg_rate, seed, next_pos, next_neg
+):  # pragma: no cover - compiled
+    """Optimise the new points ``emb`` (m, 2) in place against the fixed ``ref`` (r, 2).
+
+    Point ``j``'s edges are ``indptr[j]:indptr[j + 1]`` of ``tail`` (rows of ``ref``) and
+    ``eps`` (epochs per sample); ``next_pos`` / ``next_neg`` (E,) are scratch. The fitted
+    points do not move, so the new points do not interact: each is optimised on its own,
+    all its epochs in turn, with a random stream of its own (``_point_state``), so the
+    result does not depend on the thread count. The updates are those of ``_sgd_epochs``
+    with ``move_other=False``.
+    """
+    n_tail = ref.shape[0]
+    two_ab = 2.0 * a * b
+    two_gb = 2.0 * gamma * b
+    for j in prange(emb.shape[0]):
+        lo = indptr[j]
+        hi = indptr[j + 1]
+        if hi == lo:
+            continue
+        state = _point_state(seed, j)
+        y0 = emb[j, 0]
+        y1 = emb[j, 1]
+        for e in range(lo, hi):
+            next_pos[e] = eps[e]
+            next_neg[e] = eps[e] / neg_rate
+        for epoch in range(n_epochs):
+            alpha = lr * (1.0 - epoch / n_epochs)
+            fe = float(epoch)
+            for e in range(lo, hi):
+                if next_pos[e] > fe:
+                    continue
+                k = tail[e]
+                dx = y0 - ref[k, 0]
+                dy = y1 - ref[k, 1]
+                d2 = dx * dx + dy * dy
+                if d2 > 0.0:
+                    pb = math.exp(b * math.log(d2))
+                    coeff = -two_ab * pb / (d2 * (a * pb + 1.0))
+                    y0 += _clip4(coeff * dx) * alpha
+                    y1 += _clip4(coeff * dy) * alpha
+                next_pos[e] += eps[e]
+                eps_neg = eps[e] / neg_rate
+                n_neg = int((fe - next_neg[e]) / eps_neg)
+                for _ in range(n_neg):
+                    state, u = _next_rand(state)
+                    k = int(u * n_tail)
+                    dx = y0 - ref[k, 0]
+                    dy = y1 - ref[k, 1]
+                    d2 = dx * dx + dy * dy
+                    if d2 > 0.0:
+                        coeff = two_gb / ((0.001 + d2) * (a * math.exp(b * math.log(d2)) + 1.0))
+                        y0 += _clip4(coeff * dx) * alpha
+                        y1 += _clip4(coeff * dy) * alpha
+                    else:
+                        y0 += 4.0 * alpha
+                        y1 += 4.0 * alpha
+                next_neg[e] += n_neg * eps_neg
+        emb[j, 0] = y0
+        emb[j, 1] = y1
+
+
+_place_epochs = twins(_place_epochs_impl, fastmath=True, nogil=True)
+
+
+def place_epochs(m: int, n_fit: int, n_epochs: int | None) -> int:
+    """Refinement epochs of :func:`place` for ``m`` new points.
+
+    A third of the fit's epochs (at least 10) for up to 10 000 new points; beyond, 30
+    unless ``n_epochs`` is given, as umap-learn's ``transform`` does (each new point moves
+    against a fixed layout, and more points need no more epochs each).
+    """
+    if n_epochs is None:
+        if m > 10_000:
+            return 30
+        n_epochs = default_epochs(n_fit)
+    return max(10, int(n_epochs) // 3)
+
+
 def _edges(graph, n_epochs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Edge lists and epochs-per-sample of a fuzzy graph, weak edges pruned."""
     coo = graph.tocoo()
@@ -424,15 +555,16 @@ def place(
     """Place new points in an existing UMAP embedding (UMAP's out-of-sample transform).
 
     Each new point starts at the membership-weighted mean of its ``n_neighbors`` nearest
-    fitted points' embeddings; with ``refine`` a short SGD (a third of the fit's epochs) then
-    optimises the new points only, the fitted embedding held fixed.
+    fitted points' embeddings; with ``refine`` a short SGD (:func:`place_epochs`) then
+    optimises the new points only, the fitted embedding held fixed. The new points do not
+    interact, so the SGD runs on every core, each point with a random stream of its own.
 
     Returns
     -------
     (m, 2) float64
     """
     k = min(n_neighbors, X_fit.shape[0])
-    dist, ind = exact_knn(X_fit, k, query=X_new, n_jobs=n_jobs)
+    dist, ind = exact_knn(X_fit, k, query=X_new, n_jobs=n_jobs, eps=PLACE_KNN_EPS)
     valid = np.ones_like(dist, dtype=bool)
     rho, sigma = smooth_knn(dist, valid)
     w = memberships(dist, valid, rho, sigma)
@@ -442,23 +574,21 @@ def place(
     Y_new = np.ascontiguousarray(Y_new)
     if not refine:
         return Y_new
-    if n_epochs is None:
-        n_epochs = default_epochs(X_fit.shape[0])
-    n_ref = max(10, n_epochs // 3)
     m = X_new.shape[0]
-    head = np.repeat(np.arange(m, dtype=np.int64), k)
-    tail = ind.ravel().astype(np.int64)
-    wf = w.ravel()
-    wmax = float(wf.max()) if wf.size else 1.0
-    keep = wf >= wmax / n_ref
-    eps = np.ascontiguousarray(wmax / wf[keep])
+    n_ref = place_epochs(m, X_fit.shape[0], n_epochs)
+    wmax = float(w.max()) if w.size else 1.0
+    keep = w >= wmax / n_ref
+    indptr = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(keep.sum(axis=1), out=indptr[1:])
+    tail = np.ascontiguousarray(ind[keep], dtype=np.int64)
+    eps = np.ascontiguousarray(wmax / w[keep])
     a, b = curve_ab(float(min_dist), float(spread))
-    Y_ref = np.ascontiguousarray(Y_fit.copy())
-    _sgd_epochs(
+    _place_epochs(
+        int(eps.size) * n_ref,
         Y_new,
-        Y_ref,
-        head[keep],
-        tail[keep],
+        np.ascontiguousarray(Y_fit, dtype=np.float64),
+        indptr,
+        tail,
         eps,
         int(n_ref),
         a,
@@ -467,6 +597,7 @@ def place(
         float(learning_rate) / 4.0,
         float(negative_sample_rate),
         int((seed + 1) % (2**32)),
-        False,
+        np.empty(eps.size),
+        np.empty(eps.size),
     )
     return Y_new

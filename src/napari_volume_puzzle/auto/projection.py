@@ -45,7 +45,9 @@ Large inputs
 Past a per-method threshold (:data:`SUBSAMPLE_DEFAULTS`, overridable with ``subsample``)
 the embedding is fitted on a seeded random subsample and every other point is placed from its
 k nearest fitted points (UMAP: membership-weighted mean then a short SGD with the fitted
-points fixed; t-SNE: affinity-weighted mean of the 5 nearest fitted points). PCA fits its axes on the subsample if one is
+points fixed, on every core; its neighbours are searched with a tolerance,
+:data:`~napari_volume_puzzle.auto._umap.PLACE_KNN_EPS`, each within 1.5 times the exact
+distance of its rank; t-SNE: affinity-weighted mean of the 5 nearest fitted points). PCA fits its axes on the subsample if one is
 asked for and projects all points.
 
 Why our own UMAP and t-SNE
@@ -402,8 +404,9 @@ def project(
     cache : bool
         Look up / store the result in the process-wide LRU cache (UMAP and t-SNE only).
     n_jobs : int, optional
-        Threads for neighbour search and FFTs (no effect on the result; ``"umap-learn"``
-        runs single-threaded whatever its value, as umap-learn does with a seed).
+        Threads for the neighbour search (default every core) and t-SNE's FFTs (default
+        one); no effect on the result. ``"umap-learn"`` runs single-threaded whatever its
+        value, as umap-learn does with a seed.
     **params
         Method parameters, see the module docstring; unknown names raise ValueError.
 
@@ -479,10 +482,12 @@ def project(
     if method == "pca":
         # PCA is linear: far from 1 (where X^T X leaves float64, and eigh fails) compute
         # in units of a power of two near max |X| (exact) and scale the scores back
-        e = int(np.frexp(np.max(np.abs(Xf)))[1]) if Xf.size else 0
-        e = e if abs(e) > 400 else 0
-        with np.errstate(over="ignore"):  # checked below
-            Y = np.ldexp(pca_scores(np.ldexp(Xf, -e), int(n_components), fit_rows), e)
+        e = int(np.frexp(max(float(Xf.max()), -float(Xf.min())))[1]) if Xf.size else 0
+        if abs(e) > 400:
+            with np.errstate(over="ignore"):  # checked below
+                Y = np.ldexp(pca_scores(np.ldexp(Xf, -e), int(n_components), fit_rows), e)
+        else:
+            Y = pca_scores(Xf, int(n_components), fit_rows)
     elif method == "umap":
         Y = _umap(Xf, seed, fit_rows, n_jobs, dict(full))
     elif method == "umap-learn":
