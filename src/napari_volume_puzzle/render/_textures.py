@@ -557,7 +557,8 @@ def block_context(
         The faint limit; ``0`` turns faint context off.
     scratch : dict, optional
         Work arrays kept between calls for the same ``blocks`` (a caller that recolours
-        often saves their allocation, 20 bytes per block; filled on first use).
+        often saves their allocation, 20 bytes per block and 17 per segment; filled on
+        first use).
 
     Returns
     -------
@@ -572,18 +573,21 @@ def block_context(
 
     out = np.zeros(blocks.shape + (4,), np.uint8)
     tau = float(context_alpha)
-    alpha = np.asarray(colors[:, 3], np.float64)
-    if not 0.0 < tau < 1.0 or alpha.size < 2 or not np.any(alpha[1:] > tau):
+    colors = np.ascontiguousarray(colors, np.float32)
+    m = colors.shape[0]
+    if not 0.0 < tau < 1.0 or m < 2:
         return out
-    depth = -np.log1p(-np.clip(alpha, 0.0, 1.0 - 1e-12))
-    depth[0] = 0.0
-    rgb = np.ascontiguousarray(colors[:, :3], np.float64)
     nb = int(np.prod(blocks.shape))
     work = {} if scratch is None else scratch
     if work.get("faint") is None or work["faint"].shape != (nb,):
         work["faint"] = np.empty(nb, np.uint8)
         work["sums"] = np.empty((nb, 5), np.float32)  # optical depth, colour sums, voxels
-    faint, sums = work["faint"], work["sums"]
+    if work.get("media") is None or work["media"].shape[0] != m:
+        work["media"] = np.empty((m, 4), np.float32)  # per segment: optical depth, its colour sums
+        work["over"] = np.empty(m, np.uint8)  # per segment: alpha above tau
+    faint, sums, media, over = work["faint"], work["sums"], work["media"], work["over"]
+    if not K.segment_media(m, colors, tau, media, over):
+        return out  # nothing highlighted: no faint context
     K.block_media(
         blocks.ids.size,  # the work: one step per CSR entry
         blocks.indptr,
@@ -592,10 +596,8 @@ def block_context(
         np.asarray(blocks.shape, np.int64),
         np.asarray(blocks.volume_shape, np.int64),
         blocks.block,
-        alpha,
-        depth,
-        rgb,
-        tau,
+        media,
+        over,
         faint,
         sums,
     )

@@ -7,6 +7,8 @@ serial), called with their work first: ``block_visibility(n_entries, indptr, ...
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -41,9 +43,29 @@ def block_visibility(indptr, ids, visible, out):
 
 
 @twins
-def block_media(indptr, ids, counts, bshape, vshape, block, alpha, depth, rgb, tau, faint, sums):
-    """Per block: ``faint[b]`` (all its segments at alpha <= tau) and ``sums[b]`` = (optical
-    depth, its red / green / blue weighted sums, voxels inside the volume)."""
+def segment_media(colors, tau, media, over):
+    """Per segment ``d`` of the (m, 4) float32 table: ``over[d]`` (alpha above ``tau``) and
+    ``media[d]`` = (optical depth ``-ln(1 - alpha)``, and it times red, green, blue); row 0
+    (background) is clear. Returns whether some segment is over ``tau``."""
+    n_over = 0
+    for d in prange(colors.shape[0]):
+        a = min(max(float(colors[d, 3]), 0.0), 1.0 - 1e-12)
+        o = 1 if (d > 0 and a > tau) else 0
+        depth = -math.log1p(-a) if d > 0 else 0.0
+        over[d] = o
+        media[d, 0] = depth
+        media[d, 1] = depth * colors[d, 0]
+        media[d, 2] = depth * colors[d, 1]
+        media[d, 3] = depth * colors[d, 2]
+        n_over += o
+    return n_over > 0
+
+
+@twins
+def block_media(indptr, ids, counts, bshape, vshape, block, media, over, faint, sums):
+    """Per block: ``faint[b]`` (none of its segments ``over``) and ``sums[b]`` = (optical
+    depth, its red / green / blue weighted sums, voxels inside the volume), from the
+    per-segment ``media`` of :func:`segment_media`."""
     by, bx = bshape[1], bshape[2]
     for b in prange(faint.shape[0]):
         f = 1
@@ -53,14 +75,14 @@ def block_media(indptr, ids, counts, bshape, vshape, block, alpha, depth, rgb, t
         cb = 0.0
         for j in range(indptr[b], indptr[b + 1]):
             d = ids[j]
-            if alpha[d] > tau:
+            if over[d]:
                 f = 0  # its media sums are never used
                 break
-            w = counts[j] * depth[d]
-            sd += w
-            cr += w * rgb[d, 0]
-            cg += w * rgb[d, 1]
-            cb += w * rgb[d, 2]
+            w = float(counts[j])
+            sd += w * media[d, 0]
+            cr += w * media[d, 1]
+            cg += w * media[d, 2]
+            cb += w * media[d, 3]
         z, rem = b // (by * bx), b % (by * bx)
         y, x = rem // bx, rem % bx
         n = min(block, vshape[0] - z * block) * min(block, vshape[1] - y * block) * min(block, vshape[2] - x * block)
