@@ -27,6 +27,11 @@ llvmpipe needs (1 GiB per texture: 2x for 1024^3), read whole then reduced (the 
 against :func:`~napari_volume_puzzle.render.mixture.dense_level0` slab by slab; time and
 peak memory, the two dense indices checked equal.
 
+``cache`` (part ``cache``): the puzzle view's whole preparation of the same zarr volume
+(``prepare_puzzle_volume``, reduced 2x) in a first process with an empty view cache
+(built, then stored: :mod:`napari_volume_puzzle.render.cache`) against a second process
+that loads it; time, peak memory, the bytes stored, the two views checked equal.
+
 ``million`` (part ``million``): a 512^3 volume of about 1.1e6 cells (5 voxels a side)
 end to end in memory: ``measure_segments``, the automatic transfer function with PCA (goal
 2 s) and UMAP fitted on its default subsample (goal 60 s), a recolour (the result's
@@ -262,6 +267,57 @@ def run_view(mode: str, path: str, out: str, factor: int) -> None:
     Path(out + ".json").write_text(json.dumps(fig))
 
 
+def run_cache(mode: str, path: str, out: str, factor: int, cache: str) -> None:
+    """The puzzle view's preparation (``prepare_puzzle_volume``: level 0 reduced ``factor``
+    times, mixture pyramid, geometry) of the zarr volume in this process, with the view
+    cache at ``cache``: ``cold`` (empty: built, then stored) or ``warm`` (stored by a cold
+    run before: loaded). Writes time, peak RSS and a digest of the view."""
+    import hashlib
+
+    import zarr
+
+    os.environ["NAPARI_VOLUME_PUZZLE_CACHE"] = cache
+    from napari_volume_puzzle._napari.puzzle_layer import prepare_puzzle_volume
+    from napari_volume_puzzle.render.mixture import dense_level0
+
+    dense_level0(np.arange(64, dtype=np.uint32).reshape(4, 4, 4), 2)  # numba compiled / cache loaded
+    z = zarr.open_array(path, mode="r")
+    with _OwnPeak() as own:
+        t0 = time.perf_counter()
+        view = prepare_puzzle_volume(z, reduction=(factor, "bench"))
+        wall = time.perf_counter() - t0
+    h = hashlib.sha1(view.dense.index.tobytes() + view.dense.ids.tobytes())
+    for level in view.pyramid.levels:
+        h.update(level.ids.tobytes() + level.weights.tobytes())
+    stored = sum(f.stat().st_size for f in Path(cache).rglob("*") if f.is_file())
+    fig = {"wall_s": wall, "before_rss_mib": own.before, "peak_rss_mib": own.peak, "digest": h.hexdigest()}
+    fig["stored_mib"] = stored / 2**20
+    Path(out + ".json").write_text(json.dumps(fig))
+
+
+def cache_section(res: Results, size: int) -> None:
+    """The view's preparation of the zarr volume in a first session (built, then stored in
+    the view cache) against a second one (loaded from it), each in a fresh process."""
+    path = volume_path(size)
+    factor = 2  # as in view_section: what llvmpipe's 1 GiB texture limit needs at 1024^3
+    figs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for mode in ("cold", "warm"):
+            out = str(Path(tmp) / mode)
+            cmd = [sys.executable, __file__, "--mode", f"cache-{mode}", "--path", str(path), "--out", out]
+            subprocess.run([*cmd, "--factor", str(factor), "--cache", str(Path(tmp) / "views")], check=True)
+            figs[mode] = json.loads(Path(out + ".json").read_text())
+    assert figs["cold"]["digest"] == figs["warm"]["digest"], "the cached view differs from the built one"
+    c, w = figs["cold"], figs["warm"]
+    tag = f"view cache, zarr {size}^3 reduced {factor}x"
+    print(f"\n{tag}: the loaded view equals the built one; {w['stored_mib']:.0f} MiB stored")
+    res.add(f"{tag}: first session (read, index, pyramid, geometry; stored)", c["wall_s"], "s")
+    res.add(f"{tag}: next session (loaded)", w["wall_s"], "s", baseline="first session", baseline_value=c["wall_s"])
+    res.add(f"{tag}: first session, peak RSS", c["peak_rss_mib"], "MiB", note=f"{c['before_rss_mib']:.0f} MiB before")
+    res.add(f"{tag}: next session, peak RSS", w["peak_rss_mib"], "MiB", note=f"{w['before_rss_mib']:.0f} MiB before")
+    res.add(f"{tag}: stored on disk", w["stored_mib"], "MiB")
+
+
 def view_section(res: Results, size: int) -> None:
     """The view's reduced level 0 of the zarr volume: read whole (baseline) against slab by slab."""
     from napari_volume_puzzle.render import gpu
@@ -405,15 +461,19 @@ def zarr_section(res: Results, size: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="384^3 zarr, 256^3 with 1e5 segments")
-    parser.add_argument("--part", choices=("all", "zarr", "view", "million"), default="all")
+    parser.add_argument("--part", choices=("all", "zarr", "view", "cache", "million"), default="all")
     parser.add_argument("--repeats", type=int, default=3)
-    modes = ("memory", "threads", "cluster", "view-whole", "view-slabs")
+    modes = ("memory", "threads", "cluster", "view-whole", "view-slabs", "cache-cold", "cache-warm")
     parser.add_argument("--mode", choices=modes, help=argparse.SUPPRESS)
     parser.add_argument("--factor", type=int, default=2, help=argparse.SUPPRESS)
     parser.add_argument("--path", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
+    parser.add_argument("--cache", help=argparse.SUPPRESS)
     add_json_arguments(parser)
     args = parser.parse_args()
+    if args.mode and args.mode.startswith("cache-"):
+        run_cache(args.mode.removeprefix("cache-"), args.path, args.out, args.factor, args.cache)
+        return
     if args.mode and args.mode.startswith("view-"):
         run_view(args.mode.removeprefix("view-"), args.path, args.out, args.factor)
         return
@@ -438,6 +498,8 @@ def main() -> None:
         zarr_section(res, zarr_size)
     if args.part in ("all", "view"):
         view_section(res, zarr_size)
+    if args.part in ("all", "cache"):
+        cache_section(res, zarr_size)
     if args.part in ("all", "million"):
         million(res, million_size, million_cell, args.repeats)
     for f in res.figures:

@@ -24,6 +24,14 @@ def _require_display() -> None:
         )
 
 
+@pytest.fixture(autouse=True)
+def _view_cache_in_tmp(tmp_path_factory, monkeypatch):
+    """Views of zarr-backed volumes are cached on disk: never in the user's own cache."""
+    from napari_volume_puzzle.render.cache import ENV
+
+    monkeypatch.setenv(ENV, str(tmp_path_factory.getbasetemp() / "view-cache"))
+
+
 @pytest.fixture
 def shown_viewer(request):
     """A napari viewer that is really shown (so screenshots are not black)."""

@@ -52,6 +52,7 @@ from napari.layers import Labels
 from napari.utils.events import Event
 
 from .. import _validate as v
+from ..render import cache as view_cache
 from ..render import gpu
 from ..render._limits import MAX_3D_EXTENT, MAX_DENSE_ID, MODES, OPACITY_UNITS, SHADINGS, length_scale
 from ..render._textures import CONTEXT_ALPHA
@@ -1551,11 +1552,14 @@ def _prepare_steps(
     the view will get; their table and the node's block data are then made here too.
     """
     factor, reason = reduction
-    dense = _dense_level0(data, factor, cancel)
+    pyramid = view_cache.load(data, factor) if build_pyramid else None  # zarr-backed data seen before
+    dense = pyramid.dense if pyramid is not None else _dense_level0(data, factor, cancel)
     yield "dense index", 1 / 3
     if dense.n > MAX_DENSE_ID or (cancel is not None and cancel.is_set()):
         return PreparedVolume(data, dense, None, None, factor, reason)  # the fallback needs no more
-    pyramid = build_mixture_pyramid(dense) if build_pyramid else None
+    if pyramid is None and build_pyramid:
+        pyramid = build_mixture_pyramid(dense)
+        view_cache.store(data, pyramid, factor)  # for the next view of zarr-backed data
     yield "mixture pyramid", 2 / 3
     if cancel is not None and cancel.is_set():
         return PreparedVolume(data, dense, None, None, factor, reason)

@@ -10,6 +10,7 @@
 * :mod:`.offscreen`: pictures without a window (EGL, Xvfb, OSMesa or a display), framed
   like napari's 3D view; importing it imports neither vispy nor napari;
 * :mod:`.reference`: a numpy-only CPU reference ray caster the GL image is tested against;
+* :mod:`.cache`: a disk cache of a zarr-backed volume's view (level 0 and pyramid);
 * ``shaders/``: the GLSL sources, assembled by :mod:`.visual`.
 
 Names load lazily: ``import napari_volume_puzzle.render`` imports neither vispy nor numba.

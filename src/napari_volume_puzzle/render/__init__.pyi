@@ -1,4 +1,4 @@
-from . import gpu, mixture, offscreen, reference, visual
+from . import cache, gpu, mixture, offscreen, reference, visual
 from .mixture import (
     DenseLabels,
     MixtureLevel,
@@ -21,6 +21,7 @@ __all__ = [
     "MixturePyramid",
     "OffscreenRenderer",
     "build_mixture_pyramid",
+    "cache",
     "dense_index",
     "dense_level0",
     "gpu",
