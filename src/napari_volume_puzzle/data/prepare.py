@@ -561,8 +561,11 @@ def prepare_attributes(
         candidates.append(c)
     numeric_candidates = [c for c in candidates if c in table.numeric_columns]
 
+    # the columns are read here, in this thread: pandas' frame is not touched from threads
+    raw = {c: table.frame[c].to_numpy(dtype=np.float64, na_value=np.nan) for c in numeric_candidates}
+
     def decide(c: str) -> tuple[str, np.ndarray, AttributeDecision]:
-        x = table.frame[c].to_numpy(dtype=np.float64, na_value=np.nan)
+        x = raw[c]
         xr = x if every_row else x[rows]
         fin_mask = np.isfinite(xr)
         fin = xr if fin_mask.all() else xr[fin_mask]
@@ -590,6 +593,7 @@ def prepare_attributes(
         values[c] = tx
         used_values[c] = tx if every_row else tx[rows]
         decisions[c] = decision
+    raw.clear()  # the converted columns: what is kept is in values
 
     # rule 3: near-duplicates among the numeric candidates, earlier columns win
     numeric = [c for c in candidates if c in values]

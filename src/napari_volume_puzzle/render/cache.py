@@ -137,12 +137,14 @@ def _where(data: Any, factor: int, k: int, n_levels: int | None) -> Path | None:
     folder = cache_dir()
     if folder is None:
         return None
+    key = _key(data, factor, k, n_levels)  # None for data in memory: zarr is not imported
+    if key is None:
+        return None
     try:
         import zarr  # noqa: F401  (the store format)
     except ImportError:
         return None
-    key = _key(data, factor, k, n_levels)
-    return None if key is None else folder / f"{key}.zarr"
+    return folder / f"{key}.zarr"
 
 
 def load(data: Any, factor: int = 1, *, k: int = 4, n_levels: int | None = None) -> MixturePyramid | None:
