@@ -244,32 +244,25 @@ def _next_rand(state):  # pragma: no cover - compiled
     return x, (r >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True, nogil=True, fastmath=True, inline="always")
-def _attraction(dx, dy, a, b, two_ab, alpha):  # pragma: no cover - compiled
-    """Step of an edge's head towards its tail, ``(dx, dy)`` apart (zero when they meet)."""
-    d2 = dx * dx + dy * dy
-    if d2 > 0.0:
-        pb = math.exp(b * math.log(d2))
-        coeff = -two_ab * pb / (d2 * (a * pb + 1.0))
-        return _clip4(coeff * dx) * alpha, _clip4(coeff * dy) * alpha
-    return 0.0, 0.0
-
-
-@njit(cache=True, nogil=True, fastmath=True, inline="always")
-def _repulsion(dx, dy, a, b, two_gb, alpha):  # pragma: no cover - compiled
-    """Step of a point away from a negative sample ``(dx, dy)`` away."""
-    d2 = dx * dx + dy * dy
-    if d2 > 0.0:
-        coeff = two_gb / ((0.001 + d2) * (a * math.exp(b * math.log(d2)) + 1.0))
-        return _clip4(coeff * dx) * alpha, _clip4(coeff * dy) * alpha
-    return 4.0 * alpha, 4.0 * alpha
-
-
 @njit(cache=True, nogil=True, fastmath=True)
-def _sgd_epochs(emb, head, tail, eps, n_epochs, a, b, gamma, lr, neg_rate, seed):  # pragma: no cover - compiled
-    """Optimise the 2D embedding ``emb`` in place (both ends of an edge move).
+def _sgd_epochs(
+    head_emb,
+    tail_emb,
+    head,
+    tail,
+    eps,
+    n_epochs,
+    a,
+    b,
+    gamma,
+    lr,
+    neg_rate,
+    seed,
+    move_other,
+):  # pragma: no cover - compiled
+    """Optimise 2D ``head_emb`` (and ``tail_emb`` when ``move_other``) in place.
 
-    head, tail : (E,) int64 edge end points (rows of emb);
+    head, tail : (E,) int64 edge end points (rows of head_emb / tail_emb);
     eps : (E,) float64 epochs per sample of each edge (1 for the strongest).
     The negative samples come from a xorshift64* stream seeded by ``seed``.
     """
@@ -277,7 +270,7 @@ def _sgd_epochs(emb, head, tail, eps, n_epochs, a, b, gamma, lr, neg_rate, seed)
     if state == np.uint64(0):
         state = np.uint64(1)
     n_edges = head.shape[0]
-    n_tail = emb.shape[0]
+    n_tail = tail_emb.shape[0]
     next_pos = eps.copy()
     eps_neg = eps / neg_rate
     next_neg = eps_neg.copy()
@@ -291,25 +284,40 @@ def _sgd_epochs(emb, head, tail, eps, n_epochs, a, b, gamma, lr, neg_rate, seed)
                 continue
             j = head[e]
             k = tail[e]
-            yj0 = emb[j, 0]
-            yj1 = emb[j, 1]
-            gx, gy = _attraction(yj0 - emb[k, 0], yj1 - emb[k, 1], a, b, two_ab, alpha)
-            yj0 += gx
-            yj1 += gy
-            emb[k, 0] -= gx
-            emb[k, 1] -= gy
+            yj0 = head_emb[j, 0]
+            yj1 = head_emb[j, 1]
+            dx = yj0 - tail_emb[k, 0]
+            dy = yj1 - tail_emb[k, 1]
+            d2 = dx * dx + dy * dy
+            if d2 > 0.0:
+                pb = math.exp(b * math.log(d2))
+                coeff = -two_ab * pb / (d2 * (a * pb + 1.0))
+                gx = _clip4(coeff * dx) * alpha
+                gy = _clip4(coeff * dy) * alpha
+                yj0 += gx
+                yj1 += gy
+                if move_other:
+                    tail_emb[k, 0] -= gx
+                    tail_emb[k, 1] -= gy
             next_pos[e] += eps[e]
             n_neg = int((fe - next_neg[e]) / eps_neg[e])
             for _ in range(n_neg):
                 state, u = _next_rand(state)
                 k = int(u * n_tail)
-                if k == j:
+                if move_other and k == j:
                     continue
-                gx, gy = _repulsion(yj0 - emb[k, 0], yj1 - emb[k, 1], a, b, two_gb, alpha)
-                yj0 += gx
-                yj1 += gy
-            emb[j, 0] = yj0
-            emb[j, 1] = yj1
+                dx = yj0 - tail_emb[k, 0]
+                dy = yj1 - tail_emb[k, 1]
+                d2 = dx * dx + dy * dy
+                if d2 > 0.0:
+                    coeff = two_gb / ((0.001 + d2) * (a * math.exp(b * math.log(d2)) + 1.0))
+                    yj0 += _clip4(coeff * dx) * alpha
+                    yj1 += _clip4(coeff * dy) * alpha
+                else:
+                    yj0 += 4.0 * alpha
+                    yj1 += 4.0 * alpha
+            head_emb[j, 0] = yj0
+            head_emb[j, 1] = yj1
             next_neg[e] += n_neg * eps_neg[e]
 
 
@@ -332,8 +340,8 @@ def _place_epochs_impl(
     ``eps`` (epochs per sample); ``next_pos`` / ``next_neg`` (E,) are scratch. The fitted
     points do not move, so the new points do not interact: each is optimised on its own,
     all its epochs in turn, with a random stream of its own (``_point_state``), so the
-    result does not depend on the thread count. The steps are the fit's (``_attraction``,
-    ``_repulsion``), with only the new point moving.
+    result does not depend on the thread count. The updates are those of ``_sgd_epochs``
+    with ``move_other=False``.
     """
     n_tail = ref.shape[0]
     two_ab = 2.0 * a * b
@@ -356,18 +364,30 @@ def _place_epochs_impl(
                 if next_pos[e] > fe:
                     continue
                 k = tail[e]
-                gx, gy = _attraction(y0 - ref[k, 0], y1 - ref[k, 1], a, b, two_ab, alpha)
-                y0 += gx
-                y1 += gy
+                dx = y0 - ref[k, 0]
+                dy = y1 - ref[k, 1]
+                d2 = dx * dx + dy * dy
+                if d2 > 0.0:
+                    pb = math.exp(b * math.log(d2))
+                    coeff = -two_ab * pb / (d2 * (a * pb + 1.0))
+                    y0 += _clip4(coeff * dx) * alpha
+                    y1 += _clip4(coeff * dy) * alpha
                 next_pos[e] += eps[e]
                 eps_neg = eps[e] / neg_rate
                 n_neg = int((fe - next_neg[e]) / eps_neg)
                 for _ in range(n_neg):
                     state, u = _next_rand(state)
                     k = int(u * n_tail)
-                    gx, gy = _repulsion(y0 - ref[k, 0], y1 - ref[k, 1], a, b, two_gb, alpha)
-                    y0 += gx
-                    y1 += gy
+                    dx = y0 - ref[k, 0]
+                    dy = y1 - ref[k, 1]
+                    d2 = dx * dx + dy * dy
+                    if d2 > 0.0:
+                        coeff = two_gb / ((0.001 + d2) * (a * math.exp(b * math.log(d2)) + 1.0))
+                        y0 += _clip4(coeff * dx) * alpha
+                        y1 += _clip4(coeff * dy) * alpha
+                    else:
+                        y0 += 4.0 * alpha
+                        y1 += 4.0 * alpha
                 next_neg[e] += n_neg * eps_neg
         emb[j, 0] = y0
         emb[j, 1] = y1
@@ -500,6 +520,7 @@ def fit(
     head, tail, eps = _edges(graph, n_epochs)
     _sgd_epochs(
         Y,
+        Y,
         head,
         tail,
         eps,
@@ -510,6 +531,7 @@ def fit(
         float(learning_rate),
         float(negative_sample_rate),
         int(seed % (2**32)),
+        True,
     )
     return Y
 
