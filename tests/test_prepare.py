@@ -5,6 +5,7 @@ place in the pipeline (result, JSON, method="axes", small tables)."""
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -201,6 +202,22 @@ def test_categorical_and_constant_columns_are_listed(rng):
     assert len(text.splitlines()) == 4
     frame = prep.to_frame()
     assert list(frame["name"]) == ["kind", "flat", "x1"] and list(frame["used"]) == [True, False, True]
+
+
+@pytest.mark.parametrize("unit", [1e-310, 1.0, 1e300])
+def test_correlations_at_any_magnitude(rng, unit):
+    """Subnormal and huge columns too: |r| is scale-free (no overflow to inf or NaN)."""
+    from napari_volume_puzzle.data.prepare import _abs_corr_matrix
+
+    base = rng.normal(size=200)
+    other = rng.normal(size=200)
+    cols = [base * unit, -(2.0 * base + 1.0) * unit, other * unit]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        r = _abs_corr_matrix(cols)
+    want = np.abs(np.corrcoef(np.stack([base, -(2.0 * base + 1.0), other])))
+    np.fill_diagonal(want, r.diagonal())  # the diagonal is not used
+    np.testing.assert_allclose(r, want, atol=1e-6 if unit < 1e-300 else 1e-12)
 
 
 def test_threads_give_the_serial_decisions_and_matrix(rng, monkeypatch):

@@ -404,8 +404,8 @@ def _abs_corr_matrix(columns: list[np.ndarray]) -> np.ndarray:
         for row, j in zip(Z, complete):
             x = columns[j]
             top = max(float(x.max()), -float(x.min()))
-            scale = np.ldexp(1.0, -int(np.frexp(top)[1])) if top > 0 else 1.0
-            np.multiply(x, scale, out=row)
+            # x * 2**-e by ldexp: exact, and 2**-e itself would overflow for subnormal x
+            np.ldexp(x, -int(np.frexp(top)[1]) if top > 0 else 0, out=row)
             row -= row.mean()
         gram = Z @ Z.T
         norms = np.sqrt(np.diag(gram).copy())
