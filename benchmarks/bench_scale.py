@@ -243,6 +243,24 @@ def run_mode(mode: str, path: str, out: str) -> None:
     Path(out + ".json").write_text(json.dumps(fig))
 
 
+def _own_timed(fn):
+    """``fn()`` timed in this process: ``(result, {wall_s, before_rss_mib, peak_rss_mib})``."""
+    with _OwnPeak() as own:
+        t0 = time.perf_counter()
+        result = fn()
+        wall = time.perf_counter() - t0
+    return result, {"wall_s": wall, "before_rss_mib": own.before, "peak_rss_mib": own.peak}
+
+
+def _fresh_run(mode: str, path: Path, tmp: str, *extra: str) -> tuple[dict, str]:
+    """Run ``--mode mode`` of this script on ``path`` in a fresh process: its figures, and
+    the ``out`` prefix of its files."""
+    out = str(Path(tmp) / mode)
+    cmd = [sys.executable, __file__, "--mode", mode, "--path", str(path), "--out", out, *extra]
+    subprocess.run(cmd, check=True)
+    return json.loads(Path(out + ".json").read_text()), out
+
+
 def run_view(mode: str, path: str, out: str, factor: int) -> None:
     """The puzzle view's level 0 of the zarr volume reduced ``factor`` times, in this process:
     ``whole`` (the former way: read whole, ``mode_downsample``, ``dense_index``) or ``slabs``
@@ -255,23 +273,20 @@ def run_view(mode: str, path: str, out: str, factor: int) -> None:
 
     dense_level0(np.arange(64, dtype=np.uint32).reshape(4, 4, 4), 2)  # numba compiled / cache loaded
     z = zarr.open_array(path, mode="r")
-    with _OwnPeak() as own:
-        t0 = time.perf_counter()
-        if mode == "whole":
-            d = dense_index(mode_downsample(z[...], factor))
-        else:
-            d = dense_level0(z, factor)
-        wall = time.perf_counter() - t0
-    digest = hashlib.sha1(d.index.tobytes() + d.ids.tobytes()).hexdigest()
-    fig = {"wall_s": wall, "before_rss_mib": own.before, "peak_rss_mib": own.peak, "segments": d.n, "digest": digest}
+    if mode == "whole":
+        d, fig = _own_timed(lambda: dense_index(mode_downsample(z[...], factor)))
+    else:
+        d, fig = _own_timed(lambda: dense_level0(z, factor))
+    fig.update(segments=d.n, digest=hashlib.sha1(d.index.tobytes() + d.ids.tobytes()).hexdigest())
     Path(out + ".json").write_text(json.dumps(fig))
 
 
-def run_cache(mode: str, path: str, out: str, factor: int, cache: str) -> None:
+def run_cache(path: str, out: str, factor: int, cache: str) -> None:
     """The puzzle view's preparation (``prepare_puzzle_volume``: level 0 reduced ``factor``
     times, mixture pyramid, geometry) of the zarr volume in this process, with the view
-    cache at ``cache``: ``cold`` (empty: built, then stored) or ``warm`` (stored by a cold
-    run before: loaded). Writes time, peak RSS and a digest of the view."""
+    cache at ``cache``: built then stored when it is empty (mode ``cache-cold``), loaded
+    when a run before stored it (``cache-warm``). Writes time, peak RSS and a digest of
+    the view."""
     import hashlib
 
     import zarr
@@ -282,16 +297,12 @@ def run_cache(mode: str, path: str, out: str, factor: int, cache: str) -> None:
 
     dense_level0(np.arange(64, dtype=np.uint32).reshape(4, 4, 4), 2)  # numba compiled / cache loaded
     z = zarr.open_array(path, mode="r")
-    with _OwnPeak() as own:
-        t0 = time.perf_counter()
-        view = prepare_puzzle_volume(z, reduction=(factor, "bench"))
-        wall = time.perf_counter() - t0
+    view, fig = _own_timed(lambda: prepare_puzzle_volume(z, reduction=(factor, "bench")))
     h = hashlib.sha1(view.dense.index.tobytes() + view.dense.ids.tobytes())
     for level in view.pyramid.levels:
         h.update(level.ids.tobytes() + level.weights.tobytes())
     stored = sum(f.stat().st_size for f in Path(cache).rglob("*") if f.is_file())
-    fig = {"wall_s": wall, "before_rss_mib": own.before, "peak_rss_mib": own.peak, "digest": h.hexdigest()}
-    fig["stored_mib"] = stored / 2**20
+    fig.update(digest=h.hexdigest(), stored_mib=stored / 2**20)
     Path(out + ".json").write_text(json.dumps(fig))
 
 
@@ -300,13 +311,9 @@ def cache_section(res: Results, size: int) -> None:
     the view cache) against a second one (loaded from it), each in a fresh process."""
     path = volume_path(size)
     factor = 2  # as in view_section: what llvmpipe's 1 GiB texture limit needs at 1024^3
-    figs = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for mode in ("cold", "warm"):
-            out = str(Path(tmp) / mode)
-            cmd = [sys.executable, __file__, "--mode", f"cache-{mode}", "--path", str(path), "--out", out]
-            subprocess.run([*cmd, "--factor", str(factor), "--cache", str(Path(tmp) / "views")], check=True)
-            figs[mode] = json.loads(Path(out + ".json").read_text())
+        extra = ("--factor", str(factor), "--cache", str(Path(tmp) / "views"))
+        figs = {mode: _fresh_run(f"cache-{mode}", path, tmp, *extra)[0] for mode in ("cold", "warm")}
     assert figs["cold"]["digest"] == figs["warm"]["digest"], "the cached view differs from the built one"
     c, w = figs["cold"], figs["warm"]
     tag = f"view cache, zarr {size}^3 reduced {factor}x"
@@ -326,13 +333,8 @@ def view_section(res: Results, size: int) -> None:
     llvmpipe = gpu.GLLimits("llvmpipe", 2048, 2**30)  # Mesa's software driver: 1 GiB per texture
     factor, why = gpu.reduction_factor((size,) * 3, llvmpipe)
     factor = max(factor, 2)
-    figs = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for mode in ("whole", "slabs"):
-            out = str(Path(tmp) / mode)
-            cmd = [sys.executable, __file__, "--mode", f"view-{mode}", "--path", str(path), "--out", out]
-            subprocess.run([*cmd, "--factor", str(factor)], check=True)
-            figs[mode] = json.loads(Path(out + ".json").read_text())
+        figs = {mode: _fresh_run(f"view-{mode}", path, tmp, "--factor", str(factor))[0] for mode in ("whole", "slabs")}
     assert figs["whole"]["digest"] == figs["slabs"]["digest"], "the two level-0 indices differ"
     w, sl = figs["whole"], figs["slabs"]
     tag = f"view of zarr {size}^3, level 0 reduced {factor}x"
@@ -415,10 +417,7 @@ def zarr_section(res: Results, size: int) -> None:
     figs, tables = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for mode in ("memory", "threads", "cluster"):
-            out = str(Path(tmp) / mode)
-            cmd = [sys.executable, __file__, "--mode", mode, "--path", str(path), "--out", out]
-            subprocess.run(cmd, check=True)
-            figs[mode] = json.loads(Path(out + ".json").read_text())
+            figs[mode], out = _fresh_run(mode, path, tmp)
             tables[mode] = pd.read_pickle(out + ".pkl")
     ref = tables["memory"]
     for mode in ("threads", "cluster"):
@@ -472,7 +471,7 @@ def main() -> None:
     add_json_arguments(parser)
     args = parser.parse_args()
     if args.mode and args.mode.startswith("cache-"):
-        run_cache(args.mode.removeprefix("cache-"), args.path, args.out, args.factor, args.cache)
+        run_cache(args.path, args.out, args.factor, args.cache)
         return
     if args.mode and args.mode.startswith("view-"):
         run_view(args.mode.removeprefix("view-"), args.path, args.out, args.factor)
