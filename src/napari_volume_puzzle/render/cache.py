@@ -125,26 +125,21 @@ def identity(data: Any) -> dict[str, Any] | None:
     return {"dask": data.name, "shape": [int(s) for s in data.shape], "sources": sources}
 
 
-def _key(data: Any, factor: int, k: int, n_levels: int | None) -> str | None:
-    ident = identity(data)
-    if ident is None:
-        return None
-    what = {"format": FORMAT, "data": ident, "factor": int(factor), "k": int(k), "n_levels": n_levels}
-    return hashlib.blake2b(json.dumps(what, sort_keys=True).encode(), digest_size=20).hexdigest()
-
-
-def _where(data: Any, factor: int, k: int, n_levels: int | None) -> Path | None:
+def _where(data: Any, factor: int, k: int, n_levels: int | None) -> tuple[Path, dict[str, Any]] | None:
+    """The group of ``data``'s view and the data's identity, or None when it is not cached."""
     folder = cache_dir()
     if folder is None:
         return None
-    key = _key(data, factor, k, n_levels)  # None for data in memory: zarr is not imported
-    if key is None:
+    ident = identity(data)  # None for data in memory: zarr is not imported
+    if ident is None:
         return None
     try:
         import zarr  # noqa: F401  (the store format)
     except ImportError:
         return None
-    return folder / f"{key}.zarr"
+    what = {"format": FORMAT, "data": ident, "factor": int(factor), "k": int(k), "n_levels": n_levels}
+    key = hashlib.blake2b(json.dumps(what, sort_keys=True).encode(), digest_size=20).hexdigest()
+    return folder / f"{key}.zarr", ident
 
 
 def load(data: Any, factor: int = 1, *, k: int = 4, n_levels: int | None = None) -> MixturePyramid | None:
@@ -153,9 +148,10 @@ def load(data: Any, factor: int = 1, *, k: int = 4, n_levels: int | None = None)
     None when ``data`` is not cached (see :func:`identity`), nothing is stored for it, or
     the stored group cannot be read (it is then removed, and logged).
     """
-    path = _where(data, factor, k, n_levels)
-    if path is None or not path.is_dir():
+    where = _where(data, factor, k, n_levels)
+    if where is None or not where[0].is_dir():
         return None
+    path = where[0]
     try:
         import zarr
 
@@ -185,9 +181,10 @@ def store(data: Any, pyramid: MixturePyramid, factor: int = 1, *, n_levels: int 
     Written under a temporary name and renamed into place. Returns the group's path, or
     None when ``data`` is not cached or writing failed (logged; the view is not affected).
     """
-    path = _where(data, factor, pyramid.k, n_levels)
-    if path is None:
+    where = _where(data, factor, pyramid.k, n_levels)
+    if where is None:
         return None
+    path, ident = where
     if path.is_dir():
         return path
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
@@ -205,7 +202,7 @@ def store(data: Any, pyramid: MixturePyramid, factor: int = 1, *, n_levels: int 
             _write(sub, "ids", level.ids)
             _write(sub, "weights", level.weights)
         group.attrs["levels"] = len(pyramid.levels)
-        group.attrs["identity"] = identity(data)
+        group.attrs["identity"] = ident
         try:
             os.replace(tmp, path)
         except OSError:  # written meanwhile by another view of the same data
