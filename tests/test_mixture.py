@@ -644,3 +644,69 @@ def test_color_table_against_a_per_id_reference():
     for ids in (every, perm, some, near, every.astype(np.int64)):
         rgba = rng.random((ids.size, 4)).astype(np.float32)
         np.testing.assert_array_equal(color_table(dense_ids, ids, rgba), reference(ids, rgba))
+
+
+# ---------------------------------------------------------------------------
+# map_labels: a table lookup per voxel, against a Python dictionary
+# ---------------------------------------------------------------------------
+
+
+def _map_reference(labels, keys, values, missing):
+    table = {int(k): int(v) for k, v in zip(np.asarray(keys).tolist(), np.asarray(values).tolist(), strict=True)}
+    flat = [table.get(int(x), int(missing)) for x in np.asarray(labels).ravel().tolist()]
+    return np.array(flat, np.asarray(values).dtype).reshape(np.shape(labels))
+
+
+@pytest.mark.parametrize(
+    "dtype, pool",
+    [
+        (np.uint8, [0, 1, 7, 255]),
+        (np.int16, [-300, -1, 0, 5, 32767]),
+        (np.int32, [-(2**31), -5, 0, 70001, 2**31 - 1]),
+        (np.uint32, [0, 3, 65536, 98_000_000, 2**32 - 1]),
+        (np.int64, [-(2**62), -1, 0, 2**53 + 1, 2**53 + 2]),
+        (np.uint64, [0, 1, 2**53 + 1, 2**53 + 2, 2**64 - 1]),
+        (">u4", [0, 2, 70001, 2**31 + 5]),
+    ],
+)
+@pytest.mark.parametrize("shape", [(5, 6, 7), (9, 11), (13,), (2, 3, 4, 5)])
+def test_map_labels_matches_a_dictionary(dtype, pool, shape):
+    from napari_volume_puzzle.render.mixture import map_labels
+
+    rng = np.random.default_rng(len(pool) + len(shape))
+    labels = rng.choice(np.array(pool, dtype=dtype), size=shape)
+    # some of the labels are keys (0 only sometimes), plus keys the volume lacks and keys
+    # outside the labels' dtype (never matching)
+    listed = [int(x) for x in pool[1::2]] + [int(pool[0])] * (len(shape) % 2)
+    signed = np.dtype(dtype).kind == "i"
+    if np.dtype(dtype).itemsize < 8:
+        listed.append(-(2**63) if signed else 2**64 - 1)  # outside the labels' dtype
+    keys = np.array(listed + [12345], np.int64 if signed else np.uint64)
+    values = rng.integers(1, 60000, keys.size).astype(np.uint16)
+    got = map_labels(labels, keys, values, missing=9)
+    assert got.dtype == np.uint16 and got.shape == labels.shape
+    np.testing.assert_array_equal(got, _map_reference(labels, keys, values, 9))
+
+
+def test_map_labels_views_large_volumes_and_errors():
+    from napari_volume_puzzle.render.mixture import map_labels
+
+    rng = np.random.default_rng(3)
+    ids = rng.choice(2**40, 3000, replace=False).astype(np.uint64) + np.uint64(1)
+    labels = ids[rng.integers(0, ids.size, (40, 50, 60))]
+    labels[::3] = 0
+    view = labels[::2, 1:, ::-1]  # strided, reversed: not contiguous
+    keys = ids[::2]
+    values = np.arange(keys.size, dtype=np.uint32) + 1
+    np.testing.assert_array_equal(map_labels(view, keys, values, 0), _map_reference(view, keys, values, 0))
+    before = labels.copy()
+    map_labels(labels, keys, values, 0)
+    np.testing.assert_array_equal(labels, before)  # not modified
+    with pytest.raises(ValueError, match="integer array"):
+        map_labels(labels.astype(float), keys, values, 0)
+    with pytest.raises(ValueError, match="one length"):
+        map_labels(labels, keys, values[:-1], 0)
+    with pytest.raises(ValueError, match="distinct"):
+        map_labels(labels, np.r_[keys, keys[:1]], np.r_[values, values[:1]], 0)
+    with pytest.raises(ValueError, match="missing"):
+        map_labels(labels, keys, values.astype(np.uint8), 300)

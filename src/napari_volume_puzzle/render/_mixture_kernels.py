@@ -90,14 +90,28 @@ def unique_nonzero_slab(labels, z0, z1):
     return out, negative
 
 
+@njit(cache=True, inline="always")
+def _value_lookup(keys, vals, mask, key, zero, missing):
+    if key == 0:
+        return zero
+    j = _hash(key, mask)
+    while True:
+        t = keys[j]
+        if t == key:
+            return vals[j]
+        if t == 0:
+            return missing
+        j = (j + np.uint64(1)) & mask
+
+
 @njit(cache=True)
-def build_map(ids):
-    """Hash map uint64 id -> dense index (1-based) for the sorted unique ``ids``."""
+def build_value_map(ids, values):
+    """Hash map uint64 id -> ``values[i]`` for the unique non-zero ``ids``."""
     cap = 16
     while cap < 2 * ids.shape[0] + 2:
         cap *= 2
     keys = np.zeros(cap, np.uint64)
-    vals = np.zeros(cap, np.uint32)
+    vals = np.zeros(cap, values.dtype)
     mask = np.uint64(cap - 1)
     for i in range(ids.shape[0]):
         key = ids[i]
@@ -105,42 +119,31 @@ def build_map(ids):
         while keys[j] != 0:
             j = (j + np.uint64(1)) & mask
         keys[j] = key
-        vals[j] = i + 1
+        vals[j] = values[i]
     return keys, vals
 
 
-@njit(cache=True, inline="always")
-def _map_lookup(keys, vals, mask, key):
-    j = _hash(key, mask)
-    while True:
-        t = keys[j]
-        if t == key:
-            return vals[j]
-        if t == 0:
-            return np.uint32(0)
-        j = (j + np.uint64(1)) & mask
+@njit(cache=True)
+def build_map(ids):
+    """Hash map uint64 id -> dense index (1-based) for the sorted unique ``ids``."""
+    return build_value_map(ids, np.arange(1, ids.shape[0] + 1).astype(np.uint32))
 
 
 @njit(cache=True, nogil=True)
-def map_slab(labels, keys, vals, out, z0, z1):
-    """``out[z] = dense index of labels[z]`` for ``z0 <= z < z1`` (0 stays 0)."""
+def map_values_slab(labels, keys, vals, zero, missing, out, z0, z1):
+    """``out[z] = value of labels[z]`` for ``z0 <= z < z1``: ``zero`` for 0, the map's value
+    for a key, ``missing`` for any other value (probed once per run of equal values)."""
     mask = np.uint64(keys.shape[0] - 1)
     _, ny, nx = labels.shape
     prev = labels[z0, 0, 0]
-    if prev == 0:
-        prev_out = np.uint32(0)
-    else:
-        prev_out = _map_lookup(keys, vals, mask, np.uint64(prev))
+    prev_out = _value_lookup(keys, vals, mask, np.uint64(prev), zero, missing)
     for z in range(z0, z1):
         for y in range(ny):
             for x in range(nx):
                 v = labels[z, y, x]
                 if v != prev:
                     prev = v
-                    if v == 0:
-                        prev_out = np.uint32(0)
-                    else:
-                        prev_out = _map_lookup(keys, vals, mask, np.uint64(v))
+                    prev_out = _value_lookup(keys, vals, mask, np.uint64(v), zero, missing)
                 out[z, y, x] = prev_out
 
 

@@ -64,6 +64,7 @@ __all__ = [
     "default_n_levels",
     "dense_index",
     "dense_level0",
+    "map_labels",
     "mode_downsample",
     "stride_downsample",
 ]
@@ -481,9 +482,114 @@ def _dense_index_hash(a: np.ndarray) -> DenseLabels:
     out = np.empty(a.shape, dtype=_index_dtype(n))
     keys, vals = K.build_map(ids)
     with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
-        list(pool.map(lambda zz: K.map_slab(a, keys, vals, out, zz[0], zz[1]), chunks))
+        list(
+            pool.map(lambda zz: K.map_values_slab(a, keys, vals, np.uint32(0), np.uint32(0), out, zz[0], zz[1]), chunks)
+        )
     logger.debug("dense_index: %d segments in %s volume", n, a.shape)
     return DenseLabels(out, ids)
+
+
+def keys_in_range(keys: np.ndarray, dtype: Any) -> np.ndarray:
+    """``(k,)`` bool: which integer ``keys`` the integer ``dtype`` can hold (exact compares)."""
+    k = np.asarray(keys)
+    info = np.iinfo(np.dtype(dtype))
+    if k.size == 0:
+        return np.zeros(k.shape, bool)
+    if k.dtype.kind == "u":
+        return k.astype(np.uint64) <= np.uint64(info.max)
+    ks = k.astype(np.int64)
+    return (ks >= np.int64(max(info.min, -(2**63)))) & (ks <= np.int64(min(info.max, 2**63 - 1)))
+
+
+def map_labels(labels: np.ndarray, keys: Any, values: Any, missing: Any) -> np.ndarray:
+    """Map every voxel's label through a table of ``keys -> values`` (exact, parallel).
+
+    The per-voxel form of a lookup that libraries often run through a Python or typed
+    dictionary: napari's ``DirectLabelColormap`` maps a 512^3 volume of 2,523 labels to
+    its texture values in 3.3-4.7 s that way, this in about 0.2 s on 2 cores
+    (``benchmarks/bench_napari_render.py``). Labels are compared as integers, never
+    through float.
+
+    Parameters
+    ----------
+    labels : np.ndarray
+        Integer array of any shape (uint64 and negative values included). Not modified.
+    keys : array_like
+        ``(k,)`` distinct integers. Keys outside the range of ``labels.dtype`` never
+        match and are ignored.
+    values : array_like
+        ``(k,)`` integers: the value of each key; its dtype is the output's.
+    missing
+        The value of every label that is not a key (0 included, unless 0 is a key).
+
+    Returns
+    -------
+    np.ndarray
+        ``labels.shape``, ``values.dtype``: ``values[i]`` where ``labels == keys[i]``,
+        ``missing`` elsewhere.
+
+    Raises
+    ------
+    ValueError
+        ``labels`` not integer, ``keys`` / ``values`` of different lengths or not
+        integer, a repeated key, or ``missing`` outside the range of ``values.dtype``.
+
+    Examples
+    --------
+    >>> lab = np.array([[0, 70001], [5, 2**40]], np.uint64)
+    >>> map_labels(lab, [70001, 2**40, 0], np.array([3, 4, 9], np.uint16), missing=1)
+    array([[9, 3],
+           [1, 4]], dtype=uint16)
+    """
+    from . import _mixture_kernels as K
+
+    a = np.asarray(labels)
+    if a.dtype.kind not in "iub":
+        raise ValueError(f"labels must be an integer array, got dtype {a.dtype}")
+    if a.dtype.kind == "b":
+        a = a.view(np.uint8)
+    if not a.dtype.isnative:  # the kernel reads native integers
+        a = a.astype(a.dtype.newbyteorder("="))
+    k = np.asarray(keys)
+    vals = np.asarray(values)
+    if k.ndim != 1 or vals.ndim != 1 or k.shape != vals.shape:
+        raise ValueError(f"keys and values must be (k,) arrays of one length, got {k.shape} and {vals.shape}")
+    if (k.size and k.dtype.kind not in "iu") or vals.dtype.kind not in "iu":
+        raise ValueError(f"keys and values must be integers, got {k.dtype} and {vals.dtype}")
+    info = np.iinfo(vals.dtype)
+    if not info.min <= int(missing) <= info.max:
+        raise ValueError(f"missing={missing!r} is outside the range of the values' dtype {vals.dtype}")
+    # the keys as the labels' own integers (those out of range never match), then both
+    # viewed as unsigned of the labels' width and widened to uint64 the same way
+    inside = keys_in_range(k, a.dtype)
+    kept = k[inside].astype(a.dtype)
+    if np.unique(kept).size != kept.size:
+        raise ValueError("keys must be distinct")
+    unsigned = np.dtype(f"u{a.dtype.itemsize}")
+    key64 = kept.view(unsigned).astype(np.uint64)
+    kv = vals[inside]
+    missing_v = vals.dtype.type(missing)
+    zero_v = kv[key64 == 0][0] if (key64 == 0).any() else missing_v
+    nonzero = key64 != 0
+    table_keys, table_vals = K.build_value_map(key64[nonzero], np.ascontiguousarray(kv[nonzero]))
+    view = a.view(unsigned)
+    if view.ndim == 3:
+        v3 = view
+    elif view.ndim == 2:
+        v3 = view[:, None, :]
+    else:
+        v3 = view.reshape(-1, 1, view.shape[-1] if view.ndim else 1)
+    out = np.empty(v3.shape, vals.dtype)
+    if out.size:
+        chunks = _z_chunks(v3.shape[0], _n_workers())
+        with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
+            list(
+                pool.map(
+                    lambda zz: K.map_values_slab(v3, table_keys, table_vals, zero_v, missing_v, out, zz[0], zz[1]),
+                    chunks,
+                )
+            )
+    return out.reshape(a.shape)
 
 
 # ---------------------------------------------------------------------------
