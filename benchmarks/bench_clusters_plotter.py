@@ -657,10 +657,7 @@ def _volume(kind: str, args: argparse.Namespace) -> tuple[np.ndarray, str]:
             return np.kron(coarse, np.ones((8, 8, 8), np.uint32)), "128^3 synthetic blocks (quick)"
         import realdata
 
-        loaded = realdata.load()
-        if loaded is None:
-            raise SystemExit(f"bench_clusters_plotter: {realdata.rebuild_hint()}")
-        labels = loaded[0]
+        labels = realdata.require("bench_clusters_plotter")
         return labels, f"{'x'.join(map(str, labels.shape))} connectomics"
     from napari_volume_puzzle.data.dense import make_dense_segmentation
 

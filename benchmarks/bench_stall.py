@@ -208,10 +208,7 @@ def _volume(quick: bool) -> tuple[np.ndarray, str]:
         return np.kron(coarse, np.ones((8, 8, 8), np.uint32)), "128^3 synthetic, 399 segments"
     import realdata
 
-    loaded = realdata.load()
-    if loaded is None:
-        raise SystemExit("bench_stall: the real volume is not built; run benchmarks/realdata.py first (or --quick)")
-    labels, _ = loaded
+    labels = realdata.require("bench_stall")
     return labels, f"{'x'.join(map(str, labels.shape))} connectomics, {len(np.unique(labels)) - 1} segments"
 
 

@@ -67,6 +67,14 @@ def load() -> tuple[np.ndarray, tuple[float, float, float]] | None:
         return f["labels"], tuple(float(v) for v in f["voxel_size_nm"])  # type: ignore[return-value]
 
 
+def require(benchmark: str) -> np.ndarray:
+    """The connectomics labels, or exit naming ``benchmark`` and how to rebuild them."""
+    loaded = load()
+    if loaded is None:
+        raise SystemExit(f"{benchmark}: {rebuild_hint()} (or --quick)")
+    return loaded[0]
+
+
 def decode(compressed: bytes) -> np.ndarray:
     """The .ckl.gz bytes as a C-contiguous (z, y, x) uint32 volume."""
     digest = hashlib.sha256(compressed).hexdigest()

@@ -105,3 +105,126 @@ def test_colours_show_on_the_canvas(shown_viewer):
     red, blue = dominant_mask(img, 0), dominant_mask(img, 2)
     assert red.sum() > 100 and blue.sum() > 100
     assert np.nonzero(red)[1].mean() < np.nonzero(blue)[1].mean()
+
+
+def _big_volume(dtype, ids, shape=(96, 104, 112), seed=0):
+    """A volume above ``_private.FAST_TEXTURE_ELEMENTS`` of random runs of ``ids`` (and 0)."""
+    rng = np.random.default_rng(seed)
+    pool = np.r_[np.zeros(1, ids.dtype), ids]
+    runs = rng.integers(0, pool.size, (shape[0], shape[1], shape[2] // 8))
+    return np.repeat(pool[runs], 8, axis=2).astype(dtype)
+
+
+@pytest.mark.parametrize(
+    "dtype, ids",
+    [
+        (np.uint32, np.array([3, 65536, 70001, 98_000_000, 2**32 - 1], np.uint64)),
+        (np.uint64, np.array([7, 2**53 + 1, 2**53 + 2, 2**62 + 11], np.uint64)),
+        (np.int32, np.array([5, 70001, 2**31 - 1], np.uint64)),
+        (np.uint32, np.arange(70_000, 95_000, dtype=np.uint64)),  # more than SCALAR_KEYS colours
+    ],
+)
+def test_direct_colormap_gives_napari_s_own_texture_values(dtype, ids, monkeypatch):
+    """The parallel conversion equals napari's DirectLabelColormap value for value: listed
+    labels, labels it has no colour for, labels sharing a colour, and the selection mode."""
+    from napari.utils.colormaps import DirectLabelColormap
+
+    calls = _spy_map_labels(monkeypatch)
+
+    from napari_volume_puzzle._napari._private import FAST_TEXTURE_ELEMENTS, direct_label_colormap
+
+    data = _big_volume(dtype, ids)
+    assert data.size >= FAST_TEXTURE_ELEMENTS
+    listed = ids[:-1]  # the last id has no colour
+    colors = np.random.default_rng(1).uniform(0.1, 1, (listed.size, 4))
+    colors[1] = colors[0]  # two labels share a colour: napari gives them one texture value
+    kwargs = {
+        "color_dict": {None: np.zeros(4), 0: np.zeros(4), **dict(zip(listed.tolist(), colors))},
+        "background_value": 0,
+    }
+    fast, plain = direct_label_colormap(**kwargs), DirectLabelColormap(**kwargs)
+    assert type(fast) is not DirectLabelColormap and isinstance(fast, DirectLabelColormap)
+    want = plain._data_to_texture(data)
+    got = fast._data_to_texture(data)
+    assert calls == [data.shape]  # the parallel path converted it
+    assert got.dtype == want.dtype and got.flags.c_contiguous
+    np.testing.assert_array_equal(got, want)
+    if ids.size < 10:  # every id present: shared colour (-1), background and unlisted (+2)
+        assert len(np.unique(want)) == listed.size + 1
+    small = data[:2]  # below the size limit: napari's own path
+    np.testing.assert_array_equal(fast._data_to_texture(small), plain._data_to_texture(small))
+    for cm in (fast, plain):
+        cm.selection, cm.use_selection = int(listed[1]), True
+    np.testing.assert_array_equal(fast._data_to_texture(data), plain._data_to_texture(data))
+
+
+def _spy_map_labels(monkeypatch) -> list:
+    """Record the shapes that ``render.mixture.map_labels`` converts."""
+    from napari_volume_puzzle.render import mixture
+
+    calls: list = []
+    real = mixture.map_labels
+
+    def spy(labels, *args, **kwargs):
+        calls.append(np.shape(labels))
+        return real(labels, *args, **kwargs)
+
+    monkeypatch.setattr(mixture, "map_labels", spy)
+    return calls
+
+
+def test_a_layer_with_large_ids_slices_to_napari_s_values(monkeypatch):
+    """apply_segment_colors on ids above the cyclic budget: the layer's own 3D slice (what
+    napari uploads) is napari's conversion, also after a paint and a colour change."""
+    from napari.components import ViewerModel
+    from napari.utils.colormaps import DirectLabelColormap
+
+    from napari_volume_puzzle._napari.colors import apply_segment_colors
+
+    ids = np.array([70001, 2**40 + 3, 2**60 + 11], np.uint64)
+    data = _big_volume(np.uint64, ids, seed=2)
+    viewer = ViewerModel(ndisplay=3)
+    layer = viewer.add_labels(data)
+    rng = np.random.default_rng(3)
+
+    def plain_view():
+        return DirectLabelColormap(color_dict=dict(layer.colormap.color_dict), background_value=0)._data_to_texture(
+            layer.data
+        )
+
+    calls = _spy_map_labels(monkeypatch)
+    apply_segment_colors(layer, ids[:2], rng.uniform(0.1, 1, (2, 4)))
+    assert type(layer.colormap) is not DirectLabelColormap and calls == [data.shape]
+    np.testing.assert_array_equal(layer._slice.image.view, plain_view())
+    layer.paint((10, 10, 10), int(ids[2]), refresh=True)  # napari's partial update
+    layer.refresh()
+    np.testing.assert_array_equal(layer._slice.image.view, plain_view())
+    apply_segment_colors(layer, ids, rng.uniform(0.1, 1, (3, 4)))
+    np.testing.assert_array_equal(layer._slice.image.view, plain_view())
+    np.testing.assert_array_equal(layer.data, data)  # only the painted voxels changed
+
+
+@pytest.mark.gl
+def test_direct_colormap_draws_what_napari_s_draws(shown_viewer):
+    """Pixel read-back in 3D: the same picture as napari's own DirectLabelColormap."""
+    from napari.utils.colormaps import DirectLabelColormap
+
+    from napari_volume_puzzle._napari._private import direct_label_colormap
+
+    ids = np.array([70001, 2**40 + 3, 2**60 + 11, 12], np.uint64)
+    data = _big_volume(np.uint64, ids, seed=4)
+    data[:, :40] = 0  # some empty space in front
+    colors = np.array([[1, 0, 0, 1], [0, 1, 0, 0.5], [0, 0, 1, 1], [1, 1, 0, 0.2]], float)
+    kwargs = {
+        "color_dict": {None: np.zeros(4), 0: np.zeros(4), **dict(zip(ids.tolist(), colors))},
+        "background_value": 0,
+    }
+    layer = shown_viewer.add_labels(data)
+    shown_viewer.dims.ndisplay = 3
+    shown_viewer.camera.angles = (10, 30, 60)
+    layer.colormap = DirectLabelColormap(**kwargs)
+    want = canvas_pixels(shown_viewer)
+    layer.colormap = direct_label_colormap(**kwargs)
+    got = canvas_pixels(shown_viewer)
+    assert dominant_mask(want, 0).sum() > 500 and dominant_mask(want, 2).sum() > 500
+    np.testing.assert_array_equal(got, want)

@@ -228,6 +228,37 @@ def test_raw_to_displayed_is_where_napari_converts_slices():
     assert not layer._custom_3d_placeholder and layer._data_view.all()
 
 
+def test_direct_texture_is_where_napari_converts_a_slice(monkeypatch):
+    """napari converts a slice through ``colormap._data_to_texture(values)``: the direct
+    colormap's override is called by napari's own slicing (and the check fails loudly when
+    napari stops doing so)."""
+    from napari.components import ViewerModel
+    from napari.layers import Labels
+
+    from napari_volume_puzzle._napari import _private
+
+    _private.check_direct_texture()
+    data = np.zeros((64, 128, 130), np.uint32)  # above FAST_TEXTURE_ELEMENTS
+    data[10:50, 20:100, 5:120] = 70001
+    data[20:30, 30:40, 40:50] = 2**31 + 7
+    viewer = ViewerModel(ndisplay=3)
+    layer = viewer.add_labels(data)
+    seen: list = []
+    real = _private._fast_texture
+    monkeypatch.setattr(
+        _private, "_fast_texture", lambda cm, values, conv: seen.append(values.shape) or real(cm, values, conv)
+    )
+    layer.colormap = _private.direct_label_colormap(
+        color_dict={None: np.zeros(4), 0: np.zeros(4), 70001: np.array([1.0, 0, 0, 1])}, background_value=0
+    )
+    assert data.shape in seen
+    view = layer._slice.image.view
+    assert view[15, 25, 6] != view[0, 0, 0] and view[25, 35, 45] not in (view[15, 25, 6], view[0, 0, 0])
+    monkeypatch.setattr(Labels, "_raw_to_displayed", lambda self, raw, data_slice=None: raw)
+    with pytest.raises(_private.PrivateAPIError, match="_data_to_texture"):
+        _private.check_direct_texture()
+
+
 def test_release_hidden_volume_texture_and_napari_uploads_it_again(shown_viewer):
     """A hidden layer's 3D texture shrinks to one voxel; showing the layer re-uploads it
     (napari refreshes a layer made visible) and napari draws it as before."""

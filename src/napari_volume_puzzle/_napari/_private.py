@@ -16,6 +16,7 @@ __all__ = [
     "LabelsTypeString",
     "PrivateAPIError",
     "custom_3d_labels_vispy_layer",
+    "direct_label_colormap",
     "ensure_cursor_ray",
     "label_feature_row",
     "labels_controls_class",
@@ -287,6 +288,96 @@ def check_raw_to_displayed() -> None:
     fn = getattr(Labels, "_raw_to_displayed", None)
     if not callable(fn) or list(inspect.signature(fn).parameters)[:3] != ["self", "raw", "data_slice"]:
         raise PrivateAPIError("napari's Labels._raw_to_displayed(raw, data_slice) is gone")
+
+
+# DirectLabelColormap: napari converts every slice to texture values through a typed dict
+
+#: arrays from this many elements on take the parallel conversion (smaller ones, e.g.
+#: most 2D slices, napari's own: its per-call setup is then the larger part)
+FAST_TEXTURE_ELEMENTS = 1 << 20
+
+#: up to this many colours, napari's value of each is asked one by one (a few µs each)
+SCALAR_KEYS = 20_000
+
+
+def _fast_texture(cmap: Any, values: Any, napari_convert: Any) -> np.ndarray | None:
+    """napari's texture values of a large integer array, by
+    :func:`~napari_volume_puzzle.render.mixture.map_labels`; None where napari's own
+    conversion applies (small or 8/16-bit arrays, which napari passes through, the
+    selection mode, or keys numpy cannot hold in one integer dtype)."""
+    if (
+        not isinstance(values, np.ndarray)
+        or values.size < FAST_TEXTURE_ELEMENTS
+        or values.dtype.kind not in "iu"
+        or values.dtype.itemsize <= 2
+        or cmap.use_selection
+    ):
+        return None
+    from ..render.mixture import keys_in_range, map_labels
+
+    keys = np.array([k for k in cmap.color_dict if k is not None])
+    if keys.size == 0 or keys.dtype.kind not in "iu":
+        return None
+    keys = keys[keys_in_range(keys, values.dtype)].astype(values.dtype)
+    # napari's value of a label it has no colour for: that of the smallest absent value
+    small = keys[(keys >= 0) & (keys <= keys.size)]
+    absent = np.setdiff1d(np.arange(keys.size + 1, dtype=values.dtype), small)[0]
+    probe = np.r_[keys, absent].astype(values.dtype)
+    if probe.size <= SCALAR_KEYS:
+        # napari's own value of every key, by its per-value path, which (unlike its array
+        # path, 1.4 s on first use in a process) needs no compilation
+        texture = np.array([napari_convert(k) for k in probe])
+    else:
+        texture = np.asarray(napari_convert(probe))
+    return map_labels(values, keys, texture[:-1], texture[-1])
+
+
+_DIRECT_CLASS: type | None = None
+
+
+def direct_label_colormap(**kwargs: Any) -> Any:
+    """A napari ``DirectLabelColormap`` that converts large slices in parallel.
+
+    napari turns every slice of a Labels layer into texture values with
+    ``colormap._data_to_texture`` (``Labels._raw_to_displayed``). For a direct colormap
+    over 32/64-bit labels that is a per-voxel typed-dict lookup on the main thread:
+    3.3-5.5 s for a 512^3 volume of 2,523 labels. This subclass computes the same values
+    (napari's own, for every key of its ``color_dict``) with
+    :func:`~napari_volume_puzzle.render.mixture.map_labels`; everything else (the colour
+    table napari uploads, events, serialisation) is napari's.
+    """
+    global _DIRECT_CLASS
+    if _DIRECT_CLASS is None:
+        import warnings
+
+        from napari.utils.colormaps import DirectLabelColormap
+
+        with warnings.catch_warnings():  # pydantic's deprecation of napari's model config, per subclass
+            warnings.simplefilter("ignore", DeprecationWarning)
+
+            class FastDirectLabelColormap(DirectLabelColormap):
+                def _data_to_texture(self, values):
+                    convert = super()._data_to_texture
+                    fast = _fast_texture(self, values, convert)
+                    return convert(values) if fast is None else fast
+
+        _DIRECT_CLASS = FastDirectLabelColormap
+    return _DIRECT_CLASS(**kwargs)
+
+
+def check_direct_texture() -> None:
+    """Raise :class:`PrivateAPIError` unless napari converts a slice through its
+    colormap's ``_data_to_texture(values)``."""
+    import inspect
+
+    from napari.layers import Labels
+    from napari.utils.colormaps import DirectLabelColormap
+
+    fn = getattr(DirectLabelColormap, "_data_to_texture", None)
+    if not callable(fn) or list(inspect.signature(fn).parameters)[:2] != ["self", "values"]:
+        raise PrivateAPIError("napari's DirectLabelColormap._data_to_texture(values) is gone")
+    if "colormap._data_to_texture(" not in inspect.getsource(Labels._raw_to_displayed):
+        raise PrivateAPIError("napari's Labels._raw_to_displayed no longer calls colormap._data_to_texture")
 
 
 _CUSTOM_3D_CLASS: type | None = None
