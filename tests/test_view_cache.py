@@ -131,3 +131,32 @@ def test_the_view_preparation_reuses_the_cache(tmp_path, cache_dir, monkeypatch)
     z[0:4, 0:4, 0:4] = 3  # the data changed: built again
     with pytest.raises(AssertionError, match="built again"):
         pl.prepare_puzzle_volume(z, reduction=(2, "test"))
+
+
+def test_add_puzzle_volume_stores_and_reuses_the_view(tmp_path, cache_dir, monkeypatch):
+    """The synchronous attach of a zarr-backed layer stores its view; the next attach of the
+    same data (a new session's layer) reads nothing of it and shows the same picture data."""
+    from napari.components import ViewerModel
+
+    import napari_volume_puzzle._napari.puzzle_layer as pl
+
+    on_disk(tmp_path, cells((48, 40, 36), seed=3))
+    viewer = ViewerModel(ndisplay=3)
+    layer = viewer.add_labels(zarr.open_array(str(tmp_path / "labels.zarr"), mode="r"))
+    first = pl.add_puzzle_volume(viewer, layer)
+    assert first.fallback_reason is None and len(list(cache_dir.glob("*.zarr"))) == 1
+    want = cache.load(layer.data)
+    first.remove()
+
+    def no_reading(*args, **kwargs):
+        raise AssertionError("the cached view was built again")
+
+    monkeypatch.setattr(pl, "_dense_level0", no_reading)
+    monkeypatch.setattr(pl, "build_mixture_pyramid", no_reading)
+    viewer = ViewerModel(ndisplay=3)
+    layer = viewer.add_labels(zarr.open_array(str(tmp_path / "labels.zarr"), mode="r"))
+    again = pl.add_puzzle_volume(viewer, layer, colors={2**33 + 7: (1, 0, 0, 1)})
+    assert again.fallback_reason is None
+    same_pyramid(cache.load(layer.data), want)
+    np.testing.assert_array_equal(again.dense.index, want.dense.index)
+    assert np.count_nonzero(again.layer.puzzle_table[:, 3]) == 1  # the one coloured segment

@@ -529,15 +529,21 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         ``prepared``: :func:`~napari_volume_puzzle.render.visual.prepare_geometry` of
         ``dense.index``, handed to the node instead of packing on the GL thread.
         """
+        # the data and factor of a built pyramid, for the view cache (zarr-backed data only)
+        source = (self.data, self._pz_factor)
         background = (
             levels is None
             and dense.index.size >= BACKGROUND_VOXELS
             and _start_worker(
-                self._pz_pyramid_levels, dense, True, done=lambda result: self._pz_pyramid_done(dense, *result)
+                self._pz_pyramid_levels,
+                dense,
+                True,
+                source,
+                done=lambda result: self._pz_pyramid_done(dense, *result),
             )
         )
         if levels is None and not background:
-            levels, _ = self._pz_pyramid_levels(dense)
+            levels, _ = self._pz_pyramid_levels(dense, False, source)
         self._pz_prepared = prepared if prepared is not None and prepared.index is dense.index else None
         self._pz_dense = dense
         self._pz_dense_ids = dense.ids
@@ -549,11 +555,20 @@ class PuzzleLabels(_private.LabelsTypeString, _private.Custom3DTexturePlaceholde
         self._pz_remap()
 
     @staticmethod
-    def _pz_pyramid_levels(dense: DenseLabels, prepare: bool = False) -> tuple[list, PreparedGeometry | None]:
-        """The pyramid's levels (and, if ``prepare``, the node's geometry for the upload with them)."""
+    def _pz_pyramid_levels(
+        dense: DenseLabels, prepare: bool = False, source: tuple[Any, int] | None = None
+    ) -> tuple[list, PreparedGeometry | None]:
+        """The pyramid's levels (and, if ``prepare``, the node's geometry for the upload with them).
+
+        ``source``: ``(data, factor)`` that ``dense`` was built from; the pyramid then goes
+        to the view cache when ``data`` is zarr-backed (:mod:`~napari_volume_puzzle.render.cache`).
+        """
         t0 = time.perf_counter()
-        levels = list(build_mixture_pyramid(dense).levels)
+        pyramid = build_mixture_pyramid(dense)
+        levels = list(pyramid.levels)
         logger.info("mixture pyramid of %s: %.3f s", dense.index.shape, time.perf_counter() - t0)
+        if source is not None:
+            view_cache.store(source[0], pyramid, source[1])  # for the next view of zarr-backed data
         return levels, prepare_geometry(dense.index, levels) if prepare else None
 
     def _pz_pyramid_done(self, dense: DenseLabels, levels: list, prepared: PreparedGeometry | None = None) -> None:
@@ -1292,16 +1307,21 @@ def add_puzzle_volume(
 
     probe = _probe(labels_layer, viewer)
     dense = None
+    pyramid = None
     reduction: tuple[int, str | None] = (1, None)
     source_level = 0
     if probe is None:
         source_level, reduction, _ = _view_level(labels_layer, viewer)
-        dense = _dense_level0(_level_data(labels_layer, source_level), reduction[0])
+        data = _level_data(labels_layer, source_level)
+        # zarr-backed data seen before: its view from the cache (the layer stores it after a build)
+        pyramid = view_cache.load(data, reduction[0]) if build_pyramid else None
+        dense = pyramid.dense if pyramid is not None else _dense_level0(data, reduction[0])
     return _attach(
         viewer,
         labels_layer,
         probe,
         dense,
+        pyramid=pyramid,
         colors=colors,
         mode=mode,
         level=level,
