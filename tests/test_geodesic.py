@@ -532,3 +532,49 @@ def test_import_is_light():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_auto_streamlines_end_in_the_first_cell_auto_interpolates():
+    """A sample that "auto" integrates follows its streamline only up to the first cell
+    whose corners agree (the cells auto interpolates), then takes the interpolated node
+    length there: its d_peak / d_valley equal the polyline of the streamline up to that
+    point plus the bilinear node value, and its labels are those corners'."""
+    from napari_volume_puzzle.auto.geodesic import _good_cells, trace_streamline
+
+    values = multi_peak(64, seed=3)
+    mx, mn, asc, desc = complex_of(values)
+    pts = np.random.default_rng(2).uniform(0, 63, (10000, 2))
+    auto = geodesic_sigma(pts, values, mx, mn, asc, desc, per_sample="auto")
+    fld = sigma_field(values, mx, mn, asc, desc)
+    flat = [np.ravel(a) for a in (fld.peak, fld.valley, fld.d_peak, fld.d_valley)]
+    good = _good_cells(values.shape, *flat, 0.1)
+    cell = np.minimum(pts.astype(int), 62)
+    integrated = np.flatnonzero(~good[cell[:, 0], cell[:, 1]])
+    assert 100 < integrated.size < pts.shape[0] / 4
+
+    def bilinear(field, q):
+        i, j = min(int(q[0]), 62), min(int(q[1]), 62)
+        ti, tj = q[0] - i, q[1] - j
+        return (1 - ti) * ((1 - tj) * field[i, j] + tj * field[i, j + 1]) + ti * (
+            (1 - tj) * field[i + 1, j] + tj * field[i + 1, j + 1]
+        )
+
+    ended = 0
+    for k in integrated[:: integrated.size // 60]:
+        for targets, labels, d_node, lab_node, got, got_lab in (
+            (mx, asc, fld.d_peak, fld.peak, auto.d_peak[k], auto.peak[k]),
+            (mn, desc, fld.d_valley, fld.valley, auto.d_valley[k], auto.valley[k]),
+        ):
+            direction = "ascent" if targets is mx else "descent"
+            path = trace_streamline(values, pts[k], targets, labels, direction=direction)
+            inside = [n for n in range(1, len(path) - 1) if good[min(int(path[n, 0]), 62), min(int(path[n, 1]), 62)]]
+            if not inside:
+                continue  # reaches its critical point without crossing a good cell
+            n = inside[0]
+            ended += 1
+            chord = float(np.sum(np.hypot(*np.diff(path[: n + 1], axis=0).T)))
+            want = chord + bilinear(d_node, path[n])
+            assert got == pytest.approx(want, rel=2e-3, abs=2e-3)
+            q = np.minimum(path[n].astype(int), 62)
+            assert got_lab == lab_node[q[0], q[1]]
+    assert ended > 40

@@ -92,7 +92,27 @@ def _direction(c, qi, qj, sgn, dx, dy, gmin2):
 
 
 @njit(cache=True, fastmath=True)
-def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy, gmin2, min_h, border_ends, path, record):
+def trace(
+    c,
+    labels,
+    targets,
+    qi,
+    qj,
+    sgn,
+    h0,
+    h_max,
+    max_steps,
+    dx,
+    dy,
+    gmin2,
+    min_h,
+    border_ends,
+    path,
+    record,
+    good,
+    node_d,
+    node_lab,
+):
     """Integrate one streamline with unit-speed RK4 and return its length.
 
     Parameters
@@ -130,6 +150,16 @@ def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy, gmin2, 
         Output buffer for the visited positions when ``record`` is true.
     record : bool
         Whether to write the path.
+    good : (G0 - 1, G1 - 1) uint8, or (0, 0)
+        Cells whose four corners' streamlines agree (see ``geodesic._good_cells``): after
+        an accepted step that lands in one, the streamline ends there, its length the arc
+        so far plus the bilinear interpolation of ``node_d`` at that point, its label the
+        corners' ``node_lab`` (what the "auto" mode does for a sample in such a cell).
+        Empty: integrate to the end.
+    node_d : (G0, G1) float64
+        Node streamline lengths in this direction (used with ``good``).
+    node_lab : (G0, G1) int64
+        Node labels in this direction (used with ``good``).
 
     Returns
     -------
@@ -231,6 +261,16 @@ def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy, gmin2, 
             path[npath, 0] = qi
             path[npath, 1] = qj
             npath += 1
+        if good.shape[0] > 0:
+            gi = min(int(qi), n0 - 2)
+            gj = min(int(qj), n1 - 2)
+            if good[gi, gj]:
+                ti = qi - gi
+                tj = qj - gj
+                rest = (1.0 - ti) * ((1.0 - tj) * node_d[gi, gj] + tj * node_d[gi, gj + 1]) + ti * (
+                    (1.0 - tj) * node_d[gi + 1, gj] + tj * node_d[gi + 1, gj + 1]
+                )
+                return s + rest, node_lab[gi, gj], npath
         # guard against creeping on the spot (a numerical limit cycle of the
         # interpolated field): compare the net progress with the arc length
         arc += h
@@ -268,19 +308,81 @@ def trace(c, labels, targets, qi, qj, sgn, h0, h_max, max_steps, dx, dy, gmin2, 
 
 @njit(cache=True, parallel=True, fastmath=True)
 def trace_points(
-    c, asc, maxima, desc, minima, pts, h0, h_max, max_steps, dx, dy, gmin2, min_h, d_peak, d_valley, peak, valley
+    c,
+    asc,
+    maxima,
+    desc,
+    minima,
+    pts,
+    h0,
+    h_max,
+    max_steps,
+    dx,
+    dy,
+    gmin2,
+    min_h,
+    d_peak,
+    d_valley,
+    peak,
+    valley,
+    good,
+    node_dp,
+    node_dv,
+    node_p,
+    node_v,
 ):
     """Trace ascent and descent from every row of ``pts`` (n, 2) in parallel.
 
     Writes ``d_peak``, ``d_valley`` (n,) float64 and ``peak``, ``valley``
-    (n,) int64 in place.
+    (n,) int64 in place. ``good`` and the node fields: see :func:`trace` (an empty
+    ``good`` integrates every streamline to its end).
     """
     dummy = np.empty((1, 2), dtype=np.float64)
     for k in prange(pts.shape[0]):
         qi = pts[k, 0]
         qj = pts[k, 1]
-        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, False, dummy, False)
-        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, True, dummy, False)
+        dp, p, _ = trace(
+            c,
+            asc,
+            maxima,
+            qi,
+            qj,
+            1.0,
+            h0,
+            h_max,
+            max_steps,
+            dx,
+            dy,
+            gmin2,
+            min_h,
+            False,
+            dummy,
+            False,
+            good,
+            node_dp,
+            node_p,
+        )
+        dv, v, _ = trace(
+            c,
+            desc,
+            minima,
+            qi,
+            qj,
+            -1.0,
+            h0,
+            h_max,
+            max_steps,
+            dx,
+            dy,
+            gmin2,
+            min_h,
+            True,
+            dummy,
+            False,
+            good,
+            node_dv,
+            node_v,
+        )
         d_peak[k] = dp
         d_valley[k] = dv
         peak[k] = p
@@ -297,12 +399,19 @@ def trace_nodes(
     """
     n1 = asc.shape[1]
     dummy = np.empty((1, 2), dtype=np.float64)
+    none = np.zeros((0, 0), np.uint8)  # no early end: node streamlines run to their critical point
+    nd = np.empty((1, 1), np.float64)
+    nl = np.empty((1, 1), np.int64)
     for r in prange(nodes.shape[0]):
         k = nodes[r]
         qi = float(k // n1)
         qj = float(k % n1)
-        dp, p, _ = trace(c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, False, dummy, False)
-        dv, v, _ = trace(c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, True, dummy, False)
+        dp, p, _ = trace(
+            c, asc, maxima, qi, qj, 1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, False, dummy, False, none, nd, nl
+        )
+        dv, v, _ = trace(
+            c, desc, minima, qi, qj, -1.0, h0, h_max, max_steps, dx, dy, gmin2, min_h, True, dummy, False, none, nd, nl
+        )
         d_peak[k] = dp
         d_valley[k] = dv
         peak[k] = p

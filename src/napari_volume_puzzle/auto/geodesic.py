@@ -76,7 +76,12 @@ sample (interpolating sigma itself instead was measured to be no more
 accurate). Samples in the other cells get their own streamlines: cells that
 straddle a separatrix, and cells where sigma is steep or jumps, e.g. where
 the corner streamlines reach the same extremum by different routes (around
-both sides of a saddle to the outer minimum, typically).
+both sides of a saddle to the outer minimum, typically). Their streamlines run
+only until they reach a cell of the first kind, where the interpolated node
+length takes over (the rest of the way is what interpolation gives there
+anyway): on the 1e6-sample KDE of ``benchmarks/bench_geodesic.py`` this halves
+the time of "auto" and moves its p99 |sigma error| against integrating every
+sample to the end from 0.0339 to 0.0343 (largest error 0.1125 either way).
 """
 
 from __future__ import annotations
@@ -292,7 +297,9 @@ def _sigma_from(d_peak: np.ndarray, d_valley: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- kernels
 
 
-def _trace_points(flow: _Flow, pts: np.ndarray) -> tuple[np.ndarray, ...]:
+def _trace_points(flow: _Flow, pts: np.ndarray, ends: tuple[np.ndarray, ...] | None = None) -> tuple[np.ndarray, ...]:
+    """Streamlines from every sample; ``ends``: ``(good, d_peak, d_valley, peak, valley)``,
+    the cells where a streamline may end (``_good_cells``) and the (G0, G1) node fields."""
     from . import _geodesic_kernels as K
 
     n = pts.shape[0]
@@ -300,10 +307,19 @@ def _trace_points(flow: _Flow, pts: np.ndarray) -> tuple[np.ndarray, ...]:
     d_v = np.empty(n)
     p = np.empty(n, dtype=np.int64)
     v = np.empty(n, dtype=np.int64)
+    if ends is None:
+        ends = (np.zeros((0, 0), np.uint8), np.empty((1, 1)), np.empty((1, 1)), *(np.empty((1, 1), np.int64),) * 2)
     if n:
         with parallel_section():
             K.trace_points(
-                *flow.kernel_args(), np.ascontiguousarray(pts, dtype=np.float64), *flow.step_args(), d_p, d_v, p, v
+                *flow.kernel_args(),
+                np.ascontiguousarray(pts, dtype=np.float64),
+                *flow.step_args(),
+                d_p,
+                d_v,
+                p,
+                v,
+                *(np.ascontiguousarray(a) for a in ends),
             )
     return d_p, d_v, p, v
 
@@ -332,6 +348,24 @@ def _trace_nodes(flow: _Flow, nodes: np.ndarray | None) -> tuple[np.ndarray, ...
         with parallel_section():
             K.trace_nodes(*flow.kernel_args(), nodes, *flow.step_args(), d_p, d_v, p, v)
     return d_p, d_v, p, v
+
+
+def _good_cells(
+    shape: tuple[int, int],
+    peak: np.ndarray,
+    valley: np.ndarray,
+    d_peak: np.ndarray,
+    d_valley: np.ndarray,
+    threshold: float,
+) -> np.ndarray:
+    """(G0 - 1, G1 - 1) bool: the cells ``"auto"`` interpolates (flat node fields; a
+    corner left untraced, label -1, makes its cells not good)."""
+    g0, g1 = shape
+    k00 = (np.arange(g0 - 1)[:, None] * g1 + np.arange(g1 - 1)[None, :]).ravel()
+    corners = (k00, k00 + g1, k00 + 1, k00 + g1 + 1)
+    traced = np.logical_and.reduce([peak[c] >= 0 for c in corners])
+    good = traced & ~_auto_integrate(corners, peak, valley, d_peak, d_valley, threshold)
+    return good.reshape(g0 - 1, g1 - 1)
 
 
 def _auto_integrate(corners, peak, valley, d_peak, d_valley, threshold: float) -> np.ndarray:
@@ -470,7 +504,10 @@ def geodesic_sigma(
         are those of the sample's nearest node). ``"auto"`` (default)
         interpolates in cells whose four corners reach the same (peak,
         valley) pair with corner sigmas within ``auto_threshold`` of each
-        other, and integrates the samples of the other cells; when
+        other, and integrates the samples of the other cells, each
+        streamline up to the first such cell it reaches (its length there
+        is the arc so far plus the interpolated node length, its label the
+        corners'; see the module docstring); when
         there are no more samples than grid nodes around them it integrates
         every sample (same result as ``"all"``, and cheaper).
     field : SigmaResult, optional
@@ -575,10 +612,13 @@ def geodesic_sigma(
     vl = nv_[near]
 
     if per_sample == "auto" and n:
-        idx = np.flatnonzero(_auto_integrate(corners, np_, nv_, nd_p, nd_v, thr))
+        good = _good_cells(shape, np_, nv_, nd_p, nd_v, thr)
+        idx = np.flatnonzero(~good.ravel()[i0 * (g1 - 1) + j0])
         _log.debug("geodesic_sigma: %d of %d samples integrated", idx.size, n)
         if idx.size:
-            s_p, s_v, s_pk, s_vl = _trace_points(flow, pts[idx])
+            # each streamline up to the first good cell it reaches, then as "auto" does there
+            ends = (good.view(np.uint8), *(a.reshape(shape) for a in (nd_p, nd_v, np_, nv_)))
+            s_p, s_v, s_pk, s_vl = _trace_points(flow, pts[idx], ends)
             d_p[idx] = s_p
             d_v[idx] = s_v
             p[idx] = s_pk
@@ -739,5 +779,8 @@ def trace_streamline(
         sgn < 0,
         path,
         True,
+        np.zeros((0, 0), np.uint8),
+        np.empty((1, 1)),
+        np.empty((1, 1), np.int64),
     )
     return path[:npath].copy()
