@@ -221,9 +221,9 @@ def test_correlations_at_any_magnitude(rng, unit):
 
 
 def test_threads_give_the_serial_decisions_and_matrix(rng, monkeypatch):
-    """Long columns are judged on threads: the same decisions, skews and matrix bit for
-    bit as one column after the other, also with missing values and skipped rows."""
-    import napari_volume_puzzle.data.prepare as P
+    """Long columns are judged, scaled and filled on threads: the same decisions, skews and
+    matrix bit for bit as one column after the other, also with missing values and skipped rows."""
+    import napari_volume_puzzle._threads as T
 
     n = 3000
     size = rng.lognormal(5.0, 2.0, n)
@@ -242,7 +242,7 @@ def test_threads_give_the_serial_decisions_and_matrix(rng, monkeypatch):
     table = table_of(**cols)
     runs = {}
     for threaded in (False, True):
-        monkeypatch.setattr(P, "THREADED_ROWS", 0 if threaded else 10**12)
+        monkeypatch.setattr(T, "THREADED_ROWS", 0 if threaded else 10**12)  # prepare and feature_matrix
         with pytest.warns(UserWarning, match="imputed"):
             runs[threaded] = prepare_attributes(table, nan_policy="impute")
     (fm0, prep0), (fm1, prep1) = runs[False], runs[True]

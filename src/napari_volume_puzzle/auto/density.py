@@ -455,7 +455,8 @@ def _narrow_kernel_advice(p: np.ndarray, h: np.ndarray, d: np.ndarray, unit: np.
     narrow bandwidth (the common case on heavy-tailed attributes, where a finer grid only
     resolves the same one peak), or an explicit bandwidth that is simply small.
     """
-    q25, q75 = np.percentile(p, [25.0, 75.0], axis=0)
+    # the quartiles of a strided sample of at most ~1e5 points: a message needs no more
+    q25, q75 = np.percentile(p[:: max(1, p.shape[0] // 100_000)], [25.0, 75.0], axis=0)
     span = p.max(axis=0) - p.min(axis=0)
     iqr = np.maximum(q75 - q25, np.finfo(np.float64).tiny)
     stretch = float(np.max(span / iqr))

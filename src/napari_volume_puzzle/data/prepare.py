@@ -58,16 +58,16 @@ Measured on the 512^3 dense connectomics cutout (2,523 segments, the 17 attribut
 from __future__ import annotations
 
 import dataclasses
-import os
 import re
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from .._threads import map_threads
 from .table import (
     CATEGORICAL,
     NAN_POLICIES,
@@ -102,7 +102,6 @@ TAIL_RATIO = 2.0
 #: |Pearson r| above which a column duplicates an earlier one.
 DUPLICATE_THRESHOLD = 0.98
 _IQR_TO_STD = 1.3489795003921634
-_T = TypeVar("_T")
 
 _POSITION_TOKENS = frozenset(
     [
@@ -353,22 +352,6 @@ def _auto_transform(fin: np.ndarray, g: float) -> tuple[str, str, tuple[np.ndarr
     return "none", f"skewness {g:.2f}, but {kind} would not lower it ({after:.2f}): left as it is", None, g
 
 
-#: Rows from which the per-column statistics of :func:`prepare_attributes` run on threads
-#: (NumPy's reductions and partitions release the GIL; the result does not depend on it).
-THREADED_ROWS = 200_000
-
-
-def _map_columns(fn: Callable[[str], _T], columns: Sequence[str], n_rows: int) -> list[_T]:
-    """``[fn(c) for c in columns]``, on a thread per core for long columns (same order)."""
-    workers = min(len(columns), os.cpu_count() or 1)
-    if n_rows < THREADED_ROWS or workers < 2:
-        return [fn(c) for c in columns]
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(workers, thread_name_prefix="prepare") as pool:
-        return list(pool.map(fn, columns))
-
-
 def _tail_ratio(x: np.ndarray) -> float:
     q25, q75 = np.percentile(x, [25.0, 75.0])
     iqr = (q75 - q25) / _IQR_TO_STD
@@ -401,12 +384,20 @@ def _abs_corr_matrix(columns: list[np.ndarray]) -> np.ndarray:
         # one row per column, each scaled by a power of two near its largest |value| (r is
         # scale-free: this keeps the products inside float64) and centred
         Z = np.empty((len(complete), columns[complete[0]].size))
-        for row, j in zip(Z, complete):
-            x = columns[j]
+
+        def fill(r: int) -> None:
+            x, row = columns[complete[r]], Z[r]
             top = max(float(x.max()), -float(x.min()))
-            # x * 2**-e by ldexp: exact, and 2**-e itself would overflow for subnormal x
-            np.ldexp(x, -int(np.frexp(top)[1]) if top > 0 else 0, out=row)
+            e = int(np.frexp(top)[1]) if top > 0 else 0
+            # x * 2**-e, exact either way: a product by the power of two while it is a
+            # normal float (7x faster), else ldexp (2**-e overflows for subnormal x)
+            if -e <= 1023:
+                np.multiply(x, 2.0**-e, out=row)
+            else:
+                np.ldexp(x, -e, out=row)
             row -= row.mean()
+
+        map_threads(fill, range(len(complete)), Z.shape[1], "prepare")  # rows of their own: any order
         gram = Z @ Z.T
         norms = np.sqrt(np.diag(gram).copy())
         norms[norms == 0] = np.inf  # constant column: r = 0
@@ -589,7 +580,7 @@ def prepare_attributes(
             g1 = g0 if kind == "none" else _skew(used[np.isfinite(used)])
         return c, tx, AttributeDecision(c, True, kind, "", reason, formula, g0, g1)
 
-    for c, tx, decision in _map_columns(decide, numeric_candidates, rows.size):
+    for c, tx, decision in map_threads(decide, numeric_candidates, rows.size, "prepare"):
         values[c] = tx
         used_values[c] = tx if every_row else tx[rows]
         decisions[c] = decision
@@ -624,7 +615,7 @@ def prepare_attributes(
         return _tail_ratio(fin) if fin.size >= 3 else 1.0
 
     auto_scaled = [c for c in kept_numeric if per_scaling.get(c, standardize) == "auto"]
-    ratios = dict(zip(auto_scaled, _map_columns(ratio_of, auto_scaled, rows.size)))
+    ratios = dict(zip(auto_scaled, map_threads(ratio_of, auto_scaled, rows.size, "prepare")))
     schemes: dict[str, str | None] = {}
     for c in kept_numeric:
         scheme = per_scaling.get(c, standardize)

@@ -89,6 +89,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .._threads import map_threads
+
 __all__ = [
     "FeatureMatrix",
     "SegmentTable",
@@ -1326,10 +1328,12 @@ class SegmentTable:
         too_many: list[str] = []  # over the one-hot cap: "'name' (levels)"
         # numpy first, then take the rows: fancy indexing gives this function its own
         # copies (the table's arrays are never written)
+        every_row = rows.size == len(self.ids)
         for c in selected:
             s = self.frame[c]
             if c in self.numeric_columns:
-                raw.append((c, "num", s.to_numpy(dtype=np.float64, na_value=np.nan)[rows], []))
+                x = s.to_numpy(dtype=np.float64, na_value=np.nan)
+                raw.append((c, "num", x.copy() if every_row else x[rows], []))
             else:
                 codes = s.cat.codes.to_numpy().astype(np.int64, copy=False)[rows]
                 cats = list(s.cat.categories)
@@ -1406,10 +1410,30 @@ class SegmentTable:
         # plan the output columns: (first column, kind, values or codes, a, b) where a
         # numeric column is (v - a) / b and a one-hot block takes b where hit, else a
         m_rows = rows.size
+
+        def numeric_stats(item: tuple[str, str, np.ndarray, list[Any]]) -> tuple[bool, float, float, bool] | None:
+            """(constant, centre, scale, zero IQR) of a numeric column (None: categorical)."""
+            c, kind, v, _ = item
+            if kind != "num":
+                return None
+            if v.min() == v.max():
+                return True, 0.0, 1.0, False
+            scheme = standardize if per_column is None else per_column.get(c)
+            if scheme == "zscore":
+                return False, float(v.mean()), float(v.std()), False
+            if scheme == "robust":
+                q25, centre, q75 = np.percentile(v, [25.0, 50.0, 75.0])
+                scale = (q75 - q25) / _IQR_TO_STD
+                return (
+                    (False, float(centre), float(v.std()), True) if scale == 0 else (False, float(centre), scale, False)
+                )
+            return False, 0.0, 1.0, False
+
+        stats = map_threads(numeric_stats, raw, m_rows, "feature-matrix")  # NumPy's reductions release the GIL
         fills: list[tuple[int, str, np.ndarray, Any, Any]] = []
         names: list[str] = []
         constant: list[str] = []
-        for c, kind, v, cats in raw:
+        for (c, kind, v, cats), stat in zip(raw, stats, strict=True):
             j = len(names)
             if kind == "cat":
                 counts = np.bincount(v, minlength=len(cats))
@@ -1430,19 +1454,13 @@ class SegmentTable:
                 fills.append((j, "cat", codes, lo, hi))
                 names.extend(f"{c}={cats[q]}" for q in present)
                 continue
-            if v.min() == v.max():
+            assert stat is not None
+            is_constant, centre, scale, zero_iqr = stat
+            if is_constant:
                 constant.append(c)
                 continue
-            centre, scale = 0.0, 1.0
-            scheme = standardize if per_column is None else per_column.get(c)
-            if scheme == "zscore":
-                centre, scale = v.mean(), v.std()
-            elif scheme == "robust":
-                q25, centre, q75 = np.percentile(v, [25.0, 50.0, 75.0])
-                scale = (q75 - q25) / _IQR_TO_STD
-                if scale == 0:
-                    _warn(f"column {c!r} has zero interquartile range; scaled by its standard deviation instead")
-                    scale = v.std()
+            if zero_iqr:
+                _warn(f"column {c!r} has zero interquartile range; scaled by its standard deviation instead")
             if not (np.isfinite(scale) and scale > 0 and np.isfinite(centre)):
                 # spread too small (or too large) for float64 arithmetic
                 constant.append(c)
@@ -1457,10 +1475,12 @@ class SegmentTable:
         if not fills:
             raise SegmentTableError(f"no usable columns: every selected column is constant over the {m_rows} segments")
 
-        # fill C-ordered X in row blocks that stay in cache (strided column writes)
+        # fill C-ordered X in row blocks that stay in cache (strided column writes), the
+        # blocks on threads for long tables
         X = np.empty((m_rows, len(names)), dtype=np.float64)
         block = max(1, (1 << 19) // max(1, len(names)))  # ~4 MiB of X per block
-        for r0 in range(0, m_rows, block):
+
+        def fill(r0: int) -> None:
             r1 = min(m_rows, r0 + block)
             for j0, kind, v, a, b in fills:
                 if kind == "cat":
@@ -1472,6 +1492,8 @@ class SegmentTable:
                     np.subtract(v[r0:r1], a, out=out)
                     if b != 1.0:
                         out /= b
+
+        map_threads(fill, range(0, m_rows, block), m_rows, "feature-matrix")
         return FeatureMatrix(X=X, ids=self.ids[rows].copy(), rows=rows, names=names)
 
 
