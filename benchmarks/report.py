@@ -76,7 +76,9 @@ def _row(f: dict) -> str:
 def load(name: str) -> dict:
     path = RESULTS / f"{name}.json"
     with open(path) as fh:
-        return json.load(fh)
+        doc = json.load(fh)
+    doc["file"] = name  # a run kept under another name (one part of a benchmark) says so
+    return doc
 
 
 def table(doc: dict, contains: str | None = None) -> str:
@@ -84,7 +86,7 @@ def table(doc: dict, contains: str | None = None) -> str:
     m = doc["machine"]
     gl = f", GL {m['gl_renderer']}" if m.get("gl_renderer") else ""
     head = (
-        f"From `benchmarks/results/{doc['benchmark']}.json`: `{doc['command']}`, {doc['date'][:10]}, "
+        f"From `benchmarks/results/{doc.get('file', doc['benchmark'])}.json`: `{doc['command']}`, {doc['date'][:10]}, "
         f"{m.get('cpu_count')} CPUs ({m.get('cpu_model')}), load {m.get('load_average')}{gl}; "
         f"python {m.get('python')}, numpy {m.get('numpy')}, numba {m.get('numba')}. "
         "Times are medians (wall clock; CPU in brackets); ratio = baseline / value."
