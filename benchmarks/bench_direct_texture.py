@@ -5,7 +5,7 @@ A plain napari Labels layer whose label ids pass napari's cyclic-colour budget (
 napari then converts the whole 3D slice to texture values on the main thread, per voxel
 through a typed dictionary, on every colour change. ``apply_segment_colors`` (the dock
 widget with the custom renderer off, or any script) uses a subclass whose conversion runs
-``render.mixture.map_labels`` (numba, parallel); the values are napari's own (tests:
+``render.mixture.LabelMap`` (numba, parallel); the values are napari's own (tests:
 ``tests/test_napari_colors.py``).
 
 Figures, each the median of ``--repeats`` (the baseline, napari's, in the same run):

@@ -669,7 +669,7 @@ def _map_reference(labels, keys, values, missing):
         (">u4", [0, 2, 70001, 2**31 + 5]),
     ],
 )
-@pytest.mark.parametrize("shape", [(5, 6, 7), (9, 11), (13,), (2, 3, 4, 5)])
+@pytest.mark.parametrize("shape", [(5, 6, 7), (9, 11), (13,), (2, 3, 4, 5), (0,), (1, 0), (2, 0, 3), ()])
 def test_map_labels_matches_a_dictionary(dtype, pool, shape):
     from napari_volume_puzzle.render.mixture import map_labels
 

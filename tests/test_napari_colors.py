@@ -108,7 +108,7 @@ def test_colours_show_on_the_canvas(shown_viewer):
 
 
 def _big_volume(dtype, ids, shape=(96, 104, 112), seed=0):
-    """A volume above ``_private.FAST_TEXTURE_ELEMENTS`` of random runs of ``ids`` (and 0)."""
+    """A volume of random runs of ``ids`` (and 0), a million voxels."""
     rng = np.random.default_rng(seed)
     pool = np.r_[np.zeros(1, ids.dtype), ids]
     runs = rng.integers(0, pool.size, (shape[0], shape[1], shape[2] // 8))
@@ -131,10 +131,9 @@ def test_direct_colormap_gives_napari_s_own_texture_values(dtype, ids, monkeypat
 
     calls = _spy_map_labels(monkeypatch)
 
-    from napari_volume_puzzle._napari._private import FAST_TEXTURE_ELEMENTS, direct_label_colormap
+    from napari_volume_puzzle._napari._private import direct_label_colormap
 
     data = _big_volume(dtype, ids)
-    assert data.size >= FAST_TEXTURE_ELEMENTS
     listed = ids[:-1]  # the last id has no colour
     colors = np.random.default_rng(1).uniform(0.1, 1, (listed.size, 4))
     colors[1] = colors[0]  # two labels share a colour: napari gives them one texture value
@@ -146,30 +145,32 @@ def test_direct_colormap_gives_napari_s_own_texture_values(dtype, ids, monkeypat
     assert type(fast) is not DirectLabelColormap and isinstance(fast, DirectLabelColormap)
     want = plain._data_to_texture(data)
     got = fast._data_to_texture(data)
-    assert calls == [data.shape]  # the parallel path converted it
+    assert data.shape in calls  # the parallel path converted it
     assert got.dtype == want.dtype and got.flags.c_contiguous
     np.testing.assert_array_equal(got, want)
     if ids.size < 10:  # every id present: shared colour (-1), background and unlisted (+2)
         assert len(np.unique(want)) == listed.size + 1
-    small = data[:2]  # below the size limit: napari's own path
+    small = data[:2, :5, :7]  # a small slice, and napari's colours of it (as for the thumbnail)
     np.testing.assert_array_equal(fast._data_to_texture(small), plain._data_to_texture(small))
+    np.testing.assert_array_equal(fast.map(small), plain.map(small))
+    assert small.shape in calls
     for cm in (fast, plain):
         cm.selection, cm.use_selection = int(listed[1]), True
     np.testing.assert_array_equal(fast._data_to_texture(data), plain._data_to_texture(data))
 
 
 def _spy_map_labels(monkeypatch) -> list:
-    """Record the shapes that ``render.mixture.map_labels`` converts."""
+    """Record the shapes that ``render.mixture.LabelMap`` converts."""
     from napari_volume_puzzle.render import mixture
 
     calls: list = []
-    real = mixture.map_labels
+    real = mixture.LabelMap.__call__
 
-    def spy(labels, *args, **kwargs):
+    def spy(self, labels):
         calls.append(np.shape(labels))
-        return real(labels, *args, **kwargs)
+        return real(self, labels)
 
-    monkeypatch.setattr(mixture, "map_labels", spy)
+    monkeypatch.setattr(mixture.LabelMap, "__call__", spy)
     return calls
 
 
@@ -194,7 +195,7 @@ def test_a_layer_with_large_ids_slices_to_napari_s_values(monkeypatch):
 
     calls = _spy_map_labels(monkeypatch)
     apply_segment_colors(layer, ids[:2], rng.uniform(0.1, 1, (2, 4)))
-    assert type(layer.colormap) is not DirectLabelColormap and calls == [data.shape]
+    assert type(layer.colormap) is not DirectLabelColormap and data.shape in calls
     np.testing.assert_array_equal(layer._slice.image.view, plain_view())
     layer.paint((10, 10, 10), int(ids[2]), refresh=True)  # napari's partial update
     layer.refresh()
@@ -202,6 +203,11 @@ def test_a_layer_with_large_ids_slices_to_napari_s_values(monkeypatch):
     apply_segment_colors(layer, ids, rng.uniform(0.1, 1, (3, 4)))
     np.testing.assert_array_equal(layer._slice.image.view, plain_view())
     np.testing.assert_array_equal(layer.data, data)  # only the painted voxels changed
+    # the thumbnail (napari's colours of a small slice, through colormap.map) is napari's
+    twin = viewer.add_labels(layer.data)
+    twin.colormap = DirectLabelColormap(color_dict=dict(layer.colormap.color_dict), background_value=0)
+    np.testing.assert_array_equal(layer.thumbnail, twin.thumbnail)
+    assert layer.thumbnail[..., 3].any()
 
 
 @pytest.mark.gl
@@ -221,7 +227,7 @@ def test_direct_colormap_draws_what_napari_s_draws(shown_viewer):
     }
     layer = shown_viewer.add_labels(data)
     shown_viewer.dims.ndisplay = 3
-    shown_viewer.camera.angles = (10, 30, 60)
+    shown_viewer.scene.camera.angles = (10, 30, 60)
     layer.colormap = DirectLabelColormap(**kwargs)
     want = canvas_pixels(shown_viewer)
     layer.colormap = direct_label_colormap(**kwargs)

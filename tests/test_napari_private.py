@@ -238,7 +238,7 @@ def test_direct_texture_is_where_napari_converts_a_slice(monkeypatch):
     from napari_volume_puzzle._napari import _private
 
     _private.check_direct_texture()
-    data = np.zeros((64, 128, 130), np.uint32)  # above FAST_TEXTURE_ELEMENTS
+    data = np.zeros((64, 128, 130), np.uint32)
     data[10:50, 20:100, 5:120] = 70001
     data[20:30, 30:40, 40:50] = 2**31 + 7
     viewer = ViewerModel(ndisplay=3)
@@ -246,7 +246,7 @@ def test_direct_texture_is_where_napari_converts_a_slice(monkeypatch):
     seen: list = []
     real = _private._fast_texture
     monkeypatch.setattr(
-        _private, "_fast_texture", lambda cm, values, conv: seen.append(values.shape) or real(cm, values, conv)
+        _private, "_fast_texture", lambda cm, values, conv: seen.append(np.shape(values)) or real(cm, values, conv)
     )
     layer.colormap = _private.direct_label_colormap(
         color_dict={None: np.zeros(4), 0: np.zeros(4), 70001: np.array([1.0, 0, 0, 1])}, background_value=0

@@ -292,74 +292,102 @@ def check_raw_to_displayed() -> None:
 
 # DirectLabelColormap: napari converts every slice to texture values through a typed dict
 
-#: arrays from this many elements on take the parallel conversion (smaller ones, e.g.
-#: most 2D slices, napari's own: its per-call setup is then the larger part)
-FAST_TEXTURE_ELEMENTS = 1 << 20
-
 #: up to this many colours, napari's value of each is asked one by one (a few µs each)
 SCALAR_KEYS = 20_000
 
 
+def _label_map(cmap: Any, dtype: np.dtype, napari_convert: Any) -> Any:
+    """The :class:`~napari_volume_puzzle.render.mixture.LabelMap` of napari's texture value
+    of every key of ``cmap.color_dict``, for labels of ``dtype`` (None: keys numpy cannot
+    hold in one integer dtype); built once per colormap and dtype."""
+    cache = cmap._pz_maps
+    if dtype in cache:
+        return cache[dtype]
+    from ..render.mixture import LabelMap, keys_in_range
+
+    keys = np.array([k for k in cmap.color_dict if k is not None])
+    label_map = None
+    if keys.size and keys.dtype.kind in "iu":
+        keys = keys[keys_in_range(keys, dtype)].astype(dtype)
+        # napari's value of a label it has no colour for: that of the smallest absent value
+        small = keys[(keys >= 0) & (keys <= keys.size)]
+        absent = np.setdiff1d(np.arange(keys.size + 1, dtype=dtype), small)[0]
+        probe = np.r_[keys, absent].astype(dtype)
+        if probe.size <= SCALAR_KEYS:
+            # napari's own value of every key, by its per-value path, which (unlike its
+            # array path: numba's typed dictionary, compiled in 1.4-2.3 s on first use in a
+            # process) needs no compilation
+            texture = np.array([napari_convert(k) for k in probe])
+        else:
+            texture = np.asarray(napari_convert(probe))
+        label_map = LabelMap(keys, texture[:-1], texture[-1], dtype)
+    cache[dtype] = label_map
+    return label_map
+
+
 def _fast_texture(cmap: Any, values: Any, napari_convert: Any) -> np.ndarray | None:
-    """napari's texture values of a large integer array, by
-    :func:`~napari_volume_puzzle.render.mixture.map_labels`; None where napari's own
-    conversion applies (small or 8/16-bit arrays, which napari passes through, the
-    selection mode, or keys numpy cannot hold in one integer dtype)."""
+    """napari's texture values of an integer array wider than 16 bits, by the colormap's
+    :class:`~napari_volume_puzzle.render.mixture.LabelMap`; None where napari's own
+    conversion applies (scalars, 8/16-bit arrays, which napari passes through, the
+    selection mode, keys numpy cannot hold in one integer dtype)."""
     if (
         not isinstance(values, np.ndarray)
-        or values.size < FAST_TEXTURE_ELEMENTS
         or values.dtype.kind not in "iu"
         or values.dtype.itemsize <= 2
         or cmap.use_selection
     ):
         return None
-    from ..render.mixture import keys_in_range, map_labels
-
-    keys = np.array([k for k in cmap.color_dict if k is not None])
-    if keys.size == 0 or keys.dtype.kind not in "iu":
-        return None
-    keys = keys[keys_in_range(keys, values.dtype)].astype(values.dtype)
-    # napari's value of a label it has no colour for: that of the smallest absent value
-    small = keys[(keys >= 0) & (keys <= keys.size)]
-    absent = np.setdiff1d(np.arange(keys.size + 1, dtype=values.dtype), small)[0]
-    probe = np.r_[keys, absent].astype(values.dtype)
-    if probe.size <= SCALAR_KEYS:
-        # napari's own value of every key, by its per-value path, which (unlike its array
-        # path, 1.4 s on first use in a process) needs no compilation
-        texture = np.array([napari_convert(k) for k in probe])
-    else:
-        texture = np.asarray(napari_convert(probe))
-    return map_labels(values, keys, texture[:-1], texture[-1])
+    label_map = _label_map(cmap, values.dtype.newbyteorder("="), napari_convert)
+    return None if label_map is None else label_map(values)
 
 
 _DIRECT_CLASS: type | None = None
 
 
 def direct_label_colormap(**kwargs: Any) -> Any:
-    """A napari ``DirectLabelColormap`` that converts large slices in parallel.
+    """A napari ``DirectLabelColormap`` that converts slices in parallel, without numba's
+    typed dictionary.
 
     napari turns every slice of a Labels layer into texture values with
-    ``colormap._data_to_texture`` (``Labels._raw_to_displayed``). For a direct colormap
-    over 32/64-bit labels that is a per-voxel typed-dict lookup on the main thread:
-    3.3-5.5 s for a 512^3 volume of 2,523 labels. This subclass computes the same values
-    (napari's own, for every key of its ``color_dict``) with
-    :func:`~napari_volume_puzzle.render.mixture.map_labels`; everything else (the colour
-    table napari uploads, events, serialisation) is napari's.
+    ``colormap._data_to_texture`` (``Labels._raw_to_displayed``), and the thumbnail into
+    colours with ``colormap.map``. For a direct colormap over 32/64-bit labels both are a
+    per-voxel typed-dict lookup on the main thread: 3.3-5.5 s for a 512^3 volume of 2,523
+    labels, and the typed dictionary's compilation (1.4-2.3 s) on its first use in a
+    process. This subclass computes the same values (napari's own, for every key of its
+    ``color_dict``, asked once per colormap) with a
+    :class:`~napari_volume_puzzle.render.mixture.LabelMap`; everything else (the colour
+    table napari uploads, the colours of the texture values, events, serialisation) is
+    napari's.
     """
     global _DIRECT_CLASS
     if _DIRECT_CLASS is None:
         import warnings
 
         from napari.utils.colormaps import DirectLabelColormap
+        from pydantic import PrivateAttr
 
         with warnings.catch_warnings():  # pydantic's deprecation of napari's model config, per subclass
             warnings.simplefilter("ignore", DeprecationWarning)
 
             class FastDirectLabelColormap(DirectLabelColormap):
+                _pz_maps: dict = PrivateAttr(default_factory=dict)  # dtype -> LabelMap
+
                 def _data_to_texture(self, values):
                     convert = super()._data_to_texture
                     fast = _fast_texture(self, values, convert)
                     return convert(values) if fast is None else fast
+
+                def map(self, values):
+                    if isinstance(values, list | tuple):
+                        values = np.array(values)
+                    cast = _fast_texture(self, values, super()._data_to_texture)
+                    if cast is None:
+                        return super().map(values)
+                    return self._map_precast(cast, apply_selection=True)  # napari's colours of its values
+
+                def _clear_cache(self):
+                    super()._clear_cache()
+                    self._pz_maps = {}
 
         _DIRECT_CLASS = FastDirectLabelColormap
     return _DIRECT_CLASS(**kwargs)
@@ -367,15 +395,20 @@ def direct_label_colormap(**kwargs: Any) -> Any:
 
 def check_direct_texture() -> None:
     """Raise :class:`PrivateAPIError` unless napari converts a slice through its
-    colormap's ``_data_to_texture(values)``."""
+    colormap's ``_data_to_texture(values)`` and maps texture values to colours with
+    ``_map_precast(values, apply_selection)``."""
     import inspect
 
     from napari.layers import Labels
     from napari.utils.colormaps import DirectLabelColormap
 
-    fn = getattr(DirectLabelColormap, "_data_to_texture", None)
-    if not callable(fn) or list(inspect.signature(fn).parameters)[:2] != ["self", "values"]:
-        raise PrivateAPIError("napari's DirectLabelColormap._data_to_texture(values) is gone")
+    for name, params in (
+        ("_data_to_texture", ["self", "values"]),
+        ("_map_precast", ["self", "values", "apply_selection"]),
+    ):
+        fn = getattr(DirectLabelColormap, name, None)
+        if not callable(fn) or list(inspect.signature(fn).parameters)[: len(params)] != params:
+            raise PrivateAPIError(f"napari's DirectLabelColormap.{name}({', '.join(params[1:])}) is gone")
     if "colormap._data_to_texture(" not in inspect.getsource(Labels._raw_to_displayed):
         raise PrivateAPIError("napari's Labels._raw_to_displayed no longer calls colormap._data_to_texture")
 

@@ -57,6 +57,7 @@ from ._limits import MAX_DENSE_ID
 __all__ = [
     "MAX_DENSE_ID",
     "DenseLabels",
+    "LabelMap",
     "MixtureLevel",
     "MixturePyramid",
     "build_mixture_pyramid",
@@ -541,8 +542,12 @@ def map_labels(labels: np.ndarray, keys: Any, values: Any, missing: Any) -> np.n
     array([[9, 3],
            [1, 4]], dtype=uint16)
     """
-    from . import _mixture_kernels as K
+    a = _integer_labels(labels)
+    return LabelMap(keys, values, missing, a.dtype)(a)
 
+
+def _integer_labels(labels: Any) -> np.ndarray:
+    """``labels`` as a native-order integer array (bool as uint8)."""
     a = np.asarray(labels)
     if a.dtype.kind not in "iub":
         raise ValueError(f"labels must be an integer array, got dtype {a.dtype}")
@@ -550,46 +555,81 @@ def map_labels(labels: np.ndarray, keys: Any, values: Any, missing: Any) -> np.n
         a = a.view(np.uint8)
     if not a.dtype.isnative:  # the kernel reads native integers
         a = a.astype(a.dtype.newbyteorder("="))
-    k = np.asarray(keys)
-    vals = np.asarray(values)
-    if k.ndim != 1 or vals.ndim != 1 or k.shape != vals.shape:
-        raise ValueError(f"keys and values must be (k,) arrays of one length, got {k.shape} and {vals.shape}")
-    if (k.size and k.dtype.kind not in "iu") or vals.dtype.kind not in "iu":
-        raise ValueError(f"keys and values must be integers, got {k.dtype} and {vals.dtype}")
-    info = np.iinfo(vals.dtype)
-    if not info.min <= int(missing) <= info.max:
-        raise ValueError(f"missing={missing!r} is outside the range of the values' dtype {vals.dtype}")
-    # the keys as the labels' own integers (those out of range never match), then both
-    # viewed as unsigned of the labels' width and widened to uint64 the same way
-    inside = keys_in_range(k, a.dtype)
-    kept = k[inside].astype(a.dtype)
-    if np.unique(kept).size != kept.size:
-        raise ValueError("keys must be distinct")
-    unsigned = np.dtype(f"u{a.dtype.itemsize}")
-    key64 = kept.view(unsigned).astype(np.uint64)
-    kv = vals[inside]
-    missing_v = vals.dtype.type(missing)
-    zero_v = kv[key64 == 0][0] if (key64 == 0).any() else missing_v
-    nonzero = key64 != 0
-    table_keys, table_vals = K.build_value_map(key64[nonzero], np.ascontiguousarray(kv[nonzero]))
-    view = a.view(unsigned)
-    if view.ndim == 3:
-        v3 = view
-    elif view.ndim == 2:
-        v3 = view[:, None, :]
-    else:
-        v3 = view.reshape(-1, 1, view.shape[-1] if view.ndim else 1)
-    out = np.empty(v3.shape, vals.dtype)
-    if out.size:
-        chunks = _z_chunks(v3.shape[0], _n_workers())
-        with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
-            list(
-                pool.map(
-                    lambda zz: K.map_values_slab(v3, table_keys, table_vals, zero_v, missing_v, out, zz[0], zz[1]),
-                    chunks,
-                )
-            )
-    return out.reshape(a.shape)
+    return a
+
+
+class LabelMap:
+    """The table of :func:`map_labels`, built once for labels of one dtype, then applied
+    to any number of arrays of that dtype (each call costs no more than its voxels).
+
+    Parameters
+    ----------
+    keys, values, missing
+        As in :func:`map_labels`.
+    dtype
+        The integer dtype of the labels it will map (byte order aside).
+
+    Examples
+    --------
+    >>> m = LabelMap([70001, 5], np.array([2, 3], np.uint8), 0, np.uint32)
+    >>> m(np.array([5, 6, 70001], np.uint32)), m(np.array([[70001]], np.uint32))
+    (array([3, 0, 2], dtype=uint8), array([[2]], dtype=uint8))
+    """
+
+    def __init__(self, keys: Any, values: Any, missing: Any, dtype: Any) -> None:
+        from . import _mixture_kernels as K
+
+        dt = _integer_labels(np.zeros(0, dtype)).dtype
+        k = np.asarray(keys)
+        vals = np.asarray(values)
+        if k.ndim != 1 or vals.ndim != 1 or k.shape != vals.shape:
+            raise ValueError(f"keys and values must be (k,) arrays of one length, got {k.shape} and {vals.shape}")
+        if (k.size and k.dtype.kind not in "iu") or vals.dtype.kind not in "iu":
+            raise ValueError(f"keys and values must be integers, got {k.dtype} and {vals.dtype}")
+        info = np.iinfo(vals.dtype)
+        if not info.min <= int(missing) <= info.max:
+            raise ValueError(f"missing={missing!r} is outside the range of the values' dtype {vals.dtype}")
+        # the keys as the labels' own integers (those out of range never match), then both
+        # viewed as unsigned of the labels' width and widened to uint64 the same way
+        inside = keys_in_range(k, dt)
+        kept = k[inside].astype(dt)
+        if np.unique(kept).size != kept.size:
+            raise ValueError("keys must be distinct")
+        self.dtype = dt
+        self._unsigned = np.dtype(f"u{dt.itemsize}")
+        key64 = kept.view(self._unsigned).astype(np.uint64)
+        kv = vals[inside]
+        self._out = vals.dtype
+        self._missing = vals.dtype.type(missing)
+        self._zero = kv[key64 == 0][0] if (key64 == 0).any() else self._missing
+        nonzero = key64 != 0
+        self._keys, self._vals = K.build_value_map(key64[nonzero], np.ascontiguousarray(kv[nonzero]))
+
+    def __call__(self, labels: np.ndarray) -> np.ndarray:
+        """``labels`` (any shape, of this map's dtype) mapped; a new array of the values' dtype."""
+        from . import _mixture_kernels as K
+
+        a = _integer_labels(labels)
+        if a.dtype != self.dtype:
+            raise ValueError(f"this map is for {self.dtype} labels, got {a.dtype}")
+        if a.size == 0:
+            return np.empty(a.shape, self._out)
+        view = a.view(self._unsigned)
+        if view.ndim == 3:
+            v3 = view
+        elif view.ndim == 2:
+            v3 = view[:, None, :]
+        else:
+            v3 = view.reshape(-1, 1, view.shape[-1] if view.ndim else 1)
+        out = np.empty(v3.shape, self._out)
+        keys, vals, zero, missing = self._keys, self._vals, self._zero, self._missing
+        chunks = _z_chunks(v3.shape[0], _n_workers() if out.size >= 1 << 16 else 1)
+        if len(chunks) == 1:
+            K.map_values_slab(v3, keys, vals, zero, missing, out, 0, v3.shape[0])
+        else:
+            with ThreadPoolExecutor(max_workers=len(chunks)) as pool:
+                list(pool.map(lambda zz: K.map_values_slab(v3, keys, vals, zero, missing, out, *zz), chunks))
+        return out.reshape(a.shape)
 
 
 # ---------------------------------------------------------------------------
