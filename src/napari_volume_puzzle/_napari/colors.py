@@ -8,8 +8,9 @@ positive integers no larger than the colour budget (napari allows 2**16 colours)
 the layer's data, not only the listed ids, or an unlisted label would take a listed one's
 colour. Other ids, data with labels beyond the budget, and data whose maximum cannot be
 known cheaply (lazy arrays) go through ``DirectLabelColormap`` (a subclass,
-``_private.direct_label_colormap``, whose conversion of a large slice to napari's texture
-values runs in parallel: 0.2 s instead of 3.3-5.5 s for a 512^3 volume of 2,523 labels).
+``_private.direct_label_colormap``, whose conversion of slices to napari's texture values,
+and of the thumbnail to colours, runs in parallel without numba's typed dictionary: 0.2 s
+instead of 2.6-5.5 s for a 512^3 volume of 2,523 labels).
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ def apply_segment_colors(layer, segment_ids: np.ndarray, rgba: np.ndarray) -> No
         return
     color_dict = {None: np.zeros(4, np.float32), 0: np.zeros(4, np.float32)}
     color_dict.update({int(i): c for i, c in zip(ids.tolist(), rgba)})
-    # napari's direct colormap, with its whole-slice conversion run in parallel (seconds -> 0.2 s at 512^3)
+    # napari's direct colormap, its conversions run in parallel (seconds -> 0.2 s at 512^3)
     layer.colormap = direct_label_colormap(color_dict=color_dict, background_value=0)
     _remember(layer, ids, rgba, None)
 

@@ -297,6 +297,12 @@ def _sigma_from(d_peak: np.ndarray, d_valley: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- kernels
 
 
+def _no_ends() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernels' ``good``, ``node_d``, ``node_lab`` when streamlines run to their end:
+    no good cell (an empty mask), and placeholder node fields that are never read."""
+    return np.zeros((0, 0), np.uint8), np.empty((1, 1)), np.empty((1, 1), np.int64)
+
+
 def _trace_points(flow: _Flow, pts: np.ndarray, ends: tuple[np.ndarray, ...] | None = None) -> tuple[np.ndarray, ...]:
     """Streamlines from every sample; ``ends``: ``(good, d_peak, d_valley, peak, valley)``,
     the cells where a streamline may end (``_good_cells``) and the (G0, G1) node fields."""
@@ -308,7 +314,8 @@ def _trace_points(flow: _Flow, pts: np.ndarray, ends: tuple[np.ndarray, ...] | N
     p = np.empty(n, dtype=np.int64)
     v = np.empty(n, dtype=np.int64)
     if ends is None:
-        ends = (np.zeros((0, 0), np.uint8), np.empty((1, 1)), np.empty((1, 1)), *(np.empty((1, 1), np.int64),) * 2)
+        good, node_d, node_lab = _no_ends()
+        ends = (good, node_d, node_d, node_lab, node_lab)
     if n:
         with parallel_section():
             K.trace_points(
@@ -779,8 +786,6 @@ def trace_streamline(
         sgn < 0,
         path,
         True,
-        np.zeros((0, 0), np.uint8),
-        np.empty((1, 1)),
-        np.empty((1, 1), np.int64),
+        *_no_ends(),
     )
     return path[:npath].copy()

@@ -508,7 +508,7 @@ def map_labels(labels: np.ndarray, keys: Any, values: Any, missing: Any) -> np.n
     The per-voxel form of a lookup that libraries often run through a Python or typed
     dictionary: napari's ``DirectLabelColormap`` maps a 512^3 volume of 2,523 labels to
     its texture values in 3.3-4.7 s that way, this in about 0.2 s on 2 cores
-    (``benchmarks/bench_napari_render.py``). Labels are compared as integers, never
+    (``benchmarks/bench_direct_texture.py``). Labels are compared as integers, never
     through float.
 
     Parameters
