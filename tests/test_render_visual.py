@@ -223,14 +223,20 @@ def test_step_size_and_early_termination_match(canvas_factory):
     sub = mixed[1::e, 1::e, 1::e]
     z, y, x = (e * n for n in sub.shape)
     mixed[0:z:e, 0:y:e, 0:x:e] = np.where(sub == 1, 2, 1)
-    for vol, runs in ((index, True), (mixed, False)):
+    for vol in (index, mixed):
         for step in (0.37, 1.3):
-            crop, _, vis, _ = render_axis(canvas_factory, vol, colors, relative_step_size=step)
-            # block runs are compiled in only where a block is empty, single-id or invisible
-            assert vis._skip_empty == runs
+            crop, _, vis, canvas = render_axis(canvas_factory, vol, colors, relative_step_size=step)
+            # no empty or invisible block, no large faint cube: the runs do not pay
+            assert not vis._skip_empty
             ref = raycast_reference(vol, colors, relative_step_size=step)
-            mad = np.abs(crop - upsample(ref, 8)).mean(axis=(0, 1))
-            assert np.all(mad <= TOL), (runs, step, mad)
+            exp = upsample(ref, 8)
+            mad = np.abs(crop - exp).mean(axis=(0, 1))
+            assert np.all(mad <= TOL), (step, mad)
+            # the run code (a single-id corner block in `index`) draws the same picture
+            vis._skip_empty = True
+            vis._update_shader()
+            runs = canvas.render().astype(np.float64)[4:-4, 4:-4] / 255.0
+            assert np.all(np.abs(runs - exp).mean(axis=(0, 1)) <= TOL), (step, "runs")
     # the early-termination rule is visible: the reference stops above 0.99
     assert ref[..., 3].max() < 1.0 and ref[..., 3].max() > 0.99
 
@@ -1086,6 +1092,68 @@ def test_colour_driven_runs_switch_on_and_off(canvas_factory):
         ref = raycast_reference(index, table)
         assert ref[..., 3].max() > 0.3
         assert np.all(np.abs(img - upsample(ref, 8)).mean(axis=(0, 1)) <= TOL), runs
+
+
+def test_runs_pay_counts_skippable_and_large_faint_single_id_blocks():
+    """The decision rule against counts made by hand: empty / invisible blocks in any mode,
+    large single-id cubes of faint segments in translucent mode only, with hysteresis."""
+    rng = np.random.default_rng(3)
+    # 8 x 8 x 8 blocks; segment 1 fills the lower half in 16-voxel cubes (level 2)
+    uniform = np.zeros((8, 8, 8), np.uint32)
+    uniform[:4] = 1
+    uniform[4:, :, :2] = rng.integers(2, 5, size=(4, 8, 2))  # lone single-id blocks
+    levels = tx.uniform_run_levels(uniform)
+    assert (levels[:4] == 2).all() and (levels[4:] < 2).all()
+    big = tx.large_single_counts(uniform, levels, 4)
+    assert big.tolist() == [0, 256, 0, 0, 0]  # brute force: the 4 x 8 x 8 blocks of segment 1
+    visible = np.ones((8, 8, 8), np.uint8)
+    table = np.ones((5, 4), np.float32)
+    for a1, mode, thick, expect in (
+        (0.1, "translucent", 1.0, True),  # half the blocks: faint cubes a ray crosses
+        (0.1, "first_hit", 1.0, False),  # a first hit stops at the first sample anyway
+        (0.6, "translucent", 1.0, False),  # too opaque to cross 16 voxels
+        (0.1, "translucent", 4.0, False),  # 0.1 per quarter voxel: 0.34 per voxel
+        (0.0, "translucent", 1.0, False),  # invisible but still listed as visible blocks
+    ):
+        table[1, 3] = a1
+        assert tx.runs_pay(visible, big, table, mode, thick, now=False) is expect, (a1, mode, thick)
+    # empty / invisible share: on at 5 %, stays on down to 1 %, any mode
+    for share, now, expect in ((0.06, False, True), (0.03, False, False), (0.03, True, True), (0.005, True, False)):
+        vis = np.ones(10_000, np.uint8)
+        vis[: int(share * vis.size)] = 0
+        for mode in ("translucent", "first_hit"):
+            assert tx.runs_pay(vis, np.zeros(5, np.int64), table, mode, 1.0, now) is expect, (share, now, mode)
+    # the large-cube share's hysteresis: on at a third, stays on down to a quarter
+    table[1, 3] = 0.1
+    part = big.copy()
+    part[1] = int(0.3 * visible.size)
+    assert not tx.runs_pay(visible, part, table, "translucent", 1.0, now=False)
+    assert tx.runs_pay(visible, part, table, "translucent", 1.0, now=True)
+
+
+def test_runs_follow_the_mode_and_the_colours_of_large_cells(canvas_factory):
+    """Large single-id cubes: runs compiled in for faint colours in translucent mode only,
+    and the picture equals the reference ray caster's either way."""
+    rng = np.random.default_rng(21)
+    coarse = rng.integers(1, 5, size=(2, 2, 2))
+    index = np.kron(coarse, np.ones((16, 16, 16), int)).astype(np.uint16)  # 16-voxel cells
+    index[0, 0, :3] = 5  # a few mixed blocks
+    faint = random_colors(5, seed=2, alpha=(0.05, 0.2))
+    opaque = random_colors(5, seed=2, alpha=(0.6, 0.9))
+    _crop, _, vis, canvas = render_axis(canvas_factory, index, faint, s=2)
+    assert vis._skip_empty
+    for table, mode, runs in (
+        (faint, "first_hit", False),
+        (opaque, "translucent", False),
+        (faint, "translucent", True),
+    ):
+        vis.set_colors(table)
+        vis.mode = mode
+        assert vis._skip_empty is runs, (mode, runs)
+        img = canvas.render().astype(np.float64)[4:-4, 4:-4] / 255.0
+        ref = raycast_reference(index, table, mode=mode)
+        assert ref[..., 3].max() > 0.3
+        assert np.all(np.abs(img - upsample(ref, 2)).mean(axis=(0, 1)) <= TOL), (mode, runs)
 
 
 # --------------------------------------------------------------- shading and outlines

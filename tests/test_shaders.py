@@ -110,7 +110,7 @@ def test_every_shader_file_is_used_and_every_placeholder_is_filled():
     used = {"label_volume.vert", "label_volume.frag", "label_volume_level_uniforms.glsl"}
     used |= {"label_volume_march.glsl", "label_volume_march0.glsl", "label_volume_skip.glsl"}
     used |= {f"label_volume_{kind}_{mode}.glsl" for kind in ("composite", "finish") for mode in MODES}
-    used |= {"label_volume_shade_translucent.glsl", "label_volume_context.glsl"}
+    used |= {"label_volume_shade_translucent.glsl", "label_volume_faint_runs.glsl"}
     assert files == used
     for mode, n, skip in VARIANTS:
         for shading, outline, context in [
@@ -139,10 +139,15 @@ def test_variant_structure(mode, n, skip):
     assert ("binfo = texture3D(u_blocks" in body) == skip
     assert body.count("smp = sample_level0(p);") == (0 if skip else 1)
     assert "texture3D(u_context" not in body
-    # faint context (translucent): level 0 runs block-wise and fetches the block's medium
+    # faint context (translucent): one inner loop of faint runs per level whose voxels
+    # nest inside blocks, the only place that fetches a block's medium; the level's own
+    # step is as without context
     ctx = re.sub(r"//[^\n]*", "", _fragment_source(mode, n, skip, MAX_LEVELS, context=True))
-    assert ("texture3D(u_context" in ctx) == (mode == "translucent")
-    assert ("binfo = texture3D(u_blocks" in ctx) == (skip or mode == "translucent")
+    nests = len([lv for lv in range(n + 1) if 2**lv <= tx.OCCUPANCY_BLOCK])
+    assert ctx.count("texture3D(u_context") == (nests if mode == "translucent" else 0)
+    assert ctx.count("for (int c_it = 0;") == (nests if mode == "translucent" else 0)
+    assert ("binfo = texture3D(u_blocks" in ctx) == skip
+    assert ctx.count("smp = sample_level0(p);") == (0 if skip else 1)
     for lv in range(1, n + 1):
         assert f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {2**lv}.0, u_groups_{lv}, p)" in body
     # skipping at the coarse levels whose voxels nest inside one block
@@ -199,9 +204,10 @@ def test_every_variant_compiles_and_links(canvas):
     from napari_volume_puzzle.render import LabelVolume
 
     shape = (8, 8, 8)
-    # single-id blocks compile skipping in; a 1-voxel checkerboard of two ids
+    # empty blocks compile skipping in; a 1-voxel checkerboard of two ids
     # makes every block mixed and visible, which compiles it out
     uniform = np.ones(shape, np.int32)
+    uniform[:, :, :4] = 0
     checker = (np.indices(shape).sum(axis=0) % 2 + 1).astype(np.int32)
     colors = np.array([[0, 0, 0, 0], [1, 0, 0, 0.5], [0, 1, 0, 0.5]], float)
     done = []
@@ -240,7 +246,7 @@ def test_boundary_factor_is_compiled_in_only_where_used(mode, n, skip):
         code = re.sub(r"//[^\n]*", "", _fragment_source(mode, n, skip, MAX_LEVELS, shading=shading, outline=outline))
         calls[shading, outline] = code.count("boundary_factor(p, ")
         # with per-sample shading, visible samples leave the level-0 runs
-        guard = "m = smp.a > 0.0 && smp_flat < 0.5 ? 1.0 : m;"
+        guard = "m = smp.a > 0.0 ? 1.0 : m;"
         assert (guard in code) == (mode == "translucent" and skip and (shading or outline))
     if mode == "translucent":
         assert calls == {(False, False): 0, (True, False): n + 1, (False, True): n + 1}

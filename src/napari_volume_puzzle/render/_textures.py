@@ -785,6 +785,98 @@ def block_run_levels(
     return out
 
 
+#: block runs pay when at least this share of blocks is empty or invisible (the rays of
+#: neighbouring pixels skip them together) ...
+SKIP_ON_SHARE: float = 0.05
+#: ... and stay on until the share falls below this (hysteresis: an edit near the limit
+#: does not recompile the shader each time)
+SKIP_OFF_SHARE: float = 0.01
+#: translucent: single-id runs pay in cubes of at least ``4 * 2**RUN_MIN_LEVEL`` voxels ...
+RUN_MIN_LEVEL: int = 2
+#: ... of segments at most this opaque per level-0 voxel, which a ray crosses before it
+#: is opaque: ``(1 - 0.25)**16 = 0.01`` ...
+RUN_MAX_ALPHA: float = 0.25
+#: ... when such cubes hold at least this share of the blocks (off again below the second)
+RUN_ON_SHARE: float = 1.0 / 3.0
+RUN_OFF_SHARE: float = 0.25
+
+
+def large_single_counts(uniform: np.ndarray, uniform_levels: np.ndarray, n_ids: int) -> np.ndarray:
+    """Per dense id: how many of its single-id blocks lie in cubes of ``RUN_MIN_LEVEL`` or more.
+
+    Geometry only (once per volume), for :func:`runs_pay`.
+
+    Parameters
+    ----------
+    uniform, uniform_levels : np.ndarray
+        ``(bz, by, bx)``: :func:`block_segments`' single ids and their
+        :func:`uniform_run_levels`.
+    n_ids : int
+        Largest dense id.
+
+    Returns
+    -------
+    np.ndarray
+        ``(n_ids + 1,)`` int64 block counts (entry 0 is 0).
+    """
+    big = np.asarray(uniform)[np.asarray(uniform_levels) >= RUN_MIN_LEVEL]
+    out = np.bincount(big.astype(np.intp, copy=False), minlength=n_ids + 1)[: n_ids + 1]
+    out[0] = 0
+    return out
+
+
+def runs_pay(
+    visible: np.ndarray,
+    large_single: np.ndarray,
+    colors: np.ndarray,
+    mode: str,
+    voxel_thickness: float,
+    now: bool,
+) -> bool:
+    """Should the shader march in block-wise runs (label_volume_march0.glsl) for these colours?
+
+    The run code costs two more fetches per sample everywhere; it pays back only where
+    whole groups of neighbouring rays take long runs together (a software rasteriser,
+    and a GPU's warps, move at the pace of the slowest ray of a group). That is empty or
+    invisible space, and, in translucent mode only, the interior of large single-id cubes
+    of faint segments (a first hit stops at a visible segment's first sample anyway).
+    Measured under llvmpipe at 800 x 800: on the real 512^3 connectomics cutout (59 % of
+    its blocks single-id, 22 % in cubes of 16 voxels or more) runs made frames 15-40 %
+    slower at every alpha tried (0.05 to its automatic colours); on 50 cells in 512^3
+    (68 % in such cubes) 1.7x faster at alpha 0.1 and 2.1x at 0.02, 5-25 % slower with
+    opaque colours.
+
+    Parameters
+    ----------
+    visible : np.ndarray
+        ``(bz, by, bx)`` :func:`block_visibility`.
+    large_single : np.ndarray
+        :func:`large_single_counts`.
+    colors : np.ndarray
+        ``(n_ids + 1, 4)`` colour table, alpha per reference thickness.
+    mode : {"translucent", "first_hit"}
+    voxel_thickness : float
+        Reference thicknesses per level-0 voxel (the mean of the visual's ``length_scale``).
+    now : bool
+        Whether runs are on now (for the hysteresis).
+
+    Returns
+    -------
+    bool
+    """
+    n = max(int(np.size(visible)), 1)
+    skip = np.count_nonzero(np.asarray(visible) == 0) / n
+    if skip >= (SKIP_OFF_SHARE if now else SKIP_ON_SHARE):
+        return True
+    if mode != "translucent":
+        return False
+    alpha = np.asarray(colors)[: large_single.shape[0], 3].astype(np.float64)
+    per_voxel = 1.0 - (1.0 - np.minimum(alpha, 1.0)) ** float(voxel_thickness)
+    faint = (per_voxel > 0.0) & (per_voxel <= RUN_MAX_ALPHA)
+    share = float(large_single[: alpha.shape[0]][faint].sum()) / n
+    return share >= (RUN_OFF_SHARE if now else RUN_ON_SHARE)
+
+
 #: longest invisible column run (in blocks) stored per direction (4 bits)
 MAX_COLUMN_RUN: int = 15
 

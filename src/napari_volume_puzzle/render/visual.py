@@ -51,13 +51,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: block runs / skipping are compiled in when at least this fraction of blocks is empty,
-#: single-id or (for the current colours) invisible
-SKIP_MIN_EMPTY_FRACTION: float = 0.05
-
-#: block runs switched on by colours (not geometry) are switched off again below this
-#: fraction of invisible blocks
-SKIP_OFF_INVISIBLE_FRACTION: float = 0.01
+#: Block runs / skipping are compiled in where they pay (:func:`._textures.runs_pay`,
+#: decided again on every colour table, mode and opacity unit).
 
 
 @dataclass(frozen=True)
@@ -240,12 +235,6 @@ float faint = float(ctx_code > 3.5);
 float ctx_size = u_block * exp2(ctx_code - 4.0 * floor(ctx_code / 4.0));
 float ctx_a = floor(ctx_code / 4.0) / u_context_steps * u_context_alpha;"""
 
-#: the same variables in a loop without faint context (constants the compiler folds away;
-#: ``c_n`` is the run length of a coarse level's context sample, label_volume_context.glsl)
-_CONTEXT_OFF = (
-    "vec4 ctx = vec4(0.0);\nfloat faint = 0.0;\nfloat ctx_size = u_block;\nfloat ctx_a = 0.0;\nfloat c_n = 1.0;"
-)
-
 
 def _level_uniforms(max_levels: int) -> str:
     """Declarations of the samplers and shapes of coarse levels ``1..max_levels``."""
@@ -273,9 +262,10 @@ def _march_source(
     scaled by the boundary factor (label_volume_shade_translucent.glsl), and visible
     single-id blocks are no longer taken as runs.
     ``context`` (translucent only): level 0, and each coarse level whose voxels nest
-    inside blocks, takes each block of faint context as one run of its mean medium
-    (:func:`._textures.block_context`; label_volume_context.glsl), with the block tests
-    on at level 0.
+    inside blocks, first takes the blocks of faint context ahead of the ray as runs of
+    their mean medium (:func:`._textures.block_context`), one fetch per cube, in an
+    inner loop (label_volume_faint_runs.glsl); the level's own step then never meets
+    a faint sample.
     """
     per_sample = mode == "translucent" and (shading or outline)
     if mode == "translucent":
@@ -285,40 +275,42 @@ def _march_source(
             else ""
         )
         composite = expand(load("label_volume_composite_translucent.glsl"), shade=shade)
+        flat = expand(load("label_volume_composite_translucent.glsl"), shade="")
     else:
-        composite = expand(load(f"label_volume_composite_{mode}.glsl"))
-    run_guard = "m = smp.a > 0.0 && smp_flat < 0.5 ? 1.0 : m;" if per_sample else ""
+        composite = flat = expand(load(f"label_volume_composite_{mode}.glsl"))
+    run_guard = "m = smp.a > 0.0 ? 1.0 : m;" if per_sample else ""
     context = context and mode == "translucent"
-    fetch = "vec4 ctx = texture3D(u_context, btc);\n" + _CONTEXT_DECODE if context else _CONTEXT_OFF
     skip = expand(load("label_volume_skip.glsl"))
     march = load("label_volume_march.glsl")
     loops = []
     for lv in range(n_levels + 1):
         factor = 2**lv
-        if lv == 0 and (skip_empty or context):
+        nests = factor <= tx.OCCUPANCY_BLOCK  # the level's voxels nest inside blocks
+        faint = (
+            expand(
+                load("label_volume_faint_runs.glsl"), level=lv, factor=factor, decode=_CONTEXT_DECODE, composite=flat
+            )
+            if context and nests
+            else ""
+        )
+        if lv == 0 and skip_empty:
             loops.append(
-                expand(load("label_volume_march0.glsl"), composite=composite, run_guard=run_guard, context=fetch)
+                expand(load("label_volume_march0.glsl"), composite=composite, run_guard=run_guard, faint_runs=faint)
             )
             continue
         if lv == 0:
             sample = "sample_level0(p)"
         else:
             sample = f"sample_mixture(u_ids_{lv}, u_wts_{lv}, u_lshape_{lv}, {factor}.0, u_groups_{lv}, p)"
-        nests = 1 < factor <= tx.OCCUPANCY_BLOCK  # the level's voxels nest inside blocks
-        faint = (
-            expand(load("label_volume_context.glsl"), level=lv, decode=_CONTEXT_DECODE)
-            if context and nests
-            else _CONTEXT_OFF
-        )
         loops.append(
             expand(
                 march,
                 level=lv,
                 factor=factor,
                 sample=sample,
-                skip=skip if skip_empty and nests else "",
+                faint_runs=faint,
+                skip=skip if skip_empty and 1 < factor <= tx.OCCUPANCY_BLOCK else "",
                 composite=composite,
-                context=faint,
             )
         )
     return "".join(loops)
@@ -527,9 +519,10 @@ class LabelVolumeVisual(Visual):
     invisible ones, into columns along the ray's dominant axis), as one run of
     equal samples composited in closed form (the image is that of sampling each
     lattice point); coarse levels skip invisible blocks.  This is compiled in
-    when at least 5 % of the blocks are runs (or become invisible on a colour
-    edit, which then recompiles once; it is switched off again when fewer than
-    1 % stay invisible).  The shader is specialised (recompiled, a noticeable
+    only where it pays (``_textures.runs_pay``: at least 5 % of the blocks empty or
+    invisible, or in translucent mode a third of them in large single-id cubes of
+    faint segments; off again below 1 % and a quarter), decided again on each colour
+    table, mode or opacity unit (a change recompiles once).  The shader is specialised (recompiled, a noticeable
     pause on software GL such as llvmpipe) when the mode or the number of
     uploaded levels changes.
 
@@ -589,7 +582,8 @@ class LabelVolumeVisual(Visual):
         self._context_scratch: dict[str, np.ndarray] = {}  # block_context's work arrays
         self._context_any = False  # some block is faint context
         self._context_stale = False  # a first-hit table's context is not made yet
-        self._geometric_runs = True
+        self._large_single: np.ndarray | None = None  # _textures.large_single_counts
+        self._length_scale = (1.0, 1.0, 1.0)
 
         self._table_len = 0
         self._vertices = VertexBuffer()
@@ -739,10 +733,7 @@ class LabelVolumeVisual(Visual):
         # block runs / skipping pay off only where blocks are empty or single-id
         # (geometry) or fully transparent (colours, see _upload_table): they cost
         # two fetches per sample
-        empty = blocks.indptr[1:] == blocks.indptr[:-1]
-        n_runs = int(np.count_nonzero(empty)) + int(np.count_nonzero(blocks.uniform))
-        self._geometric_runs = bool(n_runs >= SKIP_MIN_EMPTY_FRACTION * empty.size)
-        self._skip_empty = self._geometric_runs
+        self._large_single = tx.large_single_counts(blocks.uniform, prepared.uniform_levels, n_ids)
         self._block_vis = None
         self._context = None  # the new blocks' context image comes with the table
         self._context_scratch = {}
@@ -820,16 +811,24 @@ class LabelVolumeVisual(Visual):
             self._block_tex.set_data(block_rgba)
             self._column_tex.set_data(pre.columns if pre is not None else tx.invisible_column_runs(vis))
             self._block_vis = vis
-            # volumes without geometric runs: the block tests pay only while enough
-            # blocks are invisible (hysteresis: on at 5 %, off below 1 %, so that
-            # small edits near the threshold do not recompile the shader each time)
-            if not self._geometric_runs:
-                frac = np.count_nonzero(vis == 0) / vis.size
-                want = bool(frac >= (SKIP_OFF_INVISIBLE_FRACTION if self._skip_empty else SKIP_MIN_EMPTY_FRACTION))
-                if want != self._skip_empty:
-                    self._skip_empty = want
-                    self._update_shader()
+        self._choose_runs()
         self._upload_context(table, None if pre is None else pre.context)
+
+    def _choose_runs(self) -> None:
+        """Compile the block runs in or out for the current table, mode and opacity unit."""
+        if self._block_vis is None or self._table is None or self._large_single is None:
+            return
+        want = tx.runs_pay(
+            self._block_vis,
+            self._large_single,
+            self._table,
+            self._mode,
+            float(np.mean(self._length_scale)),
+            self._skip_empty,
+        )
+        if want != self._skip_empty:
+            self._skip_empty = want
+            self._update_shader()
 
     def _upload_context(self, table: np.ndarray, ctx: np.ndarray | None = None) -> None:
         """Faint context (``_textures.block_context``, or ``ctx`` made before): upload its
@@ -879,6 +878,7 @@ class LabelVolumeVisual(Visual):
         self._mode = v.as_choice(value, "mode", MODES)
         if self._mode == "translucent" and self._context_stale and self._table is not None:
             self._upload_context(self._table)
+        self._choose_runs()
         self._update_shader()
 
     @property
@@ -1007,6 +1007,7 @@ class LabelVolumeVisual(Visual):
         zyx = v.as_positive_triple(value, "length_scale")
         self._length_scale = (float(zyx[0]), float(zyx[1]), float(zyx[2]))
         self.shared_program["u_length_scale"] = self._length_scale[::-1]  # shader order x, y, z
+        self._choose_runs()
         self.update()
 
     @property

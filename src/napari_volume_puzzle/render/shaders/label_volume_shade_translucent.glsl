@@ -3,4 +3,4 @@
 // label_volume_composite_translucent.glsl.  Placeholders (syntax:
 // render/_shaders.py), inline: {{shading}} and {{outline}}, 1.0 or 0.0.
 
-smp.rgb *= smp_flat > 0.5 ? 1.0 : boundary_factor(p, exp2(smp_level), ray, dom_axis, {{shading}}, {{outline}});
+smp.rgb *= boundary_factor(p, exp2(smp_level), ray, dom_axis, {{shading}}, {{outline}});
