@@ -1075,6 +1075,69 @@ def test_oblique_rays_with_runs_match_plain_sampling(view_canvas, mode):
     assert np.all(mad <= TOL), mad
 
 
+@pytest.mark.parametrize("camera_kind", ["turntable", "inside", "arcball"])
+@pytest.mark.parametrize("mode", ["translucent", "first_hit"])
+def test_face_culling_keeps_every_pixel(view_canvas, monkeypatch, camera_kind, mode):
+    """Culling the near side of the box changes no pixel: perspective and orthographic
+    views, a camera inside the volume, and mirrored transforms (the culled side flips)."""
+    from vispy import scene
+    from vispy.visuals.transforms import STTransform
+
+    from napari_volume_puzzle.render import LabelVolume
+    from napari_volume_puzzle.render import visual as visual_mod
+
+    index = random_volume((14, 15, 13), n=30, seed=4)
+    colors = random_colors(30, seed=6, alpha=(0.1, 0.6))
+    centre = (6.0, 7.0, 6.5)  # of the box, scene (x, y, z)
+    if camera_kind == "inside":  # the eye inside the box: its near side is clipped anyway
+        camera = scene.TurntableCamera(fov=60, elevation=10, azimuth=20, distance=3, center=centre)
+    elif camera_kind == "arcball":
+        camera = scene.ArcballCamera(fov=0, center=centre, scale_factor=30)
+    else:
+        camera = scene.TurntableCamera(fov=40, elevation=27, azimuth=33, distance=40, center=centre)
+    canvas, view = view_canvas((96, 96), camera)
+    vis = LabelVolume(index, colors, mode=mode, parent=view.scene)
+    real = visual_mod.face_culling
+    sides = []
+    for mirror in ((1, 1, 1), (-1, 1, 1), (1, -1, -1), (1, 1, -1)):
+        # mirrored about the box centre, so that the view keeps seeing it
+        vis.transform = STTransform(scale=mirror, translate=tuple(c * (1 - m) for c, m in zip(centre, mirror)))
+        monkeypatch.setattr(visual_mod, "face_culling", real)
+        culled = canvas.render()
+        sides.append(vis._vshare.gl_state["cull_face"])
+        monkeypatch.setattr(visual_mod, "face_culling", lambda to_framebuffer: False)
+        both = canvas.render()
+        assert vis._vshare.gl_state["cull_face"] is False
+        assert (both[..., :3].max(axis=-1) > 0).mean() > 0.1, mirror  # something is drawn
+        np.testing.assert_array_equal(culled, both, err_msg=str(mirror))
+    # one mirror flips the culled side, two keep it
+    assert sides[0] in ("front", "back") and sides[1] != sides[0] and sides[2] == sides[0] and sides[3] == sides[1]
+    vis.parent = None
+
+
+def test_face_culling_of_degenerate_or_odd_transforms():
+    from vispy.visuals.transforms import STTransform
+
+    from napari_volume_puzzle.render.visual import face_culling
+
+    class Matrix:  # vispy's MatrixTransform refuses singular matrices
+        def __init__(self, m):
+            self.m = m
+
+        def map(self, coords):
+            return np.asarray(coords) @ self.m
+
+    assert face_culling(STTransform(scale=(2, 3, 4))) in ("front", "back")
+    assert face_culling(STTransform(scale=(2, 3, 4))) != face_culling(STTransform(scale=(-2, 3, 4)))
+    assert face_culling(Matrix(np.diag([2.0, 3.0, 1e-6, 1.0]))) == face_culling(STTransform(scale=(2, 3, 4)))
+    flat = np.eye(4)
+    flat[2, 2] = 0.0  # every point onto one plane: no side to tell
+    assert face_culling(Matrix(flat)) is False
+    nan = np.eye(4)
+    nan[0, 0] = np.nan
+    assert face_culling(Matrix(nan)) is False
+
+
 def test_colour_driven_runs_switch_on_and_off(canvas_factory):
     """A volume without empty or single-id blocks: runs only while colours hide blocks."""
     rng = np.random.default_rng(12)

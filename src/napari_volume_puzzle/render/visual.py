@@ -371,6 +371,52 @@ def _fragment_source(
     )
 
 
+#: homogeneous images of this affine frame give the orientation of a transform
+_FRAME = np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 1.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 1.0, 1.0]])
+
+
+def face_culling(to_framebuffer: Any) -> str | bool:
+    """The GL face culling that leaves only the box faces the rays start from.
+
+    Each pixel is shaded by the far (back-facing) side of the box; a fragment of the near
+    side would only find an empty chord and discard itself, at the cost of its whole
+    set-up (under llvmpipe, at 800 x 800, 35-40 % of a first-hit frame of a dense 512^3
+    volume). Whether GL calls the far side "front" or "back" depends on the winding
+    that the transform leaves on screen: it flips with the sign of the determinant of
+    the visual -> framebuffer map in homogeneous coordinates (a mirror, a negative
+    scale, a flipped camera axis), the same sign at every point in front of the eye.
+
+    Parameters
+    ----------
+    to_framebuffer : vispy transform
+        Visual (index) -> framebuffer, linear in homogeneous coordinates (vispy's
+        matrix, scale-translate, perspective and chain transforms are).
+
+    Returns
+    -------
+    str or bool
+        ``"back"`` or ``"front"`` (vispy's ``cull_face`` state), or ``False`` (no
+        culling: both sides drawn, the near one discarding itself) where the transform
+        is degenerate or cannot be evaluated.
+    """
+    try:
+        img = np.asarray(to_framebuffer.map(_FRAME), float)
+    except (ValueError, TypeError, ZeroDivisionError, np.linalg.LinAlgError):  # pragma: no cover - exotic transform
+        return False
+    if img.shape != (4, 4) or not np.all(np.isfinite(img)):
+        return False
+    # scaling a coordinate by a positive factor keeps the sign (framebuffer depth is tiny
+    # next to pixel coordinates)
+    size = np.abs(img).max(axis=0)
+    if not np.all(size > 0.0):
+        return False
+    det = float(np.linalg.det(img / size))
+    if not abs(det) > 1e-9:
+        return False
+    # det(_FRAME) = -1: the far side is GL's front where the map reverses orientation
+    return "front" if det > 0.0 else "back"
+
+
 def levels_in_view(to_framebuffer: Any, shape: tuple[int, int, int], n_levels: int) -> int:
     """The coarsest level that the automatic level choice can take anywhere in the box.
 
@@ -642,8 +688,8 @@ class LabelVolumeVisual(Visual):
             prog[f"u_lshape_{lv}"] = (1.0, 1.0, 1.0)
             prog[f"u_groups_{lv}"] = 1.0
         self._draw_mode = "triangle_strip"
-        # both faces are rasterised; front-face fragments discard themselves,
-        # which keeps the visual correct under mirroring transforms
+        # each draw culls the near side of the box for its view (face_culling); the
+        # fragments of a near side that is still drawn discard themselves
         self.set_gl_state("translucent", cull_face=False)
 
         self.set_data(index, levels=levels, colors=colors, prepared=prepared, voxel_factor=voxel_factor)
@@ -1050,7 +1096,10 @@ class LabelVolumeVisual(Visual):
     def _prepare_draw(self, view: Any) -> bool:
         if self._need_vertex_update:
             self._create_vertex_data()
-        self._cull_levels(self._from_index(view.transforms.get_transform("visual", "framebuffer")))
+        to_framebuffer = self._from_index(view.transforms.get_transform("visual", "framebuffer"))
+        self._cull_levels(to_framebuffer)
+        # per view, after any preset a host set (napari's blending presets switch culling off)
+        self._vshare.gl_state["cull_face"] = face_culling(to_framebuffer)
         return True
 
     def _cull_levels(self, to_framebuffer: Any) -> None:
