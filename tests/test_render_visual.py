@@ -799,6 +799,45 @@ def test_block_context_against_plain_reference():
     dim[[6, 9], 3] = 0.02
     assert not tx.block_context(tx.block_segments(index), tx.check_colors(dim, 30), 0.05).any()
     assert not tx.block_context(tx.block_segments(index), tx.check_colors(colors, 30), 0.0).any()
+    # ... or with no faint segment at all (bright ones and invisible ones only)
+    stark = colors.copy()
+    stark[1:, 3] = np.where(stark[1:, 3] > 0.05, stark[1:, 3], 0.0)
+    assert (stark[1:, 3] > 0.05).any()
+    assert not tx.block_context(tx.block_segments(index), tx.check_colors(stark, 30), 0.05).any()
+    # work arrays kept between edits (their sums of blocks that are not faint are stale)
+    # give what fresh ones give
+    blocks = tx.block_segments(index)
+    scratch: dict = {}
+    other = _highlight(30, seed=5)
+    for table in (colors, other, colors, dim, other):
+        kept = tx.block_context(blocks, tx.check_colors(table, 30), 0.05, scratch)
+        np.testing.assert_array_equal(kept, tx.block_context(blocks, tx.check_colors(table, 30), 0.05))
+
+
+def test_colour_tables_reuse_their_buffers_without_touching_the_shown_one(canvas_factory):
+    """check_colors fills a buffer of an earlier call only when it fits and is not the
+    caller's array; the visual's set_colors alternates two of its own, so the table shown
+    and any table handed in stay as they are."""
+    colors = random_colors(5000, seed=3)
+    first = tx.check_colors(colors)
+    again = tx.check_colors(colors * 0.5, out=first.base)
+    assert again.base is first.base
+    np.testing.assert_array_equal(again, tx.check_colors(colors * 0.5))
+    assert tx.check_colors(colors[:100], out=first.base).base is not first.base  # another size
+    source = tx.check_colors(colors)
+    assert tx.check_colors(source, out=source.base).base is not source.base  # its own input
+    index = random_volume((12, 12, 12), n=5000, seed=1)
+    _crop, _, vis, _ = render_axis(canvas_factory, index, colors)
+    tables = [random_colors(5000, seed=s) for s in range(4)]
+    handed = vis._table
+    kept = handed.copy()
+    shown = []
+    for t in tables:
+        vis.set_colors(t)
+        np.testing.assert_array_equal(vis._table[1:], np.clip(t[1:], 0, 1).astype(np.float32))
+        shown.append(vis._table.base)
+    assert shown[2] is shown[0] and shown[3] is shown[1] and shown[0] is not shown[1]
+    np.testing.assert_array_equal(handed, kept)  # the table of the constructor is left alone
 
 
 def test_colour_edit_kernels_give_the_same_textures_serial_and_parallel(monkeypatch):
@@ -1168,7 +1207,7 @@ def test_runs_pay_counts_skippable_and_large_faint_single_id_blocks():
     levels = tx.uniform_run_levels(uniform)
     assert (levels[:4] == 2).all() and (levels[4:] < 2).all()
     big = tx.large_single_counts(uniform, levels, 4)
-    assert big.tolist() == [0, 256, 0, 0, 0]  # brute force: the 4 x 8 x 8 blocks of segment 1
+    assert [a.tolist() for a in big] == [[1], [256]]  # brute force: the 4 x 8 x 8 blocks of segment 1
     visible = np.ones((8, 8, 8), np.uint8)
     table = np.ones((5, 4), np.float32)
     for a1, mode, thick, expect in (
@@ -1185,11 +1224,11 @@ def test_runs_pay_counts_skippable_and_large_faint_single_id_blocks():
         vis = np.ones(10_000, np.uint8)
         vis[: int(share * vis.size)] = 0
         for mode in ("translucent", "first_hit"):
-            assert tx.runs_pay(vis, np.zeros(5, np.int64), table, mode, 1.0, now) is expect, (share, now, mode)
+            none = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+            assert tx.runs_pay(vis, none, table, mode, 1.0, now) is expect, (share, now, mode)
     # the large-cube share's hysteresis: on at a third, stays on down to a quarter
     table[1, 3] = 0.1
-    part = big.copy()
-    part[1] = int(0.3 * visible.size)
+    part = (big[0], np.array([int(0.3 * visible.size)]))
     assert not tx.runs_pay(visible, part, table, "translucent", 1.0, now=False)
     assert tx.runs_pay(visible, part, table, "translucent", 1.0, now=True)
 

@@ -45,27 +45,34 @@ def block_visibility(indptr, ids, visible, out):
 @twins
 def segment_media(colors, tau, media, over):
     """Per segment ``d`` of the (m, 4) float32 table: ``over[d]`` (alpha above ``tau``) and
-    ``media[d]`` = (optical depth ``-ln(1 - alpha)``, and it times red, green, blue); row 0
-    (background) is clear. Returns whether some segment is over ``tau``."""
+    ``media[d]`` = (optical depth ``-ln(1 - alpha)``, and it times red, green, blue) of a
+    segment at or below ``tau`` (a segment over it makes its blocks not faint: its media
+    are never read); row 0 (background) is clear. Returns whether faint context is drawn
+    at all: some segment over ``tau`` and some visible one at or below it."""
     n_over = 0
+    n_faint = 0
     for d in prange(colors.shape[0]):
         a = min(max(float(colors[d, 3]), 0.0), 1.0 - 1e-12)
         o = 1 if (d > 0 and a > tau) else 0
-        depth = -math.log1p(-a) if d > 0 else 0.0
+        f = 1 if (d > 0 and 0.0 < a <= tau) else 0
+        depth = -math.log1p(-a) if f else 0.0
         over[d] = o
         media[d, 0] = depth
         media[d, 1] = depth * colors[d, 0]
         media[d, 2] = depth * colors[d, 1]
         media[d, 3] = depth * colors[d, 2]
         n_over += o
-    return n_over > 0
+        n_faint += f
+    return n_over > 0 and n_faint > 0
 
 
 @twins
 def block_media(indptr, ids, counts, bshape, vshape, block, media, over, faint, sums):
-    """Per block: ``faint[b]`` (none of its segments ``over``) and ``sums[b]`` = (optical
-    depth, its red / green / blue weighted sums, voxels inside the volume), from the
-    per-segment ``media`` of :func:`segment_media`."""
+    """Per block: ``faint[b]`` (none of its segments ``over``) and, for a faint block only,
+    ``sums[b]`` = (optical depth, its red / green / blue weighted sums, voxels inside the
+    volume), from the per-segment ``media`` of :func:`segment_media` (the sums of other
+    blocks are left as they were: nothing reads them, and not writing them saves 20 bytes
+    a block of memory traffic)."""
     by, bx = bshape[1], bshape[2]
     for b in prange(faint.shape[0]):
         f = 1
@@ -76,17 +83,19 @@ def block_media(indptr, ids, counts, bshape, vshape, block, media, over, faint, 
         for j in range(indptr[b], indptr[b + 1]):
             d = ids[j]
             if over[d]:
-                f = 0  # its media sums are never used
+                f = 0
                 break
             w = float(counts[j])
             sd += w * media[d, 0]
             cr += w * media[d, 1]
             cg += w * media[d, 2]
             cb += w * media[d, 3]
+        faint[b] = f
+        if f == 0:
+            continue
         z, rem = b // (by * bx), b % (by * bx)
         y, x = rem // bx, rem % bx
         n = min(block, vshape[0] - z * block) * min(block, vshape[1] - y * block) * min(block, vshape[2] - x * block)
-        faint[b] = f
         sums[b, 0] = sd
         sums[b, 1] = cr
         sums[b, 2] = cg
@@ -96,21 +105,27 @@ def block_media(indptr, ids, counts, bshape, vshape, block, media, over, faint, 
 
 @twins
 def halve_media(src_f, src_s, dst_f, dst_s):
-    """Faint flags (all) and media sums (total) over each 2x2x2 group (cells beyond ``src``: none)."""
+    """Faint flags (all) and, where all are faint, media sums (total) over each 2x2x2 group
+    (cells beyond ``src``: none; the sums of a group that is not all faint are left)."""
     nz, ny, nx = src_f.shape
     for z in prange(dst_f.shape[0]):
         for y in range(dst_f.shape[1]):
             for x in range(dst_f.shape[2]):
                 f = 1
+                for zz in range(2 * z, min(2 * z + 2, nz)):
+                    for yy in range(2 * y, min(2 * y + 2, ny)):
+                        for xx in range(2 * x, min(2 * x + 2, nx)):
+                            f &= src_f[zz, yy, xx]
+                dst_f[z, y, x] = f
+                if f == 0:
+                    continue
                 for c in range(5):
                     dst_s[z, y, x, c] = 0.0
                 for zz in range(2 * z, min(2 * z + 2, nz)):
                     for yy in range(2 * y, min(2 * y + 2, ny)):
                         for xx in range(2 * x, min(2 * x + 2, nx)):
-                            f &= src_f[zz, yy, xx]
                             for c in range(5):
                                 dst_s[z, y, x, c] += src_s[zz, yy, xx, c]
-                dst_f[z, y, x] = f
 
 
 @njit(cache=True)

@@ -628,7 +628,7 @@ class LabelVolumeVisual(Visual):
         self._context_scratch: dict[str, np.ndarray] = {}  # block_context's work arrays
         self._context_any = False  # some block is faint context
         self._context_stale = False  # a first-hit table's context is not made yet
-        self._large_single: np.ndarray | None = None  # _textures.large_single_counts
+        self._large_single: tuple[np.ndarray, np.ndarray] | None = None  # _textures.large_single_counts
         self._length_scale = (1.0, 1.0, 1.0)
 
         self._table_len = 0
@@ -651,6 +651,7 @@ class LabelVolumeVisual(Visual):
         self._block_vis: np.ndarray | None = None
         self._uniform_levels: np.ndarray | None = None
         self._table: np.ndarray | None = None
+        self._table_buffers: list[np.ndarray] = []  # set_colors' padded tables, reused in turn
         self._table_tex = Texture2D(
             np.zeros((1, 1, 4), np.float32), interpolation="nearest", wrapping="clamp_to_edge", internalformat="rgba32f"
         )
@@ -836,7 +837,15 @@ class LabelVolumeVisual(Visual):
             voxel length), ``m >= n + 1`` for the current volume's largest dense id
             ``n``; row 0 is ignored (background is transparent).
         """
-        self._upload_table(tx.check_colors(colors, self._n_ids, "colors"))
+        # this method's own two padded buffers in turn (never one a caller handed in,
+        # nor the one of the table shown)
+        shown = None if self._table is None else self._table.base
+        spare = next((b for b in self._table_buffers if b is not shown), None)
+        table = tx.check_colors(colors, self._n_ids, "colors", out=spare)
+        buffer = table.base  # check_colors gives a view of its padded buffer
+        if isinstance(buffer, np.ndarray) and buffer is not spare:
+            self._table_buffers = [b for b in self._table_buffers if b is shown] + [buffer]
+        self._upload_table(table)
         self.update()
 
     def _upload_table(self, table: np.ndarray, pre: PreparedColors | None = None) -> None:
