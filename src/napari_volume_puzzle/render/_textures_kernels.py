@@ -154,35 +154,48 @@ def context_texels(uniform, f0, s0, f1, s1, f2, s2, tau, steps, out):
 
 
 @njit(cache=True)
-def _line_runs(vis, n, cap, base, stride, out, channel, width):
-    """Runs of invisible blocks along one line of ``n`` blocks (flat ``base + i * stride``)."""
-    nxt_vis = n + cap + 1  # beyond the grid counts as invisible: the run goes on to the cap
-    for i in range(n - 1, -1, -1):
-        k = base + i * stride
-        if vis[k]:
-            nxt_vis = i
-            out[k * width + channel] = 0
-        else:
-            out[k * width + channel] = min(nxt_vis - i - 1, cap)
-    prv_vis = -cap - 2
-    for i in range(n):
-        k = base + i * stride
-        if vis[k]:
-            prv_vis = i
-        else:
-            out[k * width + channel] += 16 * min(i - prv_vis - 1, cap)
+def _rows_runs(vis, n_rows, row_len, row0, row_step, cap, out, channel, nxt, prv):
+    """Runs of invisible blocks along the rows ``row0 + i * row_step`` (``i < n_rows``) of
+    ``row_len`` contiguous flat blocks each, every column of the rows at once (so that the
+    passes along y and z read memory in order): towards increasing ``i`` in the low
+    nibble of ``out[3 k + channel]``, towards decreasing ``i`` in the high one."""
+    for x in range(row_len):
+        nxt[x] = n_rows + cap + 1  # beyond the grid counts as invisible: the run goes on to the cap
+        prv[x] = -cap - 2
+    # (selects, not branches: a visible block breaks runs at random places)
+    for i in range(n_rows - 1, -1, -1):
+        base = row0 + i * row_step
+        for x in range(row_len):
+            k = base + x
+            v = vis[k] != 0
+            n = nxt[x]
+            out[3 * k + channel] = 0 if v else min(n - i - 1, cap)
+            nxt[x] = i if v else n
+    for i in range(n_rows):
+        base = row0 + i * row_step
+        for x in range(row_len):
+            k = base + x
+            v = vis[k] != 0
+            p = prv[x]
+            out[3 * k + channel] += 0 if v else 16 * min(i - p - 1, cap)
+            prv[x] = i if v else p
 
 
 @twins
 def invisible_column_runs(vis, bz, by, bx, cap, out):
     """``out`` (flat, 3 channels per block): see ``_textures.invisible_column_runs``."""
-    for line in prange(bz * by):  # along x: channel 0
-        _line_runs(vis, bx, cap, line * bx, 1, out, 0, 3)
-    for line in prange(bz * bx):  # along y: channel 1
-        z, x = line // bx, line % bx
-        _line_runs(vis, by, cap, z * by * bx + x, bx, out, 1, 3)
-    for line in prange(by * bx):  # along z: channel 2
-        _line_runs(vis, bz, cap, line, by * bx, out, 2, 3)
+    for line in prange(bz * by):  # along x: channel 0, one block per row
+        nxt = np.empty(1, np.int64)
+        prv = np.empty(1, np.int64)
+        _rows_runs(vis, bx, 1, line * bx, 1, cap, out, 0, nxt, prv)
+    for z in prange(bz):  # along y: channel 1, rows of bx blocks
+        nxt = np.empty(bx, np.int64)
+        prv = np.empty(bx, np.int64)
+        _rows_runs(vis, by, bx, z * by * bx, bx, cap, out, 1, nxt, prv)
+    for y in prange(by):  # along z: channel 2, rows of bx blocks
+        nxt = np.empty(bx, np.int64)
+        prv = np.empty(bx, np.int64)
+        _rows_runs(vis, bz, bx, y * bx, by * bx, cap, out, 2, nxt, prv)
 
 
 @twins
