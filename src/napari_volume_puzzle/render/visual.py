@@ -51,9 +51,6 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Block runs / skipping are compiled in where they pay (:func:`._textures.runs_pay`,
-#: decided again on every colour table, mode and opacity unit).
-
 
 @dataclass(frozen=True)
 class PreparedColors:
@@ -568,9 +565,9 @@ class LabelVolumeVisual(Visual):
     only where it pays (``_textures.runs_pay``: at least 5 % of the blocks empty or
     invisible, or in translucent mode a third of them in large single-id cubes of
     faint segments; off again below 1 % and a quarter), decided again on each colour
-    table, mode or opacity unit (a change recompiles once).  The shader is specialised (recompiled, a noticeable
-    pause on software GL such as llvmpipe) when the mode or the number of
-    uploaded levels changes.
+    table, mode or opacity unit (a change recompiles once).  The shader is
+    specialised (recompiled, a noticeable pause on software GL such as llvmpipe)
+    when the mode or the number of uploaded levels changes.
 
     The output is straight-alpha colour with the usual ``translucent`` blending;
     ``gl_FragDepth`` is the first contributing sample (translucent) or the hit.
@@ -777,9 +774,8 @@ class LabelVolumeVisual(Visual):
         self._uniform_levels = prepared.uniform_levels
         self._block_rgba = np.zeros(blocks.shape + (4,), np.uint8)
         self._block_rgba[..., :3] = prepared.block_rgb
-        # block runs / skipping pay off only where blocks are empty or single-id
-        # (geometry) or fully transparent (colours, see _upload_table): they cost
-        # two fetches per sample
+        # whether block runs pay is decided with each table (_choose_runs); the
+        # geometry's part of it: the large single-id cubes of each segment
         self._large_single = tx.large_single_counts(blocks.uniform, prepared.uniform_levels, n_ids)
         self._block_vis = None
         self._context = None  # the new blocks' context image comes with the table
