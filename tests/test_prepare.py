@@ -47,6 +47,20 @@ def rng():
 # ------------------------------------------------------------------------- the rules
 
 
+@pytest.mark.parametrize("scale", [1.0, 1e-200, 1e200, 1e-300])
+def test_skewness_kernel_against_the_plain_formula(rng, scale):
+    """The module's skewness (a numba kernel, scaled by a power of two beyond 2^+-60)
+    equals the numpy formula on heavy-tailed, symmetric and tiny columns at any magnitude,
+    and is 0 for constant and too short columns."""
+    from napari_volume_puzzle.data.prepare import _skew
+
+    for x in (rng.lognormal(0.0, 1.5, 100_001), rng.normal(size=5000), -rng.exponential(size=777), np.arange(3.0)):
+        want = skew(x)  # at scale 1, where the plain formula stays inside float64
+        assert _skew(x * scale) == pytest.approx(want, rel=1e-9, abs=1e-12), (scale, x.size)
+    assert _skew(np.full(50, 3.0 * scale)) == 0.0
+    assert _skew(np.array([1.0, 2.0]) * scale) == 0.0
+
+
 def test_heavy_right_tail_is_logged_and_the_matrix_is_its_zscore(rng):
     size = rng.lognormal(5.0, 2.0, 800)  # skewness far above 1
     shape = rng.normal(0.0, 1.0, 800)

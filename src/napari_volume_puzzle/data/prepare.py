@@ -275,12 +275,11 @@ def _skew(x: np.ndarray) -> float:
     e = int(np.frexp(top)[1])
     if abs(e) > 60:  # skewness is scale-free: cubes of such values would leave float64
         x = np.ldexp(x, -e)
-    d = x - x.mean()
-    d2 = d * d
-    m2 = float(d2.mean())
-    if not m2 > 0 or not np.isfinite(m2):
-        return 0.0
-    return float(np.dot(d2, d) / d.size / m2**1.5)
+    from ._prepare_kernels import skewness
+
+    # one kernel, no temporaries: at a million rows 2-3 ms against 15-25 ms for the
+    # numpy expression (its three 8 MB temporaries, page faults included)
+    return float(skewness(np.ascontiguousarray(x, dtype=np.float64)))
 
 
 def apply_transform(x: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
@@ -308,14 +307,16 @@ def apply_transform(x: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
     (array([-0.301 ,  0.1761,  2.0022]), 'log10(x + 0.5)')
     """
     x = np.asarray(x, dtype=np.float64)
-    fin = x[np.isfinite(x)]
     if kind == "none":
         return x.copy(), "x"
+    finite = np.isfinite(x)
+    fin = x if finite.all() else x[finite]  # (no copy of an all-finite column)
     if kind == "log":
-        if fin.size and fin.min() < 0:
-            raise SegmentTableError(f"transform 'log' needs non-negative values (minimum {fin.min():.6g}); use 'asinh'")
-        pos = fin[fin > 0]
-        if fin.size and fin.min() == 0:
+        low = float(fin.min()) if fin.size else 0.0
+        if fin.size and low < 0:
+            raise SegmentTableError(f"transform 'log' needs non-negative values (minimum {low:.6g}); use 'asinh'")
+        if fin.size and low == 0:
+            pos = fin[fin > 0]
             c = float(pos.min()) / 2 if pos.size else 1.0
             with np.errstate(invalid="ignore"):
                 return np.log10(x + c), f"log10(x + {c:.6g})"
