@@ -61,6 +61,17 @@ def test_skewness_kernel_against_the_plain_formula(rng, scale):
     assert _skew(np.array([1.0, 2.0]) * scale) == 0.0
 
 
+def test_tail_ratio_against_the_plain_formula(rng):
+    """std / (IQR / 1.349...), its standard deviation from the moments kernel, equals numpy's."""
+    from napari_volume_puzzle.data.prepare import _tail_ratio
+
+    for x in (rng.lognormal(0.0, 2.0, 200_001), rng.normal(size=999), np.r_[np.zeros(90), 1e6 * np.ones(10)]):
+        q25, q75 = np.percentile(x, [25.0, 75.0])
+        want = x.std() / ((q75 - q25) / 1.3489795003921634) if q75 > q25 else np.inf
+        assert _tail_ratio(x) == pytest.approx(want, rel=1e-9), x.size
+    assert _tail_ratio(np.full(20, 7.0)) == 1.0  # constant: neither spread
+
+
 def test_heavy_right_tail_is_logged_and_the_matrix_is_its_zscore(rng):
     size = rng.lognormal(5.0, 2.0, 800)  # skewness far above 1
     shape = rng.normal(0.0, 1.0, 800)

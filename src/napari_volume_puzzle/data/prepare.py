@@ -275,11 +275,14 @@ def _skew(x: np.ndarray) -> float:
     e = int(np.frexp(top)[1])
     if abs(e) > 60:  # skewness is scale-free: cubes of such values would leave float64
         x = np.ldexp(x, -e)
-    from ._prepare_kernels import skewness
+    from ._prepare_kernels import central_moments
 
     # one kernel, no temporaries: at a million rows 2-3 ms against 15-25 ms for the
     # numpy expression (its three 8 MB temporaries, page faults included)
-    return float(skewness(np.ascontiguousarray(x, dtype=np.float64)))
+    m2, m3 = central_moments(np.ascontiguousarray(x, dtype=np.float64))
+    if not m2 > 0 or not np.isfinite(m2):
+        return 0.0
+    return float(m3 / m2**1.5)
 
 
 def apply_transform(x: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
@@ -354,9 +357,11 @@ def _auto_transform(fin: np.ndarray, g: float) -> tuple[str, str, tuple[np.ndarr
 
 
 def _tail_ratio(x: np.ndarray) -> float:
+    from ._prepare_kernels import central_moments
+
     q25, q75 = np.percentile(x, [25.0, 75.0])
     iqr = (q75 - q25) / _IQR_TO_STD
-    sd = float(x.std())
+    sd = float(np.sqrt(central_moments(np.ascontiguousarray(x, dtype=np.float64))[0]))  # x.std(), no temporaries
     return sd / iqr if iqr > 0 else float("inf") if sd > 0 else 1.0
 
 
@@ -612,7 +617,8 @@ def prepare_attributes(
     # rule 4: scaling per numeric column
     def ratio_of(c: str) -> float:
         tx = used_values[c]
-        fin = tx[np.isfinite(tx)]
+        finite = np.isfinite(tx)
+        fin = tx if finite.all() else tx[finite]
         return _tail_ratio(fin) if fin.size >= 3 else 1.0
 
     auto_scaled = [c for c in kept_numeric if per_scaling.get(c, standardize) == "auto"]
