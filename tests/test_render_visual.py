@@ -996,11 +996,19 @@ def test_block_segments_and_visibility_against_brute_force():
         blk = index[bz * 8 : bz * 8 + 8, by * 8 : by * 8 + 8, bx * 8 : bx * 8 + 8]
         ids = sorted(set(blk.ravel().tolist()) - {0})
         assert bs.ids[bs.indptr[b] : bs.indptr[b + 1]].tolist() == ids
+        # and how many voxels of the block each holds
+        assert bs.counts[bs.indptr[b] : bs.indptr[b + 1]].tolist() == [int((blk == i).sum()) for i in ids]
         # single id: the whole (padded) block holds one non-background id
         whole = blk.shape == (8, 8, 8) and len(ids) == 1 and np.all(blk == ids[0])
         assert bs.uniform[bz, by, bx] == (ids[0] if whole else 0)
         assert vis[bz, by, bx] == (255 if any(colors[i, 3] > 0 for i in ids) else 0)
     assert bs.uniform[0, 0, 0] == 5 and bs.uniform[0, 1, 0] == 0
+    # the default 4^3 blocks of a uint16 index, and an empty volume
+    small = tx.block_segments((index % 65535).astype(np.uint16))
+    assert small.shape == (4, 5, 3) and small.indptr[-1] == small.ids.size == small.counts.size
+    assert int(small.counts.sum()) == int(np.count_nonzero(index % 65535))
+    empty = tx.block_segments(np.zeros((0, 5, 5), np.uint16))
+    assert empty.shape == (0, 2, 2) and empty.ids.size == 0 and empty.indptr.tolist() == [0]
 
 
 def test_block_run_levels_against_brute_force():

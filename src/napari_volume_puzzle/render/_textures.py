@@ -445,8 +445,12 @@ class BlockSegments:
 def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegments:
     """List the dense ids of every ``block**3`` block (CSR) and find single-id blocks.
 
-    Works one slab of blocks at a time (numpy only, memory ~ one slab); blocks with
-    a single value cost a min/max, only mixed blocks are sorted.
+    Two numba passes over the blocks, parallel over rows of blocks: how many ids each
+    holds (and its single id), then the lists of the blocks that hold several; no copy
+    of the volume. On the real 512^3 connectomics cutout (2.1M blocks, 59 % single-id)
+    0.6-0.8 s on 2 cores, against 1.4 s for the numpy slab-by-slab version it replaced,
+    the same arrays (``tests/test_render_visual.py`` checks it against a brute-force
+    listing).
 
     Parameters
     ----------
@@ -459,56 +463,21 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
     -------
     BlockSegments
     """
+    from . import _textures_kernels as K
+
     z, y, x = index.shape
     bz, by, bx = -(-z // block), -(-y // block), -(-x // block)
-    nper = bz and by * bx
-    counts = np.zeros(bz * by * bx, np.int64)
-    uniform = np.zeros(bz * by * bx, np.uint32)
-    chunks = []
-    count_chunks = []
-    slab = np.zeros((block, by * block, bx * block), np.uint32)
-    for k in range(bz):  # one slab of blocks per iteration (bz <= 256 slabs)
-        part = index[k * block : (k + 1) * block]
-        slab[:] = 0
-        slab[: part.shape[0], :y, :x] = part
-        rows = slab.reshape(block, by, block, bx, block).transpose(1, 3, 0, 2, 4).reshape(nper, block**3)
-        lo = rows.min(axis=1)
-        hi = rows.max(axis=1)
-        single = lo == hi
-        uni = np.where(single, lo, 0).astype(np.uint32)
-        uniform[k * nper : (k + 1) * nper] = uni
-        mixed = np.flatnonzero(~single)
-        # per block: its distinct non-zero values, in block order
-        cnt = (uni != 0).astype(np.int64)
-        vals = np.empty(0, np.uint32)
-        owner = np.empty(0, np.int64)
-        nvox = np.empty(0, np.int64)
-        if mixed.size:
-            srt = np.sort(rows[mixed], axis=1)
-            # runs of equal values in each sorted row: starts, and their lengths
-            start = np.empty(srt.shape, bool)
-            start[:, 0] = True
-            np.not_equal(srt[:, 1:], srt[:, :-1], out=start[:, 1:])
-            flat_starts = np.flatnonzero(start)
-            lengths = np.diff(np.append(flat_starts, srt.size))
-            r, c = np.divmod(flat_starts, srt.shape[1])
-            vals = srt[r, c]
-            nonzero = vals != 0
-            vals, r, nvox = vals[nonzero], r[nonzero], lengths[nonzero]
-            cnt[mixed] = np.bincount(r, minlength=mixed.size)
-            owner = mixed[r]
-        singles = np.flatnonzero(uni)
-        allv = np.concatenate([vals, uni[singles]])
-        allo = np.concatenate([owner, singles])
-        alln = np.concatenate([nvox, np.full(singles.size, block**3, np.int64)])
-        order = np.argsort(allo, kind="stable")
-        chunks.append(allv[order])
-        count_chunks.append(alln[order].astype(np.uint16))
-        counts[k * nper : (k + 1) * nper] = cnt
-    indptr = np.zeros(counts.size + 1, np.int64)
+    nb = bz * by * bx
+    counts = np.zeros(nb, np.int64)
+    uniform = np.zeros(nb, np.uint32)
+    if nb and index.size:
+        K.block_id_counts(index.size, index, int(block), by, bx, counts, uniform)
+    indptr = np.zeros(nb + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
-    ids = np.concatenate(chunks) if chunks else np.empty(0, np.uint32)
-    nvox = np.concatenate(count_chunks) if count_chunks else np.empty(0, np.uint16)
+    ids = np.empty(int(indptr[-1]), np.uint32)
+    nvox = np.empty(int(indptr[-1]), np.uint16)
+    if ids.size:
+        K.block_id_lists(index.size, index, int(block), by, bx, uniform, indptr, ids, nvox)
     return BlockSegments(
         shape=(bz, by, bx),
         indptr=indptr,

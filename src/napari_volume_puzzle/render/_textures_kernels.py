@@ -222,3 +222,83 @@ def expand_levels(coarse, fine, level, out):
             for x in range(out.shape[2]):
                 up = coarse[z >> 1, y >> 1, x >> 1]
                 out[z, y, x] = up if up > 0 else (level if fine[z, y, x] else 0)
+
+
+@njit(cache=True, inline="always")
+def _block_ids(index, z0, y0, x0, block, vals, nvox):
+    """The distinct non-zero ids of the block at ``(z0, y0, x0)`` (clipped to the volume)
+    into ``vals[:n]`` in increasing order, their voxel counts into ``nvox[:n]``; returns
+    ``(n, whole)``, ``whole``: the block lies inside the volume and holds no background."""
+    z1 = min(z0 + block, index.shape[0])
+    y1 = min(y0 + block, index.shape[1])
+    x1 = min(x0 + block, index.shape[2])
+    whole = z1 - z0 == block and y1 - y0 == block and x1 - x0 == block
+    n = 0
+    last = -1  # slot of the value seen last (runs of one id are the rule)
+    for z in range(z0, z1):
+        for y in range(y0, y1):
+            for x in range(x0, x1):
+                v = index[z, y, x]
+                if v == 0:
+                    whole = False
+                    continue
+                if last >= 0 and vals[last] == v:
+                    nvox[last] += 1
+                    continue
+                j = 0
+                while j < n and vals[j] != v:
+                    j += 1
+                if j == n:
+                    vals[n] = v
+                    nvox[n] = 0
+                    n += 1
+                nvox[j] += 1
+                last = j
+    for a in range(1, n):  # insertion sort of the few ids, with their counts
+        v = vals[a]
+        c = nvox[a]
+        b = a - 1
+        while b >= 0 and vals[b] > v:
+            vals[b + 1] = vals[b]
+            nvox[b + 1] = nvox[b]
+            b -= 1
+        vals[b + 1] = v
+        nvox[b + 1] = c
+    return n, whole
+
+
+@twins
+def block_id_counts(index, block, by, bx, counts, uniform):
+    """Per block (flat, z-major): how many distinct non-zero ids it holds, and its single id
+    where the whole block (inside the volume) is that one id (else 0)."""
+    for row in prange(counts.shape[0] // bx):
+        kz, ky = row // by, row % by
+        vals = np.empty(block**3, np.uint32)
+        nvox = np.empty(block**3, np.int64)
+        for kx in range(bx):
+            n, whole = _block_ids(index, kz * block, ky * block, kx * block, block, vals, nvox)
+            b = row * bx + kx
+            counts[b] = n
+            uniform[b] = vals[0] if (n == 1 and whole) else 0
+
+
+@twins
+def block_id_lists(index, block, by, bx, uniform, indptr, ids, nvox_out):
+    """Per block: its sorted distinct non-zero ids and their voxel counts, at
+    ``indptr[b] .. indptr[b + 1]`` of ``ids`` / ``nvox_out`` (a single-id block of
+    :func:`block_id_counts` without reading it again)."""
+    for row in prange((indptr.shape[0] - 1) // bx):
+        kz, ky = row // by, row % by
+        vals = np.empty(block**3, np.uint32)
+        nvox = np.empty(block**3, np.int64)
+        for kx in range(bx):
+            b = row * bx + kx
+            o = indptr[b]
+            if uniform[b] != 0:
+                ids[o] = uniform[b]
+                nvox_out[o] = block**3
+                continue
+            n, _ = _block_ids(index, kz * block, ky * block, kx * block, block, vals, nvox)
+            for j in range(n):
+                ids[o + j] = vals[j]
+                nvox_out[o + j] = nvox[j]
