@@ -448,7 +448,7 @@ def block_segments(index: np.ndarray, block: int = OCCUPANCY_BLOCK) -> BlockSegm
     Two numba passes over the blocks, parallel over rows of blocks: how many ids each
     holds (and its single id), then the lists of the blocks that hold several; no copy
     of the volume. On the real 512^3 connectomics cutout (2.1M blocks, 59 % single-id)
-    about 0.5 s on 2 cores, against 1.1-1.4 s for the numpy slab-by-slab version it replaced,
+    0.6-0.8 s on 2 cores, against 1.4 s for the numpy slab-by-slab version it replaced,
     the same arrays (``tests/test_render_visual.py`` checks it against a brute-force
     listing).
 

@@ -184,11 +184,10 @@ def _rows_runs(vis, n_rows, row_len, row0, row_step, cap, out, channel, nxt, prv
 @twins
 def invisible_column_runs(vis, bz, by, bx, cap, out):
     """``out`` (flat, 3 channels per block): see ``_textures.invisible_column_runs``."""
-    for z in prange(bz):  # along x: channel 0, rows of one block
+    for line in prange(bz * by):  # along x: channel 0, one block per row
         nxt = np.empty(1, np.int64)
         prv = np.empty(1, np.int64)
-        for y in range(by):
-            _rows_runs(vis, bx, 1, (z * by + y) * bx, 1, cap, out, 0, nxt, prv)
+        _rows_runs(vis, bx, 1, line * bx, 1, cap, out, 0, nxt, prv)
     for z in prange(bz):  # along y: channel 1, rows of bx blocks
         nxt = np.empty(bx, np.int64)
         prv = np.empty(bx, np.int64)
@@ -226,11 +225,10 @@ def expand_levels(coarse, fine, level, out):
 
 
 @njit(cache=True, inline="always")
-def _block_ids(index, z0, y0, x0, block, vals, nvox, ordered):
+def _block_ids(index, z0, y0, x0, block, vals, nvox):
     """The distinct non-zero ids of the block at ``(z0, y0, x0)`` (clipped to the volume)
-    into ``vals[:n]`` (in increasing order if ``ordered``), their voxel counts into
-    ``nvox[:n]``; returns ``(n, whole)``, ``whole``: the block lies inside the volume and
-    holds no background."""
+    into ``vals[:n]`` in increasing order, their voxel counts into ``nvox[:n]``; returns
+    ``(n, whole)``, ``whole``: the block lies inside the volume and holds no background."""
     z1 = min(z0 + block, index.shape[0])
     y1 = min(y0 + block, index.shape[1])
     x1 = min(x0 + block, index.shape[2])
@@ -256,7 +254,7 @@ def _block_ids(index, z0, y0, x0, block, vals, nvox, ordered):
                     n += 1
                 nvox[j] += 1
                 last = j
-    for a in range(1, n if ordered else 0):  # insertion sort of the few ids, with their counts
+    for a in range(1, n):  # insertion sort of the few ids, with their counts
         v = vals[a]
         c = nvox[a]
         b = a - 1
@@ -278,7 +276,7 @@ def block_id_counts(index, block, by, bx, counts, uniform):
         vals = np.empty(block**3, np.uint32)
         nvox = np.empty(block**3, np.int64)
         for kx in range(bx):
-            n, whole = _block_ids(index, kz * block, ky * block, kx * block, block, vals, nvox, False)
+            n, whole = _block_ids(index, kz * block, ky * block, kx * block, block, vals, nvox)
             b = row * bx + kx
             counts[b] = n
             uniform[b] = vals[0] if (n == 1 and whole) else 0
@@ -300,7 +298,7 @@ def block_id_lists(index, block, by, bx, uniform, indptr, ids, nvox_out):
                 ids[o] = uniform[b]
                 nvox_out[o] = block**3
                 continue
-            n, _ = _block_ids(index, kz * block, ky * block, kx * block, block, vals, nvox, True)
+            n, _ = _block_ids(index, kz * block, ky * block, kx * block, block, vals, nvox)
             for j in range(n):
                 ids[o + j] = vals[j]
                 nvox_out[o + j] = nvox[j]
